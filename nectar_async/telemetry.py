@@ -1,0 +1,166 @@
+"""Latest-value telemetry topics.
+
+A :class:`Topic` holds the newest value of one telemetry kind. Publishing
+replaces the whole object (readers never see a half-written value) and costs
+O(1) whatever the number of readers. Readers are *conflated*: ``async for``
+yields the newest value each time it is resumed, so a slow reader skips
+intermediate values instead of building an unbounded backlog.
+
+Rules:
+
+* ``publish`` never blocks and never raises (it is called from the RX path);
+* any number of concurrent ``async for`` readers; each sees values in order,
+  possibly skipping some, never the same value twice;
+* ``wait_for(predicate, timeout)`` returns the first value (current or
+  future) that satisfies the predicate or raises ``TimeoutError``;
+* ``close()`` ends every reader: iterators stop, waiters get
+  :class:`~nectar_async.errors.TransportClosedError`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import TypeVar
+
+import anyio
+
+from nectar_async.errors import TransportClosedError
+
+__all__ = ["Topic", "TopicIterator"]
+
+T = TypeVar("T")
+
+
+class Topic[T]:
+    """The latest value of one telemetry kind, readable by any number of tasks."""
+
+    __slots__ = ("_closed", "_event", "_seq", "_stamp", "_value", "name")
+
+    def __init__(self, name: str, initial: T | None = None) -> None:
+        self.name = name
+        self._value: T | None = initial
+        self._seq = 0 if initial is None else 1
+        self._stamp = time.monotonic() if initial is not None else 0.0
+        self._event: anyio.Event | None = None
+        self._closed = False
+
+    def __repr__(self) -> str:
+        return f"Topic({self.name!r}, value={self._value!r}, seq={self._seq})"
+
+    # ------------------------------------------------------------------ writing
+
+    def publish(self, value: T) -> None:
+        """Replace the latest value and wake every waiting reader."""
+        if self._closed:
+            return
+        self._value = value
+        self._seq += 1
+        self._stamp = time.monotonic()
+        ev = self._event
+        if ev is not None:
+            self._event = None
+            ev.set()
+
+    def close(self) -> None:
+        """End every reader; later publishes are ignored."""
+        self._closed = True
+        ev = self._event
+        if ev is not None:
+            self._event = None
+            ev.set()
+
+    # ------------------------------------------------------------------ reading
+
+    @property
+    def value(self) -> T | None:
+        """The latest value, or None before the first one."""
+        return self._value
+
+    @property
+    def sequence(self) -> int:
+        """How many values have been published (0 before the first)."""
+        return self._seq
+
+    @property
+    def timestamp(self) -> float:
+        """``time.monotonic()`` of the last publish (0.0 before the first)."""
+        return self._stamp
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def age(self) -> float:
+        """Seconds since the last publish (infinite before the first)."""
+        if self._seq == 0:
+            return float("inf")
+        return time.monotonic() - self._stamp
+
+    def get(self) -> T:
+        """The latest value; ``LookupError`` if nothing has been published yet."""
+        if self._value is None:
+            raise LookupError(f"telemetry topic {self.name!r} has no value yet")
+        return self._value
+
+    async def _wait_after(self, seq: int) -> None:
+        while self._seq == seq and not self._closed:
+            ev = self._event
+            if ev is None:
+                ev = self._event = anyio.Event()
+            await ev.wait()
+
+    async def next(self, timeout: float | None = None) -> T:
+        """Wait for the next value published after this call."""
+        seq = self._seq
+        with anyio.fail_after(timeout):
+            await self._wait_after(seq)
+        if self._seq == seq or self._value is None:
+            raise TransportClosedError(f"telemetry topic {self.name!r} was closed")
+        return self._value
+
+    async def wait_for(self, predicate: Callable[[T], bool], timeout: float | None) -> T:
+        """First value (the current one included) for which ``predicate`` is true.
+
+        Raises ``TimeoutError`` after ``timeout`` seconds (None: wait forever),
+        :class:`TransportClosedError` if the topic closes first.
+        """
+        with anyio.fail_after(timeout):
+            while True:
+                seq = self._seq
+                value = self._value
+                if value is not None and predicate(value):
+                    return value
+                if self._closed:
+                    raise TransportClosedError(f"telemetry topic {self.name!r} was closed")
+                await self._wait_after(seq)
+
+    async def wait_value(self, timeout: float | None) -> T:
+        """The current value, or the first one to arrive within ``timeout``."""
+        return await self.wait_for(lambda _v: True, timeout)
+
+    def __aiter__(self) -> TopicIterator[T]:
+        return TopicIterator(self)
+
+
+class TopicIterator[T]:
+    """Conflated iterator over a topic: the current value first, then each newest."""
+
+    __slots__ = ("_seen", "_topic")
+
+    def __init__(self, topic: Topic[T]) -> None:
+        self._topic = topic
+        self._seen = 0
+
+    def __aiter__(self) -> TopicIterator[T]:
+        return self
+
+    async def __anext__(self) -> T:
+        topic = self._topic
+        while True:
+            if topic._seq > self._seen and topic._value is not None:
+                self._seen = topic._seq
+                return topic._value
+            if topic._closed:
+                raise StopAsyncIteration
+            await topic._wait_after(self._seen)

@@ -1,0 +1,316 @@
+"""The transport contract (SPEC section 1, in its async shape).
+
+A transport owns the link to one autopilot. It exposes
+
+* typed telemetry in ENU/FLU as :class:`~nectar_async.telemetry.Topic` objects
+  (latest value, conflated, any number of readers), plus one async stream of
+  every typed value;
+* awaitable commands that return once the autopilot *accepted* them and raise
+  :class:`~nectar_async.errors.CommandRejectedError` /
+  :class:`~nectar_async.errors.CommandTimeoutError` otherwise;
+* setpoints (fire-and-forget by nature, but validated: a non-finite value
+  raises ``ValueError`` before anything reaches the wire).
+
+Frame conversion happens inside the transport, at the edge, in one place.
+The vehicle core above never sees a wire message.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import AsyncIterator, Callable, Mapping, Sequence
+from dataclasses import dataclass, fields
+from types import MappingProxyType, TracebackType
+from typing import Any, Self
+
+from nectar_async.telemetry import Topic
+from nectar_async.types import (
+    Attitude,
+    BatteryState,
+    DistanceReading,
+    Firmware,
+    GeoPoint,
+    GlobalTarget,
+    GpsInfo,
+    HomePosition,
+    LandedState,
+    LocalPose,
+    LocalTarget,
+    StatusText,
+    TargetFrame,
+    Vec3,
+    VehicleState,
+)
+
+__all__ = [
+    "CommandResult",
+    "LinkStats",
+    "ProgressCallback",
+    "TransportTelemetry",
+    "VehicleTransport",
+]
+
+ProgressCallback = Callable[[float], None]
+"""Called with a completion fraction 0..1 (or a percentage for IN_PROGRESS ACKs)."""
+
+EMPTY_SENSORS: Mapping[int, DistanceReading] = MappingProxyType({})
+
+
+@dataclass(frozen=True, slots=True)
+class CommandResult:
+    """The final answer of the autopilot to a command."""
+
+    command: int
+    result: int
+    progress: int | None = None
+    result_param2: int = 0
+    attempts: int = 1
+
+
+@dataclass(frozen=True, slots=True)
+class LinkStats:
+    """Counters of one link, as seen by the receiving side."""
+
+    received: int = 0
+    """Well-formed messages received (all systems)."""
+    sent: int = 0
+    dropped: int = 0
+    """Messages lost, estimated from sequence-number gaps."""
+    malformed: int = 0
+    """Bad CRC / unparseable frames."""
+    signature_rejected: int = 0
+    """Messages dropped because signing is required and they were unsigned or wrongly signed."""
+    bytes_received: int = 0
+    bytes_sent: int = 0
+    per_system_gaps: Mapping[int, int] = EMPTY_SENSORS  # type: ignore[assignment]
+    """Sequence gaps counted per source system id."""
+
+
+class TransportTelemetry:
+    """Every telemetry topic of one vehicle (ENU/FLU, SI, radians).
+
+    ``distance_sensors`` holds an immutable mapping sensor id -> latest reading;
+    ``rangefinder`` the latest DOWN-facing distance (m); ``heading`` the compass
+    heading (NED degrees); ``rel_alt`` the height above home (m).
+    """
+
+    __slots__ = (
+        "attitude",
+        "battery",
+        "distance_sensors",
+        "gps",
+        "gps_info",
+        "heading",
+        "home",
+        "landed_state",
+        "local_pose",
+        "rangefinder",
+        "rel_alt",
+        "state",
+        "status_text",
+        "vision_pose",
+    )
+
+    def __init__(self) -> None:
+        self.state: Topic[VehicleState] = Topic("state")
+        self.local_pose: Topic[LocalPose] = Topic("local_pose")
+        self.vision_pose: Topic[LocalPose] = Topic("vision_pose")
+        self.gps: Topic[GeoPoint] = Topic("gps")
+        self.gps_info: Topic[GpsInfo] = Topic("gps_info")
+        self.heading: Topic[float] = Topic("heading")
+        self.rel_alt: Topic[float] = Topic("rel_alt")
+        self.rangefinder: Topic[float] = Topic("rangefinder")
+        self.distance_sensors: Topic[Mapping[int, DistanceReading]] = Topic("distance_sensors")
+        self.attitude: Topic[Attitude] = Topic("attitude")
+        self.home: Topic[HomePosition] = Topic("home")
+        self.battery: Topic[BatteryState] = Topic("battery")
+        self.landed_state: Topic[LandedState] = Topic("landed_state")
+        self.status_text: Topic[StatusText] = Topic("status_text")
+
+    def topics(self) -> dict[str, Topic[Any]]:
+        """Every topic by name."""
+        return {name: getattr(self, name) for name in self.__slots__}
+
+    def close(self) -> None:
+        """Close every topic (ends every reader)."""
+        for topic in self.topics().values():
+            topic.close()
+
+
+class VehicleTransport(ABC):
+    """One autopilot behind one link. Use as an async context manager.
+
+    ``async with transport:`` starts the link and its tasks (RX, heartbeat,
+    stream requests); leaving the block stops them all and closes every topic.
+    """
+
+    telemetry: TransportTelemetry
+
+    # ------------------------------------------------------------- lifecycle
+
+    async def __aenter__(self) -> Self:
+        await self.start()
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.stop()
+
+    @abstractmethod
+    async def start(self) -> None:
+        """Open the link and start the background tasks."""
+
+    @abstractmethod
+    async def stop(self) -> None:
+        """Stop every task, close the link, close every topic. Idempotent."""
+
+    @property
+    @abstractmethod
+    def url(self) -> str:
+        """The connection string this transport was opened with."""
+
+    @property
+    @abstractmethod
+    def is_running(self) -> bool:
+        """True between a successful ``start`` and ``stop``."""
+
+    @property
+    @abstractmethod
+    def is_connected(self) -> bool:
+        """True while autopilot heartbeats are arriving (raw link state)."""
+
+    @property
+    @abstractmethod
+    def firmware(self) -> Firmware | None:
+        """Firmware family from the heartbeat's autopilot field; None before one arrived."""
+
+    @property
+    @abstractmethod
+    def system_id(self) -> int | None:
+        """System id of the autopilot this transport is bound to (None until known)."""
+
+    @abstractmethod
+    async def wait_heartbeat(self, timeout: float) -> VehicleState:
+        """Wait for a live autopilot heartbeat; ``NotConnectedError`` on timeout."""
+
+    @abstractmethod
+    def link_stats(self) -> LinkStats:
+        """Counters of the underlying link."""
+
+    @abstractmethod
+    def stream(self) -> AsyncIterator[tuple[str, object]]:
+        """Every typed telemetry value as ``(topic name, value)``, as it is published.
+
+        Bounded: a reader that falls behind loses the oldest items, never blocks RX.
+        """
+
+    # ------------------------------------------------------------- commands
+
+    @abstractmethod
+    async def arm(self, *, force: bool = False) -> None:
+        """Arm the motors (accepted by the autopilot)."""
+
+    @abstractmethod
+    async def disarm(self, *, force: bool = False) -> None:
+        """Disarm the motors."""
+
+    @abstractmethod
+    async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
+        """Switch flight mode by name (``"GUIDED"``, ``"OFFBOARD"``, ``"AUTO.LAND"``).
+
+        Returns once the ACK is ACCEPTED *and* a heartbeat shows the new mode.
+        Raises ``ValueError`` for a name the firmware does not have.
+        """
+
+    @abstractmethod
+    async def command_takeoff(self, altitude: float) -> None:
+        """FCU takeoff to ``altitude`` metres above home (MAV_CMD_NAV_TAKEOFF)."""
+
+    @abstractmethod
+    async def command_land(self) -> None:
+        """FCU land at the current position (MAV_CMD_NAV_LAND)."""
+
+    @abstractmethod
+    async def command_rtl(self) -> None:
+        """FCU return to launch (MAV_CMD_NAV_RETURN_TO_LAUNCH)."""
+
+    @abstractmethod
+    async def send_command(
+        self,
+        command: int,
+        params: Sequence[float] = (),
+        *,
+        use_int: bool = False,
+        timeout: float | None = None,
+        progress: ProgressCallback | None = None,
+    ) -> CommandResult:
+        """Send any MAV_CMD (up to 7 params; COMMAND_INT when ``use_int``).
+
+        Returns the ACCEPTED result; raises ``CommandRejectedError`` /
+        ``CommandTimeoutError``.
+        """
+
+    @abstractmethod
+    async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
+        """Set a parameter; returns the value the autopilot echoed."""
+
+    @abstractmethod
+    async def get_param(self, name: str, *, timeout: float | None = None) -> float:
+        """Read one parameter by name; ``ParameterError`` if it does not exist."""
+
+    @abstractmethod
+    async def get_all_params(
+        self, *, timeout: float | None = None, progress: ProgressCallback | None = None
+    ) -> dict[str, float]:
+        """Download the whole parameter list (re-requesting missing indices)."""
+
+    @abstractmethod
+    async def set_message_interval(self, message_id: int, rate_hz: float) -> None:
+        """Ask for ``message_id`` at ``rate_hz`` (0: default rate, negative: stop)."""
+
+    @abstractmethod
+    async def set_gps_global_origin(
+        self, latitude: float, longitude: float, altitude_amsl: float
+    ) -> None:
+        """Set the EKF origin (indoor flight without GPS)."""
+
+    # ------------------------------------------------------------- setpoints
+
+    @abstractmethod
+    async def send_velocity_target(
+        self,
+        velocity: Vec3,
+        frame: TargetFrame,
+        *,
+        yaw_rate: float | None = None,
+        yaw: float | None = None,
+    ) -> None:
+        """Velocity setpoint: ``frame`` BODY (FLU m/s) or LOCAL (ENU m/s).
+
+        ``yaw_rate`` in rad/s (ENU, counter-clockwise positive), ``yaw`` in ENU rad.
+        """
+
+    @abstractmethod
+    async def send_local_target(self, target: LocalTarget) -> None:
+        """Local position setpoint (ENU m, yaw ENU rad; None yaw = not controlled)."""
+
+    @abstractmethod
+    async def send_global_target(self, target: GlobalTarget) -> None:
+        """Global position setpoint (WGS84 lat/lon, AMSL altitude, yaw ENU rad)."""
+
+    @abstractmethod
+    async def send_vision_pose(self, pose: LocalPose) -> None:
+        """Forward an external vision pose (ENU) to the autopilot; also updates ``vision_pose``."""
+
+
+def topic_names() -> tuple[str, ...]:
+    """Names of every telemetry topic a transport exposes."""
+    return TransportTelemetry.__slots__
+
+
+# Keep dataclass field introspection available for the recorder and docs.
+LINK_STATS_FIELDS = tuple(f.name for f in fields(LinkStats))
