@@ -1,0 +1,37 @@
+# ArduPilot Copter (GUIDED velocity targets): position_sim_indoor
+# Built-in simulator / SITL, indoor limits: moderate kp, small ki and kd.
+# Per-axis PID from position error (m, rad) to velocity command (m/s, rad/s).
+# integral_limit bounds the integral contribution (output units).
+
+x:  # output in m/s along body forward
+  kp: 0.8
+  ki: 0.02
+  kd: 0.05
+  output_min: -0.8
+  output_max: 0.8
+  integral_limit: 0.2
+  derivative_filter_tau: 0.05
+
+y:  # output in m/s along body left
+  kp: 0.8
+  ki: 0.02
+  kd: 0.05
+  output_min: -0.8
+  output_max: 0.8
+  integral_limit: 0.2
+  derivative_filter_tau: 0.05
+
+z:  # output in m/s (up)
+  kp: 0.8
+  ki: 0.02
+  kd: 0.0
+  output_min: -0.5
+  output_max: 0.5
+  integral_limit: 0.2
+
+yaw:  # output in rad/s
+  kp: 1.5
+  ki: 0.0
+  kd: 0.0
+  output_min: -0.8
+  output_max: 0.8
