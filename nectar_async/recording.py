@@ -707,8 +707,10 @@ async def record_flight(
         tlog: ``None`` (default) writes the tlog when the transport offers a raw
             MAVLink stream and logs a warning otherwise; ``True`` requires it
             (``ConfigError`` if unavailable); ``False`` skips it.
-        tlog_name, view_name: File names inside ``directory``.
-        topics, meta: Passed to :class:`FlightRecorder`.
+        tlog_name: File name of the tlog inside ``directory``.
+        view_name: File name of the drone-view file inside ``directory``.
+        topics: Telemetry topics to record (see :class:`FlightRecorder`).
+        meta: Extra fields of the ``meta`` line (see :class:`FlightRecorder`).
     """
     root = Path(directory)
     if await anyio.to_thread.run_sync(lambda: root.exists() and not root.is_dir()):
