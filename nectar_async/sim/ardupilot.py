@@ -1,0 +1,602 @@
+"""ArduCopter personality (4.7-dev SITL as recorded).
+
+Rules reproduced from the recording (ardupilot-copter-4.7-sitl/observations.md):
+
+* Nothing but HEARTBEAT (1 Hz), STATUSTEXT and one HOME_POSITION /
+  GPS_GLOBAL_ORIGIN is sent until a client asks (SET_MESSAGE_INTERVAL,
+  REQUEST_DATA_STREAM, REQUEST_MESSAGE); EXTENDED_SYS_STATE only on request.
+* LOCAL_POSITION_NED is not sent before the EKF has a position.
+* HEARTBEAT base_mode: 0x51 | 0x80 when armed | 0x08 while the horizontal
+  position controller runs; system_status BOOT, then STANDBY whenever landed
+  (armed or not), ACTIVE in the air, CRITICAL on a failsafe.
+* Arming fails (MAV_RESULT_FAILED + "Arm: Need Position Estimate") until the
+  EKF is ready; NAV_TAKEOFF fails unless GUIDED and armed and landed; takeoff
+  climbs only after a spool-up delay (3.3 s measured; ``takeoff_spool_delay``).
+* landed_state: ON_GROUND -> TAKEOFF (motors lifting) -> IN_AIR (takeoff
+  altitude reached) -> LANDING (LAND mode only) -> ON_GROUND 1.7 s after
+  touchdown; disarm 0.35 s later in LAND, DISARM_DELAY s when idle on the
+  ground.
+* GUIDED velocity targets time out after GUID_TIMEOUT: the vehicle brakes and
+  holds position (no mode change). Yaw follows the direction of travel when
+  the target ignores yaw and yaw rate (WP_YAW_BEHAVIOR != 0).
+* Parameters are C-cast encoded; read-by-name and set replies carry
+  param_index 65535. AUTOPILOT_VERSION.capabilities = 0xFBEF (no encoding bit).
+
+Parameter names: the recorded 4.7.0-dev still used WPNAV_SPEED (cm/s) etc.
+ArduPilot 4.7 renames them to WP_SPD (m/s), WP_SPD_UP, WP_SPD_DN, WP_ACC,
+WP_ACC_Z, WP_RADIUS_M; this simulator presents the new SI names by default and
+the legacy cm names with ``legacy_wpnav=True``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import ClassVar
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from .autopilot import (
+    ACCEPTED,
+    CMD_COMPONENT_ARM_DISARM,
+    CMD_CONDITION_YAW,
+    CMD_DO_SET_MODE,
+    CMD_NAV_LAND,
+    CMD_NAV_RETURN_TO_LAUNCH,
+    CMD_NAV_TAKEOFF,
+    FAILED,
+    LANDED_IN_AIR,
+    LANDED_LANDING,
+    LANDED_ON_GROUND,
+    LANDED_TAKEOFF,
+    SEV_CRITICAL,
+    SEV_INFO,
+    SEV_WARNING,
+    STATE_ACTIVE,
+    STATE_BOOT,
+    STATE_CRITICAL,
+    STATE_STANDBY,
+    UNSUPPORTED,
+    Autopilot,
+    Command,
+    Setpoint,
+    Stream,
+)
+from .params import Encoding, ParamStore, load_table
+from .physics import Limits, wrap_pi
+
+MODES: dict[int, str] = {
+    0: "STABILIZE",
+    1: "ACRO",
+    2: "ALT_HOLD",
+    3: "AUTO",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    7: "CIRCLE",
+    9: "LAND",
+    11: "DRIFT",
+    13: "SPORT",
+    14: "FLIP",
+    15: "AUTOTUNE",
+    16: "POSHOLD",
+    17: "BRAKE",
+    18: "THROW",
+    19: "AVOID_ADSB",
+    20: "GUIDED_NOGPS",
+    21: "SMART_RTL",
+    22: "FLOWHOLD",
+    23: "FOLLOW",
+    24: "ZIGZAG",
+    25: "SYSTEMID",
+    26: "AUTOROTATE",
+    27: "AUTO_RTL",
+    28: "TURTLE",
+}
+MODE_NUMBERS = {v: k for k, v in MODES.items()}
+STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, CIRCLE, LAND, POSHOLD, BRAKE = (
+    0, 2, 3, 4, 5, 6, 7, 9, 16, 17,
+)  # fmt: skip
+SMART_RTL, AUTO_RTL = 21, 27
+POSITION_MODES = {AUTO, GUIDED, LOITER, RTL, CIRCLE, POSHOLD, BRAKE, SMART_RTL, 23, 24, AUTO_RTL}
+POS_CONTROL_MODES = {GUIDED, LAND, LOITER, AUTO, BRAKE, CIRCLE, POSHOLD, SMART_RTL, 23, 24, AUTO_RTL}
+NOT_ARMABLE = {LAND, RTL, SMART_RTL, AUTO_RTL, CIRCLE, BRAKE}
+
+# 4.7 renames: legacy name -> (new name, scale legacy->new)
+WPNAV_RENAMES: list[tuple[str, str, float]] = [
+    ("WPNAV_SPEED", "WP_SPD", 0.01),
+    ("WPNAV_SPEED_UP", "WP_SPD_UP", 0.01),
+    ("WPNAV_SPEED_DN", "WP_SPD_DN", 0.01),
+    ("WPNAV_ACCEL", "WP_ACC", 0.01),
+    ("WPNAV_ACCEL_Z", "WP_ACC_Z", 0.01),
+    ("WPNAV_RADIUS", "WP_RADIUS_M", 0.01),
+]
+
+RNGFND1_SUBPARAMS: list[tuple[str, int, float]] = [
+    ("RNGFND1_PIN", 2, -1),
+    ("RNGFND1_SCALING", 9, 3.0),
+    ("RNGFND1_OFFSET", 9, 0.0),
+    ("RNGFND1_FUNCTION", 2, 0),
+    ("RNGFND1_MIN", 9, 0.2),
+    ("RNGFND1_MAX", 9, 10.0),
+    ("RNGFND1_STOP_PIN", 2, -1),
+    ("RNGFND1_RMETRIC", 2, 1),
+    ("RNGFND1_PWRRNG", 4, 0),
+    ("RNGFND1_GNDCLR", 9, 0.1),
+    ("RNGFND1_ADDR", 2, 0),
+    ("RNGFND1_POS_X", 9, 0.0),
+    ("RNGFND1_POS_Y", 9, 0.0),
+    ("RNGFND1_POS_Z", 9, 0.0),
+    ("RNGFND1_ORIENT", 2, 25),
+]
+
+# REQUEST_DATA_STREAM groups (ArduPilot SRx_* stream ids)
+STREAM_GROUPS: dict[int, list[int]] = {
+    1: [105],
+    2: [1, 24],
+    3: [36],
+    6: [33, 32],
+    10: [30],
+    11: [74],
+    12: [147, 132, 2],
+}
+
+
+def make_params(sysid: int, legacy_wpnav: bool, rangefinder: bool) -> ParamStore:
+    store = ParamStore(load_table("ardupilot_copter"), Encoding.C_CAST)
+    if not legacy_wpnav:
+        for old, new, scale in WPNAV_RENAMES:
+            if old in store:
+                store.rename(old, new, scale)
+    store.set("MAV_SYSID", sysid)
+    if rangefinder:
+        store.set("RNGFND1_TYPE", 100)
+        add_rangefinder_params(store)
+    return store
+
+
+def add_rangefinder_params(store: ParamStore) -> None:
+    for name, ptype, value in RNGFND1_SUBPARAMS:
+        if name not in store:
+            store.add(name, ptype, value)
+
+
+class ArduCopter(Autopilot):
+    autopilot_type = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
+    firmware = "ardupilot"
+    capabilities = 0xFBEF
+    param_index_on_named_reply = False
+    default_land_detect_delay = 1.7
+    params_per_tick = 45  # ~2000 PARAM_VALUE/s, as measured (1349 in 0.63 s)
+    mode_names: ClassVar[dict[int, str]] = MODES
+
+    def __init__(self, *a: object, **k: object) -> None:
+        super().__init__(*a, **k)  # type: ignore[arg-type]
+        self.mode = STABILIZE
+        self.land_complete = True
+        self.land_complete_t = self.now
+        self.takeoff: dict[str, float] | None = None
+        self.guided_sp: Setpoint | None = None
+        self.rtl_phase = ""
+        self.rtl_t = 0.0
+        self.disarm_at: float | None = None
+        self.ekf_announced = False
+        self.boot_announced = False
+        self.prearm_t = -1e9
+        self.gps_fs_since: float | None = None
+        self.streams[0] = _stream(1.0, self.now)
+
+    # ----------------------------------------------------------- params view
+    def p(self, name: str, default: float = 0.0) -> float:
+        return self.params.get(name, default)
+
+    def wp_speed(self) -> float:
+        return self.params.first(("WP_SPD", 1.0), ("WPNAV_SPEED", 0.01), default=10.0)
+
+    def limits(self) -> Limits:
+        pf = self.params.first
+        sh = self.speed_override or pf(("WP_SPD", 1.0), ("WPNAV_SPEED", 0.01), default=10.0)
+        up = self.climb_override or pf(("WP_SPD_UP", 1.0), ("WPNAV_SPEED_UP", 0.01), default=2.5)
+        dn = self.descent_override or pf(("WP_SPD_DN", 1.0), ("WPNAV_SPEED_DN", 0.01), default=1.5)
+        acc = pf(("WP_ACC", 1.0), ("WPNAV_ACCEL", 0.01), default=2.5)
+        accz = pf(("WP_ACC_Z", 1.0), ("WPNAV_ACCEL_Z", 0.01), default=1.0)
+        rate = self.p("ATC_RATE_Y_MAX", 0.0)
+        yaw_rate = math.radians(rate if rate > 0 else self.p("ATC_SLEW_YAW", 6000.0) / 100.0)
+        return Limits(sh, up, dn, acc, max(accz, 0.5), yaw_rate)
+
+    def rangefinder_enabled(self) -> bool:
+        return self.p("RNGFND1_TYPE") != 0
+
+    def rangefinder_limits_cm(self) -> tuple[int, int, int]:
+        return int(self.p("RNGFND1_MIN", 0.2) * 100), int(self.p("RNGFND1_MAX", 10.0) * 100), 4
+
+    def on_param_changed(self, name: str) -> None:
+        if name == "RNGFND1_TYPE" and self.p("RNGFND1_TYPE") != 0:
+            add_rangefinder_params(self.params)
+
+    # ---------------------------------------------------------------- status
+    def booted(self) -> bool:
+        return self.uptime() >= self.opts.boot_time
+
+    def origin_ok_for_indoor(self) -> bool:
+        return self.origin_set
+
+    def base_mode(self) -> int:
+        bm = 0x51
+        if self.armed:
+            bm |= 0x80
+        if (
+            not self.booted()
+            or self.mode in POS_CONTROL_MODES
+            or (self.mode == RTL and self.armed)
+            or (self.mode == GUIDED)
+        ):
+            bm |= 0x08
+        return bm
+
+    def system_status(self) -> int:
+        if not self.booted():
+            return STATE_BOOT
+        if self.failsafe:
+            return STATE_CRITICAL
+        if self.land_complete:
+            return STATE_STANDBY
+        return STATE_ACTIVE
+
+    def vtol_state(self) -> int:
+        return 3
+
+    def gps_fix_type(self) -> int:
+        return 6
+
+    def local_position_valid(self) -> bool:
+        return self.ekf_ready() and (self.origin_set or not self.indoor)
+
+    def global_position_valid(self) -> bool:
+        return (self.opts.gps and self.uptime() > 0.5) or self.origin_set
+
+    def autopilot_version_fields(self) -> tuple[int, int, int, list[int], int, list[int]]:
+        custom = list(b"2598e9d4")
+        uid2 = list(b"6d1219c7c4c5404aa") + [0]
+        return 0x04070000, 0, 0, custom, 0, uid2
+
+    def sensors(self) -> tuple[int, int, int]:
+        pr, en, he = super().sensors()
+        return pr, en, he
+
+    # ----------------------------------------------------------------- modes
+    def mode_name(self) -> str:
+        return MODES.get(self.mode, str(self.mode))
+
+    def set_mode(self, number: int) -> int:
+        if number not in MODES:
+            self.statustext(SEV_WARNING, f"No such mode {number}")
+            return FAILED
+        if number in POSITION_MODES and self.armed and not self.ekf_ready():
+            self.statustext(SEV_WARNING, f"Mode change failed: {MODES[number]} requires position")
+            return FAILED
+        if number != self.mode:
+            self.mode = number
+            self.clear_hold()
+            self.cmd_yaw = None
+            self.guided_sp = None
+            if self.takeoff is not None and number != GUIDED:
+                self.takeoff = None
+            if number == RTL:
+                self.rtl_phase = "climb"
+            if self.failsafe and number not in (LAND,):
+                self.failsafe = False
+        return ACCEPTED
+
+    def on_set_mode_message(self, m: object) -> None:
+        result = self.set_mode(int(m.custom_mode))  # type: ignore[attr-defined]
+        self.emit(
+            mav.MAVLink_command_ack_message(
+                11, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()  # type: ignore[attr-defined]
+            )
+        )
+
+    def on_request_data_stream(self, m: object) -> None:
+        sid = int(m.req_stream_id)  # type: ignore[attr-defined]
+        rate = int(m.req_message_rate)  # type: ignore[attr-defined]
+        start = int(m.start_stop)  # type: ignore[attr-defined]
+        groups = list(STREAM_GROUPS) if sid == 0 else [sid]
+        for g in groups:
+            for mid in STREAM_GROUPS.get(g, []):
+                if start and rate > 0:
+                    self.streams[mid] = _stream(1.0 / rate, self.now)
+                else:
+                    self.streams.pop(mid, None)
+
+    # -------------------------------------------------------------- commands
+    def command(self, cmd: Command) -> int | None:
+        c, p = cmd.command, cmd.params
+        if c == CMD_COMPONENT_ARM_DISARM:
+            return self.arm_disarm(p[0] > 0.5, int(p[1]) == 21196)
+        if c == CMD_DO_SET_MODE:
+            if int(p[0]) & 1 == 0:
+                return UNSUPPORTED
+            return self.set_mode(int(p[1]))
+        if c == CMD_NAV_TAKEOFF:
+            return self.cmd_takeoff(p[6])
+        if c == CMD_NAV_LAND:
+            return self.set_mode(LAND)
+        if c == CMD_NAV_RETURN_TO_LAUNCH:
+            return self.set_mode(RTL)
+        if c == CMD_CONDITION_YAW:
+            return self.condition_yaw(p[0], p[1], p[2], p[3])
+        return super().command(cmd)
+
+    def arm_disarm(self, arm: bool, force: bool) -> int:
+        if not arm:
+            if not self.armed:
+                return ACCEPTED
+            if not self.land_complete and not force:
+                return FAILED
+            self.disarm("GCS")
+            return ACCEPTED
+        if self.armed:
+            return ACCEPTED
+        if not force:
+            reason = self.prearm_failure()
+            if reason is not None:
+                self.statustext(SEV_CRITICAL, f"Arm: {reason}")
+                return FAILED
+        self.armed = True
+        self.arm_t = self.now
+        self.land_complete_t = self.now
+        self.set_home_here()
+        self.send_message_now(242)
+        self.statustext(SEV_INFO, "Arming motors")
+        return ACCEPTED
+
+    def prearm_failure(self) -> str | None:
+        if not self.booted():
+            return "AHRS: EKF3 still initialising"
+        if self.mode in NOT_ARMABLE:
+            return "Mode not armable"
+        if self.indoor and not self.origin_set:
+            return "Need Position Estimate" if self.mode in POSITION_MODES else None
+        if self.mode in POSITION_MODES and not self.ekf_ready():
+            return "Need Position Estimate"
+        if self.uptime() < self.opts.ekf_time * 0.6:
+            return "Gyros inconsistent"
+        return None
+
+    def disarm(self, why: str) -> None:
+        if not self.armed:
+            return
+        self.armed = False
+        self.takeoff = None
+        self.disarm_at = None
+        self.body.lift_blocked = False
+        self.guided_sp = None
+        self.statustext(SEV_INFO, "Disarming motors")
+
+    def cmd_takeoff(self, alt: float) -> int:
+        if self.mode != GUIDED or not self.armed or not self.land_complete or self.takeoff:
+            return FAILED
+        if not math.isfinite(alt) or alt <= 0:
+            return FAILED
+        e, n, u = self.body.est
+        self.takeoff = {"t": self.now + self.opts.takeoff_spool_delay, "alt": u + alt, "lifting": 0}
+        if self.cf.fail_liftoffs > 0:
+            self.cf.fail_liftoffs -= 1
+            self.body.lift_blocked = True
+        self.clear_hold()
+        return ACCEPTED
+
+    def condition_yaw(self, angle: float, rate: float, direction: float, relative: float) -> int:
+        if self.mode not in (GUIDED, AUTO) or not self.armed:
+            return FAILED
+        tgt = math.radians(angle)
+        if relative >= 0.5:
+            tgt = self.body.psi + (-tgt if direction < 0 else tgt)
+        self.cmd_yaw = (wrap_pi(tgt), math.radians(rate) if rate > 0 else 0.0)
+        return ACCEPTED
+
+    def on_setpoint(self, sp: Setpoint) -> None:
+        super().on_setpoint(sp)
+        if self.mode != GUIDED or not self.armed:
+            return
+        if self.land_complete and self.takeoff is None:
+            return  # GUIDED on the ground needs NAV_TAKEOFF first
+        self.guided_sp = sp
+        self.cmd_yaw = None
+        self.clear_hold()
+        if self.takeoff is not None and self.takeoff.get("lifting") and not self.body.on_ground:
+            self.takeoff = None
+            self.landed_state = LANDED_IN_AIR
+
+    # ------------------------------------------------------------ per tick
+    def update_mode(self, dt: float) -> None:
+        now = self.now
+        if not self.boot_announced and self.booted():
+            self.boot_announced = True
+            self.statustext(SEV_INFO, "ArduCopter V4.7.0-dev (2598e9d4)")
+            self.statustext(SEV_INFO, "Frame: QUAD/X")
+        if not self.ekf_announced and self.ekf_ready() and (self.opts.gps or self.origin_set):
+            self.ekf_announced = True
+            if self.opts.gps:
+                self.statustext(SEV_INFO, "EKF3 IMU0 is using GPS")
+                if not self.origin_set:
+                    self.origin_set = True
+                    self.send_message_now(49)
+                if not self.home_set:
+                    self.set_home_here()
+                    self.send_message_now(242)
+            else:
+                self.statustext(SEV_INFO, "EKF3 IMU0 is using external nav data")
+        if self.booted() and not self.ekf_ready() and now - self.prearm_t > 30.0:
+            self.prearm_t = now
+            self.statustext(SEV_CRITICAL, "PreArm: Need Position Estimate")
+        self.check_gps_failsafe()
+        lim = self.limits()
+        m = self.mode
+        b = self.body
+        if not self.armed or (self.land_complete and self.takeoff is None and m != LAND):
+            self.idle()
+            return
+        if m == GUIDED:
+            self.run_guided(lim)
+        elif m == LAND:
+            self.run_land(lim)
+        elif m == RTL:
+            self.run_rtl(lim)
+        elif m in (STABILIZE, 1):
+            self.descend_in_place(1.5, lim)
+        else:
+            self.hold(lim)
+        if self.cmd_yaw is not None and self.cmd_yaw[1] > 0:
+            self.guid.limits = Limits(
+                lim.speed_h, lim.speed_up, lim.speed_dn, lim.accel_h, lim.accel_z, self.cmd_yaw[1]
+            )
+        _ = b
+
+    def run_guided(self, lim: Limits) -> None:
+        to = self.takeoff
+        if to is not None:
+            e, n, _u = self.body.est
+            if self.now < to["t"]:
+                self.idle()
+                return
+            to["lifting"] = 1
+            self.goto((e, n, to["alt"]), "hold", lim=Limits(0.0, lim.speed_up, lim.speed_dn,
+                      lim.accel_h, lim.accel_z, lim.yaw_rate))  # fmt: skip
+            self.guid.yaw_kind = "hold"
+            return
+        sp = self.guided_sp
+        travel = self.p("WP_YAW_BEHAVIOR", 2) != 0
+        if sp is None:
+            self.hold(lim)
+            return
+        if sp.pos is None and sp.vel is not None:
+            timeout = self.p("GUID_TIMEOUT", 3.0)
+            if self.now - sp.t > timeout:
+                self.guided_sp = None
+                self.clear_hold()
+                self.hold(lim)
+                return
+        self.track_setpoint(sp, lim, travel)
+
+    def land_rate(self, lim: Limits) -> float:
+        high = self.p("LAND_SPEED_HIGH", 0.0) / 100.0 or lim.speed_dn
+        low = self.p("LAND_SPEED", 50.0) / 100.0
+        if self.body.agl() > self.p("LAND_ALT_LOW", 1000.0) / 100.0:
+            return high
+        return low
+
+    def run_land(self, lim: Limits) -> None:
+        if self.land_complete:
+            self.idle()
+            return
+        self.descend_in_place(self.land_rate(lim), lim)
+
+    def run_rtl(self, lim: Limits) -> None:
+        b = self.body
+        e, n, u = b.est
+        hx, hy, hz = self.home_local
+        rtl_up = hz + max(self.p("RTL_ALT", 1500.0) / 100.0, 0.0)
+        speed = self.p("RTL_SPEED", 0.0) / 100.0
+        rl = Limits(speed or lim.speed_h, lim.speed_up, lim.speed_dn, lim.accel_h, lim.accel_z,
+                    lim.yaw_rate)  # fmt: skip
+        if self.rtl_phase == "climb":
+            target = max(u, rtl_up)
+            if self.hold_pos is None:
+                self.hold_pos = (e, n, target)
+            self.goto((self.hold_pos[0], self.hold_pos[1], target), "hold", lim=rl)
+            self.guid.yaw_kind = "hold"
+            if u >= target - 0.2:
+                self.rtl_phase = "return"
+                self.rtl_alt = target
+                self.clear_hold()
+        elif self.rtl_phase == "return":
+            self.goto((hx, hy, self.rtl_alt), "travel", lim=rl)
+            if math.hypot(e - hx, n - hy) < 0.3 and math.hypot(b.vx, b.vy) < 0.3:
+                self.rtl_phase = "loiter"
+                self.rtl_t = self.now
+        elif self.rtl_phase == "loiter":
+            self.goto((hx, hy, self.rtl_alt), "hold", lim=rl)
+            if self.now - self.rtl_t >= self.p("RTL_LOIT_TIME", 5000.0) / 1000.0:
+                final = self.p("RTL_ALT_FINAL", 0.0) / 100.0
+                self.rtl_phase = "final" if final > 0 else "land"
+        elif self.rtl_phase == "final":
+            self.goto((hx, hy, hz + self.p("RTL_ALT_FINAL", 0.0) / 100.0), "hold", lim=rl)
+        else:  # land
+            if self.land_complete:
+                self.idle()
+                return
+            if self.hold_pos is None:
+                self.hold_pos = (hx, hy, u)
+            self.descend_in_place(self.land_rate(lim), lim)
+
+    rtl_alt = 0.0
+
+    def check_gps_failsafe(self) -> None:
+        lost = self.opts.gps and self.sf.gps_lost and not self.vision_ok()
+        if not lost:
+            self.gps_fs_since = None
+            return
+        if self.gps_fs_since is None:
+            self.gps_fs_since = self.now
+            return
+        if (
+            self.now - self.gps_fs_since > 1.0
+            and self.armed
+            and not self.land_complete
+            and not self.failsafe
+        ):
+            self.statustext(SEV_CRITICAL, "EKF Failsafe: changed to LAND Mode")
+            self.set_mode(LAND)
+            self.failsafe = True
+
+    def on_touchdown(self) -> None:
+        pass
+
+    def on_liftoff(self) -> None:
+        self.land_complete = False
+        if self.takeoff is not None:
+            self.landed_state = LANDED_TAKEOFF
+
+    def post_physics(self, dt: float) -> None:
+        now = self.now
+        b = self.body
+        delay = self.opts.land_detect_delay
+        if delay is None:
+            delay = self.default_land_detect_delay
+        if (
+            not self.land_complete
+            and b.on_ground
+            and self.touchdown_t is not None
+            and now - self.touchdown_t >= delay
+        ):
+            self.land_complete = True
+            self.land_complete_t = now
+            self.takeoff = None
+            self.guided_sp = None
+            if self.armed and (self.mode == LAND or (self.mode == RTL and self.rtl_phase == "land")):
+                self.disarm_at = now + 0.35
+        # landed state
+        if self.land_complete:
+            self.landed_state = LANDED_ON_GROUND
+        elif self.takeoff is not None and self.takeoff.get("lifting") and not b.on_ground:
+            self.landed_state = LANDED_TAKEOFF
+            if b.est[2] >= self.takeoff["alt"] - 0.05:
+                self.takeoff = None
+                self.landed_state = LANDED_IN_AIR
+                self.clear_hold()
+        elif self.mode == LAND or (self.mode == RTL and self.rtl_phase == "land"):
+            self.landed_state = LANDED_LANDING
+        elif not b.on_ground:
+            self.landed_state = LANDED_IN_AIR
+        # auto disarm
+        if self.armed:
+            if self.disarm_at is not None and now >= self.disarm_at:
+                self.disarm("land")
+            elif self.land_complete and self.takeoff is None:
+                dd = self.p("DISARM_DELAY", 10.0)
+                if dd > 0 and now - max(self.land_complete_t, self.arm_t) >= dd:
+                    self.disarm("delay")
+
+
+def _stream(interval: float, now: float) -> Stream:
+    return Stream(interval, now)

@@ -1,0 +1,1295 @@
+"""Sans-I/O autopilot core shared by the ArduPilot and PX4 personalities.
+
+Messages in (:meth:`Autopilot.handle`), messages out (the ``emit`` callback),
+time explicit (``now`` from the simulator's clock). The personalities
+(:mod:`.ardupilot`, :mod:`.px4`) implement only what differs: modes, command
+acceptance rules, landed-state logic, telemetry defaults.
+
+Rules common to both firmwares, as measured (see the recordings'
+observations.md):
+
+* COMMAND_LONG and COMMAND_INT are answered with exactly one COMMAND_ACK
+  (progress 0, result_param2 0, target = the sender). The confirmation field is
+  ignored: a retry is executed and ACKed again.
+* Unknown commands get MAV_RESULT_UNSUPPORTED (3), never silence.
+* PARAM_REQUEST_READ of an unknown name or index gets no reply.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from .config import VehicleOptions
+from .faults import CommandFaults, SensorFaults
+from .geodesy import FastGeodetic, LocalTangentPlane, geoid_height
+from .params import ParamStore
+from .physics import Body, Guidance, Limits, wrap_pi
+
+Msg = Any  # a pymavlink MAVLink_message
+Emit = Callable[[Msg], None]
+
+# MAV_RESULT
+ACCEPTED = 0
+TEMPORARILY_REJECTED = 1
+DENIED = 2
+UNSUPPORTED = 3
+FAILED = 4
+
+# MAV_STATE
+STATE_UNINIT = 0
+STATE_BOOT = 1
+STATE_STANDBY = 3
+STATE_ACTIVE = 4
+STATE_CRITICAL = 5
+
+# MAV_LANDED_STATE
+LANDED_UNDEFINED = 0
+LANDED_ON_GROUND = 1
+LANDED_IN_AIR = 2
+LANDED_TAKEOFF = 3
+LANDED_LANDING = 4
+
+# MAV_SEVERITY
+SEV_CRITICAL = 2
+SEV_WARNING = 4
+SEV_NOTICE = 5
+SEV_INFO = 6
+
+# POSITION_TARGET_TYPEMASK
+TM_X, TM_Y, TM_Z = 1, 2, 4
+TM_VX, TM_VY, TM_VZ = 8, 16, 32
+TM_AX, TM_AY, TM_AZ = 64, 128, 256
+TM_FORCE = 512
+TM_YAW = 1024
+TM_YAW_RATE = 2048
+
+# MAV_FRAME
+FRAME_GLOBAL = 0
+FRAME_LOCAL_NED = 1
+FRAME_GLOBAL_RELATIVE_ALT = 3
+FRAME_GLOBAL_INT = 5
+FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+FRAME_LOCAL_OFFSET_NED = 7
+FRAME_BODY_NED = 8
+FRAME_BODY_OFFSET_NED = 9
+FRAME_GLOBAL_TERRAIN_ALT = 10
+FRAME_GLOBAL_TERRAIN_ALT_INT = 11
+
+# MAV_CMD
+CMD_NAV_RETURN_TO_LAUNCH = 20
+CMD_NAV_LAND = 21
+CMD_NAV_TAKEOFF = 22
+CMD_CONDITION_YAW = 115
+CMD_DO_SET_MODE = 176
+CMD_DO_CHANGE_SPEED = 178
+CMD_DO_SET_HOME = 179
+CMD_DO_SET_SERVO = 183
+CMD_DO_SET_ACTUATOR = 187
+CMD_DO_REPOSITION = 192
+CMD_DO_GRIPPER = 211
+CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
+CMD_COMPONENT_ARM_DISARM = 400
+CMD_GET_HOME_POSITION = 410
+CMD_GET_MESSAGE_INTERVAL = 510
+CMD_SET_MESSAGE_INTERVAL = 511
+CMD_REQUEST_MESSAGE = 512
+CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+
+MSG_AUTOPILOT_VERSION = 148
+MSG_HOME_POSITION = 242
+MSG_GPS_GLOBAL_ORIGIN = 49
+
+# SYS_STATUS sensor bits
+SENSORS_BASE = (
+    0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x400 | 0x800 | 0x1000 | 0x2000 | 0x4000 | 0x8000 | 0x200000
+)
+SENSOR_GPS = 0x20
+SENSOR_LASER = 0x100
+SENSOR_PREARM = 0x10000000
+
+
+@dataclass
+class Command:
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    src_system: int
+    src_component: int
+    is_int: bool = False
+    frame: int = 0
+    confirmation: int = 0
+
+
+@dataclass
+class Setpoint:
+    """A parsed SET_POSITION_TARGET_* in the estimate's ENU frame."""
+
+    pos: tuple[float, float, float] | None
+    vel: tuple[float, float, float] | None
+    yaw: float | None  # NED heading rad
+    yaw_rate: float | None
+    frame: int
+    type_mask: int
+    t: float
+    global_target: tuple[float, float, float] | None = None  # lat, lon, alt as sent
+
+
+class Stream:
+    __slots__ = ("interval", "next_due")
+
+    def __init__(self, interval: float, next_due: float) -> None:
+        self.interval = interval
+        self.next_due = next_due
+
+
+def _s(text: str) -> bytes:
+    return text.encode("ascii", "replace")
+
+
+class Autopilot:
+    """Base class: state, parameter protocol, commands, setpoints, telemetry."""
+
+    autopilot_type = 0
+    firmware = "generic"
+    capabilities = 0
+    param_index_on_named_reply = True  # PX4 gives the real index; ArduPilot 65535
+    default_land_detect_delay = 1.0
+
+    def __init__(
+        self,
+        opts: VehicleOptions,
+        params: ParamStore,
+        now: float,
+        emit: Emit,
+        rng: random.Random,
+        sensor_faults: SensorFaults,
+        command_faults: CommandFaults,
+    ) -> None:
+        self.opts = opts
+        self.sysid = opts.sysid
+        self.params = params
+        self.emit = emit
+        self.rng = rng
+        self.sf = sensor_faults
+        self.cf = command_faults
+        self.boot_t = now
+        self.now = now
+        home = opts.home or (0.0, 0.0, 0.0)
+        self.world = LocalTangentPlane(home[0], home[1], home[2])
+        self.plane = self.world  # EKF origin plane
+        self.geo = FastGeodetic(self.plane)
+        self.world_geo = self.geo
+        self.origin_set = False
+        self.home_set = False
+        self.home_local = (0.0, 0.0, 0.0)
+        self.home_geo = (home[0], home[1], home[2])
+        self.body = Body(spool_time=opts.spool_time)
+        if opts.terrain is not None:
+            self.body.terrain = opts.terrain
+        self.body.z = self.body.ground_height()
+        self.guid = Guidance(kind="idle")
+        self.armed = False
+        self.arm_t = 0.0
+        self.mode = 0
+        self.landed_state = LANDED_ON_GROUND
+        self.touchdown_t: float | None = now
+        self.failsafe = False
+        self.setpoint: Setpoint | None = None
+        self.last_setpoint_t = -1e9
+        self.speed_override: float | None = None
+        self.climb_override: float | None = None
+        self.descent_override: float | None = None
+        self.servos: dict[int, int] = {}
+        self.actuators: dict[int, float] = {}
+        self.grippers: dict[int, int] = {}
+        self.vision_t = -1e9
+        self.vision_pos: tuple[float, float, float] | None = None
+        self.battery = 100.0
+        self.streams: dict[int, Stream] = {}
+        self.builders: dict[int, Callable[[], Msg | list[Msg] | None]] = self._builders()
+        self._param_queue: list[int] = []
+        self._param_hash_pending = False
+        self._statustext_id = 0
+        self._prev_on_ground = True
+        self.hold_pos: tuple[float, float, float] | None = None
+        self.hold_yaw: float | None = None
+        self.cmd_yaw: tuple[float, float] | None = None  # (target, rate) from CONDITION_YAW
+        self.sent_origin_once = False
+        self.rangefinder_spike = 0.0
+
+    # ------------------------------------------------------------------ time
+    def boot_ms(self) -> int:
+        return int((self.now - self.boot_t) * 1000.0) & 0xFFFFFFFF
+
+    def boot_us(self) -> int:
+        return int((self.now - self.boot_t) * 1e6)
+
+    def uptime(self) -> float:
+        return self.now - self.boot_t
+
+    # ------------------------------------------------------------- readiness
+    @property
+    def indoor(self) -> bool:
+        return not self.opts.gps
+
+    def vision_ok(self) -> bool:
+        return self.now - self.vision_t < 1.0
+
+    def gps_ok(self) -> bool:
+        return self.opts.gps and not self.sf.gps_lost and self.uptime() >= min(
+            self.opts.ekf_time, 1.0
+        )
+
+    def ekf_ready(self) -> bool:
+        """The EKF has a position estimate (local position flows, arming allowed)."""
+        if self.uptime() < self.opts.ekf_time:
+            return False
+        if self.indoor:
+            return self.vision_ok() and self.origin_ok_for_indoor()
+        return not self.sf.gps_lost or self.vision_ok()
+
+    def origin_ok_for_indoor(self) -> bool:
+        return True
+
+    # ------------------------------------------------------------ state view
+    def est_ned(self) -> tuple[float, float, float]:
+        e, n, u = self.body.est
+        return n, e, -u
+
+    def rel_alt(self) -> float:
+        return self.body.est[2] - self.home_local[2]
+
+    def amsl(self) -> float:
+        return self.plane.amsl + self.body.est[2]
+
+    def lat_lon(self) -> tuple[float, float]:
+        e, n, _ = self.body.est
+        return self.geo.lat_lon(e, n)
+
+    def in_air(self) -> bool:
+        return not self.body.on_ground
+
+    # ---------------------------------------------------------------- output
+    def statustext(self, severity: int, text: str) -> None:
+        data = _s(text)
+        if len(data) <= 50:
+            self.emit(mav.MAVLink_statustext_message(severity, data, 0, 0))
+            return
+        self._statustext_id = (self._statustext_id % 0xFFFF) + 1
+        chunks = [data[i : i + 50] for i in range(0, len(data), 50)]
+        for seq, chunk in enumerate(chunks):
+            self.emit(mav.MAVLink_statustext_message(severity, chunk, self._statustext_id, seq))
+
+    def ack(self, cmd: Command, result: int) -> None:
+        self.emit(
+            mav.MAVLink_command_ack_message(
+                cmd.command, result, 0, 0, cmd.src_system, cmd.src_component
+            )
+        )
+
+    # --------------------------------------------------------------- inbound
+    def handle(self, msg: Msg, now: float) -> None:
+        self.now = now
+        t = msg.get_msgId()
+        if t == mav.MAVLINK_MSG_ID_COMMAND_LONG:
+            if msg.target_system not in (0, self.sysid):
+                return
+            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6)
+            cmd = Command(
+                msg.command,
+                (*p, msg.param7),
+                msg.get_srcSystem(),
+                msg.get_srcComponent(),
+                confirmation=msg.confirmation,
+            )
+            self._dispatch(cmd)
+        elif t == mav.MAVLINK_MSG_ID_COMMAND_INT:
+            if msg.target_system not in (0, self.sysid):
+                return
+            cmd = Command(
+                msg.command,
+                (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z),
+                msg.get_srcSystem(),
+                msg.get_srcComponent(),
+                is_int=True,
+                frame=msg.frame,
+            )
+            self._dispatch(cmd)
+        elif t == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            if msg.target_system in (0, self.sysid):
+                self._on_local_target(msg)
+        elif t == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
+            if msg.target_system in (0, self.sysid):
+                self._on_global_target(msg)
+        elif t == mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+            if msg.target_system in (0, self.sysid):
+                self.on_attitude_target(msg)
+        elif t == mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
+            if msg.target_system in (0, self.sysid):
+                self._param_queue = list(range(len(self.params)))
+                self._param_hash_pending = True
+        elif t == mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+            if msg.target_system in (0, self.sysid):
+                self._on_param_read(msg)
+        elif t == mav.MAVLINK_MSG_ID_PARAM_SET:
+            if msg.target_system in (0, self.sysid):
+                self._on_param_set(msg)
+        elif t == mav.MAVLINK_MSG_ID_SET_MODE:
+            if msg.target_system in (0, self.sysid):
+                self.on_set_mode_message(msg)
+        elif t == mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
+            if msg.target_system in (0, self.sysid):
+                self.on_request_data_stream(msg)
+        elif t == mav.MAVLINK_MSG_ID_SET_GPS_GLOBAL_ORIGIN:
+            if msg.target_system in (0, self.sysid):
+                self.on_set_origin(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        elif t == mav.MAVLINK_MSG_ID_VISION_POSITION_ESTIMATE:
+            self._on_vision(msg.x, msg.y, msg.z)
+        elif t == mav.MAVLINK_MSG_ID_ODOMETRY:
+            if msg.get_srcComponent() != 197 or msg.get_srcSystem() != self.sysid:
+                self._on_vision(msg.x, msg.y, msg.z)
+        elif t == mav.MAVLINK_MSG_ID_TIMESYNC:
+            if msg.tc1 == 0:
+                self.emit(mav.MAVLink_timesync_message(int(self.boot_us() * 1000), msg.ts1))
+
+    def _dispatch(self, cmd: Command) -> None:
+        refused = self.cf.take_refusal(cmd.command)
+        if refused is not None:
+            self.ack(cmd, refused)
+            return
+        result = self.command(cmd)
+        if result is not None:
+            self.ack(cmd, result)
+        self.after_command(cmd, result)
+
+    def after_command(self, cmd: Command, result: int | None) -> None:
+        """Messages that follow the ACK (AUTOPILOT_VERSION, MESSAGE_INTERVAL...)."""
+        if result != ACCEPTED:
+            return
+        if cmd.command == CMD_REQUEST_MESSAGE:
+            self.send_message_now(int(cmd.params[0]))
+        elif cmd.command == CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self.send_message_now(MSG_AUTOPILOT_VERSION)
+        elif cmd.command == CMD_GET_HOME_POSITION:
+            self.send_message_now(MSG_HOME_POSITION)
+        elif cmd.command == CMD_GET_MESSAGE_INTERVAL:
+            mid = int(cmd.params[0])
+            s = self.streams.get(mid)
+            us = int(s.interval * 1e6) if s is not None and s.interval > 0 else 0
+            self.emit(mav.MAVLink_message_interval_message(mid, us))
+        elif cmd.command == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            self.reboot_requested = True
+
+    reboot_requested = False
+
+    # -------------------------------------------------------------- commands
+    def command(self, cmd: Command) -> int | None:
+        """Common commands; personalities override and call super()."""
+        c = cmd.command
+        p = cmd.params
+        if c == CMD_SET_MESSAGE_INTERVAL:
+            return self.set_message_interval(int(p[0]), p[1])
+        if c == CMD_GET_MESSAGE_INTERVAL:
+            return ACCEPTED if int(p[0]) in self.builders else self.unknown_message_result()
+        if c == CMD_REQUEST_MESSAGE:
+            mid = int(p[0])
+            if mid == MSG_HOME_POSITION and not self.home_set:
+                return FAILED
+            return ACCEPTED if mid in self.builders else self.unknown_message_result()
+        if c == CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return ACCEPTED
+        if c == CMD_GET_HOME_POSITION:
+            return ACCEPTED if self.home_set else FAILED
+        if c == CMD_DO_SET_SERVO:
+            self.servos[int(p[0])] = int(p[1])
+            return ACCEPTED
+        if c == CMD_DO_GRIPPER:
+            self.grippers[int(p[0])] = int(p[1])
+            return ACCEPTED
+        if c == CMD_DO_SET_ACTUATOR:
+            base = int(p[6]) * 6 if not cmd.is_int and math.isfinite(p[6]) else 0
+            for k in range(6):
+                v = p[k]
+                if math.isfinite(v):
+                    self.actuators[base + k + 1] = float(v)
+            return ACCEPTED
+        if c == CMD_DO_SET_HOME:
+            return self.do_set_home(cmd)
+        if c == CMD_DO_CHANGE_SPEED:
+            return self.do_change_speed(p[0], p[1])
+        if c == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            if int(p[0]) in (1, 3):
+                return DENIED if self.armed else ACCEPTED
+            return UNSUPPORTED if int(p[0]) not in (0,) else ACCEPTED
+        return UNSUPPORTED
+
+    def unknown_message_result(self) -> int:
+        return FAILED
+
+    def set_message_interval(self, mid: int, interval_us: float) -> int:
+        if mid not in self.builders:
+            return self.unknown_message_result()
+        if interval_us < 0:
+            self.streams.pop(mid, None)
+            self.streams[mid] = Stream(0.0, math.inf)
+            return ACCEPTED
+        if interval_us == 0:
+            default = self.default_rates().get(mid)
+            if default:
+                self.streams[mid] = Stream(1.0 / default, self.now)
+            else:
+                self.streams.pop(mid, None)
+            return ACCEPTED
+        interval = max(interval_us * 1e-6, 0.001)
+        old = self.streams.get(mid)
+        nxt = self.now if old is None or not math.isfinite(old.next_due) else old.next_due
+        self.streams[mid] = Stream(interval, min(nxt, self.now + interval))
+        return ACCEPTED
+
+    def do_set_home(self, cmd: Command) -> int:
+        p = cmd.params
+        if int(p[0]) == 1:
+            self.set_home_here()
+        else:
+            if cmd.is_int:
+                lat, lon = p[4] * 1e-7, p[5] * 1e-7
+            else:
+                lat, lon = p[4], p[5]
+            alt = p[6]
+            if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
+                return FAILED
+            e, n, u = self.plane.from_geodetic_amsl(lat, lon, alt)
+            self.home_local = (e, n, u)
+            self.home_geo = (lat, lon, alt)
+            self.home_set = True
+        self.send_message_now(MSG_HOME_POSITION)
+        return ACCEPTED
+
+    def do_change_speed(self, speed_type: float, speed: float) -> int:
+        st = int(speed_type)
+        if speed == -2:
+            val: float | None = None
+        elif speed < 0 or not math.isfinite(speed):
+            return ACCEPTED
+        else:
+            val = speed
+        if st in (0, 1):
+            self.speed_override = val
+        elif st == 2:
+            self.climb_override = val
+        elif st == 3:
+            self.descent_override = val
+        return ACCEPTED
+
+    def set_home_here(self) -> None:
+        e, n, u = self.body.est
+        self.home_local = (e, n, u)
+        lat, lon = self.geo.lat_lon(e, n)
+        self.home_geo = (lat, lon, self.plane.amsl + u)
+        self.home_set = True
+
+    # ------------------------------------------------------------- setpoints
+    def _yaw_now(self) -> float:
+        return self.body.psi
+
+    def body_offsets_yaw_relative(self) -> bool:
+        return True
+
+    def _on_local_target(self, m: Msg) -> None:
+        tm = m.type_mask
+        frame = m.coordinate_frame
+        psi = self._yaw_now()
+        c, s = math.cos(psi), math.sin(psi)
+        pos: tuple[float, float, float] | None = None
+        vel: tuple[float, float, float] | None = None
+        ex, ey, ez = self.body.est
+        if not tm & (TM_X | TM_Y | TM_Z):
+            x, y, z = m.x, m.y, m.z
+            if frame == FRAME_LOCAL_NED:
+                pos = (y, x, -z)
+            elif frame == FRAME_LOCAL_OFFSET_NED:
+                pos = (ex + y, ey + x, ez - z)
+            elif frame == FRAME_BODY_OFFSET_NED or (
+                frame == FRAME_BODY_NED and self.body_ned_position_is_offset()
+            ):
+                n = x * c - y * s
+                e = x * s + y * c
+                pos = (ex + e, ey + n, ez - z)
+            elif frame == FRAME_BODY_NED:
+                pos = (y, x, -z)
+            else:
+                return
+        if not tm & (TM_VX | TM_VY | TM_VZ):
+            vx, vy, vz = m.vx, m.vy, m.vz
+            if frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED):
+                n = vx * c - vy * s
+                e = vx * s + vy * c
+                vel = (e, n, -vz)
+            elif frame in (FRAME_LOCAL_NED, FRAME_LOCAL_OFFSET_NED):
+                vel = (vy, vx, -vz)
+            else:
+                return
+        yaw = None if tm & TM_YAW else float(m.yaw)
+        if yaw is not None and frame == FRAME_BODY_OFFSET_NED and self.body_offsets_yaw_relative():
+            yaw = wrap_pi(psi + yaw)
+        yaw_rate = None if tm & TM_YAW_RATE else float(m.yaw_rate)
+        self._accept_setpoint(Setpoint(pos, vel, yaw, yaw_rate, frame, tm, self.now))
+
+    def body_ned_position_is_offset(self) -> bool:
+        return True
+
+    def global_to_local(self, frame: int, lat: float, lon: float, alt: float) -> tuple[float, ...]:
+        e, n = self.plane.horizontal_from_geodetic(lat, lon)
+        if frame in (FRAME_GLOBAL_INT, FRAME_GLOBAL):
+            _, _, u = self.plane.from_geodetic_amsl(lat, lon, alt)
+        elif frame in (FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_GLOBAL_RELATIVE_ALT):
+            if self.opts.px4_frame6_quirk:
+                u = alt - self.home_local[2]
+            else:
+                u = self.home_local[2] + alt
+        elif frame in (FRAME_GLOBAL_TERRAIN_ALT_INT, FRAME_GLOBAL_TERRAIN_ALT):
+            u = self.body.terrain(e - self.body.ox, n - self.body.oy) + self.body.oz + alt
+        else:
+            raise ValueError(frame)
+        return e, n, u
+
+    def _on_global_target(self, m: Msg) -> None:
+        tm = m.type_mask
+        frame = m.coordinate_frame
+        pos: tuple[float, float, float] | None = None
+        vel: tuple[float, float, float] | None = None
+        gt = None
+        if not tm & (TM_X | TM_Y | TM_Z):
+            lat, lon, alt = m.lat_int * 1e-7, m.lon_int * 1e-7, float(m.alt)
+            try:
+                e, n, u = self.global_to_local(frame, lat, lon, alt)
+            except ValueError:
+                return
+            pos = (e, n, u)
+            gt = (lat, lon, alt)
+        if not tm & (TM_VX | TM_VY | TM_VZ):
+            vel = (m.vy, m.vx, -m.vz)
+        yaw = None if tm & TM_YAW else float(m.yaw)
+        yaw_rate = None if tm & TM_YAW_RATE else float(m.yaw_rate)
+        sp = Setpoint(pos, vel, yaw, yaw_rate, frame, tm, self.now, gt)
+        self._accept_setpoint(sp)
+
+    def _accept_setpoint(self, sp: Setpoint) -> None:
+        self.last_setpoint_t = self.now
+        if sp.pos is None and sp.vel is None and sp.yaw is None and sp.yaw_rate is None:
+            return  # acceleration/force-only targets are not modelled (keep-alive only)
+        self.on_setpoint(sp)
+
+    def on_setpoint(self, sp: Setpoint) -> None:
+        self.setpoint = sp
+
+    def on_attitude_target(self, m: Msg) -> None:
+        self.last_setpoint_t = self.now
+
+    def on_set_mode_message(self, m: Msg) -> None:
+        pass
+
+    def on_request_data_stream(self, m: Msg) -> None:
+        pass
+
+    def on_set_origin(self, lat: float, lon: float, alt: float) -> None:
+        if self.origin_set and not self.indoor:
+            return
+        self.plane = LocalTangentPlane(lat, lon, alt)
+        self.geo = FastGeodetic(self.plane)
+        self.origin_set = True
+        self.send_message_now(MSG_GPS_GLOBAL_ORIGIN)
+        if not self.home_set:
+            self.set_home_here()
+            self.send_message_now(MSG_HOME_POSITION)
+
+    def _on_vision(self, x: float, y: float, z: float) -> None:
+        if not all(math.isfinite(v) for v in (x, y, z)):
+            return
+        self.vision_t = self.now
+        self.vision_pos = (y, x, -z)
+
+    # ------------------------------------------------------------ parameters
+    def _param_msg(self, idx: int, reply_index: int | None = None) -> Msg:
+        p = self.params.by_index(idx)
+        assert p is not None
+        return mav.MAVLink_param_value_message(
+            _s(p.name),
+            self.params.wire_value(p),
+            p.ptype,
+            len(self.params),
+            idx if reply_index is None else reply_index,
+        )
+
+    def _on_param_read(self, m: Msg) -> None:
+        if m.param_index >= 0:
+            if self.params.by_index(m.param_index) is None:
+                return
+            self.emit(self._param_msg(m.param_index))
+            return
+        name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+        name = name.rstrip("\x00")
+        if name not in self.params:
+            return
+        idx = self.params.index_of(name)
+        self.emit(self._param_msg(idx, None if self.param_index_on_named_reply else 65535))
+
+    def _on_param_set(self, m: Msg) -> None:
+        name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+        name = name.rstrip("\x00")
+        p = self.params.by_name(name)
+        if p is None:
+            return
+        if not self.param_type_acceptable(p.ptype, m.param_type):
+            return
+        from .params import decode_value
+
+        value = decode_value(p.ptype, m.param_value, self.params.encoding)
+        self.set_param(name, value)
+        idx = self.params.index_of(name)
+        self.emit(self._param_msg(idx, None if self.param_index_on_named_reply else 65535))
+
+    def param_type_acceptable(self, stored: int, sent: int) -> bool:
+        return True
+
+    def set_param(self, name: str, value: float | int) -> None:
+        self.params.set(name, value)
+        self.on_param_changed(name)
+
+    def on_param_changed(self, name: str) -> None:
+        pass
+
+    def _pump_params(self, per_tick: int) -> None:
+        if not self._param_queue:
+            if self._param_hash_pending:
+                self._param_hash_pending = False
+                self.after_param_list()
+            return
+        batch = self._param_queue[:per_tick]
+        del self._param_queue[:per_tick]
+        for idx in batch:
+            self.emit(self._param_msg(idx))
+
+    def after_param_list(self) -> None:
+        pass
+
+    # -------------------------------------------------------------- per tick
+    def limits(self) -> Limits:
+        return Limits()
+
+    def update_mode(self, dt: float) -> None:
+        raise NotImplementedError
+
+    def on_touchdown(self) -> None:
+        pass
+
+    def on_liftoff(self) -> None:
+        pass
+
+    def tick(self, now: float, dt: float) -> None:
+        self.now = now
+        self.update_mode(dt)
+        b = self.body
+        was_ground = b.on_ground
+        touched = b.step(dt, self.guid, self.armed)
+        if touched:
+            self.touchdown_t = now
+            self.on_touchdown()
+        if was_ground and not b.on_ground:
+            self.touchdown_t = None
+            self.on_liftoff()
+        self.update_estimate(dt)
+        self.post_physics(dt)
+        if self.armed:
+            self.battery = max(0.0, self.battery - dt * (0.08 if b.on_ground else 0.15))
+        self._pump_params(self.params_per_tick)
+        self.run_streams()
+
+    params_per_tick = 40
+
+    def post_physics(self, dt: float) -> None:
+        pass
+
+    def update_estimate(self, dt: float) -> None:
+        b = self.body
+        dx, dy, dz = self.sf.ekf_drift
+        if self.sf.gps_lost and not self.vision_ok():
+            # dead reckoning: the estimate wanders
+            dx += self.rng.gauss(0.0, 0.3)
+            dy += self.rng.gauss(0.0, 0.3)
+        if dx or dy or dz:
+            b.ox += dx * dt
+            b.oy += dy * dt
+            b.oz += dz * dt
+        if self.vision_pos is not None and self.vision_ok() and self.uses_vision():
+            vx, vy, vz = self.vision_pos
+            a = min(1.0, dt / 0.3)
+            b.ox += ((vx - b.x) - b.ox) * a
+            b.oy += ((vy - b.y) - b.oy) * a
+            b.oz += ((vz - b.z) - b.oz) * a
+
+    def uses_vision(self) -> bool:
+        return self.indoor or self.sf.gps_lost
+
+    # ------------------------------------------------------------- telemetry
+    def default_rates(self) -> dict[int, float]:
+        return {}
+
+    def run_streams(self) -> None:
+        now = self.now
+        for mid, st in self.streams.items():
+            if now + 1e-6 < st.next_due:
+                continue
+            n = 0
+            while st.next_due <= now + 1e-6 and n < 4:
+                self._send_built(mid)
+                st.next_due += st.interval
+                n += 1
+            if st.next_due < now:
+                st.next_due = now + st.interval
+
+    def _send_built(self, mid: int) -> None:
+        b = self.builders.get(mid)
+        if b is None:
+            return
+        out = b()
+        if out is None:
+            return
+        if isinstance(out, list):
+            for m in out:
+                self.emit(m)
+        else:
+            self.emit(out)
+
+    def send_message_now(self, mid: int) -> None:
+        self._send_built(mid)
+
+    def _builders(self) -> dict[int, Callable[[], Msg | list[Msg] | None]]:
+        return {
+            0: self.msg_heartbeat,
+            1: self.msg_sys_status,
+            24: self.msg_gps_raw_int,
+            30: self.msg_attitude,
+            31: self.msg_attitude_quaternion,
+            32: self.msg_local_position_ned,
+            33: self.msg_global_position_int,
+            36: self.msg_servo_output_raw,
+            49: self.msg_gps_global_origin,
+            74: self.msg_vfr_hud,
+            85: self.msg_position_target_local,
+            87: self.msg_position_target_global,
+            105: self.msg_highres_imu,
+            132: self.msg_distance_sensor,
+            141: self.msg_altitude,
+            147: self.msg_battery_status,
+            148: self.msg_autopilot_version,
+            230: self.msg_estimator_status,
+            242: self.msg_home_position,
+            245: self.msg_extended_sys_state,
+            2: self.msg_system_time,
+            331: self.msg_odometry,
+        }
+
+    # builders -------------------------------------------------------------
+    def base_mode(self) -> int:
+        return 1
+
+    def system_status(self) -> int:
+        return STATE_STANDBY
+
+    def msg_heartbeat(self) -> Msg:
+        return mav.MAVLink_heartbeat_message(
+            2, self.autopilot_type, self.base_mode(), self.mode, self.system_status(), 3
+        )
+
+    def sensors(self) -> tuple[int, int, int]:
+        present = SENSORS_BASE | SENSOR_PREARM
+        if self.opts.rangefinder and self.rangefinder_enabled():
+            present |= SENSOR_LASER
+        health = present
+        if not self.gps_ok():
+            health &= ~SENSOR_GPS
+        if not self.ekf_ready():
+            health &= ~(0x4000 | SENSOR_PREARM)
+        return present, present, health
+
+    def msg_sys_status(self) -> Msg:
+        pr, en, he = self.sensors()
+        return mav.MAVLink_sys_status_message(
+            pr, en, he, 200, self.battery_mv(), self.current_ca(), int(self.battery), 0, 0, 0, 0, 0, 0
+        )
+
+    def battery_mv(self) -> int:
+        return 12600
+
+    def current_ca(self) -> int:
+        return 1500 if self.armed else 0
+
+    def msg_battery_status(self) -> Msg:
+        volts = [self.battery_mv()] + [65535] * 9
+        used = int((100.0 - self.battery) * 50)
+        return mav.MAVLink_battery_status_message(
+            0, 0, 0, 32767, volts, self.current_ca(), used, used // 2, int(self.battery), 0, 1
+        )
+
+    def msg_attitude(self) -> Msg:
+        b = self.body
+        return mav.MAVLink_attitude_message(
+            self.boot_ms(), b.roll, b.pitch, b.psi, 0.0, 0.0, b.yaw_rate_now
+        )
+
+    def quaternion(self) -> tuple[float, float, float, float]:
+        b = self.body
+        cr, sr = math.cos(b.roll / 2), math.sin(b.roll / 2)
+        cp, sp = math.cos(b.pitch / 2), math.sin(b.pitch / 2)
+        cy, sy = math.cos(b.psi / 2), math.sin(b.psi / 2)
+        return (
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        )
+
+    def msg_attitude_quaternion(self) -> Msg:
+        q = self.quaternion()
+        return mav.MAVLink_attitude_quaternion_message(
+            self.boot_ms(), q[0], q[1], q[2], q[3], 0.0, 0.0, self.body.yaw_rate_now
+        )
+
+    def local_position_valid(self) -> bool:
+        return self.ekf_ready()
+
+    def msg_local_position_ned(self) -> Msg | None:
+        if not self.local_position_valid():
+            return None
+        x, y, z = self.est_ned()
+        b = self.body
+        return mav.MAVLink_local_position_ned_message(self.boot_ms(), x, y, z, b.vy, b.vx, -b.vz)
+
+    def global_position_valid(self) -> bool:
+        return self.opts.gps or self.origin_set
+
+    def msg_global_position_int(self) -> Msg | None:
+        if not self.global_position_valid():
+            return None
+        lat, lon = self.lat_lon()
+        b = self.body
+        hdg = int(math.degrees(b.psi) % 360.0 * 100) % 36000
+        return mav.MAVLink_global_position_int_message(
+            self.boot_ms(),
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(self.amsl() * 1000)),
+            int(round(self.rel_alt() * 1000)),
+            int(round(b.vy * 100)),
+            int(round(b.vx * 100)),
+            int(round(-b.vz * 100)),
+            hdg,
+        )
+
+    def gps_fix_type(self) -> int:
+        return 3
+
+    def gps_alt_ellipsoid(self, lat: float, lon: float, amsl: float) -> float:
+        if self.opts.gps_alt_ellipsoid_is_amsl:
+            return amsl
+        return amsl + geoid_height(lat, lon)
+
+    def msg_gps_raw_int(self) -> Msg:
+        b = self.body
+        if not self.opts.gps or self.sf.gps_lost:
+            return mav.MAVLink_gps_raw_int_message(
+                self.boot_us(), 1 if self.opts.gps else 0, 0, 0, 0, 65535, 65535, 0, 65535, 0
+            )
+        e, n = b.x, b.y
+        if self.sf.gps_noise > 0:
+            e += self.rng.gauss(0.0, self.sf.gps_noise)
+            n += self.rng.gauss(0.0, self.sf.gps_noise)
+        lat, lon = self.world_geo.lat_lon(e, n)
+        amsl = self.world.amsl + b.z
+        vel = math.hypot(b.vx, b.vy)
+        cog = int(math.degrees(math.atan2(b.vx, b.vy)) % 360.0 * 100) if vel > 0.2 else 0
+        return mav.MAVLink_gps_raw_int_message(
+            self.boot_us(),
+            self.gps_fix_type(),
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(amsl * 1000)),
+            121,
+            200,
+            int(vel * 100),
+            cog,
+            10,
+            int(round(self.gps_alt_ellipsoid(lat, lon, amsl) * 1000)),
+            300,
+            300,
+            0,
+            0,
+            0,
+        )
+
+    def msg_gps_global_origin(self) -> Msg | None:
+        if not self.origin_set:
+            return None
+        return mav.MAVLink_gps_global_origin_message(
+            int(round(self.plane.lat * 1e7)),
+            int(round(self.plane.lon * 1e7)),
+            int(round(self.plane.amsl * 1000)),
+            self.boot_us(),
+        )
+
+    def home_q(self) -> list[float]:
+        return [math.nan] * 4
+
+    def msg_home_position(self) -> Msg | None:
+        if not self.home_set:
+            return None
+        lat, lon, alt = self.home_geo
+        hx, hy, hz = self.home_local
+        return mav.MAVLink_home_position_message(
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(alt * 1000)),
+            hy,
+            hx,
+            -hz,
+            self.home_q(),
+            0.0,
+            0.0,
+            0.0,
+            self.boot_us(),
+        )
+
+    def throttle_pct(self) -> int:
+        if not self.armed:
+            return 0
+        return 0 if self.body.on_ground else 50
+
+    def msg_vfr_hud(self) -> Msg:
+        b = self.body
+        return mav.MAVLink_vfr_hud_message(
+            self.airspeed(),
+            math.hypot(b.vx, b.vy),
+            int(math.degrees(b.psi) % 360.0),
+            self.throttle_pct(),
+            self.amsl(),
+            b.vz,
+        )
+
+    def airspeed(self) -> float:
+        b = self.body
+        return math.hypot(b.vx - b.wind[0], b.vy - b.wind[1])
+
+    def vtol_state(self) -> int:
+        return 0
+
+    def msg_extended_sys_state(self) -> Msg:
+        return mav.MAVLink_extended_sys_state_message(self.vtol_state(), self.landed_state)
+
+    def rangefinder_enabled(self) -> bool:
+        return self.opts.rangefinder
+
+    def rangefinder_limits_cm(self) -> tuple[int, int, int]:
+        """(min_cm, max_cm, type)."""
+        return 0, 10000, 0
+
+    def msg_distance_sensor(self) -> list[Msg] | None:
+        out: list[Msg] = []
+        ms = self.boot_ms()
+        if self.opts.rangefinder and self.rangefinder_enabled():
+            mn, mx, typ = self.rangefinder_limits_cm()
+            b = self.body
+            d = b.agl()
+            cosang = math.cos(b.roll) * math.cos(b.pitch)
+            if cosang > 0.3:
+                d = d / cosang
+            if self.sf.spike_probability > 0 and self.rng.random() < self.sf.spike_probability:
+                lo, hi = self.sf.spike_amplitude
+                d += self.rng.choice((-1.0, 1.0)) * self.rng.uniform(lo, hi)
+            cm = int(round(d * 100))
+            cm = 0 if cm < mn else min(cm, mx + 1)
+            out.append(
+                mav.MAVLink_distance_sensor_message(ms, mn, mx, cm, typ, 0, 25, 0, 0, 0, [0] * 4, 0)
+            )
+        for ps in self.opts.proximity:
+            d = self.proximity_range(ps.orientation, ps.max_range)
+            mn, mx = int(ps.min_range * 100), int(ps.max_range * 100)
+            cm = mx + 1 if d is None else max(mn, int(round(d * 100)))
+            out.append(
+                mav.MAVLink_distance_sensor_message(
+                    ms, mn, mx, cm, ps.sensor_type, ps.sensor_id, ps.orientation, 0, 0, 0, [0] * 4, 0
+                )
+            )
+        return out or None
+
+    def proximity_range(self, orientation: int, max_range: float) -> float | None:
+        b = self.body
+        if orientation == 24:
+            return None
+        if orientation > 7:
+            return None
+        ang = b.psi + orientation * math.pi / 4.0  # NED heading of the beam
+        dx, dy = math.sin(ang), math.cos(ang)  # east, north
+        best: float | None = None
+        for ob in self.opts.obstacles:
+            if ob.x2 is not None and ob.y2 is not None:
+                t = _ray_segment(b.x, b.y, dx, dy, ob.x, ob.y, ob.x2, ob.y2)
+            else:
+                t = _ray_circle(b.x, b.y, dx, dy, ob.x, ob.y, ob.radius)
+            if t is not None and t <= max_range and (best is None or t < best):
+                best = t
+        return best
+
+    def msg_position_target_local(self) -> Msg | None:
+        if not self.armed or self.guid.kind == "idle":
+            return None
+        g = self.guid
+        x, y, z = g.pos[1], g.pos[0], -g.pos[2]
+        tm = 0 if g.kind == "pos" else (TM_X | TM_Y | TM_Z)
+        yaw = g.yaw if g.yaw_kind == "angle" else self.body.psi
+        return mav.MAVLink_position_target_local_ned_message(
+            self.boot_ms(), 1, tm, x, y, z, g.vel[1], g.vel[0], -g.vel[2], 0, 0, 0, yaw, g.yaw_rate
+        )
+
+    def msg_position_target_global(self) -> Msg | None:
+        if not self.armed or self.guid.kind != "pos":
+            return None
+        g = self.guid
+        lat, lon = self.geo.lat_lon(g.pos[0], g.pos[1])
+        return mav.MAVLink_position_target_global_int_message(
+            self.boot_ms(),
+            FRAME_GLOBAL_INT,
+            0xDF8,
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            self.plane.amsl + g.pos[2],
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            g.yaw,
+            0,
+        )
+
+    def msg_altitude(self) -> Msg:
+        amsl = self.amsl()
+        return mav.MAVLink_altitude_message(
+            self.boot_us(),
+            amsl,
+            amsl,
+            self.body.est[2],
+            self.rel_alt(),
+            self.body.agl(),
+            self.body.agl(),
+        )
+
+    def msg_highres_imu(self) -> Msg:
+        b = self.body
+        return mav.MAVLink_highres_imu_message(
+            self.boot_us(), 0.0, 0.0, -9.81, 0.0, 0.0, b.yaw_rate_now, 0.2, 0.0, 0.4,
+            1013.0, 0.0, self.amsl(), 25.0, 0x1FFF,
+        )  # fmt: skip
+
+    def msg_estimator_status(self) -> Msg:
+        flags = 0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20 if self.ekf_ready() else 0x1
+        return mav.MAVLink_estimator_status_message(
+            self.boot_us(), flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.5
+        )
+
+    def msg_system_time(self) -> Msg:
+        import time
+
+        return mav.MAVLink_system_time_message(int(time.time() * 1e6), self.boot_ms())
+
+    def msg_odometry(self) -> Msg | None:
+        if not self.local_position_valid():
+            return None
+        x, y, z = self.est_ned()
+        b = self.body
+        q = self.quaternion()
+        c, s = math.cos(b.psi), math.sin(b.psi)
+        vn, ve = b.vy, b.vx
+        fwd = vn * c + ve * s
+        right = -vn * s + ve * c
+        return mav.MAVLink_odometry_message(
+            self.boot_us(), 1, 12, x, y, z, list(q), fwd, right, -b.vz, 0.0, 0.0,
+            b.yaw_rate_now, [math.nan] + [0.0] * 20, [math.nan] + [0.0] * 20, 0, 1, 100,
+        )  # fmt: skip
+
+    def msg_servo_output_raw(self) -> Msg:
+        pwm = 1500 if self.armed and not self.body.on_ground else (1100 if self.armed else 1000)
+        extra = [self.servos.get(i, 0) for i in range(5, 17)]
+        return mav.MAVLink_servo_output_raw_message(
+            self.boot_us() & 0xFFFFFFFF, 0, pwm, pwm, pwm, pwm, *extra
+        )
+
+    def autopilot_version_fields(self) -> tuple[int, int, int, list[int], int, list[int]]:
+        """(flight_sw, middleware_sw, os_sw, flight_custom, uid, uid2)."""
+        return 0, 0, 0, [0] * 8, 0, [0] * 18
+
+    def msg_autopilot_version(self) -> Msg:
+        fsw, msw, osw, fcv, uid, uid2 = self.autopilot_version_fields()
+        return mav.MAVLink_autopilot_version_message(
+            self.capabilities, fsw, msw, osw, 0, fcv, [0] * 8, [0] * 8, 0, 0, uid, uid2
+        )
+
+    # -------------------------------------------------------------- guidance
+    def hold(self, lim: Limits | None = None) -> None:
+        """Hold the position (and heading) captured when the hold began."""
+        if self.hold_pos is None:
+            self.hold_pos = self._braking_point()
+        if self.hold_yaw is None:
+            self.hold_yaw = self.body.psi
+        g = self.guid
+        g.kind = "pos"
+        g.pos = self.hold_pos
+        g.vel = (0.0, 0.0, 0.0)
+        g.z_rate = None
+        self._apply_yaw_cmd(g, "angle", self.hold_yaw)
+        g.limits = lim or self.limits()
+
+    def _braking_point(self) -> tuple[float, float, float]:
+        b = self.body
+        ex, ey, ez = b.est
+        lim = self.limits()
+        sp = math.hypot(b.vx, b.vy)
+        if sp < 0.05:
+            return ex, ey, ez
+        d = sp * sp / (2.0 * max(lim.accel_h, 0.5))
+        return ex + b.vx / sp * d, ey + b.vy / sp * d, ez + b.vz * 0.2
+
+    def clear_hold(self) -> None:
+        self.hold_pos = None
+        self.hold_yaw = None
+
+    def _apply_yaw_cmd(self, g: Guidance, kind: str, yaw: float = 0.0) -> None:
+        """Yaw command, overridden by an active CONDITION_YAW."""
+        if self.cmd_yaw is not None:
+            g.yaw_kind = "angle"
+            g.yaw = self.cmd_yaw[0]
+            return
+        g.yaw_kind = kind
+        g.yaw = yaw
+
+    def descend_in_place(self, rate: float, lim: Limits | None = None) -> None:
+        """Vertical descent at ``rate`` m/s (positive), holding x/y."""
+        if self.hold_pos is None:
+            self.hold_pos = self._braking_point()
+        if self.hold_yaw is None:
+            self.hold_yaw = self.body.psi
+        g = self.guid
+        g.kind = "pos"
+        ex, ey, ez = self.body.est
+        g.pos = (self.hold_pos[0], self.hold_pos[1], ez)
+        g.vel = (0.0, 0.0, 0.0)
+        g.z_rate = -abs(rate)
+        self._apply_yaw_cmd(g, "angle", self.hold_yaw)
+        lm = lim or self.limits()
+        g.limits = Limits(lm.speed_h, lm.speed_up, max(lm.speed_dn, abs(rate)), lm.accel_h,
+                          lm.accel_z, lm.yaw_rate)  # fmt: skip
+
+    def goto(
+        self,
+        pos: tuple[float, float, float],
+        yaw_kind: str,
+        yaw: float = 0.0,
+        yaw_rate: float = 0.0,
+        lim: Limits | None = None,
+        vel_ff: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        g = self.guid
+        g.kind = "pos"
+        g.pos = pos
+        g.vel = vel_ff
+        g.z_rate = None
+        self._apply_yaw_cmd(g, yaw_kind, yaw)
+        g.yaw_rate = yaw_rate
+        g.limits = lim or self.limits()
+
+    def fly_velocity(
+        self,
+        vel: tuple[float, float, float],
+        yaw_kind: str,
+        yaw: float = 0.0,
+        yaw_rate: float = 0.0,
+        lim: Limits | None = None,
+    ) -> None:
+        g = self.guid
+        g.kind = "vel"
+        g.vel = vel
+        e, n, u = self.body.est
+        g.pos = (e, n, u)
+        g.z_rate = None
+        self._apply_yaw_cmd(g, yaw_kind, yaw)
+        g.yaw_rate = yaw_rate
+        g.limits = lim or self.limits()
+
+    def idle(self) -> None:
+        g = self.guid
+        g.kind = "idle"
+        g.z_rate = None
+        g.vel = (0.0, 0.0, 0.0)
+
+    def track_setpoint(self, sp: Setpoint, lim: Limits, travel_yaw: bool) -> None:
+        """Follow a client setpoint (position and/or velocity, yaw or yaw rate)."""
+        if sp.yaw is not None:
+            yk, yaw, rate = "angle", sp.yaw, 0.0
+        elif sp.yaw_rate is not None:
+            yk, yaw, rate = "rate", 0.0, sp.yaw_rate
+        elif travel_yaw:
+            yk, yaw, rate = "travel", 0.0, 0.0
+        else:
+            if self.hold_yaw is None:
+                self.hold_yaw = self.body.psi
+            yk, yaw, rate = "angle", self.hold_yaw, 0.0
+        if yk != "angle" or sp.yaw is not None:
+            self.hold_yaw = None
+        if sp.pos is not None:
+            self.goto(sp.pos, yk, yaw, rate, lim, sp.vel or (0.0, 0.0, 0.0))
+        elif sp.vel is not None:
+            self.fly_velocity(sp.vel, yk, yaw, rate, lim)
+        else:
+            self.hold(lim)
+            self.guid.yaw_kind = yk
+            self.guid.yaw = yaw
+            self.guid.yaw_rate = rate
+        if yk == "rate":
+            self.guid.yaw_kind = "rate"
+
+
+def _ray_circle(
+    px: float, py: float, dx: float, dy: float, cx: float, cy: float, r: float
+) -> float | None:
+    fx, fy = px - cx, py - cy
+    b = fx * dx + fy * dy
+    c = fx * fx + fy * fy - r * r
+    disc = b * b - c
+    if disc < 0:
+        return None
+    sq = math.sqrt(disc)
+    t = -b - sq
+    if t < 0:
+        t = -b + sq
+    return t if t >= 0 else None
+
+
+def _ray_segment(
+    px: float, py: float, dx: float, dy: float, ax: float, ay: float, bx: float, by: float
+) -> float | None:
+    ex, ey = bx - ax, by - ay
+    den = dx * ey - dy * ex
+    if abs(den) < 1e-12:
+        return None
+    wx, wy = ax - px, ay - py
+    t = (wx * ey - wy * ex) / den
+    u = (wx * dy - wy * dx) / den
+    if t >= 0 and 0 <= u <= 1:
+        return t
+    return None

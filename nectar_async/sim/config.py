@@ -1,0 +1,78 @@
+"""Per-vehicle simulator options."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+# CMAC, Canberra: the ArduPilot SITL default home (lat, lon, AMSL m)
+DEFAULT_HOME_ARDUPILOT = (-35.3632620, 149.1652373, 584.0)
+# Zurich: the PX4 SITL default home
+DEFAULT_HOME_PX4 = (47.397742, 8.545594, 488.0)
+
+
+@dataclass
+class ProximitySensor:
+    """A horizontal (or up) distance sensor seeing :class:`Obstacle` objects.
+
+    ``orientation`` is MAV_SENSOR_ORIENTATION: 0 forward, 1 forward-right (45°),
+    2 right, 3 back-right, 4 back, 5 back-left, 6 left, 7 forward-left, 24 up.
+    """
+
+    orientation: int = 0
+    sensor_id: int = 1
+    max_range: float = 10.0
+    min_range: float = 0.2
+    sensor_type: int = 0  # MAV_DISTANCE_SENSOR_LASER
+
+
+@dataclass
+class Obstacle:
+    """A vertical cylinder (``radius`` > 0) or a wall segment (``x2``/``y2`` given).
+
+    Coordinates are local ENU metres relative to the simulator's home.
+    """
+
+    x: float
+    y: float
+    radius: float = 0.0
+    x2: float | None = None
+    y2: float | None = None
+
+
+@dataclass
+class VehicleOptions:
+    """Options of one simulated vehicle (every field has a test-friendly default).
+
+    Timing defaults are short so tests are fast; the values measured on real
+    SITL are given in brackets:
+
+    * ``boot_time`` 1.0 s: system_status BOOT (ArduPilot) [~2 s].
+    * ``ekf_time`` 2.5 s: until the EKF has a position and arming is allowed
+      [ArduPilot ~41 s after connect ("EKF3 IMU0 is using GPS"); PX4 ~4 s].
+    * ``takeoff_spool_delay`` 1.0 s: ArduPilot NAV_TAKEOFF ACK -> first climb
+      [3.3 s measured].
+    * ``land_detect_delay``: touchdown -> landed_state ON_GROUND
+      [ArduPilot 1.7 s; PX4 ~1 s].
+    """
+
+    sysid: int = 1
+    home: tuple[float, float, float] | None = None
+    boot_time: float = 1.0
+    ekf_time: float = 2.5
+    takeoff_spool_delay: float = 1.0
+    spool_time: float = 0.4
+    land_detect_delay: float | None = None
+    legacy_wpnav: bool = False
+    rangefinder: bool = True
+    rangefinder_max: float | None = None
+    proximity: list[ProximitySensor] = field(default_factory=list)
+    obstacles: list[Obstacle] = field(default_factory=list)
+    gps: bool = True  # False = indoor: no GPS, the client sets the EKF origin, vision feeds the EKF
+    vio: bool = False  # publish ODOMETRY from a VIO component (compid 197)
+    vio_drift: float = 0.01  # m/s random-walk drift scale of the VIO
+    px4_frame6_quirk: bool = False  # reproduce PX4's sign error for GLOBAL_RELATIVE_ALT_INT
+    terrain: Callable[[float, float], float] | None = None
+    param_overrides: dict[str, float] = field(default_factory=dict)
+    telemetry_scale: float = 1.0  # multiplies PX4's default stream rates (HEARTBEAT excluded)
+    gps_alt_ellipsoid_is_amsl: bool = False  # True = SITL behaviour (no geoid separation)

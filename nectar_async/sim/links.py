@@ -1,0 +1,196 @@
+"""Socket endpoints of a simulated vehicle (asyncio, loopback by default).
+
+* :class:`TcpServerEndpoint`: ArduPilot SITL style, ``tcp:127.0.0.1:5760+10*i``;
+  any number of clients, each gets every message.
+* :class:`UdpEndpoint`: PX4 SITL style, bound to a local port (14580+i), sends
+  to a default remote (127.0.0.1:14540+i) and switches to the source address
+  of whoever talks to it. ArduPilot's ``--out udp`` uses it too.
+
+Each UDP datagram carries exactly one MAVLink packet (as PX4 does). Parsing is
+per link (own parser state), with bad bytes skipped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+log = logging.getLogger(__name__)
+
+OnMessages = Callable[[list[Any], "Link"], None]
+
+
+def make_parser() -> Any:
+    p = mav.MAVLink(None)
+    p.robust_parsing = True
+    return p
+
+
+class Link:
+    """One peer connection; ``write`` sends one packed MAVLink packet."""
+
+    def __init__(self, on_messages: OnMessages) -> None:
+        self.on_messages = on_messages
+        self.parser = make_parser()
+        self.closed = False
+
+    def write(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        self.closed = True
+
+    def feed(self, data: bytes) -> None:
+        try:
+            msgs = self.parser.parse_buffer(data)
+        except Exception:  # a corrupt packet must never kill the vehicle
+            log.debug("parse error", exc_info=True)
+            self.parser = make_parser()
+            return
+        if msgs:
+            good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+            if good:
+                self.on_messages(good, self)
+
+
+class _TcpProtocol(asyncio.Protocol):
+    def __init__(self, endpoint: TcpServerEndpoint) -> None:
+        self.endpoint = endpoint
+        self.link: TcpLink | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        assert isinstance(transport, asyncio.Transport)
+        if not self.endpoint.accepting:
+            transport.close()
+            return
+        self.link = TcpLink(transport, self.endpoint.on_messages)
+        self.endpoint.links.append(self.link)
+        if self.endpoint.on_connect is not None:
+            self.endpoint.on_connect(self.link)
+
+    def data_received(self, data: bytes) -> None:
+        if self.link is not None:
+            self.link.feed(data)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if self.link is not None:
+            self.link.closed = True
+            if self.link in self.endpoint.links:
+                self.endpoint.links.remove(self.link)
+
+
+class TcpLink(Link):
+    MAX_BUFFER = 1 << 20
+
+    def __init__(self, transport: asyncio.Transport, on_messages: OnMessages) -> None:
+        super().__init__(on_messages)
+        self.transport = transport
+        transport.set_write_buffer_limits(high=self.MAX_BUFFER)
+
+    def write(self, data: bytes) -> None:
+        if self.closed or self.transport.is_closing():
+            return
+        if self.transport.get_write_buffer_size() > self.MAX_BUFFER:
+            return  # a client that does not read loses data, like a serial port
+        self.transport.write(data)
+
+    def close(self) -> None:
+        super().close()
+        self.transport.close()
+
+
+class TcpServerEndpoint:
+    def __init__(self, host: str, port: int, on_messages: OnMessages) -> None:
+        self.host = host
+        self.port = port
+        self.on_messages = on_messages
+        self.links: list[TcpLink] = []
+        self.server: asyncio.Server | None = None
+        self.accepting = True
+        self.on_connect: Callable[[Link], None] | None = None
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        self.server = await loop.create_server(
+            lambda: _TcpProtocol(self), self.host, self.port, reuse_address=True
+        )
+        sock = self.server.sockets[0]
+        self.port = int(sock.getsockname()[1])
+
+    def write(self, data: bytes) -> None:
+        for link in self.links:
+            link.write(data)
+
+    def drop_clients(self) -> None:
+        for link in list(self.links):
+            link.close()
+        self.links.clear()
+
+    async def stop(self) -> None:
+        self.drop_clients()
+        if self.server is not None:
+            self.server.close()
+            await self.server.wait_closed()
+
+    @property
+    def connection_string(self) -> str:
+        return f"tcp:{self.host}:{self.port}"
+
+
+class _UdpProtocol(asyncio.DatagramProtocol):
+    def __init__(self, link: UdpEndpoint) -> None:
+        self.link = link
+
+    def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
+        if self.link.follow_sender:
+            self.link.remote = (addr[0], addr[1])
+        self.link.feed(data)
+
+    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable etc.
+        pass
+
+
+class UdpEndpoint(Link):
+    def __init__(
+        self,
+        bind_host: str,
+        bind_port: int,
+        remote: tuple[str, int] | None,
+        on_messages: OnMessages,
+        follow_sender: bool = True,
+    ) -> None:
+        super().__init__(on_messages)
+        self.bind_host = bind_host
+        self.bind_port = bind_port
+        self.remote = remote
+        self.default_remote = remote
+        self.follow_sender = follow_sender
+        self.transport: asyncio.DatagramTransport | None = None
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        transport, _ = await loop.create_datagram_endpoint(
+            lambda: _UdpProtocol(self), local_addr=(self.bind_host, self.bind_port)
+        )
+        self.transport = transport
+        self.bind_port = int(transport.get_extra_info("sockname")[1])
+
+    def write(self, data: bytes) -> None:
+        if self.transport is None or self.remote is None or self.closed:
+            return
+        try:
+            self.transport.sendto(data, self.remote)
+        except OSError:
+            pass
+
+    def reset_remote(self) -> None:
+        self.remote = self.default_remote
+
+    async def stop(self) -> None:
+        self.closed = True
+        if self.transport is not None:
+            self.transport.close()

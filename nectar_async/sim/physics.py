@@ -1,0 +1,228 @@
+"""Point-mass multirotor with a velocity-tracking controller.
+
+World frame is local ENU (x east, y north, z up, metres, relative to the EKF
+origin). Heading ``psi`` is the NED yaw the autopilot reports (0 = north,
+clockwise positive). The autopilot personality fills in a :class:`Guidance`
+every tick; :meth:`Body.step` turns it into motion, limited by the speed and
+acceleration limits the firmware's parameters give, with ground contact,
+motor spool-up and gravity (a vehicle that disarms in the air falls).
+
+Pure Python floats on purpose: for one vehicle per call this is several times
+faster than small numpy arrays, and it keeps 50 vehicles well inside one core.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+GRAVITY = 9.80665
+TerrainFn = Callable[[float, float], float]
+
+
+def wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _flat(_x: float, _y: float) -> float:
+    return 0.0
+
+
+@dataclass
+class Limits:
+    """Controller limits in SI units (set from the firmware's parameters)."""
+
+    speed_h: float = 5.0
+    speed_up: float = 2.5
+    speed_dn: float = 1.5
+    accel_h: float = 2.5
+    accel_z: float = 2.0
+    yaw_rate: float = math.radians(60.0)
+
+
+@dataclass
+class Guidance:
+    """What the flight controller is asked to do this tick.
+
+    ``kind``: ``"pos"`` track ``pos`` (ENU, estimate frame) with optional
+    velocity feed-forward; ``"vel"`` track ``vel`` (ENU); ``"idle"`` no
+    control (on the ground: stay; in the air: hold the current velocity at 0).
+    ``yaw_kind``: ``"hold"``, ``"angle"`` (``yaw`` NED rad), ``"rate"``
+    (``yaw_rate`` rad/s, NED sense) or ``"travel"`` (face the direction of
+    horizontal travel, ArduPilot WP_YAW_BEHAVIOR).
+    """
+
+    kind: str = "idle"
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_kind: str = "hold"
+    yaw: float = 0.0
+    yaw_rate: float = 0.0
+    limits: Limits = field(default_factory=Limits)
+    # vertical-only descent/climb rate override (m/s, ENU sign) with horizontal position hold
+    z_rate: float | None = None
+
+
+@dataclass
+class Body:
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    vx: float = 0.0
+    vy: float = 0.0
+    vz: float = 0.0
+    ax: float = 0.0
+    ay: float = 0.0
+    az: float = 0.0
+    psi: float = 0.0  # NED heading, rad
+    yaw_rate_now: float = 0.0
+    roll: float = 0.0
+    pitch: float = 0.0
+    spool: float = 0.0  # 0 = stopped, 1 = ready to lift
+    on_ground: bool = True
+    # estimate offset: estimate = truth + offset (EKF/vision drift)
+    ox: float = 0.0
+    oy: float = 0.0
+    oz: float = 0.0
+    # wind (ENU m/s) and the controller's low-passed estimate of the disturbance
+    wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    _dist_est: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    terrain: TerrainFn = _flat
+    spool_time: float = 0.5
+    lift_blocked: bool = False  # fault: motors spin but produce no lift
+    ground_speed_impact: float = 0.0  # vertical speed at the last touchdown
+
+    @property
+    def est(self) -> tuple[float, float, float]:
+        return self.x + self.ox, self.y + self.oy, self.z + self.oz
+
+    def ground_height(self) -> float:
+        return self.terrain(self.x, self.y)
+
+    def agl(self) -> float:
+        return self.z - self.terrain(self.x, self.y)
+
+    def step(self, dt: float, g: Guidance, armed: bool) -> bool:
+        """Advance by ``dt``. Returns True on the tick the vehicle touches down."""
+        # motors
+        if armed:
+            self.spool = min(1.0, self.spool + dt / max(self.spool_time, 1e-3))
+        else:
+            self.spool = 0.0
+        thrust = armed and self.spool >= 1.0 and not self.lift_blocked
+        lim = g.limits
+
+        # desired velocity
+        ex, ey, ez = self.est
+        if g.kind == "pos":
+            dx, dy, dz = g.pos[0] - ex, g.pos[1] - ey, g.pos[2] - ez
+            dh = math.hypot(dx, dy)
+            vh = 0.0
+            if dh > 1e-4:
+                vh = min(lim.speed_h, 1.0 * dh, math.sqrt(2.0 * lim.accel_h * 0.7 * dh))
+                vdx, vdy = dx / dh * vh, dy / dh * vh
+            else:
+                vdx = vdy = 0.0
+            vdx += g.vel[0]
+            vdy += g.vel[1]
+            if g.z_rate is not None:
+                vdz = g.z_rate
+            else:
+                vdz = 1.2 * dz
+                lim_z = math.sqrt(2.0 * lim.accel_z * 0.7 * abs(dz))
+                vdz = max(-lim.speed_dn, -lim_z, min(lim.speed_up, lim_z, vdz)) + g.vel[2]
+        elif g.kind == "vel":
+            vdx, vdy, vdz = g.vel
+            if g.z_rate is not None:
+                vdz = g.z_rate
+        else:
+            vdx = vdy = vdz = 0.0
+        # speed limits
+        sh = math.hypot(vdx, vdy)
+        if sh > lim.speed_h > 0:
+            k = lim.speed_h / sh
+            vdx *= k
+            vdy *= k
+        vdz = max(-max(lim.speed_dn, 0.05), min(max(lim.speed_up, 0.05), vdz))
+
+        if self.on_ground:
+            if thrust and vdz > 0.05 and g.kind != "idle":
+                self.on_ground = False
+            else:
+                self.vx = self.vy = self.vz = 0.0
+                self.ax = self.ay = self.az = 0.0
+                self.roll = self.pitch = 0.0
+                self.yaw_rate_now = 0.0
+                self.z = self.ground_height()
+                return False
+
+        # acceleration towards the desired velocity (first order, limited)
+        tau = 0.35
+        axc = (vdx - self.vx) / tau
+        ayc = (vdy - self.vy) / tau
+        azc = (vdz - self.vz) / tau
+        ah = math.hypot(axc, ayc)
+        if ah > lim.accel_h > 0:
+            k = lim.accel_h / ah
+            axc *= k
+            ayc *= k
+        azc = max(-lim.accel_z * 1.5, min(lim.accel_z * 1.5, azc))
+        # wind drag disturbance, partly compensated by the controller's estimate
+        kd = 0.25
+        wx, wy, wz = self.wind
+        dxw, dyw, dzw = kd * (wx - self.vx), kd * (wy - self.vy), kd * (wz - self.vz)
+        de = self._dist_est
+        alpha = min(1.0, dt / 1.0)
+        de[0] += (dxw - de[0]) * alpha
+        de[1] += (dyw - de[1]) * alpha
+        de[2] += (dzw - de[2]) * alpha
+        if thrust:
+            ax = axc + dxw - de[0]
+            ay = ayc + dyw - de[1]
+            az = azc + dzw - de[2]
+        else:
+            # no lift: gravity wins (motors stopped in the air, or lift fault)
+            ax, ay = dxw, dyw
+            az = -GRAVITY + (GRAVITY * self.spool * 0.9 if armed else 0.0) + dzw
+        self.vx += ax * dt
+        self.vy += ay * dt
+        self.vz += az * dt
+        self.x += self.vx * dt
+        self.y += self.vy * dt
+        self.z += self.vz * dt
+        self.ax, self.ay, self.az = ax, ay, az
+
+        # yaw
+        rate = 0.0
+        if g.yaw_kind == "angle":
+            rate = 2.0 * wrap_pi(g.yaw - self.psi)
+        elif g.yaw_kind == "rate":
+            rate = g.yaw_rate
+        elif g.yaw_kind == "travel":
+            if math.hypot(vdx, vdy) > 0.3 and math.hypot(self.vx, self.vy) > 0.2:
+                rate = 2.0 * wrap_pi(math.atan2(vdx, vdy) - self.psi)
+        rate = max(-lim.yaw_rate, min(lim.yaw_rate, rate))
+        if not thrust:
+            rate = 0.0
+        self.yaw_rate_now = rate
+        self.psi = wrap_pi(self.psi + rate * dt)
+
+        # attitude from horizontal acceleration (forward/right in the body frame)
+        s, c = math.sin(self.psi), math.cos(self.psi)
+        a_fwd = ay * c + ax * s
+        a_right = -ay * s + ax * c
+        self.pitch = -math.atan2(a_fwd, GRAVITY)
+        self.roll = math.atan2(a_right, GRAVITY)
+
+        # ground contact
+        gh = self.terrain(self.x, self.y)
+        if self.z <= gh and self.vz <= 0.0:
+            self.ground_speed_impact = -self.vz
+            self.z = gh
+            self.vx = self.vy = self.vz = 0.0
+            self.ax = self.ay = self.az = 0.0
+            self.roll = self.pitch = 0.0
+            self.on_ground = True
+            return True
+        return False

@@ -1,0 +1,699 @@
+"""PX4 personality (1.16 SIH SITL on the onboard/API link, as recorded).
+
+Rules reproduced from the recording (px4-sih-1.16/observations.md):
+
+* Default stream set without any request (ATTITUDE 100 Hz, GLOBAL_POSITION_INT
+  50 Hz, LOCAL_POSITION_NED / ODOMETRY 30 Hz, EXTENDED_SYS_STATE 5 Hz,
+  DISTANCE_SENSOR 10 Hz, HOME_POSITION 0.5 Hz, ...). POSITION_TARGET_* only
+  while the controllers run.
+* custom_mode = (main << 16) | (sub << 24); boot mode AUTO.LOITER. base_mode
+  0x1d in AUTO modes, 0x11 in OFFBOARD with a setpoint stream (0x01 without),
+  0x51 in POSCTL/ALTCTL/MANUAL; +0x80 armed. system_status UNINIT while
+  pre-flight checks fail or the mode cannot arm, STANDBY armable, ACTIVE armed,
+  CRITICAL during a failsafe.
+* Arming before ready, in OFFBOARD without a stream, in AUTO.RTL/LAND on the
+  ground: TEMPORARILY_REJECTED + "Arming denied: Resolve system health
+  failures first" (STATUSTEXTs end in a TAB; long ones come in chunks).
+* OFFBOARD: accepted while disarmed even with no setpoint; armed/in the air it
+  needs any setpoint within COM_OF_LOSS_T, else TEMPORARILY_REJECTED. Loss of
+  the stream for COM_OF_LOSS_T -> "Failsafe activated", CRITICAL, fallback per
+  COM_OBL_RC_ACT (0 = "Position mode", which without RC descends at
+  MPC_LAND_SPEED and lands, as recorded).
+* NAV_TAKEOFF/NAV_LAND/NAV_RETURN_TO_LAUNCH are ACCEPTED even when disarmed
+  (the mode changes). Takeoff: ON_GROUND -> TAKEOFF -> IN_AIR -> AUTO.LOITER;
+  OFFBOARD takeoff skips TAKEOFF. Land -> LANDING -> "Landing detected" ->
+  COM_DISARM_LAND -> "Disarmed by landing" -> the mode selected before arming.
+* Parameters are bytewise encoded; replies carry the real index; PARAM_SET of
+  the wrong type gets no reply; the list ends with ``_HASH_CHECK``.
+* REQUEST_MESSAGE of an unknown id: DENIED. AUTOPILOT_VERSION capabilities
+  0xE8FF (PARAM_ENCODE_BYTEWISE set, SET_POSITION_TARGET_GLOBAL_INT not set,
+  though the message is accepted).
+"""
+
+from __future__ import annotations
+
+import math
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from .autopilot import (
+    ACCEPTED,
+    CMD_COMPONENT_ARM_DISARM,
+    CMD_DO_REPOSITION,
+    CMD_DO_SET_MODE,
+    CMD_NAV_LAND,
+    CMD_NAV_RETURN_TO_LAUNCH,
+    CMD_NAV_TAKEOFF,
+    DENIED,
+    LANDED_IN_AIR,
+    LANDED_LANDING,
+    LANDED_ON_GROUND,
+    LANDED_TAKEOFF,
+    SEV_CRITICAL,
+    SEV_INFO,
+    SEV_WARNING,
+    STATE_ACTIVE,
+    STATE_CRITICAL,
+    STATE_STANDBY,
+    STATE_UNINIT,
+    TEMPORARILY_REJECTED,
+    UNSUPPORTED,
+    Autopilot,
+    Command,
+    Setpoint,
+    Stream,
+)
+from .params import Encoding, ParamStore, load_table
+from .physics import Limits, wrap_pi
+
+# (main, sub) -> name
+MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = (
+    1, 2, 3, 4, 5, 6, 7,
+)  # fmt: skip
+SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
+MODES: dict[tuple[int, int], str] = {
+    (MAIN_MANUAL, 0): "MANUAL",
+    (MAIN_ALTCTL, 0): "ALTCTL",
+    (MAIN_POSCTL, 0): "POSCTL",
+    (MAIN_AUTO, SUB_READY): "AUTO.READY",
+    (MAIN_AUTO, SUB_TAKEOFF): "AUTO.TAKEOFF",
+    (MAIN_AUTO, SUB_LOITER): "AUTO.LOITER",
+    (MAIN_AUTO, SUB_MISSION): "AUTO.MISSION",
+    (MAIN_AUTO, SUB_RTL): "AUTO.RTL",
+    (MAIN_AUTO, SUB_LAND): "AUTO.LAND",
+    (MAIN_AUTO, 8): "AUTO.FOLLOW_TARGET",
+    (MAIN_AUTO, 9): "AUTO.PRECLAND",
+    (MAIN_ACRO, 0): "ACRO",
+    (MAIN_OFFBOARD, 0): "OFFBOARD",
+    (MAIN_STABILIZED, 0): "STABILIZED",
+}
+MODE_BY_NAME = {v: k for k, v in MODES.items()}
+MANUAL_MODES = {MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_ACRO, MAIN_STABILIZED}
+MANUAL_TEXT = {
+    MAIN_MANUAL: "Manual",
+    MAIN_ALTCTL: "Altitude",
+    MAIN_POSCTL: "Position",
+    MAIN_ACRO: "Acro",
+    MAIN_STABILIZED: "Stabilized",
+}
+
+ARM_DENIED = "Arming denied: Resolve system health failures first"
+
+# Default rates (Hz) of the onboard/API link, as configured in PX4 (measured ~2 % lower)
+DEFAULT_RATES: dict[int, float] = {
+    0: 1.0,  # HEARTBEAT
+    30: 100.0,  # ATTITUDE
+    31: 50.0,  # ATTITUDE_QUATERNION
+    105: 50.0,  # HIGHRES_IMU
+    33: 50.0,  # GLOBAL_POSITION_INT
+    32: 30.0,  # LOCAL_POSITION_NED
+    331: 30.0,  # ODOMETRY
+    141: 10.0,  # ALTITUDE
+    132: 10.0,  # DISTANCE_SENSOR
+    74: 10.0,  # VFR_HUD
+    24: 8.0,  # GPS_RAW_INT (GPS-driven)
+    1: 5.0,  # SYS_STATUS
+    245: 5.0,  # EXTENDED_SYS_STATE
+    230: 1.0,  # ESTIMATOR_STATUS
+    2: 1.0,  # SYSTEM_TIME
+    147: 0.5,  # BATTERY_STATUS
+    242: 0.5,  # HOME_POSITION
+    85: 10.0,  # POSITION_TARGET_LOCAL_NED (only while controllers run)
+    87: 10.0,  # POSITION_TARGET_GLOBAL_INT (idem)
+    36: 10.0,  # SERVO_OUTPUT_RAW (idem)
+}
+
+
+def make_params(sysid: int) -> ParamStore:
+    store = ParamStore(load_table("px4_sih"), Encoding.BYTEWISE)
+    store.set("MAV_SYS_ID", sysid)
+    return store
+
+
+def encode_mode(main: int, sub: int) -> int:
+    return (main << 16) | (sub << 24)
+
+
+class Px4(Autopilot):
+    autopilot_type = 12  # MAV_AUTOPILOT_PX4
+    firmware = "px4"
+    capabilities = 0xE8FF
+    param_index_on_named_reply = True
+    default_land_detect_delay = 1.0
+    params_per_tick = 20  # ~1000 PARAM_VALUE/s (911 in 0.9 s measured)
+
+    def __init__(self, *a: object, **k: object) -> None:
+        super().__init__(*a, **k)  # type: ignore[arg-type]
+        self.main, self.sub = MAIN_AUTO, SUB_LOITER
+        self.mode = encode_mode(self.main, self.sub)
+        self.mode_at_arm = (self.main, self.sub)
+        self.takeoff_alt: float | None = None
+        self.takeoff_phase = ""
+        self.takeoff_done_t = 0.0
+        self.landed_detected = True
+        self.landed_t = self.now
+        self.disarm_at: float | None = None
+        self.rtl_phase = ""
+        self.rtl_alt = 0.0
+        self.rtl_t = 0.0
+        self.failsafe_action = ""
+        self.ready_announced = False
+        self.origin_set = bool(self.opts.gps)
+        self.reposition: tuple[float, float, float] | None = None
+        self.sent_origin_once = False
+        self.gps_fs_since: float | None = None
+        self.reset_streams()
+
+    def reset_streams(self) -> None:
+        self.streams.clear()
+        scale = self.opts.telemetry_scale
+        for mid, hz in DEFAULT_RATES.items():
+            rate = hz if mid == 0 else hz * scale
+            if rate > 0:
+                self.streams[mid] = Stream(1.0 / rate, self.now)
+
+    def default_rates(self) -> dict[int, float]:
+        return DEFAULT_RATES
+
+    def statustext(self, severity: int, text: str) -> None:
+        super().statustext(severity, text + "\t")
+
+    # ----------------------------------------------------------- params view
+    def p(self, name: str, default: float = 0.0) -> float:
+        return self.params.get(name, default)
+
+    def limits(self) -> Limits:
+        sh = self.p("MPC_XY_CRUISE", 5.0)
+        if self.speed_override and self.main == MAIN_AUTO:
+            sh = self.speed_override
+        return Limits(
+            sh,
+            self.p("MPC_Z_VEL_MAX_UP", 3.0),
+            self.p("MPC_Z_VEL_MAX_DN", 1.5),
+            self.p("MPC_ACC_HOR", 3.0),
+            max(self.p("MPC_ACC_UP_MAX", 4.0) * 0.5, 0.5),
+            math.radians(self.p("MPC_YAWRAUTO_MAX", 60.0)),
+        )
+
+    def offboard_limits(self) -> Limits:
+        lim = self.limits()
+        return Limits(self.p("MPC_XY_VEL_MAX", 12.0), lim.speed_up, lim.speed_dn, lim.accel_h,
+                      lim.accel_z, lim.yaw_rate)  # fmt: skip
+
+    def param_type_acceptable(self, stored: int, sent: int) -> bool:
+        return stored == sent
+
+    def after_param_list(self) -> None:
+        h = self.params.hash_check()
+        from .params import encode_value
+
+        self.emit(
+            mav.MAVLink_param_value_message(
+                b"_HASH_CHECK", encode_value(5, h, Encoding.BYTEWISE), 5, len(self.params), 65535
+            )
+        )
+
+    def unknown_message_result(self) -> int:
+        return DENIED
+
+    # ---------------------------------------------------------------- status
+    def ready(self) -> bool:
+        """Pre-flight checks pass (EKF ready)."""
+        return self.ekf_ready()
+
+    def offboard_alive(self) -> bool:
+        return self.now - self.last_setpoint_t <= self.p("COM_OF_LOSS_T", 1.0)
+
+    def mode_armable(self) -> bool:
+        if self.main == MAIN_OFFBOARD:
+            return self.offboard_alive()
+        if self.main in MANUAL_MODES:
+            return False  # no RC
+        if self.main == MAIN_AUTO and self.sub in (SUB_RTL, SUB_LAND) and self.body.on_ground:
+            return False
+        return True
+
+    def base_mode(self) -> int:
+        bm = 0x01
+        if self.main == MAIN_AUTO:
+            bm |= 0x1C
+        elif self.main == MAIN_OFFBOARD:
+            if self.offboard_alive():
+                bm |= 0x10
+        elif self.main == MAIN_ACRO:
+            bm |= 0x40
+        else:
+            bm |= 0x50
+        if self.armed:
+            bm |= 0x80
+        return bm
+
+    def system_status(self) -> int:
+        if self.failsafe:
+            return STATE_CRITICAL
+        if self.armed:
+            return STATE_ACTIVE
+        if not self.ready() or not self.mode_armable():
+            return STATE_UNINIT
+        return STATE_STANDBY
+
+    def mode_name(self) -> str:
+        if self.failsafe and self.failsafe_action == "position":
+            return "POSCTL"
+        return MODES.get((self.main, self.sub), f"{self.main}.{self.sub}")
+
+    def msg_heartbeat(self) -> object:
+        main, sub = self.main, self.sub
+        if self.failsafe and self.failsafe_action == "position":
+            main, sub = MAIN_POSCTL, 0
+        self.mode = encode_mode(main, sub)
+        bm = self.base_mode()
+        if self.failsafe and self.failsafe_action == "position":
+            bm = 0x51 | (0x80 if self.armed else 0)
+        return mav.MAVLink_heartbeat_message(2, 12, bm, self.mode, self.system_status(), 3)
+
+    def home_q(self) -> list[float]:
+        return list(self.quaternion())
+
+    def gps_fix_type(self) -> int:
+        return 3
+
+    def battery_mv(self) -> int:
+        return 15300
+
+    def current_ca(self) -> int:
+        return -100
+
+    def airspeed(self) -> float:
+        return math.nan
+
+    def throttle_pct(self) -> int:
+        if not self.armed:
+            return 0
+        return 0 if self.body.on_ground else 50
+
+    def autopilot_version_fields(self) -> tuple[int, int, int, list[int], int, list[int]]:
+        custom = [0, 0, 0, 27, 61, 205, 46, 117]
+        return 17825984, 17825984, 101854463, custom, 5283920058631409239, [8] + [0] * 17
+
+    def msg_autopilot_version(self) -> object:
+        fsw, msw, osw, fcv, uid, uid2 = self.autopilot_version_fields()
+        return mav.MAVLink_autopilot_version_message(
+            self.capabilities, fsw, msw, osw, 1, fcv, fcv, [0] * 8, 0, 0, uid, uid2
+        )
+
+    def msg_position_target_local(self) -> object | None:
+        if not self.armed or self.body.on_ground and self.main != MAIN_AUTO:
+            return None
+        return super().msg_position_target_local()
+
+    def msg_servo_output_raw(self) -> object | None:
+        if not self.armed:
+            return None
+        return super().msg_servo_output_raw()
+
+    # ----------------------------------------------------------------- modes
+    def _set_mode(self, main: int, sub: int) -> None:
+        if (main, sub) != (self.main, self.sub):
+            self.clear_hold()
+            self.cmd_yaw = None
+            self.reposition = None
+        self.main, self.sub = main, sub
+        self.mode = encode_mode(main, sub)
+        if self.failsafe:
+            self.failsafe = False
+            self.failsafe_action = ""
+        if main == MAIN_AUTO and sub == SUB_RTL:
+            self.start_rtl()
+        if main == MAIN_AUTO and sub == SUB_LAND and not self.body.on_ground:
+            self.landed_state = LANDED_LANDING
+
+    def request_mode(self, main: int, sub: int) -> int:
+        if main == MAIN_AUTO and sub == 0:
+            sub = SUB_LOITER
+        if (main, sub) not in MODES:
+            return UNSUPPORTED
+        airborne = self.armed
+        if main == MAIN_OFFBOARD and airborne and not self.offboard_alive():
+            self.statustext(SEV_CRITICAL, "Switching to Offboard is currently not available")
+            return TEMPORARILY_REJECTED
+        if main in MANUAL_MODES and airborne:
+            self.statustext(
+                SEV_CRITICAL, f"Switching to {MANUAL_TEXT[main]} is currently not available"
+            )
+            return TEMPORARILY_REJECTED
+        if main == MAIN_AUTO and sub == SUB_TAKEOFF:
+            self.begin_takeoff(None)
+            return ACCEPTED
+        self._set_mode(main, sub)
+        return ACCEPTED
+
+    def on_set_mode_message(self, m: object) -> None:
+        cm = int(m.custom_mode)  # type: ignore[attr-defined]
+        self.request_mode((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
+
+    # -------------------------------------------------------------- commands
+    def command(self, cmd: Command) -> int | None:
+        c, p = cmd.command, cmd.params
+        if c == CMD_COMPONENT_ARM_DISARM:
+            return self.arm_disarm(p[0] > 0.5, int(p[1]) == 21196)
+        if c == CMD_DO_SET_MODE:
+            if int(p[0]) & 1 == 0:
+                return UNSUPPORTED
+            return self.request_mode(int(p[1]), int(p[2]))
+        if c == CMD_NAV_TAKEOFF:
+            return self.cmd_takeoff(p[6])
+        if c == CMD_NAV_LAND:
+            self.statustext(SEV_INFO, "Landing at current position")
+            self._set_mode(MAIN_AUTO, SUB_LAND)
+            return ACCEPTED
+        if c == CMD_NAV_RETURN_TO_LAUNCH:
+            self._set_mode(MAIN_AUTO, SUB_RTL)
+            return ACCEPTED
+        if c == CMD_DO_REPOSITION:
+            return self.cmd_reposition(cmd)
+        return super().command(cmd)
+
+    def arm_disarm(self, arm: bool, force: bool) -> int:
+        if not arm:
+            if not self.armed:
+                return ACCEPTED
+            if not self.body.on_ground and not force:
+                self.statustext(SEV_CRITICAL, "Disarming denied: not landed")
+                return TEMPORARILY_REJECTED
+            self.disarm("Disarmed by external command")
+            return ACCEPTED
+        if self.armed:
+            return ACCEPTED
+        if not force and (not self.ready() or not self.mode_armable()):
+            self.statustext(SEV_CRITICAL, ARM_DENIED)
+            return TEMPORARILY_REJECTED
+        self.armed = True
+        self.arm_t = self.now
+        self.mode_at_arm = (self.main, self.sub)
+        self.set_home_here()
+        self.statustext(SEV_INFO, "Armed by external command")
+        if self.main == MAIN_AUTO and self.sub == SUB_TAKEOFF:
+            self.begin_takeoff(self.takeoff_alt)
+        return ACCEPTED
+
+    def disarm(self, text: str) -> None:
+        if not self.armed:
+            return
+        self.armed = False
+        self.disarm_at = None
+        self.body.lift_blocked = False
+        self.takeoff_phase = ""
+        self.failsafe = False
+        self.failsafe_action = ""
+        self.statustext(SEV_INFO, text)
+        # "mode after disarming": PX4 restores the mode selected before arming
+        main, sub = self.mode_at_arm
+        if main == MAIN_AUTO and sub in (SUB_TAKEOFF, SUB_LAND, SUB_RTL):
+            main, sub = MAIN_AUTO, SUB_LOITER
+        self.main, self.sub = main, sub
+        self.mode = encode_mode(main, sub)
+        self.clear_hold()
+
+    def cmd_takeoff(self, alt_amsl: float) -> int:
+        if not math.isfinite(alt_amsl):
+            rel = self.p("MIS_TAKEOFF_ALT", 2.5)
+            self.statustext(SEV_INFO, f"Using default takeoff altitude: {rel:.1f} m")
+        else:
+            rel = alt_amsl - self.home_geo[2]
+            if rel < 1.0:
+                self.statustext(SEV_WARNING, "Takeoff altitude below home, using 1 m")
+                rel = 1.0
+        self.begin_takeoff(rel)
+        return ACCEPTED
+
+    def begin_takeoff(self, rel: float | None) -> None:
+        if rel is None:
+            rel = self.p("MIS_TAKEOFF_ALT", 2.5)
+        self._set_mode(MAIN_AUTO, SUB_TAKEOFF)
+        self.takeoff_alt = rel
+        self.takeoff_phase = ""
+        if self.armed:
+            e, n, u = self.body.est
+            base = self.home_local[2] if self.body.on_ground else self.home_local[2]
+            self.takeoff_target = (e, n, max(base + rel, u if not self.body.on_ground else base))
+            self.takeoff_phase = "climb"
+            if self.body.on_ground and self.cf.fail_liftoffs > 0:
+                self.cf.fail_liftoffs -= 1
+                self.body.lift_blocked = True
+
+    takeoff_target: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def cmd_reposition(self, cmd: Command) -> int:
+        p = cmd.params
+        lat, lon = (p[4] * 1e-7, p[5] * 1e-7) if cmd.is_int else (p[4], p[5])
+        alt = p[6]
+        e, n, u = self.body.est
+        if math.isfinite(lat) and math.isfinite(lon) and (lat or lon):
+            e, n = self.plane.horizontal_from_geodetic(lat, lon)
+        if math.isfinite(alt):
+            u = alt - self.plane.amsl
+        self._set_mode(MAIN_AUTO, SUB_LOITER)
+        self.reposition = (e, n, u)
+        if math.isfinite(p[1]) and p[0] > 0:
+            self.speed_override = p[0]
+        return ACCEPTED
+
+    def on_setpoint(self, sp: Setpoint) -> None:
+        super().on_setpoint(sp)
+        self.clear_hold() if sp.pos is None else None
+
+    # ------------------------------------------------------------ per tick
+    def start_rtl(self) -> None:
+        e, n, u = self.body.est
+        home_up = self.home_local[2]
+        ret = max(u, home_up + self.p("RTL_RETURN_ALT", 30.0))
+        self.rtl_alt = ret
+        self.rtl_phase = "climb"
+        self.statustext(SEV_INFO, "Returning to launch")
+        amsl = self.plane.amsl + ret
+        above = ret - home_up
+        self.statustext(
+            SEV_INFO, f"RTL: start return at {amsl:.0f} m ({above:.0f} m above destination)"
+        )
+        self.clear_hold()
+
+    def land_rate(self) -> float:
+        agl = self.body.agl()
+        a1, a2 = self.p("MPC_LAND_ALT1", 10.0), self.p("MPC_LAND_ALT2", 5.0)
+        fast = self.p("MPC_Z_V_AUTO_DN", 1.5)
+        slow = self.p("MPC_LAND_SPEED", 0.7)
+        if agl >= a1:
+            return fast
+        if agl <= a2 or a1 <= a2:
+            return slow
+        return slow + (fast - slow) * (agl - a2) / (a1 - a2)
+
+    def update_mode(self, dt: float) -> None:
+        if not self.ready_announced and self.ready():
+            self.ready_announced = True
+            if not self.home_set and (self.opts.gps or self.origin_set):
+                self.set_home_here()
+                self.send_message_now(242)
+        if not self.sent_origin_once and self.origin_set and self.uptime() > 0.3:
+            self.sent_origin_once = True
+            self.send_message_now(49)
+        lim = self.limits()
+        b = self.body
+        if not self.armed:
+            self.idle()
+            return
+        # offboard loss failsafe
+        if self.main == MAIN_OFFBOARD and not self.failsafe and not self.offboard_alive():
+            self.trigger_offboard_failsafe()
+        self.check_gps_failsafe()
+        if self.failsafe:
+            act = self.failsafe_action
+            if act in ("position", "land"):
+                if b.on_ground:
+                    self.idle()
+                else:
+                    self.descend_in_place(self.p("MPC_LAND_SPEED", 0.7), lim)
+                    self.landed_state = (
+                        LANDED_LANDING if act == "land" else self.landed_state
+                    )
+            else:
+                self.hold(lim)
+            return
+        main, sub = self.main, self.sub
+        if main == MAIN_OFFBOARD:
+            sp = self.setpoint
+            if sp is None:
+                self.hold(lim)
+            elif b.on_ground and sp.pos is not None and sp.pos[2] <= b.est[2] + 0.05:
+                self.idle()
+            else:
+                self.track_setpoint(sp, self.offboard_limits(), travel_yaw=False)
+            return
+        if main == MAIN_AUTO:
+            if sub == SUB_TAKEOFF:
+                self.run_takeoff(lim)
+            elif sub == SUB_LAND:
+                self.run_land(lim)
+            elif sub == SUB_RTL:
+                self.run_rtl(lim)
+            elif self.reposition is not None:
+                self.goto(self.reposition, "travel", lim=lim)
+            elif b.on_ground:
+                self.idle()
+            else:
+                self.hold(lim)
+            return
+        self.hold(lim)
+
+    def trigger_offboard_failsafe(self) -> None:
+        self.statustext(SEV_CRITICAL, "Failsafe activated")
+        act = int(self.p("COM_OBL_RC_ACT", 0))
+        self.failsafe = True
+        if act in (0, 1, 2):
+            self.failsafe_action = "position"
+        elif act == 3:
+            self.failsafe = False
+            self._set_mode(MAIN_AUTO, SUB_RTL)
+            self.failsafe = True
+            self.failsafe_action = "rtl"
+        elif act == 4:
+            self.failsafe = False
+            self._set_mode(MAIN_AUTO, SUB_LAND)
+            self.failsafe = True
+            self.failsafe_action = "land"
+        else:
+            self.failsafe = False
+            self._set_mode(MAIN_AUTO, SUB_LOITER)
+            self.failsafe = True
+            self.failsafe_action = "hold"
+        self.clear_hold()
+
+    def check_gps_failsafe(self) -> None:
+        lost = self.opts.gps and self.sf.gps_lost and not self.vision_ok()
+        if not lost:
+            self.gps_fs_since = None
+            return
+        if self.gps_fs_since is None:
+            self.gps_fs_since = self.now
+            return
+        if self.now - self.gps_fs_since > 1.0 and not self.failsafe and not self.body.on_ground:
+            self.statustext(SEV_CRITICAL, "Failsafe activated")
+            self._set_mode(MAIN_AUTO, SUB_LAND)
+            self.failsafe = True
+            self.failsafe_action = "land"
+
+    def run_takeoff(self, lim: Limits) -> None:
+        b = self.body
+        if self.takeoff_phase == "":
+            if b.on_ground:
+                self.idle()
+            else:
+                self.hold(lim)
+            return
+        tko = min(self.p("MPC_TKO_SPEED", 1.5), lim.speed_up) * 0.5
+        tl = Limits(0.0, tko, lim.speed_dn, lim.accel_h, 0.6, lim.yaw_rate)
+        self.goto(self.takeoff_target, "hold", lim=tl)
+        self.guid.yaw_kind = "hold"
+        if self.takeoff_phase == "climb" and b.est[2] >= self.takeoff_target[2] - 0.12:
+            self.takeoff_phase = "done"
+            self.takeoff_done_t = self.now
+            self.landed_state = LANDED_IN_AIR
+        if self.takeoff_phase == "done" and self.now - self.takeoff_done_t >= 0.4:
+            self.takeoff_phase = ""
+            self._set_mode(MAIN_AUTO, SUB_LOITER)
+            self.hold_pos = self.takeoff_target
+
+    def run_land(self, lim: Limits) -> None:
+        if self.body.on_ground:
+            self.idle()
+            return
+        self.descend_in_place(self.land_rate(), lim)
+
+    def run_rtl(self, lim: Limits) -> None:
+        b = self.body
+        e, n, u = b.est
+        hx, hy, hz = self.home_local
+        if self.rtl_phase == "climb":
+            if self.hold_pos is None:
+                self.hold_pos = (e, n, self.rtl_alt)
+            self.goto((self.hold_pos[0], self.hold_pos[1], self.rtl_alt), "hold", lim=lim)
+            if u >= self.rtl_alt - 0.3 or b.on_ground and not self.armed:
+                self.rtl_phase = "return"
+                self.clear_hold()
+        elif self.rtl_phase == "return":
+            self.goto((hx, hy, self.rtl_alt), "travel", lim=lim)
+            if math.hypot(e - hx, n - hy) < 1.0:
+                delay = self.p("RTL_LAND_DELAY", 0.0)
+                self.rtl_t = self.now
+                if delay == 0:
+                    self.statustext(SEV_INFO, "RTL: land at destination")
+                    self.rtl_phase = "land"
+                    self.landed_state = LANDED_LANDING
+                else:
+                    self.rtl_phase = "descend"
+                self.clear_hold()
+        elif self.rtl_phase == "descend":
+            target = hz + self.p("RTL_DESCEND_ALT", 10.0)
+            self.goto((hx, hy, min(self.rtl_alt, target)), "hold", lim=lim)
+            delay = self.p("RTL_LAND_DELAY", 0.0)
+            if abs(u - min(self.rtl_alt, target)) < 0.3:
+                if self.rtl_phase == "descend" and self.rtl_t == 0:
+                    self.rtl_t = self.now
+                if delay >= 0 and self.now - self.rtl_t >= delay:
+                    self.statustext(SEV_INFO, "RTL: land at destination")
+                    self.rtl_phase = "land"
+                    self.landed_state = LANDED_LANDING
+                    self.clear_hold()
+        else:
+            if b.on_ground:
+                self.idle()
+            else:
+                if self.hold_pos is None:
+                    self.hold_pos = (hx, hy, u)
+                self.descend_in_place(self.land_rate(), lim)
+
+    def on_liftoff(self) -> None:
+        self.landed_detected = False
+        self.statustext(SEV_INFO, "Takeoff detected")
+        if self.main == MAIN_AUTO and self.sub == SUB_TAKEOFF:
+            self.landed_state = LANDED_TAKEOFF
+        else:
+            self.landed_state = LANDED_IN_AIR
+
+    def post_physics(self, dt: float) -> None:
+        now = self.now
+        b = self.body
+        delay = self.opts.land_detect_delay
+        if delay is None:
+            delay = self.default_land_detect_delay
+        if (
+            not self.landed_detected
+            and b.on_ground
+            and self.touchdown_t is not None
+            and now - self.touchdown_t >= delay
+        ):
+            self.landed_detected = True
+            self.landed_t = now
+            self.landed_state = LANDED_ON_GROUND
+            self.statustext(SEV_INFO, "Landing detected")
+            if self.armed:
+                self.disarm_at = now + self.p("COM_DISARM_LAND", 2.0)
+        if self.landed_detected:
+            self.landed_state = LANDED_ON_GROUND
+        elif not b.on_ground and self.landed_state == LANDED_ON_GROUND:
+            self.landed_state = LANDED_IN_AIR
+        if self.armed:
+            if self.disarm_at is not None and now >= self.disarm_at:
+                if self.p("COM_DISARM_LAND", 2.0) > 0:
+                    self.disarm("Disarmed by landing")
+                self.disarm_at = None
+            elif (
+                self.landed_detected
+                and self.disarm_at is None
+                and self.takeoff_phase == ""
+                and now - self.arm_t >= self.p("COM_DISARM_PRFLT", 10.0) > 0
+                and self.landed_t <= self.arm_t
+            ):
+                self.disarm("Disarmed by auto preflight disarming")
+        _ = wrap_pi

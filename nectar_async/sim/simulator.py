@@ -1,0 +1,212 @@
+"""The simulator: N vehicles, one physics/telemetry tick loop, their sockets."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import logging
+import random
+import time
+from types import TracebackType
+from typing import Any, Self
+
+from .config import DEFAULT_HOME_ARDUPILOT, DEFAULT_HOME_PX4, VehicleOptions
+from .geodesy import LocalTangentPlane
+from .vehicle import SimVehicle
+
+log = logging.getLogger(__name__)
+
+FIRMWARES = ("ardupilot", "px4")
+
+
+@dataclasses.dataclass
+class TickStats:
+    ticks: int = 0
+    overruns: int = 0
+    skipped: int = 0
+    max_lag: float = 0.0
+    busy: float = 0.0  # seconds of CPU spent in ticks
+    started: float = 0.0
+
+
+class Simulator:
+    """A MAVLink multirotor simulator (ArduCopter or PX4 personality).
+
+    ::
+
+        async with Simulator(firmware="px4", count=3) as sim:
+            v = sim.vehicles[0]
+            print(v.connection_string)   # udpin:127.0.0.1:14540
+
+    Endpoints (vehicle ``i``, system id ``i + 1``, component 1):
+
+    * ArduPilot: TCP server on ``tcp_base_port + 10*i`` (5760); with
+      ``udp_out_base_port`` it also sends UDP to ``udp_out_base_port + 10*i``
+      (14550) and answers whoever talks to that socket.
+    * PX4: UDP socket bound to ``udp_local_base_port + i`` (14580) that sends to
+      ``udp_remote_base_port + i`` (14540) and switches to the source address of
+      incoming packets.
+
+    A base port of 0 makes every vehicle bind an ephemeral port (read it back
+    from ``sim.vehicles[i]``); for PX4, ``udp_remote_base_port=None`` means
+    "send nowhere until a client talks" (connect with ``udpout:`` to
+    ``vehicle.udp_port``).
+
+    ``options`` is the template :class:`VehicleOptions`; keyword arguments of
+    VehicleOptions (``ekf_time``, ``legacy_wpnav``, ``vio``, ...) can be given
+    directly. ``spacing`` places vehicle i ``i*spacing`` metres east of home.
+    """
+
+    def __init__(
+        self,
+        firmware: str = "px4",
+        count: int = 1,
+        home: tuple[float, float, float] | None = None,
+        seed: int = 0,
+        *,
+        rate_hz: float = 50.0,
+        host: str = "127.0.0.1",
+        tcp_base_port: int = 5760,
+        udp_out_base_port: int | None = None,
+        udp_local_base_port: int = 14580,
+        udp_remote_base_port: int | None = 14540,
+        options: VehicleOptions | None = None,
+        spacing: float = 0.0,
+        **option_overrides: Any,
+    ) -> None:
+        if firmware not in FIRMWARES:
+            raise ValueError(f"firmware must be one of {FIRMWARES}, not {firmware!r}")
+        if count < 1:
+            raise ValueError("count must be >= 1")
+        self.firmware = firmware
+        self.count = count
+        self.home = home or (DEFAULT_HOME_ARDUPILOT if firmware == "ardupilot" else DEFAULT_HOME_PX4)
+        self.seed = seed
+        self.rate_hz = rate_hz
+        self.dt = 1.0 / rate_hz
+        self.host = host
+        self.stats = TickStats()
+        self._task: asyncio.Task[None] | None = None
+        base = options or VehicleOptions()
+        if option_overrides:
+            base = dataclasses.replace(base, **option_overrides)
+        plane = LocalTangentPlane(*self.home)
+        self.vehicles: list[SimVehicle] = []
+        for i in range(count):
+            opts = dataclasses.replace(
+                base,
+                sysid=i + 1,
+                proximity=list(base.proximity),
+                obstacles=list(base.obstacles),
+                param_overrides=dict(base.param_overrides),
+            )
+            if spacing:
+                lat, lon, amsl, _ = plane.to_geodetic(i * spacing, 0.0, 0.0)
+                opts.home = (lat, lon, self.home[2])
+            else:
+                opts.home = self.home
+            rng = random.Random(seed * 7919 + i)
+            if firmware == "ardupilot":
+                tcp = tcp_base_port + 10 * i if tcp_base_port else 0
+                udp_bind = 0 if udp_out_base_port is not None else None
+                remote = (udp_out_base_port + 10 * i) if udp_out_base_port else None
+                v = SimVehicle(i, firmware, opts, rng, host, tcp, udp_bind, remote)
+            else:
+                bind = udp_local_base_port + i if udp_local_base_port else 0
+                remote = udp_remote_base_port + i if udp_remote_base_port else None
+                v = SimVehicle(i, firmware, opts, rng, host, None, bind, remote)
+            self.vehicles.append(v)
+
+    # ------------------------------------------------------------ lifecycle
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        now = loop.time()
+        try:
+            for v in self.vehicles:
+                await v.start(now)
+        except BaseException:
+            for v in self.vehicles:
+                await v.stop()
+            raise
+        self.stats = TickStats(started=now)
+        self._task = asyncio.create_task(self._run(), name="nectar-sim-tick")
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except asyncio.CancelledError:
+                pass
+            self._task = None
+        for v in self.vehicles:
+            await v.stop()
+
+    async def __aenter__(self) -> Self:
+        await self.start()
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.stop()
+
+    async def run_forever(self) -> None:
+        """Run until cancelled (the CLI uses this)."""
+        if self._task is None:
+            await self.start()
+        assert self._task is not None
+        await self._task
+
+    # ----------------------------------------------------------------- loop
+    async def _run(self) -> None:
+        loop = asyncio.get_running_loop()
+        dt = self.dt
+        next_t = loop.time()
+        st = self.stats
+        while True:
+            now = loop.time()
+            lag = now - next_t
+            if lag > st.max_lag and st.ticks > 5:
+                st.max_lag = lag
+            if lag > 0.25:
+                # far behind (debugger, suspended process): skip, do not fast-forward physics
+                skipped = int(lag / dt)
+                st.skipped += skipped
+                next_t += skipped * dt
+            t0 = time.perf_counter()
+            for v in self.vehicles:
+                try:
+                    v.tick(now, dt)
+                except Exception:  # one broken vehicle must not stop the others
+                    log.exception("vehicle %d tick failed", v.sysid)
+            st.busy += time.perf_counter() - t0
+            st.ticks += 1
+            next_t += dt
+            delay = next_t - loop.time()
+            if delay < 0:
+                st.overruns += 1
+                await asyncio.sleep(0)
+            else:
+                await asyncio.sleep(delay)
+
+    # ---------------------------------------------------------------- info
+    def describe(self) -> list[str]:
+        """One line per vehicle: where to connect."""
+        out = []
+        for v in self.vehicles:
+            if v.tcp_port is not None:
+                line = f"vehicle {v.sysid}: ArduCopter on {v.connection_string}"
+                if v.udp_remote_port:
+                    line += f" (+ UDP out to 127.0.0.1:{v.udp_remote_port})"
+            else:
+                line = (
+                    f"vehicle {v.sysid}: PX4 sending from udp 127.0.0.1:{v.udp_port} to "
+                    f"127.0.0.1:{v.udp_remote_port} -> connect with {v.mavsdk_address} "
+                    f"(pymavlink {v.connection_string})"
+                )
+            out.append(line)
+        return out
