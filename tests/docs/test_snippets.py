@@ -160,6 +160,13 @@ def compile_snippet(snippet: Snippet, docs_dir: Path) -> tuple[object, bool]:
 # =========================================================================== running
 
 
+def sim_kwargs(firmware: str) -> dict[str, Any]:
+    """Simulator arguments that bind ephemeral loopback ports (parallel-safe)."""
+    if firmware == "ardupilot":
+        return {"tcp_base_port": 0}
+    return {"udp_local_base_port": 0, "udp_remote_base_port": None}
+
+
 @contextlib.asynccontextmanager
 async def _simulator(firmware: str, count: int) -> AsyncIterator[list[str]]:
     """Start the built-in simulator; yield the connection strings of its vehicles."""
@@ -167,18 +174,8 @@ async def _simulator(firmware: str, count: int) -> AsyncIterator[list[str]]:
     simulator = getattr(sim_mod, "Simulator", None)
     if simulator is None:
         pytest.skip("nectar_async.sim.Simulator does not exist yet")
-    async with simulator(firmware=firmware, count=count) as sim:
-        yield _urls_of(sim)
-
-
-def _urls_of(sim: Any) -> list[str]:
-    urls = getattr(sim, "urls", None)
-    if urls is None:
-        url = getattr(sim, "url", None)
-        urls = [url] if isinstance(url, str) else None
-    if not urls:
-        raise AssertionError(f"cannot find the connection strings of {sim!r}")
-    return [str(u) for u in urls]
+    async with simulator(firmware=firmware, count=count, **sim_kwargs(firmware)) as sim:
+        yield [v.connection_string for v in sim.vehicles]
 
 
 async def run_snippet(snippet: Snippet, docs_dir: Path = DOCS) -> dict[str, Any]:
