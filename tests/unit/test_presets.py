@@ -50,9 +50,9 @@ def test_pid_presets_load(fw: str, name: str) -> None:
     for axis in ("x", "y", "z", "yaw"):
         assert {"kp", "ki", "kd", "output_min", "output_max"} <= set(data[axis])
     # sensible ranges (m/s, rad/s)
-    for axis in (cfg.x, cfg.y):
-        assert 0.5 <= axis.kp <= 1.5
-        assert axis.output_min == -axis.output_max
+    for horizontal in (cfg.x, cfg.y):
+        assert 0.5 <= horizontal.kp <= 1.5
+        assert horizontal.output_min == -horizontal.output_max
     indoor = "indoor" in name
     assert cfg.x.output_max <= (1.0 if indoor else 2.0)
     assert cfg.x.output_max >= (0.5 if indoor else 1.0)
