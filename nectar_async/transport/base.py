@@ -91,7 +91,8 @@ class TransportTelemetry:
 
     ``distance_sensors`` holds an immutable mapping sensor id -> latest reading;
     ``rangefinder`` the latest DOWN-facing distance (m); ``heading`` the compass
-    heading (NED degrees); ``rel_alt`` the height above home (m).
+    heading (NED degrees); ``rel_alt`` the height above home (m); ``origin`` the
+    EKF origin the local frame is relative to (when the autopilot reports it).
     """
 
     __slots__ = (
@@ -104,6 +105,7 @@ class TransportTelemetry:
         "home",
         "landed_state",
         "local_pose",
+        "origin",
         "rangefinder",
         "rel_alt",
         "state",
@@ -126,6 +128,8 @@ class TransportTelemetry:
         self.battery: Topic[BatteryState] = Topic("battery")
         self.landed_state: Topic[LandedState] = Topic("landed_state")
         self.status_text: Topic[StatusText] = Topic("status_text")
+        self.origin: Topic[GeoPoint] = Topic("origin")
+        """The EKF origin (GPS_GLOBAL_ORIGIN on MAVLink): where local (0, 0, 0) lies."""
 
     def topics(self) -> dict[str, Topic[Any]]:
         """Every topic by name."""

@@ -1,0 +1,369 @@
+"""One MAVLink link shared by any number of vehicles: parsing, routing, signing, stats.
+
+A :class:`MavlinkConnection` owns a byte link, one pymavlink codec (parser and
+encoder: sequence numbers, MAVLink 2 signing) and one RX task. Every received
+message is routed by its source system id to the handler registered for that
+system (one :class:`~nectar_async.transport.mavlink.transport.PymavlinkTransport`
+per autopilot); messages of unclaimed systems go to the wildcard handlers
+(transports still discovering, :func:`discover_vehicles`).
+
+Malformed bytes never raise: they are counted in :class:`LinkStats` (``malformed``),
+like signature rejections (``signature_rejected``) and sequence gaps
+(``dropped`` and ``per_system_gaps``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from collections.abc import Callable
+from types import MappingProxyType, TracebackType
+from typing import Any, Self
+
+import anyio
+import anyio.abc
+from anyio.streams.memory import MemoryObjectReceiveStream, MemoryObjectSendStream
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from nectar_async.errors import TransportClosedError
+from nectar_async.transport.base import LinkStats
+from nectar_async.transport.mavlink.link import ByteLink, Endpoint, Peer, open_link
+from nectar_async.transport.mavlink.link import parse_connection_string as _parse
+from nectar_async.transport.mavlink.protocol import is_autopilot_heartbeat
+
+__all__ = ["MavlinkConnection", "RawListener"]
+
+logger = logging.getLogger(__name__)
+
+Message = Any
+MessageHandler = Callable[[Message, float], None]
+RawListener = Callable[[bytes, float, bool], None]
+"""Called with one raw MAVLink packet, its unix time, and True for incoming / False outgoing."""
+
+_SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count 10 us from here
+_BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
+_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+
+
+class _SendBuffer:
+    """The ``file`` pymavlink's encoder writes to: collects the packed bytes."""
+
+    __slots__ = ("chunks",)
+
+    def __init__(self) -> None:
+        self.chunks: list[bytes] = []
+
+    def write(self, data: bytes) -> None:
+        self.chunks.append(bytes(data))
+
+
+class MavlinkConnection:
+    """A MAVLink endpoint on one byte link, shared by every vehicle on it."""
+
+    def __init__(
+        self,
+        url: str | Endpoint,
+        *,
+        source_system: int = 255,
+        source_component: int = 190,
+        signing_key: bytes | None = None,
+        require_signing: bool = False,
+        signing_link_id: int = 0,
+        link: ByteLink | None = None,
+    ) -> None:
+        self.endpoint = _parse(url) if isinstance(url, str) else url
+        self.url = url if isinstance(url, str) else url.url or str(url)
+        if not 1 <= source_system <= 255:
+            raise ValueError(f"source_system must be 1..255, got {source_system}")
+        if not 0 <= source_component <= 255:
+            raise ValueError(f"source_component must be 0..255, got {source_component}")
+        if signing_key is not None and (
+            not isinstance(signing_key, bytes) or len(signing_key) != 32
+        ):
+            raise ValueError("signing_key must be 32 bytes (a SHA-256 of the passphrase)")
+        if require_signing and signing_key is None:
+            raise ValueError("require_signing needs a signing_key")
+        self.source_system = source_system
+        self.source_component = source_component
+        self.link = link if link is not None else open_link(self.endpoint)
+        self._buf = _SendBuffer()
+        self.mav = mavlink.MAVLink(self._buf, source_system, source_component)
+        self.mav.robust_parsing = True
+        self.signing = signing_key is not None
+        self.require_signing = require_signing
+        if signing_key is not None:
+            sig = self.mav.signing
+            sig.secret_key = signing_key
+            sig.link_id = signing_link_id
+            sig.sign_outgoing = True
+            sig.timestamp = int((time.time() - _SIGNING_EPOCH) * 1e5)
+            sig.allow_unsigned_callback = None if require_signing else (lambda _m, _id: True)
+        self._routes: dict[int, MessageHandler] = {}
+        self._wildcards: list[MessageHandler] = []
+        self._raw_listeners: list[RawListener] = []
+        self._peers: dict[int, Peer] = {}
+        self.autopilots: dict[int, Message] = {}
+        """Every autopilot heard: system id -> its latest HEARTBEAT."""
+        self._autopilot_event = anyio.Event()
+        self._last_seq: dict[int, int] = {}
+        self._gaps: dict[int, int] = {}
+        self._received = 0
+        self._malformed = 0
+        self._sig_rejected = 0
+        self._bytes_rx = 0
+        self._bytes_tx = 0
+        self._sent = 0
+        self._dropped_tx = 0
+        self._tg: anyio.abc.TaskGroup | None = None
+        self._tx_send: MemoryObjectSendStream[tuple[bytes, Peer | None]] | None = None
+        self._tx_recv: MemoryObjectReceiveStream[tuple[bytes, Peer | None]] | None = None
+        self._running = False
+        self._users = 0
+
+    # ------------------------------------------------------------ lifecycle
+
+    async def __aenter__(self) -> Self:
+        await self.open()
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.aclose()
+
+    @property
+    def is_running(self) -> bool:
+        return self._running
+
+    async def open(self) -> None:
+        """Open the link and start the RX/TX tasks (enter and leave in the same task)."""
+        if self._running:
+            return
+        await self.link.open()
+        self._tx_send, self._tx_recv = anyio.create_memory_object_stream[tuple[bytes, Peer | None]](
+            1024
+        )
+        tg = anyio.create_task_group()
+        await tg.__aenter__()
+        self._tg = tg
+        self._running = True
+        tg.start_soon(self._rx_loop)
+        tg.start_soon(self._tx_loop, self._tx_recv)
+        logger.info("MAVLink connection open on %s", self.endpoint)
+
+    async def aclose(self) -> None:
+        """Stop the tasks and close the link. Idempotent."""
+        if not self._running:
+            return
+        self._running = False
+        tg, self._tg = self._tg, None
+        if self._tx_send is not None:
+            self._tx_send.close()
+        if tg is not None:
+            tg.cancel_scope.cancel()
+            with contextlib.suppress(Exception):
+                await tg.__aexit__(None, None, None)
+        with contextlib.suppress(Exception):
+            await self.link.aclose()
+        logger.info("MAVLink connection on %s closed", self.endpoint)
+
+    # ------------------------------------------------------------ routing
+
+    def route(self, system_id: int, handler: MessageHandler) -> None:
+        """Send every message from ``system_id`` to ``handler`` (one handler per system)."""
+        if system_id in self._routes and self._routes[system_id] is not handler:
+            raise ValueError(f"system {system_id} already has a transport on this connection")
+        self._routes[system_id] = handler
+
+    def unroute(self, system_id: int, handler: MessageHandler) -> None:
+        if self._routes.get(system_id) is handler:
+            del self._routes[system_id]
+
+    def add_wildcard(self, handler: MessageHandler) -> None:
+        """Receive messages of every system nobody routed yet."""
+        self._wildcards.append(handler)
+
+    def remove_wildcard(self, handler: MessageHandler) -> None:
+        with contextlib.suppress(ValueError):
+            self._wildcards.remove(handler)
+
+    def add_raw_listener(self, listener: RawListener) -> None:
+        """Call ``listener(packet, unix_time, incoming)`` for every packet in and out."""
+        self._raw_listeners.append(listener)
+
+    def remove_raw_listener(self, listener: RawListener) -> None:
+        with contextlib.suppress(ValueError):
+            self._raw_listeners.remove(listener)
+
+    async def wait_autopilots(self, count: int, timeout: float) -> list[int]:
+        """Wait until ``count`` autopilots were heard; their system ids, sorted.
+
+        Raises ``TimeoutError`` naming those found.
+        """
+        with anyio.move_on_after(timeout):
+            while len(self.autopilots) < count:
+                ev = self._autopilot_event
+                await ev.wait()
+        if len(self.autopilots) < count:
+            found = sorted(self.autopilots)
+            raise TimeoutError(
+                f"found {len(found)} autopilot(s) {found} on {self.endpoint} within "
+                f"{timeout:.1f} s, expected {count}"
+            )
+        return sorted(self.autopilots)[:count] if count else sorted(self.autopilots)
+
+    # ------------------------------------------------------------ RX
+
+    def feed(self, data: bytes, peer: Peer = None, now: float | None = None) -> None:
+        """Parse bytes and dispatch the messages (the RX loop's body; public for tests)."""
+        self._bytes_rx += len(data)
+        try:
+            msgs = self.mav.parse_buffer(data)
+        except Exception as exc:  # pymavlink should not raise with robust parsing; be sure
+            logger.debug("parser error: %s", exc)
+            self._malformed += 1
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            return
+        if not msgs:
+            return
+        if now is None:
+            now = time.monotonic()
+        listeners = self._raw_listeners
+        wall = time.time() if listeners else 0.0
+        routes = self._routes
+        last_seq = self._last_seq
+        for m in msgs:
+            hdr = m._header
+            mid = hdr.msgId
+            if mid < 0:
+                if mid == _BAD_DATA:
+                    if m.reason == "Invalid signature":
+                        self._sig_rejected += 1
+                    else:
+                        self._malformed += 1
+                continue
+            self._received += 1
+            src = hdr.srcSystem
+            key = (src << 8) | hdr.srcComponent
+            seq = hdr.seq
+            prev = last_seq.get(key)
+            if prev is not None:
+                gap = (seq - prev - 1) & 0xFF
+                if gap and gap < 128:
+                    self._gaps[src] = self._gaps.get(src, 0) + gap
+            last_seq[key] = seq
+            if listeners:
+                raw = bytes(m.get_msgbuf())
+                for listener in listeners:
+                    try:
+                        listener(raw, wall, True)
+                    except Exception:
+                        logger.exception("raw listener failed")
+            if mid == _HEARTBEAT:
+                self._on_heartbeat(m, peer)
+            handler = routes.get(src)
+            if handler is not None:
+                handler(m, now)
+            elif self._wildcards:
+                for wildcard in list(self._wildcards):
+                    wildcard(m, now)
+
+    def _on_heartbeat(self, m: Message, peer: Peer) -> None:
+        src = m._header.srcSystem
+        if peer is not None:
+            self._peers[src] = peer
+        if is_autopilot_heartbeat(m):
+            if src not in self.autopilots:
+                logger.info("autopilot %d heard on %s", src, self.endpoint)
+                ev = self._autopilot_event
+                self._autopilot_event = anyio.Event()
+                self.autopilots[src] = m
+                ev.set()
+            else:
+                self.autopilots[src] = m
+
+    async def _rx_loop(self) -> None:
+        link = self.link
+        while True:
+            try:
+                data, peer = await link.receive()
+            except (anyio.ClosedResourceError, anyio.EndOfStream):
+                logger.info("link %s closed", self.endpoint)
+                return
+            try:
+                self.feed(data, peer)
+            except Exception:  # a handler bug must not kill the link
+                logger.exception("error while handling received MAVLink data")
+
+    # ------------------------------------------------------------ TX
+
+    def encode(self, msg: Message) -> bytes:
+        """Pack ``msg`` with our ids, the next sequence number and (if set) a signature."""
+        self.mav.send(msg)
+        chunks = self._buf.chunks
+        data = chunks[0] if len(chunks) == 1 else b"".join(chunks)
+        chunks.clear()
+        return data
+
+    def send_nowait(self, msg: Message, system_id: int | None = None) -> None:
+        """Encode and queue ``msg`` for the autopilot ``system_id`` (None: every peer)."""
+        if not self._running or self._tx_send is None:
+            raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed")
+        data = self.encode(msg)
+        peer = self._peers.get(system_id) if system_id is not None else None
+        try:
+            self._tx_send.send_nowait((data, peer))
+        except anyio.WouldBlock:
+            self._dropped_tx += 1
+            logger.warning("TX queue full on %s: message %s dropped", self.endpoint, msg.get_type())
+            return
+        except (anyio.ClosedResourceError, anyio.BrokenResourceError):
+            raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed") from None
+        if self._raw_listeners:
+            wall = time.time()
+            for listener in self._raw_listeners:
+                try:
+                    listener(data, wall, False)
+                except Exception:
+                    logger.exception("raw listener failed")
+
+    async def _tx_loop(self, rx: MemoryObjectReceiveStream[tuple[bytes, Peer | None]]) -> None:
+        link = self.link
+        async with rx:
+            async for data, peer in rx:
+                try:
+                    ok = await link.send(data, peer)
+                except (anyio.ClosedResourceError, anyio.BrokenResourceError):
+                    return
+                except OSError as exc:
+                    logger.debug("send failed on %s: %s", self.endpoint, exc)
+                    ok = False
+                if ok:
+                    self._sent += 1
+                    self._bytes_tx += len(data)
+                else:
+                    self._dropped_tx += 1
+
+    # ------------------------------------------------------------ stats
+
+    def stats(self) -> LinkStats:
+        return LinkStats(
+            received=self._received,
+            sent=self._sent,
+            dropped=sum(self._gaps.values()),
+            malformed=self._malformed,
+            signature_rejected=self._sig_rejected,
+            bytes_received=self._bytes_rx,
+            bytes_sent=self._bytes_tx,
+            per_system_gaps=MappingProxyType(dict(self._gaps)),
+        )
+
+    @property
+    def send_dropped(self) -> int:
+        """Outgoing messages that could not be sent (queue full, no peer, link down)."""
+        return self._dropped_tx

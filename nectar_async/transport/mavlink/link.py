@@ -1,0 +1,700 @@
+"""Connection strings and anyio byte links (UDP, TCP, serial).
+
+Connection strings, in both dialects users already type:
+
+=========================  ====================================  ==============
+MAVSDK style               pymavlink style                       link
+=========================  ====================================  ==============
+``udpin://0.0.0.0:14540``  ``udpin:0.0.0.0:14540``               UDP, listen
+``udp://:14540``           ``udp:0.0.0.0:14540``                 UDP, listen
+``udpout://host:14580``    ``udpout:host:14580``                 UDP, connected
+``tcpin://:5760``          ``tcpin:0.0.0.0:5760``                TCP server
+``tcpout://host:5760``     ``tcp:host:5760``                     TCP client
+``tcp://host:5760``                                              TCP client
+``serial:///dev/ttyACM0:57600``  ``/dev/ttyUSB0,57600``, ``COM3``  serial
+=========================  ====================================  ==============
+
+:func:`parse_connection_string` turns one into an :class:`Endpoint` and
+raises ``ValueError`` naming the wrong part with a valid example.
+
+A *byte link* moves raw bytes; it knows nothing of MAVLink. Links are async
+context managers. ``receive()`` returns ``(data, peer)`` where ``peer``
+identifies the remote end on links with several (a UDP listener hears many
+autopilots, a TCP server accepts many clients); ``send(data, peer)`` sends to
+that peer, or to every known peer when ``peer`` is None.
+
+* A TCP client that loses its connection reconnects with exponential backoff
+  (``receive`` keeps waiting meanwhile; sends while down are dropped and
+  counted).
+* A serial link opens the device raw (termios), non-blocking, and waits on the
+  descriptor with anyio; if the device goes away it is reopened with backoff.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import logging
+import os
+import re
+import sys
+from abc import ABC, abstractmethod
+from collections.abc import Hashable
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Literal, Self
+
+import anyio
+import anyio.abc
+from anyio.streams.memory import MemoryObjectReceiveStream, MemoryObjectSendStream
+
+__all__ = [
+    "ByteLink",
+    "Endpoint",
+    "SerialLink",
+    "TcpClientLink",
+    "TcpServerLink",
+    "UdpConnectedLink",
+    "UdpListenLink",
+    "open_link",
+    "parse_connection_string",
+]
+
+logger = logging.getLogger(__name__)
+
+LinkKind = Literal["udpin", "udpout", "tcpin", "tcpout", "serial"]
+Peer = Hashable
+
+DEFAULT_SERIAL_BAUD = 57600
+"""Baud rate when a serial connection string gives none (MAVSDK's default)."""
+
+_EXAMPLES: dict[str, str] = {
+    "udpin": "udpin://0.0.0.0:14540",
+    "udpout": "udpout://127.0.0.1:14580",
+    "tcpin": "tcpin://0.0.0.0:5760",
+    "tcpout": "tcp://127.0.0.1:5760",
+    "serial": "serial:///dev/ttyACM0:57600",
+}
+_ALL_EXAMPLES = (
+    "udpin://0.0.0.0:14540, udp://:14540, udpout://127.0.0.1:14580, tcp://127.0.0.1:5760, "
+    "tcpin://:5760, serial:///dev/ttyACM0:57600, udpin:0.0.0.0:14550, tcp:127.0.0.1:5760, "
+    "/dev/ttyUSB0,57600"
+)
+
+_SCHEMES: dict[str, LinkKind] = {
+    "udpin": "udpin",
+    "udp": "udpin",
+    "udpout": "udpout",
+    "tcpin": "tcpin",
+    "tcpout": "tcpout",
+    "tcp": "tcpout",
+    "serial": "serial",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Endpoint:
+    """A parsed connection string."""
+
+    kind: LinkKind
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baudrate: int = 0
+    url: str = ""
+
+    @property
+    def is_listening(self) -> bool:
+        """True for links that wait for the other side (udpin, tcpin)."""
+        return self.kind in ("udpin", "tcpin")
+
+    def __str__(self) -> str:
+        if self.kind == "serial":
+            return f"serial://{self.device}:{self.baudrate}"
+        return f"{self.kind}://{self.host}:{self.port}"
+
+
+def _bad(url: str, part: str, kind: str | None = None) -> ValueError:
+    example = _EXAMPLES.get(kind or "", _ALL_EXAMPLES)
+    return ValueError(f"invalid connection string {url!r}: {part}; for example {example!r}")
+
+
+def _parse_port(url: str, text: str, kind: LinkKind) -> int:
+    if not text:
+        raise _bad(url, "the port is missing", kind)
+    if not text.isdigit():
+        raise _bad(url, f"port {text!r} is not a number", kind)
+    port = int(text)
+    if port > 65535 or (port == 0 and kind not in ("udpin", "tcpin")):
+        raise _bad(url, f"port {port} is out of range 1-65535", kind)
+    return port
+
+
+def _parse_host_port(url: str, rest: str, kind: LinkKind) -> Endpoint:
+    if rest.startswith("["):  # [ipv6]:port
+        close = rest.find("]")
+        if close < 0:
+            raise _bad(url, "unterminated '[' in the IPv6 host", kind)
+        host, tail = rest[1:close], rest[close + 1 :]
+        if not tail.startswith(":"):
+            raise _bad(url, "the ':port' after the host is missing", kind)
+        port_text = tail[1:]
+    else:
+        if ":" not in rest:
+            raise _bad(url, f"{rest!r} has no ':port'", kind)
+        host, port_text = rest.rsplit(":", 1)
+    port_text = port_text.rstrip("/")
+    if not host:
+        if kind in ("udpin", "tcpin"):
+            host = "0.0.0.0"
+        else:
+            raise _bad(url, "the remote host is missing", kind)
+    if not re.fullmatch(r"[A-Za-z0-9._\-:%]+", host):
+        raise _bad(url, f"host {host!r} is not a valid host name or address", kind)
+    port = _parse_port(url, port_text, kind)
+    return Endpoint(kind=kind, host=host, port=port, url=url)
+
+
+def _parse_baud(url: str, text: str) -> int:
+    if not text.isdigit() or int(text) <= 0:
+        raise _bad(url, f"baud rate {text!r} is not a positive integer", "serial")
+    return int(text)
+
+
+def _parse_serial(url: str, rest: str, separator: str) -> Endpoint:
+    device, baud_text = rest, ""
+    if separator in rest:
+        device, baud_text = rest.rsplit(separator, 1)
+        if separator == ":" and not baud_text.isdigit() and re.fullmatch(r"[A-Za-z]", device):
+            device, baud_text = rest, ""  # a Windows drive letter, not a baud rate
+    if not device:
+        raise _bad(url, "the serial device is missing", "serial")
+    baud = _parse_baud(url, baud_text) if baud_text else DEFAULT_SERIAL_BAUD
+    return Endpoint(kind="serial", device=device, baudrate=baud, url=url)
+
+
+def parse_connection_string(url: str) -> Endpoint:
+    """Parse a MAVSDK- or pymavlink-style connection string.
+
+    Raises ``ValueError`` naming the part that is wrong and showing a valid
+    example.
+    """
+    if not isinstance(url, str):
+        raise ValueError(f"connection string must be a str, got {type(url).__name__}")
+    text = url.strip()
+    if not text:
+        raise _bad(url, "it is empty")
+    if "://" in text:
+        scheme, rest = text.split("://", 1)
+        kind = _SCHEMES.get(scheme.lower())
+        if kind is None:
+            raise _bad(url, f"unknown scheme {scheme!r} (use one of {', '.join(_SCHEMES)})")
+        if kind == "serial":
+            return _parse_serial(url, rest, ":")
+        return _parse_host_port(url, rest, kind)
+    # pymavlink style: "udpin:host:port", "tcp:host:port", "/dev/ttyUSB0,57600", "COM3"
+    head = text.split(":", 1)[0].lower()
+    if ":" in text and head in _SCHEMES:
+        kind = _SCHEMES[head]
+        rest = text.split(":", 1)[1]
+        if head == "udp":
+            kind = "udpin"  # pymavlink's udp: listens
+        if kind == "serial":
+            return _parse_serial(url, rest, ",")
+        return _parse_host_port(url, rest, kind)
+    if text.startswith("/") or re.fullmatch(r"(?i)com\d+(,\d*)?", text):
+        return _parse_serial(url, text, ",")
+    raise _bad(
+        url,
+        f"{head!r} is neither a known scheme ({', '.join(_SCHEMES)}) nor a serial device path",
+    )
+
+
+# --------------------------------------------------------------------------- links
+
+
+class ByteLink(ABC):
+    """A bidirectional byte pipe. Use as an async context manager."""
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        self.endpoint = endpoint
+        self.send_dropped = 0
+        """Writes dropped because the link had nowhere to send (no peer, reconnecting)."""
+        self.reconnects = 0
+
+    async def __aenter__(self) -> Self:
+        await self.open()
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.aclose()
+
+    @abstractmethod
+    async def open(self) -> None:
+        """Open the link (bind, connect or open the device)."""
+
+    @abstractmethod
+    async def aclose(self) -> None:
+        """Close the link. Idempotent."""
+
+    @abstractmethod
+    async def receive(self) -> tuple[bytes, Peer]:
+        """Wait for the next chunk of bytes and who sent it."""
+
+    @abstractmethod
+    async def send(self, data: bytes, peer: Peer | None = None) -> bool:
+        """Send ``data`` to ``peer`` (None: every known peer). False if dropped."""
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        """Bound (host, port) of socket links, None otherwise."""
+        return None
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.endpoint})"
+
+
+class UdpListenLink(ByteLink):
+    """UDP bound to a local port; replies go to every peer heard from (or one)."""
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        super().__init__(endpoint)
+        self._sock: anyio.abc.UDPSocket | None = None
+        self._peers: dict[tuple[str, int], None] = {}
+
+    async def open(self) -> None:
+        self._sock = await anyio.create_udp_socket(
+            local_host=self.endpoint.host, local_port=self.endpoint.port, reuse_port=False
+        )
+
+    async def aclose(self) -> None:
+        if self._sock is not None:
+            sock, self._sock = self._sock, None
+            await sock.aclose()
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        if self._sock is None:
+            return None
+        addr = self._sock.extra(anyio.abc.SocketAttribute.local_address)
+        return (str(addr[0]), int(addr[1]))
+
+    @property
+    def peers(self) -> tuple[tuple[str, int], ...]:
+        return tuple(self._peers)
+
+    async def receive(self) -> tuple[bytes, Peer]:
+        if self._sock is None:
+            raise anyio.ClosedResourceError
+        while True:
+            try:
+                data, addr = await self._sock.receive()
+            except OSError as exc:  # ICMP errors surface here on some systems
+                logger.debug("UDP receive error ignored: %s", exc)
+                continue
+            peer = (str(addr[0]), int(addr[1]))
+            if peer not in self._peers:
+                logger.info("UDP %s: new peer %s:%d", self.endpoint, *peer)
+                self._peers[peer] = None
+            return data, peer
+
+    async def send(self, data: bytes, peer: Peer | None = None) -> bool:
+        if self._sock is None:
+            raise anyio.ClosedResourceError
+        targets = [peer] if isinstance(peer, tuple) else list(self._peers)
+        if not targets:
+            self.send_dropped += 1
+            return False
+        for target in targets:
+            try:
+                await self._sock.sendto(data, target[0], target[1])
+            except OSError as exc:
+                logger.debug("UDP send to %s failed: %s", target, exc)
+        return True
+
+
+class UdpConnectedLink(ByteLink):
+    """UDP sending to one fixed remote address (``udpout``)."""
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        super().__init__(endpoint)
+        self._sock: anyio.abc.ConnectedUDPSocket | None = None
+
+    async def open(self) -> None:
+        self._sock = await anyio.create_connected_udp_socket(
+            remote_host=self.endpoint.host, remote_port=self.endpoint.port
+        )
+
+    async def aclose(self) -> None:
+        if self._sock is not None:
+            sock, self._sock = self._sock, None
+            await sock.aclose()
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        if self._sock is None:
+            return None
+        addr = self._sock.extra(anyio.abc.SocketAttribute.local_address)
+        return (str(addr[0]), int(addr[1]))
+
+    async def receive(self) -> tuple[bytes, Peer]:
+        if self._sock is None:
+            raise anyio.ClosedResourceError
+        while True:
+            try:
+                return await self._sock.receive(), None
+            except OSError as exc:  # ECONNREFUSED after an ICMP port unreachable
+                logger.debug("UDP receive error ignored: %s", exc)
+                await anyio.sleep(0.05)
+
+    async def send(self, data: bytes, peer: Peer | None = None) -> bool:
+        if self._sock is None:
+            raise anyio.ClosedResourceError
+        try:
+            await self._sock.send(data)
+        except OSError as exc:
+            logger.debug("UDP send failed: %s", exc)
+            self.send_dropped += 1
+            return False
+        return True
+
+
+class _Backoff:
+    """Exponential backoff: initial, doubling, capped; reset on success."""
+
+    def __init__(self, initial: float = 0.2, maximum: float = 5.0) -> None:
+        self.initial = initial
+        self.maximum = maximum
+        self.delay = initial
+
+    def next(self) -> float:
+        d = self.delay
+        self.delay = min(self.maximum, self.delay * 2.0)
+        return d
+
+    def reset(self) -> None:
+        self.delay = self.initial
+
+
+class TcpClientLink(ByteLink):
+    """TCP client that reconnects with exponential backoff when the connection drops."""
+
+    def __init__(
+        self,
+        endpoint: Endpoint,
+        *,
+        connect_timeout: float = 3.0,
+        backoff_initial: float = 0.2,
+        backoff_max: float = 5.0,
+    ) -> None:
+        super().__init__(endpoint)
+        self.connect_timeout = connect_timeout
+        self._backoff = _Backoff(backoff_initial, backoff_max)
+        self._stream: anyio.abc.SocketStream | None = None
+        self._closed = False
+        self._connected_once = False
+        self.connected_event = anyio.Event()
+
+    @property
+    def is_connected(self) -> bool:
+        return self._stream is not None
+
+    async def open(self) -> None:
+        self._closed = False
+        try:
+            await self._connect_once()
+        except OSError as exc:
+            logger.warning(
+                "TCP %s: first connection attempt failed (%s); retrying in the background",
+                self.endpoint,
+                exc,
+            )
+
+    async def _connect_once(self) -> None:
+        with anyio.fail_after(self.connect_timeout):
+            stream = await anyio.connect_tcp(self.endpoint.host, self.endpoint.port)
+        self._stream = stream
+        if self._connected_once:
+            self.reconnects += 1
+            logger.info("TCP %s: reconnected", self.endpoint)
+        else:
+            logger.info("TCP %s: connected", self.endpoint)
+        self._connected_once = True
+        self._backoff.reset()
+        self.connected_event.set()
+
+    async def _drop(self, reason: object) -> None:
+        stream, self._stream = self._stream, None
+        if stream is not None:
+            logger.warning("TCP %s: connection lost (%s); reconnecting", self.endpoint, reason)
+            with contextlib.suppress(Exception):
+                await stream.aclose()
+        self.connected_event = anyio.Event()
+
+    async def aclose(self) -> None:
+        self._closed = True
+        stream, self._stream = self._stream, None
+        if stream is not None:
+            with contextlib.suppress(Exception):
+                await stream.aclose()
+
+    async def receive(self) -> tuple[bytes, Peer]:
+        while True:
+            if self._closed:
+                raise anyio.ClosedResourceError
+            stream = self._stream
+            if stream is None:
+                try:
+                    await self._connect_once()
+                except (OSError, TimeoutError) as exc:
+                    delay = self._backoff.next()
+                    logger.debug(
+                        "TCP %s: connect failed (%s), next try in %.1f s", self, exc, delay
+                    )
+                    await anyio.sleep(delay)
+                continue
+            try:
+                return await stream.receive(65536), None
+            except (anyio.EndOfStream, anyio.BrokenResourceError, OSError) as exc:
+                await self._drop(exc or "EOF")
+                await anyio.sleep(self._backoff.next())
+            except anyio.ClosedResourceError:
+                if self._closed:
+                    raise
+                await self._drop("closed")
+
+    async def send(self, data: bytes, peer: Peer | None = None) -> bool:
+        stream = self._stream
+        if stream is None:
+            self.send_dropped += 1
+            return False
+        try:
+            await stream.send(data)
+        except (anyio.BrokenResourceError, anyio.ClosedResourceError, OSError) as exc:
+            self.send_dropped += 1
+            await self._drop(exc)
+            return False
+        return True
+
+
+class TcpServerLink(ByteLink):
+    """TCP server: accepts any number of clients; each is a peer."""
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        super().__init__(endpoint)
+        self._listener: anyio.abc.Listener[anyio.abc.SocketStream] | None = None
+        self._tg: anyio.abc.TaskGroup | None = None
+        self._clients: dict[int, anyio.abc.SocketStream] = {}
+        self._next_id = 0
+        self._tx: MemoryObjectSendStream[tuple[bytes, Peer]] | None = None
+        self._rx: MemoryObjectReceiveStream[tuple[bytes, Peer]] | None = None
+
+    async def open(self) -> None:
+        listener = await anyio.create_tcp_listener(
+            local_host=self.endpoint.host, local_port=self.endpoint.port
+        )
+        self._listener = listener
+        self._tx, self._rx = anyio.create_memory_object_stream[tuple[bytes, Peer]](256)
+        self._tg = anyio.create_task_group()
+        await self._tg.__aenter__()
+        self._tg.start_soon(self._accept_loop, listener)
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        if self._listener is None:
+            return None
+        listener = self._listener
+        addr = listener.extra(anyio.abc.SocketAttribute.local_address)
+        return (str(addr[0]), int(addr[1]))
+
+    async def _accept_loop(self, listener: anyio.abc.Listener[anyio.abc.SocketStream]) -> None:
+        await listener.serve(self._handle)
+
+    async def _handle(self, stream: anyio.abc.SocketStream) -> None:
+        cid = self._next_id
+        self._next_id += 1
+        self._clients[cid] = stream
+        logger.info("TCP server %s: client %d connected", self.endpoint, cid)
+        tx = self._tx
+        assert tx is not None
+        try:
+            while True:
+                data = await stream.receive(65536)
+                await tx.send((data, cid))
+        except (anyio.EndOfStream, anyio.BrokenResourceError, anyio.ClosedResourceError, OSError):
+            pass
+        finally:
+            self._clients.pop(cid, None)
+            logger.info("TCP server %s: client %d disconnected", self.endpoint, cid)
+            with contextlib.suppress(Exception):
+                await stream.aclose()
+
+    async def aclose(self) -> None:
+        tg, self._tg = self._tg, None
+        if tg is not None:
+            tg.cancel_scope.cancel()
+            await tg.__aexit__(None, None, None)
+        for stream in list(self._clients.values()):
+            with contextlib.suppress(Exception):
+                await stream.aclose()
+        self._clients.clear()
+        if self._listener is not None:
+            listener, self._listener = self._listener, None
+            with contextlib.suppress(Exception):
+                await listener.aclose()
+        if self._tx is not None:
+            self._tx.close()
+        if self._rx is not None:
+            self._rx.close()
+
+    async def receive(self) -> tuple[bytes, Peer]:
+        if self._rx is None:
+            raise anyio.ClosedResourceError
+        try:
+            return await self._rx.receive()
+        except anyio.EndOfStream:
+            raise anyio.ClosedResourceError from None
+
+    async def send(self, data: bytes, peer: Peer | None = None) -> bool:
+        if peer is not None and isinstance(peer, int):
+            targets = [self._clients[peer]] if peer in self._clients else []
+        else:
+            targets = list(self._clients.values())
+        if not targets:
+            self.send_dropped += 1
+            return False
+        for stream in targets:
+            with contextlib.suppress(anyio.BrokenResourceError, anyio.ClosedResourceError, OSError):
+                await stream.send(data)
+        return True
+
+
+class SerialLink(ByteLink):
+    """A serial device (or pty) opened raw with termios, non-blocking, waited on with anyio.
+
+    POSIX only. If the device disappears (EIO/ENXIO), it is reopened with backoff.
+    """
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        super().__init__(endpoint)
+        self._fd: int | None = None
+        self._closed = False
+        self._backoff = _Backoff(0.2, 2.0)
+
+    def _open_fd(self) -> int:
+        import termios
+        import tty
+
+        fd = os.open(self.endpoint.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            if os.isatty(fd):
+                tty.setraw(fd)
+                attrs = termios.tcgetattr(fd)
+                speed = getattr(termios, f"B{self.endpoint.baudrate}", None)
+                if speed is None:
+                    raise ValueError(
+                        f"baud rate {self.endpoint.baudrate} is not supported by this system's "
+                        "serial driver; use a standard rate such as 57600 or 115200"
+                    )
+                attrs[4] = attrs[5] = speed
+                attrs[2] |= termios.CLOCAL | termios.CREAD
+                termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        except BaseException:
+            os.close(fd)
+            raise
+        return fd
+
+    async def open(self) -> None:
+        if sys.platform == "win32":  # pragma: no cover - POSIX only
+            raise OSError("serial links need a POSIX system (termios)")
+        self._closed = False
+        self._fd = self._open_fd()
+        logger.info("serial %s opened", self.endpoint)
+
+    async def aclose(self) -> None:
+        self._closed = True
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    async def _reopen(self, reason: object) -> None:
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            logger.warning("serial %s: %s; reopening", self.endpoint, reason)
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        while not self._closed:
+            await anyio.sleep(self._backoff.next())
+            try:
+                self._fd = self._open_fd()
+            except OSError as exc:
+                logger.debug("serial %s: reopen failed: %s", self.endpoint, exc)
+                continue
+            self.reconnects += 1
+            self._backoff.reset()
+            return
+
+    async def receive(self) -> tuple[bytes, Peer]:
+        while True:
+            if self._closed:
+                raise anyio.ClosedResourceError
+            fd = self._fd
+            if fd is None:
+                await self._reopen("device closed")
+                continue
+            try:
+                data = os.read(fd, 4096)
+            except BlockingIOError:
+                await anyio.wait_readable(fd)
+                continue
+            except OSError as exc:
+                if exc.errno in (errno.EIO, errno.ENXIO, errno.EBADF, errno.ENODEV):
+                    await self._reopen(exc)
+                    continue
+                raise
+            if not data:
+                await self._reopen("end of file")
+                continue
+            return data, None
+
+    async def send(self, data: bytes, peer: Peer | None = None) -> bool:
+        view = memoryview(data)
+        while view:
+            fd = self._fd
+            if fd is None:
+                self.send_dropped += 1
+                return False
+            try:
+                n = os.write(fd, view)
+            except BlockingIOError:
+                with anyio.move_on_after(1.0):
+                    await anyio.wait_writable(fd)
+                continue
+            except OSError as exc:
+                logger.debug("serial write failed: %s", exc)
+                self.send_dropped += 1
+                return False
+            view = view[n:]
+        return True
+
+
+def open_link(endpoint: Endpoint | str) -> ByteLink:
+    """The (unopened) byte link for an endpoint or connection string."""
+    ep = parse_connection_string(endpoint) if isinstance(endpoint, str) else endpoint
+    if ep.kind == "udpin":
+        return UdpListenLink(ep)
+    if ep.kind == "udpout":
+        return UdpConnectedLink(ep)
+    if ep.kind == "tcpout":
+        return TcpClientLink(ep)
+    if ep.kind == "tcpin":
+        return TcpServerLink(ep)
+    if ep.kind == "serial":
+        return SerialLink(ep)
+    raise ValueError(f"unsupported link kind {ep.kind!r}")  # pragma: no cover

@@ -1,0 +1,1071 @@
+"""The sans-I/O MAVLink protocol core of a ground station talking to one autopilot.
+
+No sockets, no tasks, no sleeping: messages go in through :meth:`MavlinkEndpoint.receive`,
+time goes in through :meth:`MavlinkEndpoint.handle_timeout`, and what the endpoint wants
+to send comes out of :meth:`MavlinkEndpoint.messages_to_send` (pymavlink message
+objects; the caller encodes them). Operations (commands, parameter reads, writes
+and lists) are :class:`Operation` objects that complete with a result or an
+exception; the I/O layer attaches a callback to wake whoever awaits them.
+The same logic serves UDP, TCP, serial and in-memory links, and its tests need no
+sockets (the style of h11).
+
+Rules
+-----
+
+Discovery and link state
+  * An *autopilot heartbeat* is a HEARTBEAT whose ``autopilot`` is not
+    MAV_AUTOPILOT_INVALID (8) and whose ``type`` is not a GCS, camera, gimbal,
+    ADS-B, onboard computer or other peripheral (:func:`is_autopilot_heartbeat`).
+  * The endpoint binds to ``system_id`` if given, else to the first autopilot
+    heard; the component is the first autopilot component of that system.
+    Heartbeats from other systems or components never change the link state.
+  * Connected while an autopilot heartbeat arrived within ``link_timeout``
+    (3 s). Losing it emits :class:`LinkLost` and fails pending operations with
+    ConnectionLostError; the next heartbeat emits :class:`LinkRestored`.
+  * A reboot is noticed when the autopilot's boot time (``time_boot_ms`` fed
+    through :meth:`MavlinkEndpoint.observe_boot_time`) jumps backwards by more
+    than a second, or the heartbeat returns with system_status BOOT after
+    having left it: :class:`RebootDetected`, capabilities and cached
+    parameters are forgotten.
+  * Our own GCS HEARTBEAT (type GCS, autopilot INVALID) goes out every
+    ``heartbeat_interval`` (1 s), connected or not.
+
+Commands
+  * COMMAND_LONG (or COMMAND_INT when ``use_int``); the ACK matches on command
+    id, source system == bound system, source component == target component
+    (any component of the system when the target is 0 = broadcast), and the
+    ACK's target system/component being us or 0.
+  * One outstanding command per command id: starting a second one raises
+    :class:`CommandBusyError` (the I/O layer queues).
+  * No ACK within ``command_timeout``: retransmit (COMMAND_LONG with
+    confirmation + 1) up to ``command_attempts`` sends in total, then fail with
+    CommandTimeoutError.
+  * MAV_RESULT_IN_PROGRESS: no more retransmissions; the wait is extended by
+    ``in_progress_timeout`` from each progress ACK; the progress callback gets
+    the percentage (0-100, or None when the autopilot reports 255 = unknown).
+  * ACCEPTED completes with a :class:`~nectar_async.transport.base.CommandResult`;
+    any other result fails with CommandRejectedError, whose detail carries the
+    STATUSTEXTs the autopilot sent while the command was pending.
+
+Parameters
+  * Values travel in a float32 field. Two encodings exist:
+    C-cast (an integer goes as ``(float)value``: ArduPilot) and bytewise (the
+    integer's little-endian bytes reinterpreted: PX4). Chosen from the
+    AUTOPILOT_VERSION capabilities (PARAM_ENCODE_BYTEWISE 0x10, PARAM_ENCODE_C_CAST
+    0x20000); without either bit, from the heartbeat: PX4 bytewise, anything else
+    (ArduPilot sets neither bit) C-cast.
+  * Read by name: PARAM_REQUEST_READ(index -1); done on the PARAM_VALUE with that
+    name (any index: ArduPilot answers with 65535). Retried; no reply after every
+    attempt fails with ParameterError (that is how autopilots say "no such name").
+  * Set: PARAM_SET with the parameter's type (known from a previous read);
+    confirmed by the PARAM_VALUE echo with that name and the requested value;
+    retried; an echo that keeps a different value fails with ParameterError.
+  * List: PARAM_REQUEST_LIST, collected by index (0..param_count-1); values with
+    index 65535 (unsolicited, PX4's ``_HASH_CHECK``) are not list entries. When the
+    stream pauses for ``list_gap_timeout`` with indices missing, those are
+    re-requested by index, up to ``list_rounds`` times, then ParameterError.
+  * Every PARAM_VALUE from the autopilot updates the parameter cache (name ->
+    value, type, index).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from nectar_async.errors import (
+    CommandRejectedError,
+    CommandTimeoutError,
+    ConnectionLostError,
+    NotConnectedError,
+    ParameterError,
+)
+from nectar_async.transport.base import CommandResult, ProgressCallback
+
+__all__ = [
+    "AutopilotDiscovered",
+    "CapabilitiesReceived",
+    "CommandBusyError",
+    "CommandOperation",
+    "EndpointEvent",
+    "LinkLost",
+    "LinkRestored",
+    "MavlinkEndpoint",
+    "Operation",
+    "ParamEncoding",
+    "ParamEntry",
+    "ParamListOperation",
+    "ParamReadOperation",
+    "ParamSetOperation",
+    "RebootDetected",
+    "command_name",
+    "decode_param_value",
+    "encode_param_value",
+    "is_autopilot_heartbeat",
+]
+
+logger = logging.getLogger(__name__)
+
+Message = Any
+"""A pymavlink message object (pymavlink is untyped)."""
+
+# ---------------------------------------------------------------- constants
+
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_AUTOPILOT_PX4 = 12
+MAV_STATE_BOOT = 1
+MAV_STATE_ACTIVE = 4
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
+CAP_PARAM_ENCODE_BYTEWISE = 0x10
+CAP_PARAM_ENCODE_C_CAST = 0x20000
+PARAM_INDEX_NONE = 65535
+
+# MAV_TYPEs that are never an autopilot: GCS, antenna tracker, onboard computer,
+# gimbal, ADS-B, camera, charging station, FLARM, servo, ODID, battery, parachute,
+# log, OSD, IMU, GPS, winch, generic multirotor-less peripherals.
+_NON_AUTOPILOT_TYPES = frozenset({5, 6, 18, 26, 27, 30, 31, 32, 36, 37, 38, 39, 40, 41, 42, 43, 44})
+
+HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+COMMAND_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
+PARAM_VALUE = mavlink.MAVLINK_MSG_ID_PARAM_VALUE
+AUTOPILOT_VERSION = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+STATUSTEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
+
+_INT_FORMATS: dict[int, tuple[str, int, int]] = {
+    # MAV_PARAM_TYPE: (struct format, min, max)
+    1: ("<B", 0, 0xFF),
+    2: ("<b", -0x80, 0x7F),
+    3: ("<H", 0, 0xFFFF),
+    4: ("<h", -0x8000, 0x7FFF),
+    5: ("<I", 0, 0xFFFFFFFF),
+    6: ("<i", -0x80000000, 0x7FFFFFFF),
+}
+PARAM_TYPE_REAL32 = 9
+
+
+def command_name(command: int) -> str:
+    """``MAV_CMD_COMPONENT_ARM_DISARM`` -> ``"COMPONENT_ARM_DISARM(400)"``."""
+    entry = mavlink.enums["MAV_CMD"].get(command)
+    if entry is None or entry.name.endswith("ENUM_END"):
+        return f"MAV_CMD({command})"
+    name = str(entry.name)
+    return f"{name.removeprefix('MAV_CMD_')}({command})"
+
+
+def is_autopilot_heartbeat(msg: Message) -> bool:
+    """True for a HEARTBEAT sent by a flight controller (not a GCS, camera, ...)."""
+    return msg.autopilot != MAV_AUTOPILOT_INVALID and msg.type not in _NON_AUTOPILOT_TYPES
+
+
+class ParamEncoding(Enum):
+    """How integer parameters travel in PARAM_VALUE/PARAM_SET's float field."""
+
+    C_CAST = "c_cast"
+    BYTEWISE = "bytewise"
+
+
+def decode_param_value(
+    raw: float, param_type: int, encoding: ParamEncoding, raw_bytes: bytes | None = None
+) -> float:
+    """The parameter's value from the wire float (``raw_bytes``: the exact 4 bytes)."""
+    fmt = _INT_FORMATS.get(param_type)
+    if fmt is None:
+        return float(raw)
+    if encoding is ParamEncoding.C_CAST:
+        return float(round(raw)) if math.isfinite(raw) else float(raw)
+    data = raw_bytes if raw_bytes is not None and len(raw_bytes) >= 4 else struct.pack("<f", raw)
+    size = struct.calcsize(fmt[0])
+    return float(struct.unpack(fmt[0], data[:size])[0])
+
+
+def encode_param_value(value: float, param_type: int, encoding: ParamEncoding) -> float:
+    """The wire float for ``value`` of ``param_type``; ``ValueError`` if it does not fit."""
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"parameter value must be finite, got {value!r}")
+    fmt = _INT_FORMATS.get(param_type)
+    if fmt is None:
+        return v
+    if v != round(v):
+        raise ValueError(f"parameter of integer type {param_type} needs an integer, got {value!r}")
+    iv = round(v)
+    if not fmt[1] <= iv <= fmt[2]:
+        raise ValueError(
+            f"value {iv} is out of range {fmt[1]}..{fmt[2]} for parameter type {param_type}"
+        )
+    if encoding is ParamEncoding.C_CAST:
+        return float(iv)
+    data = struct.pack(fmt[0], iv).ljust(4, b"\x00")
+    return float(struct.unpack("<f", data)[0])
+
+
+def _param_name(raw: bytes | str) -> str:
+    if isinstance(raw, bytes):
+        return raw.split(b"\x00", 1)[0].decode("ascii", "replace")
+    return raw.split("\x00", 1)[0]
+
+
+def _param_value_bytes(msg: Message) -> bytes | None:
+    """The exact 4 wire bytes of PARAM_VALUE.param_value (NaN payloads survive)."""
+    buf = getattr(msg, "_msgbuf", None)
+    if not buf:
+        return None
+    start = 10 if buf[0] == 0xFD else 6
+    plen = buf[1]
+    return bytes(buf[start : start + min(4, plen)]).ljust(4, b"\x00")
+
+
+def _check_param_name(name: str) -> bytes:
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"parameter name must be a non-empty str, got {name!r}")
+    try:
+        data = name.encode("ascii")
+    except UnicodeEncodeError:
+        raise ValueError(f"parameter name {name!r} must be ASCII") from None
+    if len(data) > 16:
+        raise ValueError(f"parameter name {name!r} is longer than 16 characters")
+    return data
+
+
+def _values_match(a: float, b: float, param_type: int) -> bool:
+    if param_type in _INT_FORMATS:
+        return round(a) == round(b)
+    fa = struct.unpack("<f", struct.pack("<f", a))[0]
+    fb = struct.unpack("<f", struct.pack("<f", b))[0]
+    return bool(fa == fb or math.isclose(fa, fb, rel_tol=1e-6, abs_tol=1e-9))
+
+
+# ---------------------------------------------------------------- events
+
+
+@dataclass(frozen=True, slots=True)
+class AutopilotDiscovered:
+    system_id: int
+    component_id: int
+    autopilot: int
+    vehicle_type: int
+
+
+@dataclass(frozen=True, slots=True)
+class LinkLost:
+    system_id: int
+    silent_for: float
+
+
+@dataclass(frozen=True, slots=True)
+class LinkRestored:
+    system_id: int
+
+
+@dataclass(frozen=True, slots=True)
+class RebootDetected:
+    system_id: int
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class CapabilitiesReceived:
+    capabilities: int
+    flight_sw_version: int
+
+
+EndpointEvent = (
+    AutopilotDiscovered | LinkLost | LinkRestored | RebootDetected | CapabilitiesReceived
+)
+
+
+# ---------------------------------------------------------------- operations
+
+
+class CommandBusyError(RuntimeError):
+    """A command with this id is already outstanding (the I/O layer must queue)."""
+
+
+class Operation[T]:
+    """A pending request; completes once with a result or an exception."""
+
+    def __init__(self) -> None:
+        self.done = False
+        self._result: T | None = None
+        self._error: BaseException | None = None
+        self._callbacks: list[Callable[[Operation[T]], None]] = []
+        self.deadline = math.inf
+        self.attempts = 0
+
+    def add_done_callback(self, callback: Callable[[Operation[T]], None]) -> None:
+        if self.done:
+            callback(self)
+        else:
+            self._callbacks.append(callback)
+
+    def result(self) -> T:
+        """The result, or raise the operation's error (``RuntimeError`` if pending)."""
+        if not self.done:
+            raise RuntimeError("operation is still pending")
+        if self._error is not None:
+            raise self._error
+        assert self._result is not None
+        return self._result
+
+    @property
+    def error(self) -> BaseException | None:
+        return self._error
+
+    def _finish(self, result: T | None, error: BaseException | None) -> None:
+        if self.done:
+            return
+        self.done = True
+        self._result = result
+        self._error = error
+        self.deadline = math.inf
+        callbacks, self._callbacks = self._callbacks, []
+        for cb in callbacks:
+            try:
+                cb(self)
+            except Exception:  # a broken callback must not break the protocol
+                logger.exception("operation callback failed")
+
+
+class CommandOperation(Operation[CommandResult]):
+    def __init__(
+        self,
+        command: int,
+        params: tuple[float, ...],
+        use_int: bool,
+        frame: int,
+        target_component: int,
+        timeout: float,
+        attempts_max: int,
+        in_progress_timeout: float,
+        progress: ProgressCallback | None,
+        started: float,
+    ) -> None:
+        super().__init__()
+        self.command = command
+        self.params = params
+        self.use_int = use_int
+        self.frame = frame
+        self.target_component = target_component
+        self.timeout = timeout
+        self.attempts_max = attempts_max
+        self.in_progress_timeout = in_progress_timeout
+        self.progress = progress
+        self.in_progress = False
+        self.last_progress: int | None = None
+        self.started = started
+        self.texts: list[str] = []
+
+    @property
+    def name(self) -> str:
+        return command_name(self.command)
+
+
+class ParamReadOperation(Operation["ParamEntry"]):
+    def __init__(self, name: str, timeout: float, attempts_max: int) -> None:
+        super().__init__()
+        self.name = name
+        self.timeout = timeout
+        self.attempts_max = attempts_max
+
+
+class ParamSetOperation(Operation["ParamEntry"]):
+    def __init__(
+        self, name: str, value: float, param_type: int, timeout: float, attempts_max: int
+    ) -> None:
+        super().__init__()
+        self.name = name
+        self.value = value
+        self.param_type = param_type
+        self.timeout = timeout
+        self.attempts_max = attempts_max
+        self.last_echo: float | None = None
+
+
+class ParamListOperation(Operation[dict[str, float]]):
+    def __init__(
+        self,
+        timeout: float,
+        gap_timeout: float,
+        rounds_max: int,
+        progress: ProgressCallback | None,
+        started: float,
+    ) -> None:
+        super().__init__()
+        self.timeout = timeout
+        self.gap_timeout = gap_timeout
+        self.rounds_max = rounds_max
+        self.progress = progress
+        self.started = started
+        self.count: int | None = None
+        self.values: dict[int, tuple[str, float]] = {}
+        self.rounds = 0
+        self.overall_deadline = math.inf
+
+
+@dataclass(frozen=True, slots=True)
+class ParamEntry:
+    """One parameter as the autopilot reported it."""
+
+    name: str
+    value: float
+    param_type: int
+    index: int
+    count: int
+
+
+@dataclass(slots=True)
+class _Peer:
+    system_id: int | None = None
+    component_id: int | None = None
+    autopilot: int | None = None
+    vehicle_type: int | None = None
+    last_heartbeat: float = -math.inf
+    connected: bool = False
+    system_status: int | None = None
+    boot_ms: int | None = None
+    capabilities: int | None = None
+    flight_sw_version: int | None = None
+    texts: deque[tuple[float, str]] = field(default_factory=lambda: deque(maxlen=16))
+
+
+class MavlinkEndpoint:
+    """The protocol state of one ground station <-> one autopilot.
+
+    Parameters are the protocol's tunables; all times are seconds on the
+    caller's monotonic clock (passed in as ``now``).
+    """
+
+    def __init__(
+        self,
+        *,
+        system_id: int | None = None,
+        source_system: int = 255,
+        source_component: int = 190,
+        command_timeout: float = 0.5,
+        command_attempts: int = 3,
+        in_progress_timeout: float = 5.0,
+        param_timeout: float = 0.5,
+        param_attempts: int = 3,
+        list_gap_timeout: float = 0.5,
+        list_rounds: int = 5,
+        link_timeout: float = 3.0,
+        heartbeat_interval: float = 1.0,
+        param_encoding: ParamEncoding | None = None,
+    ) -> None:
+        if system_id is not None and not 1 <= system_id <= 255:
+            raise ValueError(f"system_id must be 1..255, got {system_id}")
+        if not 1 <= source_system <= 255 or not 0 <= source_component <= 255:
+            raise ValueError("source_system must be 1..255 and source_component 0..255")
+        if command_timeout <= 0 or param_timeout <= 0 or link_timeout <= 0:
+            raise ValueError("timeouts must be positive")
+        if command_attempts < 1 or param_attempts < 1 or list_rounds < 0:
+            raise ValueError("command_attempts and param_attempts must be >= 1")
+        self.source_system = source_system
+        self.source_component = source_component
+        self.command_timeout = command_timeout
+        self.command_attempts = command_attempts
+        self.in_progress_timeout = in_progress_timeout
+        self.param_timeout = param_timeout
+        self.param_attempts = param_attempts
+        self.list_gap_timeout = list_gap_timeout
+        self.list_rounds = list_rounds
+        self.link_timeout = link_timeout
+        self.heartbeat_interval = heartbeat_interval
+        self.forced_encoding = param_encoding
+        self._peer = _Peer(system_id=system_id)
+        self._outbox: list[Message] = []
+        self._events: list[EndpointEvent] = []
+        self._commands: dict[int, CommandOperation] = {}
+        self._reads: dict[str, list[ParamReadOperation]] = {}
+        self._sets: dict[str, ParamSetOperation] = {}
+        self._list: ParamListOperation | None = None
+        self._next_heartbeat = -math.inf
+        self.params: dict[str, ParamEntry] = {}
+        self.param_count: int | None = None
+        self._handlers: dict[int, Callable[[Message, float], None]] = {
+            HEARTBEAT: self._on_heartbeat,
+            COMMAND_ACK: self._on_command_ack,
+            PARAM_VALUE: self._on_param_value,
+            AUTOPILOT_VERSION: self._on_autopilot_version,
+            STATUSTEXT: self._on_statustext,
+        }
+
+    # ------------------------------------------------------------ properties
+
+    @property
+    def system_id(self) -> int | None:
+        return self._peer.system_id
+
+    @property
+    def component_id(self) -> int | None:
+        return self._peer.component_id
+
+    @property
+    def autopilot(self) -> int | None:
+        return self._peer.autopilot
+
+    @property
+    def is_connected(self) -> bool:
+        return self._peer.connected
+
+    @property
+    def capabilities(self) -> int | None:
+        return self._peer.capabilities
+
+    @property
+    def last_heartbeat(self) -> float:
+        return self._peer.last_heartbeat
+
+    @property
+    def param_encoding(self) -> ParamEncoding:
+        """The encoding in use (see the rules at the top of this module)."""
+        if self.forced_encoding is not None:
+            return self.forced_encoding
+        caps = self._peer.capabilities
+        if caps is not None:
+            if caps & CAP_PARAM_ENCODE_BYTEWISE:
+                return ParamEncoding.BYTEWISE
+            if caps & CAP_PARAM_ENCODE_C_CAST:
+                return ParamEncoding.C_CAST
+        if self._peer.autopilot == MAV_AUTOPILOT_PX4:
+            return ParamEncoding.BYTEWISE
+        return ParamEncoding.C_CAST
+
+    @property
+    def handled_message_ids(self) -> frozenset[int]:
+        return frozenset(self._handlers)
+
+    def handler_for(self, msg_id: int) -> Callable[[Message, float], None] | None:
+        return self._handlers.get(msg_id)
+
+    # ------------------------------------------------------------ I/O surface
+
+    def messages_to_send(self) -> list[Message]:
+        """Drain the messages the endpoint wants sent, in order."""
+        out, self._outbox = self._outbox, []
+        return out
+
+    def events(self) -> list[EndpointEvent]:
+        """Drain the events produced since the last call."""
+        ev, self._events = self._events, []
+        return ev
+
+    def receive(self, msg: Message, now: float) -> None:
+        """Feed one decoded message (any system; others are ignored)."""
+        handler = self._handlers.get(msg._header.msgId)
+        if handler is not None:
+            handler(msg, now)
+
+    def next_deadline(self) -> float:
+        """Monotonic time at which :meth:`handle_timeout` next has work (may be inf)."""
+        d = self._next_heartbeat
+        if self._peer.connected:
+            d = min(d, self._peer.last_heartbeat + self.link_timeout)
+        for op in self._commands.values():
+            d = min(d, op.deadline)
+        for ops in self._reads.values():
+            for rop in ops:
+                d = min(d, rop.deadline)
+        for sop in self._sets.values():
+            d = min(d, sop.deadline)
+        if self._list is not None:
+            d = min(d, self._list.deadline, self._list.overall_deadline)
+        return d
+
+    def handle_timeout(self, now: float) -> None:
+        """Advance timers to ``now``: heartbeat, link loss, retries, timeouts."""
+        if now >= self._next_heartbeat:
+            self._outbox.append(
+                mavlink.MAVLink_heartbeat_message(
+                    MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE, 3
+                )
+            )
+            if self._next_heartbeat == -math.inf or now - self._next_heartbeat > 1.0:
+                self._next_heartbeat = now + self.heartbeat_interval
+            else:
+                self._next_heartbeat += self.heartbeat_interval
+        peer = self._peer
+        if peer.connected and now - peer.last_heartbeat >= self.link_timeout:
+            peer.connected = False
+            silent = now - peer.last_heartbeat
+            logger.warning(
+                "autopilot %s: link lost (no heartbeat for %.1f s)", peer.system_id, silent
+            )
+            assert peer.system_id is not None
+            self._events.append(LinkLost(peer.system_id, silent))
+            self._fail_all(
+                ConnectionLostError(
+                    f"link to autopilot {peer.system_id} lost (no heartbeat for {silent:.1f} s)"
+                )
+            )
+        for op in list(self._commands.values()):
+            if now >= op.deadline:
+                self._command_timeout(op, now)
+        for name, ops in list(self._reads.items()):
+            for rop in list(ops):
+                if now >= rop.deadline:
+                    if rop.attempts >= rop.attempts_max:
+                        ops.remove(rop)
+                        rop._finish(
+                            None,
+                            ParameterError(
+                                f"parameter {name!r}: no reply after {rop.attempts} request(s) "
+                                f"of {rop.timeout:.1f} s; the autopilot has no such parameter "
+                                "or the link is down"
+                            ),
+                        )
+                    else:
+                        self._send_param_read(rop, now)
+            if not ops:
+                self._reads.pop(name, None)
+        for name, sop in list(self._sets.items()):
+            if now >= sop.deadline:
+                if sop.attempts >= sop.attempts_max:
+                    del self._sets[name]
+                    if sop.last_echo is None:
+                        detail = "no PARAM_VALUE echo"
+                    else:
+                        detail = f"the autopilot kept {sop.last_echo!r}"
+                    sop._finish(
+                        None,
+                        ParameterError(
+                            f"setting {name!r} to {sop.value!r} failed after {sop.attempts} "
+                            f"attempt(s): {detail}"
+                        ),
+                    )
+                else:
+                    self._send_param_set(sop, now)
+        lop = self._list
+        if lop is not None and (now >= lop.deadline or now >= lop.overall_deadline):
+            self._list_timeout(lop, now)
+
+    # ------------------------------------------------------------ commands
+
+    def start_command(
+        self,
+        command: int,
+        params: Sequence[float] = (),
+        *,
+        now: float,
+        use_int: bool = False,
+        frame: int = 0,
+        target_component: int | None = None,
+        timeout: float | None = None,
+        attempts: int | None = None,
+        progress: ProgressCallback | None = None,
+    ) -> CommandOperation:
+        """Send a command; the operation completes on its final ACK."""
+        if not isinstance(command, int) or not 0 <= command <= 65535:
+            raise ValueError(f"command must be an int 0..65535, got {command!r}")
+        if len(params) > 7:
+            raise ValueError(f"a command takes at most 7 params, got {len(params)}")
+        p = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
+        if use_int:
+            for i in (4, 5):
+                if math.isfinite(p[i]) and not -(2**31) <= p[i] < 2**31:
+                    raise ValueError(f"COMMAND_INT param{i + 1} must fit int32, got {p[i]}")
+        if self._peer.system_id is None:
+            raise NotConnectedError("no autopilot discovered yet; wait for a heartbeat first")
+        if command in self._commands:
+            raise CommandBusyError(f"{command_name(command)} is already pending")
+        comp = target_component if target_component is not None else self._peer.component_id
+        op = CommandOperation(
+            command=command,
+            params=p,
+            use_int=use_int,
+            frame=frame,
+            target_component=comp if comp is not None else 0,
+            timeout=self.command_timeout if timeout is None else timeout,
+            attempts_max=self.command_attempts if attempts is None else max(1, attempts),
+            in_progress_timeout=self.in_progress_timeout,
+            progress=progress,
+            started=now,
+        )
+        self._commands[command] = op
+        self._send_command(op, now)
+        return op
+
+    def _send_command(self, op: CommandOperation, now: float) -> None:
+        sysid = self._peer.system_id
+        assert sysid is not None
+        p = op.params
+        if op.use_int:
+
+            def as_int(v: float) -> int:
+                return int(v) if math.isfinite(v) else 0x7FFFFFFF
+
+            msg = mavlink.MAVLink_command_int_message(
+                sysid,
+                op.target_component,
+                op.frame,
+                op.command,
+                0,
+                0,
+                p[0],
+                p[1],
+                p[2],
+                p[3],
+                as_int(p[4]),
+                as_int(p[5]),
+                p[6],
+            )
+        else:
+            msg = mavlink.MAVLink_command_long_message(
+                sysid,
+                op.target_component,
+                op.command,
+                min(op.attempts, 255),
+                *p,
+            )
+        op.attempts += 1
+        op.deadline = now + op.timeout
+        if op.attempts > 1:
+            logger.debug("%s: retry %d", op.name, op.attempts)
+        self._outbox.append(msg)
+
+    def _command_timeout(self, op: CommandOperation, now: float) -> None:
+        if not op.in_progress and op.attempts < op.attempts_max:
+            self._send_command(op, now)
+            return
+        self._commands.pop(op.command, None)
+        waited = op.in_progress_timeout if op.in_progress else op.timeout * op.attempts
+        op._finish(None, CommandTimeoutError(op.name, waited, op.attempts))
+
+    def _on_command_ack(self, msg: Message, now: float) -> None:
+        op = self._commands.get(msg.command)
+        if op is None:
+            return
+        hdr = msg._header
+        peer = self._peer
+        if hdr.srcSystem != peer.system_id:
+            return
+        if op.target_component != 0 and hdr.srcComponent != op.target_component:
+            return
+        tsys = getattr(msg, "target_system", 0)
+        tcomp = getattr(msg, "target_component", 0)
+        if tsys not in (0, self.source_system) or tcomp not in (0, self.source_component):
+            return
+        result = int(msg.result)
+        progress = int(msg.progress) if msg.progress is not None else None
+        if result == MAV_RESULT_IN_PROGRESS:
+            op.in_progress = True
+            op.deadline = now + op.in_progress_timeout
+            op.last_progress = progress
+            if op.progress is not None:
+                try:
+                    op.progress(float(progress) if progress not in (None, 255) else math.nan)
+                except Exception:
+                    logger.exception("progress callback failed")
+            return
+        del self._commands[op.command]
+        res = CommandResult(
+            command=op.command,
+            result=result,
+            progress=op.last_progress,
+            result_param2=int(getattr(msg, "result_param2", 0) or 0),
+            attempts=op.attempts,
+        )
+        if result == MAV_RESULT_ACCEPTED:
+            op._finish(res, None)
+        else:
+            texts = [t for ts, t in peer.texts if ts >= op.started]
+            op._finish(None, CommandRejectedError(op.name, result, "; ".join(texts)))
+
+    def cancel_command(self, command: int) -> None:
+        """Forget a pending command (its operation fails with ``CancelledError``-free error)."""
+        op = self._commands.pop(command, None)
+        if op is not None:
+            op._finish(None, CommandTimeoutError(op.name, 0.0, op.attempts))
+
+    # ------------------------------------------------------------ parameters
+
+    def _target(self) -> tuple[int, int]:
+        sysid = self._peer.system_id
+        if sysid is None:
+            raise NotConnectedError("no autopilot discovered yet; wait for a heartbeat first")
+        comp = self._peer.component_id
+        return sysid, comp if comp is not None else 1
+
+    def start_param_read(
+        self, name: str, *, now: float, timeout: float | None = None, attempts: int | None = None
+    ) -> ParamReadOperation:
+        """Read one parameter by name."""
+        _check_param_name(name)
+        self._target()
+        op = ParamReadOperation(
+            name,
+            self.param_timeout if timeout is None else timeout,
+            self.param_attempts if attempts is None else max(1, attempts),
+        )
+        self._reads.setdefault(name, []).append(op)
+        self._send_param_read(op, now)
+        return op
+
+    def _send_param_read(self, op: ParamReadOperation, now: float) -> None:
+        sysid, comp = self._target()
+        self._outbox.append(
+            mavlink.MAVLink_param_request_read_message(sysid, comp, op.name.encode("ascii"), -1)
+        )
+        op.attempts += 1
+        op.deadline = now + op.timeout
+
+    def start_param_set(
+        self,
+        name: str,
+        value: float,
+        param_type: int,
+        *,
+        now: float,
+        timeout: float | None = None,
+        attempts: int | None = None,
+    ) -> ParamSetOperation:
+        """Set a parameter of a known type; completes on the echo with the new value."""
+        _check_param_name(name)
+        if param_type not in _INT_FORMATS and param_type != PARAM_TYPE_REAL32:
+            raise ValueError(f"unsupported parameter type {param_type} for {name!r}")
+        encode_param_value(value, param_type, self.param_encoding)  # validates
+        self._target()
+        if name in self._sets:
+            raise CommandBusyError(f"a set of {name!r} is already pending")
+        op = ParamSetOperation(
+            name,
+            float(value),
+            param_type,
+            self.param_timeout if timeout is None else timeout,
+            self.param_attempts if attempts is None else max(1, attempts),
+        )
+        self._sets[name] = op
+        self._send_param_set(op, now)
+        return op
+
+    def _send_param_set(self, op: ParamSetOperation, now: float) -> None:
+        sysid, comp = self._target()
+        wire = encode_param_value(op.value, op.param_type, self.param_encoding)
+        self._outbox.append(
+            mavlink.MAVLink_param_set_message(
+                sysid, comp, op.name.encode("ascii"), wire, op.param_type
+            )
+        )
+        op.attempts += 1
+        op.deadline = now + op.timeout
+
+    def start_param_list(
+        self,
+        *,
+        now: float,
+        timeout: float = 60.0,
+        progress: ProgressCallback | None = None,
+    ) -> ParamListOperation:
+        """Download every parameter; completes with ``{name: value}``."""
+        self._target()
+        if self._list is not None:
+            raise CommandBusyError("a parameter list download is already running")
+        op = ParamListOperation(
+            timeout=timeout,
+            gap_timeout=self.list_gap_timeout,
+            rounds_max=self.list_rounds,
+            progress=progress,
+            started=now,
+        )
+        op.overall_deadline = now + timeout
+        self._list = op
+        self._send_param_list(op, now)
+        return op
+
+    def _send_param_list(self, op: ParamListOperation, now: float) -> None:
+        sysid, comp = self._target()
+        self._outbox.append(mavlink.MAVLink_param_request_list_message(sysid, comp))
+        op.attempts += 1
+        op.deadline = now + max(self.param_timeout, op.gap_timeout) * 2
+
+    def _list_timeout(self, op: ParamListOperation, now: float) -> None:
+        if now >= op.overall_deadline:
+            self._finish_list(op, complete=False)
+            return
+        if op.count is None:
+            if op.attempts >= self.param_attempts:
+                self._finish_list(op, complete=False)
+            else:
+                self._send_param_list(op, now)
+            return
+        missing = [i for i in range(op.count) if i not in op.values]
+        if not missing:
+            self._finish_list(op, complete=True)
+            return
+        if op.rounds >= op.rounds_max:
+            self._finish_list(op, complete=False)
+            return
+        op.rounds += 1
+        sysid, comp = self._target()
+        logger.debug("param list: re-requesting %d missing indices", len(missing))
+        for index in missing:
+            self._outbox.append(mavlink.MAVLink_param_request_read_message(sysid, comp, b"", index))
+        op.deadline = now + op.gap_timeout + 0.002 * len(missing)
+
+    def _finish_list(self, op: ParamListOperation, *, complete: bool) -> None:
+        self._list = None
+        if complete:
+            assert op.count is not None
+            values = dict(op.values[i] for i in range(op.count))
+            op._finish(values, None)
+            return
+        got = len(op.values)
+        total = "unknown" if op.count is None else str(op.count)
+        op._finish(
+            None,
+            ParameterError(
+                f"parameter list incomplete: got {got} of {total} after {op.rounds} "
+                "re-request round(s); the link may be lossy or down"
+            ),
+        )
+
+    def _on_param_value(self, msg: Message, now: float) -> None:
+        hdr = msg._header
+        peer = self._peer
+        if hdr.srcSystem != peer.system_id or (
+            peer.component_id is not None and hdr.srcComponent != peer.component_id
+        ):
+            return
+        name = _param_name(msg.param_id)
+        ptype = int(msg.param_type)
+        raw_bytes = _param_value_bytes(msg)
+        value = decode_param_value(msg.param_value, ptype, self.param_encoding, raw_bytes)
+        index = int(msg.param_index)
+        count = int(msg.param_count)
+        entry = ParamEntry(name, value, ptype, index, count)
+        if index != PARAM_INDEX_NONE or name not in self.params:
+            self.params[name] = entry
+        else:
+            old = self.params[name]
+            self.params[name] = ParamEntry(name, value, ptype, old.index, count)
+        if index != PARAM_INDEX_NONE:
+            self.param_count = count
+        reads = self._reads.pop(name, None)
+        if reads:
+            for rop in reads:
+                rop._finish(self.params[name], None)
+        sop = self._sets.get(name)
+        if sop is not None:
+            sop.last_echo = value
+            if _values_match(value, sop.value, sop.param_type):
+                del self._sets[name]
+                sop._finish(self.params[name], None)
+        lop = self._list
+        if lop is not None and index != PARAM_INDEX_NONE and index < count:
+            lop.count = count
+            if index not in lop.values:
+                lop.values[index] = (name, value)
+                if lop.progress is not None:
+                    try:
+                        lop.progress(len(lop.values) / count)
+                    except Exception:
+                        logger.exception("progress callback failed")
+            lop.deadline = now + lop.gap_timeout
+            if len(lop.values) >= count and all(i in lop.values for i in range(count)):
+                self._finish_list(lop, complete=True)
+
+    # ------------------------------------------------------------ heartbeat & co
+
+    def _on_heartbeat(self, msg: Message, now: float) -> None:
+        hdr = msg._header
+        peer = self._peer
+        if peer.component_id is None:
+            if not is_autopilot_heartbeat(msg):
+                return
+            if peer.system_id is not None and hdr.srcSystem != peer.system_id:
+                return
+            peer.system_id = hdr.srcSystem
+            peer.component_id = hdr.srcComponent
+            peer.autopilot = msg.autopilot
+            peer.vehicle_type = msg.type
+            logger.info(
+                "autopilot discovered: system %d component %d (autopilot %d, type %d)",
+                hdr.srcSystem,
+                hdr.srcComponent,
+                msg.autopilot,
+                msg.type,
+            )
+            self._events.append(
+                AutopilotDiscovered(hdr.srcSystem, hdr.srcComponent, msg.autopilot, msg.type)
+            )
+        elif hdr.srcSystem != peer.system_id or hdr.srcComponent != peer.component_id:
+            return
+        status = int(msg.system_status)
+        if (
+            peer.system_status is not None
+            and peer.system_status != MAV_STATE_BOOT
+            and (status == MAV_STATE_BOOT)
+        ):
+            self._reboot("heartbeat status went back to BOOT")
+        peer.system_status = status
+        peer.autopilot = msg.autopilot
+        peer.last_heartbeat = now
+        if not peer.connected:
+            peer.connected = True
+            assert peer.system_id is not None
+            self._events.append(LinkRestored(peer.system_id))
+
+    def observe_boot_time(self, time_boot_ms: int) -> None:
+        """Feed the autopilot's boot clock (ms); a jump backwards means a reboot."""
+        last = self._peer.boot_ms
+        self._peer.boot_ms = time_boot_ms
+        if last is not None and time_boot_ms + 1000 < last:
+            self._reboot(f"boot time went back from {last} ms to {time_boot_ms} ms")
+
+    def _reboot(self, reason: str) -> None:
+        peer = self._peer
+        logger.warning("autopilot %s rebooted (%s)", peer.system_id, reason)
+        peer.capabilities = None
+        peer.flight_sw_version = None
+        self.params.clear()
+        self.param_count = None
+        assert peer.system_id is not None
+        self._events.append(RebootDetected(peer.system_id, reason))
+
+    def _on_autopilot_version(self, msg: Message, now: float) -> None:
+        hdr = msg._header
+        peer = self._peer
+        if hdr.srcSystem != peer.system_id or hdr.srcComponent != peer.component_id:
+            return
+        peer.capabilities = int(msg.capabilities)
+        peer.flight_sw_version = int(msg.flight_sw_version)
+        self._events.append(CapabilitiesReceived(peer.capabilities, peer.flight_sw_version))
+
+    def _on_statustext(self, msg: Message, now: float) -> None:
+        hdr = msg._header
+        if hdr.srcSystem != self._peer.system_id:
+            return
+        text = msg.text
+        if isinstance(text, bytes):
+            text = text.decode("utf-8", "replace")
+        text = str(text).split("\x00", 1)[0].strip()
+        if text:
+            self._peer.texts.append((now, text))
+
+    def _fail_all(self, error: BaseException) -> None:
+        ops: list[Operation[Any]] = [*self._commands.values(), *self._sets.values()]
+        for read_ops in self._reads.values():
+            ops.extend(read_ops)
+        if self._list is not None:
+            ops.append(self._list)
+        self._commands.clear()
+        self._sets.clear()
+        self._reads.clear()
+        self._list = None
+        for op in ops:
+            op._finish(None, error)
+
+    def close(self, error: BaseException) -> None:
+        """Fail every pending operation with ``error`` (transport shutting down)."""
+        self._fail_all(error)

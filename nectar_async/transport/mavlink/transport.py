@@ -1,0 +1,992 @@
+"""PymavlinkTransport: the direct MAVLink transport (UDP, TCP, serial).
+
+::
+
+    async with PymavlinkTransport("tcp:127.0.0.1:5760") as t:
+        await t.wait_heartbeat(10)
+        await t.set_mode("GUIDED")
+        await t.arm()
+        await t.command_takeoff(3.0)
+
+One transport is bound to one autopilot (``system_id``, or the first one
+heard). Several transports can share one :class:`MavlinkConnection` (a swarm
+behind one UDP port); :func:`discover_vehicles` yields one per autopilot found.
+
+What it does on its own:
+
+* sends the GCS heartbeat at 1 Hz and tracks the link (lost after 3 s without
+  an autopilot heartbeat: ``state`` gets ``connected=False``);
+* on every (re)connection and reboot it requests AUTOPILOT_VERSION (for the
+  capabilities and parameter encoding) and the telemetry streams in
+  :data:`DEFAULT_STREAM_RATES` (ArduPilot streams nothing until asked);
+* decodes telemetry into ENU topics (:mod:`.decode`).
+
+Commands return when the autopilot accepted them. Two of them wait a little
+longer, for the heartbeat to confirm the effect:
+
+* ``set_mode`` returns after ACK ACCEPTED *and* a heartbeat showing the mode
+  (else ``CommandTimeoutError`` after ``timeout``);
+* ``arm``/``disarm`` return after ACK ACCEPTED and then wait up to
+  ``arm_confirm_timeout`` (2.5 s, more than one heartbeat period) for a
+  heartbeat showing the new arming state. If none shows it, a warning is
+  logged and the call returns: the autopilot accepted, and the ``state``
+  topic stays the truth.
+
+Lifecycle: ``start()`` and ``stop()`` (or ``async with``) must run in the same
+task; they own an anyio task group.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import AsyncIterator, Mapping, Sequence
+from typing import Any
+
+import anyio
+import anyio.abc
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from nectar_async.errors import (
+    CapabilityNotSupportedError,
+    CommandRejectedError,
+    CommandTimeoutError,
+    NotConnectedError,
+    TransportClosedError,
+)
+from nectar_async.frames import enu_yaw_to_ned
+from nectar_async.transport.base import (
+    CommandResult,
+    LinkStats,
+    ProgressCallback,
+    TransportTelemetry,
+    VehicleTransport,
+)
+from nectar_async.transport.mavlink.connection import MavlinkConnection, RawListener
+from nectar_async.transport.mavlink.decode import TelemetryDecoder
+from nectar_async.transport.mavlink.modes import ModeCodec, codec_for_autopilot
+from nectar_async.transport.mavlink.protocol import (
+    AutopilotDiscovered,
+    CapabilitiesReceived,
+    LinkLost,
+    LinkRestored,
+    MavlinkEndpoint,
+    Operation,
+    RebootDetected,
+)
+from nectar_async.types import (
+    Firmware,
+    GeoPoint,
+    GlobalTarget,
+    LocalPose,
+    LocalTarget,
+    TargetFrame,
+    Vec3,
+    VehicleState,
+    require_finite,
+)
+
+__all__ = [
+    "DEFAULT_STREAM_RATES",
+    "PymavlinkTransport",
+    "discover_vehicles",
+]
+
+logger = logging.getLogger(__name__)
+
+Message = Any
+
+DEFAULT_STREAM_RATES: Mapping[str, float] = {
+    "ATTITUDE": 30.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "GLOBAL_POSITION_INT": 10.0,
+    "GPS_RAW_INT": 5.0,
+    "SYS_STATUS": 2.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "HOME_POSITION": 1.0,
+    "DISTANCE_SENSOR": 10.0,
+    "BATTERY_STATUS": 1.0,
+    "VFR_HUD": 4.0,
+}
+"""Streams requested on connect (Hz). The 100 Hz PID loop benefits from a fast pose."""
+
+# MAV_CMD values
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+ARM_FORCE_MAGIC = 21196.0
+
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_BODY_NED = 8
+MAV_FRAME_BODY_OFFSET_NED = 9
+
+# SET_POSITION_TARGET type_mask bits (POSITION_TARGET_TYPEMASK)
+_IGNORE_POS = 0x1 | 0x2 | 0x4
+_IGNORE_VEL = 0x8 | 0x10 | 0x20
+_IGNORE_ACC = 0x40 | 0x80 | 0x100
+_IGNORE_YAW = 0x400
+_IGNORE_YAW_RATE = 0x800
+TYPE_MASK_VELOCITY = _IGNORE_POS | _IGNORE_ACC  # + yaw bits as given
+TYPE_MASK_POSITION = _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW_RATE  # + yaw bit as given
+
+
+_PUMP_AFTER = frozenset({0, 22, 77, 148})
+"""Messages after which the protocol may have produced events or replies."""
+
+
+def _message_id(name_or_id: str | int) -> int:
+    if isinstance(name_or_id, int):
+        return name_or_id
+    msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name_or_id.upper()}", None)
+    if msg_id is None:
+        raise ValueError(f"unknown MAVLink message name {name_or_id!r}")
+    return int(msg_id)
+
+
+class _StreamReader:
+    """One ``stream()`` reader: a bounded deque and a wake-up event."""
+
+    __slots__ = ("dropped", "event", "items")
+
+    def __init__(self, maxlen: int) -> None:
+        self.items: deque[tuple[str, object]] = deque(maxlen=maxlen)
+        self.event = anyio.Event()
+        self.dropped = 0
+
+    def push(self, name: str, value: object) -> None:
+        items = self.items
+        if len(items) == items.maxlen:
+            self.dropped += 1
+        items.append((name, value))
+        if not self.event.is_set():
+            self.event.set()
+
+
+class PymavlinkTransport(VehicleTransport):
+    """The direct MAVLink transport (see the module docstring)."""
+
+    def __init__(
+        self,
+        url: str | None = None,
+        *,
+        system_id: int | None = None,
+        source_system: int = 255,
+        source_component: int = 190,
+        mode_codec: ModeCodec | None = None,
+        command_timeout: float = 0.5,
+        command_retries: int = 3,
+        signing_key: bytes | None = None,
+        require_signing: bool = False,
+        stream_rates: Mapping[str | int, float | None] | None = None,
+        connection: MavlinkConnection | None = None,
+        param_timeout: float = 0.5,
+        param_retries: int = 3,
+        link_timeout: float = 3.0,
+        arm_confirm_timeout: float = 2.5,
+        stream_buffer: int = 1024,
+    ) -> None:
+        if connection is None:
+            if url is None:
+                raise ValueError("give a connection string (url) or a shared connection")
+            connection = MavlinkConnection(
+                url,
+                source_system=source_system,
+                source_component=source_component,
+                signing_key=signing_key,
+                require_signing=require_signing,
+            )
+            self._owns_connection = True
+        else:
+            self._owns_connection = False
+            source_system = connection.source_system
+            source_component = connection.source_component
+        if command_retries < 1:
+            raise ValueError("command_retries (total sends per command) must be >= 1")
+        self._conn = connection
+        self._url = url if url is not None else connection.url
+        self._proto = MavlinkEndpoint(
+            system_id=system_id,
+            source_system=source_system,
+            source_component=source_component,
+            command_timeout=command_timeout,
+            command_attempts=command_retries,
+            param_timeout=param_timeout,
+            param_attempts=param_retries,
+            link_timeout=link_timeout,
+        )
+        rates: dict[int, float] = {}
+        for name, default_rate in DEFAULT_STREAM_RATES.items():
+            rates[_message_id(name)] = default_rate
+        for key, rate in (stream_rates or {}).items():
+            mid = _message_id(key)
+            if rate is None:
+                rates.pop(mid, None)
+            else:
+                rates[mid] = require_finite(f"stream_rates[{key!r}]", rate)
+        self._stream_rates = rates
+        self._fixed_codec = mode_codec
+        self._codec: ModeCodec | None = mode_codec
+        self._firmware: Firmware | None = mode_codec.firmware if mode_codec else None
+        self.telemetry = TransportTelemetry()
+        self._sinks: list[_StreamReader] = []
+        self._stream_buffer = stream_buffer
+        self._decoder = TelemetryDecoder(
+            self.telemetry,
+            on_boot_time=self._proto.observe_boot_time,
+            sinks=self._sinks,  # type: ignore[arg-type]
+        )
+        self._decoder.codec = mode_codec
+        self._handlers: dict[int, Any] = {}
+        self._build_handlers()
+        self._tg: anyio.abc.TaskGroup | None = None
+        self._wake = anyio.Event()
+        self._running = False
+        self._closed = False
+        self._bound_route: int | None = None
+        self._cmd_locks: dict[int, anyio.Lock] = {}
+        self._param_locks: dict[str, anyio.Lock] = {}
+        self._list_lock = anyio.Lock()
+        self._streams_requested = anyio.Event()
+        self._stream_request_pending = False
+        self._stream_task_running = False
+        self._arm_confirm_timeout = arm_confirm_timeout
+        self._t0 = time.monotonic()
+
+    # ------------------------------------------------------------ plumbing
+
+    def _build_handlers(self) -> None:
+        proto = self._proto
+        dec = self._decoder
+        handlers: dict[int, Any] = dict(dec.handlers)
+        for mid in proto.handled_message_ids:
+            ph = proto.handler_for(mid)
+            dh = dec.handlers.get(mid)
+            if dh is None:
+                handlers[mid] = ph
+            else:
+
+                def both(m: Message, now: float, _p: Any = ph, _d: Any = dh) -> None:
+                    _p(m, now)
+                    _d(m, now)
+
+                handlers[mid] = both
+        self._handlers = handlers
+
+    def _on_message(self, m: Message, now: float) -> None:
+        mid = m._header.msgId
+        handler = self._handlers.get(mid)
+        if handler is not None:
+            handler(m, now)
+            if mid in _PUMP_AFTER:
+                self._pump(now)
+
+    def _on_wildcard(self, m: Message, now: float) -> None:
+        if m._header.msgId != 0:
+            return
+        self._proto.receive(m, now)
+        sysid = self._proto.system_id
+        if self._proto.component_id is not None and sysid is not None:
+            # bound: from now on the connection routes this system to us
+            self._conn.remove_wildcard(self._on_wildcard)
+            try:
+                self._conn.route(sysid, self._on_message)
+            except ValueError:
+                logger.error("system %d already has a transport on %s", sysid, self._conn.endpoint)
+                return
+            self._bound_route = sysid
+            self._pump(now)
+            self._decoder.heartbeat(m, now)
+
+    def _pump(self, now: float | None = None) -> None:
+        """Process protocol events and flush its outbox."""
+        proto = self._proto
+        for ev in proto.events():
+            self._on_event(ev, time.monotonic() if now is None else now)
+        out = proto.messages_to_send()
+        if out:
+            sysid = proto.system_id
+            for msg in out:
+                try:
+                    self._conn.send_nowait(msg, sysid)
+                except TransportClosedError:
+                    return
+
+    def _on_event(self, ev: object, now: float) -> None:
+        if isinstance(ev, AutopilotDiscovered):
+            self._decoder.system_id = ev.system_id
+            self._decoder.component_id = ev.component_id
+            if self._fixed_codec is None:
+                self._codec = codec_for_autopilot(ev.autopilot)
+                self._decoder.codec = self._codec
+            fw = {3: Firmware.ARDUPILOT, 12: Firmware.PX4}.get(ev.autopilot)
+            if fw is None and self._codec is not None:
+                fw = self._codec.firmware
+            self._firmware = fw
+            self._decoder.firmware = fw
+        elif isinstance(ev, (LinkRestored, RebootDetected)):
+            self._schedule_stream_requests()
+        elif isinstance(ev, LinkLost):
+            self._decoder.disconnected(now)
+        elif isinstance(ev, CapabilitiesReceived):
+            logger.info(
+                "autopilot %s: capabilities %#x, parameter encoding %s",
+                self._proto.system_id,
+                ev.capabilities,
+                self._proto.param_encoding.value,
+            )
+
+    def _schedule_stream_requests(self) -> None:
+        self._stream_request_pending = True
+        if self._tg is not None and not self._stream_task_running:
+            self._stream_task_running = True
+            self._tg.start_soon(self._stream_request_task)
+
+    async def _stream_request_task(self) -> None:
+        try:
+            while self._stream_request_pending:
+                self._stream_request_pending = False
+                await self._request_streams()
+        finally:
+            self._stream_task_running = False
+
+    async def _request_streams(self) -> None:
+        try:
+            await self.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        except (CommandRejectedError, CommandTimeoutError, NotConnectedError) as exc:
+            logger.warning("AUTOPILOT_VERSION request failed: %s", exc)
+        for msg_id, rate in self._stream_rates.items():
+            try:
+                await self.set_message_interval(msg_id, rate)
+            except (CommandRejectedError, CommandTimeoutError, NotConnectedError) as exc:
+                logger.warning(
+                    "stream request for message %d at %g Hz failed: %s", msg_id, rate, exc
+                )
+        with contextlib.suppress(CommandRejectedError, CommandTimeoutError, NotConnectedError):
+            await self.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+        self._streams_requested.set()
+
+    async def _timer_loop(self) -> None:
+        proto = self._proto
+        while True:
+            now = time.monotonic()
+            proto.handle_timeout(now)
+            self._pump(now)
+            delay = min(max(proto.next_deadline() - time.monotonic(), 0.0), 0.5)
+            wake = self._wake
+            with anyio.move_on_after(delay):
+                await wake.wait()
+            if wake.is_set():
+                self._wake = anyio.Event()
+
+    def _kick(self) -> None:
+        self._pump()
+        self._wake.set()
+
+    async def _await(self, op: Operation[Any], cancel: Any = None) -> Any:
+        done = anyio.Event()
+        op.add_done_callback(lambda _op: done.set())
+        self._kick()
+        try:
+            await done.wait()
+        except BaseException:
+            if not op.done and cancel is not None:
+                cancel()
+            raise
+        return op.result()
+
+    def _require_bound(self) -> int:
+        if not self._running:
+            raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
+        sysid = self._proto.system_id
+        if sysid is None or self._proto.component_id is None:
+            raise NotConnectedError(
+                f"no autopilot heartbeat on {self._url} yet; await wait_heartbeat() first"
+            )
+        return sysid
+
+    def _time_boot_ms(self) -> int:
+        return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
+
+    # ------------------------------------------------------------ lifecycle
+
+    async def start(self) -> None:
+        if self._running:
+            return
+        if self._closed:
+            raise TransportClosedError("a stopped transport cannot be restarted; create a new one")
+        if self._owns_connection:
+            await self._conn.open()
+        elif not self._conn.is_running:
+            raise TransportClosedError("the shared MAVLink connection is not open")
+        tg = anyio.create_task_group()
+        await tg.__aenter__()
+        self._tg = tg
+        self._running = True
+        self._t0 = time.monotonic()
+        sysid = self._proto.system_id
+        if sysid is not None:
+            self._conn.route(sysid, self._on_wildcard_until_bound)
+            self._bound_route = sysid
+        else:
+            self._conn.add_wildcard(self._on_wildcard)
+        tg.start_soon(self._timer_loop)
+        # a heartbeat already seen on a shared connection binds us at once
+        if sysid is not None and sysid in self._conn.autopilots:
+            self._on_wildcard_until_bound(self._conn.autopilots[sysid], time.monotonic())
+
+    def _on_wildcard_until_bound(self, m: Message, now: float) -> None:
+        if self._proto.component_id is not None:
+            self._on_message(m, now)
+            return
+        if m._header.msgId == 0:
+            self._proto.receive(m, now)
+            if self._proto.component_id is not None:
+                sysid = self._proto.system_id
+                assert sysid is not None
+                self._conn.unroute(sysid, self._on_wildcard_until_bound)
+                self._conn.route(sysid, self._on_message)
+                self._pump(now)
+                self._decoder.heartbeat(m, now)
+
+    async def stop(self) -> None:
+        if not self._running:
+            self._closed = True
+            return
+        self._running = False
+        self._closed = True
+        self._proto.close(TransportClosedError(f"transport {self._url} was closed"))
+        self._conn.remove_wildcard(self._on_wildcard)
+        if self._bound_route is not None:
+            self._conn.unroute(self._bound_route, self._on_message)
+            self._conn.unroute(self._bound_route, self._on_wildcard_until_bound)
+        tg, self._tg = self._tg, None
+        if tg is not None:
+            tg.cancel_scope.cancel()
+            with contextlib.suppress(Exception):
+                await tg.__aexit__(None, None, None)
+        if self._owns_connection:
+            await self._conn.aclose()
+        for sink in self._sinks:
+            sink.event.set()
+        self.telemetry.close()
+
+    # ------------------------------------------------------------ properties
+
+    @property
+    def url(self) -> str:
+        return self._url
+
+    @property
+    def connection(self) -> MavlinkConnection:
+        """The shared MAVLink connection (link, codec, stats)."""
+        return self._conn
+
+    @property
+    def protocol(self) -> MavlinkEndpoint:
+        """The sans-I/O protocol state (parameters cache, capabilities, ...)."""
+        return self._proto
+
+    @property
+    def is_running(self) -> bool:
+        return self._running
+
+    @property
+    def is_connected(self) -> bool:
+        return self._running and self._proto.is_connected
+
+    @property
+    def firmware(self) -> Firmware | None:
+        return self._firmware
+
+    @property
+    def system_id(self) -> int | None:
+        return self._proto.system_id
+
+    @property
+    def component_id(self) -> int | None:
+        return self._proto.component_id
+
+    @property
+    def mode_codec(self) -> ModeCodec | None:
+        return self._codec
+
+    @property
+    def capabilities(self) -> int | None:
+        """AUTOPILOT_VERSION.capabilities once received."""
+        return self._proto.capabilities
+
+    async def wait_heartbeat(self, timeout: float) -> VehicleState:
+        if not self._running:
+            raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
+        try:
+            return await self.telemetry.state.wait_for(lambda s: s.connected, timeout)
+        except TimeoutError:
+            raise NotConnectedError(
+                f"no autopilot heartbeat on {self._url} within {timeout:.1f} s; check the "
+                "connection string, that the autopilot is running, and its system id"
+            ) from None
+
+    async def wait_streams_requested(self, timeout: float) -> None:
+        """Wait until the on-connect stream requests were sent and answered."""
+        with anyio.fail_after(timeout):
+            await self._streams_requested.wait()
+
+    def link_stats(self) -> LinkStats:
+        return self._conn.stats()
+
+    async def stream(self) -> AsyncIterator[tuple[str, object]]:
+        reader = _StreamReader(self._stream_buffer)
+        self._sinks.append(reader)
+        try:
+            while True:
+                while reader.items:
+                    yield reader.items.popleft()
+                if not self._running:
+                    return
+                await reader.event.wait()
+                reader.event = anyio.Event()
+        finally:
+            with contextlib.suppress(ValueError):
+                self._sinks.remove(reader)
+
+    def add_raw_listener(self, callback: RawListener) -> None:
+        """``callback(packet, unix_time, incoming)`` for every raw packet on the link."""
+        self._conn.add_raw_listener(callback)
+
+    def remove_raw_listener(self, callback: RawListener) -> None:
+        self._conn.remove_raw_listener(callback)
+
+    # ------------------------------------------------------------ commands
+
+    async def send_command(
+        self,
+        command: int,
+        params: Sequence[float] = (),
+        *,
+        use_int: bool = False,
+        timeout: float | None = None,
+        progress: ProgressCallback | None = None,
+        frame: int = 0,
+    ) -> CommandResult:
+        """Send any MAV_CMD and wait for its final ACK.
+
+        ``timeout`` is the per-attempt ACK timeout (default ``command_timeout``).
+        With ``use_int``, params 5 and 6 go as int32 x/y (degrees * 1e7 for
+        global frames; NaN -> INT32_MAX = "unset") in ``frame``.
+        """
+        self._require_bound()
+        lock = self._cmd_locks.get(command)
+        if lock is None:
+            lock = self._cmd_locks[command] = anyio.Lock()
+        async with lock:
+            op = self._proto.start_command(
+                command,
+                params,
+                now=time.monotonic(),
+                use_int=use_int,
+                frame=frame,
+                timeout=timeout,
+                progress=progress,
+            )
+            result: CommandResult = await self._await(
+                op, lambda: self._proto.cancel_command(command)
+            )
+            return result
+
+    async def _wait_state(self, predicate: Any, timeout: float) -> VehicleState | None:
+        try:
+            return await self.telemetry.state.wait_for(predicate, timeout)
+        except TimeoutError:
+            return None
+
+    async def _arm_disarm(self, arm: bool, force: bool) -> None:
+        seq = self.telemetry.state.sequence
+        await self.send_command(
+            MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0)
+        )
+        state = self.telemetry.state
+
+        def shows(s: VehicleState) -> bool:
+            return s.armed == arm and state.sequence > seq
+
+        if await self._wait_state(shows, self._arm_confirm_timeout) is None:
+            logger.warning(
+                "%s accepted but no heartbeat showed the vehicle %s within %.1f s",
+                "arm" if arm else "disarm",
+                "armed" if arm else "disarmed",
+                self._arm_confirm_timeout,
+            )
+
+    async def arm(self, *, force: bool = False) -> None:
+        await self._arm_disarm(True, force)
+
+    async def disarm(self, *, force: bool = False) -> None:
+        await self._arm_disarm(False, force)
+
+    async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
+        self._require_bound()
+        codec = self._codec
+        if codec is None:
+            raise CapabilityNotSupportedError(
+                f"set_mode({mode!r}): no mode codec for this autopilot; pass mode_codec="
+            )
+        name = codec.normalize(mode)
+        params = codec.set_mode_params(name)
+        deadline = time.monotonic() + timeout
+        await self.send_command(MAV_CMD_DO_SET_MODE, params)
+        remaining = max(0.0, deadline - time.monotonic())
+        if await self._wait_state(lambda s: s.mode == name and s.connected, remaining) is None:
+            current = self.telemetry.state.value
+            raise CommandTimeoutError(
+                f"DO_SET_MODE {name} (ACK ACCEPTED, but the heartbeat still shows "
+                f"{current.mode if current else 'nothing'})",
+                timeout,
+            )
+
+    async def command_takeoff(self, altitude: float) -> None:
+        alt = require_finite("altitude", altitude)
+        if alt <= 0:
+            raise ValueError(f"takeoff altitude must be > 0 m, got {alt}")
+        self._require_bound()
+        if self._firmware is Firmware.PX4:
+            # PX4 reads param7 as AMSL; the portable way is MIS_TAKEOFF_ALT + NaN.
+            await self.set_param("MIS_TAKEOFF_ALT", alt)
+            nan = math.nan
+            await self.send_command(MAV_CMD_NAV_TAKEOFF, (nan, 0.0, 0.0, nan, nan, nan, nan))
+        else:
+            await self.send_command(MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt))
+
+    async def command_land(self) -> None:
+        self._require_bound()
+        if self._firmware is Firmware.PX4:
+            nan = math.nan
+            await self.send_command(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, nan, nan, nan, nan))
+        else:
+            await self.send_command(MAV_CMD_NAV_LAND, (0.0,) * 7)
+
+    async def command_rtl(self) -> None:
+        await self.send_command(MAV_CMD_NAV_RETURN_TO_LAUNCH, ())
+
+    async def set_message_interval(self, message_id: int, rate_hz: float) -> None:
+        if not isinstance(message_id, int) or message_id < 0:
+            raise ValueError(f"message_id must be a MAVLink message id, got {message_id!r}")
+        rate = require_finite("rate_hz", rate_hz)
+        interval = 1e6 / rate if rate > 0 else (0.0 if rate == 0 else -1.0)
+        await self.send_command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(message_id), interval))
+
+    async def request_message(self, message_id: int, *params: float) -> None:
+        """MAV_CMD_REQUEST_MESSAGE: ask for one message now."""
+        await self.send_command(MAV_CMD_REQUEST_MESSAGE, (float(message_id), *params))
+
+    async def set_gps_global_origin(
+        self, latitude: float, longitude: float, altitude_amsl: float
+    ) -> None:
+        """Set the EKF origin; confirmed by the GPS_GLOBAL_ORIGIN the autopilot sends back.
+
+        Retried like a command; ``CommandTimeoutError`` when no origin echo arrives,
+        ``CommandRejectedError`` when the autopilot keeps a different origin.
+        """
+        lat = require_finite("latitude", latitude)
+        lon = require_finite("longitude", longitude)
+        alt = require_finite("altitude_amsl", altitude_amsl)
+        if not -90 <= lat <= 90 or not -180 <= lon <= 180:
+            raise ValueError(f"origin ({lat}, {lon}) is outside [-90, 90] x [-180, 180]")
+        sysid = self._require_bound()
+        lat_e7, lon_e7 = round(lat * 1e7), round(lon * 1e7)
+        origin = self.telemetry.origin
+
+        def matches(p: GeoPoint) -> bool:
+            return (
+                abs(p.latitude * 1e7 - lat_e7) <= 1.5
+                and abs(p.longitude * 1e7 - lon_e7) <= 1.5
+                and p.amsl is not None
+                and abs(p.amsl - alt) < 0.01
+            )
+
+        attempts = self._proto.command_attempts
+        per_try = max(1.0, self._proto.command_timeout * 2)
+        for _ in range(attempts):
+            seq = origin.sequence
+            self._conn.send_nowait(
+                mavlink.MAVLink_set_gps_global_origin_message(
+                    sysid, lat_e7, lon_e7, round(alt * 1000), int(time.time() * 1e6)
+                ),
+                sysid,
+            )
+            with contextlib.suppress(CommandRejectedError, CommandTimeoutError):
+                await self.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+
+            def newer(_p: GeoPoint, s: int = seq) -> bool:
+                return origin.sequence > s
+
+            try:
+                p = await origin.wait_for(newer, per_try)
+            except TimeoutError:
+                continue
+            if matches(p) or matches(await self._settle_origin(p)):
+                return
+            raise CommandRejectedError(
+                "SET_GPS_GLOBAL_ORIGIN",
+                4,
+                f"the autopilot kept origin {p.latitude:.7f}, {p.longitude:.7f}, {p.amsl} m",
+            )
+        raise CommandTimeoutError("SET_GPS_GLOBAL_ORIGIN", per_try * attempts, attempts)
+
+    async def _settle_origin(self, p: GeoPoint) -> GeoPoint:
+        # a stale origin may arrive just before the new one: give it one more message
+        try:
+            return await self.telemetry.origin.next(0.5)
+        except TimeoutError:
+            return p
+
+    # ------------------------------------------------------------ parameters
+
+    def _param_lock(self, name: str) -> anyio.Lock:
+        lock = self._param_locks.get(name)
+        if lock is None:
+            lock = self._param_locks[name] = anyio.Lock()
+        return lock
+
+    async def get_param(self, name: str, *, timeout: float | None = None) -> float:
+        """Read a parameter by name (``ParameterError`` if the autopilot never answers)."""
+        self._require_bound()
+        op = self._proto.start_param_read(name, now=time.monotonic(), timeout=timeout)
+        entry = await self._await(op)
+        return float(entry.value)
+
+    async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
+        """Set a parameter (type from the cache, else read first); returns the echoed value."""
+        require_finite(f"parameter {name}", value)
+        self._require_bound()
+        async with self._param_lock(name):
+            entry = self._proto.params.get(name)
+            if entry is None:
+                await self.get_param(name, timeout=timeout)
+                entry = self._proto.params[name]
+            op = self._proto.start_param_set(
+                name, value, entry.param_type, now=time.monotonic(), timeout=timeout
+            )
+            echoed = await self._await(op)
+            return float(echoed.value)
+
+    async def get_all_params(
+        self, *, timeout: float | None = None, progress: ProgressCallback | None = None
+    ) -> dict[str, float]:
+        self._require_bound()
+        async with self._list_lock:
+            op = self._proto.start_param_list(
+                now=time.monotonic(),
+                timeout=60.0 if timeout is None else timeout,
+                progress=progress,
+            )
+            result: dict[str, float] = await self._await(op)
+            return result
+
+    # ------------------------------------------------------------ setpoints
+
+    def _target_ids(self) -> tuple[int, int]:
+        sysid = self._require_bound()
+        comp = self._proto.component_id
+        return sysid, comp if comp is not None else 1
+
+    async def send_velocity_target(
+        self,
+        velocity: Vec3,
+        frame: TargetFrame,
+        *,
+        yaw_rate: float | None = None,
+        yaw: float | None = None,
+    ) -> None:
+        velocity.checked("velocity")
+        if yaw is not None:
+            require_finite("yaw", yaw)
+        if yaw_rate is not None:
+            require_finite("yaw_rate", yaw_rate)
+        if frame is TargetFrame.BODY:
+            mav_frame = MAV_FRAME_BODY_NED
+            vx, vy, vz = velocity.x, -velocity.y, -velocity.z  # FLU -> FRD
+            yaw_ned = -yaw if yaw is not None else 0.0  # heading-relative, cw positive
+        elif frame is TargetFrame.LOCAL:
+            mav_frame = MAV_FRAME_LOCAL_NED
+            vx, vy, vz = velocity.y, velocity.x, -velocity.z  # ENU -> NED
+            yaw_ned = enu_yaw_to_ned(yaw) if yaw is not None else 0.0
+        else:
+            raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
+        mask = TYPE_MASK_VELOCITY
+        if yaw is None:
+            mask |= _IGNORE_YAW
+        if yaw_rate is None:
+            mask |= _IGNORE_YAW_RATE
+        sysid, comp = self._target_ids()
+        self._conn.send_nowait(
+            mavlink.MAVLink_set_position_target_local_ned_message(
+                self._time_boot_ms(),
+                sysid,
+                comp,
+                mav_frame,
+                mask,
+                0.0,
+                0.0,
+                0.0,
+                vx,
+                vy,
+                vz,
+                0.0,
+                0.0,
+                0.0,
+                yaw_ned,
+                -yaw_rate if yaw_rate is not None else 0.0,
+            ),
+            sysid,
+        )
+
+    async def send_local_target(self, target: LocalTarget) -> None:
+        if not isinstance(target, LocalTarget):
+            raise ValueError(f"send_local_target needs a LocalTarget, got {type(target).__name__}")
+        target.position.checked("target")
+        mask = TYPE_MASK_POSITION
+        if target.frame is TargetFrame.BODY:
+            mav_frame = MAV_FRAME_BODY_OFFSET_NED
+            x, y, z = target.x, -target.y, -target.z
+            yaw_ned = -target.yaw if target.yaw is not None else 0.0
+        else:
+            mav_frame = MAV_FRAME_LOCAL_NED
+            x, y, z = target.y, target.x, -target.z
+            yaw_ned = enu_yaw_to_ned(target.yaw) if target.yaw is not None else 0.0
+        if target.yaw is None:
+            mask |= _IGNORE_YAW
+        sysid, comp = self._target_ids()
+        self._conn.send_nowait(
+            mavlink.MAVLink_set_position_target_local_ned_message(
+                self._time_boot_ms(),
+                sysid,
+                comp,
+                mav_frame,
+                mask,
+                x,
+                y,
+                z,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                yaw_ned,
+                0.0,
+            ),
+            sysid,
+        )
+
+    async def send_global_target(self, target: GlobalTarget) -> None:
+        if not isinstance(target, GlobalTarget):
+            raise ValueError(
+                f"send_global_target needs a GlobalTarget, got {type(target).__name__}"
+            )
+        require_finite("altitude_amsl", target.altitude_amsl)
+        mask = TYPE_MASK_POSITION | (_IGNORE_YAW if target.yaw is None else 0)
+        yaw_ned = enu_yaw_to_ned(target.yaw) if target.yaw is not None else 0.0
+        sysid, comp = self._target_ids()
+        self._conn.send_nowait(
+            mavlink.MAVLink_set_position_target_global_int_message(
+                self._time_boot_ms(),
+                sysid,
+                comp,
+                MAV_FRAME_GLOBAL_INT,
+                mask,
+                round(target.latitude * 1e7),
+                round(target.longitude * 1e7),
+                target.altitude_amsl,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                yaw_ned,
+                0.0,
+            ),
+            sysid,
+        )
+
+    async def send_vision_pose(self, pose: LocalPose) -> None:
+        if not isinstance(pose, LocalPose):
+            raise ValueError(f"send_vision_pose needs a LocalPose, got {type(pose).__name__}")
+        pose.position.checked("pose.position")
+        for name in ("yaw", "roll", "pitch"):
+            require_finite(f"pose.{name}", getattr(pose, name))
+        sysid = self._require_bound()
+        p = pose.position
+        usec = int((time.monotonic() - self._t0) * 1e6)
+        self._conn.send_nowait(
+            mavlink.MAVLink_vision_position_estimate_message(
+                usec, p.y, p.x, -p.z, pose.roll, -pose.pitch, enu_yaw_to_ned(pose.yaw)
+            ),
+            sysid,
+        )
+        stamped = (
+            pose
+            if pose.timestamp
+            else LocalPose(
+                pose.position, pose.yaw, pose.velocity, pose.roll, pose.pitch, time.monotonic()
+            )
+        )
+        self._decoder.publish(self.telemetry.vision_pose, stamped)
+
+    def __repr__(self) -> str:
+        return (
+            f"PymavlinkTransport({self._url!r}, system_id={self._proto.system_id}, "
+            f"firmware={self._firmware.value if self._firmware else None})"
+        )
+
+
+@contextlib.asynccontextmanager
+async def discover_vehicles(
+    url: str,
+    *,
+    count: int,
+    timeout: float = 10.0,
+    **transport_options: Any,
+) -> AsyncIterator[list[PymavlinkTransport]]:
+    """Open one link, wait for ``count`` autopilots, yield one running transport each.
+
+    ::
+
+        async with discover_vehicles("udpin://0.0.0.0:14540", count=3) as vehicles:
+            for v in vehicles: print(v.system_id)
+
+    Transports are sorted by system id and share the link. Raises
+    ``NotConnectedError`` naming what was found when fewer than ``count``
+    autopilots appear within ``timeout``.
+    """
+    if count < 1:
+        raise ValueError(f"count must be >= 1, got {count}")
+    conn_kwargs = {
+        k: transport_options.pop(k)
+        for k in ("source_system", "source_component", "signing_key", "require_signing")
+        if k in transport_options
+    }
+    async with MavlinkConnection(url, **conn_kwargs) as conn:
+        try:
+            ids = await conn.wait_autopilots(count, timeout)
+        except TimeoutError as exc:
+            raise NotConnectedError(str(exc)) from None
+        async with contextlib.AsyncExitStack() as stack:
+            transports = []
+            for sysid in ids:
+                t = PymavlinkTransport(
+                    connection=conn, system_id=sysid, url=url, **transport_options
+                )
+                await stack.enter_async_context(t)
+                transports.append(t)
+            for t in transports:
+                await t.wait_heartbeat(timeout)
+            yield transports
