@@ -60,6 +60,7 @@ from .autopilot import (
     Command,
     Setpoint,
     Stream,
+    ival,
 )
 from .params import Encoding, ParamStore, load_table
 from .physics import Limits, wrap_pi
@@ -311,11 +312,11 @@ class ArduCopter(Autopilot):
     def command(self, cmd: Command) -> int | None:
         c, p = cmd.command, cmd.params
         if c == CMD_COMPONENT_ARM_DISARM:
-            return self.arm_disarm(p[0] > 0.5, int(p[1]) == 21196)
+            return self.arm_disarm(p[0] > 0.5, ival(p[1]) == 21196)
         if c == CMD_DO_SET_MODE:
-            if int(p[0]) & 1 == 0:
+            if ival(p[0]) & 1 == 0:
                 return UNSUPPORTED
-            return self.set_mode(int(p[1]))
+            return self.set_mode(ival(p[1]))
         if c == CMD_NAV_TAKEOFF:
             return self.cmd_takeoff(p[6])
         if c == CMD_NAV_LAND:

@@ -17,6 +17,7 @@ observations.md):
 
 from __future__ import annotations
 
+import logging
 import math
 import random
 from collections.abc import Callable
@@ -30,6 +31,8 @@ from .faults import CommandFaults, SensorFaults
 from .geodesy import FastGeodetic, LocalTangentPlane, geoid_height
 from .params import ParamStore
 from .physics import Body, Guidance, Limits, wrap_pi
+
+log = logging.getLogger(__name__)
 
 Msg = Any  # a pymavlink MAVLink_message
 Emit = Callable[[Msg], None]
@@ -145,6 +148,13 @@ class Stream:
     def __init__(self, interval: float, next_due: float) -> None:
         self.interval = interval
         self.next_due = next_due
+
+
+def ival(x: float, default: int = 0) -> int:
+    """int() of a command parameter; NaN/inf (MAVSDK sends NaN for unused) -> default."""
+    if not math.isfinite(x):
+        return default
+    return int(x)
 
 
 def _s(text: str) -> bytes:
@@ -362,7 +372,11 @@ class Autopilot:
         if refused is not None:
             self.ack(cmd, refused)
             return
-        result = self.command(cmd)
+        try:
+            result = self.command(cmd)
+        except Exception:  # a malformed command must still be answered
+            log.exception("command %d failed", cmd.command)
+            result = FAILED
         if result is not None:
             self.ack(cmd, result)
         self.after_command(cmd, result)
@@ -372,13 +386,13 @@ class Autopilot:
         if result != ACCEPTED:
             return
         if cmd.command == CMD_REQUEST_MESSAGE:
-            self.send_message_now(int(cmd.params[0]))
+            self.send_message_now(ival(cmd.params[0]))
         elif cmd.command == CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self.send_message_now(MSG_AUTOPILOT_VERSION)
         elif cmd.command == CMD_GET_HOME_POSITION:
             self.send_message_now(MSG_HOME_POSITION)
         elif cmd.command == CMD_GET_MESSAGE_INTERVAL:
-            mid = int(cmd.params[0])
+            mid = ival(cmd.params[0])
             s = self.streams.get(mid)
             us = int(s.interval * 1e6) if s is not None and s.interval > 0 else 0
             self.emit(mav.MAVLink_message_interval_message(mid, us))
@@ -393,11 +407,11 @@ class Autopilot:
         c = cmd.command
         p = cmd.params
         if c == CMD_SET_MESSAGE_INTERVAL:
-            return self.set_message_interval(int(p[0]), p[1])
+            return self.set_message_interval(ival(p[0]), p[1])
         if c == CMD_GET_MESSAGE_INTERVAL:
-            return ACCEPTED if int(p[0]) in self.builders else self.unknown_message_result()
+            return ACCEPTED if ival(p[0]) in self.builders else self.unknown_message_result()
         if c == CMD_REQUEST_MESSAGE:
-            mid = int(p[0])
+            mid = ival(p[0])
             if mid == MSG_HOME_POSITION and not self.home_set:
                 return FAILED
             return ACCEPTED if mid in self.builders else self.unknown_message_result()
@@ -406,13 +420,13 @@ class Autopilot:
         if c == CMD_GET_HOME_POSITION:
             return ACCEPTED if self.home_set else FAILED
         if c == CMD_DO_SET_SERVO:
-            self.servos[int(p[0])] = int(p[1])
+            self.servos[ival(p[0])] = ival(p[1])
             return ACCEPTED
         if c == CMD_DO_GRIPPER:
-            self.grippers[int(p[0])] = int(p[1])
+            self.grippers[ival(p[0])] = ival(p[1])
             return ACCEPTED
         if c == CMD_DO_SET_ACTUATOR:
-            base = int(p[6]) * 6 if not cmd.is_int and math.isfinite(p[6]) else 0
+            base = ival(p[6]) * 6 if not cmd.is_int and math.isfinite(p[6]) else 0
             for k in range(6):
                 v = p[k]
                 if math.isfinite(v):
@@ -423,9 +437,9 @@ class Autopilot:
         if c == CMD_DO_CHANGE_SPEED:
             return self.do_change_speed(p[0], p[1])
         if c == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
-            if int(p[0]) in (1, 3):
+            if ival(p[0]) in (1, 3):
                 return DENIED if self.armed else ACCEPTED
-            return UNSUPPORTED if int(p[0]) not in (0,) else ACCEPTED
+            return UNSUPPORTED if ival(p[0]) not in (0,) else ACCEPTED
         return UNSUPPORTED
 
     def unknown_message_result(self) -> int:
@@ -453,7 +467,7 @@ class Autopilot:
 
     def do_set_home(self, cmd: Command) -> int:
         p = cmd.params
-        if int(p[0]) == 1:
+        if ival(p[0]) == 1:
             self.set_home_here()
         else:
             if cmd.is_int:

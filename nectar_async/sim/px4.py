@@ -62,6 +62,7 @@ from .autopilot import (
     Command,
     Setpoint,
     Stream,
+    ival,
 )
 from .params import Encoding, ParamStore, load_table
 from .physics import Limits, wrap_pi
@@ -356,11 +357,11 @@ class Px4(Autopilot):
     def command(self, cmd: Command) -> int | None:
         c, p = cmd.command, cmd.params
         if c == CMD_COMPONENT_ARM_DISARM:
-            return self.arm_disarm(p[0] > 0.5, int(p[1]) == 21196)
+            return self.arm_disarm(p[0] > 0.5, ival(p[1]) == 21196)
         if c == CMD_DO_SET_MODE:
-            if int(p[0]) & 1 == 0:
+            if ival(p[0]) & 1 == 0:
                 return UNSUPPORTED
-            return self.request_mode(int(p[1]), int(p[2]))
+            return self.request_mode(ival(p[1]), ival(p[2]))
         if c == CMD_NAV_TAKEOFF:
             return self.cmd_takeoff(p[6])
         if c == CMD_NAV_LAND:
