@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import fnmatch
 import math
+import struct
 import sys
 from collections.abc import Sequence
 from typing import TextIO
@@ -30,6 +31,8 @@ from nectar_async.tools._connect import open_transport
 from nectar_async.tools.progress import Progress
 
 __all__ = ["format_value", "main", "parse_assignment", "run"]
+
+_F32 = struct.Struct("<f")
 
 PARAM_ID_MAX = 16
 """MAVLink parameter names are at most 16 characters."""
@@ -66,10 +69,35 @@ def _finite_value(raw: str, name: str) -> float:
 
 
 def format_value(value: float) -> str:
-    """Integers without a decimal point, other values in their shortest exact form."""
-    if math.isfinite(value) and value.is_integer() and abs(value) < 1e15:
-        return str(int(value))
-    return repr(float(value))
+    """A parameter value as a person reads it.
+
+    Integers print without a decimal point; other values in the shortest form
+    that is the same float32 (MAVLink carries every parameter as a float32, so
+    0.05 arrives as 0.0500000007...; it prints as ``0.05``).
+    """
+    v = float(value)
+    if not math.isfinite(v):
+        return repr(v)
+    if v.is_integer() and abs(v) < 1e15:
+        return str(int(v))
+    try:
+        f32 = _F32.unpack(_F32.pack(v))[0]
+    except OverflowError:
+        return repr(v)
+    if f32 != v:  # not a float32 value: show it exactly
+        return repr(v)
+    for digits in range(1, 10):
+        text = f"{v:.{digits}g}"
+        if _F32.unpack(_F32.pack(float(text)))[0] == f32:
+            return text
+    return repr(v)
+
+
+def _why(exc: BaseException, timeout: float) -> str:
+    text = str(exc)
+    if isinstance(exc, TimeoutError) and not text:
+        return f"no answer within {timeout:g} s"
+    return text
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -120,17 +148,19 @@ async def run(
         status = 0
         for name, value in sets:
             try:
-                echoed = await transport.set_param(name, value, timeout=timeout)
+                with anyio.fail_after(timeout):
+                    echoed = await transport.set_param(name, value, timeout=timeout)
             except (ParameterError, NectarError, TimeoutError) as exc:
-                stderr.write(f"nectar-async params: cannot set {name}: {exc}\n")
+                stderr.write(f"nectar-async params: cannot set {name}: {_why(exc, timeout)}\n")
                 status = 1
                 continue
             stdout.write(f"{name}\t{format_value(echoed)}\n")
         for name in gets:
             try:
-                value = await transport.get_param(name, timeout=timeout)
+                with anyio.fail_after(timeout):
+                    value = await transport.get_param(name, timeout=timeout)
             except (ParameterError, NectarError, TimeoutError) as exc:
-                stderr.write(f"nectar-async params: cannot read {name}: {exc}\n")
+                stderr.write(f"nectar-async params: cannot read {name}: {_why(exc, timeout)}\n")
                 status = 1
                 continue
             stdout.write(f"{name}\t{format_value(value)}\n")

@@ -122,9 +122,9 @@ def render_vehicle(
         rel = gps.relative_altitude
     agl = tel.rangefinder.value
     lines.append(
-        f"  altitude      rel {_num(rel, '.2f')} m   AMSL "
-        f"{_num(gps.amsl if gps else None, '.2f')} m   ellipsoid "
-        f"{_num(gps.altitude if gps else None, '.2f')} m   AGL {_num(agl, '.2f')} m"
+        f"  altitude      rel {_num(rel, '.2f', ' m')}   AMSL "
+        f"{_num(gps.amsl if gps else None, '.2f', ' m')}   ellipsoid "
+        f"{_num(gps.altitude if gps else None, '.2f', ' m')}   AGL {_num(agl, '.2f', ' m')}"
     )
     heading = tel.heading.value
     lines.append(f"  heading       {_num(heading, '.1f', '°')} (compass, NED)")
