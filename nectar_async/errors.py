@@ -10,6 +10,7 @@ __all__ = [
     "ConnectionLostError",
     "GeoidUnavailableError",
     "NectarError",
+    "NotArmedError",
     "NotConnectedError",
     "ParameterError",
     "TakeoffError",
@@ -97,3 +98,7 @@ class GeoidUnavailableError(NectarError):
 
 class TakeoffError(NectarError):
     """Takeoff failed after every retry."""
+
+
+class NotArmedError(NectarError):
+    """A motion was asked of a vehicle whose motors are not armed: take off first."""

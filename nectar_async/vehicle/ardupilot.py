@@ -1,0 +1,128 @@
+"""ArduPilot Copter semantics (SPEC 9): GUIDED, FCU takeoff, LAND, RTL, WPNAV/WP_*.
+
+ArduPilot 4.7 renamed and rescaled the WPNAV parameters (WPNAV_SPEED cm/s ->
+WP_SPD m/s, ..., WPNAV_RADIUS cm -> WP_RADIUS_M m). Which set a vehicle has is
+decided once, lazily, by asking it for ``WP_SPD`` (the recorded 4.7-dev SITL
+still has only the legacy names).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+from nectar_async.errors import CommandTimeoutError, ParameterError
+from nectar_async.types import Firmware
+from nectar_async.vehicle.capabilities import Capabilities
+from nectar_async.vehicle.drone import SpeedAxis, VehicleDrone
+
+__all__ = ["DEFAULT_EKF_ORIGIN", "ArduPilotDrone"]
+
+logger = logging.getLogger(__name__)
+
+MAV_CMD_DO_CHANGE_SPEED = 178
+DEFAULT_EKF_ORIGIN = (-35.3632620, 149.1652373, 584.0)
+"""EKF origin set for indoor flight when the vehicle has none (lat, lon, AMSL m)."""
+
+_SPEED_TYPE = {"horizontal": 1.0, "up": 2.0, "down": 3.0}
+
+
+class ArduPilotDrone(VehicleDrone):
+    """An ArduCopter vehicle: GUIDED for every SDK motion."""
+
+    firmware = Firmware.ARDUPILOT
+    GUIDED_MODE = "GUIDED"
+    PARAM_PROBE_TIMEOUT = 1.5
+    EKF_ORIGIN_WAIT = 2.0
+
+    ekf_origin: tuple[float, float, float] = DEFAULT_EKF_ORIGIN
+    _legacy_names: bool | None = None
+    _radius: float | None = None
+
+    @property
+    def capabilities(self) -> Capabilities:
+        return Capabilities("ardupilot")
+
+    @property
+    def legacy_param_names(self) -> bool | None:
+        """True: WPNAV_* (cm) names; False: 4.7+ WP_* (SI); None: not probed yet."""
+        return self._legacy_names
+
+    async def _param_names(self) -> bool:
+        """Probe once which parameter set the vehicle has; True = legacy WPNAV_*."""
+        if self._legacy_names is None:
+            try:
+                await self._transport.get_param("WP_SPD", timeout=self.PARAM_PROBE_TIMEOUT)
+                self._legacy_names = False
+            except (ParameterError, CommandTimeoutError, TimeoutError):
+                self._legacy_names = True
+            logger.info(
+                "ArduPilot parameter names: %s",
+                "legacy WPNAV_* (cm)" if self._legacy_names else "WP_* (SI, 4.7+)",
+            )
+        return self._legacy_names
+
+    # ------------------------------------------------------------------ hooks
+
+    async def arm(self) -> None:
+        self._require_ready("arm")
+        if self.mode != self.GUIDED_MODE:
+            await self._transport.set_mode(self.GUIDED_MODE)
+        await self._transport.arm()
+
+    async def _command_land(self) -> None:
+        self._last_setpoint = None
+        await self._transport.set_mode("LAND")
+
+    async def _rtl_native(self, altitude: float | None, land: bool) -> None:
+        t = self._transport
+        if altitude is not None:
+            await t.set_param("RTL_ALT", round(altitude * 100.0))
+        if land:
+            await t.set_param("RTL_ALT_FINAL", 0)
+        else:
+            hover = altitude if altitude is not None else (self.telemetry.rel_alt.value or 2.0)
+            await t.set_param("RTL_ALT_FINAL", round(max(hover, 1.0) * 100.0))
+        await t.set_mode("RTL")
+
+    async def _prepare_position_setpoint(self, precision: float) -> None:
+        """Keep the waypoint radius in step with the move's precision."""
+        radius = max(0.05, min(precision, 10.0))
+        if self._radius is not None and math.isclose(self._radius, radius, abs_tol=1e-3):
+            return
+        legacy = await self._param_names()
+        if legacy:
+            await self._transport.set_param("WPNAV_RADIUS", round(radius * 100.0, 1))
+        else:
+            await self._transport.set_param("WP_RADIUS_M", radius)
+        self._radius = radius
+
+    async def _change_speed(self, speed: float, axis: SpeedAxis) -> None:
+        await self._transport.send_command(
+            MAV_CMD_DO_CHANGE_SPEED, [_SPEED_TYPE[axis], speed, -1.0, 0.0]
+        )
+
+    async def _load_firmware_config(self) -> None:
+        if self.is_indoor:
+            await self._ensure_ekf_origin()
+        await super()._load_firmware_config()
+
+    async def _apply_setpoint_config(self) -> None:
+        cfg = self._setpoint_config
+        if cfg is None:
+            return
+        legacy = await self._param_names()
+        for name, value in cfg.to_fcu_params(self.firmware, legacy_names=legacy).items():
+            await self._transport.set_param(name, value)
+        self._radius = cfg.waypoint_radius
+
+    async def _ensure_ekf_origin(self) -> None:
+        """Indoors without GPS the EKF needs an origin before local commands work."""
+        try:
+            await self.telemetry.home.wait_value(self.EKF_ORIGIN_WAIT)
+            return
+        except TimeoutError:
+            pass
+        lat, lon, alt = self.ekf_origin
+        logger.info("no EKF origin reported: setting it to %.7f, %.7f, %.1f m", lat, lon, alt)
+        await self._transport.set_gps_global_origin(lat, lon, alt)

@@ -1,0 +1,200 @@
+"""``nectar_async.connect``: open a link, wait for the autopilot, get a drone.
+
+One idiom everywhere::
+
+    async with nectar_async.connect("tcp:127.0.0.1:5760") as drone:
+        await drone.takeoff(1.5)
+
+``connect`` returns an async context manager. Entering it opens the
+transport, waits (up to ``timeout``) for a live autopilot heartbeat (SPEC 3),
+picks :class:`ArduPilotDrone` or :class:`Px4Drone` from the heartbeat's
+autopilot field (unless ``firmware`` says which), loads the PID preset and the
+setpoint configuration and starts the drone's tasks. Leaving it stops every
+task the drone and the transport started.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal
+
+from nectar_async.clock import Clock, system_clock
+from nectar_async.errors import NotConnectedError
+from nectar_async.transport.base import VehicleTransport
+from nectar_async.types import Firmware, PoseSource
+from nectar_async.vehicle.ardupilot import ArduPilotDrone
+from nectar_async.vehicle.drone import PidSource, VehicleDrone
+from nectar_async.vehicle.px4 import Px4Drone
+from nectar_async.vehicle.setpoint_config import SetpointConfig
+
+__all__ = ["Connection", "FirmwareChoice", "connect", "drone_class"]
+
+logger = logging.getLogger(__name__)
+
+FirmwareChoice = Literal["auto", "ardupilot", "px4"] | Firmware
+
+
+def drone_class(firmware: Firmware) -> type[VehicleDrone]:
+    """The drone class of a firmware family."""
+    return ArduPilotDrone if firmware is Firmware.ARDUPILOT else Px4Drone
+
+
+def _firmware_choice(firmware: FirmwareChoice) -> Firmware | None:
+    if isinstance(firmware, Firmware):
+        return firmware
+    if firmware == "auto":
+        return None
+    try:
+        return Firmware(str(firmware).lower())
+    except ValueError:
+        raise ValueError(
+            f"firmware must be 'auto', 'ardupilot' or 'px4', got {firmware!r}"
+        ) from None
+
+
+class Connection:
+    """The async context manager returned by :func:`connect`."""
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        firmware: FirmwareChoice,
+        timeout: float,
+        system_id: int | None,
+        transport_factory: Callable[[str], VehicleTransport] | None,
+        drone_kwargs: dict[str, Any],
+    ) -> None:
+        self.url = url
+        self._firmware = _firmware_choice(firmware)
+        if not timeout > 0:
+            raise ValueError(f"timeout must be > 0 s, got {timeout}")
+        self._timeout = float(timeout)
+        self._system_id = system_id
+        self._factory = transport_factory
+        self._drone_kwargs = drone_kwargs
+        self._transport: VehicleTransport | None = None
+        self._drone: VehicleDrone | None = None
+
+    def _make_transport(self) -> VehicleTransport:
+        if self._factory is not None:
+            return self._factory(self.url)
+        from nectar_async.transport.mavlink import PymavlinkTransport
+
+        transport: VehicleTransport = PymavlinkTransport(self.url, system_id=self._system_id)
+        return transport
+
+    async def __aenter__(self) -> VehicleDrone:
+        transport = self._make_transport()
+        await transport.start()
+        self._transport = transport
+        try:
+            try:
+                state = await transport.wait_heartbeat(self._timeout)
+            except (TimeoutError, NotConnectedError) as exc:
+                stats = transport.link_stats()
+                heard = (
+                    f"received {stats.received} MAVLink message(s) but no autopilot heartbeat"
+                    if stats.received
+                    else "heard nothing at all"
+                )
+                raise NotConnectedError(
+                    f"no autopilot heartbeat from {self.url} within {self._timeout:.1f} s "
+                    f"({heard}); check the URL, that the vehicle or simulator is running, "
+                    "and the system id"
+                ) from exc
+            fw = self._firmware or transport.firmware or state.firmware
+            if fw is None:
+                raise NotConnectedError(
+                    f"the heartbeat from {self.url} names no known autopilot "
+                    "(neither ArduPilot nor PX4); pass firmware='ardupilot' or 'px4'"
+                )
+            if self._firmware is not None and transport.firmware not in (None, self._firmware):
+                logger.warning(
+                    "firmware=%s requested but the heartbeat says %s",
+                    self._firmware.value,
+                    transport.firmware.value if transport.firmware else "?",
+                )
+            cls = drone_class(fw)
+            drone = cls(transport, **self._drone_kwargs)
+            logger.info(
+                "connected to %s: %s system %s, mode %s",
+                self.url,
+                fw.value,
+                transport.system_id,
+                state.mode,
+            )
+            await drone.__aenter__()
+            self._drone = drone
+            return drone
+        except BaseException:
+            await transport.stop()
+            self._transport = None
+            raise
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        drone, transport = self._drone, self._transport
+        self._drone = self._transport = None
+        try:
+            if drone is not None:
+                await drone.__aexit__(exc_type, exc, tb)
+        finally:
+            if transport is not None:
+                await transport.stop()
+
+
+def connect(
+    url: str,
+    *,
+    firmware: FirmwareChoice = "auto",
+    timeout: float = 15.0,
+    system_id: int | None = None,
+    is_indoor: bool = False,
+    pose_source: PoseSource | None = None,
+    pid_config_file: str | Path | None = None,
+    pid_config: PidSource | None = None,
+    simulator: bool = False,
+    setpoint_config: SetpointConfig | Mapping[str, Any] | str | Path | None = None,
+    sequencer_constants: Mapping[str, float] | None = None,
+    clock: Clock = system_clock,
+    transport_factory: Callable[[str], VehicleTransport] | None = None,
+) -> Connection:
+    """Connect to one vehicle: ``async with connect(url) as drone: ...``.
+
+    * ``url``: a MAVLink connection string (``tcp:127.0.0.1:5760``,
+      ``udp://:14540``, ``serial:/dev/ttyACM0:921600``, ...).
+    * ``firmware``: ``"auto"`` (from the heartbeat), ``"ardupilot"`` or ``"px4"``.
+    * ``timeout``: seconds to wait for a live heartbeat
+      (:class:`~nectar_async.errors.NotConnectedError` after it).
+    * ``is_indoor``: vision pose source and the indoor PID preset; ``simulator``
+      picks the ``position_sim_*`` presets; ``pid_config_file`` replaces the
+      preset, ``pid_config`` (dict/path/object) is merged over it.
+    * ``setpoint_config``: FCU speed limits to apply at connect (optional).
+    * ``sequencer_constants``: SPEC 6 constants overridden for this drone.
+    """
+    kwargs: dict[str, Any] = {
+        "is_indoor": is_indoor,
+        "pose_source": pose_source,
+        "pid_config_file": pid_config_file,
+        "pid_config": pid_config,
+        "simulator": simulator,
+        "setpoint_config": setpoint_config,
+        "clock": clock,
+        "sequencer_constants": sequencer_constants,
+    }
+    return Connection(
+        url,
+        firmware=firmware,
+        timeout=timeout,
+        system_id=system_id,
+        transport_factory=transport_factory,
+        drone_kwargs=kwargs,
+    )

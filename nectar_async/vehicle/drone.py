@@ -1,0 +1,1141 @@
+"""The firmware-agnostic vehicle (SPEC sections 3-11).
+
+:class:`VehicleDrone` holds every piece of flight behaviour once: target
+computation, capability checks, the navigator and the sequencer. Firmware
+subclasses (:class:`~nectar_async.vehicle.ardupilot.ArduPilotDrone`,
+:class:`~nectar_async.vehicle.px4.Px4Drone`) override only the hooks of the
+SPEC 9 table. The transport below converts to and from the wire.
+
+A drone is an async context manager owning an anyio task group (the setpoint
+pump, and whatever a firmware starts): leaving the context stops every task.
+Use :func:`nectar_async.connect`, which also opens the transport::
+
+    async with nectar_async.connect("tcp:127.0.0.1:5760") as drone:
+        await drone.takeoff(1.5)
+        await drone.move_to(x=2.0)
+        await drone.land()
+
+Motion coroutines are cancellable: cancelling ``move_to``/``move_velocity``
+(e.g. with ``anyio.move_on_after``) sends a hold (zero velocity or a hold
+setpoint, shielded from the cancellation) before the cancellation goes on.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from abc import ABC, abstractmethod
+from collections.abc import AsyncIterator, Callable, Mapping
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal, Self
+
+import anyio
+from anyio.abc import TaskGroup
+
+from nectar_async.clock import Clock, system_clock
+from nectar_async.control.pid import PositionPIDConfig
+from nectar_async.errors import NotArmedError, NotConnectedError, TransportClosedError
+from nectar_async.frames import heading_to_yaw, rotate_xy
+from nectar_async.geo.gps import GPSUtils
+from nectar_async.telemetry import Topic
+from nectar_async.transport.base import TransportTelemetry, VehicleTransport
+from nectar_async.types import (
+    AltitudeSource,
+    Attitude,
+    BatteryState,
+    DistanceReading,
+    Firmware,
+    GeoPoint,
+    GlobalTarget,
+    GpsInfo,
+    HomePosition,
+    LandedState,
+    LocalPose,
+    LocalTarget,
+    MoveReference,
+    NavigationMethod,
+    PoseSource,
+    RTLMethod,
+    SensorOrientation,
+    StatusText,
+    TargetFrame,
+    Vec3,
+    VehicleState,
+    require_finite,
+)
+from nectar_async.vehicle.capabilities import Capabilities
+from nectar_async.vehicle.navigator import VehicleNavigator, altitude_source_reading
+from nectar_async.vehicle.sequencer import FlightSequencer
+from nectar_async.vehicle.setpoint_config import SetpointConfig
+from nectar_async.vehicle.targets import (
+    LIDAR_ALTITUDE_LIMIT,
+    AxisValues,
+    ReferencePose,
+    compute_pid_target,
+    compute_position_target,
+    ground_guard,
+    validate_axes,
+)
+
+__all__ = ["SpeedAxis", "TakeoffPose", "VehicleDrone"]
+
+logger = logging.getLogger(__name__)
+
+SpeedAxis = Literal["horizontal", "up", "down"]
+PidSource = str | Path | Mapping[str, Any] | PositionPIDConfig | object
+
+MAV_CMD_DO_SET_ACTUATOR = 187
+MAV_CMD_DO_GRIPPER = 211
+
+
+@dataclass(frozen=True, slots=True)
+class TakeoffPose:
+    """Where the vehicle took off: EKF pose, vision pose, GPS point, rel_alt."""
+
+    local: LocalPose
+    vision: LocalPose | None = None
+    gps: GeoPoint | None = None
+    rel_alt: float | None = None
+
+    @property
+    def yaw(self) -> float:
+        return self.local.yaw
+
+
+@dataclass(frozen=True, slots=True)
+class _Velocity:
+    velocity: Vec3
+    frame: TargetFrame
+    yaw_rate: float | None
+    yaw: float | None
+
+
+_Setpoint = _Velocity | LocalTarget | GlobalTarget
+
+
+@dataclass(frozen=True, slots=True)
+class _Frame:
+    """A pose frame for one move: how to read the pose and where takeoff lies in it."""
+
+    name: str
+    read: Callable[[], LocalPose | None]
+    takeoff: ReferencePose | None
+
+
+class VehicleDrone(ABC):
+    """One vehicle: the whole public API of SPEC 9 over a :class:`VehicleTransport`."""
+
+    firmware: Firmware
+    PUMP_RATE_HZ: float = 20.0
+    """Rate of the setpoint pump (re-sends the last setpoint; PX4 needs >= 2 Hz)."""
+    POSE_MAX_AGE: float = 1.0
+    """A pose older than this (s) is not used for navigation."""
+    RANGEFINDER_MAX_AGE: float = 0.6
+    DEFAULT_MOVE_TIMEOUT: float = 60.0
+    _pump_keeps_last: bool = False
+    """True when the pump must keep re-sending the last setpoint (PX4 OFFBOARD)."""
+
+    def __init__(
+        self,
+        transport: VehicleTransport,
+        *,
+        is_indoor: bool = False,
+        pose_source: PoseSource | None = None,
+        pid_config: PidSource | None = None,
+        pid_config_file: str | Path | None = None,
+        simulator: bool = False,
+        setpoint_config: SetpointConfig | Mapping[str, Any] | str | Path | None = None,
+        clock: Clock = system_clock,
+        sequencer_constants: Mapping[str, float] | None = None,
+    ) -> None:
+        self._transport = transport
+        self.clock = clock
+        self.is_indoor = is_indoor
+        self.pose_source = pose_source or (PoseSource.VISION if is_indoor else PoseSource.GPS)
+        self._pid_config = self._initial_pid_config(
+            pid_config, pid_config_file, is_indoor, simulator
+        )
+        self._setpoint_config_source = setpoint_config
+        self._setpoint_config: SetpointConfig | None = None
+        self.sequencer = FlightSequencer(self, **dict(sequencer_constants or {}))
+        self.navigator = VehicleNavigator(self)
+        self._takeoff: TakeoffPose | None = None
+        self._tg: TaskGroup | None = None
+        self._last_setpoint: _Setpoint | None = None
+        self._last_send = -math.inf
+        self._speed_caps: dict[str, float] = {}
+        self._vision_fallback_warned = False
+        self._closed = False
+
+    # ------------------------------------------------------------------ construction helpers
+
+    def _initial_pid_config(
+        self,
+        pid_config: PidSource | None,
+        pid_config_file: str | Path | None,
+        is_indoor: bool,
+        simulator: bool,
+    ) -> PositionPIDConfig:
+        if pid_config_file is not None:
+            base = PositionPIDConfig.from_yaml(pid_config_file)
+        else:
+            name = (
+                "position_" + ("sim_" if simulator else "") + ("indoor" if is_indoor else "outdoor")
+            )
+            base = PositionPIDConfig.from_preset(self.firmware.value, name)
+            logger.debug("PID preset %s/%s", self.firmware.value, name)
+        if pid_config is not None:
+            base = base.updated(pid_config)
+        return base
+
+    # ------------------------------------------------------------------ lifecycle
+
+    async def __aenter__(self) -> Self:
+        if self._closed:
+            raise RuntimeError("this drone was closed; connect again")
+        tg = anyio.create_task_group()
+        await tg.__aenter__()
+        self._tg = tg
+        try:
+            await self._load_firmware_config()
+        except BaseException as exc:
+            tg.cancel_scope.cancel()
+            await tg.__aexit__(type(exc), exc, exc.__traceback__)
+            self._tg = None
+            raise
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> bool | None:
+        tg = self._tg
+        self._tg = None
+        self._closed = True
+        self._last_setpoint = None
+        if tg is None:
+            return None
+        tg.cancel_scope.cancel()
+        # The body's own exception keeps propagating unchanged (not wrapped in a group).
+        await tg.__aexit__(None, None, None)
+        return None
+
+    def start_task(self, fn: Callable[[], Any], *, name: str) -> None:
+        """Start a background task owned by this drone (stops with the context)."""
+        if self._tg is None:
+            raise RuntimeError("the drone's task group is not running; use `async with`")
+        self._tg.start_soon(fn, name=name)
+
+    # ------------------------------------------------------------------ status
+
+    @property
+    def transport(self) -> VehicleTransport:
+        return self._transport
+
+    @property
+    def url(self) -> str:
+        return self._transport.url
+
+    @property
+    def telemetry(self) -> TransportTelemetry:
+        """Every telemetry topic of the vehicle."""
+        return self._transport.telemetry
+
+    @property
+    def is_fcu_connected(self) -> bool:
+        """FCU heartbeats are arriving (raw link state)."""
+        return self._transport.is_connected
+
+    @property
+    def is_ready(self) -> bool:
+        """Connected and the transport is running: the gate of arming and commanding."""
+        return self._transport.is_running and self._transport.is_connected
+
+    @property
+    def is_armed(self) -> bool:
+        s = self.telemetry.state.value
+        return bool(s is not None and s.armed)
+
+    @property
+    def is_airborne(self) -> bool:
+        """In the air, per the SPEC 6 decision tree."""
+        return self.sequencer.is_airborne()
+
+    @property
+    def is_fcu_landed(self) -> bool:
+        """The FCU says landed: ON_GROUND, or STANDBY, or disarmed."""
+        return self.sequencer.is_fcu_landed()
+
+    @property
+    def mode(self) -> str:
+        s = self.telemetry.state.value
+        return "UNKNOWN" if s is None else s.mode
+
+    @property
+    @abstractmethod
+    def capabilities(self) -> Capabilities:
+        """What this vehicle supports (the SPEC 7 matrix minus exclusions)."""
+
+    @property
+    def pid_config(self) -> PositionPIDConfig:
+        return self._pid_config
+
+    @property
+    def setpoint_config(self) -> SetpointConfig | None:
+        return self._setpoint_config
+
+    @property
+    def takeoff_pose(self) -> TakeoffPose | None:
+        return self._takeoff
+
+    # telemetry topics -----------------------------------------------------------------
+
+    @property
+    def state(self) -> Topic[VehicleState]:
+        return self.telemetry.state
+
+    @property
+    def local_pose(self) -> Topic[LocalPose]:
+        return self.telemetry.local_pose
+
+    @property
+    def vision_pose(self) -> Topic[LocalPose]:
+        return self.telemetry.vision_pose
+
+    @property
+    def gps(self) -> Topic[GeoPoint]:
+        return self.telemetry.gps
+
+    @property
+    def gps_info(self) -> Topic[GpsInfo]:
+        return self.telemetry.gps_info
+
+    @property
+    def heading(self) -> Topic[float]:
+        return self.telemetry.heading
+
+    @property
+    def rel_alt(self) -> Topic[float]:
+        return self.telemetry.rel_alt
+
+    @property
+    def rangefinder(self) -> Topic[float]:
+        return self.telemetry.rangefinder
+
+    @property
+    def attitude(self) -> Topic[Attitude]:
+        return self.telemetry.attitude
+
+    @property
+    def home(self) -> Topic[HomePosition]:
+        return self.telemetry.home
+
+    @property
+    def battery(self) -> Topic[BatteryState]:
+        return self.telemetry.battery
+
+    @property
+    def landed_state(self) -> Topic[LandedState]:
+        return self.telemetry.landed_state
+
+    @property
+    def status_text(self) -> Topic[StatusText]:
+        return self.telemetry.status_text
+
+    @property
+    def distance_sensors(self) -> Mapping[int, DistanceReading]:
+        """Latest reading per distance sensor id (SPEC 5)."""
+        v = self.telemetry.distance_sensors.value
+        return {} if v is None else v
+
+    def get_distance(self, orientation: SensorOrientation) -> DistanceReading | None:
+        """Latest reading of a sensor facing ``orientation``, or None."""
+        best: DistanceReading | None = None
+        for r in self.distance_sensors.values():
+            if r.orientation is orientation and (best is None or r.timestamp > best.timestamp):
+                best = r
+        return best
+
+    # ------------------------------------------------------------------ readings
+
+    def _require_ready(self, operation: str) -> None:
+        if not self.is_ready:
+            raise NotConnectedError(
+                f"{operation}: the vehicle at {self.url} is not ready (transport running: "
+                f"{self._transport.is_running}, heartbeat: {self._transport.is_connected}); "
+                "check the link"
+            )
+
+    def _require_armed(self, operation: str) -> None:
+        if not self.is_armed:
+            raise NotArmedError(
+                f"{operation}: the vehicle at {self.url} is not armed; call takeoff() first"
+            )
+
+    def _fresh(self, topic: Topic[Any], max_age: float) -> Any:
+        v = topic.value
+        if v is None or topic.age() > max_age:
+            return None
+        return v
+
+    def _fresh_rangefinder(self) -> float | None:
+        v: float | None = self._fresh(self.telemetry.rangefinder, self.RANGEFINDER_MAX_AGE)
+        return v if v is not None and math.isfinite(v) else None
+
+    def _current_yaw(self) -> float | None:
+        p: LocalPose | None = self._fresh(self.telemetry.local_pose, self.POSE_MAX_AGE)
+        if p is not None:
+            return p.yaw
+        a: Attitude | None = self._fresh(self.telemetry.attitude, self.POSE_MAX_AGE)
+        if a is not None:
+            return a.yaw
+        h: float | None = self._fresh(self.telemetry.heading, self.POSE_MAX_AGE)
+        return None if h is None else heading_to_yaw(h)
+
+    def _ekf_pose(self) -> LocalPose | None:
+        p: LocalPose | None = self._fresh(self.telemetry.local_pose, self.POSE_MAX_AGE)
+        return p
+
+    def _vision_pose(self) -> LocalPose | None:
+        p: LocalPose | None = self._fresh(self.telemetry.vision_pose, self.POSE_MAX_AGE)
+        if p is None:
+            if not self._vision_fallback_warned:
+                logger.warning(
+                    "pose source VISION: no vision pose (send_vision_pose / VIO); "
+                    "navigating on the EKF local pose"
+                )
+                self._vision_fallback_warned = True
+            return self._ekf_pose()
+        return p
+
+    def _sequencer_altitude_reader(self, target: float | None) -> Callable[[], float | None]:
+        """Altitude source for takeoff/landing detection, chosen once per manoeuvre.
+
+        A fresh down rangefinder (when the target is within its range and the
+        LIDAR limit), else the EKF local z, else rel_alt.
+        """
+        rng = self._fresh_rangefinder()
+        rng_max = LIDAR_ALTITUDE_LIMIT
+        down = self.get_distance(SensorOrientation.DOWN)
+        if down is not None:
+            rng_max = min(rng_max, down.max_distance)
+        ceiling = target if target is not None else (rng if rng is not None else math.inf)
+        if rng is not None and ceiling < 0.9 * rng_max:
+            return self._fresh_rangefinder
+        if self._ekf_pose() is not None:
+            return lambda: (lambda p: None if p is None else p.position.z)(self._ekf_pose())
+        return lambda: self.telemetry.rel_alt.value
+
+    # ------------------------------------------------------------------ takeoff pose
+
+    def _capture_takeoff_pose(self) -> None:
+        p = self.telemetry.local_pose.value
+        if p is None:
+            yaw = self._current_yaw() or 0.0
+            p = LocalPose(Vec3(), yaw)
+            logger.warning("takeoff pose: no EKF local pose yet; using the origin")
+        self._takeoff = TakeoffPose(
+            local=p,
+            vision=self.telemetry.vision_pose.value,
+            gps=self.telemetry.gps.value,
+            rel_alt=self.telemetry.rel_alt.value,
+        )
+        logger.info(
+            "takeoff pose: (%.2f, %.2f, %.2f) yaw %.1f°",
+            p.x,
+            p.y,
+            p.z,
+            math.degrees(p.yaw),
+        )
+
+    def set_takeoff_position(
+        self, position: Vec3 | None = None, yaw: float | None = None
+    ) -> TakeoffPose:
+        """Set the TAKEOFF reference: the current pose, or ``position`` (ENU m) and
+        ``yaw`` (degrees, ENU) in the EKF local frame."""
+        if position is None and yaw is None:
+            self._capture_takeoff_pose()
+        else:
+            cur = self.telemetry.local_pose.value
+            pos = (position or (cur.position if cur else Vec3())).checked("position")
+            yaw_rad = (
+                math.radians(require_finite("yaw", yaw))
+                if yaw is not None
+                else (cur.yaw if cur else 0.0)
+            )
+            self._takeoff = TakeoffPose(
+                local=LocalPose(pos, yaw_rad),
+                vision=None,
+                gps=self.telemetry.gps.value,
+                rel_alt=self.telemetry.rel_alt.value,
+            )
+        assert self._takeoff is not None
+        return self._takeoff
+
+    # ------------------------------------------------------------------ frames
+
+    def _frame(self, method: NavigationMethod) -> _Frame:
+        """The pose frame of a move: EKF, vision or GPS (east/north from a reference)."""
+        tk = self._takeoff
+        if method in (NavigationMethod.PID_EKF, NavigationMethod.POSITION):
+            return _Frame(
+                "ekf",
+                self._ekf_pose,
+                None if tk is None else ReferencePose(tk.local.position, tk.local.yaw),
+            )
+        if self.pose_source is PoseSource.VISION:
+            takeoff = None
+            if tk is not None:
+                src = tk.vision or tk.local
+                takeoff = ReferencePose(src.position, tk.local.yaw)
+            return _Frame("vision", self._vision_pose, takeoff)
+        ref = self.telemetry.gps.value
+        if ref is None:
+            raise NotConnectedError(
+                f"{method.name} with pose source GPS needs a GPS position; none has arrived "
+                f"from {self.url} yet"
+            )
+        return _Frame("gps", self._gps_reader(ref), self._gps_takeoff(ref))
+
+    def _gps_reader(self, ref: GeoPoint) -> Callable[[], LocalPose | None]:
+        def read() -> LocalPose | None:
+            g: GeoPoint | None = self._fresh(self.telemetry.gps, self.POSE_MAX_AGE)
+            rel = self.telemetry.rel_alt.value
+            yaw = self._current_yaw()
+            if g is None or rel is None or yaw is None:
+                return None
+            e, n = GPSUtils.local_offset(ref.latitude, ref.longitude, g.latitude, g.longitude)
+            return LocalPose(Vec3(e, n, rel), yaw, timestamp=g.timestamp)
+
+        return read
+
+    def _gps_takeoff(self, ref: GeoPoint) -> ReferencePose | None:
+        tk = self._takeoff
+        if tk is None or tk.gps is None:
+            return None
+        e, n = GPSUtils.local_offset(ref.latitude, ref.longitude, tk.gps.latitude, tk.gps.longitude)
+        return ReferencePose(Vec3(e, n, tk.rel_alt or 0.0), tk.local.yaw)
+
+    def _current_in(self, frame: _Frame) -> ReferencePose:
+        p = frame.read()
+        if p is None:
+            raise NotConnectedError(
+                f"no fresh {frame.name} pose from {self.url}: cannot compute a target"
+            )
+        return ReferencePose(p.position, p.yaw)
+
+    def _height_above_ground(
+        self, source: AltitudeSource, frame: _Frame, current: ReferencePose
+    ) -> float | None:
+        if source is AltitudeSource.LIDAR:
+            rng = self._fresh_rangefinder()
+            if rng is not None:
+                return rng
+        if source is AltitudeSource.REL_ALT:
+            return self.telemetry.rel_alt.value
+        if frame.takeoff is not None:
+            return current.position.z - frame.takeoff.position.z
+        rel = self.telemetry.rel_alt.value
+        return rel if rel is not None else current.position.z
+
+    # ------------------------------------------------------------------ motion plumbing
+
+    @asynccontextmanager
+    async def _motion(self, name: str) -> AsyncIterator[None]:
+        """Wrap a motion: on cancellation or error, hold (shielded) and re-raise."""
+        try:
+            yield
+        except BaseException:
+            with anyio.CancelScope(shield=True):
+                try:
+                    with anyio.fail_after(3.0):
+                        await self._hold()
+                    logger.info("%s interrupted: holding", name)
+                except Exception as exc:  # the original error matters more
+                    logger.warning("%s interrupted and the hold could not be sent: %s", name, exc)
+            raise
+
+    async def _send(self, sp: _Setpoint) -> None:
+        t = self._transport
+        if isinstance(sp, _Velocity):
+            await t.send_velocity_target(sp.velocity, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw)
+        elif isinstance(sp, LocalTarget):
+            await t.send_local_target(sp)
+        else:
+            await t.send_global_target(sp)
+        self._last_send = self.clock.monotonic()
+
+    async def _setpoint_pump(self) -> None:
+        """Re-send the last setpoint at :attr:`PUMP_RATE_HZ` while there is one."""
+        period = 1.0 / self.PUMP_RATE_HZ
+        next_tick = self.clock.monotonic()
+        logger.debug("setpoint pump started at %.0f Hz", self.PUMP_RATE_HZ)
+        while True:
+            sp = self._last_setpoint
+            now = self.clock.monotonic()
+            if sp is not None and now - self._last_send >= 0.9 * period:
+                try:
+                    await self._send(sp)
+                except TransportClosedError:
+                    logger.info("setpoint pump: transport closed, stopping")
+                    return
+                except Exception as exc:
+                    logger.warning("setpoint pump: send failed: %s", exc)
+            next_tick += period
+            if next_tick < now - period:
+                next_tick = now + period
+            await self.clock.sleep_until(next_tick)
+
+    def _hold_setpoint(self) -> _Setpoint:
+        """What "hold" means: a position target at the current pose, or zero velocity."""
+        p = self._ekf_pose()
+        if p is None:
+            return _Velocity(Vec3(), TargetFrame.LOCAL, 0.0, None)
+        return LocalTarget(p.x, p.y, p.z, yaw=p.yaw)
+
+    async def _hold(self) -> None:
+        """Stop: zero velocity (default) and forget any persistent setpoint."""
+        self._last_setpoint = None
+        await self._send(_Velocity(Vec3(), TargetFrame.LOCAL, 0.0, None))
+
+    async def hold(self) -> None:
+        """Stop any motion and hold the current position."""
+        self._require_ready("hold")
+        await self._hold()
+
+    # ------------------------------------------------------------------ hooks (SPEC 9)
+
+    @abstractmethod
+    async def arm(self) -> None:
+        """Arm in the firmware's offboard-control mode (GUIDED / OFFBOARD)."""
+
+    async def disarm(self, *, force: bool = False) -> None:
+        """Disarm the motors."""
+        self._require_ready("disarm")
+        await self._transport.disarm(force=force)
+
+    async def _command_takeoff(self, altitude: float) -> None:
+        await self._transport.command_takeoff(altitude)
+
+    async def _command_land(self) -> None:
+        self._last_setpoint = None
+        await self._transport.command_land()
+
+    @abstractmethod
+    async def _rtl_native(self, altitude: float | None, land: bool) -> None:
+        """Switch to the FCU's own return mode (altitude in m above home, or None)."""
+
+    async def _ensure_offboard_ready(self) -> None:
+        """Make sure setpoints will be obeyed (no-op by default)."""
+        return
+
+    async def _prepare_position_setpoint(self, precision: float) -> None:
+        """Called before a position setpoint move (no-op by default)."""
+        return
+
+    async def _emit_velocity(
+        self,
+        velocity: Vec3,
+        frame: TargetFrame,
+        *,
+        yaw_rate: float | None = None,
+        yaw: float | None = None,
+    ) -> None:
+        """Publish a velocity setpoint (PX4 also keeps it for the pump)."""
+        sp = _Velocity(velocity, frame, yaw_rate, yaw)
+        if self._pump_keeps_last:
+            self._last_setpoint = sp
+        await self._send(sp)
+
+    async def _emit_position(self, target: LocalTarget | GlobalTarget) -> None:
+        """Publish a position setpoint (PX4 also keeps it for the pump)."""
+        if self._pump_keeps_last:
+            self._last_setpoint = target
+        await self._send(target)
+
+    @abstractmethod
+    async def _change_speed(self, speed: float, axis: SpeedAxis) -> None:
+        """Change the FCU's speed for ``axis``."""
+
+    async def _load_firmware_config(self) -> None:
+        """Load (and apply, when one was given) the setpoint configuration."""
+        src = self._setpoint_config_source
+        if src is None:
+            return
+        if isinstance(src, SetpointConfig):
+            cfg = src
+        elif isinstance(src, str | Path):
+            cfg = SetpointConfig.from_yaml(src)
+        else:
+            cfg = SetpointConfig.from_dict(src)
+        self._setpoint_config = cfg
+        await self._apply_setpoint_config()
+
+    async def _apply_setpoint_config(self) -> None:
+        """Set each FCU parameter of the setpoint configuration."""
+        cfg = self._setpoint_config
+        if cfg is None:
+            return
+        for name, value in cfg.to_fcu_params(self.firmware).items():
+            await self._transport.set_param(name, value)
+
+    # ------------------------------------------------------------------ public API
+
+    async def takeoff(
+        self,
+        altitude: float = 1.5,
+        max_retries: int = 2,
+        adjust_altitude: bool = True,
+        precision: float = 0.12,
+        timeout: float = 25.0,
+    ) -> bool:
+        """Arm and take off to ``altitude`` m (SPEC 6). True on success; ``TakeoffError``
+        when every attempt failed."""
+        return await self.sequencer.takeoff(
+            altitude=altitude,
+            max_retries=max_retries,
+            adjust_altitude=adjust_altitude,
+            precision=precision,
+            timeout=timeout,
+        )
+
+    async def land(self, timeout: float = 60.0) -> bool:
+        """Land and wait for touchdown and FCU confirmation. False on timeout.
+
+        May return True while still armed (disarm delay); see :attr:`is_armed`.
+        """
+        return await self.sequencer.land(timeout=timeout)
+
+    async def move_to(
+        self,
+        x: float | None = None,
+        y: float | None = None,
+        z: float | None = None,
+        yaw: float | None = None,
+        *,
+        reference: MoveReference = MoveReference.BODY,
+        method: NavigationMethod = NavigationMethod.PID,
+        altitude_source: AltitudeSource = AltitudeSource.AUTO,
+        precision: float = 0.15,
+        timeout: float | None = None,
+    ) -> bool:
+        """Move by offsets (m) and yaw (degrees, CCW positive) from ``reference``.
+
+        True when reached, False on timeout (the vehicle then holds). See SPEC 7
+        for None semantics, the ground-collision guard and the altitude sources.
+        """
+        axes = validate_axes(x, y, z, yaw)
+        self.capabilities.check(
+            "move_to",
+            pose_source=self.pose_source,
+            method=method,
+            reference=reference,
+            altitude_source=altitude_source,
+        )
+        precision = _positive("precision", precision)
+        timeout = _positive("timeout", self.DEFAULT_MOVE_TIMEOUT if timeout is None else timeout)
+        if axes.is_empty:
+            logger.info("move_to: no axis given, nothing to do")
+            return True
+        self._require_ready("move_to")
+        self._require_armed("move_to")
+        if reference is MoveReference.TAKEOFF and self._takeoff is None:
+            raise ValueError(
+                "reference=TAKEOFF needs a takeoff pose: call takeoff() or set_takeoff_position()"
+            )
+        async with self._motion("move_to"):
+            await self._ensure_offboard_ready()
+            self._last_setpoint = self._hold_setpoint() if self._pump_keeps_last else None
+            if method in (NavigationMethod.PID, NavigationMethod.PID_EKF):
+                ok = await self._move_pid(axes, reference, method, altitude_source, precision,
+                                          timeout)  # fmt: skip
+                if self._pump_keeps_last:
+                    await self._hold()
+                return ok
+            if method is NavigationMethod.POSITION:
+                return await self._move_position(axes, reference, precision, timeout)
+            return await self._move_global(axes, reference, precision, timeout)
+
+    async def _move_pid(
+        self,
+        axes: AxisValues,
+        reference: MoveReference,
+        method: NavigationMethod,
+        altitude_source: AltitudeSource,
+        precision: float,
+        timeout: float,
+    ) -> bool:
+        frame = self._frame(method)
+        current = self._current_in(frame)
+        hag = self._height_above_ground(altitude_source, frame, current)
+        z = ground_guard(axes.z, reference, hag)
+        axes = AxisValues(axes.x, axes.y, z, axes.yaw_deg)
+        target = compute_pid_target(
+            axes,
+            reference,
+            current,
+            frame.takeoff,
+            altitude_source=altitude_source,
+            lidar=self._fresh_rangefinder(),
+            rel_alt=self.telemetry.rel_alt.value,
+        )
+        if not target.any_active:
+            logger.info("move_to: every axis disabled (ground guard); nothing to do")
+            return True
+        logger.info(
+            "move_to %s/%s: target (%.2f, %.2f, %.2f) active %s%s",
+            method.name,
+            frame.name,
+            target.position.x,
+            target.position.y,
+            target.position.z,
+            target.active,
+            "" if target.yaw is None else f" yaw {math.degrees(target.yaw):.1f}°",
+        )
+        return await self.navigator.navigate_pid(
+            target,
+            pose=frame.read,
+            precision=precision,
+            timeout=timeout,
+            pid_config=self._pid_config,
+            altitude_reading=altitude_source_reading(self, target.altitude.source),
+            max_horizontal_speed=self._speed_caps.get("horizontal"),
+            max_vertical_speed=self._vertical_cap(),
+        )
+
+    def _vertical_cap(self) -> float | None:
+        caps = [self._speed_caps[k] for k in ("up", "down") if k in self._speed_caps]
+        return min(caps) if caps else None
+
+    async def _move_position(
+        self, axes: AxisValues, reference: MoveReference, precision: float, timeout: float
+    ) -> bool:
+        frame = self._frame(NavigationMethod.POSITION)
+        current = self._current_in(frame)
+        hag = self._height_above_ground(AltitudeSource.AUTO, frame, current)
+        axes = AxisValues(axes.x, axes.y, ground_guard(axes.z, reference, hag), axes.yaw_deg)
+        target = compute_position_target(axes, reference, current, frame.takeoff)
+        logger.info(
+            "move_to POSITION: local target (%.2f, %.2f, %.2f) yaw %.1f°",
+            target.x,
+            target.y,
+            target.z,
+            math.degrees(target.yaw or 0.0),
+        )
+        return await self.navigator.navigate_setpoint(target, precision=precision, timeout=timeout)
+
+    async def _move_global(
+        self, axes: AxisValues, reference: MoveReference, precision: float, timeout: float
+    ) -> bool:
+        ref = self.telemetry.gps.value
+        if ref is None:
+            raise NotConnectedError(f"POSITION_GLOBAL needs a GPS position from {self.url}")
+        frame = _Frame("gps", self._gps_reader(ref), self._gps_takeoff(ref))
+        current = self._current_in(frame)
+        hag = self._height_above_ground(AltitudeSource.AUTO, frame, current)
+        axes = AxisValues(axes.x, axes.y, ground_guard(axes.z, reference, hag), axes.yaw_deg)
+        local = compute_position_target(axes, reference, current, frame.takeoff)
+        lat, lon = GPSUtils.destination(ref.latitude, ref.longitude, local.x, local.y)
+        target = self._global_target(lat, lon, local.z, local.yaw)
+        logger.info(
+            "move_to POSITION_GLOBAL: %.7f, %.7f rel %.2f m (AMSL %.2f m)",
+            lat,
+            lon,
+            local.z,
+            target.altitude_amsl,
+        )
+        return await self.navigator.navigate_setpoint(
+            target, precision=precision, timeout=timeout, target_rel_alt=local.z
+        )
+
+    def _global_target(
+        self, lat: float, lon: float, rel_alt: float, yaw: float | None
+    ) -> GlobalTarget:
+        """AMSL-corrected global target ``rel_alt`` m above home."""
+        home = self.telemetry.home.value
+        if home is None:
+            raise NotConnectedError(
+                f"a global setpoint needs the home position; none has arrived from {self.url}"
+            )
+        from nectar_async.frames import yaw_to_heading
+
+        heading = None if yaw is None else yaw_to_heading(yaw)
+        return GPSUtils.create_global_target(lat, lon, rel_alt, heading, home.point.altitude)
+
+    async def move_to_gps(
+        self,
+        latitude: float,
+        longitude: float,
+        altitude: float,
+        yaw: float | None = None,
+        *,
+        method: NavigationMethod = NavigationMethod.PID,
+        altitude_source: AltitudeSource = AltitudeSource.AUTO,
+        precision: float = 1.0,
+        timeout: float | None = None,
+    ) -> bool:
+        """Fly to a GPS waypoint, ``altitude`` m above home, ``yaw`` a compass heading
+        in degrees (None: not controlled). True when reached, False on timeout."""
+        lat = require_finite("latitude", latitude)
+        lon = require_finite("longitude", longitude)
+        alt = require_finite("altitude", altitude)
+        if not -90.0 <= lat <= 90.0 or not -180.0 <= lon <= 180.0:
+            raise ValueError(f"latitude/longitude out of range: {lat}, {lon}")
+        heading = None if yaw is None else require_finite("yaw", yaw)
+        self.capabilities.check(
+            "move_to_gps",
+            pose_source=self.pose_source,
+            method=method,
+            altitude_source=altitude_source,
+        )
+        precision = _positive("precision", precision)
+        timeout = _positive("timeout", self.DEFAULT_MOVE_TIMEOUT if timeout is None else timeout)
+        if alt <= 0.0:
+            raise ValueError(
+                f"move_to_gps altitude must be above home (> 0 m), got {alt}: use land() to go down"
+            )
+        self._require_ready("move_to_gps")
+        self._require_armed("move_to_gps")
+        async with self._motion("move_to_gps"):
+            await self._ensure_offboard_ready()
+            if method is NavigationMethod.POSITION_GLOBAL:
+                target = self._global_target(lat, lon, alt, None)
+                if heading is not None:
+                    target = GlobalTarget(
+                        target.latitude, target.longitude, target.altitude_amsl,
+                        yaw=heading_to_yaw(heading),
+                    )  # fmt: skip
+                logger.info(
+                    "move_to_gps POSITION_GLOBAL: %.7f, %.7f rel %.2f m -> AMSL %.2f m",
+                    lat,
+                    lon,
+                    alt,
+                    target.altitude_amsl,
+                )
+                return await self.navigator.navigate_setpoint(
+                    target, precision=precision, timeout=timeout, target_rel_alt=alt
+                )
+            ok = await self._move_gps_pid(lat, lon, alt, heading, method, precision, timeout)
+            if self._pump_keeps_last:
+                await self._hold()
+            return ok
+
+    async def _move_gps_pid(
+        self,
+        lat: float,
+        lon: float,
+        alt: float,
+        heading: float | None,
+        method: NavigationMethod,
+        precision: float,
+        timeout: float,
+    ) -> bool:
+        from nectar_async.types import AltitudeSource as _A
+        from nectar_async.vehicle.targets import AltitudeResolution, PidTarget
+
+        g = self.telemetry.gps.value
+        if g is None:
+            raise NotConnectedError(f"move_to_gps needs a GPS position from {self.url}")
+        frame = (
+            _Frame("ekf", self._ekf_pose, None)
+            if method is NavigationMethod.PID_EKF
+            else _Frame("gps", self._gps_reader(g), None)
+        )
+        current = self._current_in(frame)
+        e, n = GPSUtils.local_offset(g.latitude, g.longitude, lat, lon)
+        target = PidTarget(
+            position=Vec3(current.position.x + e, current.position.y + n, current.position.z),
+            active=(True, True, True),
+            frame_yaw=0.0,
+            yaw=None if heading is None else heading_to_yaw(heading),
+            altitude=AltitudeResolution(_A.REL_ALT, alt),
+        )
+
+        def geodesic(_p: LocalPose) -> float:
+            cur = self.telemetry.gps.value
+            if cur is None:
+                return math.inf
+            return GPSUtils.distance(cur.latitude, cur.longitude, lat, lon)
+
+        logger.info(
+            "move_to_gps %s: %.7f, %.7f rel %.2f m (%.1f m away)",
+            method.name,
+            lat,
+            lon,
+            alt,
+            math.hypot(e, n),
+        )
+        return await self.navigator.navigate_pid(
+            target,
+            pose=frame.read,
+            precision=precision,
+            timeout=timeout,
+            pid_config=self._pid_config,
+            altitude_reading=lambda: self.telemetry.rel_alt.value,
+            distance_fn=geodesic,
+            max_horizontal_speed=self._speed_caps.get("horizontal"),
+            max_vertical_speed=self._vertical_cap(),
+        )
+
+    async def move_velocity(
+        self,
+        vx: float = 0.0,
+        vy: float = 0.0,
+        vz: float = 0.0,
+        yaw_rate: float = 0.0,
+        *,
+        reference: MoveReference = MoveReference.BODY,
+        duration: float | None = None,
+    ) -> None:
+        """Velocity command (m/s, ``yaw_rate`` rad/s CCW positive).
+
+        BODY: forward/left/up; WORLD: east/north/up; TAKEOFF: along the takeoff
+        heading. With ``duration`` it moves that long then holds; without, the
+        command stays in force (re-sent by the setpoint pump) until the next
+        motion command, :meth:`hold` or the end of the drone's context.
+        """
+        v = Vec3(require_finite("vx", vx), require_finite("vy", vy), require_finite("vz", vz))
+        wz = require_finite("yaw_rate", yaw_rate)
+        if duration is not None:
+            duration = _positive("duration", duration)
+        self.capabilities.check("move_velocity", pose_source=self.pose_source, reference=reference)
+        if reference is MoveReference.TAKEOFF and self._takeoff is None:
+            raise ValueError(
+                "reference=TAKEOFF needs a takeoff pose: call takeoff() or set_takeoff_position()"
+            )
+        self._require_ready("move_velocity")
+        self._require_armed("move_velocity")
+        if reference is MoveReference.BODY:
+            sp = _Velocity(v, TargetFrame.BODY, wz, None)
+        elif reference is MoveReference.WORLD:
+            sp = _Velocity(v, TargetFrame.LOCAL, wz, None)
+        else:
+            assert self._takeoff is not None
+            ex, ey = rotate_xy(v.x, v.y, self._takeoff.yaw)
+            sp = _Velocity(Vec3(ex, ey, v.z), TargetFrame.LOCAL, wz, None)
+        async with self._motion("move_velocity"):
+            await self._ensure_offboard_ready()
+            self._last_setpoint = sp
+            await self._send(sp)
+            if duration is None:
+                logger.info("move_velocity %s %s: in force until the next command", reference.name,
+                            v)  # fmt: skip
+                return
+            logger.info("move_velocity %s %s for %.1f s", reference.name, v, duration)
+            await self.clock.sleep(duration)
+            await self._after_motion()
+
+    async def _after_motion(self) -> None:
+        """End of a timed motion: hold."""
+        await self._hold()
+
+    async def rtl(
+        self,
+        altitude: float | None = None,
+        method: RTLMethod = RTLMethod.NAVIGATE,
+        land: bool = True,
+        *,
+        timeout: float = 120.0,
+    ) -> bool:
+        """Return to the takeoff position (SPEC 8). True when home (and landed if ``land``)."""
+        if altitude is not None:
+            altitude = require_finite("altitude", altitude)
+            if altitude <= 0.0:
+                raise ValueError(f"rtl altitude must be > 0 m, got {altitude}")
+        timeout = _positive("timeout", timeout)
+        self._require_ready("rtl")
+        if method is RTLMethod.NATIVE:
+            logger.info("rtl NATIVE (altitude %s, land %s)", altitude, land)
+            self._last_setpoint = None
+            await self._rtl_native(altitude, land)
+            if not land:
+                return True
+            read_alt = self._sequencer_altitude_reader(None)
+            return await self.sequencer.wait_landed(
+                read_alt(), read_alt, self.clock.monotonic() + timeout
+            )
+        if self._takeoff is None:
+            raise ValueError(
+                "rtl(NAVIGATE) needs a takeoff pose: take off or set_takeoff_position()"
+            )
+        logger.info("rtl NAVIGATE (altitude %s, land %s)", altitude, land)
+        ekf = NavigationMethod.PID_EKF
+        if altitude is not None:
+            await self.move_to(z=altitude, reference=MoveReference.TAKEOFF, method=ekf,
+                               timeout=timeout)  # fmt: skip
+        ok = await self.move_to(x=0.0, y=0.0, z=0.0, reference=MoveReference.TAKEOFF, method=ekf,
+                                precision=0.3, timeout=timeout)  # fmt: skip
+        if not ok:
+            logger.warning("rtl: did not reach the takeoff position within %.0f s", timeout)
+            return False
+        if land:
+            return await self.land()
+        return True
+
+    async def set_speed(self, speed: float, axis: SpeedAxis = "horizontal") -> None:
+        """Limit the speed (m/s) of ``axis``: FCU setting and SDK PID moves alike."""
+        s = _positive("speed", speed)
+        if axis not in ("horizontal", "up", "down"):
+            raise ValueError(f"axis must be 'horizontal', 'up' or 'down', got {axis!r}")
+        self._require_ready("set_speed")
+        await self._change_speed(s, axis)
+        self._speed_caps[axis] = s
+        logger.info("speed %s set to %.2f m/s", axis, s)
+
+    async def set_actuator(self, index: int, value: float) -> None:
+        """Set actuator ``index`` (1-6) to ``value`` in [-1, 1] (MAV_CMD_DO_SET_ACTUATOR)."""
+        if isinstance(index, bool) or not isinstance(index, int) or not 1 <= index <= 6:
+            raise ValueError(f"actuator index must be an integer 1..6, got {index!r}")
+        v = require_finite("value", value)
+        if not -1.0 <= v <= 1.0:
+            raise ValueError(f"actuator value must be within [-1, 1], got {v}")
+        self._require_ready("set_actuator")
+        params = [math.nan] * 7
+        params[index - 1] = v
+        params[6] = 0.0
+        await self._transport.send_command(MAV_CMD_DO_SET_ACTUATOR, params)
+
+    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
+        """Grab (True) or release (False) with gripper ``instance`` (MAV_CMD_DO_GRIPPER)."""
+        if not isinstance(grab, bool):
+            raise ValueError(f"grab must be True (grab) or False (release), got {grab!r}")
+        if isinstance(instance, bool) or not isinstance(instance, int) or instance < 1:
+            raise ValueError(f"gripper instance must be an integer >= 1, got {instance!r}")
+        self._require_ready("set_gripper")
+        await self._transport.send_command(
+            MAV_CMD_DO_GRIPPER, [float(instance), 1.0 if grab else 0.0]
+        )
+
+    async def set_setpoint_config(
+        self, config: SetpointConfig | Mapping[str, Any] | str | Path
+    ) -> SetpointConfig:
+        """Merge ``config`` into the setpoint limits and set the FCU parameters."""
+        base = self._setpoint_config or SetpointConfig()
+        self._setpoint_config = base.updated(config)
+        self._require_ready("set_setpoint_config")
+        await self._apply_setpoint_config()
+        return self._setpoint_config
+
+    def set_pid_config(self, config: PidSource) -> PositionPIDConfig:
+        """Update the PID configuration from a YAML path, a dict (merged) or an object.
+
+        Applies from the next move on.
+        """
+        self._pid_config = self._pid_config.updated(config)
+        return self._pid_config
+
+    def configure_sequencer(self, **constants: float) -> None:
+        """Override SPEC 6 constants for this drone (``_SPIN_UP_DELAY=1.0``, ...)."""
+        self.sequencer.configure(**constants)
+
+
+def _positive(name: str, value: float) -> float:
+    v = require_finite(name, value)
+    if v <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {value}")
+    return v

@@ -1,0 +1,325 @@
+"""Navigation loops (SPEC section 7): the 100 Hz PID loop and setpoint navigation.
+
+:meth:`VehicleNavigator.navigate_pid` runs a deadline-scheduled loop
+(``next = previous + period``, never ``sleep(period)`` after the work): each
+tick it reads the pose, computes position and yaw errors in the body frame,
+updates one PID per axis and publishes a BODY velocity through the drone's
+``_emit_velocity`` hook, until every active axis is within ``precision`` and
+the yaw within 3°.
+
+* yaw first: with a yaw target and a horizontal axis, phase 1 rotates in
+  place (zero translation) until ``|dyaw| <= 3°``; phase 2 translates with
+  both x and y active;
+* dead zone: an axis velocity is zeroed when ``|error| < precision / 2``;
+* only active axes are controlled and counted in the arrival distance; the
+  mask is applied in the reference frame of the move (BODY: the heading at
+  call time, TAKEOFF: the takeoff heading), then the error is rotated into
+  the current body frame;
+* LIDAR / REL_ALT: the altitude error is ``altitude_target - reading``.
+
+:meth:`navigate_setpoint` hands the FCU a full target (local or global) and
+polls arrival (Euclidean on the EKF pose, geodesic on GPS + rel_alt) plus yaw.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from nectar_async.control.pid import PID, PositionPIDConfig
+from nectar_async.frames import rotate_xy, wrap_pi
+from nectar_async.types import (
+    AltitudeSource,
+    GlobalTarget,
+    LocalPose,
+    LocalTarget,
+    TargetFrame,
+    Vec3,
+)
+from nectar_async.vehicle.targets import YAW_THRESHOLD, PidTarget
+
+if TYPE_CHECKING:
+    from nectar_async.vehicle.drone import VehicleDrone
+
+__all__ = ["LoopStats", "NavigationResult", "VehicleNavigator"]
+
+logger = logging.getLogger(__name__)
+
+PoseReader = Callable[[], LocalPose | None]
+ReadingFn = Callable[[], float | None]
+DistanceFn = Callable[[LocalPose], float]
+
+
+@dataclass
+class LoopStats:
+    """Timing of the PID loop: periods (s) of recent ticks, overruns."""
+
+    periods: deque[float] = field(default_factory=lambda: deque(maxlen=20000))
+    ticks: int = 0
+    overruns: int = 0
+
+    def percentile(self, q: float) -> float | None:
+        if not self.periods:
+            return None
+        data = sorted(self.periods)
+        k = min(len(data) - 1, max(0, round(q / 100.0 * (len(data) - 1))))
+        return data[k]
+
+
+@dataclass(frozen=True, slots=True)
+class NavigationResult:
+    reached: bool
+    distance: float
+    yaw_error: float | None
+    elapsed: float
+
+
+class VehicleNavigator:
+    """PID and setpoint navigation for one drone."""
+
+    PID_RATE_HZ: float = 100.0
+    SETPOINT_RATE_HZ: float = 20.0
+    PROGRESS_LOG_INTERVAL: float = 1.0
+    POSE_LOSS_WARN: float = 1.0
+
+    def __init__(self, drone: VehicleDrone) -> None:
+        self._drone = drone
+        self.stats = LoopStats()
+        self.last_result: NavigationResult | None = None
+
+    # ------------------------------------------------------------------ PID
+
+    async def navigate_pid(
+        self,
+        target: PidTarget,
+        *,
+        pose: PoseReader,
+        precision: float,
+        timeout: float,
+        pid_config: PositionPIDConfig,
+        altitude_reading: ReadingFn | None = None,
+        distance_fn: DistanceFn | None = None,
+        max_horizontal_speed: float | None = None,
+        max_vertical_speed: float | None = None,
+    ) -> bool:
+        """Fly to ``target`` with the velocity PID. True when reached, False on timeout.
+
+        ``altitude_reading`` returns the LIDAR/REL_ALT reading when
+        ``target.altitude.altitude_target`` is set. ``distance_fn`` replaces the
+        horizontal part of the arrival distance (geodesic for GPS waypoints).
+        """
+        drone = self._drone
+        clock = drone.clock
+        pids = {axis: PID(pid_config.axis(axis), name=axis) for axis in ("x", "y", "z", "yaw")}
+        ax, ay, az = target.active
+        yaw_target = target.yaw
+        yaw_first = yaw_target is not None and (ax or ay)
+        alt_target = target.altitude.altitude_target
+        if alt_target is not None and altitude_reading is None:
+            raise ValueError("navigate_pid: an altitude target needs an altitude reading")
+        period = 1.0 / self.PID_RATE_HZ
+        start = clock.monotonic()
+        deadline = start + timeout
+        next_tick = start
+        last_tick: float | None = None
+        next_log = start
+        no_pose_since: float | None = None
+        phase = 1 if yaw_first else 2
+        distance = math.inf
+        dyaw: float | None = None
+        logger.debug(
+            "navigate_pid: target %s active %s yaw %s alt %s",
+            target.position,
+            target.active,
+            None if yaw_target is None else round(math.degrees(yaw_target), 1),
+            target.altitude,
+        )
+        while True:
+            now = clock.monotonic()
+            if last_tick is not None:
+                self.stats.periods.append(now - last_tick)
+            last_tick = now
+            self.stats.ticks += 1
+            p = pose()
+            if p is None:
+                if no_pose_since is None:
+                    no_pose_since = now
+                elif now - no_pose_since > self.POSE_LOSS_WARN:
+                    logger.warning("navigate_pid: no pose for %.1f s; holding", now - no_pose_since)
+                    no_pose_since = now
+                await drone._emit_velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
+            else:
+                no_pose_since = None
+                # ---- errors in the reference frame, masked
+                ex_w = target.position.x - p.position.x
+                ey_w = target.position.y - p.position.y
+                rx, ry = rotate_xy(ex_w, ey_w, -target.frame_yaw)
+                rx = rx if ax else 0.0
+                ry = ry if ay else 0.0
+                if az:
+                    if alt_target is not None and altitude_reading is not None:
+                        reading = altitude_reading()
+                        ez = 0.0 if reading is None else alt_target - reading
+                    else:
+                        ez = target.position.z - p.position.z
+                else:
+                    ez = 0.0
+                dyaw = None if yaw_target is None else wrap_pi(yaw_target - p.yaw)
+                # ---- arrival
+                if distance_fn is not None and (ax or ay):
+                    horiz = distance_fn(p)
+                else:
+                    horiz = math.hypot(rx, ry)
+                distance = math.hypot(horiz, ez if az else 0.0)
+                yaw_ok = dyaw is None or abs(dyaw) <= YAW_THRESHOLD
+                if phase == 1 and yaw_ok:
+                    logger.info("yaw aligned (%.1f°); translating", math.degrees(dyaw or 0.0))
+                    phase = 2
+                    pids["yaw"].reset()
+                    continue
+                if phase == 2 and distance <= precision and yaw_ok:
+                    await drone._emit_velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
+                    self.last_result = NavigationResult(True, distance, dyaw, now - start)
+                    logger.info(
+                        "target reached: distance %.3f m%s in %.1f s",
+                        distance,
+                        "" if dyaw is None else f", yaw error {math.degrees(dyaw):.1f}°",
+                        now - start,
+                    )
+                    return True
+                # ---- control: reference frame -> world -> current body frame
+                if phase == 1:
+                    rx = ry = 0.0  # rotate in place first
+                wx, wy = rotate_xy(rx, ry, target.frame_yaw)
+                bx, by = rotate_xy(wx, wy, -p.yaw)
+                dead = precision / 2.0
+                vx = pids["x"].update(bx, now=now) if abs(bx) >= dead else 0.0
+                vy = pids["y"].update(by, now=now) if abs(by) >= dead else 0.0
+                vz = pids["z"].update(ez, now=now) if az and phase == 2 and abs(ez) >= dead else 0.0
+                if dyaw is not None and abs(dyaw) >= YAW_THRESHOLD / 2.0:
+                    wz = pids["yaw"].update(dyaw, now=now)
+                else:
+                    wz = 0.0
+                if max_horizontal_speed is not None:
+                    h = math.hypot(vx, vy)
+                    if h > max_horizontal_speed > 0.0:
+                        vx, vy = vx * max_horizontal_speed / h, vy * max_horizontal_speed / h
+                if max_vertical_speed is not None:
+                    vz = max(-max_vertical_speed, min(max_vertical_speed, vz))
+                await drone._emit_velocity(Vec3(vx, vy, vz), TargetFrame.BODY, yaw_rate=wz)
+                if now >= next_log:
+                    logger.info(
+                        "distance to go %.2f m%s",
+                        distance,
+                        "" if dyaw is None else f", yaw error {math.degrees(dyaw):.1f}°",
+                    )
+                    next_log = now + self.PROGRESS_LOG_INTERVAL
+            if now >= deadline:
+                await drone._emit_velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
+                self.last_result = NavigationResult(False, distance, dyaw, now - start)
+                logger.warning(
+                    "navigate_pid: timeout after %.1f s, %.2f m to go; holding", timeout, distance
+                )
+                return False
+            next_tick += period
+            if next_tick < now - period:
+                # Fell behind by more than one period: resynchronise instead of bursting.
+                self.stats.overruns += 1
+                next_tick = now + period
+            await clock.sleep_until(next_tick)
+
+    # ------------------------------------------------------------------ setpoints
+
+    async def navigate_setpoint(
+        self,
+        target: LocalTarget | GlobalTarget,
+        *,
+        precision: float,
+        timeout: float,
+        target_rel_alt: float | None = None,
+        alt_threshold: float | None = None,
+    ) -> bool:
+        """Publish a full target and wait for arrival (plus yaw within 3°).
+
+        Local: Euclidean distance on the EKF local pose. Global: geodesic
+        distance on GPS and ``|rel_alt - target_rel_alt|`` (``target_rel_alt``
+        is required for a global target).
+        """
+        from nectar_async.geo.gps import GPSUtils
+
+        drone = self._drone
+        clock = drone.clock
+        if isinstance(target, GlobalTarget) and target_rel_alt is None:
+            raise ValueError("navigate_setpoint: a GlobalTarget needs target_rel_alt")
+        await drone._prepare_position_setpoint(precision)
+        period = 1.0 / self.SETPOINT_RATE_HZ
+        start = clock.monotonic()
+        deadline = start + timeout
+        next_tick = start
+        next_log = start
+        distance = math.inf
+        dyaw: float | None = None
+        alt_tol = precision if alt_threshold is None else alt_threshold
+        while True:
+            now = clock.monotonic()
+            await drone._emit_position(target)
+            reached = False
+            yaw_now = drone._current_yaw()
+            if target.yaw is not None and yaw_now is not None:
+                dyaw = wrap_pi(target.yaw - yaw_now)
+            if isinstance(target, LocalTarget):
+                p = drone.telemetry.local_pose.value
+                if p is not None:
+                    distance = (p.position - target.position).norm()
+                    reached = distance <= precision
+            else:
+                g = drone.telemetry.gps.value
+                rel = drone.telemetry.rel_alt.value
+                if g is not None and rel is not None and target_rel_alt is not None:
+                    ok, horiz, alt_diff = GPSUtils.check_reached(
+                        g.latitude,
+                        g.longitude,
+                        rel,
+                        target.latitude,
+                        target.longitude,
+                        target_rel_alt,
+                        precision_radius=precision,
+                        alt_threshold=alt_tol,
+                    )
+                    distance = math.hypot(horiz, alt_diff)
+                    reached = bool(ok)
+            yaw_ok = target.yaw is None or (dyaw is not None and abs(dyaw) <= YAW_THRESHOLD)
+            if reached and yaw_ok:
+                self.last_result = NavigationResult(True, distance, dyaw, now - start)
+                logger.info("setpoint reached: %.2f m in %.1f s", distance, now - start)
+                return True
+            if now >= next_log:
+                logger.info(
+                    "distance to go %.2f m%s",
+                    distance,
+                    "" if dyaw is None else f", yaw error {math.degrees(dyaw):.1f}°",
+                )
+                next_log = now + self.PROGRESS_LOG_INTERVAL
+            if now >= deadline:
+                self.last_result = NavigationResult(False, distance, dyaw, now - start)
+                logger.warning(
+                    "navigate_setpoint: timeout after %.1f s, %.2f m to go", timeout, distance
+                )
+                return False
+            next_tick += period
+            if next_tick < now - period:
+                next_tick = now + period
+            await clock.sleep_until(next_tick)
+
+
+def altitude_source_reading(drone: VehicleDrone, source: AltitudeSource) -> ReadingFn | None:
+    """The live reading of a LIDAR / REL_ALT altitude source (None for position-based)."""
+    if source is AltitudeSource.LIDAR:
+        return drone._fresh_rangefinder
+    if source is AltitudeSource.REL_ALT:
+        return lambda: drone.telemetry.rel_alt.value
+    return None

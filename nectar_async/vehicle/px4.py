@@ -1,0 +1,109 @@
+"""PX4 multirotor semantics (SPEC 9): OFFBOARD with the setpoint pump, AUTO.* modes.
+
+The offboard pump is a task of the drone's task group: it re-sends the last
+setpoint at :attr:`Px4Drone.PUMP_RATE_HZ` (hold at the current pose when
+idle). When the drone's context exits, or the program dies, the pump stops
+with it and PX4's own offboard-loss failsafe (COM_OF_LOSS_T) takes over,
+unlike a pump that outlives the script.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from nectar_async.types import Firmware, LocalTarget, NavigationMethod
+from nectar_async.vehicle.capabilities import Capabilities
+from nectar_async.vehicle.drone import SpeedAxis, VehicleDrone
+
+__all__ = ["Px4Drone"]
+
+logger = logging.getLogger(__name__)
+
+_SPEED_PARAMS = {
+    "horizontal": "MPC_XY_CRUISE",
+    "up": "MPC_Z_VEL_MAX_UP",
+    "down": "MPC_Z_VEL_MAX_DN",
+}
+
+
+class Px4Drone(VehicleDrone):
+    """A PX4 multirotor: OFFBOARD for every SDK motion, fed by the setpoint pump."""
+
+    firmware = Firmware.PX4
+    OFFBOARD_MODE = "OFFBOARD"
+    PRE_STREAM = 0.6
+    """Seconds of setpoints streamed before asking for OFFBOARD (PX4 needs some within 1 s)."""
+
+    _pump_keeps_last = True
+
+    @property
+    def capabilities(self) -> Capabilities:
+        # Global setpoints are local-frame only over the native uXRCE-DDS transport.
+        if "dds" in type(self._transport).__name__.lower():
+            return Capabilities("px4", frozenset({NavigationMethod.POSITION_GLOBAL}))
+        return Capabilities("px4")
+
+    async def _load_firmware_config(self) -> None:
+        await super()._load_firmware_config()
+        self.start_task(self._setpoint_pump, name=f"px4-offboard-pump[{self.url}]")
+
+    async def _start_stream(self) -> None:
+        if self._last_setpoint is None:
+            self._last_setpoint = self._hold_setpoint()
+        await self._send(self._last_setpoint)
+        await self.clock.sleep(self.PRE_STREAM)
+
+    async def _enter_offboard(self) -> None:
+        await self._start_stream()
+        await self._transport.set_mode(self.OFFBOARD_MODE)
+
+    # ------------------------------------------------------------------ hooks
+
+    async def arm(self) -> None:
+        self._require_ready("arm")
+        self._last_setpoint = self._hold_setpoint()
+        if self.mode != self.OFFBOARD_MODE:
+            await self._enter_offboard()
+        else:
+            await self._start_stream()
+        await self._transport.arm()
+
+    async def _command_takeoff(self, altitude: float) -> None:
+        """Offboard climb: a position setpoint ``altitude`` m above the ground here."""
+        p = self._ekf_pose()
+        tk = self.takeoff_pose
+        if p is None:
+            raise RuntimeError("PX4 offboard takeoff needs the EKF local pose")
+        ground = tk.local.position.z if tk is not None else p.z
+        target = LocalTarget(p.x, p.y, ground + altitude, yaw=p.yaw)
+        logger.info("offboard climb to z=%.2f m", target.z)
+        if self.mode != self.OFFBOARD_MODE:
+            await self._enter_offboard()
+        await self._emit_position(target)
+
+    async def _command_land(self) -> None:
+        self._last_setpoint = self._hold_setpoint()
+        await self._transport.set_mode("AUTO.LAND")
+
+    async def _rtl_native(self, altitude: float | None, land: bool) -> None:
+        t = self._transport
+        if altitude is not None:
+            await t.set_param("RTL_RETURN_ALT", altitude)
+        await t.set_param("RTL_LAND_DELAY", 0.0 if land else -1.0)
+        self._last_setpoint = self._hold_setpoint()
+        await t.set_mode("AUTO.RTL")
+
+    async def _ensure_offboard_ready(self) -> None:
+        if self.mode != self.OFFBOARD_MODE:
+            logger.info("entering OFFBOARD (was %s)", self.mode)
+            self._last_setpoint = self._hold_setpoint()
+            await self._enter_offboard()
+
+    async def _hold(self) -> None:
+        """Hold: a position setpoint at the current pose, kept by the pump."""
+        sp = self._hold_setpoint()
+        self._last_setpoint = sp
+        await self._send(sp)
+
+    async def _change_speed(self, speed: float, axis: SpeedAxis) -> None:
+        await self._transport.set_param(_SPEED_PARAMS[axis], speed)

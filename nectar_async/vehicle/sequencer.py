@@ -1,0 +1,389 @@
+"""Takeoff and landing as coroutine state machines (SPEC section 6).
+
+:class:`FlightSequencer` owns the velocity-based settle/touchdown detection
+and the ``is_airborne`` decision tree. It talks to its drone through a few
+methods (arm, disarm, ``_command_takeoff``, ``_command_land``, ``move_to``)
+and reads telemetry topics; it never touches the transport directly.
+
+Settling uses the *mean* vertical speed over a window (the least-squares
+slope of the altitude samples of the last ``_SETTLE_WINDOW`` seconds) and the
+*median* altitude of that window, so isolated ±0.2–0.3 m spikes from the
+rangefinder/EKF/vision neither fake a settle nor restart the detection.
+
+Every constant of SPEC 6 is a class attribute with its default; a drone can
+override any of them per instance (``FlightSequencer(drone, _SPIN_UP_DELAY=1.0)``
+or ``drone.sequencer.configure(_SPIN_UP_DELAY=1.0)``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import statistics
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from nectar_async.errors import CommandRejectedError, CommandTimeoutError, TakeoffError
+from nectar_async.types import LandedState, MoveReference, SystemStatus
+
+if TYPE_CHECKING:
+    from nectar_async.vehicle.drone import VehicleDrone
+
+__all__ = ["SEQUENCER_CONSTANTS", "AltitudeSample", "FlightSequencer", "mean_vertical_speed"]
+
+logger = logging.getLogger(__name__)
+
+SEQUENCER_CONSTANTS: dict[str, float] = {
+    "_SPIN_UP_DELAY": 2.7,
+    "_LIFTOFF_DELTA": 0.08,
+    "_SETTLE_WINDOW": 0.8,
+    "_SETTLE_VELOCITY": 0.25,
+    "_SETTLE_POLL": 0.1,
+    "_SETTLE_LOG_INTERVAL": 1.0,
+    "_SETTLE_ALT_TOLERANCE": 0.5,
+    "_SETTLE_ALT_FRACTION": 0.3,
+    "_AIRBORNE_THRESHOLD": 0.9,
+    "_LANDED_THRESHOLD": 0.3,
+    "_LAND_SETTLE_WINDOW": 1.2,
+    "_LAND_STOP_VELOCITY": 0.05,
+}
+"""Every SPEC 6 constant and its default (seconds, metres, m/s)."""
+
+
+@dataclass(frozen=True, slots=True)
+class AltitudeSample:
+    t: float
+    alt: float
+
+
+def mean_vertical_speed(samples: list[AltitudeSample]) -> float | None:
+    """Mean vertical speed (m/s) of the samples: their least-squares slope.
+
+    None with fewer than 3 samples or no time spread.
+    """
+    n = len(samples)
+    if n < 3:
+        return None
+    tm = sum(s.t for s in samples) / n
+    am = sum(s.alt for s in samples) / n
+    sxx = sum((s.t - tm) ** 2 for s in samples)
+    if sxx <= 0.0:
+        return None
+    return sum((s.t - tm) * (s.alt - am) for s in samples) / sxx
+
+
+class _Window:
+    """Altitude samples of the last ``span`` seconds."""
+
+    def __init__(self, span: float) -> None:
+        self.span = span
+        self._d: deque[AltitudeSample] = deque()
+
+    def add(self, t: float, alt: float) -> None:
+        self._d.append(AltitudeSample(t, alt))
+        while self._d and self._d[0].t < t - self.span:
+            self._d.popleft()
+
+    def full(self) -> bool:
+        return len(self._d) >= 3 and (self._d[-1].t - self._d[0].t) >= 0.75 * self.span
+
+    def speed(self) -> float | None:
+        return mean_vertical_speed(list(self._d))
+
+    def median(self) -> float | None:
+        return statistics.median(s.alt for s in self._d) if self._d else None
+
+
+class FlightSequencer:
+    """Takeoff, landing and the in-air decision for one drone."""
+
+    _SPIN_UP_DELAY: float = SEQUENCER_CONSTANTS["_SPIN_UP_DELAY"]
+    _LIFTOFF_DELTA: float = SEQUENCER_CONSTANTS["_LIFTOFF_DELTA"]
+    _SETTLE_WINDOW: float = SEQUENCER_CONSTANTS["_SETTLE_WINDOW"]
+    _SETTLE_VELOCITY: float = SEQUENCER_CONSTANTS["_SETTLE_VELOCITY"]
+    _SETTLE_POLL: float = SEQUENCER_CONSTANTS["_SETTLE_POLL"]
+    _SETTLE_LOG_INTERVAL: float = SEQUENCER_CONSTANTS["_SETTLE_LOG_INTERVAL"]
+    _SETTLE_ALT_TOLERANCE: float = SEQUENCER_CONSTANTS["_SETTLE_ALT_TOLERANCE"]
+    _SETTLE_ALT_FRACTION: float = SEQUENCER_CONSTANTS["_SETTLE_ALT_FRACTION"]
+    _AIRBORNE_THRESHOLD: float = SEQUENCER_CONSTANTS["_AIRBORNE_THRESHOLD"]
+    _LANDED_THRESHOLD: float = SEQUENCER_CONSTANTS["_LANDED_THRESHOLD"]
+    _LAND_SETTLE_WINDOW: float = SEQUENCER_CONSTANTS["_LAND_SETTLE_WINDOW"]
+    _LAND_STOP_VELOCITY: float = SEQUENCER_CONSTANTS["_LAND_STOP_VELOCITY"]
+
+    def __init__(self, drone: VehicleDrone, **overrides: float) -> None:
+        self._drone = drone
+        self.configure(**overrides)
+
+    def configure(self, **overrides: float) -> None:
+        """Override constants for this drone only (names as in SPEC 6, leading underscore
+        optional). Unknown names or non-positive values raise ``ValueError``."""
+        for key, value in overrides.items():
+            name = key if key.startswith("_") else f"_{key}"
+            name = name.upper()
+            if name not in SEQUENCER_CONSTANTS:
+                raise ValueError(
+                    f"unknown sequencer constant {key!r}; known: {', '.join(SEQUENCER_CONSTANTS)}"
+                )
+            v = float(value)
+            if not math.isfinite(v) or v < 0.0 or (v == 0.0 and name != "_SPIN_UP_DELAY"):
+                raise ValueError(f"sequencer constant {name} must be > 0, got {value!r}")
+            setattr(self, name, v)
+
+    def constants(self) -> dict[str, float]:
+        """The constants in force for this drone."""
+        return {name: float(getattr(self, name)) for name in SEQUENCER_CONSTANTS}
+
+    # ------------------------------------------------------------------ in-air decision
+
+    def is_airborne(self) -> bool:
+        """SPEC 6 decision tree (priority aligned with MAVSDK ``in_air``)."""
+        tel = self._drone.telemetry
+        state = tel.state.value
+        if state is None or not state.armed:
+            return False
+        landed = tel.landed_state.value
+        if landed is LandedState.ON_GROUND:
+            return False
+        if landed in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
+            return True
+        rng = self._drone._fresh_rangefinder()
+        status = state.system_status
+        if status is SystemStatus.STANDBY:
+            return False
+        if status is SystemStatus.ACTIVE:
+            return not (rng is not None and rng < self._AIRBORNE_THRESHOLD)
+        return rng is not None and rng > self._AIRBORNE_THRESHOLD
+
+    def is_fcu_landed(self) -> bool:
+        """FCU confirmation of a landing: ON_GROUND, or STANDBY, or disarmed."""
+        state = self._drone.telemetry.state.value
+        if state is None or not state.armed:
+            return True
+        if self._drone.telemetry.landed_state.value is LandedState.ON_GROUND:
+            return True
+        return state.system_status is SystemStatus.STANDBY
+
+    # ------------------------------------------------------------------ takeoff
+
+    async def takeoff(
+        self,
+        altitude: float = 1.5,
+        max_retries: int = 2,
+        adjust_altitude: bool = True,
+        precision: float = 0.12,
+        timeout: float = 25.0,
+    ) -> bool:
+        """Arm, take off, wait for the climb to settle (SPEC 6). True on success.
+
+        Raises :class:`TakeoffError` when every attempt failed.
+        """
+        drone = self._drone
+        if not math.isfinite(altitude) or altitude <= 0.0:
+            raise ValueError(
+                f"takeoff altitude must be a positive number of metres, got {altitude}"
+            )
+        if max_retries < 0:
+            raise ValueError(f"max_retries must be >= 0, got {max_retries}")
+        if not math.isfinite(timeout) or timeout <= 0.0:
+            raise ValueError(f"timeout must be > 0 s, got {timeout}")
+        if not math.isfinite(precision) or precision <= 0.0:
+            raise ValueError(f"precision must be > 0 m, got {precision}")
+        drone._require_ready("takeoff")
+        if self.is_airborne():
+            logger.info("takeoff: already airborne, nothing to do")
+            return True
+        clock = drone.clock
+        attempts = max_retries + 1
+        last_reason = ""
+        for attempt in range(1, attempts + 1):
+            logger.info("takeoff attempt %d/%d to %.2f m", attempt, attempts, altitude)
+            deadline = clock.monotonic() + timeout
+            try:
+                await self._arm_until(deadline)
+            except (CommandRejectedError, CommandTimeoutError, TimeoutError) as exc:
+                last_reason = f"arming failed: {exc}"
+                logger.warning("takeoff attempt %d: %s", attempt, last_reason)
+                continue
+            await clock.sleep(self._SPIN_UP_DELAY)
+            if attempt == 1 or drone.takeoff_pose is None:
+                drone._capture_takeoff_pose()
+            read_alt = drone._sequencer_altitude_reader(altitude)
+            start_alt = read_alt()
+            if start_alt is None:
+                last_reason = "no altitude reading (no rangefinder, local pose or rel_alt)"
+                logger.warning("takeoff attempt %d: %s", attempt, last_reason)
+                await self._safe_disarm()
+                continue
+            try:
+                await drone._command_takeoff(altitude)
+            except (CommandRejectedError, CommandTimeoutError) as exc:
+                last_reason = f"takeoff command failed: {exc}"
+                logger.warning("takeoff attempt %d: %s", attempt, last_reason)
+                await self._safe_disarm()
+                continue
+            outcome = await self.wait_takeoff_settle(altitude, start_alt, read_alt, deadline)
+            if outcome == "settled":
+                if adjust_altitude:
+                    await drone.move_to(z=altitude, reference=MoveReference.TAKEOFF,
+                                        precision=precision)  # fmt: skip
+                logger.info("takeoff complete at %.2f m", read_alt() or float("nan"))
+                return True
+            if outcome == "lifted":
+                raise TakeoffError(
+                    f"takeoff to {altitude:.2f} m lifted off but did not settle within "
+                    f"{timeout:.0f} s; the vehicle is airborne (not disarmed): land it or "
+                    "raise the timeout / _SETTLE_VELOCITY"
+                )
+            last_reason = (
+                "disarmed during the climb" if outcome == "disarmed" else "no liftoff detected"
+            )
+            logger.warning("takeoff attempt %d: %s; disarming and retrying", attempt, last_reason)
+            await self._safe_disarm()
+        raise TakeoffError(
+            f"takeoff to {altitude:.2f} m failed after {attempts} attempt(s): {last_reason}"
+        )
+
+    async def _arm_until(self, deadline: float) -> None:
+        """Arm (firmware mode + arm), retrying rejections until ``deadline``."""
+        drone = self._drone
+        clock = drone.clock
+        while True:
+            try:
+                await drone.arm()
+                return
+            except (CommandRejectedError, CommandTimeoutError) as exc:
+                if clock.monotonic() + 1.0 >= deadline:
+                    raise
+                logger.info("arming not accepted yet (%s); retrying", exc)
+                await clock.sleep(1.0)
+
+    async def _safe_disarm(self) -> None:
+        try:
+            await self._drone._transport.disarm()
+        except (CommandRejectedError, CommandTimeoutError) as exc:
+            logger.warning("disarm after a failed takeoff attempt was refused: %s", exc)
+
+    async def wait_takeoff_settle(
+        self,
+        target: float,
+        start_alt: float,
+        read_alt: Callable[[], float | None],
+        deadline: float,
+    ) -> str:
+        """Poll until the climb settles. Returns "settled", "lifted" (timeout after
+        liftoff), "no_liftoff" or "disarmed"."""
+        drone = self._drone
+        clock = drone.clock
+        window = _Window(self._SETTLE_WINDOW)
+        lifted = False
+        next_log = clock.monotonic()
+        next_poll = clock.monotonic()
+        while True:
+            now = clock.monotonic()
+            state = drone.telemetry.state.value
+            if state is not None and not state.armed:
+                return "disarmed"
+            alt = read_alt()
+            if alt is not None:
+                window.add(now, alt)
+            med = window.median()
+            climb = (med if med is not None else start_alt) - start_alt
+            if climb >= self._LIFTOFF_DELTA:
+                lifted = True
+            vz = window.speed()
+            if now >= next_log:
+                logger.info(
+                    "climb: %.2f m of %.2f m (alt %.2f, vz %s)",
+                    climb,
+                    target - start_alt,
+                    alt if alt is not None else float("nan"),
+                    "n/a" if vz is None else f"{vz:+.2f} m/s",
+                )
+                next_log = now + self._SETTLE_LOG_INTERVAL
+            if med is not None and vz is not None and window.full():
+                band = min(self._SETTLE_ALT_TOLERANCE, self._SETTLE_ALT_FRACTION * max(climb, 0.0))
+                slow = abs(vz) < self._SETTLE_VELOCITY
+                if slow and lifted and med >= target - band:
+                    logger.info("climb settled at %.2f m (vz %+.2f m/s)", med, vz)
+                    return "settled"
+                if slow and not lifted and self.is_airborne() and med >= target - band:
+                    # Height gain below the liftoff delta, but the vehicle is in the air.
+                    logger.info("settled with a small height gain while airborne")
+                    return "settled"
+            if now >= deadline:
+                return "lifted" if lifted else "no_liftoff"
+            next_poll += self._SETTLE_POLL
+            await clock.sleep_until(next_poll)
+
+    # ------------------------------------------------------------------ landing
+
+    async def land(self, timeout: float = 60.0) -> bool:
+        """Land and wait for touchdown + FCU confirmation (SPEC 6). False on timeout."""
+        drone = self._drone
+        if not math.isfinite(timeout) or timeout <= 0.0:
+            raise ValueError(f"timeout must be > 0 s, got {timeout}")
+        drone._require_ready("land")
+        clock = drone.clock
+        read_alt = drone._sequencer_altitude_reader(None)
+        start_alt = read_alt()
+        await drone._command_land()
+        logger.info("landing from %s m", "?" if start_alt is None else f"{start_alt:.2f}")
+        return await self.wait_landed(start_alt, read_alt, clock.monotonic() + timeout)
+
+    async def wait_landed(
+        self, start_alt: float | None, read_alt: Callable[[], float | None], deadline: float
+    ) -> bool:
+        """Velocity touchdown, then FCU confirmation; False at ``deadline``."""
+        drone = self._drone
+        clock = drone.clock
+        window = _Window(self._LAND_SETTLE_WINDOW)
+        touchdown = False
+        next_log = clock.monotonic()
+        next_poll = clock.monotonic()
+        while True:
+            now = clock.monotonic()
+            state = drone.telemetry.state.value
+            disarmed = state is not None and not state.armed
+            alt = read_alt()
+            if alt is not None:
+                window.add(now, alt)
+                if start_alt is None:
+                    start_alt = alt
+            if not touchdown:
+                med = window.median()
+                vz = window.speed()
+                descended = med is not None and (
+                    (start_alt is not None and start_alt - med > self._LIFTOFF_DELTA)
+                    or med < self._LANDED_THRESHOLD
+                )
+                if disarmed or (
+                    descended
+                    and window.full()
+                    and vz is not None
+                    and abs(vz) < self._LAND_STOP_VELOCITY
+                ):
+                    touchdown = True
+                    logger.info("touchdown detected (alt %s)", "?" if med is None else f"{med:.2f}")
+                elif now >= next_log:
+                    logger.info(
+                        "descending: alt %s, vz %s",
+                        "?" if alt is None else f"{alt:.2f} m",
+                        "n/a" if vz is None else f"{vz:+.2f} m/s",
+                    )
+                    next_log = now + self._SETTLE_LOG_INTERVAL
+            if touchdown:
+                no_flight_state = drone.telemetry.landed_state.sequence == 0 and (
+                    state is None or state.system_status is SystemStatus.UNINIT
+                )
+                if self.is_fcu_landed() or no_flight_state:
+                    logger.info("landed (FCU confirmed; armed=%s)", drone.is_armed)
+                    return True
+            if now >= deadline:
+                logger.warning(
+                    "land: timeout (touchdown %s, FCU landed %s)", touchdown, self.is_fcu_landed()
+                )
+                return False
+            next_poll += self._SETTLE_POLL
+            await clock.sleep_until(next_poll)
