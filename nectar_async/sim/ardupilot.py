@@ -99,7 +99,19 @@ STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, CIRCLE, LAND, POSHOLD, BRAKE = (
 )  # fmt: skip
 SMART_RTL, AUTO_RTL = 21, 27
 POSITION_MODES = {AUTO, GUIDED, LOITER, RTL, CIRCLE, POSHOLD, BRAKE, SMART_RTL, 23, 24, AUTO_RTL}
-POS_CONTROL_MODES = {GUIDED, LAND, LOITER, AUTO, BRAKE, CIRCLE, POSHOLD, SMART_RTL, 23, 24, AUTO_RTL}
+POS_CONTROL_MODES = {
+    GUIDED,
+    LAND,
+    LOITER,
+    AUTO,
+    BRAKE,
+    CIRCLE,
+    POSHOLD,
+    SMART_RTL,
+    23,
+    24,
+    AUTO_RTL,
+}
 NOT_ARMABLE = {LAND, RTL, SMART_RTL, AUTO_RTL, CIRCLE, BRAKE}
 
 # 4.7 renames: legacy name -> (new name, scale legacy->new)
@@ -253,7 +265,7 @@ class ArduCopter(Autopilot):
         return self.ekf_ready() and (self.origin_set or not self.indoor)
 
     def global_position_valid(self) -> bool:
-        return (self.opts.gps and self.uptime() > 0.5) or self.origin_set
+        return self.opts.gps or self.origin_set
 
     def autopilot_version_fields(self) -> tuple[int, int, int, list[int], int, list[int]]:
         custom = list(b"2598e9d4")
@@ -292,7 +304,12 @@ class ArduCopter(Autopilot):
         result = self.set_mode(int(m.custom_mode))  # type: ignore[attr-defined]
         self.emit(
             mav.MAVLink_command_ack_message(
-                11, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()  # type: ignore[attr-defined]
+                11,
+                result,
+                0,
+                0,
+                m.get_srcSystem(),
+                m.get_srcComponent(),  # type: ignore[attr-defined]
             )
         )
 
@@ -574,7 +591,9 @@ class ArduCopter(Autopilot):
             self.land_complete_t = now
             self.takeoff = None
             self.guided_sp = None
-            if self.armed and (self.mode == LAND or (self.mode == RTL and self.rtl_phase == "land")):
+            if self.armed and (
+                self.mode == LAND or (self.mode == RTL and self.rtl_phase == "land")
+            ):
                 self.disarm_at = now + 0.35
         # landed state
         if self.land_complete:

@@ -251,8 +251,8 @@ class Autopilot:
         return self.now - self.vision_t < 1.0
 
     def gps_ok(self) -> bool:
-        return self.opts.gps and not self.sf.gps_lost and self.uptime() >= min(
-            self.opts.ekf_time, 1.0
+        return (
+            self.opts.gps and not self.sf.gps_lost and self.uptime() >= min(self.opts.ekf_time, 1.0)
         )
 
     def ekf_ready(self) -> bool:
@@ -835,7 +835,19 @@ class Autopilot:
     def msg_sys_status(self) -> Msg:
         pr, en, he = self.sensors()
         return mav.MAVLink_sys_status_message(
-            pr, en, he, 200, self.battery_mv(), self.current_ca(), int(self.battery), 0, 0, 0, 0, 0, 0
+            pr,
+            en,
+            he,
+            200,
+            self.battery_mv(),
+            self.current_ca(),
+            int(self.battery),
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
         )
 
     def battery_mv(self) -> int:
@@ -896,13 +908,13 @@ class Autopilot:
         hdg = int(math.degrees(b.psi) % 360.0 * 100) % 36000
         return mav.MAVLink_global_position_int_message(
             self.boot_ms(),
-            int(round(lat * 1e7)),
-            int(round(lon * 1e7)),
-            int(round(self.amsl() * 1000)),
-            int(round(self.rel_alt() * 1000)),
-            int(round(b.vy * 100)),
-            int(round(b.vx * 100)),
-            int(round(-b.vz * 100)),
+            round(lat * 1e7),
+            round(lon * 1e7),
+            round(self.amsl() * 1000),
+            round(self.rel_alt() * 1000),
+            round(b.vy * 100),
+            round(b.vx * 100),
+            round(-b.vz * 100),
             hdg,
         )
 
@@ -931,15 +943,15 @@ class Autopilot:
         return mav.MAVLink_gps_raw_int_message(
             self.boot_us(),
             self.gps_fix_type(),
-            int(round(lat * 1e7)),
-            int(round(lon * 1e7)),
-            int(round(amsl * 1000)),
+            round(lat * 1e7),
+            round(lon * 1e7),
+            round(amsl * 1000),
             121,
             200,
             int(vel * 100),
             cog,
             10,
-            int(round(self.gps_alt_ellipsoid(lat, lon, amsl) * 1000)),
+            round(self.gps_alt_ellipsoid(lat, lon, amsl) * 1000),
             300,
             300,
             0,
@@ -951,9 +963,9 @@ class Autopilot:
         if not self.origin_set:
             return None
         return mav.MAVLink_gps_global_origin_message(
-            int(round(self.plane.lat * 1e7)),
-            int(round(self.plane.lon * 1e7)),
-            int(round(self.plane.amsl * 1000)),
+            round(self.plane.lat * 1e7),
+            round(self.plane.lon * 1e7),
+            round(self.plane.amsl * 1000),
             self.boot_us(),
         )
 
@@ -966,9 +978,9 @@ class Autopilot:
         lat, lon, alt = self.home_geo
         hx, hy, hz = self.home_local
         return mav.MAVLink_home_position_message(
-            int(round(lat * 1e7)),
-            int(round(lon * 1e7)),
-            int(round(alt * 1000)),
+            round(lat * 1e7),
+            round(lon * 1e7),
+            round(alt * 1000),
             hy,
             hx,
             -hz,
@@ -1025,7 +1037,7 @@ class Autopilot:
             if self.sf.spike_probability > 0 and self.rng.random() < self.sf.spike_probability:
                 lo, hi = self.sf.spike_amplitude
                 d += self.rng.choice((-1.0, 1.0)) * self.rng.uniform(lo, hi)
-            cm = int(round(d * 100))
+            cm = round(d * 100)
             cm = 0 if cm < mn else min(cm, mx + 1)
             out.append(
                 mav.MAVLink_distance_sensor_message(ms, mn, mx, cm, typ, 0, 25, 0, 0, 0, [0] * 4, 0)
@@ -1033,10 +1045,21 @@ class Autopilot:
         for ps in self.opts.proximity:
             d = self.proximity_range(ps.orientation, ps.max_range)
             mn, mx = int(ps.min_range * 100), int(ps.max_range * 100)
-            cm = mx + 1 if d is None else max(mn, int(round(d * 100)))
+            cm = mx + 1 if d is None else max(mn, round(d * 100))
             out.append(
                 mav.MAVLink_distance_sensor_message(
-                    ms, mn, mx, cm, ps.sensor_type, ps.sensor_id, ps.orientation, 0, 0, 0, [0] * 4, 0
+                    ms,
+                    mn,
+                    mx,
+                    cm,
+                    ps.sensor_type,
+                    ps.sensor_id,
+                    ps.orientation,
+                    0,
+                    0,
+                    0,
+                    [0] * 4,
+                    0,
                 )
             )
         return out or None
@@ -1079,8 +1102,8 @@ class Autopilot:
             self.boot_ms(),
             FRAME_GLOBAL_INT,
             0xDF8,
-            int(round(lat * 1e7)),
-            int(round(lon * 1e7)),
+            round(lat * 1e7),
+            round(lon * 1e7),
             self.plane.amsl + g.pos[2],
             0,
             0,

@@ -24,7 +24,9 @@ class LinkFaults:
     def delay(self, rng: random.Random) -> float:
         if self.latency <= 0.0 and self.jitter <= 0.0:
             return 0.0
-        return max(0.0, self.latency + (rng.uniform(-self.jitter, self.jitter) if self.jitter else 0))
+        return max(
+            0.0, self.latency + (rng.uniform(-self.jitter, self.jitter) if self.jitter else 0)
+        )
 
 
 @dataclass

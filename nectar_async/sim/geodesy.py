@@ -103,7 +103,9 @@ class LocalTangentPlane:
             self._ecef0[2] + e[2] * east + n[2] * north + u[2] * up,
         )
 
-    def to_geodetic(self, east: float, north: float, up: float) -> tuple[float, float, float, float]:
+    def to_geodetic(
+        self, east: float, north: float, up: float
+    ) -> tuple[float, float, float, float]:
         """Local ENU -> (lat, lon, amsl, ellipsoid height)."""
         lat, lon, h = ecef_to_geodetic(*self.ecef_from_enu(east, north, up))
         return lat, lon, h - geoid_height(lat, lon), h

@@ -66,7 +66,7 @@ def coerce(ptype: int, value: float) -> float | int:
         lo, hi = _INT_RANGES[ptype]
         if isinstance(value, float) and not math.isfinite(value):
             return lo if value < 0 else 0
-        return max(lo, min(hi, int(round(value))))
+        return max(lo, min(hi, round(value)))
     return _f32(float(value))
 
 

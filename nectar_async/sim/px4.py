@@ -304,7 +304,7 @@ class Px4(Autopilot):
         )
 
     def msg_position_target_local(self) -> object | None:
-        if not self.armed or self.body.on_ground and self.main != MAIN_AUTO:
+        if not self.armed or (self.body.on_ground and self.main != MAIN_AUTO):
             return None
         return super().msg_position_target_local()
 
@@ -515,9 +515,7 @@ class Px4(Autopilot):
                     self.idle()
                 else:
                     self.descend_in_place(self.p("MPC_LAND_SPEED", 0.7), lim)
-                    self.landed_state = (
-                        LANDED_LANDING if act == "land" else self.landed_state
-                    )
+                    self.landed_state = LANDED_LANDING if act == "land" else self.landed_state
             else:
                 self.hold(lim)
             return
@@ -619,7 +617,7 @@ class Px4(Autopilot):
             if self.hold_pos is None:
                 self.hold_pos = (e, n, self.rtl_alt)
             self.goto((self.hold_pos[0], self.hold_pos[1], self.rtl_alt), "hold", lim=lim)
-            if u >= self.rtl_alt - 0.3 or b.on_ground and not self.armed:
+            if u >= self.rtl_alt - 0.3 or (b.on_ground and not self.armed):
                 self.rtl_phase = "return"
                 self.clear_hold()
         elif self.rtl_phase == "return":

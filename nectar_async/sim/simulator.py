@@ -80,7 +80,9 @@ class Simulator:
             raise ValueError("count must be >= 1")
         self.firmware = firmware
         self.count = count
-        self.home = home or (DEFAULT_HOME_ARDUPILOT if firmware == "ardupilot" else DEFAULT_HOME_PX4)
+        self.home = home or (
+            DEFAULT_HOME_ARDUPILOT if firmware == "ardupilot" else DEFAULT_HOME_PX4
+        )
         self.seed = seed
         self.rate_hz = rate_hz
         self.dt = 1.0 / rate_hz

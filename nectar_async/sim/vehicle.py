@@ -70,6 +70,7 @@ class SimVehicle:
         self._udp: UdpEndpoint | None = None
         if tcp_port is not None:
             self._tcp = TcpServerEndpoint(host, tcp_port, self._on_messages)
+            self._tcp.on_connect = self._on_tcp_connect
         if udp_bind_port is not None:
             remote = (host if host != "0.0.0.0" else "127.0.0.1", udp_remote_port or 0)
             self._udp = UdpEndpoint(
@@ -164,6 +165,12 @@ class SimVehicle:
         }
 
     # ------------------------------------------------------------- messages
+    def _on_tcp_connect(self, link: Link) -> None:
+        # ArduPilot answers a new TCP client with a HEARTBEAT at once (two back to back
+        # right after connect in the recording)
+        if self._now() >= self.offline_until:
+            self.ap.send_message_now(0)
+
     def _now(self) -> float:
         return self._loop.time() if self._loop is not None else 0.0
 

@@ -34,7 +34,11 @@ class Client:
 
     def __init__(self, url: str, target: int = 1, heartbeat: bool = True) -> None:
         self.m = mavutil.mavlink_connection(
-            url, source_system=255, source_component=190, dialect="ardupilotmega", autoreconnect=False
+            url,
+            source_system=255,
+            source_component=190,
+            dialect="ardupilotmega",
+            autoreconnect=False,
         )
         self.target = target
         self.seen: list[Any] = []
@@ -78,6 +82,13 @@ class Client:
                 continue
             if pred is None or pred(msg):
                 return msg
+
+    def find_seen(self, mtype: str, pred: Callable[[Any], bool] | None = None) -> Any | None:
+        """A message already received (consumed by an earlier wait) matching ``pred``."""
+        for m in self.seen:
+            if m.get_type() == mtype and (pred is None or pred(m)):
+                return m
+        return None
 
     def collect(self, seconds: float, types: str | Iterable[str] | None = None) -> list[Any]:
         tset = None if types is None else ({types} if isinstance(types, str) else set(types))
@@ -139,7 +150,9 @@ class Client:
             vx or 0.0, vy or 0.0, vz or 0.0, 0, 0, 0, yaw or 0.0, yaw_rate or 0.0,
         )  # fmt: skip
 
-    def global_target(self, lat: float, lon: float, alt: float, frame: int, yaw: float = 0.0) -> None:
+    def global_target(
+        self, lat: float, lon: float, alt: float, frame: int, yaw: float = 0.0
+    ) -> None:
         self.m.mav.set_position_target_global_int_send(
             0, self.target, 1, frame, 0xDF8 & ~0x400 | 0x800, int(lat * 1e7), int(lon * 1e7),
             alt, 0, 0, 0, 0, 0, 0, yaw, 0,
