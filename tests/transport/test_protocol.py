@@ -223,7 +223,9 @@ def test_rejection_carries_the_statustext() -> None:
     ep, ap = bound()
     ep.receive(ap(mavlink.MAVLink_statustext_message(2, b"old text", 0, 0)), 0.5)
     op = ep.start_command(ARM, (1,), now=1.0)
-    ep.receive(ap(mavlink.MAVLink_statustext_message(2, b"Arm: Need Position Estimate", 0, 0)), 1.01)  # fmt: skip
+    ep.receive(
+        ap(mavlink.MAVLink_statustext_message(2, b"Arm: Need Position Estimate", 0, 0)), 1.01
+    )
     ep.receive(ap(ack(ARM, mavlink.MAV_RESULT_FAILED)), 1.02)
     err = op.error
     assert isinstance(err, CommandRejectedError)
@@ -276,7 +278,9 @@ def test_command_validation_and_not_connected() -> None:
 
 def test_observed_encodings() -> None:
     # ArduPilot DISARM_DELAY (INT8) = 10 arrives as 10.0f (bytes 00 00 20 41)
-    assert struct.pack("<f", encode_param_value(10, INT8, ParamEncoding.C_CAST)) == bytes.fromhex("00002041")  # fmt: skip
+    assert struct.pack("<f", encode_param_value(10, INT8, ParamEncoding.C_CAST)) == bytes.fromhex(
+        "00002041"
+    )
     assert decode_param_value(10.0, INT8, ParamEncoding.C_CAST) == 10.0
     # PX4 MAV_SYS_ID (INT32) = 7 arrives as bytes 07 00 00 00
     wire = encode_param_value(7, INT32, ParamEncoding.BYTEWISE)

@@ -175,12 +175,12 @@ class MavlinkConnection:
 
     def route(self, system_id: int, handler: MessageHandler) -> None:
         """Send every message from ``system_id`` to ``handler`` (one handler per system)."""
-        if system_id in self._routes and self._routes[system_id] is not handler:
+        if system_id in self._routes and self._routes[system_id] != handler:
             raise ValueError(f"system {system_id} already has a transport on this connection")
         self._routes[system_id] = handler
 
     def unroute(self, system_id: int, handler: MessageHandler) -> None:
-        if self._routes.get(system_id) is handler:
+        if self._routes.get(system_id) == handler:
             del self._routes[system_id]
 
     def add_wildcard(self, handler: MessageHandler) -> None:

@@ -431,16 +431,20 @@ class PymavlinkTransport(VehicleTransport):
         self._tg = tg
         self._running = True
         self._t0 = time.monotonic()
-        sysid = self._proto.system_id
-        if sysid is not None:
-            self._conn.route(sysid, self._on_wildcard_until_bound)
-            self._bound_route = sysid
-        else:
-            self._conn.add_wildcard(self._on_wildcard)
-        tg.start_soon(self._timer_loop)
-        # a heartbeat already seen on a shared connection binds us at once
-        if sysid is not None and sysid in self._conn.autopilots:
-            self._on_wildcard_until_bound(self._conn.autopilots[sysid], time.monotonic())
+        try:
+            tg.start_soon(self._timer_loop)
+            sysid = self._proto.system_id
+            if sysid is not None:
+                self._conn.route(sysid, self._on_wildcard_until_bound)
+                self._bound_route = sysid
+                # a heartbeat already heard on a shared connection binds us at once
+                if sysid in self._conn.autopilots:
+                    self._on_wildcard_until_bound(self._conn.autopilots[sysid], time.monotonic())
+            else:
+                self._conn.add_wildcard(self._on_wildcard)
+        except BaseException:
+            await self.stop()
+            raise
 
     def _on_wildcard_until_bound(self, m: Message, now: float) -> None:
         if self._proto.component_id is not None:

@@ -1,0 +1,164 @@
+"""Byte links over real loopback sockets and a real pty pair."""
+
+from __future__ import annotations
+
+import os
+
+import anyio
+import pytest
+
+from nectar_async.transport.mavlink.link import (
+    SerialLink,
+    TcpClientLink,
+    TcpServerLink,
+    UdpConnectedLink,
+    UdpListenLink,
+    open_link,
+    parse_connection_string,
+)
+
+from .mavwire import Wire, heartbeat
+
+HB = Wire(1, 1).pack(heartbeat())
+
+
+async def test_udp_listen_learns_peers_and_replies() -> None:
+    async with UdpListenLink(parse_connection_string("udpin://127.0.0.1:0")) as link:
+        host, port = link.local_address or ("", 0)
+        assert not await link.send(b"nobody")  # no peer yet: dropped and counted
+        assert link.send_dropped == 1
+        async with await anyio.create_udp_socket(local_host="127.0.0.1") as peer:
+            await peer.sendto(HB, host, port)
+            with anyio.fail_after(5):
+                data, who = await link.receive()
+            assert data == HB and who == peer.extra(anyio.abc.SocketAttribute.local_address)
+            assert await link.send(b"reply")
+            with anyio.fail_after(5):
+                reply, _ = await peer.receive()
+            assert reply == b"reply"
+
+
+async def test_udp_connected() -> None:
+    async with await anyio.create_udp_socket(local_host="127.0.0.1") as peer:
+        port = peer.extra(anyio.abc.SocketAttribute.local_port)
+        link = open_link(f"udpout://127.0.0.1:{port}")
+        assert isinstance(link, UdpConnectedLink)
+        async with link:
+            assert await link.send(HB)
+            with anyio.fail_after(5):
+                data, addr = await peer.receive()
+            assert data == HB
+            await peer.sendto(b"back", addr[0], addr[1])
+            with anyio.fail_after(5):
+                assert await link.receive() == (b"back", None)
+
+
+async def test_tcp_client_reconnects_with_backoff() -> None:
+    connections = 0
+
+    async def serve(stream: anyio.abc.SocketStream) -> None:
+        nonlocal connections
+        connections += 1
+        n = connections
+        async with stream:
+            await stream.send(f"hello{n}".encode())
+            if n == 1:
+                return  # drop the first connection at once
+            await anyio.sleep(10)
+
+    listener = await anyio.create_tcp_listener(local_host="127.0.0.1", local_port=0)
+    port = listener.extra(anyio.abc.SocketAttribute.local_port)
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(listener.serve, serve)
+        link = TcpClientLink(
+            parse_connection_string(f"tcp://127.0.0.1:{port}"), backoff_initial=0.05
+        )
+        async with link:
+            with anyio.fail_after(10):
+                assert (await link.receive())[0] == b"hello1"
+                assert (await link.receive())[0] == b"hello2"
+            assert link.reconnects == 1 and link.is_connected
+        tg.cancel_scope.cancel()
+    await listener.aclose()
+
+
+async def test_tcp_client_waits_for_a_server_that_starts_later() -> None:
+    probe = await anyio.create_tcp_listener(local_host="127.0.0.1", local_port=0)
+    port = probe.extra(anyio.abc.SocketAttribute.local_port)
+    await probe.aclose()  # nothing listens there now
+    link = TcpClientLink(parse_connection_string(f"tcp:127.0.0.1:{port}"), backoff_initial=0.05)
+    async with link:
+        assert not link.is_connected
+        assert not await link.send(b"x")  # dropped while down
+        listener = await anyio.create_tcp_listener(local_host="127.0.0.1", local_port=port)
+
+        async def serve(stream: anyio.abc.SocketStream) -> None:
+            async with stream:
+                await stream.send(b"late")
+                await anyio.sleep(5)
+
+        async with anyio.create_task_group() as tg:
+            tg.start_soon(listener.serve, serve)
+            with anyio.fail_after(10):
+                assert (await link.receive())[0] == b"late"
+            tg.cancel_scope.cancel()
+        await listener.aclose()
+
+
+async def test_tcp_server_many_clients() -> None:
+    async with TcpServerLink(parse_connection_string("tcpin://127.0.0.1:0")) as link:
+        _, port = link.local_address or ("", 0)
+        a = await anyio.connect_tcp("127.0.0.1", port)
+        b = await anyio.connect_tcp("127.0.0.1", port)
+        async with a, b:
+            await a.send(b"from-a")
+            with anyio.fail_after(5):
+                data_a, peer_a = await link.receive()
+            await b.send(b"from-b")
+            with anyio.fail_after(5):
+                data_b, peer_b = await link.receive()
+            assert (data_a, data_b) == (b"from-a", b"from-b") and peer_a != peer_b
+            assert await link.send(b"only-b", peer_b)
+            with anyio.fail_after(5):
+                assert await b.receive() == b"only-b"
+            assert await link.send(b"all")
+            with anyio.fail_after(5):
+                assert await a.receive() == b"all"
+
+
+@pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a pty")
+async def test_serial_over_a_pty_pair() -> None:
+    master, slave = os.openpty()
+    try:
+        name = os.ttyname(slave)
+        link = open_link(f"serial://{name}:115200")
+        assert isinstance(link, SerialLink)
+        async with link:
+            os.write(master, HB)
+            with anyio.fail_after(5):
+                data = b""
+                while len(data) < len(HB):
+                    data += (await link.receive())[0]
+            assert data == HB
+            assert await link.send(b"to-master")
+            with anyio.fail_after(5):
+                got = b""
+                while len(got) < 9:
+                    await anyio.wait_readable(master)
+                    got += os.read(master, 100)
+            assert got == b"to-master"
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+async def test_serial_bad_baud_and_missing_device() -> None:
+    with pytest.raises(FileNotFoundError):
+        await open_link("serial:///dev/does-not-exist:57600").open()
+    master, slave = os.openpty()
+    try:
+        with pytest.raises(ValueError, match="baud rate 12345"):
+            await open_link(f"{os.ttyname(slave)},12345").open()
+    finally:
+        os.close(master)
+        os.close(slave)
