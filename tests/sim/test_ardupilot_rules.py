@@ -44,10 +44,11 @@ def _refusals(url: str) -> dict[str, object]:
         c.collect(0.2)
         r["bad_mode_text"] = c.find_seen("STATUSTEXT", lambda m: "No such" in m.text).text
         # SET_MODE message is answered with a COMMAND_ACK for command 11
-        c.m.mav.set_mode_send(1, 1, 4)
+        c.m.mav.set_mode_send(1, 1, 2)  # ALT_HOLD (GUIDED would need a position while armed)
         r["set_mode_ack"] = c.wait("COMMAND_ACK", lambda a: a.command == 11, 2).result
         r["disarm"] = c.command(400, 0)
         r["disarm_again"] = c.command(400, 0)
+        assert c.set_mode_ap(4) == 0
         # AUTOPILOT_VERSION on REQUEST_MESSAGE: ACK first, then the message
         c.m.mav.command_long_send(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)
         first = c.wait(["COMMAND_ACK", "AUTOPILOT_VERSION"], timeout=2)
