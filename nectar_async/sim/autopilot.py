@@ -394,7 +394,7 @@ class Autopilot:
         elif cmd.command == CMD_GET_MESSAGE_INTERVAL:
             mid = ival(cmd.params[0])
             s = self.streams.get(mid)
-            us = int(s.interval * 1e6) if s is not None and s.interval > 0 else 0
+            us = round(s.interval * 1e6) if s is not None and s.interval > 0 else 0
             self.emit(mav.MAVLink_message_interval_message(mid, us))
         elif cmd.command == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             self.reboot_requested = True
