@@ -88,4 +88,5 @@ nav:
       - Telemetry topics: reference/telemetry.md
       - Transport contract: reference/transport.md
       - Recording: reference/recording.md
+      - Sync facade: reference/sync.md
       - Tools: reference/tools.md
