@@ -461,7 +461,7 @@ class TcpClientLink(ByteLink):
             try:
                 return await stream.receive(65536), None
             except (anyio.EndOfStream, anyio.BrokenResourceError, OSError) as exc:
-                await self._drop(exc or "EOF")
+                await self._drop(str(exc) or type(exc).__name__)
                 await anyio.sleep(self._backoff.next())
             except anyio.ClosedResourceError:
                 if self._closed:

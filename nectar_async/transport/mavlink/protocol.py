@@ -130,6 +130,7 @@ MAV_RESULT_IN_PROGRESS = 5
 CAP_PARAM_ENCODE_BYTEWISE = 0x10
 CAP_PARAM_ENCODE_C_CAST = 0x20000
 PARAM_INDEX_NONE = 65535
+HASH_CHECK_PARAM = "_HASH_CHECK"
 
 # MAV_TYPEs that are never an autopilot: GCS, antenna tracker, onboard computer,
 # gimbal, ADS-B, camera, charging station, FLARM, servo, ODID, battery, parachute,
@@ -918,6 +919,7 @@ class MavlinkEndpoint:
         if complete:
             assert op.count is not None
             values = dict(op.values[i] for i in range(op.count))
+            values.pop(HASH_CHECK_PARAM, None)  # PX4's list checksum is not a parameter
             op._finish(values, None)
             return
         got = len(op.values)

@@ -258,6 +258,8 @@ class PymavlinkTransport(VehicleTransport):
         self._stream_request_pending = False
         self._stream_task_running = False
         self._arm_confirm_timeout = arm_confirm_timeout
+        self.reboot_count = 0
+        """Autopilot reboots noticed (boot time going backwards, heartbeat back in BOOT)."""
         self._t0 = time.monotonic()
 
     # ------------------------------------------------------------ plumbing
@@ -332,6 +334,8 @@ class PymavlinkTransport(VehicleTransport):
             self._firmware = fw
             self._decoder.firmware = fw
         elif isinstance(ev, (LinkRestored, RebootDetected)):
+            if isinstance(ev, RebootDetected):
+                self.reboot_count += 1
             self._schedule_stream_requests()
         elif isinstance(ev, LinkLost):
             self._decoder.disconnected(now)
@@ -360,11 +364,15 @@ class PymavlinkTransport(VehicleTransport):
     async def _request_streams(self) -> None:
         try:
             await self.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        except TransportClosedError:
+            return
         except (CommandRejectedError, CommandTimeoutError, NotConnectedError) as exc:
             logger.warning("AUTOPILOT_VERSION request failed: %s", exc)
         for msg_id, rate in self._stream_rates.items():
             try:
                 await self.set_message_interval(msg_id, rate)
+            except TransportClosedError:
+                return
             except (CommandRejectedError, CommandTimeoutError, NotConnectedError) as exc:
                 logger.warning(
                     "stream request for message %d at %g Hz failed: %s", msg_id, rate, exc
