@@ -32,6 +32,7 @@ How it works:
 
 from __future__ import annotations
 
+import asyncio
 import concurrent.futures
 import functools
 import inspect
@@ -163,6 +164,7 @@ class SyncRuntime:
         operation is cancelled, its cleanup awaited (bounded), and the
         ``KeyboardInterrupt`` re-raised.
         """
+        _refuse_async_context(fn)
         portal = self.portal
         finished = threading.Event()
 
@@ -197,6 +199,19 @@ class SyncRuntime:
 
 
 _SHARED_RUNTIME = SyncRuntime()
+
+
+def _refuse_async_context(what: object) -> None:
+    """Blocking from async code would freeze its event loop (or deadlock ours): refuse."""
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        return
+    name = getattr(what, "__qualname__", what)
+    raise RuntimeError(
+        f"the sync facade was called ({name}) from async code, which it would block; "
+        "in async code use the async drone (nectar_async.connect / drone.async_drone)"
+    )
 
 
 def _wait_future(future: concurrent.futures.Future[Any]) -> None:
@@ -499,6 +514,7 @@ class SyncConnection:
             return self._drone
         if self._lifecycle is not None:
             raise RuntimeError("this connection was closed; call connect() again")
+        _refuse_async_context(self.open)
         portal = self._runtime.acquire()
         entered: concurrent.futures.Future[tuple[VehicleDrone, Callable[[], None]]]
         entered = concurrent.futures.Future()

@@ -124,6 +124,19 @@ def test_runtime_refcount_and_ctrl_c_on_a_plain_wait() -> None:
         runtime.release()
 
 
+async def test_the_facade_refuses_to_block_async_code() -> None:
+    runtime = sync.SyncRuntime()
+    runtime.acquire()
+    try:
+        with pytest.raises(RuntimeError, match="from async code"):
+            runtime.run(time.sleep, 0)
+        with pytest.raises(RuntimeError, match="from async code"):
+            runtime.connect("tcp:127.0.0.1:5760").open()
+    finally:
+        runtime.release()
+    assert not runtime.running
+
+
 def _interrupt_main_after(delay: float) -> threading.Timer:
     """Deliver a real SIGINT to the main thread (what Ctrl-C does) after ``delay``."""
     main = threading.main_thread().ident
