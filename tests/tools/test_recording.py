@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from nectar_async.errors import ConfigError
 from nectar_async.recording import (
     FLIGHT_FILE_FORMAT,
+    EventStream,
     FlightEvent,
     FlightRecorder,
     RawListener,
@@ -262,3 +263,43 @@ async def test_record_flight_without_raw_stream(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="plain file name"):
         async with record_flight(_ViewOnly(), tmp_path, view_name="../x.jsonl"):
             pass
+
+
+async def test_event_stream_is_lossless_per_reader() -> None:
+    stream = EventStream(maxlen=3)
+    fast, slow = aiter(stream), aiter(stream)
+    assert stream.readers == 2
+    for i in range(2):  # same tick, no await in between: a Topic would keep only the last
+        stream.publish(FlightEvent("phase", {"i": float(i)}, 1.0))
+    assert [(await anext(fast)).data["i"] for _ in range(2)] == [0.0, 1.0]
+    for i in range(2, 6):
+        stream.publish(FlightEvent("phase", {"i": float(i)}, 1.0))
+    # each reader keeps its newest 3 and counts what it lost, independently
+    assert [(await anext(slow)).data["i"] for _ in range(3)] == [3.0, 4.0, 5.0]
+    assert slow.dropped == 3
+    assert [(await anext(fast)).data["i"] for _ in range(3)] == [3.0, 4.0, 5.0]
+    assert fast.dropped == 1
+    stream.close()
+    with pytest.raises(StopAsyncIteration):
+        await anext(fast)
+    del slow
+    import gc
+
+    gc.collect()
+    assert stream.readers <= 1  # abandoned readers are not kept alive
+
+
+async def test_event_stream_wakes_a_waiting_reader_and_feeds_the_recorder(tmp_path: Path) -> None:
+    source = _RawSource()
+    events = EventStream()
+    source.events = events  # type: ignore[attr-defined]
+    path = tmp_path / "events.jsonl"
+    async with FlightRecorder(source, path, topics=[]):
+        await anyio.sleep(0.01)
+        assert events.readers == 1
+        events.publish(FlightEvent.now("target", x=1.0, y=2.0, z=1.5))
+        events.publish(FlightEvent.now("phase", name="navigate"))  # same tick: both kept
+        await anyio.sleep(0.01)
+    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    assert [r["kind"] for r in rows] == ["meta", "target", "phase"]
+    assert rows[1]["y"] == 2.0 and rows[2]["name"] == "navigate"
