@@ -51,7 +51,8 @@ def _link_faults(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped-d
         # outage: nothing in either direction, then traffic resumes
         v.outage(1.5)
         t0 = time.monotonic()
-        quiet = c.collect(1.2)
+        c.collect(0.1)  # packets already in flight
+        quiet = c.collect(1.1)
         r["outage_msgs"] = len(quiet)
         c.wait("ATTITUDE", timeout=2)
         r["resumed_after"] = time.monotonic() - t0
