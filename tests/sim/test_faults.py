@@ -50,12 +50,11 @@ def _link_faults(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped-d
         c.collect(0.4)
         # outage: nothing in either direction, then traffic resumes
         v.outage(1.5)
-        t0 = time.monotonic()
-        c.collect(0.1)  # packets already in flight
-        quiet = c.collect(1.1)
-        r["outage_msgs"] = len(quiet)
-        c.wait("ATTITUDE", timeout=2)
-        r["resumed_after"] = time.monotonic() - t0
+        stamps = [time.monotonic()]
+        while time.monotonic() - stamps[0] < 2.5:
+            if c.recv(0.05) is not None:
+                stamps.append(time.monotonic())
+        r["outage_gap"] = max(b - a for a, b in zip(stamps, stamps[1:], strict=False))
         # refuse the next command with a chosen result, then back to normal
         v.refuse_next_command(result=1)
         r["refused"] = c.command(511, 30, 50000)
@@ -76,8 +75,7 @@ async def test_link_faults_loss_latency_outage_refusal() -> None:
     assert 12 <= r["down_half"] <= 28  # type: ignore[operator]  # 40 sent, half lost
     assert r["up_all"] == "no ack"
     assert 0.45 < r["rtt"] < 0.8  # type: ignore[operator]
-    assert r["outage_msgs"] == 0
-    assert 1.4 < r["resumed_after"] < 2.2  # type: ignore[operator]
+    assert 1.35 < r["outage_gap"] < 1.8  # type: ignore[operator]
     assert r["refused"] == 1 and r["normal"] == 0
     assert r["other_cmd"] == 3 and r["refused_arm"] == 4
 
