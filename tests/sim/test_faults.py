@@ -27,6 +27,7 @@ def _link_faults(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped-d
         c.collect(0.3)
         # downlink loss 100 %: silence
         v.set_packet_loss(downlink=1.0)
+        c.collect(0.1)  # packets already in flight
         r["down_all"] = len(c.collect(0.6))
         # downlink loss 50 %: about half of ATTITUDE at 20 Hz
         v.set_packet_loss(downlink=0.5)
