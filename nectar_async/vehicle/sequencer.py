@@ -157,12 +157,20 @@ class FlightSequencer:
         return rng is not None and rng > self._AIRBORNE_THRESHOLD
 
     def is_fcu_landed(self) -> bool:
-        """FCU confirmation of a landing: ON_GROUND, or STANDBY, or disarmed."""
+        """FCU confirmation of a landing: ON_GROUND, or STANDBY, or disarmed.
+
+        STANDBY counts only while no landed state says the vehicle is flying.
+        """
         state = self._drone.telemetry.state.value
         if state is None or not state.armed:
             return True
-        if self._drone.telemetry.landed_state.value is LandedState.ON_GROUND:
+        landed = self._drone.telemetry.landed_state.value
+        if landed is LandedState.ON_GROUND:
             return True
+        if landed in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
+            # A landed state that says "flying" outranks STANDBY (same priority as
+            # is_airborne), so land() never returns while is_airborne is still true.
+            return False
         return state.system_status is SystemStatus.STANDBY
 
     # ------------------------------------------------------------------ takeoff
