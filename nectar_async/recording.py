@@ -528,6 +528,10 @@ class TlogWriter:
 
     Use as ``async with TlogWriter(path, transport) as tlog:``; leaving the
     block detaches the listener, writes what is buffered and closes the file.
+
+    The log is of the *link*: when several vehicles share one connection (one
+    UDP port for a fleet), it holds every vehicle's packets, as MAVProxy's
+    would; ``nectar-async plot --system N`` picks one of them.
     """
 
     def __init__(

@@ -126,6 +126,13 @@ def render_vehicle(
         f"{_num(gps.amsl if gps else None, '.2f', ' m')}   ellipsoid "
         f"{_num(gps.altitude if gps else None, '.2f', ' m')}   AGL {_num(agl, '.2f', ' m')}"
     )
+    origin_topic = getattr(tel, "origin", None)
+    origin = origin_topic.value if origin_topic is not None else None
+    if isinstance(origin, GeoPoint):
+        lines.append(
+            f"  EKF origin    {origin.latitude:+.7f} {origin.longitude:+.7f}  "
+            f"AMSL {_num(origin.amsl, '.2f', ' m')}"
+        )
     heading = tel.heading.value
     lines.append(f"  heading       {_num(heading, '.1f', '°')} (compass, NED)")
 
