@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import random
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -1141,8 +1142,6 @@ class Autopilot:
         )
 
     def msg_system_time(self) -> Msg:
-        import time
-
         return mav.MAVLink_system_time_message(int(time.time() * 1e6), self.boot_ms())
 
     def msg_odometry(self) -> Msg | None:

@@ -171,7 +171,9 @@ class Px4(Autopilot):
         for mid, hz in DEFAULT_RATES.items():
             rate = hz if mid == 0 else hz * scale
             if rate > 0:
-                self.streams[mid] = Stream(1.0 / rate, self.now)
+                # random phase so that many vehicles do not all send in the same tick
+                phase = 0.0 if mid == 0 else self.rng.random() / rate
+                self.streams[mid] = Stream(1.0 / rate, self.now + phase)
 
     def default_rates(self) -> dict[int, float]:
         return DEFAULT_RATES

@@ -1,0 +1,154 @@
+"""``nectar-async sim``: run the simulator until Ctrl-C and print where to connect.
+
+Examples::
+
+    nectar-async sim --firmware ardupilot --count 3
+    nectar-async sim --firmware px4 --home 47.397742,8.545594,488 --gps-noise 0.5
+    nectar-async sim --firmware ardupilot --udp-out 14550 --legacy-params
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import sys
+
+from .config import Obstacle, ProximitySensor
+from .simulator import Simulator
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = [float(p) for p in text.split(",")]
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError("--home takes LAT,LON,ALT_AMSL")
+    return parts[0], parts[1], parts[2]
+
+
+def _wind(text: str) -> tuple[float, float]:
+    parts = [float(p) for p in text.split(",")]
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError("--wind takes EAST,NORTH (m/s)")
+    return parts[0], parts[1]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="nectar-async sim",
+        description="MAVLink multirotor simulator (ArduCopter / PX4 personalities).",
+    )
+    p.add_argument("--firmware", choices=["ardupilot", "px4"], default="px4")
+    p.add_argument("--count", type=int, default=1, help="number of vehicles (sysid 1..N)")
+    p.add_argument("--home", type=_home, default=None, help="LAT,LON,ALT_AMSL")
+    p.add_argument("--spacing", type=float, default=0.0, help="metres east between vehicles")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--bind", default="127.0.0.1", help="address to bind (default loopback)")
+    p.add_argument("--tcp-port", type=int, default=5760, help="ArduPilot TCP base port (+10*i)")
+    p.add_argument(
+        "--udp-out",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="ArduPilot: also send UDP to PORT+10*i (e.g. 14550)",
+    )
+    p.add_argument("--udp-remote", type=int, default=14540, help="PX4: send to PORT+i")
+    p.add_argument("--udp-local", type=int, default=14580, help="PX4: send from/listen on PORT+i")
+    p.add_argument(
+        "--legacy-params", action="store_true", help="ArduPilot: WPNAV_* cm names, not WP_*"
+    )
+    p.add_argument("--boot-time", type=float, default=1.0)
+    p.add_argument("--ekf-time", type=float, default=2.5, help="seconds until arming is possible")
+    p.add_argument("--spool-delay", type=float, default=1.0, help="ArduPilot takeoff spool-up")
+    p.add_argument("--no-rangefinder", action="store_true")
+    p.add_argument("--indoor", action="store_true", help="no GPS; vision + EKF origin needed")
+    p.add_argument("--vio", action="store_true", help="add a VIO component (compid 197)")
+    p.add_argument("--proximity", type=int, action="append", default=[], metavar="ORIENT",
+                   help="add a distance sensor facing MAV_SENSOR_ORIENTATION (repeatable)")  # fmt: skip
+    p.add_argument("--obstacle", action="append", default=[], metavar="X,Y,R",
+                   help="a cylinder obstacle at ENU X,Y with radius R (repeatable)")  # fmt: skip
+    p.add_argument("--telemetry-scale", type=float, default=1.0, help="PX4 stream rate factor")
+    faults = p.add_argument_group("faults (applied to every vehicle)")
+    faults.add_argument("--loss-up", type=float, default=0.0, help="client->vehicle loss 0..1")
+    faults.add_argument("--loss-down", type=float, default=0.0, help="vehicle->client loss 0..1")
+    faults.add_argument("--latency", type=float, default=0.0, help="seconds each way")
+    faults.add_argument("--jitter", type=float, default=0.0)
+    faults.add_argument("--gps-noise", type=float, default=0.0, help="GPS sigma (m)")
+    faults.add_argument("--wind", type=_wind, default=None, help="EAST,NORTH m/s")
+    faults.add_argument("--rangefinder-spikes", type=float, default=0.0, help="probability")
+    p.add_argument("--duration", type=float, default=None, help=argparse.SUPPRESS)
+    return p
+
+
+def make_simulator(args: argparse.Namespace) -> Simulator:
+    prox = [
+        ProximitySensor(orientation=o, sensor_id=10 + k) for k, o in enumerate(args.proximity)
+    ]
+    obstacles = []
+    for text in args.obstacle:
+        x, y, r = (float(v) for v in text.split(","))
+        obstacles.append(Obstacle(x, y, r))
+    sim = Simulator(
+        firmware=args.firmware,
+        count=args.count,
+        home=args.home,
+        seed=args.seed,
+        host=args.bind,
+        tcp_base_port=args.tcp_port,
+        udp_out_base_port=args.udp_out,
+        udp_local_base_port=args.udp_local,
+        udp_remote_base_port=args.udp_remote or None,
+        spacing=args.spacing,
+        legacy_wpnav=args.legacy_params,
+        boot_time=args.boot_time,
+        ekf_time=args.ekf_time,
+        takeoff_spool_delay=args.spool_delay,
+        rangefinder=not args.no_rangefinder,
+        gps=not args.indoor,
+        vio=args.vio,
+        proximity=prox,
+        obstacles=obstacles,
+        telemetry_scale=args.telemetry_scale,
+    )
+    for v in sim.vehicles:
+        v.set_packet_loss(uplink=args.loss_up, downlink=args.loss_down)
+        v.set_latency(args.latency, args.jitter)
+        v.set_gps_noise(args.gps_noise)
+        if args.wind is not None:
+            v.set_wind(*args.wind)
+        if args.rangefinder_spikes:
+            v.rangefinder_spikes(args.rangefinder_spikes)
+    return sim
+
+
+async def _serve(sim: Simulator, duration: float | None) -> None:
+    async with sim:
+        for line in sim.describe():
+            print(line, flush=True)
+        print("simulator running; Ctrl-C to stop", flush=True)
+        if duration is None:
+            await sim.run_forever()
+        else:
+            await asyncio.sleep(duration)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``nectar-async sim ...``; returns the process exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        sim = make_simulator(args)
+    except ValueError as exc:
+        print(f"nectar-async sim: {exc}", file=sys.stderr)
+        return 2
+    try:
+        asyncio.run(_serve(sim, args.duration))
+    except KeyboardInterrupt:
+        print("stopped", flush=True)
+    except OSError as exc:
+        print(f"nectar-async sim: cannot open sockets: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    with contextlib.suppress(KeyboardInterrupt):
+        sys.exit(main())
