@@ -86,7 +86,13 @@ nav:
       - Errors: reference/errors.md
       - Frames: reference/frames.md
       - Telemetry topics: reference/telemetry.md
+      - Vehicle: reference/vehicle.md
+      - Navigation internals: reference/navigation.md
+      - PID and setpoint configuration: reference/control.md
+      - Geodesy: reference/geo.md
       - Transport contract: reference/transport.md
+      - MAVLink transport: reference/mavlink.md
+      - Simulator: reference/sim.md
       - Recording: reference/recording.md
       - Sync facade: reference/sync.md
       - Tools: reference/tools.md
