@@ -10,6 +10,7 @@ from nectar_async.errors import (
     ConnectionLostError,
     GeoidUnavailableError,
     NectarError,
+    NotArmedError,
     NotConnectedError,
     ParameterError,
     TakeoffError,
@@ -40,11 +41,13 @@ from nectar_async.types import (
     Vec3,
     VehicleState,
 )
+from nectar_async.vehicle import ArduPilotDrone, Px4Drone, VehicleDrone, connect
 
 __version__ = "0.1.0"
 
 __all__ = [
     "AltitudeSource",
+    "ArduPilotDrone",
     "Attitude",
     "BatteryState",
     "CapabilityNotSupportedError",
@@ -66,9 +69,11 @@ __all__ = [
     "MoveReference",
     "NavigationMethod",
     "NectarError",
+    "NotArmedError",
     "NotConnectedError",
     "ParameterError",
     "PoseSource",
+    "Px4Drone",
     "RTLMethod",
     "SensorOrientation",
     "StatusText",
@@ -77,6 +82,8 @@ __all__ = [
     "TargetFrame",
     "TransportClosedError",
     "Vec3",
+    "VehicleDrone",
     "VehicleState",
     "__version__",
+    "connect",
 ]

@@ -1,0 +1,118 @@
+"""``nectar-async demo``: fly a short mission on the built-in simulator.
+
+Starts the simulator in-process (ephemeral loopback ports), connects to it like
+any vehicle and flies: takeoff, a BODY square with a yaw turn at each corner, a
+GPS waypoint with POSITION_GLOBAL, RTL and land, printing progress as it goes.
+
+    nectar-async demo [--firmware ardupilot|px4] [--record DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+import time
+from contextlib import AsyncExitStack
+from typing import Any
+
+import anyio
+
+__all__ = ["main", "run_demo"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="nectar-async demo",
+        description="Fly takeoff, a BODY square, a GPS waypoint, RTL and land on the "
+        "built-in simulator.",
+    )
+    p.add_argument("--firmware", choices=["ardupilot", "px4"], default="px4")
+    p.add_argument("--record", metavar="DIR", default=None,
+                   help="record the flight (flight.tlog + flight.jsonl) into DIR")  # fmt: skip
+    p.add_argument("--side", type=float, default=2.0, help="side of the square (m)")
+    p.add_argument("--altitude", type=float, default=2.0, help="takeoff altitude (m)")
+    p.add_argument("--quiet", action="store_true", help="only the step lines, no 1 Hz progress")
+    return p
+
+
+async def run_demo(
+    firmware: str = "px4",
+    *,
+    record: str | None = None,
+    side: float = 2.0,
+    altitude: float = 2.0,
+    out: Any = None,
+) -> int:
+    """The demo mission as a coroutine; returns a process exit code."""
+    from nectar_async.geo.gps import GPSUtils
+    from nectar_async.sim.simulator import Simulator
+    from nectar_async.types import NavigationMethod
+    from nectar_async.vehicle import connect
+
+    stream = out or sys.stdout
+    t0 = time.monotonic()
+
+    def say(text: str) -> None:
+        print(f"[{time.monotonic() - t0:6.1f} s] {text}", file=stream, flush=True)
+
+    ports: dict[str, Any] = (
+        {"tcp_base_port": 0}
+        if firmware == "ardupilot"
+        else {"udp_local_base_port": 0, "udp_remote_base_port": None}
+    )
+    async with AsyncExitStack() as stack:
+        sim = await stack.enter_async_context(Simulator(firmware=firmware, **ports))
+        v = sim.vehicles[0]
+        say(f"simulator up: {firmware} on {v.connection_string}")
+        drone = await stack.enter_async_context(connect(v.connection_string, simulator=True))
+        say(f"connected: {type(drone).__name__}, mode {drone.mode}")
+        if record is not None:
+            from nectar_async.recording import record_flight
+
+            await stack.enter_async_context(record_flight(drone, record))
+            say(f"recording to {record}")
+
+        def where() -> str:
+            p = drone.local_pose.value
+            if p is None:
+                return "?"
+            return f"({p.x:+.2f}, {p.y:+.2f}, {p.z:+.2f}) m, yaw {math.degrees(p.yaw):+.0f}°"
+
+        ok = True
+        say(f"takeoff to {altitude:.1f} m")
+        ok &= await drone.takeoff(altitude)
+        say(f"airborne at {where()}")
+        for corner in range(4):
+            say(f"square side {corner + 1}: {side:.1f} m forward (BODY)")
+            ok &= await drone.move_to(x=side)
+            say(f"  turn 90° left at {where()}")
+            ok &= await drone.move_to(yaw=90.0)
+        home_lat, home_lon, _ = v.home
+        lat, lon = GPSUtils.destination(home_lat, home_lon, 6.0, 6.0)
+        say(f"GPS waypoint {lat:.7f}, {lon:.7f} at 4 m (POSITION_GLOBAL)")
+        ok &= await drone.move_to_gps(lat, lon, 4.0, method=NavigationMethod.POSITION_GLOBAL)
+        say(f"  at {where()}")
+        say("RTL and land")
+        ok &= await drone.rtl()
+        say(f"landed at {where()}, armed={drone.is_armed}")
+    say("demo complete" if ok else "demo finished with a step that did not arrive in time")
+    return 0 if ok else 1
+
+
+def main(argv: list[str]) -> int:
+    args = _parser().parse_args(argv)
+    if not args.quiet:
+        handler = logging.StreamHandler(sys.stdout)
+        handler.setFormatter(logging.Formatter("           %(message)s"))
+        vlog = logging.getLogger("nectar_async.vehicle")
+        vlog.addHandler(handler)
+        vlog.setLevel(logging.INFO)
+    return anyio.run(
+        lambda: run_demo(args.firmware, record=args.record, side=args.side, altitude=args.altitude)
+    )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
