@@ -22,7 +22,7 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from nectar_async.sim import Simulator  # noqa: E402
+from nectar_async.sim import Simulator
 
 
 async def run(firmware: str, count: int, seconds: float, scale: float) -> dict[str, float]:

@@ -58,6 +58,7 @@ from .autopilot import (
     UNSUPPORTED,
     Autopilot,
     Command,
+    Msg,
     Setpoint,
     Stream,
     ival,
@@ -269,7 +270,7 @@ class ArduCopter(Autopilot):
 
     def autopilot_version_fields(self) -> tuple[int, int, int, list[int], int, list[int]]:
         custom = list(b"2598e9d4")
-        uid2 = list(b"6d1219c7c4c5404aa") + [0]
+        uid2 = [*b"6d1219c7c4c5404aa", 0]
         return 0x04070000, 0, 0, custom, 0, uid2
 
     def sensors(self) -> tuple[int, int, int]:
@@ -300,23 +301,17 @@ class ArduCopter(Autopilot):
                 self.failsafe = False
         return ACCEPTED
 
-    def on_set_mode_message(self, m: object) -> None:
-        result = self.set_mode(int(m.custom_mode))  # type: ignore[attr-defined]
-        self.emit(
-            mav.MAVLink_command_ack_message(
-                11,
-                result,
-                0,
-                0,
-                m.get_srcSystem(),
-                m.get_srcComponent(),  # type: ignore[attr-defined]
-            )
+    def on_set_mode_message(self, m: Msg) -> None:
+        result = self.set_mode(int(m.custom_mode))
+        ack = mav.MAVLink_command_ack_message(
+            11, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()
         )
+        self.emit(ack)
 
-    def on_request_data_stream(self, m: object) -> None:
-        sid = int(m.req_stream_id)  # type: ignore[attr-defined]
-        rate = int(m.req_message_rate)  # type: ignore[attr-defined]
-        start = int(m.start_stop)  # type: ignore[attr-defined]
+    def on_request_data_stream(self, m: Msg) -> None:
+        sid = int(m.req_stream_id)
+        rate = int(m.req_message_rate)
+        start = int(m.start_stop)
         groups = list(STREAM_GROUPS) if sid == 0 else [sid]
         for g in groups:
             for mid in STREAM_GROUPS.get(g, []):
@@ -395,7 +390,7 @@ class ArduCopter(Autopilot):
             return FAILED
         if not math.isfinite(alt) or alt <= 0:
             return FAILED
-        e, n, u = self.body.est
+        u = self.body.est[2]
         self.takeoff = {"t": self.now + self.opts.takeoff_spool_delay, "alt": u + alt, "lifting": 0}
         if self.cf.fail_liftoffs > 0:
             self.cf.fail_liftoffs -= 1

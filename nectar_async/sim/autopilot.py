@@ -364,9 +364,8 @@ class Autopilot:
         elif t == mav.MAVLINK_MSG_ID_ODOMETRY:
             if msg.get_srcComponent() != 197 or msg.get_srcSystem() != self.sysid:
                 self._on_vision(msg.x, msg.y, msg.z)
-        elif t == mav.MAVLINK_MSG_ID_TIMESYNC:
-            if msg.tc1 == 0:
-                self.emit(mav.MAVLink_timesync_message(int(self.boot_us() * 1000), msg.ts1))
+        elif t == mav.MAVLINK_MSG_ID_TIMESYNC and msg.tc1 == 0:
+            self.emit(mav.MAVLink_timesync_message(int(self.boot_us() * 1000), msg.ts1))
 
     def _dispatch(self, cmd: Command) -> None:
         refused = self.cf.take_refusal(cmd.command)
@@ -563,10 +562,9 @@ class Autopilot:
         if frame in (FRAME_GLOBAL_INT, FRAME_GLOBAL):
             _, _, u = self.plane.from_geodetic_amsl(lat, lon, alt)
         elif frame in (FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_GLOBAL_RELATIVE_ALT):
-            if self.opts.px4_frame6_quirk:
-                u = alt - self.home_local[2]
-            else:
-                u = self.home_local[2] + alt
+            # PX4 quirk (flagged, off by default): the home/origin offset gets the wrong sign
+            quirk = self.opts.px4_frame6_quirk
+            u = alt - self.home_local[2] if quirk else self.home_local[2] + alt
         elif frame in (FRAME_GLOBAL_TERRAIN_ALT_INT, FRAME_GLOBAL_TERRAIN_ALT):
             u = self.body.terrain(e - self.body.ox, n - self.body.oy) + self.body.oz + alt
         else:
@@ -1044,9 +1042,9 @@ class Autopilot:
                 mav.MAVLink_distance_sensor_message(ms, mn, mx, cm, typ, 0, 25, 0, 0, 0, [0] * 4, 0)
             )
         for ps in self.opts.proximity:
-            d = self.proximity_range(ps.orientation, ps.max_range)
+            rng = self.proximity_range(ps.orientation, ps.max_range)
             mn, mx = int(ps.min_range * 100), int(ps.max_range * 100)
-            cm = mx + 1 if d is None else max(mn, round(d * 100))
+            cm = mx + 1 if rng is None else max(mn, round(rng * 100))
             out.append(
                 mav.MAVLink_distance_sensor_message(
                     ms,
@@ -1222,7 +1220,7 @@ class Autopilot:
             self.hold_yaw = self.body.psi
         g = self.guid
         g.kind = "pos"
-        ex, ey, ez = self.body.est
+        ez = self.body.est[2]
         g.pos = (self.hold_pos[0], self.hold_pos[1], ez)
         g.vel = (0.0, 0.0, 0.0)
         g.z_rate = -abs(rate)

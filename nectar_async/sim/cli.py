@@ -62,10 +62,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-rangefinder", action="store_true")
     p.add_argument("--indoor", action="store_true", help="no GPS; vision + EKF origin needed")
     p.add_argument("--vio", action="store_true", help="add a VIO component (compid 197)")
-    p.add_argument("--proximity", type=int, action="append", default=[], metavar="ORIENT",
-                   help="add a distance sensor facing MAV_SENSOR_ORIENTATION (repeatable)")  # fmt: skip
-    p.add_argument("--obstacle", action="append", default=[], metavar="X,Y,R",
-                   help="a cylinder obstacle at ENU X,Y with radius R (repeatable)")  # fmt: skip
+    p.add_argument(
+        "--proximity",
+        type=int,
+        action="append",
+        default=[],
+        metavar="ORIENT",
+        help="add a distance sensor facing MAV_SENSOR_ORIENTATION (repeatable)",
+    )
+    p.add_argument(
+        "--obstacle",
+        action="append",
+        default=[],
+        metavar="X,Y,R",
+        help="a cylinder obstacle at ENU X,Y with radius R (repeatable)",
+    )
     p.add_argument("--telemetry-scale", type=float, default=1.0, help="PX4 stream rate factor")
     faults = p.add_argument_group("faults (applied to every vehicle)")
     faults.add_argument("--loss-up", type=float, default=0.0, help="client->vehicle loss 0..1")
@@ -80,9 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def make_simulator(args: argparse.Namespace) -> Simulator:
-    prox = [
-        ProximitySensor(orientation=o, sensor_id=10 + k) for k, o in enumerate(args.proximity)
-    ]
+    prox = [ProximitySensor(orientation=o, sensor_id=10 + k) for k, o in enumerate(args.proximity)]
     obstacles = []
     for text in args.obstacle:
         x, y, r = (float(v) for v in text.split(","))

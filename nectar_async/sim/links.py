@@ -13,6 +13,7 @@ per link (own parser state), with bad bytes skipped.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 from collections.abc import Callable
 from typing import Any
@@ -182,10 +183,8 @@ class UdpEndpoint(Link):
     def write(self, data: bytes) -> None:
         if self.transport is None or self.remote is None or self.closed:
             return
-        try:
+        with contextlib.suppress(OSError):
             self.transport.sendto(data, self.remote)
-        except OSError:
-            pass
 
     def reset_remote(self) -> None:
         self.remote = self.default_remote

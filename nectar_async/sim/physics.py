@@ -199,9 +199,12 @@ class Body:
             rate = 2.0 * wrap_pi(g.yaw - self.psi)
         elif g.yaw_kind == "rate":
             rate = g.yaw_rate
-        elif g.yaw_kind == "travel":
-            if math.hypot(vdx, vdy) > 0.3 and math.hypot(self.vx, self.vy) > 0.2:
-                rate = 2.0 * wrap_pi(math.atan2(vdx, vdy) - self.psi)
+        elif (
+            g.yaw_kind == "travel"
+            and math.hypot(vdx, vdy) > 0.3
+            and math.hypot(self.vx, self.vy) > 0.2
+        ):
+            rate = 2.0 * wrap_pi(math.atan2(vdx, vdy) - self.psi)
         rate = max(-lim.yaw_rate, min(lim.yaw_rate, rate))
         if not thrust:
             rate = 0.0

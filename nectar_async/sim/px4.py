@@ -60,6 +60,7 @@ from .autopilot import (
     UNSUPPORTED,
     Autopilot,
     Command,
+    Msg,
     Setpoint,
     Stream,
     ival,
@@ -232,9 +233,9 @@ class Px4(Autopilot):
             return self.offboard_alive()
         if self.main in MANUAL_MODES:
             return False  # no RC
-        if self.main == MAIN_AUTO and self.sub in (SUB_RTL, SUB_LAND) and self.body.on_ground:
-            return False
-        return True
+        return not (
+            self.main == MAIN_AUTO and self.sub in (SUB_RTL, SUB_LAND) and self.body.on_ground
+        )
 
     def base_mode(self) -> int:
         bm = 0x01
@@ -265,7 +266,7 @@ class Px4(Autopilot):
             return "POSCTL"
         return MODES.get((self.main, self.sub), f"{self.main}.{self.sub}")
 
-    def msg_heartbeat(self) -> object:
+    def msg_heartbeat(self) -> Msg:
         main, sub = self.main, self.sub
         if self.failsafe and self.failsafe_action == "position":
             main, sub = MAIN_POSCTL, 0
@@ -299,18 +300,18 @@ class Px4(Autopilot):
         custom = [0, 0, 0, 27, 61, 205, 46, 117]
         return 17825984, 17825984, 101854463, custom, 5283920058631409239, [8] + [0] * 17
 
-    def msg_autopilot_version(self) -> object:
+    def msg_autopilot_version(self) -> Msg:
         fsw, msw, osw, fcv, uid, uid2 = self.autopilot_version_fields()
         return mav.MAVLink_autopilot_version_message(
             self.capabilities, fsw, msw, osw, 1, fcv, fcv, [0] * 8, 0, 0, uid, uid2
         )
 
-    def msg_position_target_local(self) -> object | None:
+    def msg_position_target_local(self) -> Msg | None:
         if not self.armed or (self.body.on_ground and self.main != MAIN_AUTO):
             return None
         return super().msg_position_target_local()
 
-    def msg_servo_output_raw(self) -> object | None:
+    def msg_servo_output_raw(self) -> Msg | None:
         if not self.armed:
             return None
         return super().msg_servo_output_raw()
@@ -351,8 +352,8 @@ class Px4(Autopilot):
         self._set_mode(main, sub)
         return ACCEPTED
 
-    def on_set_mode_message(self, m: object) -> None:
-        cm = int(m.custom_mode)  # type: ignore[attr-defined]
+    def on_set_mode_message(self, m: Msg) -> None:
+        cm = int(m.custom_mode)
         self.request_mode((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
 
     # -------------------------------------------------------------- commands
@@ -438,8 +439,8 @@ class Px4(Autopilot):
         self.takeoff_phase = ""
         if self.armed:
             e, n, u = self.body.est
-            base = self.home_local[2] if self.body.on_ground else self.home_local[2]
-            self.takeoff_target = (e, n, max(base + rel, u if not self.body.on_ground else base))
+            base = self.home_local[2]
+            self.takeoff_target = (e, n, base + rel if self.body.on_ground else max(base + rel, u))
             self.takeoff_phase = "climb"
             if self.body.on_ground and self.cf.fail_liftoffs > 0:
                 self.cf.fail_liftoffs -= 1
@@ -464,11 +465,12 @@ class Px4(Autopilot):
 
     def on_setpoint(self, sp: Setpoint) -> None:
         super().on_setpoint(sp)
-        self.clear_hold() if sp.pos is None else None
+        if sp.pos is None:
+            self.clear_hold()
 
     # ------------------------------------------------------------ per tick
     def start_rtl(self) -> None:
-        e, n, u = self.body.est
+        u = self.body.est[2]
         home_up = self.home_local[2]
         ret = max(u, home_up + self.p("RTL_RETURN_ALT", 30.0))
         self.rtl_alt = ret

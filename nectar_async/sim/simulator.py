@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import logging
 import random
@@ -103,7 +104,7 @@ class Simulator:
                 param_overrides=dict(base.param_overrides),
             )
             if spacing:
-                lat, lon, amsl, _ = plane.to_geodetic(i * spacing, 0.0, 0.0)
+                lat, lon, _, _ = plane.to_geodetic(i * spacing, 0.0, 0.0)
                 opts.home = (lat, lon, self.home[2])
             else:
                 opts.home = self.home
@@ -136,10 +137,8 @@ class Simulator:
     async def stop(self) -> None:
         if self._task is not None:
             self._task.cancel()
-            try:
+            with contextlib.suppress(asyncio.CancelledError):
                 await self._task
-            except asyncio.CancelledError:
-                pass
             self._task = None
         for v in self.vehicles:
             await v.stop()

@@ -387,7 +387,7 @@ class SimVehicle:
     ) -> None:
         """Wait until ``pred(vehicle)`` holds; raises TimeoutError after ``timeout``."""
         async with asyncio.timeout(timeout):
-            while not pred(self):
+            while not pred(self):  # noqa: ASYNC110 - state is polled, there is no event
                 await asyncio.sleep(poll)
 
     # --------------------------------------------------------------- faults

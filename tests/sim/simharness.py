@@ -23,7 +23,11 @@ class Harness:
         defaults.update(opts)
         o = VehicleOptions(sysid=1, **defaults)
         if o.home is None:
-            o.home = (47.397742, 8.545594, 488.0) if firmware == "px4" else (-35.363262, 149.165237, 584.0)
+            o.home = (
+                (47.397742, 8.545594, 488.0)
+                if firmware == "px4"
+                else (-35.363262, 149.165237, 584.0)
+            )
         self.v = SimVehicle(0, firmware, o, random.Random(seed), "127.0.0.1", None, None, None)
         self.t = 0.0
         self.dt = 0.02
@@ -35,7 +39,7 @@ class Harness:
 
     def _capture(self, buf: bytes) -> None:
         for m in self._parser.parse_buffer(buf) or []:
-            m._t = self.t  # noqa: SLF001
+            m._t = self.t
             self.out.append(m)
 
     @property
@@ -59,7 +63,7 @@ class Harness:
     def run(self, seconds: float, until: Callable[[SimVehicle], bool] | None = None) -> float:
         """Advance the clock; returns the time spent. Stops early when ``until`` holds."""
         start = self.t
-        steps = int(round(seconds / self.dt))
+        steps = round(seconds / self.dt)
         for _ in range(steps):
             self.t += self.dt
             self.v.tick(self.t, self.dt)
@@ -68,14 +72,24 @@ class Harness:
         return self.t - start
 
     def msgs(self, mtype: str, since: float = -1.0) -> list[Any]:
-        return [m for m in self.out if m.get_type() == mtype and m._t >= since]  # noqa: SLF001
+        return [m for m in self.out if m.get_type() == mtype and m._t >= since]
 
     def texts(self) -> list[str]:
         return [m.text for m in self.msgs("STATUSTEXT")]
 
-    def local(self, mask: int, frame: int = 1, x: float = 0, y: float = 0, z: float = 0,
-              vx: float = 0, vy: float = 0, vz: float = 0, yaw: float = 0,
-              yaw_rate: float = 0) -> None:  # fmt: skip
+    def local(
+        self,
+        mask: int,
+        frame: int = 1,
+        x: float = 0,
+        y: float = 0,
+        z: float = 0,
+        vx: float = 0,
+        vy: float = 0,
+        vz: float = 0,
+        yaw: float = 0,
+        yaw_rate: float = 0,
+    ) -> None:
         self.send(
             mav.MAVLink_set_position_target_local_ned_message(
                 0, 1, 1, frame, mask, x, y, z, vx, vy, vz, 0, 0, 0, yaw, yaw_rate
@@ -85,9 +99,23 @@ class Harness:
     def global_target(self, lat: float, lon: float, alt: float, frame: int, yaw: float = 0) -> None:
         self.send(
             mav.MAVLink_set_position_target_global_int_message(
-                0, 1, 1, frame, 0x9F8, round(lat * 1e7), round(lon * 1e7), alt,
-                0, 0, 0, 0, 0, 0, yaw, 0,
-            )  # fmt: skip
+                0,
+                1,
+                1,
+                frame,
+                0x9F8,
+                round(lat * 1e7),
+                round(lon * 1e7),
+                alt,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                yaw,
+                0,
+            )
         )
 
     # --- canned sequences ---------------------------------------------------

@@ -132,9 +132,19 @@ class Client:
                 raise AssertionError("arming kept failing")
             time.sleep(0.3)
 
-    def local_ned(self, *, x: float | None = None, y: float | None = None, z: float | None = None,
-                  vx: float | None = None, vy: float | None = None, vz: float | None = None,
-                  yaw: float | None = None, yaw_rate: float | None = None, frame: int = 1) -> None:  # fmt: skip
+    def local_ned(
+        self,
+        *,
+        x: float | None = None,
+        y: float | None = None,
+        z: float | None = None,
+        vx: float | None = None,
+        vy: float | None = None,
+        vz: float | None = None,
+        yaw: float | None = None,
+        yaw_rate: float | None = None,
+        frame: int = 1,
+    ) -> None:
         mask = 0
         if x is None and y is None and z is None:
             mask |= 7

@@ -55,8 +55,8 @@ async def test_mavutil_guided_takeoff_land() -> None:
         v = sim.vehicles[0]
         assert v.connection_string.startswith("tcp:127.0.0.1:")
         out = await asyncio.wait_for(asyncio.to_thread(_mavutil_flight, v.connection_string), 60)
-        assert out["quiet_types"] <= {"HEARTBEAT", "STATUSTEXT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN",
-                                      "TIMESYNC"}  # fmt: skip
+        allowed = {"HEARTBEAT", "STATUSTEXT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "TIMESYNC"}
+        assert out["quiet_types"] <= allowed
         assert out["armed_ground_status"] == 3  # STANDBY while armed on the ground
         assert out["states"] == [3, 2, 4, 1]  # TAKEOFF, IN_AIR, LANDING, ON_GROUND
         assert math.isclose(out["rel_alt_in_air"], 3.0, abs_tol=0.15)  # type: ignore[arg-type]

@@ -68,9 +68,7 @@ def _refusals(url: str) -> dict[str, object]:
 
 
 async def test_refusal_rules_and_command_results() -> None:
-    async with Simulator(
-        firmware="ardupilot", tcp_base_port=0, boot_time=0.3, ekf_time=2.5
-    ) as sim:
+    async with Simulator(firmware="ardupilot", tcp_base_port=0, boot_time=0.3, ekf_time=2.5) as sim:
         r = await _run(_refusals, sim.vehicles[0].connection_string)
     assert r["arm_early"] == 4  # FAILED
     assert r["arm_text"] == "Arm: Need Position Estimate"
@@ -119,9 +117,7 @@ def _boot_and_streams(url: str) -> dict[str, object]:
 
 
 async def test_boot_heartbeat_and_streams_only_on_request() -> None:
-    async with Simulator(
-        firmware="ardupilot", tcp_base_port=0, boot_time=1.5, ekf_time=4.0
-    ) as sim:
+    async with Simulator(firmware="ardupilot", tcp_base_port=0, boot_time=1.5, ekf_time=4.0) as sim:
         r = await _run(_boot_and_streams, sim.vehicles[0].connection_string)
     assert r["boot_hb"] == (0x59, 1)  # BOOT, recorded
     assert r["early_lpn"] == 0
@@ -143,7 +139,9 @@ def _guided(url: str, sim_v) -> dict[str, object]:  # type: ignore[no-untyped-de
         ap_takeoff(c, 2.0)
         # one velocity-only setpoint (type_mask 3527): moves, then stops after GUID_TIMEOUT
         x0 = sim_v.position[1]
-        c.m.mav.set_position_target_local_ned_send(0, 1, 1, 1, 3527, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0)
+        c.m.mav.set_position_target_local_ned_send(
+            0, 1, 1, 1, 3527, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0
+        )
         t0 = time.monotonic()
         c.wait("LOCAL_POSITION_NED", lambda m: m.vx > 0.9, timeout=3)
         speeds = []
@@ -269,8 +267,7 @@ def _global_frames(url: str, sim_v) -> dict[str, object]:  # type: ignore[no-unt
     try:
         c.interval(33, 10)
         ap_takeoff(c, 3.0)
-        home = c.wait("HOME_POSITION", timeout=3) if False else None
-        lat, lon, amsl = sim_v.home
+        lat, lon, _amsl = sim_v.home
         # GLOBAL_RELATIVE_ALT_INT: 5 m north, 4 m above home
         dlat = 5.0 / 111320.0
         c.global_target(lat + dlat, lon, 4.0, 6)
@@ -282,7 +279,6 @@ def _global_frames(url: str, sim_v) -> dict[str, object]:  # type: ignore[no-unt
         c.global_target(lat + dlat, lon, 5.0, 11)
         gpi = c.wait("GLOBAL_POSITION_INT", lambda m: abs(m.relative_alt - 5000) < 50, 12)
         r["terrain_rel"] = gpi.relative_alt
-        _ = home
     finally:
         c.close()
     return r

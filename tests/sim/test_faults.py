@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import asyncio
+import itertools
 import math
-import socket
 import time
 
 import pytest
@@ -55,7 +55,7 @@ def _link_faults(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped-d
         while time.monotonic() - stamps[0] < 2.5:
             if c.recv(0.05) is not None:
                 stamps.append(time.monotonic())
-        r["outage_gap"] = max(b - a for a, b in zip(stamps, stamps[1:], strict=False))
+        r["outage_gap"] = max(b - a for a, b in itertools.pairwise(stamps))
         # refuse the next command with a chosen result, then back to normal
         v.refuse_next_command(result=1)
         r["refused"] = c.command(511, 30, 50000)
@@ -96,7 +96,7 @@ def _reboot(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped-def]
     while time.monotonic() - t0 < 3.0:
         try:
             data = sock.recv(4096)
-        except (TimeoutError, BlockingIOError, socket.timeout):
+        except (TimeoutError, BlockingIOError):
             time.sleep(0.05)
             continue
         except OSError:

@@ -140,7 +140,9 @@ def _offboard_loss(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped
         while v.altitude < 2.8 and time.monotonic() - t0 < 15:
             time.sleep(0.1)
         r["alt"] = v.altitude
-        r["skipped_takeoff_state"] = c.find_seen("EXTENDED_SYS_STATE", lambda m: m.landed_state == 3)
+        r["skipped_takeoff_state"] = c.find_seen(
+            "EXTENDED_SYS_STATE", lambda m: m.landed_state == 3
+        )
         pump.stop()
         t_stop = time.monotonic()
         txt = c.wait("STATUSTEXT", lambda m: m.text.startswith("Failsafe activated"), timeout=3)
@@ -184,8 +186,10 @@ def _takeoff_land_offboard_in_air(url: str, v) -> dict[str, object]:  # type: ig
         assert c.command(22, *([math.nan] * 7)) == 0
         c.collect(0.1)
         r["default_alt_text"] = c.find_seen("STATUSTEXT", lambda m: "default takeoff" in m.text)
-        states = [c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == s, 20).landed_state
-                  for s in (3, 2)]  # fmt: skip
+        states = []
+        for want in (3, 2):
+            m = c.wait("EXTENDED_SYS_STATE", lambda m, w=want: m.landed_state == w, 20)
+            states.append(m.landed_state)
         c.wait("HEARTBEAT", lambda m: m.custom_mode == 0x03040000, timeout=5)
         r["alt"] = v.altitude
         # OFFBOARD in the air without a recent setpoint: refused
