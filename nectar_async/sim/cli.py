@@ -90,6 +90,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """Parse, accepting ``--home -35.36,149.16,584`` (a value that starts with '-')."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    fixed: list[str] = []
+    i = 0
+    while i < len(args):
+        a = args[i]
+        if a in ("--home", "--wind") and i + 1 < len(args) and args[i + 1].startswith("-"):
+            fixed.append(f"{a}={args[i + 1]}")
+            i += 2
+            continue
+        fixed.append(a)
+        i += 1
+    return build_parser().parse_args(fixed)
+
+
 def make_simulator(args: argparse.Namespace) -> Simulator:
     prox = [ProximitySensor(orientation=o, sensor_id=10 + k) for k, o in enumerate(args.proximity)]
     obstacles = []
@@ -142,7 +158,7 @@ async def _serve(sim: Simulator, duration: float | None) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``nectar-async sim ...``; returns the process exit code."""
-    args = build_parser().parse_args(argv)
+    args = parse_args(argv)
     try:
         sim = make_simulator(args)
     except ValueError as exc:
