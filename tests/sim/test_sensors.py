@@ -100,7 +100,7 @@ def test_cli_parser_and_simulator_config() -> None:
     )  # fmt: skip
     sim = make_simulator(args)
     assert [v.sysid for v in sim.vehicles] == [1, 2, 3]
-    assert [v.opts.home for v in sim.vehicles][0] == (-35.0, 149.0, 600.0)
+    assert all(v.opts.home == (-35.0, 149.0, 600.0) for v in sim.vehicles)
     assert "WPNAV_SPEED" in sim.vehicles[0].params
     assert sim.vehicles[2].udp_remote_port == 14570
     assert sim.vehicles[1].link_faults.downlink_loss == 0.1
