@@ -115,3 +115,37 @@ async def test_cli_main_runs_and_prints_endpoints(capsys: pytest.CaptureFixture[
     assert code == 0
     assert f"udpin://0.0.0.0:{port}" in out
     assert main(["--firmware", "px4", "--count", "0", "--duration", "0"]) == 2
+
+
+def test_do_set_home_and_ardupilot_heartbeat_table() -> None:
+    h = Harness("ardupilot")
+    h.run(1.5)
+    hb = lambda: h.msgs("HEARTBEAT")[-1]  # noqa: E731
+    h.run(1.0)
+    assert (hb().base_mode, hb().custom_mode, hb().system_status) == (0x51, 0, 3)  # STABILIZE
+    assert h.cmd(176, 1, 6) == 0
+    h.run(1.0)
+    assert (hb().base_mode, hb().custom_mode) == (0x51, 6)  # RTL disarmed: no GUIDED bit
+    assert h.cmd(176, 1, 4) == 0
+    assert h.cmd(400, 1) == 0
+    h.run(1.0)
+    assert (hb().base_mode, hb().custom_mode, hb().system_status) == (0xD9, 4, 3)
+    # DO_SET_HOME to a given point (COMMAND_LONG, AMSL), then to the current position
+    lat, lon, amsl = h.v.home
+    assert h.cmd(179, 0, 0, 0, 0, lat + 1e-4, lon, amsl + 10.0) == 0
+    home = h.msgs("HOME_POSITION")[-1]
+    # COMMAND_LONG params are float32: ~1e-6 degree resolution here
+    assert abs(home.latitude - round((lat + 1e-4) * 1e7)) <= 20
+    assert home.altitude == round((amsl + 10) * 1000)
+    assert home.x == pytest.approx(11.1, abs=0.2) and home.z == pytest.approx(-10.0, abs=0.01)
+    assert h.cmd(179, 1) == 0
+    assert h.msgs("HOME_POSITION")[-1].altitude == round(amsl * 1000)
+
+
+def test_px4_set_mode_message_and_mode_names() -> None:
+    h = Harness("px4")
+    h.run(1.5)
+    h.send(mav.MAVLink_set_mode_message(1, 1, (4 << 16) | (6 << 24)))
+    assert h.v.mode == "AUTO.LAND"
+    h.send(mav.MAVLink_set_mode_message(1, 1, 6 << 16))
+    assert h.v.mode == "OFFBOARD" and h.v.custom_mode == 0x00060000
