@@ -1,4 +1,4 @@
-"""Fixtures of the tool tests: the built-in simulator on ephemeral loopback ports."""
+"""Shared fixtures: the built-in simulator on free loopback ports, in a thread."""
 
 from __future__ import annotations
 
