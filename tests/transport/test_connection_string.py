@@ -44,6 +44,10 @@ def test_network_strings(url: str, kind: str, host: str, port: int) -> None:
         ("COM3", "COM3", 57600),
         ("com4,921600", "com4", 921600),
         ("serial:/dev/ttyAMA0,115200", "/dev/ttyAMA0", 115200),
+        # either separator in either dialect
+        ("serial:/dev/ttyACM0:921600", "/dev/ttyACM0", 921600),
+        ("serial:COM3:115200", "COM3", 115200),
+        ("serial:///dev/ttyACM0,921600", "/dev/ttyACM0", 921600),
     ],
 )
 def test_serial_strings(url: str, device: str, baud: int) -> None:

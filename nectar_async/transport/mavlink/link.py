@@ -161,12 +161,15 @@ def _parse_baud(url: str, text: str) -> int:
     return int(text)
 
 
-def _parse_serial(url: str, rest: str, separator: str) -> Endpoint:
+def _parse_serial(url: str, rest: str) -> Endpoint:
+    """``DEVICE``, ``DEVICE:BAUD`` or ``DEVICE,BAUD`` (both dialects accept both separators)."""
     device, baud_text = rest, ""
-    if separator in rest:
-        device, baud_text = rest.rsplit(separator, 1)
-        if separator == ":" and not baud_text.isdigit() and re.fullmatch(r"[A-Za-z]", device):
-            device, baud_text = rest, ""  # a Windows drive letter, not a baud rate
+    if "," in rest:
+        device, baud_text = rest.rsplit(",", 1)
+    elif ":" in rest:
+        head, tail = rest.rsplit(":", 1)
+        if tail.isdigit() or not re.fullmatch(r"[A-Za-z]", head):
+            device, baud_text = head, tail  # (a lone drive letter "C:" is not a baud rate)
     if not device:
         raise _bad(url, "the serial device is missing", "serial")
     baud = _parse_baud(url, baud_text) if baud_text else DEFAULT_SERIAL_BAUD
@@ -190,7 +193,7 @@ def parse_connection_string(url: str) -> Endpoint:
         if kind is None:
             raise _bad(url, f"unknown scheme {scheme!r} (use one of {', '.join(_SCHEMES)})")
         if kind == "serial":
-            return _parse_serial(url, rest, ":")
+            return _parse_serial(url, rest)
         return _parse_host_port(url, rest, kind)
     # pymavlink style: "udpin:host:port", "tcp:host:port", "/dev/ttyUSB0,57600", "COM3"
     head = text.split(":", 1)[0].lower()
@@ -200,10 +203,10 @@ def parse_connection_string(url: str) -> Endpoint:
         if head == "udp":
             kind = "udpin"  # pymavlink's udp: listens
         if kind == "serial":
-            return _parse_serial(url, rest, ",")
+            return _parse_serial(url, rest)
         return _parse_host_port(url, rest, kind)
     if text.startswith("/") or re.fullmatch(r"(?i)com\d+(,\d*)?", text):
-        return _parse_serial(url, text, ",")
+        return _parse_serial(url, text)
     raise _bad(
         url,
         f"{head!r} is neither a known scheme ({', '.join(_SCHEMES)}) nor a serial device path",
