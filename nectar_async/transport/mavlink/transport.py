@@ -767,10 +767,25 @@ class PymavlinkTransport(VehicleTransport):
             lock = self._param_locks[name] = anyio.Lock()
         return lock
 
+    def _per_attempt(self, total: float | None) -> float | None:
+        """Split a caller's total parameter timeout over the protocol's attempts."""
+        if total is None:
+            return None
+        require_finite("timeout", total)
+        if total <= 0:
+            raise ValueError(f"timeout must be positive, got {total}")
+        return total / max(1, self._proto.param_attempts)
+
     async def get_param(self, name: str, *, timeout: float | None = None) -> float:
-        """Read a parameter by name (``ParameterError`` if the autopilot never answers)."""
+        """Read a parameter by name (``ParameterError`` if the autopilot never answers).
+
+        ``timeout`` bounds the whole read, retries included (None: the
+        transport's ``param_timeout`` per attempt).
+        """
         self._require_bound()
-        op = self._proto.start_param_read(name, now=time.monotonic(), timeout=timeout)
+        op = self._proto.start_param_read(
+            name, now=time.monotonic(), timeout=self._per_attempt(timeout)
+        )
         entry = await self._await(op)
         return float(entry.value)
 
@@ -784,7 +799,11 @@ class PymavlinkTransport(VehicleTransport):
                 await self.get_param(name, timeout=timeout)
                 entry = self._proto.params[name]
             op = self._proto.start_param_set(
-                name, value, entry.param_type, now=time.monotonic(), timeout=timeout
+                name,
+                value,
+                entry.param_type,
+                now=time.monotonic(),
+                timeout=self._per_attempt(timeout),
             )
             echoed = await self._await(op)
             return float(echoed.value)
