@@ -139,7 +139,9 @@ async def test_matrix_move_to_gps_pose_source(firmware: str) -> None:
                 )  # fmt: skip
             assert ok, (method, alt, ref)
             r = drone.navigator.last_result
-            assert r is not None and r.reached and r.distance <= precision, (method, alt, ref)
+            # global arrival: horizontal <= precision and |dalt| <= precision (reported as hypot)
+            limit = precision * (math.sqrt(2.0) if method is GLOB else 1.0)
+            assert r is not None and r.reached and r.distance <= limit, (method, alt, ref)
             if ref is TAKEOFF:
                 # arrival is judged on the sensor (LIDAR/REL_ALT/EKF); truth may differ by its noise
                 assert enu(v)[2] == pytest.approx(2.0, abs=precision + 0.3), (method, alt)
