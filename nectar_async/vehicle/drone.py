@@ -38,6 +38,7 @@ from anyio.abc import TaskGroup
 from nectar_async.clock import Clock, system_clock
 from nectar_async.control.pid import PositionPIDConfig
 from nectar_async.errors import NotArmedError, NotConnectedError, TransportClosedError
+from nectar_async.events import EventStream, FlightEvent
 from nectar_async.frames import heading_to_yaw, rotate_xy
 from nectar_async.geo.gps import GPSUtils
 from nectar_async.telemetry import Topic
@@ -169,6 +170,9 @@ class VehicleDrone(ABC):
         self._speed_caps: dict[str, float] = {}
         self._vision_fallback_warned = False
         self._closed = False
+        self.events = EventStream("events")
+        """Lossless stream of :class:`~nectar_async.events.FlightEvent`: targets, PID
+        commands, sequencer phases and progress (what the flight recorder writes)."""
 
     # ------------------------------------------------------------------ construction helpers
 
@@ -218,12 +222,19 @@ class VehicleDrone(ABC):
         self._tg = None
         self._closed = True
         self._last_setpoint = None
+        self.events.close()
         if tg is None:
             return None
         tg.cancel_scope.cancel()
         # The body's own exception keeps propagating unchanged (not wrapped in a group).
         await tg.__aexit__(None, None, None)
         return None
+
+    def _emit_event(self, kind: str, **data: float | str | None) -> None:
+        """Publish a flight event; free when nobody listens (no reader, no object)."""
+        events = self.events
+        if events.readers:
+            events.publish(FlightEvent(kind, data, self.clock.monotonic()))
 
     def start_task(self, fn: Callable[[], Any], *, name: str) -> None:
         """Start a background task owned by this drone (stops with the context)."""

@@ -85,6 +85,8 @@ class VehicleNavigator:
     SETPOINT_RATE_HZ: float = 20.0
     PROGRESS_LOG_INTERVAL: float = 1.0
     POSE_LOSS_WARN: float = 1.0
+    EVENT_DECIMATION: int = 5
+    """Publish one ``pid`` flight event every this many ticks (20 Hz at 100 Hz)."""
 
     def __init__(self, drone: VehicleDrone) -> None:
         self._drone = drone
@@ -131,6 +133,8 @@ class VehicleNavigator:
         phase = 1 if yaw_first else 2
         distance = math.inf
         dyaw: float | None = None
+        if drone.events.readers:
+            self._emit_pid_target(target, pose())
         logger.debug(
             "navigate_pid: target %s active %s yaw %s alt %s",
             target.position,
@@ -211,7 +215,12 @@ class VehicleNavigator:
                 if max_vertical_speed is not None:
                     vz = max(-max_vertical_speed, min(max_vertical_speed, vz))
                 await drone._emit_velocity(Vec3(vx, vy, vz), TargetFrame.BODY, yaw_rate=wz)
+                if drone.events.readers and self.stats.ticks % self.EVENT_DECIMATION == 0:
+                    drone._emit_event(
+                        "pid", vx=vx, vy=vy, vz=vz, yaw_rate=wz, ex=bx, ey=by, ez=ez, eyaw=dyaw
+                    )
                 if now >= next_log:
+                    drone._emit_event("progress", task="navigate", distance=distance)
                     logger.info(
                         "distance to go %.2f m%s",
                         distance,
@@ -231,6 +240,64 @@ class VehicleNavigator:
                 self.stats.overruns += 1
                 next_tick = now + period
             await clock.sleep_until(next_tick)
+
+    def _emit_pid_target(self, target: PidTarget, p: LocalPose | None) -> None:
+        """Publish a PID target as a ``target`` event in the EKF local frame.
+
+        PID moves may run in another frame (raw GPS, vision); the target is
+        shifted by the current offset between that frame and the EKF pose, so a
+        recorded flight plots targets and the EKF path in one frame.
+        """
+        drone = self._drone
+        ekf = drone.telemetry.local_pose.value
+        off = Vec3()
+        if p is not None and ekf is not None:
+            off = ekf.position - p.position
+        ax, ay, az = target.active
+        pos = target.position
+        drone._emit_event(
+            "target",
+            x=pos.x + off.x if ax else None,
+            y=pos.y + off.y if ay else None,
+            z=pos.z + off.z if az and target.altitude.altitude_target is None else None,
+            yaw=target.yaw,
+            method="pid",
+        )
+
+    def _emit_setpoint_target(
+        self, target: LocalTarget | GlobalTarget, target_rel_alt: float | None
+    ) -> None:
+        """Publish a setpoint target as a ``target`` event (global: also in EKF ENU)."""
+        drone = self._drone
+        if isinstance(target, LocalTarget):
+            drone._emit_event(
+                "target", x=target.x, y=target.y, z=target.z, yaw=target.yaw, method="setpoint"
+            )
+            return
+        from nectar_async.geo.gps import GPSUtils
+
+        x = y = z = None
+        ekf = drone.telemetry.local_pose.value
+        g = drone.telemetry.gps.value
+        rel = drone.telemetry.rel_alt.value
+        if ekf is not None and g is not None:
+            east, north = GPSUtils.local_offset(
+                g.latitude, g.longitude, target.latitude, target.longitude
+            )
+            x, y = ekf.x + east, ekf.y + north
+            if rel is not None and target_rel_alt is not None:
+                z = ekf.z + (target_rel_alt - rel)
+        drone._emit_event(
+            "target",
+            x=x,
+            y=y,
+            z=z,
+            yaw=target.yaw,
+            latitude=target.latitude,
+            longitude=target.longitude,
+            altitude_amsl=target.altitude_amsl,
+            method="setpoint_global",
+        )
 
     # ------------------------------------------------------------------ setpoints
 
@@ -264,6 +331,8 @@ class VehicleNavigator:
         distance = math.inf
         dyaw: float | None = None
         alt_tol = precision if alt_threshold is None else alt_threshold
+        if drone.events.readers:
+            self._emit_setpoint_target(target, target_rel_alt)
         while True:
             now = clock.monotonic()
             await drone._emit_position(target)
@@ -298,6 +367,7 @@ class VehicleNavigator:
                 logger.info("setpoint reached: %.2f m in %.1f s", distance, now - start)
                 return True
             if now >= next_log:
+                drone._emit_event("progress", task="navigate", distance=distance)
                 logger.info(
                     "distance to go %.2f m%s",
                     distance,

@@ -207,6 +207,7 @@ class FlightSequencer:
         last_reason = ""
         for attempt in range(1, attempts + 1):
             logger.info("takeoff attempt %d/%d to %.2f m", attempt, attempts, altitude)
+            drone._emit_event("phase", name="arming", attempt=attempt, altitude=altitude)
             deadline = clock.monotonic() + timeout
             try:
                 await self._arm_until(deadline)
@@ -214,6 +215,7 @@ class FlightSequencer:
                 last_reason = f"arming failed: {exc}"
                 logger.warning("takeoff attempt %d: %s", attempt, last_reason)
                 continue
+            drone._emit_event("phase", name="spin_up")
             await clock.sleep(self._SPIN_UP_DELAY)
             if attempt == 1 or drone.takeoff_pose is None:
                 drone._capture_takeoff_pose()
@@ -231,12 +233,14 @@ class FlightSequencer:
                 logger.warning("takeoff attempt %d: %s", attempt, last_reason)
                 await self._safe_disarm()
                 continue
+            drone._emit_event("phase", name="climb", start_alt=start_alt, altitude=altitude)
             outcome = await self.wait_takeoff_settle(altitude, start_alt, read_alt, deadline)
             if outcome == "settled":
                 if adjust_altitude:
                     await drone.move_to(z=altitude, reference=MoveReference.TAKEOFF,
                                         precision=precision)  # fmt: skip
                 logger.info("takeoff complete at %.2f m", read_alt() or float("nan"))
+                drone._emit_event("phase", name="takeoff_complete")
                 return True
             if outcome == "lifted":
                 raise TakeoffError(
@@ -248,6 +252,7 @@ class FlightSequencer:
                 "disarmed during the climb" if outcome == "disarmed" else "no liftoff detected"
             )
             logger.warning("takeoff attempt %d: %s; disarming and retrying", attempt, last_reason)
+            drone._emit_event("phase", name="retry", reason=last_reason)
             await self._safe_disarm()
         raise TakeoffError(
             f"takeoff to {altitude:.2f} m failed after {attempts} attempt(s): {last_reason}"
@@ -302,6 +307,7 @@ class FlightSequencer:
                 lifted = True
             vz = window.speed()
             if now >= next_log:
+                drone._emit_event("progress", task="climb", climb=climb, goal=target - start_alt)
                 logger.info(
                     "climb: %.2f m of %.2f m (alt %.2f, vz %s)",
                     climb,
@@ -315,6 +321,7 @@ class FlightSequencer:
                 slow = abs(vz) < self._SETTLE_VELOCITY
                 if slow and lifted and med >= target - band:
                     logger.info("climb settled at %.2f m (vz %+.2f m/s)", med, vz)
+                    drone._emit_event("phase", name="settled", altitude=med)
                     return "settled"
                 if slow and not lifted and self.is_airborne() and med >= target - band:
                     # Height gain below the liftoff delta, but the vehicle is in the air.
@@ -338,6 +345,7 @@ class FlightSequencer:
         start_alt = read_alt()
         await drone._command_land()
         logger.info("landing from %s m", "?" if start_alt is None else f"{start_alt:.2f}")
+        drone._emit_event("phase", name="landing", start_alt=start_alt)
         return await self.wait_landed(start_alt, read_alt, clock.monotonic() + timeout)
 
     async def wait_landed(
@@ -374,6 +382,7 @@ class FlightSequencer:
                 ):
                     touchdown = True
                     logger.info("touchdown detected (alt %s)", "?" if med is None else f"{med:.2f}")
+                    drone._emit_event("phase", name="touchdown")
                 elif now >= next_log:
                     logger.info(
                         "descending: alt %s, vz %s",
@@ -387,6 +396,7 @@ class FlightSequencer:
                 )
                 if self.is_fcu_landed() or no_flight_state:
                     logger.info("landed (FCU confirmed; armed=%s)", drone.is_armed)
+                    drone._emit_event("phase", name="landed")
                     return True
             if now >= deadline:
                 logger.warning(

@@ -27,6 +27,7 @@ async def test_recorded_flight_reads_back_and_plots(tmp_path: Path) -> None:
                 assert rec.tlog is not None
                 assert await drone.takeoff(1.2, adjust_altitude=False)
                 await drone.move_to(x=1.0, method=NavigationMethod.POSITION)
+                await drone.move_to(y=1.0)  # PID (the default): 1 m left
                 assert await drone.land()
             assert rec.tlog.records_written > 200 and rec.tlog.dropped == 0
             assert rec.view.dropped == 0
@@ -67,6 +68,22 @@ async def test_recorded_flight_reads_back_and_plots(tmp_path: Path) -> None:
     assert True in armed and armed[0] is False
     top = max(r["z"] for r in rows if r["kind"] == "local_pose")
     assert top == pytest.approx(1.2, abs=0.4)
+
+    # ---- the drone's own decisions: sequencer phases, targets, PID commands
+    phases = [r["name"] for r in rows if r["kind"] == "phase"]
+    for name in ("arming", "spin_up", "climb", "settled", "landing", "touchdown", "landed"):
+        assert name in phases, f"phase {name!r} missing from {phases}"
+    assert phases.index("arming") < phases.index("climb") < phases.index("landing")
+    targets_ev = [r for r in rows if r["kind"] == "target"]
+    assert [t["method"] for t in targets_ev] == ["setpoint", "pid"]
+    setpoint, pid_target = targets_ev
+    assert pid_target["x"] is None and pid_target["y"] is not None  # only y given
+    pid_rows = [r for r in rows if r["kind"] == "pid"]
+    assert len(pid_rows) > 10 and all("vx" in r and "ey" in r for r in pid_rows)
+    final = [r for r in rows if r["kind"] == "local_pose"][-1]
+    assert final["y"] == pytest.approx(pid_target["y"], abs=0.4)  # flew to the PID target
+    assert any(r["kind"] == "progress" for r in rows)
+    assert plot.load_flight(tmp_path / "run" / "flight.jsonl").targets
 
     # ---- both files plot
     track = plot.load_flight(tlog)
