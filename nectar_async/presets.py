@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import importlib.resources
 import logging
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -31,6 +32,7 @@ __all__ = [
     "FIRMWARES",
     "PID_PRESETS",
     "SETPOINT_PRESET",
+    "config_number",
     "firmware_name",
     "list_presets",
     "load_pid_preset",
@@ -39,6 +41,7 @@ __all__ = [
     "preset_path",
     "presets_dir",
     "read_yaml_mapping",
+    "write_yaml_mapping",
 ]
 
 _log = logging.getLogger(__name__)
@@ -83,6 +86,31 @@ def read_yaml_mapping(path: str | Path) -> dict[str, Any]:
     if not isinstance(data, Mapping):
         raise ConfigError(f"{p}: expected a mapping at the top level, got {type(data).__name__}")
     return dict(data)
+
+
+def write_yaml_mapping(data: Mapping[str, Any], path: str | Path | None = None) -> str:
+    """YAML text of ``data`` (keys in their order); also written to ``path`` when given."""
+    import yaml
+
+    text = yaml.safe_dump(dict(data), sort_keys=False)
+    if path is not None:
+        Path(path).write_text(text, encoding="utf-8")
+    return text
+
+
+def config_number(value: object, key: str, source: str = "") -> float:
+    """``value`` as a finite float, or :class:`ConfigError` naming ``source: key``.
+
+    ``bool`` is refused although it is an ``int``: ``True`` as a gain or a limit is
+    almost certainly a typo.
+    """
+    where = f"{source}: {key}" if source else key
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{where}: must be a finite number, got {value!r}")
+    return v
 
 
 def firmware_name(firmware: object) -> str:

@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any, Literal, Self, cast
 
 from nectar_async.errors import ConfigError
-from nectar_async.presets import read_yaml_mapping
+from nectar_async.presets import config_number, read_yaml_mapping, write_yaml_mapping
 
 __all__ = ["PID", "AxisName", "DerivativeMode", "PIDConfig", "PositionPIDConfig"]
 
@@ -64,18 +64,6 @@ _DERIVATIVE_MODES = ("error", "measurement")
 
 def _where(source: str, key: str) -> str:
     return f"{source}: {key}" if source else key
-
-
-def _as_float(value: object, key: str, source: str) -> float:
-    # bool is an int subclass: True as a gain is almost certainly a typo.
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(
-            f"{_where(source, key)}: expected a number, got {type(value).__name__} {value!r}"
-        )
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(f"{_where(source, key)}: must be finite, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,11 +100,13 @@ class PIDConfig:
 
     def _validate(self, source: str, prefix: str = "") -> None:
         for name in _FLOAT_FIELDS:
-            object.__setattr__(self, name, _as_float(getattr(self, name), prefix + name, source))
+            object.__setattr__(
+                self, name, config_number(getattr(self, name), prefix + name, source)
+            )
         for name in _OPTIONAL_FLOAT_FIELDS:
             v = getattr(self, name)
             if v is not None:
-                object.__setattr__(self, name, _as_float(v, prefix + name, source))
+                object.__setattr__(self, name, config_number(v, prefix + name, source))
         for name in _BOOL_FIELDS:
             if not isinstance(getattr(self, name), bool):
                 v = getattr(self, name)
@@ -198,7 +188,7 @@ class PIDConfig:
                 if value is None:
                     merged["integral_min"] = merged["integral_max"] = None
                     continue
-                lim = _as_float(value, prefix + key, source)
+                lim = config_number(value, prefix + key, source)
                 if lim < 0.0:
                     raise ConfigError(f"{_where(source, prefix + key)}: must be >= 0, got {lim}")
                 merged["integral_min"], merged["integral_max"] = -lim, lim
@@ -285,12 +275,7 @@ class PositionPIDConfig:
 
     def to_yaml(self, path: str | Path | None = None) -> str:
         """YAML text of the whole configuration; written to ``path`` when given."""
-        import yaml
-
-        text = yaml.safe_dump(self.to_dict(), sort_keys=False)
-        if path is not None:
-            Path(path).write_text(text, encoding="utf-8")
-        return text
+        return write_yaml_mapping(self.to_dict(), path)
 
     @classmethod
     def from_dict(

@@ -23,14 +23,18 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Self
 
 from nectar_async.errors import ConfigError
-from nectar_async.presets import firmware_name, read_yaml_mapping
+from nectar_async.presets import (
+    config_number,
+    firmware_name,
+    read_yaml_mapping,
+    write_yaml_mapping,
+)
 
 __all__ = [
     "ARDUPILOT_LEGACY_PARAMS",
@@ -89,16 +93,6 @@ PX4_PARAMS: dict[str, tuple[str, ...]] = {
 _PX4_XY_VEL_MAX_DEFAULT = 12.0
 
 
-def _check_number(name: str, value: object, source: str) -> float:
-    where = f"{source}: {name}" if source else name
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(f"{where}: must be a finite number, got {value!r}")
-    return v
-
-
 @dataclass(frozen=True, slots=True)
 class SetpointConfig:
     """SI limits of the FCU's position-setpoint controller.
@@ -128,7 +122,7 @@ class SetpointConfig:
 
     def _normalise(self, source: str) -> None:
         for name, (lo, hi) in SANE_RANGES.items():
-            v = _check_number(name, getattr(self, name), source)
+            v = config_number(getattr(self, name), name, source)
             if v < lo or v > hi:
                 c = min(hi, max(lo, v))
                 _log.warning(
@@ -164,7 +158,7 @@ class SetpointConfig:
             if key not in merged:
                 where = f"{source}: {key}" if source else str(key)
                 raise ConfigError(f"{where}: unknown setpoint limit; known: {', '.join(merged)}")
-            merged[key] = _check_number(str(key), value, source)
+            merged[key] = config_number(value, str(key), source)
         obj = object.__new__(cls)
         for k, v in merged.items():
             object.__setattr__(obj, k, v)
@@ -185,12 +179,7 @@ class SetpointConfig:
 
     def to_yaml(self, path: str | Path | None = None) -> str:
         """YAML text; also written to ``path`` when given."""
-        import yaml
-
-        text = yaml.safe_dump(self.to_dict(), sort_keys=False)
-        if path is not None:
-            Path(path).write_text(text, encoding="utf-8")
-        return text
+        return write_yaml_mapping(self.to_dict(), path)
 
     def updated(self, changes: Mapping[str, Any] | SetpointConfig | str | Path) -> SetpointConfig:
         """A copy with ``changes`` merged in (dict or YAML path; a SetpointConfig replaces)."""

@@ -17,12 +17,15 @@ from nectar_async.presets import (
     FIRMWARES,
     PID_PRESETS,
     SETPOINT_PRESET,
+    config_number,
     list_presets,
     load_pid_preset,
     load_preset,
     load_setpoint_preset,
     preset_path,
     presets_dir,
+    read_yaml_mapping,
+    write_yaml_mapping,
 )
 from nectar_async.types import Firmware
 from nectar_async.vehicle.setpoint_config import SANE_RANGES, SetpointConfig
@@ -127,6 +130,38 @@ def _fly_axis(cfg: PIDConfig, target: float, *, tau: float, accel: float) -> lis
         x += v * dt
         xs.append(x)
     return xs
+
+
+@pytest.mark.parametrize(
+    ("value", "match"),
+    [
+        (True, r"^f\.yaml: kp: expected a number, got bool"),
+        ("1", r"^f\.yaml: kp: expected a number, got str"),
+        (None, r"^f\.yaml: kp: expected a number, got NoneType"),
+        (float("nan"), r"^f\.yaml: kp: must be a finite number"),
+        (float("-inf"), r"^f\.yaml: kp: must be a finite number"),
+    ],
+)
+def test_config_number_refuses_non_numbers(value: object, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        config_number(value, "kp", "f.yaml")
+
+
+def test_config_number_accepts_ints_and_floats() -> None:
+    assert config_number(3, "kp") == 3.0 and isinstance(config_number(3, "kp"), float)
+    assert config_number(-0.25, "kp") == -0.25
+    with pytest.raises(ConfigError, match=r"^kp: must be a finite number"):
+        config_number(float("inf"), "kp")  # no source: the key alone
+
+
+def test_yaml_mapping_round_trip_keeps_key_order(tmp_path: Path) -> None:
+    data = {"z": 1.5, "a": {"kp": 2.0, "derivative_on": "error"}, "m": None}
+    path = tmp_path / "out.yaml"
+    text = write_yaml_mapping(data, path)
+    assert path.read_text(encoding="utf-8") == text
+    assert text.index("z:") < text.index("a:") < text.index("m:")
+    assert read_yaml_mapping(path) == data
+    assert write_yaml_mapping(data) == text  # no path: text only
 
 
 @pytest.mark.parametrize("fw", FIRMWARES)
