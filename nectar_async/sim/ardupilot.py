@@ -196,13 +196,9 @@ class ArduCopter(Autopilot):
         self.ekf_announced = False
         self.boot_announced = False
         self.prearm_t = -1e9
-        self.gps_fs_since: float | None = None
         self.streams[0] = _stream(1.0, self.now)
 
     # ----------------------------------------------------------- params view
-    def p(self, name: str, default: float = 0.0) -> float:
-        return self.params.get(name, default)
-
     def wp_speed(self) -> float:
         return self.params.first(("WP_SPD", 1.0), ("WPNAV_SPEED", 0.01), default=10.0)
 
@@ -265,17 +261,10 @@ class ArduCopter(Autopilot):
     def local_position_valid(self) -> bool:
         return self.ekf_ready() and (self.origin_set or not self.indoor)
 
-    def global_position_valid(self) -> bool:
-        return self.opts.gps or self.origin_set
-
     def autopilot_version_fields(self) -> tuple[int, int, int, list[int], int, list[int]]:
         custom = list(b"2598e9d4")
         uid2 = [*b"6d1219c7c4c5404aa", 0]
         return 0x04070000, 0, 0, custom, 0, uid2
-
-    def sensors(self) -> tuple[int, int, int]:
-        pr, en, he = super().sensors()
-        return pr, en, he
 
     # ----------------------------------------------------------------- modes
     def mode_name(self) -> str:
@@ -545,19 +534,8 @@ class ArduCopter(Autopilot):
     rtl_alt = 0.0
 
     def check_gps_failsafe(self) -> None:
-        lost = self.opts.gps and self.sf.gps_lost and not self.vision_ok()
-        if not lost:
-            self.gps_fs_since = None
-            return
-        if self.gps_fs_since is None:
-            self.gps_fs_since = self.now
-            return
-        if (
-            self.now - self.gps_fs_since > 1.0
-            and self.armed
-            and not self.land_complete
-            and not self.failsafe
-        ):
+        lost_for = self.gps_lost_for() or 0.0
+        if lost_for > 1.0 and self.armed and not self.land_complete and not self.failsafe:
             self.statustext(SEV_CRITICAL, "EKF Failsafe: changed to LAND Mode")
             self.set_mode(LAND)
             self.failsafe = True
@@ -573,15 +551,7 @@ class ArduCopter(Autopilot):
     def post_physics(self, dt: float) -> None:
         now = self.now
         b = self.body
-        delay = self.opts.land_detect_delay
-        if delay is None:
-            delay = self.default_land_detect_delay
-        if (
-            not self.land_complete
-            and b.on_ground
-            and self.touchdown_t is not None
-            and now - self.touchdown_t >= delay
-        ):
+        if not self.land_complete and self.touchdown_settled():
             self.land_complete = True
             self.land_complete_t = now
             self.takeoff = None

@@ -232,6 +232,7 @@ class Autopilot:
         self.cmd_yaw: tuple[float, float] | None = None  # (target, rate) from CONDITION_YAW
         self.sent_origin_once = False
         self.rangefinder_spike = 0.0
+        self.gps_fs_since: float | None = None
 
     # ------------------------------------------------------------------ time
     def boot_ms(self) -> int:
@@ -266,6 +267,26 @@ class Autopilot:
 
     def origin_ok_for_indoor(self) -> bool:
         return True
+
+    def gps_lost_for(self) -> float | None:
+        """Seconds the GPS has been lost with no vision to replace it; None while it is fine."""
+        if not (self.opts.gps and self.sf.gps_lost and not self.vision_ok()):
+            self.gps_fs_since = None
+            return None
+        if self.gps_fs_since is None:
+            self.gps_fs_since = self.now
+        return self.now - self.gps_fs_since
+
+    def touchdown_settled(self) -> bool:
+        """On the ground for the land-detector delay since the last touchdown."""
+        delay = self.opts.land_detect_delay
+        if delay is None:
+            delay = self.default_land_detect_delay
+        return (
+            self.body.on_ground
+            and self.touchdown_t is not None
+            and self.now - self.touchdown_t >= delay
+        )
 
     # ------------------------------------------------------------ state view
     def est_ned(self) -> tuple[float, float, float]:
@@ -628,6 +649,10 @@ class Autopilot:
         self.vision_pos = (y, x, -z)
 
     # ------------------------------------------------------------ parameters
+    def p(self, name: str, default: float = 0.0) -> float:
+        """A parameter's value (``default`` when the firmware has no such parameter)."""
+        return self.params.get(name, default)
+
     def _param_msg(self, idx: int, reply_index: int | None = None) -> Msg:
         p = self.params.by_index(idx)
         assert p is not None

@@ -163,7 +163,6 @@ class Px4(Autopilot):
         self.origin_set = bool(self.opts.gps)
         self.reposition: tuple[float, float, float] | None = None
         self.sent_origin_once = False
-        self.gps_fs_since: float | None = None
         self.reset_streams()
 
     def reset_streams(self) -> None:
@@ -183,9 +182,6 @@ class Px4(Autopilot):
         super().statustext(severity, text + "\t")
 
     # ----------------------------------------------------------- params view
-    def p(self, name: str, default: float = 0.0) -> float:
-        return self.params.get(name, default)
-
     def limits(self) -> Limits:
         sh = self.p("MPC_XY_CRUISE", 5.0)
         if self.speed_override and self.main == MAIN_AUTO:
@@ -290,11 +286,6 @@ class Px4(Autopilot):
 
     def airspeed(self) -> float:
         return math.nan
-
-    def throttle_pct(self) -> int:
-        if not self.armed:
-            return 0
-        return 0 if self.body.on_ground else 50
 
     def autopilot_version_fields(self) -> tuple[int, int, int, list[int], int, list[int]]:
         custom = [0, 0, 0, 27, 61, 205, 46, 117]
@@ -573,14 +564,8 @@ class Px4(Autopilot):
         self.clear_hold()
 
     def check_gps_failsafe(self) -> None:
-        lost = self.opts.gps and self.sf.gps_lost and not self.vision_ok()
-        if not lost:
-            self.gps_fs_since = None
-            return
-        if self.gps_fs_since is None:
-            self.gps_fs_since = self.now
-            return
-        if self.now - self.gps_fs_since > 1.0 and not self.failsafe and not self.body.on_ground:
+        lost_for = self.gps_lost_for() or 0.0
+        if lost_for > 1.0 and not self.failsafe and not self.body.on_ground:
             self.statustext(SEV_CRITICAL, "Failsafe activated")
             self._set_mode(MAIN_AUTO, SUB_LAND)
             self.failsafe = True
@@ -667,15 +652,7 @@ class Px4(Autopilot):
     def post_physics(self, dt: float) -> None:
         now = self.now
         b = self.body
-        delay = self.opts.land_detect_delay
-        if delay is None:
-            delay = self.default_land_detect_delay
-        if (
-            not self.landed_detected
-            and b.on_ground
-            and self.touchdown_t is not None
-            and now - self.touchdown_t >= delay
-        ):
+        if not self.landed_detected and self.touchdown_settled():
             self.landed_detected = True
             self.landed_t = now
             self.landed_state = LANDED_ON_GROUND
