@@ -128,6 +128,12 @@ class Command:
     frame: int = 0
     confirmation: int = 0
 
+    def lat_lon(self) -> tuple[float, float]:
+        """Latitude, longitude (degrees) of params 5/6: degE7 integers in a COMMAND_INT."""
+        if self.is_int:
+            return self.params[4] * 1e-7, self.params[5] * 1e-7
+        return self.params[4], self.params[5]
+
 
 @dataclass
 class Setpoint:
@@ -151,6 +157,24 @@ class Stream:
         self.next_due = next_due
 
 
+# Messages carrying target_system: ignored unless it is 0 (broadcast) or this vehicle.
+_ADDRESSED = frozenset(
+    {
+        mav.MAVLINK_MSG_ID_COMMAND_LONG,
+        mav.MAVLINK_MSG_ID_COMMAND_INT,
+        mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+        mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
+        mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+        mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
+        mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
+        mav.MAVLINK_MSG_ID_PARAM_SET,
+        mav.MAVLINK_MSG_ID_SET_MODE,
+        mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM,
+        mav.MAVLINK_MSG_ID_SET_GPS_GLOBAL_ORIGIN,
+    }
+)
+
+
 def ival(x: float, default: int = 0) -> int:
     """int() of a command parameter; NaN/inf (MAVSDK sends NaN for unused) -> default."""
     if not math.isfinite(x):
@@ -160,6 +184,12 @@ def ival(x: float, default: int = 0) -> int:
 
 def _s(text: str) -> bytes:
     return text.encode("ascii", "replace")
+
+
+def _param_name(param_id: str | bytes) -> str:
+    """A PARAM_* message's param_id as text (pymavlink gives str or NUL-padded bytes)."""
+    name = param_id if isinstance(param_id, str) else param_id.decode("ascii", "replace")
+    return name.rstrip("\x00")
 
 
 class Autopilot:
@@ -328,9 +358,9 @@ class Autopilot:
     def handle(self, msg: Msg, now: float) -> None:
         self.now = now
         t = msg.get_msgId()
+        if t in _ADDRESSED and msg.target_system not in (0, self.sysid):
+            return  # for another vehicle
         if t == mav.MAVLINK_MSG_ID_COMMAND_LONG:
-            if msg.target_system not in (0, self.sysid):
-                return
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6)
             cmd = Command(
                 msg.command,
@@ -341,8 +371,6 @@ class Autopilot:
             )
             self._dispatch(cmd)
         elif t == mav.MAVLINK_MSG_ID_COMMAND_INT:
-            if msg.target_system not in (0, self.sysid):
-                return
             cmd = Command(
                 msg.command,
                 (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z),
@@ -353,33 +381,24 @@ class Autopilot:
             )
             self._dispatch(cmd)
         elif t == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            if msg.target_system in (0, self.sysid):
-                self._on_local_target(msg)
+            self._on_local_target(msg)
         elif t == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
-            if msg.target_system in (0, self.sysid):
-                self._on_global_target(msg)
+            self._on_global_target(msg)
         elif t == mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
-            if msg.target_system in (0, self.sysid):
-                self.on_attitude_target(msg)
+            self.on_attitude_target(msg)
         elif t == mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-            if msg.target_system in (0, self.sysid):
-                self._param_queue = list(range(len(self.params)))
-                self._param_hash_pending = True
+            self._param_queue = list(range(len(self.params)))
+            self._param_hash_pending = True
         elif t == mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
-            if msg.target_system in (0, self.sysid):
-                self._on_param_read(msg)
+            self._on_param_read(msg)
         elif t == mav.MAVLINK_MSG_ID_PARAM_SET:
-            if msg.target_system in (0, self.sysid):
-                self._on_param_set(msg)
+            self._on_param_set(msg)
         elif t == mav.MAVLINK_MSG_ID_SET_MODE:
-            if msg.target_system in (0, self.sysid):
-                self.on_set_mode_message(msg)
+            self.on_set_mode_message(msg)
         elif t == mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
-            if msg.target_system in (0, self.sysid):
-                self.on_request_data_stream(msg)
+            self.on_request_data_stream(msg)
         elif t == mav.MAVLINK_MSG_ID_SET_GPS_GLOBAL_ORIGIN:
-            if msg.target_system in (0, self.sysid):
-                self.on_set_origin(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+            self.on_set_origin(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif t == mav.MAVLINK_MSG_ID_VISION_POSITION_ESTIMATE:
             self._on_vision(msg.x, msg.y, msg.z)
         elif t == mav.MAVLINK_MSG_ID_ODOMETRY:
@@ -491,10 +510,7 @@ class Autopilot:
         if ival(p[0]) == 1:
             self.set_home_here()
         else:
-            if cmd.is_int:
-                lat, lon = p[4] * 1e-7, p[5] * 1e-7
-            else:
-                lat, lon = p[4], p[5]
+            lat, lon = cmd.lat_lon()
             alt = p[6]
             if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
                 return FAILED
@@ -664,22 +680,24 @@ class Autopilot:
             idx if reply_index is None else reply_index,
         )
 
+    def _emit_named_param(self, name: str) -> None:
+        """PARAM_VALUE answering a read-by-name or a set (ArduPilot: param_index 65535)."""
+        idx = self.params.index_of(name)
+        self.emit(self._param_msg(idx, None if self.param_index_on_named_reply else 65535))
+
     def _on_param_read(self, m: Msg) -> None:
         if m.param_index >= 0:
             if self.params.by_index(m.param_index) is None:
                 return
             self.emit(self._param_msg(m.param_index))
             return
-        name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
-        name = name.rstrip("\x00")
+        name = _param_name(m.param_id)
         if name not in self.params:
             return
-        idx = self.params.index_of(name)
-        self.emit(self._param_msg(idx, None if self.param_index_on_named_reply else 65535))
+        self._emit_named_param(name)
 
     def _on_param_set(self, m: Msg) -> None:
-        name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
-        name = name.rstrip("\x00")
+        name = _param_name(m.param_id)
         p = self.params.by_name(name)
         if p is None:
             return
@@ -689,8 +707,7 @@ class Autopilot:
 
         value = decode_value(p.ptype, m.param_value, self.params.encoding)
         self.set_param(name, value)
-        idx = self.params.index_of(name)
-        self.emit(self._param_msg(idx, None if self.param_index_on_named_reply else 65535))
+        self._emit_named_param(name)
 
     def param_type_acceptable(self, stored: int, sent: int) -> bool:
         return True
@@ -1202,17 +1219,22 @@ class Autopilot:
     # -------------------------------------------------------------- guidance
     def hold(self, lim: Limits | None = None) -> None:
         """Hold the position (and heading) captured when the hold began."""
+        hold_pos, hold_yaw = self._capture_hold()
+        g = self.guid
+        g.kind = "pos"
+        g.pos = hold_pos
+        g.vel = (0.0, 0.0, 0.0)
+        g.z_rate = None
+        self._apply_yaw_cmd(g, "angle", hold_yaw)
+        g.limits = lim or self.limits()
+
+    def _capture_hold(self) -> tuple[tuple[float, float, float], float]:
+        """The hold point and heading, captured (braking point, current heading) if unset."""
         if self.hold_pos is None:
             self.hold_pos = self._braking_point()
         if self.hold_yaw is None:
             self.hold_yaw = self.body.psi
-        g = self.guid
-        g.kind = "pos"
-        g.pos = self.hold_pos
-        g.vel = (0.0, 0.0, 0.0)
-        g.z_rate = None
-        self._apply_yaw_cmd(g, "angle", self.hold_yaw)
-        g.limits = lim or self.limits()
+        return self.hold_pos, self.hold_yaw
 
     def _braking_point(self) -> tuple[float, float, float]:
         b = self.body
@@ -1239,17 +1261,13 @@ class Autopilot:
 
     def descend_in_place(self, rate: float, lim: Limits | None = None) -> None:
         """Vertical descent at ``rate`` m/s (positive), holding x/y."""
-        if self.hold_pos is None:
-            self.hold_pos = self._braking_point()
-        if self.hold_yaw is None:
-            self.hold_yaw = self.body.psi
+        hold_pos, hold_yaw = self._capture_hold()
         g = self.guid
         g.kind = "pos"
-        ez = self.body.est[2]
-        g.pos = (self.hold_pos[0], self.hold_pos[1], ez)
+        g.pos = (hold_pos[0], hold_pos[1], self.body.est[2])
         g.vel = (0.0, 0.0, 0.0)
         g.z_rate = -abs(rate)
-        self._apply_yaw_cmd(g, "angle", self.hold_yaw)
+        self._apply_yaw_cmd(g, "angle", hold_yaw)
         lm = lim or self.limits()
         g.limits = Limits(lm.speed_h, lm.speed_up, max(lm.speed_dn, abs(rate)), lm.accel_h,
                           lm.accel_z, lm.yaw_rate)  # fmt: skip
