@@ -441,7 +441,7 @@ class Px4(Autopilot):
 
     def cmd_reposition(self, cmd: Command) -> int:
         p = cmd.params
-        lat, lon = (p[4] * 1e-7, p[5] * 1e-7) if cmd.is_int else (p[4], p[5])
+        lat, lon = cmd.lat_lon()
         alt = p[6]
         e, n, u = self.body.est
         if math.isfinite(lat) and math.isfinite(lon) and (lat or lon):
@@ -450,7 +450,7 @@ class Px4(Autopilot):
             u = alt - self.plane.amsl
         self._set_mode(MAIN_AUTO, SUB_LOITER)
         self.reposition = (e, n, u)
-        if math.isfinite(p[1]) and p[0] > 0:
+        if math.isfinite(p[0]) and p[0] > 0:  # param1: ground speed (-1/NaN: unchanged)
             self.speed_override = p[0]
         return ACCEPTED
 

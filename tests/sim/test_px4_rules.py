@@ -10,6 +10,8 @@ import math
 import threading
 import time
 
+from pymavlink.dialects.v20 import ardupilotmega as mav
+from simharness import Harness
 from simhelpers import FAST, Client, free_udp_port
 
 from nectar_async.sim import Simulator
@@ -271,3 +273,27 @@ async def test_rtl_return_alt_and_land() -> None:
     texts = r["texts"]
     assert "Returning to launch\t" in texts  # type: ignore[operator]
     assert "RTL: land at destination\t" in texts  # type: ignore[operator]
+
+
+def test_do_reposition_speed_and_command_int_position() -> None:
+    """DO_REPOSITION: param1 is the speed (applied even when param2 is NaN, as
+    MAVSDK leaves unused params), -1 keeps it; COMMAND_INT carries degE7."""
+    h = Harness("px4")
+    h.px4_airborne()
+    nan = math.nan
+    assert h.cmd(192, 3.0, nan, nan, nan, nan, nan, nan) == 0
+    assert h.ap.speed_override == 3.0
+    assert h.ap.reposition is not None
+    assert h.cmd(192, -1.0, 1, nan, nan, nan, nan, nan) == 0
+    assert h.ap.speed_override == 3.0  # -1: speed unchanged
+    lat, lon, _ = h.ap.home_geo
+    target_lat = lat + 10.0 / 111_320.0  # ~10 m north
+    amsl = h.ap.plane.amsl + 4.0
+    h.send(
+        mav.MAVLink_command_int_message(
+            1, 1, 5, 192, 0, 0, -1.0, 0, 0, nan, round(target_lat * 1e7), round(lon * 1e7), amsl
+        )
+    )
+    e, n, u = h.ap.reposition
+    assert abs(n - h.ap.home_local[1] - 10.0) < 0.05 and abs(e - h.ap.home_local[0]) < 0.05
+    assert abs(u - 4.0) < 1e-6
