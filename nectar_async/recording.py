@@ -370,7 +370,28 @@ def _subscribe_raw(source: RawPacketSource, callback: RawListener) -> Callable[[
     )
 
 
-class TlogWriter:
+class _FileRecorder:
+    """What both recorders report about the file they write."""
+
+    _file: _BackgroundFile
+
+    @property
+    def path(self) -> Path:
+        """The file being written."""
+        return self._file.path
+
+    @property
+    def records_written(self) -> int:
+        """Records (packets, lines) written to disk so far."""
+        return self._file.written
+
+    @property
+    def dropped(self) -> int:
+        """Records lost because the in-memory backlog was full (logged when it happens)."""
+        return self._file.dropped
+
+
+class TlogWriter(_FileRecorder):
     """Write every raw MAVLink packet of a link to a standard ``.tlog`` file.
 
     Args:
@@ -416,20 +437,6 @@ class TlogWriter:
         )
         self._detach: Callable[[], None] | None = None
 
-    @property
-    def path(self) -> Path:
-        return self._file.path
-
-    @property
-    def records_written(self) -> int:
-        """Packets written to disk so far."""
-        return self._file.written
-
-    @property
-    def dropped(self) -> int:
-        """Packets lost because the backlog was full."""
-        return self._file.dropped
-
     def write(self, packet: bytes, unix_time: float, incoming: bool = True) -> None:
         """Queue one packet (the raw-listener callback; never blocks, never raises on I/O)."""
         if incoming and not self._incoming:
@@ -471,7 +478,7 @@ class TlogWriter:
 # =========================================================================== drone view
 
 
-class FlightRecorder:
+class FlightRecorder(_FileRecorder):
     """Record the drone's own view of a flight to a JSON Lines file.
 
     Args:
@@ -552,18 +559,6 @@ class FlightRecorder:
         self._tg: anyio.abc.TaskGroup | None = None
         # Offset turning monotonic sample stamps into unix time.
         self._wall_offset = time.time() - time.monotonic()
-
-    @property
-    def path(self) -> Path:
-        return self._file.path
-
-    @property
-    def records_written(self) -> int:
-        return self._file.written
-
-    @property
-    def dropped(self) -> int:
-        return self._file.dropped
 
     @property
     def topics(self) -> tuple[str, ...]:
