@@ -26,6 +26,11 @@ DEFAULT_EKF_ORIGIN = (-35.3632620, 149.1652373, 584.0)
 
 _SPEED_TYPE = {"horizontal": 1.0, "up": 2.0, "down": 3.0}
 
+PARAM_ALIASES: dict[str, str] = {"WP_JERK": "WPNAV_JERK"}
+"""Same-unit alternates tried when a vehicle lacks a name (SPEC 9: "set_param each (+alias)").
+Firmware that renamed the WPNAV_* speeds to WP_* kept WPNAV_JERK (already m/s³) in some
+builds, so the jerk limit falls back to it."""
+
 
 class ArduPilotDrone(VehicleDrone):
     """An ArduCopter vehicle: GUIDED for every SDK motion."""
@@ -113,7 +118,14 @@ class ArduPilotDrone(VehicleDrone):
             return
         legacy = await self._param_names()
         for name, value in cfg.to_fcu_params(self.firmware, legacy_names=legacy).items():
-            await self._transport.set_param(name, value)
+            try:
+                await self._transport.set_param(name, value, timeout=self.PARAM_PROBE_TIMEOUT)
+            except ParameterError:
+                alias = PARAM_ALIASES.get(name)
+                if alias is None:
+                    raise
+                logger.info("%s is not on this vehicle; setting %s instead", name, alias)
+                await self._transport.set_param(alias, value)
         self._radius = cfg.waypoint_radius
 
     async def _ensure_ekf_origin(self) -> None:
