@@ -246,10 +246,12 @@ class VehicleDrone(ABC):
 
     @property
     def transport(self) -> VehicleTransport:
+        """The transport this drone flies through."""
         return self._transport
 
     @property
     def url(self) -> str:
+        """The connection string of the transport."""
         return self._transport.url
 
     @property
@@ -269,6 +271,7 @@ class VehicleDrone(ABC):
 
     @property
     def is_armed(self) -> bool:
+        """True while the motors are armed (from the latest heartbeat)."""
         s = self.telemetry.state.value
         return bool(s is not None and s.armed)
 
@@ -284,6 +287,7 @@ class VehicleDrone(ABC):
 
     @property
     def mode(self) -> str:
+        """Current flight mode name (``"GUIDED"``, ``"OFFBOARD"``, ``"AUTO.LAND"``, ...)."""
         s = self.telemetry.state.value
         return "UNKNOWN" if s is None else s.mode
 
@@ -294,68 +298,84 @@ class VehicleDrone(ABC):
 
     @property
     def pid_config(self) -> PositionPIDConfig:
+        """The per-axis PID configuration the navigator uses (see ``set_pid_config``)."""
         return self._pid_config
 
     @property
     def setpoint_config(self) -> SetpointConfig | None:
+        """The setpoint limits applied to the FCU, None until loaded."""
         return self._setpoint_config
 
     @property
     def takeoff_pose(self) -> TakeoffPose | None:
+        """Pose from ``takeoff()`` or ``set_takeoff_position()``: origin of TAKEOFF moves."""
         return self._takeoff
 
     # telemetry topics -----------------------------------------------------------------
 
     @property
     def state(self) -> Topic[VehicleState]:
+        """Heartbeat view: connected, armed, mode, system status."""
         return self.telemetry.state
 
     @property
     def local_pose(self) -> Topic[LocalPose]:
+        """EKF local pose in world ENU (origin = EKF origin), yaw ENU radians."""
         return self.telemetry.local_pose
 
     @property
     def vision_pose(self) -> Topic[LocalPose]:
+        """External vision pose in world ENU (VIO ODOMETRY or ``send_vision_pose``)."""
         return self.telemetry.vision_pose
 
     @property
     def gps(self) -> Topic[GeoPoint]:
+        """WGS84 position: ``altitude`` is the ellipsoid height; ``amsl`` also filled."""
         return self.telemetry.gps
 
     @property
     def gps_info(self) -> Topic[GpsInfo]:
+        """Receiver fix type, satellites and accuracy."""
         return self.telemetry.gps_info
 
     @property
     def heading(self) -> Topic[float]:
+        """Compass heading, NED degrees in [0, 360)."""
         return self.telemetry.heading
 
     @property
     def rel_alt(self) -> Topic[float]:
+        """Height above home (m)."""
         return self.telemetry.rel_alt
 
     @property
     def rangefinder(self) -> Topic[float]:
+        """Latest down-facing distance (m), AGL."""
         return self.telemetry.rangefinder
 
     @property
     def attitude(self) -> Topic[Attitude]:
+        """Roll/pitch (FLU) and yaw (ENU), radians, with body rates."""
         return self.telemetry.attitude
 
     @property
     def home(self) -> Topic[HomePosition]:
+        """Home position (WGS84 point and its local ENU coordinates)."""
         return self.telemetry.home
 
     @property
     def battery(self) -> Topic[BatteryState]:
+        """Battery voltage, current and remaining fraction (None fields when not measured)."""
         return self.telemetry.battery
 
     @property
     def landed_state(self) -> Topic[LandedState]:
+        """The FCU landed state (ON_GROUND, TAKEOFF, IN_AIR, LANDING)."""
         return self.telemetry.landed_state
 
     @property
     def status_text(self) -> Topic[StatusText]:
+        """Latest STATUSTEXT from the vehicle (also logged)."""
         return self.telemetry.status_text
 
     @property
