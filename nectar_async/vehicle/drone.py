@@ -1099,7 +1099,10 @@ class VehicleDrone(ABC):
         if altitude is not None:
             await self.move_to(z=altitude, reference=MoveReference.TAKEOFF, method=ekf,
                                timeout=timeout)  # fmt: skip
-        ok = await self.move_to(x=0.0, y=0.0, z=0.0, reference=MoveReference.TAKEOFF, method=ekf,
+        # SPEC 8 flies move_to(x=0, y=0, z=0, TAKEOFF), whose z=0 the ground-collision guard
+        # turns into "hold altitude" with a warning; z=None is that same move, minus the
+        # warning a user would otherwise see on every RTL.
+        ok = await self.move_to(x=0.0, y=0.0, z=None, reference=MoveReference.TAKEOFF, method=ekf,
                                 precision=0.3, timeout=timeout)  # fmt: skip
         if not ok:
             logger.warning("rtl: did not reach the takeoff position within %.0f s", timeout)
