@@ -98,6 +98,7 @@ class UdpAutopilot:
         self.beating = True
         self.armed = False
         self.sock: Any = None
+        self.send_lock: Any = None
         self.port = 0
 
     def pack(self, msg: Message) -> bytes:
@@ -106,12 +107,16 @@ class UdpAutopilot:
         return data
 
     async def send(self, msg: Message) -> None:
-        await self.sock.sendto(self.pack(msg), "127.0.0.1", self.port)
+        # the heartbeat task and the answering task share the socket, and anyio
+        # refuses two concurrent sends on one socket
+        async with self.send_lock:
+            await self.sock.sendto(self.pack(msg), "127.0.0.1", self.port)
 
     async def run(self, port: int) -> None:
         import anyio
 
         self.port = port
+        self.send_lock = anyio.Lock()
         async with await anyio.create_udp_socket(local_host="127.0.0.1") as sock:
             self.sock = sock
             async with anyio.create_task_group() as tg:

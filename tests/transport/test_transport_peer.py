@@ -130,8 +130,9 @@ async def test_raw_listener_and_malformed_bytes() -> None:
         assert all(ts > 1.6e9 for _, ts, _ in seen)  # unix time
         t.remove_raw_listener(seen.append)  # not registered: harmless
         before = t.link_stats().malformed
-        await ap.sock.sendto(b"\xfd\x09garbage-garbage-garbage", "127.0.0.1", ap.port)
-        await ap.sock.sendto(b"\x00\x01\x02", "127.0.0.1", ap.port)
+        async with ap.send_lock:  # the peer's own tasks send on this socket too
+            await ap.sock.sendto(b"\xfd\x09garbage-garbage-garbage", "127.0.0.1", ap.port)
+            await ap.sock.sendto(b"\x00\x01\x02", "127.0.0.1", ap.port)
         await wait_until(lambda: t.link_stats().malformed > before)
         res = await t.send_command(31000)  # the link still works
         assert res.result == 0

@@ -115,6 +115,8 @@ class MavlinkConnection:
         self._bytes_tx = 0
         self._sent = 0
         self._dropped_tx = 0
+        self._tx_queued = 0
+        """Messages queued for (or being sent by) the TX task; direct sends wait for zero."""
         self._tg: anyio.abc.TaskGroup | None = None
         self._tx_send: MemoryObjectSendStream[tuple[bytes, Peer | None]] | None = None
         self._tx_recv: MemoryObjectReceiveStream[tuple[bytes, Peer | None]] | None = None
@@ -316,14 +318,28 @@ class MavlinkConnection:
             raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed")
         data = self.encode(msg)
         peer = self._peers.get(system_id) if system_id is not None else None
-        try:
-            self._tx_send.send_nowait((data, peer))
-        except anyio.WouldBlock:
+        # Fast path: nothing queued ahead of this message, and the link can write
+        # without waiting (TCP into the event loop's buffer, UDP to the socket).
+        sent = None if self._tx_queued else self._send_direct(data, peer)
+        if sent is None:
+            try:
+                self._tx_send.send_nowait((data, peer))
+            except anyio.WouldBlock:
+                self._dropped_tx += 1
+                logger.warning(
+                    "TX queue full on %s: message %s dropped", self.endpoint, msg.get_type()
+                )
+                return
+            except (anyio.ClosedResourceError, anyio.BrokenResourceError):
+                raise TransportClosedError(
+                    f"MAVLink connection {self.endpoint} is closed"
+                ) from None
+            self._tx_queued += 1
+        elif sent:
+            self._sent += 1
+            self._bytes_tx += len(data)
+        else:
             self._dropped_tx += 1
-            logger.warning("TX queue full on %s: message %s dropped", self.endpoint, msg.get_type())
-            return
-        except (anyio.ClosedResourceError, anyio.BrokenResourceError):
-            raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed") from None
         if self._raw_listeners:
             wall = time.time()
             for listener in self._raw_listeners:
@@ -331,6 +347,15 @@ class MavlinkConnection:
                     listener(data, wall, False)
                 except Exception:
                     logger.exception("raw listener failed")
+
+    def _send_direct(self, data: bytes, peer: Peer | None) -> bool | None:
+        try:
+            return self.link.send_nowait(data, peer)
+        except (anyio.ClosedResourceError, anyio.BrokenResourceError):
+            raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed") from None
+        except OSError as exc:
+            logger.debug("send failed on %s: %s", self.endpoint, exc)
+            return False
 
     async def _tx_loop(self, rx: MemoryObjectReceiveStream[tuple[bytes, Peer | None]]) -> None:
         link = self.link
@@ -343,6 +368,8 @@ class MavlinkConnection:
                 except OSError as exc:
                     logger.debug("send failed on %s: %s", self.endpoint, exc)
                     ok = False
+                finally:
+                    self._tx_queued -= 1
                 if ok:
                     self._sent += 1
                     self._bytes_tx += len(data)

@@ -32,13 +32,16 @@ that peer, or to every known peer when ``peer`` is None.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import errno
 import logging
 import os
 import re
+import socket
 import sys
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Hashable
 from dataclasses import dataclass
 from types import TracebackType
@@ -253,6 +256,15 @@ class ByteLink(ABC):
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
         """Send ``data`` to ``peer`` (None: every known peer). False if dropped."""
 
+    def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
+        """Send ``data`` without waiting, if this link can right now.
+
+        True: handed to the OS (or to the event loop's write buffer, which keeps
+        the order); False: dropped and counted; None: this link cannot send
+        synchronously now, use :meth:`send`. The default is always None.
+        """
+        return None
+
     @property
     def local_address(self) -> tuple[str, int] | None:
         """Bound (host, port) of socket links, None otherwise."""
@@ -262,20 +274,37 @@ class ByteLink(ABC):
         return f"{type(self).__name__}({self.endpoint})"
 
 
+def _sending_socket(sock: anyio.abc.UDPSocket | anyio.abc.ConnectedUDPSocket) -> socket.socket:
+    """A duplicate of a UDP socket's descriptor, for synchronous non-blocking sends.
+
+    (The event loop's own socket object refuses direct sends; a dup shares the
+    socket and its non-blocking flag, and is closed with the link.)
+    """
+    raw = sock.extra(anyio.abc.SocketAttribute.raw_socket)
+    dup = socket.socket(raw.family, raw.type, raw.proto, fileno=os.dup(raw.fileno()))
+    dup.setblocking(False)
+    return dup
+
+
 class UdpListenLink(ByteLink):
     """UDP bound to a local port; replies go to every peer heard from (or one)."""
 
     def __init__(self, endpoint: Endpoint) -> None:
         super().__init__(endpoint)
         self._sock: anyio.abc.UDPSocket | None = None
+        self._raw: socket.socket | None = None
         self._peers: dict[tuple[str, int], None] = {}
 
     async def open(self) -> None:
         self._sock = await anyio.create_udp_socket(
             local_host=self.endpoint.host, local_port=self.endpoint.port, reuse_port=False
         )
+        self._raw = _sending_socket(self._sock)
 
     async def aclose(self) -> None:
+        raw, self._raw = self._raw, None
+        if raw is not None:
+            raw.close()
         if self._sock is not None:
             sock, self._sock = self._sock, None
             await sock.aclose()
@@ -306,6 +335,26 @@ class UdpListenLink(ByteLink):
                 self._peers[peer] = None
             return data, peer
 
+    def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
+        if self._sock is None:
+            raise anyio.ClosedResourceError
+        if isinstance(peer, tuple):
+            targets: list[tuple[str, int]] = [peer]
+        else:
+            targets = list(self._peers)
+            if len(targets) != 1:
+                return None  # none (dropped and counted by send()) or several
+        raw = self._raw
+        if raw is None:
+            return None
+        try:
+            raw.sendto(data, targets[0])
+        except BlockingIOError:
+            return None
+        except OSError as exc:
+            logger.debug("UDP send to %s failed: %s", targets[0], exc)
+        return True
+
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
         if self._sock is None:
             raise anyio.ClosedResourceError
@@ -327,13 +376,18 @@ class UdpConnectedLink(ByteLink):
     def __init__(self, endpoint: Endpoint) -> None:
         super().__init__(endpoint)
         self._sock: anyio.abc.ConnectedUDPSocket | None = None
+        self._raw: socket.socket | None = None
 
     async def open(self) -> None:
         self._sock = await anyio.create_connected_udp_socket(
             remote_host=self.endpoint.host, remote_port=self.endpoint.port
         )
+        self._raw = _sending_socket(self._sock)
 
     async def aclose(self) -> None:
+        raw, self._raw = self._raw, None
+        if raw is not None:
+            raw.close()
         if self._sock is not None:
             sock, self._sock = self._sock, None
             await sock.aclose()
@@ -354,6 +408,22 @@ class UdpConnectedLink(ByteLink):
             except OSError as exc:  # ECONNREFUSED after an ICMP port unreachable
                 logger.debug("UDP receive error ignored: %s", exc)
                 await anyio.sleep(0.05)
+
+    def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
+        if self._sock is None:
+            raise anyio.ClosedResourceError
+        raw = self._raw
+        if raw is None:
+            return None
+        try:
+            raw.send(data)
+        except BlockingIOError:
+            return None  # socket buffer full: let send() wait
+        except OSError as exc:
+            logger.debug("UDP send failed: %s", exc)
+            self.send_dropped += 1
+            return False
+        return True
 
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
         if self._sock is None:
@@ -384,8 +454,156 @@ class _Backoff:
         self.delay = self.initial
 
 
+class _TcpPipe:
+    """One live TCP connection of a :class:`TcpClientLink` (asyncio protocol).
+
+    Received chunks queue up and :meth:`receive` returns everything queued at
+    once; writes go straight into the transport's buffer (ordered, never
+    waiting), so a setpoint costs no task switch. Reading is paused only when
+    more than :attr:`MAX_READ_BUFFER` bytes wait unread.
+    """
+
+    MAX_READ_BUFFER = 1 << 20
+
+    def __init__(self, transport: asyncio.Transport, protocol: _TcpProtocol) -> None:
+        self.transport = transport
+        self.protocol = protocol
+
+    async def receive(self) -> bytes:
+        return await self.protocol.receive()
+
+    def write(self, data: bytes) -> bool:
+        """Queue ``data`` on the transport; False if the connection is closing."""
+        if self.transport.is_closing() or self.protocol.lost:
+            return False
+        self.transport.write(data)
+        return True
+
+    @property
+    def write_buffer_size(self) -> int:
+        return self.transport.get_write_buffer_size()
+
+    async def drain(self) -> None:
+        await self.protocol.drain()
+
+    async def aclose(self) -> None:
+        self.transport.close()
+
+
+class _TcpProtocol(asyncio.Protocol):
+    def __init__(self) -> None:
+        self.transport: asyncio.Transport | None = None
+        self.chunks: deque[bytes] = deque()
+        self.buffered = 0
+        self.lost = False
+        self.error: BaseException | None = None
+        self._reader: asyncio.Future[None] | None = None
+        self._writable = True
+        self._drainers: list[asyncio.Future[None]] = []
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        assert isinstance(transport, asyncio.Transport)
+        self.transport = transport
+
+    def data_received(self, data: bytes) -> None:
+        self.chunks.append(data)
+        self.buffered += len(data)
+        if self.buffered > _TcpPipe.MAX_READ_BUFFER and self.transport is not None:
+            self.transport.pause_reading()
+        self._wake()
+
+    def eof_received(self) -> bool:
+        self.lost = True
+        self._wake()
+        return False
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.lost = True
+        self.error = exc
+        self._wake()
+        self.resume_writing()
+
+    def pause_writing(self) -> None:
+        self._writable = False
+
+    def resume_writing(self) -> None:
+        self._writable = True
+        drainers, self._drainers = self._drainers, []
+        for fut in drainers:
+            if not fut.done():
+                fut.set_result(None)
+
+    def _wake(self) -> None:
+        fut = self._reader
+        if fut is not None and not fut.done():
+            fut.set_result(None)
+
+    async def receive(self) -> bytes:
+        while not self.chunks:
+            if self.lost:
+                if self.error is not None:
+                    raise anyio.BrokenResourceError from self.error
+                raise anyio.EndOfStream
+            fut = asyncio.get_running_loop().create_future()
+            self._reader = fut
+            try:
+                await fut
+            finally:
+                self._reader = None
+        chunks = self.chunks
+        data = chunks.popleft() if len(chunks) == 1 else b"".join(chunks)
+        chunks.clear()
+        if (
+            self.buffered > _TcpPipe.MAX_READ_BUFFER
+            and self.transport is not None
+            and not self.lost
+        ):
+            self.transport.resume_reading()
+        self.buffered = 0
+        return data
+
+    async def drain(self) -> None:
+        if self._writable or self.lost:
+            return
+        fut = asyncio.get_running_loop().create_future()
+        self._drainers.append(fut)
+        await fut
+
+
+class _StreamPipe:
+    """The same interface over an anyio socket stream (event loops other than asyncio)."""
+
+    def __init__(self, stream: anyio.abc.SocketStream) -> None:
+        self.stream = stream
+
+    async def receive(self) -> bytes:
+        return await self.stream.receive(65536)
+
+    async def send(self, data: bytes) -> None:
+        await self.stream.send(data)
+
+    async def aclose(self) -> None:
+        await self.stream.aclose()
+
+
+def _asyncio_loop() -> asyncio.AbstractEventLoop | None:
+    try:
+        return asyncio.get_running_loop()
+    except RuntimeError:
+        return None
+
+
 class TcpClientLink(ByteLink):
-    """TCP client that reconnects with exponential backoff when the connection drops."""
+    """TCP client that reconnects with exponential backoff when the connection drops.
+
+    On asyncio, the connection is an asyncio protocol: :meth:`send_nowait`
+    writes into the transport buffer without a task switch, and received bytes
+    are handed over in one piece per wake-up. A connection whose unsent bytes
+    exceed :attr:`MAX_WRITE_BUFFER` (a peer that stopped reading) drops new
+    writes and counts them, like a full serial port.
+    """
+
+    MAX_WRITE_BUFFER = 1 << 20
 
     def __init__(
         self,
@@ -398,14 +616,14 @@ class TcpClientLink(ByteLink):
         super().__init__(endpoint)
         self.connect_timeout = connect_timeout
         self._backoff = _Backoff(backoff_initial, backoff_max)
-        self._stream: anyio.abc.SocketStream | None = None
+        self._pipe: _TcpPipe | _StreamPipe | None = None
         self._closed = False
         self._connected_once = False
         self.connected_event = anyio.Event()
 
     @property
     def is_connected(self) -> bool:
-        return self._stream is not None
+        return self._pipe is not None
 
     async def open(self) -> None:
         self._closed = False
@@ -419,9 +637,17 @@ class TcpClientLink(ByteLink):
             )
 
     async def _connect_once(self) -> None:
+        loop = _asyncio_loop()
+        pipe: _TcpPipe | _StreamPipe
         with anyio.fail_after(self.connect_timeout):
-            stream = await anyio.connect_tcp(self.endpoint.host, self.endpoint.port)
-        self._stream = stream
+            if loop is not None:
+                transport, protocol = await loop.create_connection(
+                    _TcpProtocol, self.endpoint.host, self.endpoint.port
+                )
+                pipe = _TcpPipe(transport, protocol)
+            else:
+                pipe = _StreamPipe(await anyio.connect_tcp(self.endpoint.host, self.endpoint.port))
+        self._pipe = pipe
         if self._connected_once:
             self.reconnects += 1
             logger.info("TCP %s: reconnected", self.endpoint)
@@ -432,26 +658,26 @@ class TcpClientLink(ByteLink):
         self.connected_event.set()
 
     async def _drop(self, reason: object) -> None:
-        stream, self._stream = self._stream, None
-        if stream is not None:
+        pipe, self._pipe = self._pipe, None
+        if pipe is not None:
             logger.warning("TCP %s: connection lost (%s); reconnecting", self.endpoint, reason)
             with contextlib.suppress(Exception):
-                await stream.aclose()
+                await pipe.aclose()
         self.connected_event = anyio.Event()
 
     async def aclose(self) -> None:
         self._closed = True
-        stream, self._stream = self._stream, None
-        if stream is not None:
+        pipe, self._pipe = self._pipe, None
+        if pipe is not None:
             with contextlib.suppress(Exception):
-                await stream.aclose()
+                await pipe.aclose()
 
     async def receive(self) -> tuple[bytes, Peer]:
         while True:
             if self._closed:
                 raise anyio.ClosedResourceError
-            stream = self._stream
-            if stream is None:
+            pipe = self._pipe
+            if pipe is None:
                 try:
                     await self._connect_once()
                 except (OSError, TimeoutError) as exc:
@@ -462,22 +688,43 @@ class TcpClientLink(ByteLink):
                     await anyio.sleep(delay)
                 continue
             try:
-                return await stream.receive(65536), None
+                return await pipe.receive(), None
             except (anyio.EndOfStream, anyio.BrokenResourceError, OSError) as exc:
-                await self._drop(str(exc) or type(exc).__name__)
+                cause = exc.__cause__ if exc.__cause__ is not None else exc
+                await self._drop(str(cause) or type(cause).__name__)
                 await anyio.sleep(self._backoff.next())
             except anyio.ClosedResourceError:
                 if self._closed:
                     raise
                 await self._drop("closed")
 
-    async def send(self, data: bytes, peer: Peer | None = None) -> bool:
-        stream = self._stream
-        if stream is None:
+    def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
+        pipe = self._pipe
+        if pipe is None:
             self.send_dropped += 1
             return False
+        if not isinstance(pipe, _TcpPipe):
+            return None
+        if pipe.write_buffer_size > self.MAX_WRITE_BUFFER or not pipe.write(data):
+            # a peer that stopped reading, or a connection going down (the receive
+            # side notices and reconnects)
+            self.send_dropped += 1
+            return False
+        return True
+
+    async def send(self, data: bytes, peer: Peer | None = None) -> bool:
+        pipe = self._pipe
+        if pipe is None:
+            self.send_dropped += 1
+            return False
+        if isinstance(pipe, _TcpPipe):
+            if not pipe.write(data):
+                self.send_dropped += 1
+                return False
+            await pipe.drain()
+            return True
         try:
-            await stream.send(data)
+            await pipe.send(data)
         except (anyio.BrokenResourceError, anyio.ClosedResourceError, OSError) as exc:
             self.send_dropped += 1
             await self._drop(exc)
