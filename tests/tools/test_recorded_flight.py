@@ -77,6 +77,8 @@ async def test_recorded_flight_reads_back_and_plots(tmp_path: Path) -> None:
     targets_ev = [r for r in rows if r["kind"] == "target"]
     assert [t["method"] for t in targets_ev] == ["setpoint", "pid"]
     setpoint, pid_target = targets_ev
+    assert None not in (setpoint["x"], setpoint["y"], setpoint["z"])  # a full local target
+    assert setpoint["z"] == pytest.approx(1.2, abs=0.4)  # at the takeoff height
     assert pid_target["x"] is None and pid_target["y"] is not None  # only y given
     pid_rows = [r for r in rows if r["kind"] == "pid"]
     assert len(pid_rows) > 10 and all("vx" in r and "ey" in r for r in pid_rows)
