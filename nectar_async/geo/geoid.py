@@ -41,6 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from nectar_async.errors import GeoidUnavailableError
+from nectar_async.types import require_finite
 
 __all__ = [
     "DEFAULT_GEOID_PATHS",
@@ -64,18 +65,24 @@ DEFAULT_GEOID_PATHS: tuple[Path, ...] = (
 """Where GeographicLib installs the EGM96 5' geoid (the original's path first)."""
 
 
+def checked_latitude(name: str, value: float) -> float:
+    """``value`` as a latitude in degrees, or ValueError naming ``name``."""
+    v = require_finite(name, value)
+    if not -90.0 <= v <= 90.0:
+        raise ValueError(f"{name} must be within [-90, 90] degrees, got {v}")
+    return v
+
+
+def checked_longitude(name: str, value: float) -> float:
+    """``value`` as a longitude in degrees, or ValueError naming ``name``."""
+    v = require_finite(name, value)
+    if not -180.0 <= v <= 180.0:
+        raise ValueError(f"{name} must be within [-180, 180] degrees, got {v}")
+    return v
+
+
 def _validate_lat_lon(latitude: float, longitude: float) -> tuple[float, float]:
-    lat = float(latitude)
-    lon = float(longitude)
-    if not math.isfinite(lat):
-        raise ValueError(f"latitude must be a finite number, got {latitude!r}")
-    if not math.isfinite(lon):
-        raise ValueError(f"longitude must be a finite number, got {longitude!r}")
-    if not -90.0 <= lat <= 90.0:
-        raise ValueError(f"latitude must be within [-90, 90] degrees, got {lat}")
-    if not -180.0 <= lon <= 180.0:
-        raise ValueError(f"longitude must be within [-180, 180] degrees, got {lon}")
-    return lat, lon
+    return checked_latitude("latitude", latitude), checked_longitude("longitude", longitude)
 
 
 # ----------------------------------------------------------------------------- cubic fit

@@ -19,7 +19,10 @@ from geographiclib.geodesic import Geodesic
 
 from nectar_async.frames import heading_to_yaw
 from nectar_async.geo.geoid import GeoidModel
+from nectar_async.geo.geoid import checked_latitude as _lat
+from nectar_async.geo.geoid import checked_longitude as _lon
 from nectar_async.types import GlobalTarget
+from nectar_async.types import require_finite as _finite
 
 __all__ = [
     "WGS84_A",
@@ -43,30 +46,6 @@ WGS84_F = 1.0 / 298.257223563
 _E2 = WGS84_F * (2.0 - WGS84_F)
 
 _GEOD = Geodesic.WGS84
-
-
-def _finite(name: str, value: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    return v
-
-
-def _lat(name: str, value: float) -> float:
-    v = _finite(name, value)
-    if not -90.0 <= v <= 90.0:
-        raise ValueError(f"{name} must be within [-90, 90] degrees, got {v}")
-    return v
-
-
-def _lon(name: str, value: float) -> float:
-    v = _finite(name, value)
-    if not -180.0 <= v <= 180.0:
-        raise ValueError(f"{name} must be within [-180, 180] degrees, got {v}")
-    return v
 
 
 @functools.cache
