@@ -197,9 +197,14 @@ class SimVehicle:
     def _write(self, buf: bytes) -> None:
         self.sent_packets += 1
         if self._tcp is not None:
-            self._tcp.write(buf)
+            if self._tcp_batch is not None:
+                self._tcp_batch.append(buf)  # sent in one write at the end of the tick
+            else:
+                self._tcp.write(buf)
         if self._udp is not None:
-            self._udp.write(buf)
+            self._udp.write(buf)  # one datagram per packet, as PX4 does
+
+    _tcp_batch: list[bytes] | None = None
 
     def _on_messages(self, msgs: list[Any], link: Link) -> None:
         now = self._now()
@@ -246,9 +251,17 @@ class SimVehicle:
                 self._tcp.accepting = True
             if self._udp is not None:
                 self._udp.reset_remote()
-        self.ap.tick(now, dt)
-        if self.opts.vio:
-            self._vio_tick(now, dt)
+        # A tick's telemetry leaves in one TCP write (one segment, one wake-up
+        # of the client) instead of one per message.
+        self._tcp_batch = [] if self._tcp is not None else None
+        try:
+            self.ap.tick(now, dt)
+            if self.opts.vio:
+                self._vio_tick(now, dt)
+        finally:
+            batch, self._tcp_batch = self._tcp_batch, None
+            if batch and self._tcp is not None:
+                self._tcp.write(batch[0] if len(batch) == 1 else b"".join(batch))
 
     _reboot_done_pending = False
 
