@@ -8,6 +8,7 @@ so these tests can run in parallel with other suites.
 
 from __future__ import annotations
 
+import asyncio
 import os
 import socket
 import time
@@ -19,6 +20,11 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 FAST = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
+
+
+async def run_client[T](fn: Callable[..., T], *args: Any, timeout: float = 90.0) -> T:
+    """Run a blocking client function in a worker thread (the simulator keeps the loop)."""
+    return await asyncio.wait_for(asyncio.to_thread(fn, *args), timeout)
 
 
 def free_udp_port() -> int:

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import asyncio
 import math
 
-from simhelpers import FAST, Client
+from simhelpers import FAST, Client, run_client
 
 from nectar_async.sim import Simulator
 
@@ -54,7 +53,7 @@ async def test_mavutil_guided_takeoff_land() -> None:
     async with Simulator(firmware="ardupilot", tcp_base_port=0, **FAST) as sim:
         v = sim.vehicles[0]
         assert v.connection_string.startswith("tcp:127.0.0.1:")
-        out = await asyncio.wait_for(asyncio.to_thread(_mavutil_flight, v.connection_string), 60)
+        out = await run_client(_mavutil_flight, v.connection_string, timeout=60)
         allowed = {"HEARTBEAT", "STATUSTEXT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "TIMESYNC"}
         assert out["quiet_types"] <= allowed
         assert out["armed_ground_status"] == 3  # STANDBY while armed on the ground

@@ -5,20 +5,15 @@ Expected values cite ardupilot-copter-4.7-sitl/observations.md (the recording).
 
 from __future__ import annotations
 
-import asyncio
 import math
 import time
 
-from simhelpers import FAST, Client, ap_takeoff
+from simhelpers import FAST, Client, ap_takeoff, run_client
 
 from nectar_async.sim import Simulator
 
 # fast landing for tests: LAND_SPEED 50 cm/s is the recorded default
 FAST_LAND = {"LAND_SPEED": 150}
-
-
-def _run(fn, *args):  # type: ignore[no-untyped-def]
-    return asyncio.wait_for(asyncio.to_thread(fn, *args), 90)
 
 
 def _refusals(url: str) -> dict[str, object]:
@@ -69,7 +64,7 @@ def _refusals(url: str) -> dict[str, object]:
 
 async def test_refusal_rules_and_command_results() -> None:
     async with Simulator(firmware="ardupilot", tcp_base_port=0, boot_time=0.3, ekf_time=2.5) as sim:
-        r = await _run(_refusals, sim.vehicles[0].connection_string)
+        r = await run_client(_refusals, sim.vehicles[0].connection_string)
     assert r["arm_early"] == 4  # FAILED
     assert r["arm_text"] == "Arm: Need Position Estimate"
     assert r["takeoff_guided_disarmed"] == 4
@@ -118,7 +113,7 @@ def _boot_and_streams(url: str) -> dict[str, object]:
 
 async def test_boot_heartbeat_and_streams_only_on_request() -> None:
     async with Simulator(firmware="ardupilot", tcp_base_port=0, boot_time=1.5, ekf_time=4.0) as sim:
-        r = await _run(_boot_and_streams, sim.vehicles[0].connection_string)
+        r = await run_client(_boot_and_streams, sim.vehicles[0].connection_string)
     assert r["boot_hb"] == (0x59, 1)  # BOOT, recorded
     assert r["early_lpn"] == 0
     assert r["early_gpi"] >= 4
@@ -191,7 +186,7 @@ def _guided(url: str, sim_v) -> dict[str, object]:  # type: ignore[no-untyped-de
 async def test_guided_velocity_timeout_yaw_and_speed() -> None:
     async with Simulator(firmware="ardupilot", tcp_base_port=0, **FAST) as sim:
         v = sim.vehicles[0]
-        r = await _run(_guided, v.connection_string, v)
+        r = await run_client(_guided, v.connection_string, v)
     assert r["moving_at_2s"] > 0.9  # type: ignore[operator]
     assert r["stopped_at_6s"] < 0.1  # type: ignore[operator]
     assert 2.5 < r["travel"] < 4.5  # type: ignore[operator]  # recorded: 3.04 m
@@ -251,7 +246,7 @@ async def test_disarm_delay_and_rtl() -> None:
         firmware="ardupilot", tcp_base_port=0, param_overrides=FAST_LAND, **FAST
     ) as sim:
         v = sim.vehicles[0]
-        r = await _run(_rtl_and_disarm_delay, v.connection_string, v)
+        r = await run_client(_rtl_and_disarm_delay, v.connection_string, v)
     assert 1.5 < r["disarm_delay"] < 3.5  # type: ignore[operator]
     assert 4.8 < r["top"] < 5.3  # type: ignore[operator]  # RTL_ALT 500 cm
     end = r["end"]
@@ -287,7 +282,7 @@ def _global_frames(url: str, sim_v) -> dict[str, object]:  # type: ignore[no-unt
 async def test_global_relative_and_terrain_frames() -> None:
     async with Simulator(firmware="ardupilot", tcp_base_port=0, **FAST) as sim:
         v = sim.vehicles[0]
-        r = await _run(_global_frames, v.connection_string, v)
+        r = await run_client(_global_frames, v.connection_string, v)
     assert abs(r["rel"] - 4000) < 50  # type: ignore[operator]
     assert abs(r["north"] - 5.0) < 0.3  # type: ignore[operator]
     assert abs(r["terrain_rel"] - 5000) < 50  # type: ignore[operator]

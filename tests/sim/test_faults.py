@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import itertools
 import math
 import time
@@ -10,13 +9,9 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 from simharness import Harness
-from simhelpers import FAST, Client
+from simhelpers import FAST, Client, run_client
 
 from nectar_async.sim import Simulator
-
-
-def _run(fn, *args):  # type: ignore[no-untyped-def]
-    return asyncio.wait_for(asyncio.to_thread(fn, *args), 60)
 
 
 def _link_faults(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped-def]
@@ -71,7 +66,7 @@ def _link_faults(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped-d
 async def test_link_faults_loss_latency_outage_refusal() -> None:
     async with Simulator(firmware="ardupilot", tcp_base_port=0, seed=3, **FAST) as sim:
         v = sim.vehicles[0]
-        r = await _run(_link_faults, v.connection_string, v)
+        r = await run_client(_link_faults, v.connection_string, v, timeout=60)
     assert r["down_all"] == 0
     assert 12 <= r["down_half"] <= 28  # type: ignore[operator]  # 40 sent, half lost
     assert r["up_all"] == "no ack"
@@ -123,7 +118,7 @@ def _reboot(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped-def]
 async def test_reboot_drops_tcp_and_keeps_params() -> None:
     async with Simulator(firmware="ardupilot", tcp_base_port=0, boot_time=1.5, ekf_time=2) as sim:
         v = sim.vehicles[0]
-        r = await _run(_reboot, v.connection_string, v)
+        r = await run_client(_reboot, v.connection_string, v, timeout=60)
     assert r["ack"] == 0
     assert r["eof"]
     assert r["hb_after"] == 1  # BOOT again

@@ -5,22 +5,17 @@ Expected values cite px4-sih-1.16/observations.md (the recording).
 
 from __future__ import annotations
 
-import asyncio
 import math
 import threading
 import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 from simharness import Harness
-from simhelpers import FAST, Client, free_udp_port
+from simhelpers import FAST, Client, free_udp_port, run_client
 
 from nectar_async.sim import Simulator
 
 ARM_TEXT_CHUNKS = ("Arming denied: Resolve system health failures firs", "t\t")
-
-
-def _run(fn, *args):  # type: ignore[no-untyped-def]
-    return asyncio.wait_for(asyncio.to_thread(fn, *args), 90)
 
 
 def px4_sim(**kw: object) -> tuple[Simulator, str]:
@@ -103,7 +98,7 @@ async def test_default_streams_and_refusals() -> None:
     sim, url = px4_sim(ekf_time=2.5)
     async with sim:
         v = sim.vehicles[0]
-        r = await _run(_defaults_and_refusals, url)
+        r = await run_client(_defaults_and_refusals, url)
     assert r["hb_boot"] == (0x03040000, 0x1D, 0)  # AUTO.LOITER, UNINIT before ready
     assert r["arm_early"] == 1  # TEMPORARILY_REJECTED
     assert r["arm_chunks"] == ARM_TEXT_CHUNKS
@@ -167,7 +162,7 @@ async def test_offboard_loss_failsafe_lands() -> None:
     sim, url = px4_sim()
     async with sim:
         v = sim.vehicles[0]
-        r = await _run(_offboard_loss, url, v)
+        r = await run_client(_offboard_loss, url, v)
     assert r["hb_stream"] == (0x11, 3)  # OFFBOARD with a stream, STANDBY
     assert r["alt"] > 2.8  # type: ignore[operator]
     assert r["skipped_takeoff_state"] is None  # offboard takeoff skips TAKEOFF
@@ -220,7 +215,7 @@ async def test_takeoff_land_and_offboard_switch_in_air() -> None:
     sim, url = px4_sim()
     async with sim:
         v = sim.vehicles[0]
-        r = await _run(_takeoff_land_offboard_in_air, url, v)
+        r = await run_client(_takeoff_land_offboard_in_air, url, v)
     assert r["default_alt_text"] is not None
     assert 2.3 < r["alt"] < 2.6  # type: ignore[operator]  # MIS_TAKEOFF_ALT 2.5
     assert r["offboard_nosp"] == 1 and r["offboard_text"] is not None
@@ -265,7 +260,7 @@ async def test_rtl_return_alt_and_land() -> None:
     sim, url = px4_sim(param_overrides={"MPC_LAND_SPEED": 1.5})
     async with sim:
         v = sim.vehicles[0]
-        r = await _run(_rtl, url, v)
+        r = await run_client(_rtl, url, v)
     assert 5.7 < r["top"] < 6.4  # type: ignore[operator]
     end = r["end"]
     assert math.hypot(end[0], end[1]) < 1.2 and end[2] < 0.05  # type: ignore[index]
