@@ -28,6 +28,21 @@ if TYPE_CHECKING:
 VIO_COMPID = 197  # MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
 
 
+def _fraction(name: str, value: float) -> float:
+    """A probability in [0, 1] (a loss given in percent would silently drop everything)."""
+    v = float(value)
+    if not 0.0 <= v <= 1.0:  # also refuses NaN
+        raise ValueError(f"{name} must be a fraction in [0, 1], got {value!r}")
+    return v
+
+
+def _seconds(name: str, value: float) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v >= 0.0):
+        raise ValueError(f"{name} must be a finite number of seconds >= 0, got {value!r}")
+    return v
+
+
 class SimVehicle:
     """A simulated multirotor (ArduCopter or PX4 personality).
 
@@ -406,17 +421,19 @@ class SimVehicle:
     # --------------------------------------------------------------- faults
     def set_packet_loss(self, uplink: float = 0.0, downlink: float = 0.0) -> None:
         """Drop packets: ``uplink`` client->vehicle, ``downlink`` vehicle->client (0..1)."""
-        self.link_faults.uplink_loss = uplink
-        self.link_faults.downlink_loss = downlink
+        up, down = _fraction("uplink", uplink), _fraction("downlink", downlink)
+        self.link_faults.uplink_loss = up
+        self.link_faults.downlink_loss = down
 
     def set_latency(self, latency: float, jitter: float = 0.0) -> None:
         """Delay every packet (each direction) by ``latency`` ± ``jitter`` seconds."""
-        self.link_faults.latency = latency
-        self.link_faults.jitter = jitter
+        lat, jit = _seconds("latency", latency), _seconds("jitter", jitter)
+        self.link_faults.latency = lat
+        self.link_faults.jitter = jit
 
     def outage(self, seconds: float) -> None:
         """Drop all traffic in both directions for ``seconds`` (the autopilot keeps running)."""
-        self.link_faults.outage_until = self._now() + seconds
+        self.link_faults.outage_until = self._now() + _seconds("seconds", seconds)
 
     def refuse_next_command(self, result: int = 1, command: int | None = None) -> None:
         """Answer the next command (or the next ``command`` id) with ``result`` unexecuted.
@@ -444,7 +461,7 @@ class SimVehicle:
         self, probability: float = 0.1, amplitude: tuple[float, float] = (0.2, 0.3)
     ) -> None:
         """Add ±amplitude m spikes to that fraction of down-rangefinder samples."""
-        self.sensor_faults.spike_probability = probability
+        self.sensor_faults.spike_probability = _fraction("probability", probability)
         self.sensor_faults.spike_amplitude = amplitude
 
     def set_wind(self, east: float = 0.0, north: float = 0.0, up: float = 0.0) -> None:

@@ -250,3 +250,26 @@ def test_setpoint_message_types_and_messages_never_crash() -> None:
     h.send(mav.MAVLink_command_long_message(1, 1, 400, 0, *([math.nan] * 7)))
     h.run(0.5)
     assert h.v.ap.boot_ms() > 0
+
+
+def test_fault_settings_refuse_out_of_range_values() -> None:
+    """A loss in percent (or a negative delay) is refused before it silently breaks the link."""
+    h = Harness("ardupilot")
+    v = h.v
+    for bad in (20.0, -0.1, math.nan):
+        with pytest.raises(ValueError, match=r"uplink must be a fraction in \[0, 1\]"):
+            v.set_packet_loss(uplink=bad)
+        with pytest.raises(ValueError, match="probability must be a fraction"):
+            v.rangefinder_spikes(probability=bad)
+    with pytest.raises(ValueError, match="downlink must be a fraction"):
+        v.set_packet_loss(uplink=0.5, downlink=50)
+    assert v.link_faults.uplink_loss == 0.0  # nothing applied by a refused call
+    for latency, jitter in ((-0.1, 0.0), (math.inf, 0.0), (0.1, -0.01)):
+        with pytest.raises(ValueError, match="must be a finite number of seconds"):
+            v.set_latency(latency, jitter)
+    with pytest.raises(ValueError, match="seconds"):
+        v.outage(math.nan)
+    v.set_packet_loss(uplink=1.0, downlink=0.25)
+    v.set_latency(0.2, 0.05)
+    assert (v.link_faults.uplink_loss, v.link_faults.downlink_loss) == (1.0, 0.25)
+    assert (v.link_faults.latency, v.link_faults.jitter) == (0.2, 0.05)
