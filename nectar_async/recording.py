@@ -257,6 +257,12 @@ class _BackgroundFile:
         self._written = 0
         self._dropped = 0
         self._accepting = False
+        self._error: OSError | None = None
+
+    @property
+    def error(self) -> OSError | None:
+        """The write error that stopped the recording (None while it is fine)."""
+        return self._error
 
     @property
     def written(self) -> int:
@@ -268,6 +274,8 @@ class _BackgroundFile:
 
     def push(self, item: Any) -> None:
         if not self._accepting:
+            if self._error is not None:
+                self._dropped += 1  # the file broke: count what it no longer takes
             return
         if len(self._backlog) >= self._max_backlog:
             if self._dropped == 0:
@@ -293,18 +301,37 @@ class _BackgroundFile:
         return open(self.path, self._mode)
 
     async def _drain_loop(self) -> None:
-        while True:
+        while self._error is None:
             await anyio.sleep(_FLUSH_INTERVAL)
             await self._flush()
 
     async def _flush(self) -> None:
+        """Move the backlog to the file; a write error stops the recording, never the caller.
+
+        The writer task runs in the recorder's task group, whose scope spans the
+        user's ``async with`` body: an exception escaping here would cancel the
+        flight code (a full disk must not abort a landing).
+        """
         f = self._file
-        if not self._backlog or f is None:
+        if not self._backlog or f is None or self._error is not None:
             return
         items = [self._backlog.popleft() for _ in range(len(self._backlog))]
         blob = self._encode(items)
-        await anyio.to_thread.run_sync(f.write, blob)
+        try:
+            await anyio.to_thread.run_sync(f.write, blob)
+        except OSError as exc:
+            self._dropped += len(items)
+            self._fail(exc)
+            return
         self._written += len(items)
+
+    def _fail(self, exc: OSError) -> None:
+        if self._error is None:
+            self._error = exc
+            _log.error("%s %s: write failed, recording stopped: %s", self._what, self.path, exc)
+        self._accepting = False
+        self._dropped += len(self._backlog)
+        self._backlog.clear()
 
     async def close(
         self,
@@ -324,10 +351,16 @@ class _BackgroundFile:
                 with anyio.CancelScope(shield=True):
                     try:
                         await self._flush()
-                        await anyio.to_thread.run_sync(f.flush)
+                        if self._error is None:
+                            await anyio.to_thread.run_sync(f.flush)
+                    except OSError as exc:
+                        self._fail(exc)
                     finally:
                         self._file = None
-                        await anyio.to_thread.run_sync(f.close)
+                        try:
+                            await anyio.to_thread.run_sync(f.close)
+                        except OSError as exc:  # the last buffered bytes did not make it
+                            self._fail(exc)
                 if self._dropped:
                     _log.warning(
                         "%s %s: %d records were dropped", self._what, self.path, self._dropped
@@ -387,8 +420,17 @@ class _FileRecorder:
 
     @property
     def dropped(self) -> int:
-        """Records lost because the in-memory backlog was full (logged when it happens)."""
+        """Records lost: the in-memory backlog was full, or the file broke (both logged)."""
         return self._file.dropped
+
+    @property
+    def write_error(self) -> OSError | None:
+        """The I/O error (disk full, device gone) that stopped the recording, else None.
+
+        A failing disk never disturbs the flight code: the recorder logs the
+        error, stops writing and counts what it no longer takes as dropped.
+        """
+        return self._file.error
 
 
 class TlogWriter(_FileRecorder):
@@ -571,6 +613,9 @@ class FlightRecorder(_FileRecorder):
         """Add one row (``kind`` plus flat scalar ``fields``); stamped now unless ``monotonic``."""
         if not kind or kind == "meta":
             raise ValueError(f"invalid record kind {kind!r}")
+        if monotonic is not None and not math.isfinite(monotonic):
+            # a NaN stamp would only fail later, in the writer task (JSON has no NaN)
+            raise ValueError(f"record {kind!r}: monotonic stamp must be finite, got {monotonic!r}")
         stamp = time.time() if monotonic is None else monotonic + self._wall_offset
         row: dict[str, Any] = {"t": round(stamp, 6), "kind": kind}
         for key, value in fields.items():

@@ -160,6 +160,36 @@ async def test_tlog_backlog_overflow_is_counted(tmp_path: Path) -> None:
     assert tlog.records_written == 5
 
 
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full (Linux)")
+async def test_write_error_stops_recording_without_cancelling_the_caller(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """A full disk must not cancel the flight code running inside ``async with``."""
+    vehicle = _Codec(1)
+    body_finished = False
+    async with TlogWriter(Path("/dev/full")) as tlog:  # every write fails: ENOSPC
+        for _ in range(3000):  # more than a write buffer, so the write itself fails
+            tlog.write(_heartbeat(vehicle), time.time(), True)
+        await anyio.sleep(0.6)  # the writer task drains (and fails) meanwhile
+        tlog.write(_heartbeat(vehicle), time.time(), True)  # after the failure: counted
+        body_finished = True
+    assert body_finished
+    assert isinstance(tlog.write_error, OSError)
+    assert tlog.records_written == 0
+    assert tlog.dropped == 3001
+    assert any("write failed, recording stopped" in r.message for r in caplog.records)
+
+
+async def test_flight_recorder_refuses_non_finite_stamps(tmp_path: Path) -> None:
+    async with FlightRecorder(_RawSource(), tmp_path / "f.jsonl", events=False) as rec:
+        with pytest.raises(ValueError, match="monotonic stamp must be finite"):
+            rec.record("custom", {"a": 1}, monotonic=math.nan)
+        rec.record("custom", {"a": 1}, monotonic=time.monotonic())
+    assert rec.write_error is None
+    rows = [json.loads(line) for line in (tmp_path / "f.jsonl").read_text().splitlines()]
+    assert [r["kind"] for r in rows] == ["meta", "custom"]
+
+
 def test_flight_event_validation_and_freezing() -> None:
     data = {"x": 1.0, "name": "climb", "z": None}
     ev = FlightEvent("target", data, 12.0)
