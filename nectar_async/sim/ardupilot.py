@@ -540,9 +540,6 @@ class ArduCopter(Autopilot):
             self.set_mode(LAND)
             self.failsafe = True
 
-    def on_touchdown(self) -> None:
-        pass
-
     def on_liftoff(self) -> None:
         self.land_complete = False
         if self.takeoff is not None:

@@ -275,9 +275,6 @@ class Px4(Autopilot):
     def home_q(self) -> list[float]:
         return list(self.quaternion())
 
-    def gps_fix_type(self) -> int:
-        return 3
-
     def battery_mv(self) -> int:
         return 15300
 
