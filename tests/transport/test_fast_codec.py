@@ -1,4 +1,4 @@
-"""MavlinkConnection.encode's direct packer produces pymavlink's exact bytes."""
+"""MavlinkConnection's direct packer and decoder match pymavlink exactly."""
 
 from __future__ import annotations
 
@@ -8,7 +8,11 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from nectar_async.transport.mavlink.connection import MavlinkConnection, _fast_packer
+from nectar_async.transport.mavlink.connection import (
+    MavlinkConnection,
+    _decode_fast,
+    _fast_packer,
+)
 
 _INT_RANGES = {
     "uint8_t": (0, 255),
@@ -78,3 +82,68 @@ def test_char_and_array_messages_keep_pymavlink_packing() -> None:
     data = conn.encode(mavlink.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", 500.0, 9))
     (got,) = mavlink.MAVLink(None).parse_buffer(data) or []
     assert got.param_id == "WPNAV_SPEED" and got.param_value == 500.0
+
+
+def _same(a: Any, b: Any) -> None:
+    assert type(a) is type(b)
+    assert a.to_dict() == b.to_dict()
+    for attr in ("msgId", "incompat_flags", "compat_flags", "mlen", "seq", "srcSystem"):
+        assert getattr(a._header, attr) == getattr(b._header, attr), attr
+    assert a._header.srcComponent == b._header.srcComponent
+    assert (a._msgbuf, a._payload, a._crc, a._signed) == (b._msgbuf, b._payload, b._crc, b._signed)
+
+
+def test_fast_decoder_matches_pymavlink_for_every_scalar_message() -> None:
+    rng = random.Random(11)
+    enc = mavlink.MAVLink(None, 42, 1)
+    for cls in _scalar_classes():
+        for zeros in (False, True):
+            frame = bytes(_random_message(cls, rng, zeros).pack(enc))
+            enc.seq = (enc.seq + 1) % 256
+            msgs, used = _decode_fast(frame)
+            assert used == len(frame) and len(msgs) == 1, cls.__name__
+            (ref,) = mavlink.MAVLink(None).parse_buffer(frame) or []
+            _same(msgs[0], ref)
+
+
+def test_feed_splits_garbage_and_signed_or_text_frames_like_pymavlink() -> None:
+    rng = random.Random(3)
+    enc = mavlink.MAVLink(None, 7, 1)
+    frames = []
+    for k in range(300):
+        kind = k % 6
+        if kind == 0:
+            msg: Any = mavlink.MAVLink_statustext_message(4, b"hello %d" % k)  # char field
+        elif kind == 1:
+            frames.append(b"\x00\x55garbage")  # bad bytes between frames
+            msg = mavlink.MAVLink_heartbeat_message(2, 3, 81, 4, 4, 3)
+        elif kind == 2:
+            frame = bytearray(mavlink.MAVLink_attitude_message(k, 0.1, 0, 0, 0, 0, 0).pack(enc))
+            frame[-1] ^= 0xFF  # bad CRC
+            frames.append(bytes(frame))
+            enc.seq = (enc.seq + 1) % 256
+            continue
+        else:
+            msg = _random_message(rng.choice(_scalar_classes()), rng, False)
+        frames.append(bytes(msg.pack(enc)))
+        enc.seq = (enc.seq + 1) % 256
+    stream = b"".join(frames)
+    reference = mavlink.MAVLink(None)
+    reference.robust_parsing = True
+    expected = [m for m in reference.parse_buffer(stream) or [] if m.get_msgId() >= 0]
+    for trial in range(3):
+        conn = MavlinkConnection("udpin://127.0.0.1:0")
+        got: list[Any] = []
+        conn.add_wildcard(lambda m, _now, got=got: got.append(m))
+        if trial == 0:  # frame by frame, as a TCP peer usually delivers them
+            for frame in frames:
+                conn.feed(frame, now=0.0)
+        pos = len(stream) if trial == 0 else 0
+        while pos < len(stream):  # random chunking splits frames anywhere
+            step = rng.randint(1, 200)
+            conn.feed(stream[pos : pos + step], now=0.0)
+            pos += step
+        assert len(got) == len(expected)
+        for a, b in zip(got, expected, strict=True):
+            _same(a, b)
+        assert conn.stats().malformed > 0

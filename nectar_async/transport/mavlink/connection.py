@@ -72,6 +72,64 @@ def _fast_packer(cls: type[Any]) -> _FastPacker | None:
         return None
 
 
+_FastDecoder = tuple[type[Any], Callable[[bytes], tuple[Any, ...]], int, tuple[int, ...], int]
+_FAST_DECODERS: dict[int, _FastDecoder | None] = {}
+_Header = mavlink.MAVLink_header
+
+
+def _fast_decoder(msg_id: int) -> _FastDecoder | None:
+    """How to decode a message id directly: a known message whose fields are all scalars."""
+    cls = mavlink.mavlink_map.get(msg_id)
+    if cls is None or _fast_packer(cls) is None:
+        return None
+    return (cls, cls.unpacker.unpack, cls.unpacker.size, tuple(cls.orders), cls.crc_extra)
+
+
+def _decode_fast(data: bytes) -> tuple[list[Message], int]:
+    """Decode the leading whole, unsigned MAVLink 2 frames of scalar-only messages.
+
+    Returns the messages (as pymavlink's decoder builds them) and how many bytes
+    they used; it stops at the first byte it does not handle that way.
+    """
+    msgs: list[Message] = []
+    i = 0
+    n = len(data)
+    crc16 = _mcrf4xx
+    assert crc16 is not None
+    decoders = _FAST_DECODERS
+    while n - i >= 12 and data[i] == 253 and data[i + 2] == 0:
+        plen = data[i + 1]
+        end = i + 12 + plen
+        if end > n:
+            break
+        mid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+        dec = decoders.get(mid, _UNKNOWN)
+        if dec is _UNKNOWN:
+            dec = decoders[mid] = _fast_decoder(mid)
+        if dec is None:
+            break
+        cls, unpack, size, orders, crc_extra = dec
+        crc = data[end - 2] | (data[end - 1] << 8)
+        if crc16(bytes((crc_extra,)), crc16(data[i + 1 : end - 2], 0xFFFF)) != crc:
+            break  # pymavlink reports it (BAD_DATA)
+        payload = data[i + 10 : end - 2]
+        if plen < size:
+            payload += bytes(size - plen)  # MAVLink 2 trims trailing zeros
+        elif plen > size:
+            payload = payload[:size]
+        t = unpack(payload)
+        m = cls(*[t[k] for k in orders])
+        m._signed = False
+        frame = bytearray(data[i:end])
+        m._msgbuf = frame
+        m._payload = frame[6:-2]
+        m._crc = crc
+        m._header = _Header(mid, 0, data[i + 3], plen, data[i + 4], data[i + 5], data[i + 6])
+        msgs.append(m)
+        i = end
+    return msgs, i
+
+
 class _SendBuffer:
     """The ``file`` pymavlink's encoder writes to: collects the packed bytes."""
 
@@ -250,7 +308,19 @@ class MavlinkConnection:
         """Parse bytes and dispatch the messages (the RX loop's body; public for tests)."""
         self._bytes_rx += len(data)
         try:
-            msgs = self.mav.parse_buffer(data)
+            mav = self.mav
+            if not self.signing and _mcrf4xx is not None and len(mav.buf) == mav.buf_index:
+                # whole unsigned frames decode directly; anything else (a partial
+                # frame, bad bytes, signed or unknown messages) goes to pymavlink
+                msgs, used = _decode_fast(data)
+                mav.total_bytes_received += used
+                mav.total_packets_received += len(msgs)
+                if used < len(data):
+                    more = mav.parse_buffer(data[used:] if used else data)
+                    if more:
+                        msgs.extend(more)
+            else:
+                msgs = mav.parse_buffer(data)
         except Exception as exc:  # pymavlink should not raise with robust parsing; be sure
             logger.debug("parser error: %s", exc)
             self._malformed += 1
