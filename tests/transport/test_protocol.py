@@ -233,6 +233,21 @@ def test_rejection_carries_the_statustext() -> None:
     assert err.detail == "Arm: Need Position Estimate"
 
 
+def test_rejection_joins_a_chunked_statustext() -> None:
+    """PX4 splits texts over 50 chars into chunks sharing an id (recorded: the arming
+    refusal arrives as "...failures firs" + "t\\t")."""
+    ep, ap = bound()
+    op = ep.start_command(ARM, (1,), now=1.0)
+    head = b"Arming denied: Resolve system health failures firs"
+    ep.receive(ap(mavlink.MAVLink_statustext_message(2, head, 7, 0)), 1.01)
+    ep.receive(ap(mavlink.MAVLink_statustext_message(2, b"t\t", 7, 1)), 1.011)
+    ep.receive(ap(mavlink.MAVLink_statustext_message(2, b"second", 8, 0)), 1.012)
+    ep.receive(ap(ack(ARM, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)), 1.02)
+    err = op.error
+    assert isinstance(err, CommandRejectedError)
+    assert err.detail == "Arming denied: Resolve system health failures first; second"
+
+
 def test_one_outstanding_command_per_id() -> None:
     ep, ap = bound()
     ep.start_command(ARM, (1,), now=0.0)

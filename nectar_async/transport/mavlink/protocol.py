@@ -437,7 +437,8 @@ class _Peer:
     boot_ms: int | None = None
     capabilities: int | None = None
     flight_sw_version: int | None = None
-    texts: deque[tuple[float, str]] = field(default_factory=lambda: deque(maxlen=16))
+    texts: deque[tuple[float, str, int]] = field(default_factory=lambda: deque(maxlen=16))
+    """Recent STATUSTEXTs as (time, text, chunk id), chunks of one text joined."""
 
 
 class MavlinkEndpoint:
@@ -780,7 +781,7 @@ class MavlinkEndpoint:
         if result == MAV_RESULT_ACCEPTED:
             op._finish(res, None)
         else:
-            texts = [t for ts, t in peer.texts if ts >= op.started]
+            texts = [t.strip() for ts, t, _id in peer.texts if ts >= op.started]
             op._finish(None, CommandRejectedError(op.name, result, "; ".join(texts)))
 
     def cancel_command(self, command: int) -> None:
@@ -1051,9 +1052,15 @@ class MavlinkEndpoint:
         text = msg.text
         if isinstance(text, bytes):
             text = text.decode("utf-8", "replace")
-        text = str(text).split("\x00", 1)[0].strip()
-        if text:
-            self._peer.texts.append((now, text))
+        text = str(text).split("\x00", 1)[0]
+        chunk_id = int(getattr(msg, "id", 0) or 0)
+        texts = self._peer.texts
+        if chunk_id and texts and texts[-1][2] == chunk_id:
+            # a continuation chunk of a long text (PX4 splits texts over 50 chars)
+            ts, head, _ = texts[-1]
+            texts[-1] = (ts, head + text, chunk_id)
+        elif text.strip():
+            texts.append((now, text, chunk_id))
 
     def _fail_all(self, error: BaseException) -> None:
         ops: list[Operation[Any]] = [*self._commands.values(), *self._sets.values()]
