@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging as _logging
+
 from nectar_async.errors import (
     CapabilityNotSupportedError,
     CommandRejectedError,
@@ -44,6 +46,10 @@ from nectar_async.types import (
 from nectar_async.vehicle import ArduPilotDrone, Px4Drone, VehicleDrone, connect
 
 __version__ = "0.1.0"
+
+# A library logs, it does not print: without the application's own logging setup,
+# nothing reaches stderr (the standard NullHandler idiom).
+_logging.getLogger(__name__).addHandler(_logging.NullHandler())
 
 __all__ = [
     "AltitudeSource",
