@@ -162,3 +162,42 @@ async def test_serial_bad_baud_and_missing_device() -> None:
     finally:
         os.close(master)
         os.close(slave)
+
+
+async def test_tcp_client_send_nowait_keeps_order_and_close_ends_receive() -> None:
+    got = bytearray()
+    done = anyio.Event()
+
+    async def serve(stream: anyio.abc.SocketStream) -> None:
+        async with stream:
+            while len(got) < 3 * 200:
+                got.extend(await stream.receive())
+            done.set()
+            await anyio.sleep(10)
+
+    listener = await anyio.create_tcp_listener(local_host="127.0.0.1", local_port=0)
+    port = listener.extra(anyio.abc.SocketAttribute.local_port)
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(listener.serve, serve)
+        link = TcpClientLink(parse_connection_string(f"tcp://127.0.0.1:{port}"))
+        async with link:
+            for i in range(200):  # synchronous writes interleaved with awaited ones
+                chunk = b"%03d" % i
+                if i % 3:
+                    assert link.send_nowait(chunk) is True
+                else:
+                    assert await link.send(chunk)
+            with anyio.fail_after(5):
+                await done.wait()
+            assert bytes(got) == b"".join(b"%03d" % i for i in range(200))
+
+            async def close_soon() -> None:
+                await anyio.sleep(0.1)
+                await link.aclose()
+
+            tg.start_soon(close_soon)
+            with anyio.fail_after(2), pytest.raises(anyio.ClosedResourceError):
+                await link.receive()
+        assert link.send_nowait(b"late") is False and link.send_dropped == 1
+        tg.cancel_scope.cancel()
+    await listener.aclose()

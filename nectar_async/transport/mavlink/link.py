@@ -690,6 +690,8 @@ class TcpClientLink(ByteLink):
             try:
                 return await pipe.receive(), None
             except (anyio.EndOfStream, anyio.BrokenResourceError, OSError) as exc:
+                if self._closed:  # aclose() ended the connection under us
+                    raise anyio.ClosedResourceError from None
                 cause = exc.__cause__ if exc.__cause__ is not None else exc
                 await self._drop(str(cause) or type(cause).__name__)
                 await anyio.sleep(self._backoff.next())
