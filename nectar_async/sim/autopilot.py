@@ -344,6 +344,8 @@ class Autopilot:
             return
         self._statustext_id = (self._statustext_id % 0xFFFF) + 1
         chunks = [data[i : i + 50] for i in range(0, len(data), 50)]
+        if len(data) % 50 == 0:
+            chunks.append(b"")  # a full last chunk: an empty one ends the text (MAVLink rule)
         for seq, chunk in enumerate(chunks):
             self.emit(mav.MAVLink_statustext_message(severity, chunk, self._statustext_id, seq))
 
@@ -434,7 +436,8 @@ class Autopilot:
         elif cmd.command == CMD_GET_MESSAGE_INTERVAL:
             mid = ival(cmd.params[0])
             s = self.streams.get(mid)
-            us = round(s.interval * 1e6) if s is not None and s.interval > 0 else 0
+            # MESSAGE_INTERVAL: -1 = not being sent (MAVLink), else the period in µs
+            us = round(s.interval * 1e6) if s is not None and s.interval > 0 else -1
             self.emit(mav.MAVLink_message_interval_message(mid, us))
         elif cmd.command == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             self.reboot_requested = True

@@ -83,7 +83,8 @@ def _defaults_and_refusals(url: str) -> dict[str, object]:
         r["posctl_disarmed"] = c.set_mode_px4(3)
         hb = c.wait("HEARTBEAT", lambda m: m.custom_mode == 0x00030000, timeout=3)
         r["hb_posctl"] = (hb.base_mode, hb.system_status)
-        # interval -1 disables a stream, GET_MESSAGE_INTERVAL then reports 0
+        # interval -1 disables a stream; GET_MESSAGE_INTERVAL then reports -1 (MAVLink:
+        # "-1: the stream is disabled"; no recording covers this case)
         assert c.command(511, 245, -1) == 0
         c.m.mav.command_long_send(1, 1, 510, 0, 245, 0, 0, 0, 0, 0, 0)
         r["mi_disabled"] = c.wait("MESSAGE_INTERVAL", lambda m: m.message_id == 245, 2).interval_us
@@ -120,7 +121,7 @@ async def test_default_streams_and_refusals() -> None:
     assert r["arm_in_land_on_ground"] == 1
     assert r["hb_loiter_ready"] == (0x1D, 3)
     assert r["posctl_disarmed"] == 0 and r["hb_posctl"] == (0x51, 0)
-    assert r["mi_disabled"] == 0
+    assert r["mi_disabled"] == -1
     assert r["ess_after_disable"] == 0
 
 

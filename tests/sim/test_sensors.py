@@ -149,3 +149,18 @@ def test_px4_set_mode_message_and_mode_names() -> None:
     assert h.v.mode == "AUTO.LAND"
     h.send(mav.MAVLink_set_mode_message(1, 1, 6 << 16))
     assert h.v.mode == "OFFBOARD" and h.v.custom_mode == 0x00060000
+
+
+def test_long_statustext_chunks_end_with_a_short_chunk() -> None:
+    """MAVLink: a chunked text ends with a chunk shorter than 50 bytes, an empty one when
+    the text fills its last chunk exactly (else a receiver waits for more)."""
+    h = Harness("ardupilot")  # (PX4 appends a TAB to its texts, as recorded)
+    h.run(0.5)
+    for text in ("x" * 100, "y" * 73):
+        n = len(h.out)
+        h.ap.statustext(6, text)
+        chunks = [m for m in h.out[n:] if m.get_type() == "STATUSTEXT"]
+        assert len({m.id for m in chunks}) == 1 and chunks[0].id != 0
+        assert [m.chunk_seq for m in chunks] == list(range(len(chunks)))
+        assert "".join(m.text for m in chunks) == text
+        assert len(chunks[-1].text) < 50
