@@ -107,10 +107,20 @@ class Client:
         return out
 
     def command(self, cmd: int, *params: float, confirmation: int = 0, timeout: float = 3.0) -> int:
+        """COMMAND_LONG with a GCS's retransmission: up to 3 sends, ``timeout`` in all."""
         p = list(params) + [0.0] * (7 - len(params))
-        self.m.mav.command_long_send(self.target, 1, cmd, confirmation, *p)
-        ack = self.wait("COMMAND_ACK", lambda a: a.command == cmd, timeout=timeout)
-        return int(ack.result)
+        attempts = 3
+        each = timeout / attempts
+        for attempt in range(attempts):
+            self.m.mav.command_long_send(self.target, 1, cmd, confirmation + attempt, *p)
+            try:
+                ack = self.wait("COMMAND_ACK", lambda a: a.command == cmd, timeout=each)
+            except AssertionError:
+                if attempt == attempts - 1:
+                    raise
+                continue
+            return int(ack.result)
+        raise AssertionError("unreachable")
 
     def command_int(self, cmd: int, *params: float, frame: int = 0, timeout: float = 3.0) -> int:
         p = list(params) + [0.0] * (7 - len(params))
