@@ -106,9 +106,12 @@ def main(argv: list[str]) -> int:
     if not args.quiet:
         handler = logging.StreamHandler(sys.stdout)
         handler.setFormatter(logging.Formatter("           %(message)s"))
-        vlog = logging.getLogger("nectar_async.vehicle")
-        vlog.addHandler(handler)
-        vlog.setLevel(logging.INFO)
+        # The vehicle's 1 Hz progress (INFO) and the autopilot's warnings (its refusals,
+        # failsafes: WARNING and above from the whole library) on stdout.
+        root = logging.getLogger("nectar_async")
+        root.addHandler(handler)
+        root.setLevel(logging.WARNING)
+        logging.getLogger("nectar_async.vehicle").setLevel(logging.INFO)
     return anyio.run(
         lambda: run_demo(args.firmware, record=args.record, side=args.side, altitude=args.altitude)
     )
