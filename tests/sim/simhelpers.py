@@ -106,8 +106,21 @@ class Client:
                 out.append(msg)
         return out
 
+    def drain(self, limit: float = 5.0) -> None:
+        """Read what is already queued (kept in ``seen``), so a following wait only has to
+        read fresh traffic: after a test thread slept, the socket holds seconds of PX4's
+        full-rate streams, and parsing them could eat an ACK timeout under load."""
+        deadline = time.monotonic() + limit
+        while time.monotonic() < deadline:
+            msg = self.m.recv_match(blocking=False)
+            if msg is None:
+                return
+            if msg.get_type() != "BAD_DATA":
+                self.seen.append(msg)
+
     def command(self, cmd: int, *params: float, confirmation: int = 0, timeout: float = 3.0) -> int:
         """COMMAND_LONG with a GCS's retransmission: up to 3 sends, ``timeout`` in all."""
+        self.drain()
         p = list(params) + [0.0] * (7 - len(params))
         attempts = 3
         each = timeout / attempts
@@ -123,6 +136,7 @@ class Client:
         raise AssertionError("unreachable")
 
     def command_int(self, cmd: int, *params: float, frame: int = 0, timeout: float = 3.0) -> int:
+        self.drain()
         p = list(params) + [0.0] * (7 - len(params))
         self.m.mav.command_int_send(
             self.target, 1, frame, cmd, 0, 0, p[0], p[1], p[2], p[3], int(p[4]), int(p[5]), p[6]
