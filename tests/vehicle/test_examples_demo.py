@@ -63,14 +63,29 @@ async def test_multi_vehicle_example() -> None:
         assert all(v.landed for v in sim.vehicles)
 
 
-async def test_demo_px4() -> None:
+async def test_demo_px4(tmp_path: Path) -> None:
+    """The demo flies, and with --record its flight opens in pymavlink's tlog reader."""
+    from pymavlink import mavutil
+
     from nectar_async.demo import run_demo
+    from nectar_async.tools import plot
 
     out = io.StringIO()
-    assert await run_demo("px4", out=out) == 0
+    assert await run_demo("px4", out=out, record=str(tmp_path / "rec")) == 0
     text = out.getvalue()
     for step in ("takeoff", "square side 4", "POSITION_GLOBAL", "RTL and land", "demo complete"):
         assert step in text
+    log = mavutil.mavlink_connection(str(tmp_path / "rec" / "flight.tlog"))
+    kinds: dict[str, int] = {}
+    while (msg := log.recv_match()) is not None:
+        kinds[msg.get_type()] = kinds.get(msg.get_type(), 0) + 1
+    log.close()
+    assert "BAD_DATA" not in kinds
+    for kind in ("HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED"):
+        assert kinds.get(kind, 0) > 10, kind
+    assert kinds.get("SET_POSITION_TARGET_GLOBAL_INT", 0) > 0  # the POSITION_GLOBAL waypoint
+    view = plot.load_flight(tmp_path / "rec" / "flight.jsonl")
+    assert len(view.targets) >= 9  # climb, 4 sides, 4 turns, waypoint, home
 
 
 def test_demo_cli_help(capsys: pytest.CaptureFixture[str]) -> None:
