@@ -362,18 +362,25 @@ class PymavlinkTransport(VehicleTransport):
             self._stream_task_running = False
 
     async def _request_streams(self) -> None:
+        # A lost or closed link ends this round quietly: LinkRestored schedules a new one.
         try:
             await self.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         except TransportClosedError:
             return
-        except (CommandRejectedError, CommandTimeoutError, NotConnectedError) as exc:
+        except NotConnectedError as exc:
+            logger.info("stream requests interrupted (%s); retried when the link returns", exc)
+            return
+        except (CommandRejectedError, CommandTimeoutError) as exc:
             logger.warning("AUTOPILOT_VERSION request failed: %s", exc)
         for msg_id, rate in self._stream_rates.items():
             try:
                 await self.set_message_interval(msg_id, rate)
             except TransportClosedError:
                 return
-            except (CommandRejectedError, CommandTimeoutError, NotConnectedError) as exc:
+            except NotConnectedError as exc:
+                logger.info("stream requests interrupted (%s); retried when the link returns", exc)
+                return
+            except (CommandRejectedError, CommandTimeoutError) as exc:
                 logger.warning(
                     "stream request for message %d at %g Hz failed: %s", msg_id, rate, exc
                 )
