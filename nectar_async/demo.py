@@ -44,6 +44,7 @@ async def run_demo(
     side: float = 2.0,
     altitude: float = 2.0,
     out: Any = None,
+    quiet: bool = False,
 ) -> int:
     """The demo mission as a coroutine; returns a process exit code."""
     from nectar_async.geo.gps import GPSUtils
@@ -54,7 +55,11 @@ async def run_demo(
     stream = out or sys.stdout
     t0 = time.monotonic()
 
+    bars: list[ProgressView] = []
+
     def say(text: str) -> None:
+        for view in bars:
+            view.end()
         print(f"[{time.monotonic() - t0:6.1f} s] {text}", file=stream, flush=True)
 
     ports: dict[str, Any] = (
@@ -73,6 +78,13 @@ async def run_demo(
 
             await stack.enter_async_context(record_flight(drone, record))
             say(f"recording to {record}")
+
+        if _is_tty(stream) and not quiet:
+            view = ProgressView(stream)
+            tg = await stack.enter_async_context(anyio.create_task_group())
+            tg.start_soon(view.follow, drone)
+            stack.callback(tg.cancel_scope.cancel)
+            bars.append(view)
 
         def where() -> str:
             p = drone.local_pose.value
@@ -101,19 +113,94 @@ async def run_demo(
     return 0 if ok else 1
 
 
+def _is_tty(stream: Any) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
+class ProgressView:
+    """Terminal bars for the drone's progress events (climb, distance to go).
+
+    :meth:`end` closes the active bar; the demo calls it before each step line so a
+    line never lands on a half-drawn bar.
+    """
+
+    MIN_DISTANCE = 0.05
+    """A move shorter than this (a yaw-only turn) gets no distance bar."""
+
+    def __init__(self, stream: Any) -> None:
+        from nectar_async.tools.progress import Progress
+
+        self._progress = Progress
+        self._stream = stream
+        self._bar: Any = None
+        self._task = ""
+        self._skip = False
+
+    def end(self) -> None:
+        if self._bar is not None:
+            self._bar.finish()
+        self._bar, self._task, self._skip = None, "", False
+
+    def on_event(self, kind: str, data: Any) -> None:
+        if kind != "progress":
+            if kind in ("phase", "target"):
+                self.end()
+            return
+        task = str(data.get("task"))
+        if task != self._task:
+            self.end()
+            self._task = task
+            if task == "climb":
+                goal = max(float(data.get("goal") or 0.0), 0.01)
+                self._bar = self._progress("takeoff climb", total=goal, unit="m",
+                                           stream=self._stream)  # fmt: skip
+            else:
+                first = float(data.get("distance") or 0.0)
+                self._skip = first < self.MIN_DISTANCE
+                if not self._skip:
+                    self._bar = self._progress("distance to go", total=first, unit="m",
+                                               stream=self._stream)  # fmt: skip
+        if self._bar is None:
+            return
+        if task == "climb":
+            self._bar.update(float(data.get("climb") or 0.0))
+        else:
+            self._bar.update_remaining(float(data.get("distance") or 0.0))
+
+    async def follow(self, drone: Any) -> None:
+        async for event in drone.events:
+            self.on_event(event.kind, event.data)
+
+
+async def show_progress(drone: Any, stream: Any) -> None:
+    """Draw the drone's progress events as terminal bars until the drone closes."""
+    await ProgressView(stream).follow(drone)
+
+
 def main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
     if not args.quiet:
         handler = logging.StreamHandler(sys.stdout)
         handler.setFormatter(logging.Formatter("           %(message)s"))
-        # The vehicle's 1 Hz progress (INFO) and the autopilot's warnings (its refusals,
-        # failsafes: WARNING and above from the whole library) on stdout.
+        # The autopilot's warnings (refusals, failsafes: WARNING and above from the whole
+        # library) on stdout; on a terminal the progress is drawn as bars, elsewhere the
+        # vehicle's 1 Hz progress log lines (INFO) are printed instead.
         root = logging.getLogger("nectar_async")
         root.addHandler(handler)
         root.setLevel(logging.WARNING)
-        logging.getLogger("nectar_async.vehicle").setLevel(logging.INFO)
+        if not _is_tty(sys.stdout):
+            logging.getLogger("nectar_async.vehicle").setLevel(logging.INFO)
     return anyio.run(
-        lambda: run_demo(args.firmware, record=args.record, side=args.side, altitude=args.altitude)
+        lambda: run_demo(
+            args.firmware,
+            record=args.record,
+            side=args.side,
+            altitude=args.altitude,
+            quiet=args.quiet,
+        )
     )
 
 

@@ -98,3 +98,38 @@ def test_demo_cli_help(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit):
         main(["--firmware", "inav"])
     assert sys.modules["nectar_async.demo"] is not None
+
+
+async def test_demo_draws_progress_bars_on_a_terminal() -> None:
+    """On a TTY the demo turns the drone's progress events into bars (climb, distance)."""
+    import anyio
+
+    from nectar_async.demo import show_progress
+    from nectar_async.events import EventStream, FlightEvent
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    class FakeDrone:
+        events = EventStream()
+
+    drone, out = FakeDrone(), Tty()
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(show_progress, drone, out)
+        await anyio.sleep(0.05)  # the reader subscribes
+        for ev in (
+            FlightEvent("progress", {"task": "climb", "climb": 0.5, "goal": 2.0}),
+            FlightEvent("progress", {"task": "climb", "climb": 2.0, "goal": 2.0}),
+            FlightEvent("phase", {"name": "settled"}),
+            FlightEvent("progress", {"task": "navigate", "distance": 4.0}),
+            FlightEvent("progress", {"task": "navigate", "distance": 1.0}),
+            FlightEvent("target", {"x": 1.0}),
+        ):
+            drone.events.publish(ev)
+            await anyio.sleep(0.05)
+        drone.events.close()
+    text = out.getvalue()
+    assert "takeoff climb [" in text and "100%" in text
+    assert "distance to go [" in text and "75%" in text  # 3 of 4 m done
+    assert text.count("\n") == 2  # each bar ends with a newline when its step ends
