@@ -286,20 +286,11 @@ def _sending_socket(sock: anyio.abc.UDPSocket | anyio.abc.ConnectedUDPSocket) ->
     return dup
 
 
-class UdpListenLink(ByteLink):
-    """UDP bound to a local port; replies go to every peer heard from (or one)."""
+class _UdpLink(ByteLink):
+    """What both UDP links share: an anyio socket plus its raw dup for direct sends."""
 
-    def __init__(self, endpoint: Endpoint) -> None:
-        super().__init__(endpoint)
-        self._sock: anyio.abc.UDPSocket | None = None
-        self._raw: socket.socket | None = None
-        self._peers: dict[tuple[str, int], None] = {}
-
-    async def open(self) -> None:
-        self._sock = await anyio.create_udp_socket(
-            local_host=self.endpoint.host, local_port=self.endpoint.port, reuse_port=False
-        )
-        self._raw = _sending_socket(self._sock)
+    _sock: anyio.abc.UDPSocket | anyio.abc.ConnectedUDPSocket | None
+    _raw: socket.socket | None
 
     async def aclose(self) -> None:
         raw, self._raw = self._raw, None
@@ -315,6 +306,22 @@ class UdpListenLink(ByteLink):
             return None
         addr = self._sock.extra(anyio.abc.SocketAttribute.local_address)
         return (str(addr[0]), int(addr[1]))
+
+
+class UdpListenLink(_UdpLink):
+    """UDP bound to a local port; replies go to every peer heard from (or one)."""
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        super().__init__(endpoint)
+        self._sock: anyio.abc.UDPSocket | None = None
+        self._raw: socket.socket | None = None
+        self._peers: dict[tuple[str, int], None] = {}
+
+    async def open(self) -> None:
+        self._sock = await anyio.create_udp_socket(
+            local_host=self.endpoint.host, local_port=self.endpoint.port, reuse_port=False
+        )
+        self._raw = _sending_socket(self._sock)
 
     @property
     def peers(self) -> tuple[tuple[str, int], ...]:
@@ -370,7 +377,7 @@ class UdpListenLink(ByteLink):
         return True
 
 
-class UdpConnectedLink(ByteLink):
+class UdpConnectedLink(_UdpLink):
     """UDP sending to one fixed remote address (``udpout``)."""
 
     def __init__(self, endpoint: Endpoint) -> None:
@@ -383,21 +390,6 @@ class UdpConnectedLink(ByteLink):
             remote_host=self.endpoint.host, remote_port=self.endpoint.port
         )
         self._raw = _sending_socket(self._sock)
-
-    async def aclose(self) -> None:
-        raw, self._raw = self._raw, None
-        if raw is not None:
-            raw.close()
-        if self._sock is not None:
-            sock, self._sock = self._sock, None
-            await sock.aclose()
-
-    @property
-    def local_address(self) -> tuple[str, int] | None:
-        if self._sock is None:
-            return None
-        addr = self._sock.extra(anyio.abc.SocketAttribute.local_address)
-        return (str(addr[0]), int(addr[1]))
 
     async def receive(self) -> tuple[bytes, Peer]:
         if self._sock is None:
