@@ -63,6 +63,7 @@ from .autopilot import (
     Stream,
     ival,
 )
+from .estimator import ARDUPILOT_SITL
 from .params import Encoding, ParamStore, load_table
 from .physics import Limits, wrap_pi
 
@@ -177,6 +178,7 @@ def add_rangefinder_params(store: ParamStore) -> None:
 class ArduCopter(Autopilot):
     autopilot_type = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
     firmware = "ardupilot"
+    estimator_model = ARDUPILOT_SITL
     capabilities = 0xFBEF
     param_index_on_named_reply = False
     default_land_detect_delay = 1.7
@@ -479,6 +481,46 @@ class ArduCopter(Autopilot):
                 self.hold(lim)
                 return
         self.track_setpoint(sp, lim, travel)
+
+    def fly_velocity(
+        self,
+        vel: tuple[float, float, float],
+        yaw_kind: str,
+        yaw: float = 0.0,
+        yaw_rate: float = 0.0,
+        lim: Limits | None = None,
+    ) -> None:
+        """GUIDED velocity control: ArduPilot shapes the requested velocity with its
+        acceleration limits and integrates it into a position target that the
+        position controller tracks (velocity feed-forward). A zero velocity is
+        therefore a position hold, whatever the velocity estimate does
+        (ardupilot-copter-4.7-sitl/velocity-hold.md)."""
+        lm = lim or self.limits()
+        dt = self.tick_dt
+        vt = self._vel_target
+        if vt is None or self.now - self._vel_target_t > 2.5 * dt:
+            e, n, u = self.body.est
+            ve, vn, vu = self.body.est_vel
+            vt = self._vel_target = [e, n, u, ve, vn, vu]
+        self._vel_target_t = self.now
+        # shape the velocity: acceleration-limited towards the request
+        dvx, dvy, dvz = vel[0] - vt[3], vel[1] - vt[4], vel[2] - vt[5]
+        dh = math.hypot(dvx, dvy)
+        step_h = max(lm.accel_h, 0.5) * dt
+        if dh > step_h:
+            dvx, dvy = dvx * step_h / dh, dvy * step_h / dh
+        step_z = max(lm.accel_z, 0.5) * dt
+        dvz = max(-step_z, min(step_z, dvz))
+        vt[3] += dvx
+        vt[4] += dvy
+        vt[5] += dvz
+        vt[0] += vt[3] * dt
+        vt[1] += vt[4] * dt
+        vt[2] += vt[5] * dt
+        self.goto((vt[0], vt[1], vt[2]), yaw_kind, yaw, yaw_rate, lm, (vt[3], vt[4], vt[5]))
+
+    _vel_target: list[float] | None = None
+    _vel_target_t = -1e9
 
     def land_rate(self, lim: Limits) -> float:
         high = self.p("LAND_SPEED_HIGH", 0.0) / 100.0 or lim.speed_dn

@@ -28,6 +28,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from .config import VehicleOptions
+from .estimator import IDEAL, EstimatorError, EstimatorModel
 from .faults import CommandFaults, SensorFaults
 from .geodesy import FastGeodetic, LocalTangentPlane, geoid_height
 from .params import ParamStore
@@ -200,6 +201,8 @@ class Autopilot:
     capabilities = 0
     param_index_on_named_reply = True  # PX4 gives the real index; ArduPilot 65535
     default_land_detect_delay = 1.0
+    estimator_model: EstimatorModel = IDEAL
+    """The personality's default estimator/GNSS imperfections (sim/estimator.py)."""
 
     def __init__(
         self,
@@ -233,6 +236,10 @@ class Autopilot:
         if opts.terrain is not None:
             self.body.terrain = opts.terrain
         self.body.z = self.body.ground_height()
+        model = IDEAL if opts.ideal else (opts.estimator or self.estimator_model)
+        self.est_err = EstimatorError(model, rng)
+        self.est_err.mark_boot_ground()
+        self._sync_estimate()
         self.guid = Guidance(kind="idle")
         self.armed = False
         self.arm_t = 0.0
@@ -751,6 +758,7 @@ class Autopilot:
 
     def tick(self, now: float, dt: float) -> None:
         self.now = now
+        self.tick_dt = dt
         self.update_mode(dt)
         b = self.body
         was_ground = b.on_ground
@@ -769,12 +777,22 @@ class Autopilot:
         self.run_streams()
 
     params_per_tick = 40
+    tick_dt = 0.02
 
     def post_physics(self, dt: float) -> None:
         pass
 
+    def _sync_estimate(self) -> None:
+        b = self.body
+        ee = self.est_err
+        b.nx, b.ny, b.nz = ee.offset
+        bias = ee.bias
+        b.vbias = (bias[0], bias[1], bias[2])
+
     def update_estimate(self, dt: float) -> None:
         b = self.body
+        self.est_err.step(dt, b.on_ground)
+        self._sync_estimate()
         dx, dy, dz = self.sf.ekf_drift
         if self.sf.gps_lost and not self.vision_ok():
             # dead reckoning: the estimate wanders
@@ -787,9 +805,9 @@ class Autopilot:
         if self.vision_pos is not None and self.vision_ok() and self.uses_vision():
             vx, vy, vz = self.vision_pos
             a = min(1.0, dt / 0.3)
-            b.ox += ((vx - b.x) - b.ox) * a
-            b.oy += ((vy - b.y) - b.oy) * a
-            b.oz += ((vz - b.z) - b.oz) * a
+            b.ox += ((vx - b.x - b.nx) - b.ox) * a
+            b.oy += ((vy - b.y - b.ny) - b.oy) * a
+            b.oz += ((vz - b.z - b.nz) - b.oz) * a
 
     def uses_vision(self) -> bool:
         return self.indoor or self.sf.gps_lost
@@ -938,8 +956,8 @@ class Autopilot:
         if not self.local_position_valid():
             return None
         x, y, z = self.est_ned()
-        b = self.body
-        return mav.MAVLink_local_position_ned_message(self.boot_ms(), x, y, z, b.vy, b.vx, -b.vz)
+        ve, vn, vu = self.body.est_vel
+        return mav.MAVLink_local_position_ned_message(self.boot_ms(), x, y, z, vn, ve, -vu)
 
     def global_position_valid(self) -> bool:
         return self.opts.gps or self.origin_set
@@ -949,6 +967,7 @@ class Autopilot:
             return None
         lat, lon = self.lat_lon()
         b = self.body
+        ve, vn, vu = b.est_vel
         hdg = int(math.degrees(b.psi) % 360.0 * 100) % 36000
         return mav.MAVLink_global_position_int_message(
             self.boot_ms(),
@@ -956,9 +975,9 @@ class Autopilot:
             round(lon * 1e7),
             round(self.amsl() * 1000),
             round(self.rel_alt() * 1000),
-            round(b.vy * 100),
-            round(b.vx * 100),
-            round(-b.vz * 100),
+            round(vn * 100),
+            round(ve * 100),
+            round(-vu * 100),
             hdg,
         )
 
@@ -976,12 +995,13 @@ class Autopilot:
             return mav.MAVLink_gps_raw_int_message(
                 self.boot_us(), 1 if self.opts.gps else 0, 0, 0, 0, 65535, 65535, 0, 65535, 0
             )
-        e, n = b.x, b.y
+        de, dn, du = self.est_err.gps_noise()
+        e, n = b.x + de, b.y + dn
         if self.sf.gps_noise > 0:
             e += self.rng.gauss(0.0, self.sf.gps_noise)
             n += self.rng.gauss(0.0, self.sf.gps_noise)
         lat, lon = self.world_geo.lat_lon(e, n)
-        amsl = self.world.amsl + b.z
+        amsl = self.world.amsl + b.z + du
         vel = math.hypot(b.vx, b.vy)
         cog = int(math.degrees(math.atan2(b.vx, b.vy)) % 360.0 * 100) if vel > 0.2 else 0
         return mav.MAVLink_gps_raw_int_message(
@@ -1194,11 +1214,11 @@ class Autopilot:
         b = self.body
         q = self.quaternion()
         c, s = math.cos(b.psi), math.sin(b.psi)
-        vn, ve = b.vy, b.vx
+        ve, vn, vu = b.est_vel
         fwd = vn * c + ve * s
         right = -vn * s + ve * c
         return mav.MAVLink_odometry_message(
-            self.boot_us(), 1, 12, x, y, z, list(q), fwd, right, -b.vz, 0.0, 0.0,
+            self.boot_us(), 1, 12, x, y, z, list(q), fwd, right, -vu, 0.0, 0.0,
             b.yaw_rate_now, [math.nan] + [0.0] * 20, [math.nan] + [0.0] * 20, 0, 1, 100,
         )  # fmt: skip
 

@@ -78,12 +78,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="a cylinder obstacle at ENU X,Y with radius R (repeatable)",
     )
     p.add_argument("--telemetry-scale", type=float, default=1.0, help="PX4 stream rate factor")
+    p.add_argument(
+        "--ideal",
+        action="store_true",
+        help="a perfect estimator and noise-free GPS (default: the recorded autopilot's "
+        "imperfections: PX4's walking velocity estimate and GNSS noise)",
+    )
     faults = p.add_argument_group("faults (applied to every vehicle)")
     faults.add_argument("--loss-up", type=float, default=0.0, help="client->vehicle loss 0..1")
     faults.add_argument("--loss-down", type=float, default=0.0, help="vehicle->client loss 0..1")
     faults.add_argument("--latency", type=float, default=0.0, help="seconds each way")
     faults.add_argument("--jitter", type=float, default=0.0)
-    faults.add_argument("--gps-noise", type=float, default=0.0, help="GPS sigma (m)")
+    faults.add_argument("--gps-noise", type=float, default=0.0, help="extra GPS_RAW_INT sigma (m)")
     faults.add_argument("--wind", type=_wind, default=None, help="EAST,NORTH m/s")
     faults.add_argument("--rangefinder-spikes", type=float, default=0.0, help="probability")
     p.add_argument("--duration", type=float, default=None, help=argparse.SUPPRESS)
@@ -133,6 +139,7 @@ def make_simulator(args: argparse.Namespace) -> Simulator:
         proximity=prox,
         obstacles=obstacles,
         telemetry_scale=args.telemetry_scale,
+        ideal=args.ideal,
     )
     for v in sim.vehicles:
         v.set_packet_loss(uplink=args.loss_up, downlink=args.loss_down)

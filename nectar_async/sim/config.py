@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from .estimator import EstimatorModel
+
 # CMAC, Canberra: the ArduPilot SITL default home (lat, lon, AMSL m)
 DEFAULT_HOME_ARDUPILOT = (-35.3632620, 149.1652373, 584.0)
 # Zurich: the PX4 SITL default home
@@ -76,3 +78,8 @@ class VehicleOptions:
     param_overrides: dict[str, float] = field(default_factory=dict)
     telemetry_scale: float = 1.0  # multiplies PX4's default stream rates (HEARTBEAT excluded)
     gps_alt_ellipsoid_is_amsl: bool = False  # True = SITL behaviour (no geoid separation)
+    ideal: bool = False
+    """True: a perfect estimate and a noise-free GNSS (for tests that need exact numbers).
+    The default reproduces the recorded autopilot's imperfections (sim/estimator.py)."""
+    estimator: EstimatorModel | None = None
+    """Estimator/GNSS error magnitudes; None = the personality's recorded default."""

@@ -18,6 +18,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 GRAVITY = 9.80665
+LIFTOFF_DEMAND = 0.2
+"""Vertical speed demand (m/s) that lifts a landed, armed vehicle off the ground."""
 TerrainFn = Callable[[float, float], float]
 
 
@@ -81,10 +83,15 @@ class Body:
     pitch: float = 0.0
     spool: float = 0.0  # 0 = stopped, 1 = ready to lift
     on_ground: bool = True
-    # estimate offset: estimate = truth + offset (EKF/vision drift)
+    # estimate offset: estimate = truth + offset (EKF/vision drift faults)
     ox: float = 0.0
     oy: float = 0.0
     oz: float = 0.0
+    # estimator error of the personality (sim/estimator.py): position and velocity
+    nx: float = 0.0
+    ny: float = 0.0
+    nz: float = 0.0
+    vbias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     # wind (ENU m/s) and the controller's low-passed estimate of the disturbance
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     _dist_est: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -95,7 +102,13 @@ class Body:
 
     @property
     def est(self) -> tuple[float, float, float]:
-        return self.x + self.ox, self.y + self.oy, self.z + self.oz
+        return self.x + self.ox + self.nx, self.y + self.oy + self.ny, self.z + self.oz + self.nz
+
+    @property
+    def est_vel(self) -> tuple[float, float, float]:
+        """The velocity the estimator reports (truth + velocity-estimate error)."""
+        bx, by, bz = self.vbias
+        return self.vx + bx, self.vy + by, self.vz + bz
 
     def ground_height(self) -> float:
         return self.terrain(self.x, self.y)
@@ -147,7 +160,9 @@ class Body:
         vdz = max(-max(lim.speed_dn, 0.05), min(max(lim.speed_up, 0.05), vdz))
 
         if self.on_ground:
-            if thrust and vdz > 0.05 and g.kind != "idle":
+            # Liftoff needs a clear climb demand (PX4/ArduPilot takeoff logic), not the
+            # few cm/s a position hold on a wandering estimate asks for.
+            if thrust and vdz > LIFTOFF_DEMAND and g.kind != "idle":
                 self.on_ground = False
             else:
                 self.vx = self.vy = self.vz = 0.0
@@ -157,11 +172,13 @@ class Body:
                 self.z = self.ground_height()
                 return False
 
-        # acceleration towards the desired velocity (first order, limited)
+        # acceleration towards the desired velocity (first order, limited); the velocity
+        # loop closes on the *estimated* velocity, so its error moves the truth
         tau = 0.35
-        axc = (vdx - self.vx) / tau
-        ayc = (vdy - self.vy) / tau
-        azc = (vdz - self.vz) / tau
+        bx, by, bz = self.vbias
+        axc = (vdx - self.vx - bx) / tau
+        ayc = (vdy - self.vy - by) / tau
+        azc = (vdz - self.vz - bz) / tau
         ah = math.hypot(axc, ayc)
         if ah > lim.accel_h > 0:
             k = lim.accel_h / ah

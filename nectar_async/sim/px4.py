@@ -65,6 +65,7 @@ from .autopilot import (
     Stream,
     ival,
 )
+from .estimator import PX4_SIH
 from .params import Encoding, ParamStore, load_table
 from .physics import Limits, wrap_pi
 
@@ -139,6 +140,7 @@ def encode_mode(main: int, sub: int) -> int:
 class Px4(Autopilot):
     autopilot_type = 12  # MAV_AUTOPILOT_PX4
     firmware = "px4"
+    estimator_model = PX4_SIH
     capabilities = 0xE8FF
     param_index_on_named_reply = True
     default_land_detect_delay = 1.0

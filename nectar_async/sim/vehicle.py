@@ -453,6 +453,21 @@ class SimVehicle:
     def set_gps_noise(self, sigma_m: float) -> None:
         self.sensor_faults.gps_noise = sigma_m
 
+    def set_velocity_error(self, east: float = 0.0, north: float = 0.0, up: float = 0.0) -> None:
+        """Pin the velocity-estimate error (m/s, ENU) instead of letting it walk.
+
+        The autopilot's velocity loop tracks ``truth + error``: with a zero-velocity
+        setpoint the truth moves at ``-error`` (PX4 recorded about ±0.15 m/s).
+        """
+        err = tuple(float(v) for v in (east, north, up))
+        if not all(math.isfinite(v) for v in err):
+            raise ValueError(f"velocity error must be finite m/s, got {err!r}")
+        self.ap.est_err.fixed_bias = (err[0], err[1], err[2])
+
+    def release_velocity_error(self) -> None:
+        """Let the velocity-estimate error walk again (the personality's model)."""
+        self.ap.est_err.fixed_bias = None
+
     def set_ekf_drift(self, east: float = 0.0, north: float = 0.0, up: float = 0.0) -> None:
         """Estimate drift in m/s (the reported position walks away from the truth)."""
         self.sensor_faults.ekf_drift = (east, north, up)
