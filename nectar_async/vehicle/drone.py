@@ -107,11 +107,26 @@ class TakeoffPose:
 
 
 @dataclass(frozen=True, slots=True)
+class _AxisHold:
+    """Axes a velocity command does not move, held at their call-time EKF position.
+
+    ``axes`` is the (x, y, z) mask in a world-fixed frame whose ENU yaw is
+    ``frame_yaw`` (x/y are only held when that frame does not turn with the
+    vehicle, i.e. not for a BODY velocity with a yaw rate).
+    """
+
+    point: Vec3
+    frame_yaw: float
+    axes: tuple[bool, bool, bool]
+
+
+@dataclass(frozen=True, slots=True)
 class _Velocity:
     velocity: Vec3
     frame: TargetFrame
     yaw_rate: float | None
     yaw: float | None
+    hold: _AxisHold | None = None
 
 
 _Setpoint = _Velocity | LocalTarget | GlobalTarget
@@ -138,6 +153,14 @@ class VehicleDrone(ABC):
     DEFAULT_MOVE_TIMEOUT: float = 60.0
     _pump_keeps_last: bool = False
     """True when the pump must keep re-sending the last setpoint (PX4 OFFBOARD)."""
+    _velocity_holds_axes: bool = False
+    """True when the SDK must hold the axes a velocity command does not move (PX4: a zero
+    velocity setpoint is not a hold there); False where the FCU does it (ArduPilot GUIDED
+    integrates the velocity into a position target)."""
+    HOLD_GAIN: float = 1.0
+    """Proportional gain (1/s) of the SDK's hold of an axis a velocity command does not move."""
+    HOLD_MAX_SPEED: float = 1.0
+    """Largest correction (m/s) that hold adds to a velocity command."""
 
     def __init__(
         self,
@@ -591,10 +614,28 @@ class VehicleDrone(ABC):
                     logger.warning("%s interrupted and the hold could not be sent: %s", name, exc)
             raise
 
+    def _held_velocity(self, sp: _Velocity, hold: _AxisHold) -> Vec3:
+        """The commanded velocity plus a P correction towards the hold point on held axes."""
+        p = self._ekf_pose()
+        v = sp.velocity
+        if p is None:
+            return v
+        k, cap = self.HOLD_GAIN, self.HOLD_MAX_SPEED
+        hx, hy, hz = hold.axes
+        cz = max(-cap, min(cap, k * (hold.point.z - p.z))) if hz else 0.0
+        if not (hx or hy):
+            return Vec3(v.x, v.y, v.z + cz)
+        rx, ry = rotate_xy(hold.point.x - p.x, hold.point.y - p.y, -hold.frame_yaw)
+        cx = max(-cap, min(cap, k * rx)) if hx else 0.0
+        cy = max(-cap, min(cap, k * ry)) if hy else 0.0
+        wx, wy = rotate_xy(cx, cy, hold.frame_yaw)
+        return Vec3(v.x + wx, v.y + wy, v.z + cz)
+
     async def _send(self, sp: _Setpoint) -> None:
         t = self._transport
         if isinstance(sp, _Velocity):
-            await t.send_velocity_target(sp.velocity, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw)
+            v = sp.velocity if sp.hold is None else self._held_velocity(sp, sp.hold)
+            await t.send_velocity_target(v, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw)
         elif isinstance(sp, LocalTarget):
             await t.send_local_target(sp)
         else:
@@ -694,7 +735,8 @@ class VehicleDrone(ABC):
         """Change the FCU's speed for ``axis``."""
 
     async def _load_firmware_config(self) -> None:
-        """Load (and apply, when one was given) the setpoint configuration."""
+        """Start the setpoint pump; load (and apply, when given) the setpoint configuration."""
+        self.start_task(self._setpoint_pump, name=f"setpoint-pump[{self.url}]")
         src = self._setpoint_config_source
         if src is None:
             return
@@ -1026,9 +1068,15 @@ class VehicleDrone(ABC):
         """Velocity command (m/s, ``yaw_rate`` rad/s CCW positive).
 
         BODY: forward/left/up; WORLD: east/north/up; TAKEOFF: along the takeoff
-        heading. With ``duration`` it moves that long then holds; without, the
-        command stays in force (re-sent by the setpoint pump) until the next
+        heading. With ``duration`` it moves that long then holds position; without,
+        the command stays in force (re-sent by the setpoint pump) until the next
         motion command, :meth:`hold` or the end of the drone's context.
+
+        What the command does not move is held: ``vz == 0`` is level flight at the
+        starting altitude, and a zero horizontal component keeps the cross-track
+        (BODY without a yaw rate, WORLD, TAKEOFF). ArduPilot does this natively
+        (GUIDED integrates velocity into a position target); on PX4 the SDK adds
+        the correction, because a zero velocity is not a hold there.
         """
         v = Vec3(require_finite("vx", vx), require_finite("vy", vy), require_finite("vz", vz))
         wz = require_finite("yaw_rate", yaw_rate)
@@ -1041,14 +1089,7 @@ class VehicleDrone(ABC):
             )
         self._require_ready("move_velocity")
         self._require_armed("move_velocity")
-        if reference is MoveReference.BODY:
-            sp = _Velocity(v, TargetFrame.BODY, wz, None)
-        elif reference is MoveReference.WORLD:
-            sp = _Velocity(v, TargetFrame.LOCAL, wz, None)
-        else:
-            assert self._takeoff is not None
-            ex, ey = rotate_xy(v.x, v.y, self._takeoff.yaw)
-            sp = _Velocity(Vec3(ex, ey, v.z), TargetFrame.LOCAL, wz, None)
+        sp = self._velocity_setpoint(v, wz, reference)
         async with self._motion("move_velocity"):
             await self._ensure_offboard_ready()
             self._last_setpoint = sp
@@ -1060,6 +1101,36 @@ class VehicleDrone(ABC):
             logger.info("move_velocity %s %s for %.1f s", reference.name, v, duration)
             await self.clock.sleep(duration)
             await self._after_motion()
+
+    def _velocity_setpoint(self, v: Vec3, wz: float, reference: MoveReference) -> _Velocity:
+        """The setpoint of ``move_velocity``; where the firmware needs it, with the axes the
+        command does not move held at their current EKF position (``vz == 0`` is level
+        flight; a zero horizontal component holds the cross-track when the axes are fixed in
+        the world: WORLD, TAKEOFF, or BODY without a yaw rate)."""
+        p = self._ekf_pose() if self._velocity_holds_axes else None
+        if reference is MoveReference.TAKEOFF:
+            assert self._takeoff is not None
+            frame_yaw = self._takeoff.yaw
+        elif reference is MoveReference.WORLD:
+            frame_yaw = 0.0
+        else:
+            frame_yaw = p.yaw if p is not None else 0.0
+        fixed = reference is not MoveReference.BODY or wz == 0.0
+        if reference is MoveReference.BODY and not (p is not None and fixed):
+            return _Velocity(v, TargetFrame.BODY, wz, None, self._z_hold(p, v))
+        ex, ey = rotate_xy(v.x, v.y, frame_yaw)
+        world = Vec3(ex, ey, v.z)
+        if p is None:
+            return _Velocity(world, TargetFrame.LOCAL, wz, None)
+        axes = (fixed and v.x == 0.0, fixed and v.y == 0.0, v.z == 0.0)
+        hold = _AxisHold(p.position, frame_yaw, axes) if any(axes) else None
+        return _Velocity(world, TargetFrame.LOCAL, wz, None, hold)
+
+    @staticmethod
+    def _z_hold(p: LocalPose | None, v: Vec3) -> _AxisHold | None:
+        if p is None or v.z != 0.0:
+            return None
+        return _AxisHold(p.position, 0.0, (False, False, True))
 
     async def _after_motion(self) -> None:
         """End of a timed motion: hold."""

@@ -8,13 +8,20 @@ updates one PID per axis and publishes a BODY velocity through the drone's
 the yaw within 3°.
 
 * yaw first: with a yaw target and a horizontal axis, phase 1 rotates in
-  place (zero translation) until ``|dyaw| <= 3°``; phase 2 translates with
-  both x and y active;
+  place, holding the call-time position on every axis, until
+  ``|dyaw| <= 3°``; phase 2 translates with both x and y active;
+* hold what is not moved: an axis given as None is excluded from the arrival
+  distance but *held* at its call-time value (the PID drives it back), never
+  left at zero velocity. On PX4 a zero-velocity setpoint is not a hold: the
+  velocity loop tracks an estimate whose error walks by about ±0.15 m/s and
+  the vehicle wanders by metres, down to the ground
+  (recorded: ``px4-sih-1.16/velocity-hold.md``). ArduPilot would hold by
+  itself (GUIDED integrates velocity into a position target); the rule is the
+  same on every firmware;
 * dead zone: an axis velocity is zeroed when ``|error| < precision / 2``;
-* only active axes are controlled and counted in the arrival distance; the
-  mask is applied in the reference frame of the move (BODY: the heading at
-  call time, TAKEOFF: the takeoff heading), then the error is rotated into
-  the current body frame;
+* the arrival mask is applied in the reference frame of the move (BODY: the
+  heading at call time, TAKEOFF: the takeoff heading); the control error is
+  rotated into the current body frame;
 * LIDAR / REL_ALT: the altitude error is ``altitude_target - reading``.
 
 :meth:`navigate_setpoint` hands the FCU a full target (local or global) and
@@ -131,6 +138,7 @@ class VehicleNavigator:
         next_log = start
         no_pose_since: float | None = None
         phase = 1 if yaw_first else 2
+        hold_point: Vec3 | None = None  # call-time position, held during phase 1
         distance = math.inf
         dyaw: float | None = None
         if drone.events.readers:
@@ -158,20 +166,19 @@ class VehicleNavigator:
                 await drone._emit_velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
             else:
                 no_pose_since = None
-                # ---- errors in the reference frame, masked
+                if hold_point is None:
+                    hold_point = p.position
+                # ---- world errors; inactive axes of the target hold their call-time value
                 ex_w = target.position.x - p.position.x
                 ey_w = target.position.y - p.position.y
+                ez = target.position.z - p.position.z
+                if az and alt_target is not None and altitude_reading is not None:
+                    reading = altitude_reading()
+                    ez = 0.0 if reading is None else alt_target - reading
+                # ---- arrival: active axes only, masked in the reference frame
                 rx, ry = rotate_xy(ex_w, ey_w, -target.frame_yaw)
                 rx = rx if ax else 0.0
                 ry = ry if ay else 0.0
-                if az:
-                    if alt_target is not None and altitude_reading is not None:
-                        reading = altitude_reading()
-                        ez = 0.0 if reading is None else alt_target - reading
-                    else:
-                        ez = target.position.z - p.position.z
-                else:
-                    ez = 0.0
                 dyaw = None if yaw_target is None else wrap_pi(yaw_target - p.yaw)
                 # ---- arrival
                 if distance_fn is not None and (ax or ay):
@@ -183,7 +190,8 @@ class VehicleNavigator:
                 if phase == 1 and yaw_ok:
                     logger.info("yaw aligned (%.1f°); translating", math.degrees(dyaw or 0.0))
                     phase = 2
-                    pids["yaw"].reset()
+                    for pid in pids.values():
+                        pid.reset()
                     continue
                 if phase == 2 and distance <= precision and yaw_ok:
                     await drone._emit_velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
@@ -195,15 +203,16 @@ class VehicleNavigator:
                         now - start,
                     )
                     return True
-                # ---- control: reference frame -> world -> current body frame
+                # ---- control: world -> current body frame (phase 1 holds the start point)
                 if phase == 1:
-                    rx = ry = 0.0  # rotate in place first
-                wx, wy = rotate_xy(rx, ry, target.frame_yaw)
-                bx, by = rotate_xy(wx, wy, -p.yaw)
+                    ex_w = hold_point.x - p.position.x
+                    ey_w = hold_point.y - p.position.y
+                    ez = hold_point.z - p.position.z
+                bx, by = rotate_xy(ex_w, ey_w, -p.yaw)
                 dead = precision / 2.0
                 vx = pids["x"].update(bx, now=now) if abs(bx) >= dead else 0.0
                 vy = pids["y"].update(by, now=now) if abs(by) >= dead else 0.0
-                vz = pids["z"].update(ez, now=now) if az and phase == 2 and abs(ez) >= dead else 0.0
+                vz = pids["z"].update(ez, now=now) if abs(ez) >= dead else 0.0
                 if dyaw is not None and abs(dyaw) >= YAW_THRESHOLD / 2.0:
                     wz = pids["yaw"].update(dyaw, now=now)
                 else:

@@ -2,7 +2,17 @@
 
 The offboard pump is a task of the drone's task group: it re-sends the last
 setpoint at :attr:`Px4Drone.PUMP_RATE_HZ` (hold at the current pose when
-idle). When the drone's context exits, or the program dies, the pump stops
+idle).
+
+Holding on PX4 is always a *position* setpoint, never a zero velocity: PX4's
+velocity loop tracks the estimated velocity, whose error walks by about
+±0.15 m/s, so a zero-velocity setpoint lets the vehicle wander by metres,
+down to the ground (recorded on PX4 1.16 SIH, ``velocity-hold.md``). So the
+pump's idle hold is a position setpoint of the hold point, PID moves hold
+their ``None`` axes in the SDK's loop, and ``move_velocity`` holds the axes
+it does not move (``vz == 0`` keeps the altitude; a zero horizontal
+component keeps the cross-track) with a P correction recomputed on every
+send of the pump. When the drone's context exits, or the program dies, the pump stops
 with it and PX4's own offboard-loss failsafe (COM_OF_LOSS_T) takes over,
 unlike a pump that outlives the script.
 """
@@ -35,6 +45,7 @@ class Px4Drone(VehicleDrone):
     """Seconds of setpoints streamed before asking for OFFBOARD (PX4 needs some within 1 s)."""
 
     _pump_keeps_last = True
+    _velocity_holds_axes = True
 
     @property
     def capabilities(self) -> Capabilities:
@@ -42,10 +53,6 @@ class Px4Drone(VehicleDrone):
         if "dds" in type(self._transport).__name__.lower():
             return Capabilities("px4", frozenset({NavigationMethod.POSITION_GLOBAL}))
         return Capabilities("px4")
-
-    async def _load_firmware_config(self) -> None:
-        await super()._load_firmware_config()
-        self.start_task(self._setpoint_pump, name=f"px4-offboard-pump[{self.url}]")
 
     async def _start_stream(self) -> None:
         if self._last_setpoint is None:

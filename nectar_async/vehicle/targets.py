@@ -16,9 +16,11 @@ Conventions:
 
 ``None`` semantics differ per method (SPEC 7):
 
-* PID / PID_EKF: ``None`` disables the axis (no velocity, not counted in the
-  arrival distance). The returned :class:`PidTarget` carries an ``active``
-  mask expressed in the reference frame (``frame_yaw``).
+* PID / PID_EKF: ``None`` takes the axis out of the arrival distance; the
+  navigator holds it at its call-time value (the target's value on that axis),
+  because a zero velocity is not a hold on PX4. The returned
+  :class:`PidTarget` carries an ``active`` mask expressed in the reference
+  frame (``frame_yaw``).
 * POSITION / POSITION_GLOBAL: ``None`` is a zero offset, i.e. a snapshot of
   the current value at call time; the FCU gets a full target.
 

@@ -40,6 +40,7 @@ class Harness:
     def _capture(self, buf: bytes) -> None:
         for m in self._parser.parse_buffer(buf) or []:
             m._t = self.t
+            m._agl = self.v.agl  # the truth when the message left
             self.out.append(m)
 
     @property

@@ -117,7 +117,7 @@ async def test_boot_heartbeat_and_streams_only_on_request() -> None:
     assert r["boot_hb"] == (0x59, 1)  # BOOT, recorded
     assert r["early_lpn"] == 0
     assert r["early_gpi"] >= 4
-    assert r["home_once"] == 584000
+    assert abs(r["home_once"] - 584000) <= 50  # home = the EKF altitude (within cm on SITL)
     assert abs(r["lpn_after"]) < 0.05  # type: ignore[arg-type]
     assert 4.0 <= r["att_rate"] <= 6.0  # type: ignore[operator]
     assert r["ess"] == 0  # EXTENDED_SYS_STATE is in no stream group

@@ -168,9 +168,8 @@ def test_rangefinder_spikes_within_amplitude() -> None:
     h.v.rangefinder_spikes(probability=0.3, amplitude=(0.2, 0.3))
     since = h.t
     h.run(5.0)
-    agl = h.v.agl
-    ds = [m.current_distance / 100.0 for m in h.msgs("DISTANCE_SENSOR", since) if m.id == 0]
-    errors = [d - agl for d in ds]
+    errors = [m.current_distance / 100.0 - m._agl for m in h.msgs("DISTANCE_SENSOR", since)
+              if m.id == 0]  # fmt: skip
     spikes = [e for e in errors if abs(e) > 0.1]
     assert 5 <= len(spikes) <= 30
     assert all(0.18 <= abs(e) <= 0.32 for e in spikes)
@@ -237,8 +236,10 @@ def test_gps_noise_spreads_gps_raw_int() -> None:
     mean = sum(lats) / len(lats)
     sd_m = math.sqrt(sum((x - mean) ** 2 for x in lats) / len(lats)) * 111_200
     assert 0.6 < sd_m < 1.5
-    gpi = h.msgs("GLOBAL_POSITION_INT", since)
-    assert len({m.lat for m in gpi}) <= 2  # the EKF output is not noisy
+    gpi = [m.lat * 1e-7 for m in h.msgs("GLOBAL_POSITION_INT", since)]
+    gmean = sum(gpi) / len(gpi)
+    gsd_m = math.sqrt(sum((x - gmean) ** 2 for x in gpi) / len(gpi)) * 111_200
+    assert gsd_m < 0.1 * sd_m  # the EKF output does not carry the receiver's noise
 
 
 def test_setpoint_message_types_and_messages_never_crash() -> None:

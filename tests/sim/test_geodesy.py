@@ -32,8 +32,10 @@ def test_tangent_plane_round_trip_and_geodesic_distance(home: tuple[float, float
 
 
 def test_amsl_global_target_ends_at_right_ellipsoid_height() -> None:
-    """GLOBAL_INT (AMSL) target 4 m above home at Zurich (N ~ +47.2 m)."""
-    h = Harness("px4", home=ZURICH)
+    """GLOBAL_INT (AMSL) target 4 m above home at Zurich (N ~ +47.2 m).
+
+    Exact numbers (geoid arithmetic): the ideal estimator and GNSS."""
+    h = Harness("px4", home=ZURICH, ideal=True)
     h.px4_airborne()
     lat, lon, amsl0 = h.v.home
     target_amsl = amsl0 + 4.0

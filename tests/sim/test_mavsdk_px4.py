@@ -74,7 +74,9 @@ async def test_mavsdk_arm_takeoff_offboard_velocity_land() -> None:
             await asyncio.sleep(1.0)
             moved = v.position[1] - y0
             assert 1.5 < moved < 4.5, moved
-            assert abs(v.position[0]) < 0.5
+            # a velocity setpoint is not a hold on PX4: the cross axis wanders with the
+            # velocity-estimate error (recorded ~0.15 m/s, 4 m in 40 s)
+            assert abs(v.position[0]) < 1.2
             await offboard.stop()
             await v.wait_for(lambda s: s.mode != "OFFBOARD", timeout=5)
             assert not v.failsafe
