@@ -20,13 +20,13 @@ from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
+from simharness import Harness
 
 from nectar_async.sim.estimator import IDEAL, PX4_SIH
 
-from simharness import Harness
-
-DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
-PX4_TLOG = DATA / "px4-sih-1.16" / "offboard-flight.tlog"
+DATA = Path(__file__).resolve().parents[1] / "data" / "px4-sih-1.16"
+PX4_TLOG = DATA / "ground-first-17s.tlog"  # excerpt of offboard-flight.tlog
+PX4_PROBE = DATA / "velocity-hold-probe.txt"
 
 VEL_ZERO = 0x0DC7  # velocity used, position/accel/yaw-rate ignored (the probe's mask)
 POS_ONLY = 0x0DF8  # position used (yaw ignored)
@@ -67,6 +67,21 @@ def _px4_hover_then_hold(seed: int, **opts: object) -> tuple[list[tuple], list[t
 def _max_wander(track: list[tuple]) -> float:
     x0 = track[0]
     return max(math.dist(p, x0) for p in track)
+
+
+def _probe_truth_alt(phase: str) -> list[float]:
+    """Truth altitude above the ground (m) of one phase of the recorded probe."""
+    rows = [line.split() for line in PX4_PROBE.read_text().splitlines() if line.strip()]
+    ground = 489.40  # truth alt AMSL on the ground (velocity-hold.md)
+    return [float(r[r.index("truth_alt=") + 1]) - ground for r in rows if r[1] == phase]
+
+
+def test_the_recording_itself_wanders_with_zero_velocity() -> None:
+    """The reference: PX4's zero-velocity hover reached the ground from 1.7 m."""
+    hover = _probe_truth_alt("hover-vel0")
+    assert len(hover) >= 15
+    assert max(hover) - min(hover) > 1.0
+    assert min(hover) < 0.05  # on the ground
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
