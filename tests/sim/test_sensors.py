@@ -12,6 +12,7 @@ from simhelpers import free_udp_port
 
 from nectar_async.sim import Obstacle, ProximitySensor
 from nectar_async.sim.cli import main, make_simulator, parse_args
+from nectar_async.sim.estimator import PX4_SIH
 
 
 def test_down_rangefinder_follows_terrain_profile() -> None:
@@ -106,6 +107,11 @@ def test_cli_parser_and_simulator_config() -> None:
     assert sim.vehicles[2].udp_remote_port == 14570
     assert sim.vehicles[1].link_faults.downlink_loss == 0.1
     assert sim.vehicles[0].opts.proximity[0].orientation == 0
+    assert not sim.vehicles[0].opts.ideal  # realistic by default
+    px4 = make_simulator(parse_args(["--firmware", "px4"]))
+    assert px4.vehicles[0].ap.est_err.model is PX4_SIH
+    ideal = make_simulator(parse_args(["--firmware", "px4", "--ideal"]))
+    assert ideal.vehicles[0].opts.ideal and ideal.vehicles[0].ap.est_err.model.is_ideal
 
 
 async def test_cli_main_runs_and_prints_endpoints(capsys: pytest.CaptureFixture[str]) -> None:
