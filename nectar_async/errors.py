@@ -8,6 +8,7 @@ __all__ = [
     "CommandTimeoutError",
     "ConfigError",
     "ConnectionLostError",
+    "ControlLostError",
     "GeoidUnavailableError",
     "NectarError",
     "NotArmedError",
@@ -51,6 +52,11 @@ class NotConnectedError(NectarError, ConnectionError):
 
 class ConnectionLostError(NotConnectedError):
     """The autopilot link was lost while an operation was waiting on it."""
+
+
+class ControlLostError(NectarError):
+    """The autopilot left the SDK's control mode on its own (a failsafe chose to return or
+    land) while a motion was running; the SDK does not override that decision."""
 
 
 class TransportClosedError(NotConnectedError):

@@ -17,6 +17,7 @@ The vehicle core above never sees a wire message.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import AsyncIterator, Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
@@ -185,7 +186,12 @@ class VehicleTransport(ABC):
     @property
     @abstractmethod
     def is_connected(self) -> bool:
-        """True while autopilot heartbeats are arriving (raw link state)."""
+        """True while the autopilot is heard (raw link state)."""
+
+    def silence(self) -> float:
+        """Seconds since the autopilot was last heard (0 while connected, inf when lost,
+        unless the transport knows better)."""
+        return 0.0 if self.is_connected else math.inf
 
     @property
     @abstractmethod

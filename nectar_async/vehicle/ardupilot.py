@@ -75,6 +75,11 @@ class ArduPilotDrone(VehicleDrone):
             await self._transport.set_mode(self.GUIDED_MODE)
         await self._transport.arm()
 
+    async def _retake_control(self) -> None:
+        if self.mode != self.GUIDED_MODE:
+            logger.info("back to GUIDED (was %s)", self.mode)
+            await self._transport.set_mode(self.GUIDED_MODE)
+
     async def _command_land(self) -> None:
         self._last_setpoint = None
         await self._transport.set_mode("LAND")

@@ -161,6 +161,9 @@ class VehicleDrone(ABC):
     """Proportional gain (1/s) of the SDK's hold of an axis a velocity command does not move."""
     HOLD_MAX_SPEED: float = 1.0
     """Largest correction (m/s) that hold adds to a velocity command."""
+    LINK_GRACE: float = 10.0
+    """How long (s) a motion or wait rides out a lost link, the vehicle holding, before it
+    raises ConnectionLostError."""
 
     def __init__(
         self,
@@ -601,13 +604,22 @@ class VehicleDrone(ABC):
 
     @asynccontextmanager
     async def _motion(self, name: str) -> AsyncIterator[None]:
-        """Wrap a motion: on cancellation or error, hold (shielded) and re-raise."""
+        """Wrap a motion: on cancellation or error, hold (shielded) and re-raise.
+
+        A *cancelled* call (not one that failed) also takes the vehicle back into the
+        SDK's control mode first: cancelling ``land()`` or a native RTL leaves the
+        vehicle holding where it is, in GUIDED / OFFBOARD, ready for the next call. A
+        call that failed because the autopilot took over (a failsafe) is not overridden.
+        """
         try:
             yield
-        except BaseException:
+        except BaseException as exc:
+            cancelled = isinstance(exc, anyio.get_cancelled_exc_class() | KeyboardInterrupt)
             with anyio.CancelScope(shield=True):
                 try:
-                    with anyio.fail_after(3.0):
+                    with anyio.fail_after(3.0 if not cancelled else 6.0):
+                        if cancelled and self.is_armed and self.is_ready:
+                            await self._retake_control()
                         await self._hold()
                     logger.info("%s interrupted: holding", name)
                 except Exception as exc:  # the original error matters more
@@ -664,8 +676,9 @@ class VehicleDrone(ABC):
             await self.clock.sleep_until(next_tick)
 
     def _hold_setpoint(self) -> _Setpoint:
-        """What "hold" means: a position target at the current pose, or zero velocity."""
-        p = self._ekf_pose()
+        """What "hold" means: a position target at the current pose (the last one known when
+        the link is quiet), or zero velocity when no pose ever arrived."""
+        p = self._ekf_pose() or self.telemetry.local_pose.value
         if p is None:
             return _Velocity(Vec3(), TargetFrame.LOCAL, 0.0, None)
         return LocalTarget(p.x, p.y, p.z, yaw=p.yaw)
@@ -704,6 +717,15 @@ class VehicleDrone(ABC):
 
     async def _ensure_offboard_ready(self) -> None:
         """Make sure setpoints will be obeyed (no-op by default)."""
+        return
+
+    async def _retake_control(self) -> None:
+        """Back into the SDK's control mode after a cancelled call (GUIDED / OFFBOARD)."""
+        await self._ensure_offboard_ready()
+
+    async def _resume_after_link_loss(self, operation: str) -> None:
+        """The link came back during ``operation``: retake control if a failsafe took it
+        (no-op by default: ArduPilot keeps GUIDED and its target through an outage)."""
         return
 
     async def _prepare_position_setpoint(self, precision: float) -> None:
@@ -769,20 +791,22 @@ class VehicleDrone(ABC):
     ) -> bool:
         """Arm and take off to ``altitude`` m (SPEC 6). True on success; ``TakeoffError``
         when every attempt failed."""
-        return await self.sequencer.takeoff(
-            altitude=altitude,
-            max_retries=max_retries,
-            adjust_altitude=adjust_altitude,
-            precision=precision,
-            timeout=timeout,
-        )
+        async with self._motion("takeoff"):
+            return await self.sequencer.takeoff(
+                altitude=altitude,
+                max_retries=max_retries,
+                adjust_altitude=adjust_altitude,
+                precision=precision,
+                timeout=timeout,
+            )
 
     async def land(self, timeout: float = 60.0) -> bool:
         """Land and wait for touchdown and FCU confirmation. False on timeout.
 
         May return True while still armed (disarm delay); see :attr:`is_armed`.
         """
-        return await self.sequencer.land(timeout=timeout)
+        async with self._motion("land"):
+            return await self.sequencer.land(timeout=timeout)
 
     async def move_to(
         self,
@@ -1157,10 +1181,11 @@ class VehicleDrone(ABC):
             await self._rtl_native(altitude, land)
             if not land:
                 return True
-            read_alt = self._sequencer_altitude_reader(None)
-            return await self.sequencer.wait_landed(
-                read_alt(), read_alt, self.clock.monotonic() + timeout
-            )
+            async with self._motion("rtl"):
+                read_alt = self._sequencer_altitude_reader(None)
+                return await self.sequencer.wait_landed(
+                    read_alt(), read_alt, self.clock.monotonic() + timeout
+                )
         if self._takeoff is None:
             raise ValueError(
                 "rtl(NAVIGATE) needs a takeoff pose: take off or set_takeoff_position()"

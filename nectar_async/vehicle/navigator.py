@@ -47,6 +47,7 @@ from nectar_async.types import (
     TargetFrame,
     Vec3,
 )
+from nectar_async.vehicle.link import LinkWatch
 from nectar_async.vehicle.targets import YAW_THRESHOLD, PidTarget
 
 if TYPE_CHECKING:
@@ -137,6 +138,8 @@ class VehicleNavigator:
         last_tick: float | None = None
         next_log = start
         no_pose_since: float | None = None
+        holding = False
+        link = LinkWatch(drone, "move_to")
         phase = 1 if yaw_first else 2
         hold_point: Vec3 | None = None  # call-time position, held during phase 1
         distance = math.inf
@@ -156,16 +159,26 @@ class VehicleNavigator:
                 self.stats.periods.append(now - last_tick)
             last_tick = now
             self.stats.ticks += 1
-            p = pose()
+            link_up = link.steady() or await link.ok()
+            p = pose() if link_up else None
             if p is None:
-                if no_pose_since is None:
-                    no_pose_since = now
-                elif now - no_pose_since > self.POSE_LOSS_WARN:
-                    logger.warning("navigate_pid: no pose for %.1f s; holding", now - no_pose_since)
-                    no_pose_since = now
-                await drone._emit_velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
+                if link_up:
+                    if no_pose_since is None:
+                        no_pose_since = now
+                    elif now - no_pose_since > self.POSE_LOSS_WARN:
+                        logger.warning(
+                            "navigate_pid: no pose for %.1f s; holding", now - no_pose_since
+                        )
+                        no_pose_since = now
+                if not holding:
+                    # a position hold (PX4: at the last known pose), not a zero velocity
+                    holding = True
+                    await drone._hold()
+                    for pid in pids.values():
+                        pid.reset()
             else:
                 no_pose_since = None
+                holding = False
                 if hold_point is None:
                     hold_point = p.position
                 # ---- world errors; inactive axes of the target hold their call-time value
@@ -342,8 +355,17 @@ class VehicleNavigator:
         alt_tol = precision if alt_threshold is None else alt_threshold
         if drone.events.readers:
             self._emit_setpoint_target(target, target_rel_alt)
+        link = LinkWatch(drone, "move_to")
         while True:
             now = clock.monotonic()
+            if not (link.steady() or await link.ok()):
+                # the target stays in force (PX4: the pump re-sends it); wait for the link
+                if now >= deadline:
+                    self.last_result = NavigationResult(False, distance, dyaw, now - start)
+                    return False
+                next_tick = max(next_tick + period, now)
+                await clock.sleep_until(next_tick)
+                continue
             await drone._emit_position(target)
             reached = False
             yaw_now = drone._current_yaw()

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 
+from nectar_async.errors import ControlLostError
 from nectar_async.types import Firmware, LocalTarget, NavigationMethod
 from nectar_async.vehicle.capabilities import Capabilities
 from nectar_async.vehicle.drone import SpeedAxis, VehicleDrone
@@ -105,6 +106,26 @@ class Px4Drone(VehicleDrone):
             logger.info("entering OFFBOARD (was %s)", self.mode)
             self._last_setpoint = self._hold_setpoint()
             await self._enter_offboard()
+
+    RESUMABLE_MODES = frozenset({"AUTO.LOITER", "POSCTL", "ALTCTL"})
+    """Modes PX4's offboard-loss failsafe may hold in; the SDK re-enters OFFBOARD from them
+    when the link comes back (``COM_OBL_RC_ACT`` 0-2 or 5). A failsafe that chose
+    AUTO.RTL or AUTO.LAND is not overridden."""
+
+    async def _resume_after_link_loss(self, operation: str) -> None:
+        mode = self.mode
+        if mode == self.OFFBOARD_MODE or not self.is_armed:
+            return
+        if mode not in self.RESUMABLE_MODES:
+            raise ControlLostError(
+                f"{operation}: while the link was lost PX4's failsafe switched to {mode}; "
+                "the SDK does not override a return or a landing (set COM_OBL_RC_ACT to 5, "
+                "Hold, to let missions ride out outages)"
+            )
+        logger.warning("%s: PX4 is in %s after the link loss; re-entering OFFBOARD", operation,
+                       mode)  # fmt: skip
+        self._last_setpoint = self._hold_setpoint()
+        await self._enter_offboard()
 
     async def _hold(self) -> None:
         """Hold: a position setpoint at the current pose, kept by the pump."""

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 from nectar_async.errors import CommandRejectedError, CommandTimeoutError, TakeoffError
 from nectar_async.types import LandedState, MoveReference, SystemStatus
+from nectar_async.vehicle.link import LinkWatch
 
 if TYPE_CHECKING:
     from nectar_async.vehicle.drone import VehicleDrone
@@ -293,8 +294,13 @@ class FlightSequencer:
         lifted = False
         next_log = clock.monotonic()
         next_poll = clock.monotonic()
+        link = LinkWatch(drone, "takeoff")
         while True:
             now = clock.monotonic()
+            if not (link.steady() or await link.ok()):
+                next_poll += self._SETTLE_POLL
+                await clock.sleep_until(next_poll)
+                continue
             state = drone.telemetry.state.value
             if state is not None and not state.armed:
                 return "disarmed"
@@ -358,8 +364,13 @@ class FlightSequencer:
         touchdown = False
         next_log = clock.monotonic()
         next_poll = clock.monotonic()
+        link = LinkWatch(drone, "land")
         while True:
             now = clock.monotonic()
+            if not (link.steady() or await link.ok()):
+                next_poll += self._SETTLE_POLL
+                await clock.sleep_until(next_poll)
+                continue
             state = drone.telemetry.state.value
             disarmed = state is not None and not state.armed
             alt = read_alt()

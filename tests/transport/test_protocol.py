@@ -98,7 +98,7 @@ def test_gcs_heartbeat_at_one_hz() -> None:
     assert 0.0 < ep.next_deadline() - 3.0 <= 1.0
 
 
-def test_link_lost_after_three_seconds_and_back() -> None:
+def test_link_lost_after_three_seconds_and_back_within_the_grace() -> None:
     ep, ap = bound()
     op = ep.start_command(ARM, (1,), now=2.0, timeout=5.0)
     ep.handle_timeout(2.9)
@@ -106,9 +106,42 @@ def test_link_lost_after_three_seconds_and_back() -> None:
     ep.handle_timeout(3.0)
     assert not ep.is_connected
     assert ep.events() == [LinkLost(1, 3.0)]
-    assert op.done and isinstance(op.error, ConnectionLostError)
+    assert not op.done  # rides out the loss
     ep.receive(ap(heartbeat()), 4.0)
     assert ep.is_connected and ep.events() == [LinkRestored(1)]
+    ep.receive(ap(ack(ARM, 0)), 4.1)
+    assert op.done and op.error is None
+
+
+def test_any_message_of_the_autopilot_keeps_the_link_alive() -> None:
+    """Three lost heartbeats in a row happen every ~2 min at 20 % loss: not a lost link."""
+    ep, ap = bound()
+    att = mavlink.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for i in range(1, 101):
+        ep.receive(ap(att), i * 0.1)
+        ep.handle_timeout(i * 0.1)
+    assert ep.is_connected and ep.events() == []
+    assert ep.silence(10.0) == pytest.approx(0.0)
+    ep.handle_timeout(13.0)
+    assert not ep.is_connected and ep.events() == [LinkLost(1, 3.0)]
+    ep.receive(ap(att), 13.5)  # any message restores it
+    assert ep.is_connected and ep.events() == [LinkRestored(1)]
+
+
+def test_a_link_that_stays_lost_fails_pending_operations_after_the_grace() -> None:
+    ep, _ap = bound(command_timeout=0.5, command_attempts=3, link_grace=10.0)
+    op = ep.start_command(ARM, (1,), now=0.5)
+    t = 0.5
+    sends = 0
+    while t < 12.9:
+        t = round(t + 0.1, 1)
+        ep.handle_timeout(t)
+        sends += sum(m.get_type() == "COMMAND_LONG" for m in ep.messages_to_send())
+    assert not op.done  # retries went on during the loss without using up the attempts
+    assert sends > 10 and op.attempts <= 3
+    ep.handle_timeout(13.0)
+    assert op.done and isinstance(op.error, ConnectionLostError)
+    assert "nothing received for 13.0 s" in str(op.error)
 
 
 def test_reboot_detected_from_boot_time_and_heartbeat_status() -> None:
@@ -176,10 +209,11 @@ def test_ack_matching_on_command_system_component_and_target() -> None:
 
 
 def test_retransmission_with_increasing_confirmation_then_timeout() -> None:
-    ep, _ = bound(command_timeout=0.5, command_attempts=3)
+    ep, _ap = bound(command_timeout=0.5, command_attempts=3)
     op = ep.start_command(TAKEOFF, (0, 0, 0, 0, 0, 0, 3), now=0.0)
     confirmations = [m.confirmation for m in ep.messages_to_send()]
     for t in (0.25, 0.5, 0.75, 1.0, 1.25, 1.5):
+        ep.receive(_ap(heartbeat()), t - 0.01)  # the autopilot is heard; its ACKs are lost
         ep.handle_timeout(t)
         confirmations += [
             m.confirmation for m in ep.messages_to_send() if m.get_type() == "COMMAND_LONG"
@@ -349,6 +383,7 @@ def test_read_of_unknown_name_fails_after_retries() -> None:
     ep.receive(ap(param_value("OTHER", 1.0, REAL32, 10, 3)), 0.1)  # unrelated
     sent = len(ep.messages_to_send())
     for t in (0.5, 1.0, 1.5):
+        ep.receive(ap(heartbeat()), t - 0.01)  # heard, but no reply: no such name
         ep.handle_timeout(t)
         sent += len([m for m in ep.messages_to_send() if m.get_type() == "PARAM_REQUEST_READ"])
     assert sent == 3

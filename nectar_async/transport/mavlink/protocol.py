@@ -19,9 +19,18 @@ Discovery and link state
   * The endpoint binds to ``system_id`` if given, else to the first autopilot
     heard; the component is the first autopilot component of that system.
     Heartbeats from other systems or components never change the link state.
-  * Connected while an autopilot heartbeat arrived within ``link_timeout``
-    (3 s). Losing it emits :class:`LinkLost` and fails pending operations with
-    ConnectionLostError; the next heartbeat emits :class:`LinkRestored`.
+  * Liveness comes from *everything* the bound autopilot sends
+    (:meth:`MavlinkEndpoint.note_traffic`), not only HEARTBEAT: over a 20 %
+    lossy link three heartbeats in a row go missing about every two minutes
+    while hundreds of other messages a second arrive. Connected while any
+    message arrived within ``link_timeout`` (3 s). Losing it emits
+    :class:`LinkLost`; the next message emits :class:`LinkRestored`.
+  * An attempt (a send awaiting its ACK or reply) only counts when the
+    autopilot was heard during it: while it is silent, and while the link is
+    lost, retries go on without using up the attempts. Pending operations so
+    ride out a lost link for ``link_grace`` (10 s). A link silent for
+    ``link_timeout + link_grace`` fails them with ConnectionLostError saying
+    how long it was silent.
   * A reboot is noticed when the autopilot's boot time (``time_boot_ms`` fed
     through :meth:`MavlinkEndpoint.observe_boot_time`) jumps backwards by more
     than a second, or the heartbeat returns with system_status BOOT after
@@ -432,6 +441,7 @@ class _Peer:
     autopilot: int | None = None
     vehicle_type: int | None = None
     last_heartbeat: float = -math.inf
+    last_seen: float = -math.inf
     connected: bool = False
     system_status: int | None = None
     boot_ms: int | None = None
@@ -462,6 +472,7 @@ class MavlinkEndpoint:
         list_gap_timeout: float = 0.5,
         list_rounds: int = 5,
         link_timeout: float = 3.0,
+        link_grace: float = 10.0,
         heartbeat_interval: float = 1.0,
         param_encoding: ParamEncoding | None = None,
     ) -> None:
@@ -469,8 +480,8 @@ class MavlinkEndpoint:
             raise ValueError(f"system_id must be 1..255, got {system_id}")
         if not 1 <= source_system <= 255 or not 0 <= source_component <= 255:
             raise ValueError("source_system must be 1..255 and source_component 0..255")
-        if command_timeout <= 0 or param_timeout <= 0 or link_timeout <= 0:
-            raise ValueError("timeouts must be positive")
+        if command_timeout <= 0 or param_timeout <= 0 or link_timeout <= 0 or link_grace < 0:
+            raise ValueError("timeouts must be positive (link_grace >= 0)")
         if command_attempts < 1 or param_attempts < 1 or list_rounds < 0:
             raise ValueError("command_attempts and param_attempts must be >= 1")
         self.source_system = source_system
@@ -483,6 +494,7 @@ class MavlinkEndpoint:
         self.list_gap_timeout = list_gap_timeout
         self.list_rounds = list_rounds
         self.link_timeout = link_timeout
+        self.link_grace = link_grace
         self.heartbeat_interval = heartbeat_interval
         self.forced_encoding = param_encoding
         self._peer = _Peer(system_id=system_id)
@@ -564,16 +576,26 @@ class MavlinkEndpoint:
         return ev
 
     def receive(self, msg: Message, now: float) -> None:
-        """Feed one decoded message (any system; others are ignored)."""
-        handler = self._handlers.get(msg._header.msgId)
+        """Feed one decoded message (any system; others are ignored).
+
+        Any message of the bound autopilot counts as traffic (an I/O layer that calls
+        the handlers directly calls :meth:`note_traffic` itself)."""
+        hdr = msg._header
+        handler = self._handlers.get(hdr.msgId)
         if handler is not None:
             handler(msg, now)
+        peer = self._peer
+        if hdr.srcSystem == peer.system_id and hdr.srcComponent == peer.component_id:
+            self.note_traffic(now)
 
     def next_deadline(self) -> float:
         """Monotonic time at which :meth:`handle_timeout` next has work (may be inf)."""
         d = self._next_heartbeat
-        if self._peer.connected:
-            d = min(d, self._peer.last_heartbeat + self.link_timeout)
+        peer = self._peer
+        if peer.connected:
+            d = min(d, peer.last_seen + self.link_timeout)
+        elif self._has_pending():
+            d = min(d, peer.last_seen + self.link_timeout + self.link_grace)
         for op in self._commands.values():
             d = min(d, op.deadline)
         for ops in self._reads.values():
@@ -598,26 +620,39 @@ class MavlinkEndpoint:
             else:
                 self._next_heartbeat += self.heartbeat_interval
         peer = self._peer
-        if peer.connected and now - peer.last_heartbeat >= self.link_timeout:
+        silent = now - peer.last_seen
+        if peer.connected and silent >= self.link_timeout:
             peer.connected = False
-            silent = now - peer.last_heartbeat
             logger.warning(
-                "autopilot %s: link lost (no heartbeat for %.1f s)", peer.system_id, silent
+                "autopilot %s: link lost (nothing received for %.1f s); pending operations "
+                "wait up to %.0f s more",
+                peer.system_id,
+                silent,
+                self.link_grace,
             )
             assert peer.system_id is not None
             self._events.append(LinkLost(peer.system_id, silent))
+        lost = not peer.connected and peer.system_id is not None
+        if lost and silent >= self.link_timeout + self.link_grace and self._has_pending():
             self._fail_all(
                 ConnectionLostError(
-                    f"link to autopilot {peer.system_id} lost (no heartbeat for {silent:.1f} s)"
+                    f"link to autopilot {peer.system_id} lost: nothing received for {silent:.1f} s"
                 )
             )
         for op in list(self._commands.values()):
             if now >= op.deadline:
-                self._command_timeout(op, now)
+                if (lost or silent >= op.timeout) and not op.in_progress:
+                    self._send_command(op, now)  # keep trying; the attempt is not counted
+                    op.attempts -= 1
+                else:
+                    self._command_timeout(op, now)
         for name, ops in list(self._reads.items()):
             for rop in list(ops):
                 if now >= rop.deadline:
-                    if rop.attempts >= rop.attempts_max:
+                    if lost or silent >= rop.timeout:
+                        self._send_param_read(rop, now)
+                        rop.attempts -= 1
+                    elif rop.attempts >= rop.attempts_max:
                         ops.remove(rop)
                         rop._finish(
                             None,
@@ -633,7 +668,10 @@ class MavlinkEndpoint:
                 self._reads.pop(name, None)
         for name, sop in list(self._sets.items()):
             if now >= sop.deadline:
-                if sop.attempts >= sop.attempts_max:
+                if lost or silent >= sop.timeout:
+                    self._send_param_set(sop, now)
+                    sop.attempts -= 1
+                elif sop.attempts >= sop.attempts_max:
                     del self._sets[name]
                     if sop.last_echo is None:
                         detail = "no PARAM_VALUE echo"
@@ -1014,6 +1052,7 @@ class MavlinkEndpoint:
         peer.system_status = status
         peer.autopilot = msg.autopilot
         peer.last_heartbeat = now
+        peer.last_seen = now
         if not peer.connected:
             peer.connected = True
             assert peer.system_id is not None
@@ -1061,6 +1100,29 @@ class MavlinkEndpoint:
             texts[-1] = (ts, head + text, chunk_id)
         elif text.strip():
             texts.append((now, text, chunk_id))
+
+    def _has_pending(self) -> bool:
+        return bool(self._commands or self._sets or self._reads or self._list is not None)
+
+    def note_traffic(self, now: float) -> bool:
+        """Any message from the bound autopilot arrived: the link is alive.
+
+        Returns True when this message restored a lost link (a LinkRestored event
+        is waiting in :meth:`events`).
+        """
+        peer = self._peer
+        peer.last_seen = now
+        if peer.connected or peer.last_heartbeat == -math.inf:
+            return False
+        peer.connected = True
+        assert peer.system_id is not None
+        logger.info("autopilot %s: link restored", peer.system_id)
+        self._events.append(LinkRestored(peer.system_id))
+        return True
+
+    def silence(self, now: float) -> float:
+        """Seconds since the bound autopilot last sent anything (inf: never)."""
+        return now - self._peer.last_seen
 
     def _fail_all(self, error: BaseException) -> None:
         ops: list[Operation[Any]] = [*self._commands.values(), *self._sets.values()]

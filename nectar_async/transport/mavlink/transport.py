@@ -43,7 +43,7 @@ import logging
 import math
 import time
 from collections import deque
-from collections.abc import AsyncIterator, Mapping, Sequence
+from collections.abc import AsyncIterator, Callable, Mapping, Sequence
 from typing import Any
 
 import anyio
@@ -58,6 +58,7 @@ from nectar_async.errors import (
     TransportClosedError,
 )
 from nectar_async.frames import enu_yaw_to_ned
+from nectar_async.telemetry import Topic
 from nectar_async.transport.base import (
     CommandResult,
     LinkStats,
@@ -81,6 +82,7 @@ from nectar_async.types import (
     Firmware,
     GeoPoint,
     GlobalTarget,
+    LandedState,
     LocalPose,
     LocalTarget,
     TargetFrame,
@@ -182,14 +184,15 @@ class PymavlinkTransport(VehicleTransport):
         source_component: int = 190,
         mode_codec: ModeCodec | None = None,
         command_timeout: float = 0.5,
-        command_retries: int = 3,
+        command_retries: int = 5,
         signing_key: bytes | None = None,
         require_signing: bool = False,
         stream_rates: Mapping[str | int, float | None] | None = None,
         connection: MavlinkConnection | None = None,
         param_timeout: float = 0.5,
-        param_retries: int = 3,
+        param_retries: int = 5,
         link_timeout: float = 3.0,
+        link_grace: float = 10.0,
         arm_confirm_timeout: float = 2.5,
         stream_buffer: int = 1024,
     ) -> None:
@@ -221,6 +224,7 @@ class PymavlinkTransport(VehicleTransport):
             param_timeout=param_timeout,
             param_attempts=param_retries,
             link_timeout=link_timeout,
+            link_grace=link_grace,
         )
         rates: dict[int, float] = {}
         for name, default_rate in DEFAULT_STREAM_RATES.items():
@@ -251,6 +255,7 @@ class PymavlinkTransport(VehicleTransport):
         self._running = False
         self._closed = False
         self._bound_route: int | None = None
+        self._bound_component: int | None = None
         self._cmd_locks: dict[int, anyio.Lock] = {}
         self._param_locks: dict[str, anyio.Lock] = {}
         self._list_lock = anyio.Lock()
@@ -259,6 +264,9 @@ class PymavlinkTransport(VehicleTransport):
         self._stream_task_running = False
         self._arm_confirm_timeout = arm_confirm_timeout
         self.reboot_count = 0
+        self.rejected_messages = 0
+        """Messages dropped because a field held an impossible value (logged once, then
+        at debug level)."""
         """Autopilot reboots noticed (boot time going backwards, heartbeat back in BOOT)."""
         self._t0 = time.monotonic()
 
@@ -283,12 +291,23 @@ class PymavlinkTransport(VehicleTransport):
         self._handlers = handlers
 
     def _on_message(self, m: Message, now: float) -> None:
-        mid = m._header.msgId
+        hdr = m._header
+        mid = hdr.msgId
         handler = self._handlers.get(mid)
         if handler is not None:
-            handler(m, now)
+            try:
+                handler(m, now)
+            except Exception as exc:
+                # impossible field values (a latitude of 91°, ...) from a faulty peer:
+                # drop the message, keep the receive path alive
+                self.rejected_messages += 1
+                log = logger.warning if self.rejected_messages == 1 else logger.debug
+                log("dropped %s from system %d: %s", m.get_type(), hdr.srcSystem, exc)
+                return
             if mid in _PUMP_AFTER:
                 self._pump(now)
+        if hdr.srcComponent == self._bound_component and self._proto.note_traffic(now):
+            self._pump(now)  # the link came back: LinkRestored
 
     def _on_wildcard(self, m: Message, now: float) -> None:
         if m._header.msgId != 0:
@@ -304,6 +323,7 @@ class PymavlinkTransport(VehicleTransport):
                 logger.error("system %d already has a transport on %s", sysid, self._conn.endpoint)
                 return
             self._bound_route = sysid
+            self._bound_component = self._proto.component_id
             self._pump(now)
             self._decoder.heartbeat(m, now)
 
@@ -521,6 +541,10 @@ class PymavlinkTransport(VehicleTransport):
     def is_connected(self) -> bool:
         return self._running and self._proto.is_connected
 
+    def silence(self) -> float:
+        """Seconds since the autopilot last sent anything (any message; inf: never)."""
+        return self._proto.silence(time.monotonic())
+
     @property
     def firmware(self) -> Firmware | None:
         return self._firmware
@@ -626,15 +650,48 @@ class PymavlinkTransport(VehicleTransport):
         except TimeoutError:
             return None
 
+    EFFECT_WAIT: float = 1.5
+    """After every send of a command went unanswered: how long to look for its effect in
+    the telemetry (a heartbeat period and a half) before raising CommandTimeoutError."""
+
+    async def _command_or_effect(
+        self,
+        command: int,
+        params: tuple[float, ...],
+        effect: Callable[[], bool],
+        topic: Topic[Any],
+        what: str,
+    ) -> None:
+        """Send a command; if every ACK was lost but ``effect()`` shows in the telemetry
+        (the first send worked, its ACK did not come back), count it as done. ``topic``
+        is where the effect shows (re-checked on each of its updates)."""
+        try:
+            await self.send_command(command, params)
+        except CommandTimeoutError:
+            with anyio.move_on_after(self.EFFECT_WAIT):
+                await topic.wait_for(lambda _v: effect(), None)
+            if not effect():
+                raise
+            logger.info("%s: no ACK arrived, but the telemetry shows it done", what)
+
     async def _arm_disarm(self, arm: bool, force: bool) -> None:
         seq = self.telemetry.state.sequence
-        await self.send_command(
-            MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0)
-        )
         state = self.telemetry.state
 
         def shows(s: VehicleState) -> bool:
             return s.armed == arm and state.sequence > seq
+
+        def visible() -> bool:
+            v = state.value
+            return v is not None and shows(v)
+
+        await self._command_or_effect(
+            MAV_CMD_COMPONENT_ARM_DISARM,
+            (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0),
+            visible,
+            state,
+            "arm" if arm else "disarm",
+        )
 
         if await self._wait_state(shows, self._arm_confirm_timeout) is None:
             logger.warning(
@@ -660,7 +717,14 @@ class PymavlinkTransport(VehicleTransport):
         name = codec.normalize(mode)
         params = codec.set_mode_params(name)
         deadline = time.monotonic() + timeout
-        await self.send_command(MAV_CMD_DO_SET_MODE, params)
+
+        def visible() -> bool:
+            v = self.telemetry.state.value
+            return v is not None and v.mode == name and v.connected
+
+        await self._command_or_effect(
+            MAV_CMD_DO_SET_MODE, params, visible, self.telemetry.state, f"mode {name}"
+        )
         remaining = max(0.0, deadline - time.monotonic())
         if await self._wait_state(lambda s: s.mode == name and s.connected, remaining) is None:
             current = self.telemetry.state.value
@@ -681,7 +745,20 @@ class PymavlinkTransport(VehicleTransport):
             nan = math.nan
             await self.send_command(MAV_CMD_NAV_TAKEOFF, (nan, 0.0, 0.0, nan, nan, nan, nan))
         else:
-            await self.send_command(MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt))
+            await self._command_or_effect(
+                MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt),
+                self._taking_off, self.telemetry.landed_state, "takeoff",
+            )  # fmt: skip
+
+    def _taking_off(self) -> bool:
+        ls = self.telemetry.landed_state.value
+        st = self.telemetry.state.value
+        return (
+            st is not None
+            and st.armed
+            and ls is not None
+            and ls in (LandedState.TAKEOFF, LandedState.IN_AIR)
+        )
 
     async def command_land(self) -> None:
         self._require_bound()
