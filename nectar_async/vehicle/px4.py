@@ -19,6 +19,7 @@ unlike a pump that outlives the script.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 
 from nectar_async.errors import ControlLostError
@@ -112,7 +113,15 @@ class Px4Drone(VehicleDrone):
     when the link comes back (``COM_OBL_RC_ACT`` 0-2 or 5). A failsafe that chose
     AUTO.RTL or AUTO.LAND is not overridden."""
 
+    HEARTBEAT_WAIT: float = 2.5
+    """How long to wait for a fresh heartbeat (1 Hz) after the link comes back."""
+
     async def _resume_after_link_loss(self, operation: str) -> None:
+        # the mode shown is the one from before the outage until a new heartbeat arrives
+        state = self.telemetry.state
+        seq = state.sequence
+        with contextlib.suppress(TimeoutError):
+            await state.wait_for(lambda _s: state.sequence > seq, self.HEARTBEAT_WAIT)
         mode = self.mode
         if mode == self.OFFBOARD_MODE or not self.is_armed:
             return

@@ -184,7 +184,7 @@ async def test_ardupilot_rejections_retries_and_reboot() -> None:
             v.set_packet_loss(uplink=1.0)
             with pytest.raises(CommandTimeoutError) as to:
                 await t.send_command(31000)
-            assert to.value.attempts == 3
+            assert to.value.attempts == 5  # the default command_retries; the autopilot is heard
             v.set_packet_loss()
             # reboot: the TCP link drops, the client reconnects, notices the reboot
             # (boot time back to 0) and asks for its streams again

@@ -156,3 +156,14 @@ async def test_a_reboot_while_hovering_is_reported_within_three_seconds(
         await drone.state.wait_for(lambda s: s.connected and not s.armed, timeout=10)
         with pytest.raises(NotArmedError):  # motion refused until it is flying again
             await drone.move_to(x=1.0)
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize("firmware", FIRMWARES)
+async def test_get_all_params_completes_over_20_percent_loss(firmware: str) -> None:
+    async with flight(firmware) as (_sim, v, drone):
+        v.set_packet_loss(uplink=0.2, downlink=0.2)
+        v.set_latency(0.02, 0.01)
+        params = await drone.transport.get_all_params(timeout=60.0)
+        expected = {k for k in v.params.as_dict() if k != "_HASH_CHECK"}
+        assert set(params) == expected

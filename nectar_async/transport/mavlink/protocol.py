@@ -72,7 +72,9 @@ Parameters
   * List: PARAM_REQUEST_LIST, collected by index (0..param_count-1); values with
     index 65535 (unsolicited, PX4's ``_HASH_CHECK``) are not list entries. When the
     stream pauses for ``list_gap_timeout`` with indices missing, those are
-    re-requested by index, up to ``list_rounds`` times, then ParameterError.
+    re-requested by index; a round that recovers nothing counts against
+    ``list_rounds``, one that recovers some does not (a 20 % lossy link converges
+    round by round), then ParameterError.
   * Every PARAM_VALUE from the autopilot updates the parameter cache (name ->
     value, type, index).
 """
@@ -420,6 +422,7 @@ class ParamListOperation(Operation[dict[str, float]]):
         self.count: int | None = None
         self.values: dict[int, tuple[str, float]] = {}
         self.rounds = 0
+        self.last_missing: int | None = None
         self.overall_deadline = math.inf
 
 
@@ -943,10 +946,15 @@ class MavlinkEndpoint:
         if not missing:
             self._finish_list(op, complete=True)
             return
-        if op.rounds >= op.rounds_max:
-            self._finish_list(op, complete=False)
-            return
-        op.rounds += 1
+        # a round that recovered some of the missing values does not count: over a lossy
+        # link the list converges round by round (bounded by the overall deadline)
+        progressed = op.last_missing is not None and len(missing) < op.last_missing
+        op.last_missing = len(missing)
+        if not progressed:
+            if op.rounds >= op.rounds_max:
+                self._finish_list(op, complete=False)
+                return
+            op.rounds += 1
         sysid, comp = self._target()
         logger.debug("param list: re-requesting %d missing indices", len(missing))
         for index in missing:
