@@ -69,6 +69,9 @@ class CommandRejectedError(NectarError):
     def __init__(self, command: str | int, result: int, detail: str = "") -> None:
         self.command = command
         self.result = result
+        self.attempts = 1
+        """How many sends the answer came after (> 1: the rejection may answer a retry
+        of a command whose first send worked but whose ACK was lost)."""
         self.result_name = mav_result_name(result)
         self.detail = detail
         msg = f"command {command} was rejected by the autopilot: {self.result_name} ({result})"

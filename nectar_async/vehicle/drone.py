@@ -573,8 +573,18 @@ class VehicleDrone(ABC):
 
     def _gps_takeoff(self, ref: GeoPoint) -> ReferencePose | None:
         tk = self._takeoff
-        if tk is None or tk.gps is None:
+        if tk is None:
             return None
+        if tk.gps is None:
+            # No GPS fix had arrived when the takeoff pose was taken (a lossy link): place
+            # the takeoff point in the GPS frame through the EKF, which saw both.
+            now_local = self._ekf_pose()
+            now_gps = self._gps_reader(ref)()
+            if now_local is None or now_gps is None:
+                return None
+            d = tk.local.position - now_local.position
+            z = tk.rel_alt if tk.rel_alt is not None else now_gps.z + d.z
+            return ReferencePose(Vec3(now_gps.x + d.x, now_gps.y + d.y, z), tk.local.yaw)
         e, n = GPSUtils.local_offset(ref.latitude, ref.longitude, tk.gps.latitude, tk.gps.longitude)
         return ReferencePose(Vec3(e, n, tk.rel_alt or 0.0), tk.local.yaw)
 

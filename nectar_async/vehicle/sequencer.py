@@ -201,7 +201,13 @@ class FlightSequencer:
             raise ValueError(f"precision must be > 0 m, got {precision}")
         drone._require_ready("takeoff")
         if self.is_airborne():
-            logger.info("takeoff: already airborne, nothing to do")
+            tel = drone.telemetry
+            logger.info(
+                "takeoff: already airborne (state %s, landed %s, rangefinder %s), nothing to do",
+                tel.state.value,
+                tel.landed_state.value,
+                drone._fresh_rangefinder(),
+            )
             return True
         clock = drone.clock
         attempts = max_retries + 1

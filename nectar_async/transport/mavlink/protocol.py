@@ -823,7 +823,9 @@ class MavlinkEndpoint:
             op._finish(res, None)
         else:
             texts = [t.strip() for ts, t, _id in peer.texts if ts >= op.started]
-            op._finish(None, CommandRejectedError(op.name, result, "; ".join(texts)))
+            err = CommandRejectedError(op.name, result, "; ".join(texts))
+            err.attempts = op.attempts
+            op._finish(None, err)
 
     def cancel_command(self, command: int) -> None:
         """Forget a pending command (its operation fails with ``CancelledError``-free error)."""

@@ -85,6 +85,7 @@ from nectar_async.types import (
     LandedState,
     LocalPose,
     LocalTarget,
+    SystemStatus,
     TargetFrame,
     Vec3,
     VehicleState,
@@ -392,18 +393,33 @@ class PymavlinkTransport(VehicleTransport):
             return
         except (CommandRejectedError, CommandTimeoutError) as exc:
             logger.warning("AUTOPILOT_VERSION request failed: %s", exc)
-        for msg_id, rate in self._stream_rates.items():
-            try:
-                await self.set_message_interval(msg_id, rate)
-            except TransportClosedError:
-                return
-            except NotConnectedError as exc:
-                logger.info("stream requests interrupted (%s); retried when the link returns", exc)
-                return
-            except (CommandRejectedError, CommandTimeoutError) as exc:
-                logger.warning(
-                    "stream request for message %d at %g Hz failed: %s", msg_id, rate, exc
-                )
+        pending = list(self._stream_rates.items())
+        for round_ in range(self.STREAM_REQUEST_ROUNDS):
+            unanswered: list[tuple[int, float]] = []
+            for msg_id, rate in pending:
+                try:
+                    await self.set_message_interval(msg_id, rate)
+                except TransportClosedError:
+                    return
+                except NotConnectedError as exc:
+                    logger.info(
+                        "stream requests interrupted (%s); retried when the link returns", exc
+                    )
+                    return
+                except CommandTimeoutError as exc:
+                    unanswered.append((msg_id, rate))  # a lossy link: ask again next round
+                    if round_ == self.STREAM_REQUEST_ROUNDS - 1:
+                        logger.warning(
+                            "stream request for message %d at %g Hz failed: %s", msg_id, rate, exc
+                        )
+                except CommandRejectedError as exc:
+                    logger.warning(
+                        "stream request for message %d at %g Hz refused: %s", msg_id, rate, exc
+                    )
+            if not unanswered:
+                break
+            pending = unanswered
+            await anyio.sleep(1.0)
         with contextlib.suppress(CommandRejectedError, CommandTimeoutError, NotConnectedError):
             await self.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
         self._streams_requested.set()
@@ -650,6 +666,8 @@ class PymavlinkTransport(VehicleTransport):
         except TimeoutError:
             return None
 
+    STREAM_REQUEST_ROUNDS: int = 3
+    """Rounds of SET_MESSAGE_INTERVAL requests; a request that got no ACK is asked again."""
     EFFECT_WAIT: float = 1.5
     """After every send of a command went unanswered: how long to look for its effect in
     the telemetry (a heartbeat period and a half) before raising CommandTimeoutError."""
@@ -661,18 +679,25 @@ class PymavlinkTransport(VehicleTransport):
         effect: Callable[[], bool],
         topic: Topic[Any],
         what: str,
+        wait: float | None = None,
     ) -> None:
         """Send a command; if every ACK was lost but ``effect()`` shows in the telemetry
         (the first send worked, its ACK did not come back), count it as done. ``topic``
         is where the effect shows (re-checked on each of its updates)."""
         try:
             await self.send_command(command, params)
-        except CommandTimeoutError:
-            with anyio.move_on_after(self.EFFECT_WAIT):
+        except (CommandTimeoutError, CommandRejectedError) as exc:
+            if isinstance(exc, CommandRejectedError) and exc.attempts < 2:
+                raise  # a plain refusal of the first send
+            # every ACK lost, or a retry refused because the first send already worked
+            # (ArduPilot answers a second NAV_TAKEOFF with FAILED once it is climbing)
+            with anyio.move_on_after(self.EFFECT_WAIT if wait is None else wait):
                 await topic.wait_for(lambda _v: effect(), None)
             if not effect():
                 raise
-            logger.info("%s: no ACK arrived, but the telemetry shows it done", what)
+            logger.info("%s: %s, but the telemetry shows it done", what,
+                        "no ACK arrived" if isinstance(exc, CommandTimeoutError)
+                        else "a retry was refused")  # fmt: skip
 
     async def _arm_disarm(self, arm: bool, force: bool) -> None:
         seq = self.telemetry.state.sequence
@@ -747,18 +772,21 @@ class PymavlinkTransport(VehicleTransport):
         else:
             await self._command_or_effect(
                 MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt),
-                self._taking_off, self.telemetry.landed_state, "takeoff",
+                self._taking_off, self.telemetry.state, "takeoff", self.TAKEOFF_EFFECT_WAIT,
             )  # fmt: skip
+
+    TAKEOFF_EFFECT_WAIT: float = 6.0
+    """A takeoff shows only once the motors have spooled up (ArduPilot: 3.3 s measured)."""
 
     def _taking_off(self) -> bool:
         ls = self.telemetry.landed_state.value
         st = self.telemetry.state.value
-        return (
-            st is not None
-            and st.armed
-            and ls is not None
-            and ls in (LandedState.TAKEOFF, LandedState.IN_AIR)
-        )
+        if st is None or not st.armed:
+            return False
+        if ls in (LandedState.TAKEOFF, LandedState.IN_AIR):
+            return True
+        # without EXTENDED_SYS_STATE: ArduPilot reports ACTIVE only once it has lifted off
+        return ls is None and st.system_status is SystemStatus.ACTIVE
 
     async def command_land(self) -> None:
         self._require_bound()
