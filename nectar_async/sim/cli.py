@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import hashlib
 import sys
 
 from .config import Obstacle, ProximitySensor
@@ -92,6 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
     faults.add_argument("--gps-noise", type=float, default=0.0, help="extra GPS_RAW_INT sigma (m)")
     faults.add_argument("--wind", type=_wind, default=None, help="EAST,NORTH m/s")
     faults.add_argument("--rangefinder-spikes", type=float, default=0.0, help="probability")
+    p.add_argument(
+        "--signing-passphrase",
+        default=None,
+        metavar="TEXT",
+        help="MAVLink 2 signing with the SHA-256 of TEXT: sign everything, accept only signed",
+    )
     p.add_argument("--duration", type=float, default=None, help=argparse.SUPPRESS)
     return p
 
@@ -140,6 +147,11 @@ def make_simulator(args: argparse.Namespace) -> Simulator:
         obstacles=obstacles,
         telemetry_scale=args.telemetry_scale,
         ideal=args.ideal,
+        signing_key=(
+            hashlib.sha256(args.signing_passphrase.encode("utf-8")).digest()
+            if args.signing_passphrase
+            else None
+        ),
     )
     for v in sim.vehicles:
         v.set_packet_loss(uplink=args.loss_up, downlink=args.loss_down)

@@ -81,5 +81,7 @@ class VehicleOptions:
     ideal: bool = False
     """True: a perfect estimate and a noise-free GNSS (for tests that need exact numbers).
     The default reproduces the recorded autopilot's imperfections (sim/estimator.py)."""
+    signing_key: bytes | None = None
+    """MAVLink 2 signing key (32 bytes): sign everything, accept only signed packets."""
     estimator: EstimatorModel | None = None
     """Estimator/GNSS error magnitudes; None = the personality's recorded default."""

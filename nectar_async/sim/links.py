@@ -24,19 +24,39 @@ log = logging.getLogger(__name__)
 
 OnMessages = Callable[[list[Any], "Link"], None]
 
+RADIO_STATUS = 109  # accepted unsigned, as autopilots do (radios cannot sign)
 
-def make_parser() -> Any:
+
+class Signing:
+    """The vehicle's MAVLink 2 signing state, shared by all its links.
+
+    ``key`` None: signing off, everything accepted. With a key, incoming packets
+    must be signed with it (RADIO_STATUS excepted); the others are dropped and
+    counted in ``rejected``.
+    """
+
+    def __init__(self, key: bytes | None = None) -> None:
+        self.key = key
+        self.rejected = 0
+
+
+def make_parser(key: bytes | None = None) -> Any:
     p = mav.MAVLink(None)
     p.robust_parsing = True
+    if key is not None:
+        p.signing.secret_key = key
+        p.signing.allow_unsigned_callback = lambda _m, msg_id: msg_id == RADIO_STATUS
     return p
 
 
 class Link:
     """One peer connection; ``write`` sends one packed MAVLink packet."""
 
-    def __init__(self, on_messages: OnMessages) -> None:
+    def __init__(self, on_messages: OnMessages, signing: Signing | None = None) -> None:
         self.on_messages = on_messages
-        self.parser = make_parser()
+        self.signing = signing
+        self._key = signing.key if signing is not None else None
+        self.parser = make_parser(self._key)
         self.closed = False
 
     def write(self, data: bytes) -> None:
@@ -45,17 +65,28 @@ class Link:
     def close(self) -> None:
         self.closed = True
 
-    def feed(self, data: bytes) -> None:
+    def feed(self, data: bytes) -> int:
+        """Parse and deliver; returns how many messages were accepted."""
+        sig = self.signing
+        if sig is not None and sig.key != self._key:  # SETUP_SIGNING changed the key
+            self._key = sig.key
+            self.parser = make_parser(self._key)
         try:
             msgs = self.parser.parse_buffer(data)
         except Exception:  # a corrupt packet must never kill the vehicle
             log.debug("parse error", exc_info=True)
-            self.parser = make_parser()
-            return
-        if msgs:
-            good = [m for m in msgs if m.get_type() != "BAD_DATA"]
-            if good:
-                self.on_messages(good, self)
+            self.parser = make_parser(self._key)
+            return 0
+        if not msgs:
+            return 0
+        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+        if sig is not None and len(good) < len(msgs):
+            sig.rejected += sum(
+                1 for m in msgs if m.get_type() == "BAD_DATA" and "signature" in str(m.reason)
+            )
+        if good:
+            self.on_messages(good, self)
+        return len(good)
 
 
 class _TcpProtocol(asyncio.Protocol):
@@ -68,7 +99,7 @@ class _TcpProtocol(asyncio.Protocol):
         if not self.endpoint.accepting:
             transport.close()
             return
-        self.link = TcpLink(transport, self.endpoint.on_messages)
+        self.link = TcpLink(transport, self.endpoint.on_messages, self.endpoint.signing)
         self.endpoint.links.append(self.link)
         if self.endpoint.on_connect is not None:
             self.endpoint.on_connect(self.link)
@@ -87,8 +118,10 @@ class _TcpProtocol(asyncio.Protocol):
 class TcpLink(Link):
     MAX_BUFFER = 1 << 20
 
-    def __init__(self, transport: asyncio.Transport, on_messages: OnMessages) -> None:
-        super().__init__(on_messages)
+    def __init__(
+        self, transport: asyncio.Transport, on_messages: OnMessages, signing: Signing | None
+    ) -> None:
+        super().__init__(on_messages, signing)
         self.transport = transport
         transport.set_write_buffer_limits(high=self.MAX_BUFFER)
 
@@ -105,10 +138,13 @@ class TcpLink(Link):
 
 
 class TcpServerEndpoint:
-    def __init__(self, host: str, port: int, on_messages: OnMessages) -> None:
+    def __init__(
+        self, host: str, port: int, on_messages: OnMessages, signing: Signing | None = None
+    ) -> None:
         self.host = host
         self.port = port
         self.on_messages = on_messages
+        self.signing = signing
         self.links: list[TcpLink] = []
         self.server: asyncio.Server | None = None
         self.accepting = True
@@ -147,9 +183,15 @@ class _UdpProtocol(asyncio.DatagramProtocol):
         self.link = link
 
     def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
-        if self.link.follow_sender:
-            self.link.remote = (addr[0], addr[1])
-        self.link.feed(data)
+        # follow whoever talks to the vehicle, but only with packets it accepted (an
+        # unsigned or garbage datagram must not redirect the telemetry)
+        link = self.link
+        if not link.follow_sender:
+            link.feed(data)
+            return
+        previous, link.remote = link.remote, (addr[0], addr[1])
+        if not link.feed(data):
+            link.remote = previous
 
     def error_received(self, exc: Exception) -> None:  # ICMP port unreachable etc.
         pass
@@ -163,8 +205,9 @@ class UdpEndpoint(Link):
         remote: tuple[str, int] | None,
         on_messages: OnMessages,
         follow_sender: bool = True,
+        signing: Signing | None = None,
     ) -> None:
-        super().__init__(on_messages)
+        super().__init__(on_messages, signing)
         self.bind_host = bind_host
         self.bind_port = bind_port
         self.remote = remote

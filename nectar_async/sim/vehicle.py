@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import math
 import random
+import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -19,13 +20,14 @@ from . import ardupilot, px4
 from .autopilot import Autopilot
 from .config import Obstacle, ProximitySensor, VehicleOptions
 from .faults import CommandFaults, LinkFaults, SensorFaults
-from .links import Link, TcpServerEndpoint, UdpEndpoint
+from .links import Link, Signing, TcpServerEndpoint, UdpEndpoint
 from .params import ParamStore
 
 if TYPE_CHECKING:
     from .physics import TerrainFn
 
 VIO_COMPID = 197  # MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
+SETUP_SIGNING = 256
 
 
 def _fraction(name: str, value: float) -> float:
@@ -81,15 +83,21 @@ class SimVehicle:
                 self._params.set(k, v)
         self._mav = mav.MAVLink(None, srcSystem=opts.sysid, srcComponent=1)
         self._vio_mav = mav.MAVLink(None, srcSystem=opts.sysid, srcComponent=VIO_COMPID)
+        self.signing = Signing()
+        self.set_signing_key(opts.signing_key)
         self._tcp: TcpServerEndpoint | None = None
         self._udp: UdpEndpoint | None = None
         if tcp_port is not None:
-            self._tcp = TcpServerEndpoint(host, tcp_port, self._on_messages)
+            self._tcp = TcpServerEndpoint(host, tcp_port, self._on_messages, self.signing)
             self._tcp.on_connect = self._on_tcp_connect
         if udp_bind_port is not None:
             remote = (host if host != "0.0.0.0" else "127.0.0.1", udp_remote_port or 0)
             self._udp = UdpEndpoint(
-                host, udp_bind_port, remote if udp_remote_port else None, self._on_messages
+                host,
+                udp_bind_port,
+                remote if udp_remote_port else None,
+                self._on_messages,
+                signing=self.signing,
             )
         self._loop: asyncio.AbstractEventLoop | None = None
         self.offline_until = 0.0
@@ -243,6 +251,12 @@ class SimVehicle:
     def _handle(self, m: Any) -> None:
         now = self._now()
         if now < self.offline_until:
+            return
+        if m.get_msgId() == SETUP_SIGNING and m.target_system in (0, self.sysid):
+            # as ArduPilot and PX4: a key provisions signing, an all-zero key turns it off
+            # (with a key already set, only a packet signed with it gets this far)
+            key = bytes(m.secret_key)
+            self.set_signing_key(None if not any(key) else key)
             return
         self.ap.handle(m, now)
         if self.ap.reboot_requested:
@@ -452,6 +466,26 @@ class SimVehicle:
 
     def set_gps_noise(self, sigma_m: float) -> None:
         self.sensor_faults.gps_noise = sigma_m
+
+    def set_signing_key(self, key: bytes | None) -> None:
+        """MAVLink 2 signing with this 32-byte key (None: off), as SETUP_SIGNING sets it.
+
+        With a key the vehicle signs what it sends and drops unsigned or wrongly signed
+        packets (RADIO_STATUS excepted), counting them in :attr:`rejected_signature`.
+        """
+        if key is not None and (not isinstance(key, bytes) or len(key) != 32):
+            raise ValueError("a MAVLink signing key is 32 bytes")
+        self.signing.key = key
+        for enc in (self._mav, self._vio_mav):
+            enc.signing.secret_key = key
+            enc.signing.sign_outgoing = key is not None
+            enc.signing.link_id = 0
+            enc.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+
+    @property
+    def rejected_signature(self) -> int:
+        """Packets dropped because they were unsigned or signed with another key."""
+        return self.signing.rejected
 
     def set_velocity_error(self, east: float = 0.0, north: float = 0.0, up: float = 0.0) -> None:
         """Pin the velocity-estimate error (m/s, ENU) instead of letting it walk.

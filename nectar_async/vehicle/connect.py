@@ -67,6 +67,7 @@ class Connection:
         system_id: int | None,
         transport_factory: Callable[[str], VehicleTransport] | None,
         drone_kwargs: dict[str, Any],
+        transport_kwargs: dict[str, Any] | None = None,
     ) -> None:
         self.url = url
         self._firmware = _firmware_choice(firmware)
@@ -76,6 +77,12 @@ class Connection:
         self._system_id = system_id
         self._factory = transport_factory
         self._drone_kwargs = drone_kwargs
+        self._transport_kwargs = dict(transport_kwargs or {})
+        if self._factory is not None and self._transport_kwargs:
+            raise ValueError(
+                "signing_key / require_signing configure the built-in MAVLink transport; with "
+                "transport_factory, give them to the transport you build"
+            )
         self._transport: VehicleTransport | None = None
         self._drone: VehicleDrone | None = None
 
@@ -84,7 +91,9 @@ class Connection:
             return self._factory(self.url)
         from nectar_async.transport.mavlink import PymavlinkTransport
 
-        transport: VehicleTransport = PymavlinkTransport(self.url, system_id=self._system_id)
+        transport: VehicleTransport = PymavlinkTransport(
+            self.url, system_id=self._system_id, **self._transport_kwargs
+        )
         return transport
 
     async def __aenter__(self) -> VehicleDrone:
@@ -166,6 +175,8 @@ def connect(
     sequencer_constants: Mapping[str, float] | None = None,
     clock: Clock = system_clock,
     transport_factory: Callable[[str], VehicleTransport] | None = None,
+    signing_key: bytes | None = None,
+    require_signing: bool = False,
 ) -> Connection:
     """Connect to one vehicle: ``async with connect(url) as drone: ...``.
 
@@ -179,6 +190,9 @@ def connect(
       preset, ``pid_config`` (dict/path/object) is merged over it.
     * ``setpoint_config``: FCU speed limits to apply at connect (optional).
     * ``sequencer_constants``: SPEC 6 constants overridden for this drone.
+    * ``signing_key``: MAVLink 2 signing (32 bytes, e.g.
+      ``signing_key_from_passphrase("...")``); ``require_signing`` drops unsigned and
+      wrongly signed packets from the vehicle side too.
     """
     kwargs: dict[str, Any] = {
         "is_indoor": is_indoor,
@@ -190,6 +204,9 @@ def connect(
         "clock": clock,
         "sequencer_constants": sequencer_constants,
     }
+    signing: dict[str, Any] = {}
+    if signing_key is not None or require_signing:
+        signing = {"signing_key": signing_key, "require_signing": require_signing}
     return Connection(
         url,
         firmware=firmware,
@@ -197,4 +214,5 @@ def connect(
         system_id=system_id,
         transport_factory=transport_factory,
         drone_kwargs=kwargs,
+        transport_kwargs=signing,
     )

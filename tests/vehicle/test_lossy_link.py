@@ -14,16 +14,13 @@ from __future__ import annotations
 
 import logging
 import math
-import re
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
 
 import anyio
 import pytest
 
 from nectar_async.errors import NotArmedError
+from nectar_async.sim.process import SimProcess
 from nectar_async.types import MoveReference
 from nectar_async.vehicle import VehicleDrone, connect
 
@@ -34,45 +31,15 @@ pytestmark = [pytest.mark.flight]
 COUNT = 10
 
 
-def _spawn_sim(firmware: str, seed: int) -> tuple[subprocess.Popen[str], list[str]]:
-    port_args = ["--tcp-port", "0"] if firmware == "ardupilot" else [
-        "--udp-local", "0", "--udp-remote", "0"]  # fmt: skip
-    argv = [
-        sys.executable, "-c", "from nectar_async.sim.cli import main; raise SystemExit(main())",
-        "--firmware", firmware, "--count", str(COUNT), "--seed", str(seed), "--spacing", "5",
-        "--boot-time", "0.3", "--ekf-time", "1.0", "--spool-delay", "0.5",
-        "--loss-up", "0.2", "--loss-down", "0.2", "--latency", "0.02", "--jitter", "0.01",
-        *port_args,
-    ]  # fmt: skip
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    urls: list[str] = []
-    deadline = time.monotonic() + 30
-    assert proc.stdout is not None
-    while len(urls) < COUNT and time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        m = re.search(r"(tcp:127\.0\.0\.1:\d+)|pymavlink (udpout:127\.0\.0\.1:\d+)", line)
-        if m:
-            urls.append(m.group(1) or m.group(2))
-    if len(urls) < COUNT:
-        proc.kill()
-        raise RuntimeError(f"simulator did not start ({len(urls)} endpoints)")
-    return proc, urls
+FAST = ["--boot-time", "0.3", "--ekf-time", "1.0", "--spool-delay", "0.5", "--spacing", "5"]
+LOSSY = [*FAST, "--loss-up", "0.2", "--loss-down", "0.2", "--latency", "0.02", "--jitter", "0.01"]
 
 
 @pytest.fixture
 def lossy_sim(request: pytest.FixtureRequest) -> Iterator[list[str]]:
     firmware, seed = request.param
-    proc, urls = _spawn_sim(firmware, seed)
-    try:
-        yield urls
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+    with SimProcess(firmware, COUNT, seed=seed, extra=LOSSY) as sim:
+        yield sim.urls
 
 
 async def _mission(drone: VehicleDrone) -> None:

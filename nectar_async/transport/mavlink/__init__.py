@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from nectar_async.transport.mavlink.connection import MavlinkConnection, RawListener
+from nectar_async.transport.mavlink.connection import (
+    MavlinkConnection,
+    RawListener,
+    signing_key_from_passphrase,
+)
 from nectar_async.transport.mavlink.link import Endpoint, parse_connection_string
 from nectar_async.transport.mavlink.modes import (
     ArduCopterModes,
@@ -33,4 +37,5 @@ __all__ = [
     "codec_for_firmware",
     "discover_vehicles",
     "parse_connection_string",
+    "signing_key_from_passphrase",
 ]

@@ -15,6 +15,7 @@ like signature rejections (``signature_rejected``) and sequence gaps
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import logging
 import operator
 import struct
@@ -34,7 +35,7 @@ from nectar_async.transport.mavlink.link import ByteLink, Endpoint, Peer, open_l
 from nectar_async.transport.mavlink.link import parse_connection_string as _parse
 from nectar_async.transport.mavlink.protocol import is_autopilot_heartbeat
 
-__all__ = ["MavlinkConnection", "RawListener"]
+__all__ = ["MavlinkConnection", "RawListener", "signing_key_from_passphrase", "signing_timestamp"]
 
 logger = logging.getLogger(__name__)
 
@@ -44,6 +45,21 @@ RawListener = Callable[[bytes, float, bool], None]
 """Called with one raw MAVLink packet, its unix time, and True for incoming / False outgoing."""
 
 _SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count 10 us from here
+
+
+def signing_key_from_passphrase(passphrase: str) -> bytes:
+    """The 32-byte MAVLink 2 signing key of a passphrase: its SHA-256, the convention of
+    MAVProxy (``signing setup PASSPHRASE``) and QGroundControl."""
+    if not isinstance(passphrase, str) or not passphrase:
+        raise ValueError("the signing passphrase must be a non-empty string")
+    return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+def signing_timestamp(now: float | None = None) -> int:
+    """A MAVLink 2 signing timestamp (10 us units since 2015-01-01 UTC) for ``now``."""
+    return int(((time.time() if now is None else now) - _SIGNING_EPOCH) * 1e5)
+
+
 _BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
 _HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
@@ -181,7 +197,7 @@ class MavlinkConnection:
             sig.secret_key = signing_key
             sig.link_id = signing_link_id
             sig.sign_outgoing = True
-            sig.timestamp = int((time.time() - _SIGNING_EPOCH) * 1e5)
+            sig.timestamp = signing_timestamp()
             sig.allow_unsigned_callback = None if require_signing else (lambda _m, _id: True)
         self._routes: dict[int, MessageHandler] = {}
         self._wildcards: list[MessageHandler] = []

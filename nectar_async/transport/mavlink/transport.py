@@ -66,7 +66,11 @@ from nectar_async.transport.base import (
     TransportTelemetry,
     VehicleTransport,
 )
-from nectar_async.transport.mavlink.connection import MavlinkConnection, RawListener
+from nectar_async.transport.mavlink.connection import (
+    MavlinkConnection,
+    RawListener,
+    signing_timestamp,
+)
 from nectar_async.transport.mavlink.decode import TelemetryDecoder
 from nectar_async.transport.mavlink.modes import ModeCodec, codec_for_autopilot
 from nectar_async.transport.mavlink.protocol import (
@@ -809,6 +813,23 @@ class PymavlinkTransport(VehicleTransport):
     async def request_message(self, message_id: int, *params: float) -> None:
         """MAV_CMD_REQUEST_MESSAGE: ask for one message now."""
         await self.send_command(MAV_CMD_REQUEST_MESSAGE, (float(message_id), *params))
+
+    async def setup_signing(self, key: bytes | None) -> None:
+        """Provision the autopilot's MAVLink 2 signing key (SETUP_SIGNING); None turns
+        signing off (the autopilot then only takes that from a packet signed with its
+        current key). The key travels in clear: do this over a trusted link (USB). There
+        is no acknowledgement in MAVLink; afterwards connect with ``signing_key=key``."""
+        sysid = self._require_bound()
+        if key is not None and (not isinstance(key, bytes) or len(key) != 32):
+            raise ValueError("a MAVLink signing key is 32 bytes (signing_key_from_passphrase)")
+        raw = key if key is not None else bytes(32)
+        msg = mavlink.MAVLink_setup_signing_message(
+            sysid,
+            self._proto.component_id or 0,
+            list(raw),
+            signing_timestamp() if key is not None else 0,
+        )
+        self._conn.send_nowait(msg, sysid)
 
     async def set_gps_global_origin(
         self, latitude: float, longitude: float, altitude_amsl: float
