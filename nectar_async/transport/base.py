@@ -22,7 +22,7 @@ from abc import ABC, abstractmethod
 from collections.abc import AsyncIterator, Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from types import MappingProxyType, TracebackType
-from typing import Any, Self
+from typing import Any, Literal, Self
 
 from nectar_async.telemetry import Topic
 from nectar_async.types import (
@@ -43,10 +43,14 @@ from nectar_async.types import (
     VehicleState,
 )
 
+SpeedKind = Literal["horizontal", "up", "down"]
+"""Which speed ``change_speed`` sets."""
+
 __all__ = [
     "CommandResult",
     "LinkStats",
     "ProgressCallback",
+    "SpeedKind",
     "TransportTelemetry",
     "VehicleTransport",
 ]
@@ -247,6 +251,18 @@ class VehicleTransport(ABC):
     @abstractmethod
     async def command_rtl(self) -> None:
         """FCU return to launch (MAV_CMD_NAV_RETURN_TO_LAUNCH)."""
+
+    @abstractmethod
+    async def set_actuator(self, index: int, value: float) -> None:
+        """Set actuator ``index`` (1-6) to ``value`` in [-1, 1] (the caller validated both)."""
+
+    @abstractmethod
+    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
+        """Grab (True) or release (False) with gripper ``instance`` (>= 1)."""
+
+    @abstractmethod
+    async def change_speed(self, speed: float, kind: SpeedKind) -> None:
+        """Ask the autopilot for ``speed`` m/s: ``"horizontal"``, ``"up"`` or ``"down"``."""
 
     @abstractmethod
     async def send_command(

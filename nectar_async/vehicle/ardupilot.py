@@ -20,11 +20,8 @@ __all__ = ["DEFAULT_EKF_ORIGIN", "ArduPilotDrone"]
 
 logger = logging.getLogger(__name__)
 
-MAV_CMD_DO_CHANGE_SPEED = 178
 DEFAULT_EKF_ORIGIN = (-35.3632620, 149.1652373, 584.0)
 """EKF origin set for indoor flight when the vehicle has none (lat, lon, AMSL m)."""
-
-_SPEED_TYPE = {"horizontal": 1.0, "up": 2.0, "down": 3.0}
 
 PARAM_ALIASES: dict[str, str] = {"WP_JERK": "WPNAV_JERK"}
 """Same-unit alternates tried when a vehicle lacks a name (SPEC 9: "set_param each (+alias)").
@@ -108,9 +105,7 @@ class ArduPilotDrone(VehicleDrone):
         self._radius = radius
 
     async def _change_speed(self, speed: float, axis: SpeedAxis) -> None:
-        await self._transport.send_command(
-            MAV_CMD_DO_CHANGE_SPEED, [_SPEED_TYPE[axis], speed, -1.0, 0.0]
-        )
+        await self._transport.change_speed(speed, axis)
 
     async def _load_firmware_config(self) -> None:
         if self.is_indoor:

@@ -30,7 +30,7 @@ from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Literal, Self
+from typing import Any, Self
 
 import anyio
 from anyio.abc import TaskGroup
@@ -42,7 +42,7 @@ from nectar_async.events import EventStream, FlightEvent
 from nectar_async.frames import heading_to_yaw, rotate_xy
 from nectar_async.geo.gps import GPSUtils
 from nectar_async.telemetry import Topic
-from nectar_async.transport.base import TransportTelemetry, VehicleTransport
+from nectar_async.transport.base import SpeedKind, TransportTelemetry, VehicleTransport
 from nectar_async.types import (
     AltitudeSource,
     Attitude,
@@ -85,11 +85,8 @@ __all__ = ["SpeedAxis", "TakeoffPose", "VehicleDrone"]
 
 logger = logging.getLogger(__name__)
 
-SpeedAxis = Literal["horizontal", "up", "down"]
+SpeedAxis = SpeedKind
 PidSource = str | Path | Mapping[str, Any] | PositionPIDConfig | object
-
-MAV_CMD_DO_SET_ACTUATOR = 187
-MAV_CMD_DO_GRIPPER = 211
 
 
 @dataclass(frozen=True, slots=True)
@@ -1228,28 +1225,23 @@ class VehicleDrone(ABC):
         logger.info("speed %s set to %.2f m/s", axis, s)
 
     async def set_actuator(self, index: int, value: float) -> None:
-        """Set actuator ``index`` (1-6) to ``value`` in [-1, 1] (MAV_CMD_DO_SET_ACTUATOR)."""
+        """Set actuator ``index`` (1-6) to ``value`` in [-1, 1]."""
         if isinstance(index, bool) or not isinstance(index, int) or not 1 <= index <= 6:
             raise ValueError(f"actuator index must be an integer 1..6, got {index!r}")
         v = require_finite("value", value)
         if not -1.0 <= v <= 1.0:
             raise ValueError(f"actuator value must be within [-1, 1], got {v}")
         self._require_ready("set_actuator")
-        params = [math.nan] * 7
-        params[index - 1] = v
-        params[6] = 0.0
-        await self._transport.send_command(MAV_CMD_DO_SET_ACTUATOR, params)
+        await self._transport.set_actuator(index, v)
 
     async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
-        """Grab (True) or release (False) with gripper ``instance`` (MAV_CMD_DO_GRIPPER)."""
+        """Grab (True) or release (False) with gripper ``instance``."""
         if not isinstance(grab, bool):
             raise ValueError(f"grab must be True (grab) or False (release), got {grab!r}")
         if isinstance(instance, bool) or not isinstance(instance, int) or instance < 1:
             raise ValueError(f"gripper instance must be an integer >= 1, got {instance!r}")
         self._require_ready("set_gripper")
-        await self._transport.send_command(
-            MAV_CMD_DO_GRIPPER, [float(instance), 1.0 if grab else 0.0]
-        )
+        await self._transport.set_gripper(grab, instance=instance)
 
     async def set_setpoint_config(
         self, config: SetpointConfig | Mapping[str, Any] | str | Path

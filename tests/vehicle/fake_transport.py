@@ -22,6 +22,7 @@ from nectar_async.transport.base import (
     CommandResult,
     LinkStats,
     ProgressCallback,
+    SpeedKind,
     TransportTelemetry,
     VehicleTransport,
 )
@@ -258,6 +259,15 @@ class FakeTransport(VehicleTransport):
 
     async def command_rtl(self) -> None:
         self.sent.append(Sent("rtl", None))
+
+    async def set_actuator(self, index: int, value: float) -> None:
+        self.sent.append(Sent("actuator", (index, value)))
+
+    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
+        self.sent.append(Sent("gripper", (instance, grab)))
+
+    async def change_speed(self, speed: float, kind: SpeedKind) -> None:
+        self.sent.append(Sent("change_speed", (speed, kind)))
 
     async def send_command(
         self,

@@ -285,13 +285,12 @@ async def test_px4_pump_streams_and_stops_with_context() -> None:
 async def test_set_speed_actuator_gripper_config() -> None:
     async with flying() as (drone, t):
         await drone.set_speed(2.0)
-        cmd = [s.value for s in t.sent if s.kind == "command"][-1]
-        assert cmd[0] == 178 and cmd[1][:2] == (1.0, 2.0)  # type: ignore[index]
+        assert [s.value for s in t.sent if s.kind == "change_speed"][-1] == (2.0, "horizontal")
         await drone.set_actuator(2, 0.5)
-        cmd = [s.value for s in t.sent if s.kind == "command"][-1]
-        assert cmd[0] == 187 and cmd[1][1] == 0.5  # type: ignore[index]
+        assert [s.value for s in t.sent if s.kind == "actuator"][-1] == (2, 0.5)
         await drone.set_gripper(True)
-        assert [s.value for s in t.sent if s.kind == "command"][-1] == (211, (1.0, 1.0))
+        assert [s.value for s in t.sent if s.kind == "gripper"][-1] == (1, True)
+        assert not [s for s in t.sent if s.kind == "command"]  # no raw MAV_CMD from the core
         with pytest.raises(ValueError):
             await drone.set_actuator(7, 0.0)
         with pytest.raises(ValueError):

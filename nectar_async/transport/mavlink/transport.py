@@ -63,6 +63,7 @@ from nectar_async.transport.base import (
     CommandResult,
     LinkStats,
     ProgressCallback,
+    SpeedKind,
     TransportTelemetry,
     VehicleTransport,
 )
@@ -145,6 +146,10 @@ TYPE_MASK_VELOCITY = _IGNORE_POS | _IGNORE_ACC  # + yaw bits as given
 TYPE_MASK_POSITION = _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW_RATE  # + yaw bit as given
 
 
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_DO_SET_ACTUATOR = 187
+MAV_CMD_DO_GRIPPER = 211
+_SPEED_TYPE = {"horizontal": 1.0, "up": 2.0, "down": 3.0}
 _PUMP_AFTER = frozenset({0, 22, 77, 148})
 """Messages after which the protocol may have produced events or replies."""
 
@@ -813,6 +818,22 @@ class PymavlinkTransport(VehicleTransport):
     async def request_message(self, message_id: int, *params: float) -> None:
         """MAV_CMD_REQUEST_MESSAGE: ask for one message now."""
         await self.send_command(MAV_CMD_REQUEST_MESSAGE, (float(message_id), *params))
+
+    async def set_actuator(self, index: int, value: float) -> None:
+        params = [math.nan] * 7
+        params[index - 1] = require_finite("value", value)
+        params[6] = 0.0  # actuator group 0 (outputs 1-6)
+        await self.send_command(MAV_CMD_DO_SET_ACTUATOR, params)
+
+    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
+        await self.send_command(MAV_CMD_DO_GRIPPER, (float(instance), 1.0 if grab else 0.0))
+
+    async def change_speed(self, speed: float, kind: SpeedKind) -> None:
+        # DO_CHANGE_SPEED param1: 1 ground speed, 2 climb, 3 descent; param3 -1 = no throttle
+        await self.send_command(
+            MAV_CMD_DO_CHANGE_SPEED,
+            (_SPEED_TYPE[kind], require_finite("speed", speed), -1.0, 0.0),
+        )
 
     async def setup_signing(self, key: bytes | None) -> None:
         """Provision the autopilot's MAVLink 2 signing key (SETUP_SIGNING); None turns
