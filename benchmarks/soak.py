@@ -52,6 +52,7 @@ async def fly(url: str, tally: Tally, stop_at: float) -> None:
         tally.motions_ok += 1
 
     fast = {"_SPIN_UP_DELAY": 0.5}
+    t0 = time.monotonic()
     async with nectar_async.connect(
         url, simulator=True, timeout=30.0, sequencer_constants=fast
     ) as drone:
@@ -71,6 +72,7 @@ async def fly(url: str, tally: Tally, stop_at: float) -> None:
             except Exception as exc:
                 tally.motions_failed += 1
                 tally.failures.append(f"{url}: {type(exc).__name__}: {exc}")
+                print(f"FAILED at {time.monotonic() - t0:.0f} s: {tally.failures[-1]}", flush=True)
                 await anyio.sleep(1.0)
                 try:
                     if drone.is_airborne:

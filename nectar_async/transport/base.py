@@ -37,6 +37,7 @@ from nectar_async.types import (
     LandedState,
     LocalPose,
     LocalTarget,
+    NavigationMethod,
     StatusText,
     TargetFrame,
     Vec3,
@@ -191,6 +192,13 @@ class VehicleTransport(ABC):
     @abstractmethod
     def is_connected(self) -> bool:
         """True while the autopilot is heard (raw link state)."""
+
+    @property
+    def excluded_methods(self) -> frozenset[NavigationMethod]:
+        """Navigation methods this transport cannot carry (its capability declaration; the
+        capability matrix removes them). The MAVLink transport carries them all; PX4's
+        uXRCE-DDS bridge, for one, has no global setpoint (POSITION_GLOBAL)."""
+        return frozenset()
 
     def silence(self) -> float:
         """Seconds since the autopilot was last heard (0 while connected, inf when lost,

@@ -43,7 +43,7 @@ class ArduPilotDrone(VehicleDrone):
 
     @property
     def capabilities(self) -> Capabilities:
-        return Capabilities("ardupilot")
+        return Capabilities("ardupilot", self._transport.excluded_methods)
 
     @property
     def legacy_param_names(self) -> bool | None:

@@ -23,7 +23,7 @@ import contextlib
 import logging
 
 from nectar_async.errors import ControlLostError
-from nectar_async.types import Firmware, LocalTarget, NavigationMethod
+from nectar_async.types import Firmware, LocalTarget
 from nectar_async.vehicle.capabilities import Capabilities
 from nectar_async.vehicle.drone import SpeedAxis, VehicleDrone
 
@@ -51,10 +51,8 @@ class Px4Drone(VehicleDrone):
 
     @property
     def capabilities(self) -> Capabilities:
-        # Global setpoints are local-frame only over the native uXRCE-DDS transport.
-        if "dds" in type(self._transport).__name__.lower():
-            return Capabilities("px4", frozenset({NavigationMethod.POSITION_GLOBAL}))
-        return Capabilities("px4")
+        # what the transport cannot carry (uXRCE-DDS: no global setpoints) it declares
+        return Capabilities("px4", self._transport.excluded_methods)
 
     async def _start_stream(self) -> None:
         if self._last_setpoint is None:

@@ -302,3 +302,26 @@ async def test_set_speed_actuator_gripper_config() -> None:
     async with flying(Firmware.PX4) as (drone, t):
         await drone.set_speed(1.5, "up")
         assert t.params["MPC_Z_VEL_MAX_UP"] == 1.5
+
+
+class _NoGlobalSetpoints(FakeTransport):
+    """A transport that declares it cannot carry global setpoints (as uXRCE-DDS)."""
+
+    @property
+    def excluded_methods(self) -> frozenset[NavigationMethod]:
+        return frozenset({NavigationMethod.POSITION_GLOBAL})
+
+
+@pytest.mark.parametrize("fw", [Firmware.ARDUPILOT, Firmware.PX4])
+async def test_the_capability_matrix_reads_the_transport_declaration(fw: Firmware) -> None:
+    t = _NoGlobalSetpoints(fw)
+    cls = ArduPilotDrone if fw is Firmware.ARDUPILOT else Px4Drone
+    async with t:
+        drone = cls(t, simulator=True, sequencer_constants=FAST)
+        async with drone:
+            assert await drone.takeoff(1.0)
+            n = len(t.sent)
+            with pytest.raises(CapabilityNotSupportedError, match="POSITION_GLOBAL"):
+                await drone.move_to(x=1.0, method=NavigationMethod.POSITION_GLOBAL)
+            assert not [s for s in t.sent[n:] if s.kind in ("global", "command")]
+            assert await drone.move_to(x=0.5, method=NavigationMethod.POSITION)
