@@ -74,11 +74,13 @@ def checked_latitude(name: str, value: float) -> float:
 
 
 def checked_longitude(name: str, value: float) -> float:
-    """``value`` as a longitude in degrees, or ValueError naming ``name``."""
+    """``value`` as a longitude in degrees, wrapped into [-180, 180) (any finite value is a
+    meridian: data sets in 0..360, NGA's EGM96 check points among them, are common);
+    NaN/inf raise ValueError naming ``name``."""
     v = require_finite(name, value)
-    if not -180.0 <= v <= 180.0:
-        raise ValueError(f"{name} must be within [-180, 180] degrees, got {v}")
-    return v
+    if -180.0 <= v < 180.0:
+        return v
+    return (v + 180.0) % 360.0 - 180.0
 
 
 def _validate_lat_lon(latitude: float, longitude: float) -> tuple[float, float]:

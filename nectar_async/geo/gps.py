@@ -2,8 +2,9 @@
 
 Module functions and the :class:`GPSUtils` namespace (static methods, as in
 the original) do the same thing. Every function validates its input:
-latitude outside [-90, 90], longitude outside [-180, 180] or a non-finite
-value raises ``ValueError``.
+latitude outside [-90, 90] or a non-finite value raises ``ValueError``; any
+finite longitude is accepted and wrapped into [-180, 180) (0..360 data sets
+are common).
 
 Heights: ``GeoPoint.altitude`` and GPS receivers give the WGS84 *ellipsoid*
 height h; global setpoints expect *AMSL* H. ``H = h - N`` with N the EGM96

@@ -40,6 +40,7 @@ from nectar_async.control.pid import PositionPIDConfig
 from nectar_async.errors import NotArmedError, NotConnectedError, TransportClosedError
 from nectar_async.events import EventStream, FlightEvent
 from nectar_async.frames import heading_to_yaw, rotate_xy
+from nectar_async.geo.geoid import checked_latitude, checked_longitude
 from nectar_async.geo.gps import GPSUtils
 from nectar_async.telemetry import Topic
 from nectar_async.transport.base import SpeedKind, TransportTelemetry, VehicleTransport
@@ -985,11 +986,9 @@ class VehicleDrone(ABC):
     ) -> bool:
         """Fly to a GPS waypoint, ``altitude`` m above home, ``yaw`` a compass heading
         in degrees (None: not controlled). True when reached, False on timeout."""
-        lat = require_finite("latitude", latitude)
-        lon = require_finite("longitude", longitude)
+        lat = checked_latitude("latitude", latitude)
+        lon = checked_longitude("longitude", longitude)  # any finite value, wrapped
         alt = require_finite("altitude", altitude)
-        if not -90.0 <= lat <= 90.0 or not -180.0 <= lon <= 180.0:
-            raise ValueError(f"latitude/longitude out of range: {lat}, {lon}")
         heading = None if yaw is None else require_finite("yaw", yaw)
         self.capabilities.check(
             "move_to_gps",

@@ -210,13 +210,24 @@ def test_geoid_model_rejects_bad_options() -> None:
 
 @pytest.mark.parametrize(
     ("lat", "lon"),
-    [(91.0, 0.0), (-90.5, 0.0), (0.0, 180.5), (0.0, -181.0), (math.nan, 0.0), (0.0, math.inf)],
+    [(91.0, 0.0), (-90.5, 0.0), (math.nan, 0.0), (0.0, math.inf), (0.0, -math.inf)],
 )
 def test_geoid_height_rejects_bad_positions(lat: float, lon: float) -> None:
     with pytest.raises(ValueError):
         geoid_height(lat, lon)
     with pytest.raises(ValueError):
         GeoidModel(source="package").height(lat, lon)
+
+
+def test_any_finite_longitude_is_wrapped() -> None:
+    """NGA's check point is given at 269.7791550 E, i.e. -90.220845."""
+    lat = 38.6281550
+    assert GPSUtils.geoid_height(lat, 269.7791550) == geoid_height(lat, -90.220845)
+    assert GPSUtils.geoid_height(lat, 269.7791550) == pytest.approx(-31.628, abs=TOL_5MIN)
+    assert geoid_height(lat, 269.7791550 + 720.0) == pytest.approx(geoid_height(lat, -90.220845))
+    assert geoid_height(0.0, 180.0) == pytest.approx(geoid_height(0.0, -180.0))
+    t = create_global_target(lat, 269.7791550, 10.0, None, 100.0)
+    assert t.longitude == pytest.approx(-90.220845)
 
 
 def test_ellipsoid_amsl_round_trip() -> None:
@@ -252,7 +263,6 @@ def test_create_global_target_amsl_and_yaw() -> None:
     "kwargs",
     [
         {"latitude": 95.0},
-        {"longitude": -200.0},
         {"altitude_rel": math.nan},
         {"initial_altitude": math.inf},
         {"heading": math.nan},
@@ -303,7 +313,9 @@ def test_check_reached_rejects_bad_input() -> None:
     with pytest.raises(ValueError, match="cur_lat"):
         check_reached(100.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     with pytest.raises(ValueError, match="tgt_lon"):
-        check_reached(0.0, 0.0, 0.0, 0.0, 190.0, 0.0)
+        check_reached(0.0, 0.0, 0.0, 0.0, math.nan, 0.0)
+    # 190 E is 170 W: wrapped, not refused
+    assert check_reached(0.0, -170.0, 0.0, 0.0, 190.0, 0.0)[0]
     with pytest.raises(ValueError, match="cur_alt"):
         check_reached(0.0, 0.0, math.nan, 0.0, 0.0, 0.0)
     with pytest.raises(ValueError, match="precision_radius"):
