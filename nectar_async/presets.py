@@ -1,9 +1,10 @@
 """The shipped configuration presets, and the YAML reader every config file goes through.
 
 Presets live in the repository's ``presets/<firmware>/<name>.yaml``; the wheel
-ships them as ``nectar_async/presets/`` (pyproject force-include). The
-resolver tries the installed package data first
-(``importlib.resources.files("nectar_async") / "presets"``) and falls back to
+ships them as ``nectar_async/preset_files/`` (pyproject force-include; not
+``presets/``, which would share its name with this module). The resolver
+tries the installed package data first
+(``importlib.resources.files("nectar_async") / "preset_files"``) and falls back to
 the ``presets/`` directory at the repository root next to the package (an
 editable install, or running from a checkout).
 
@@ -124,10 +125,14 @@ def firmware_name(firmware: object) -> str:
     return name
 
 
+PACKAGE_DATA_DIR = "preset_files"
+"""Where the wheel puts the preset YAML files, inside the ``nectar_async`` package."""
+
+
 def _candidate_dirs() -> list[Path]:
     dirs: list[Path] = []
     try:
-        res = importlib.resources.files("nectar_async") / "presets"
+        res = importlib.resources.files("nectar_async") / PACKAGE_DATA_DIR
         if res.is_dir():
             dirs.append(Path(str(res)))
     except (ModuleNotFoundError, TypeError, NotImplementedError):  # pragma: no cover

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import AsyncIterator, Callable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from types import MappingProxyType, TracebackType
 from typing import Any, Literal, Self
 
@@ -339,12 +339,3 @@ class VehicleTransport(ABC):
     @abstractmethod
     async def send_vision_pose(self, pose: LocalPose) -> None:
         """Forward an external vision pose (ENU) to the autopilot; also updates ``vision_pose``."""
-
-
-def topic_names() -> tuple[str, ...]:
-    """Names of every telemetry topic a transport exposes."""
-    return TransportTelemetry.__slots__
-
-
-# Keep dataclass field introspection available for the recorder and docs.
-LINK_STATS_FIELDS = tuple(f.name for f in fields(LinkStats))

@@ -1130,7 +1130,7 @@ class VehicleDrone(ABC):
                 return
             logger.info("move_velocity %s %s for %.1f s", reference.name, v, duration)
             await self.clock.sleep(duration)
-            await self._after_motion()
+            await self._hold()  # a position hold (PX4: the pump streams the hold point)
 
     def _velocity_setpoint(self, v: Vec3, wz: float, reference: MoveReference) -> _Velocity:
         """The setpoint of ``move_velocity``; where the firmware needs it, with the axes the
@@ -1161,10 +1161,6 @@ class VehicleDrone(ABC):
         if p is None or v.z != 0.0:
             return None
         return _AxisHold(p.position, 0.0, (False, False, True))
-
-    async def _after_motion(self) -> None:
-        """End of a timed motion: hold."""
-        await self._hold()
 
     async def rtl(
         self,

@@ -204,8 +204,9 @@ def test_wheel_ships_presets(tmp_path: Path) -> None:
         names = set(zf.namelist())
         for fw in FIRMWARES:
             for name in (*PID_PRESETS, SETPOINT_PRESET):
-                assert f"nectar_async/presets/{fw}/{name}.yaml" in names
-        assert "nectar_async/presets.py" in names
+                assert f"nectar_async/preset_files/{fw}/{name}.yaml" in names
+        assert "nectar_async/presets.py" in names  # the module, no longer sharing the name
+        assert not [n for n in names if n.startswith("nectar_async/presets/")]
         site = tmp_path / "site"
         zf.extractall(site)
     # the installed layout resolves presets from the package data, not the repo
@@ -226,5 +227,5 @@ def test_wheel_ships_presets(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     pkg_file, pdir, kp = res.stdout.split()
     assert pkg_file.startswith(str(site))
-    assert Path(pdir) == site / "nectar_async" / "presets"
+    assert Path(pdir) == site / "nectar_async" / "preset_files"
     assert float(kp) == load_pid_preset("px4", "position_sim_outdoor").x.kp
