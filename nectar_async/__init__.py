@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging as _logging
 
 from nectar_async.errors import (
+    AutopilotRebootedError,
     CapabilityNotSupportedError,
     CommandRejectedError,
     CommandTimeoutError,
@@ -56,6 +57,7 @@ __all__ = [
     "AltitudeSource",
     "ArduPilotDrone",
     "Attitude",
+    "AutopilotRebootedError",
     "BatteryState",
     "CapabilityNotSupportedError",
     "CommandRejectedError",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 __all__ = [
+    "AutopilotRebootedError",
     "CapabilityNotSupportedError",
     "CommandRejectedError",
     "CommandTimeoutError",
@@ -52,6 +53,10 @@ class NotConnectedError(NectarError, ConnectionError):
 
 class ConnectionLostError(NotConnectedError):
     """The autopilot link was lost while an operation was waiting on it."""
+
+
+class AutopilotRebootedError(ConnectionLostError):
+    """The autopilot rebooted while a call was waiting on it (it comes back disarmed)."""
 
 
 class ControlLostError(NectarError):

@@ -200,6 +200,11 @@ class VehicleTransport(ABC):
         uXRCE-DDS bridge, for one, has no global setpoint (POSITION_GLOBAL)."""
         return frozenset()
 
+    @property
+    def reboots(self) -> int:
+        """Autopilot reboots noticed since the transport started (0 if it cannot tell)."""
+        return 0
+
     def silence(self) -> float:
         """Seconds since the autopilot was last heard (0 while connected, inf when lost,
         unless the transport knows better)."""

@@ -17,7 +17,7 @@ import logging
 import math
 from typing import TYPE_CHECKING
 
-from nectar_async.errors import ConnectionLostError
+from nectar_async.errors import AutopilotRebootedError, ConnectionLostError
 
 if TYPE_CHECKING:
     from nectar_async.vehicle.drone import VehicleDrone
@@ -30,25 +30,36 @@ logger = logging.getLogger(__name__)
 class LinkWatch:
     """Tracks the link during one motion or wait (see the module docstring)."""
 
-    __slots__ = ("_drone", "_lost_since", "_operation")
+    __slots__ = ("_drone", "_lost_since", "_operation", "_reboots", "_transport")
 
     def __init__(self, drone: VehicleDrone, operation: str) -> None:
         self._drone = drone
+        self._transport = drone.transport
         self._operation = operation
         self._lost_since: float | None = None
+        self._reboots = self._transport.reboots
 
     @property
     def lost(self) -> bool:
         return self._lost_since is not None
 
     def steady(self) -> bool:
-        """The fast path of every tick: connected, and it was not lost before."""
-        return self._lost_since is None and self._drone.is_fcu_connected
+        """The fast path of every tick: connected, not lost before, no reboot since."""
+        return (
+            self._lost_since is None
+            and self._drone.is_fcu_connected
+            and self._transport.reboots == self._reboots
+        )
 
     async def ok(self) -> bool:
         """True while the link is up. False while it is lost (the caller holds); raises
         ConnectionLostError once it has been lost for longer than the grace period."""
         drone = self._drone
+        if self._transport.reboots != self._reboots:
+            raise AutopilotRebootedError(
+                f"{self._operation}: the autopilot at {drone.url} rebooted; it comes back on "
+                "the ground, disarmed: take off again once it is ready"
+            )
         if drone.is_fcu_connected:
             if self._lost_since is not None:
                 waited = drone.clock.monotonic() - self._lost_since

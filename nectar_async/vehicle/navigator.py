@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from nectar_async.control.pid import PID, PositionPIDConfig
+from nectar_async.errors import NotArmedError
 from nectar_async.frames import rotate_xy, wrap_pi
 from nectar_async.types import (
     AltitudeSource,
@@ -160,6 +161,11 @@ class VehicleNavigator:
             last_tick = now
             self.stats.ticks += 1
             link_up = link.steady() or await link.ok()
+            if link_up and not drone.is_armed:
+                raise NotArmedError(
+                    f"move_to: the vehicle at {drone.url} disarmed during the move "
+                    f"(mode {drone.mode}): a failsafe or the pilot; take off again"
+                )
             p = pose() if link_up else None
             if p is None:
                 if link_up:

@@ -19,7 +19,7 @@ from collections.abc import Iterator
 import anyio
 import pytest
 
-from nectar_async.errors import NotArmedError
+from nectar_async.errors import AutopilotRebootedError, NotArmedError
 from nectar_async.sim.process import SimProcess
 from nectar_async.types import MoveReference
 from nectar_async.vehicle import VehicleDrone, connect
@@ -134,3 +134,25 @@ async def test_get_all_params_completes_over_20_percent_loss(firmware: str) -> N
         params = await drone.transport.get_all_params(timeout=60.0)
         expected = {k for k in v.params.as_dict() if k != "_HASH_CHECK"}
         assert set(params) == expected
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("firmware", FIRMWARES)
+async def test_a_reboot_during_a_move_fails_the_move_with_a_clear_error(firmware: str) -> None:
+    async with flight(firmware) as (_sim, v, drone):
+        assert await drone.takeoff(1.5)
+        caught: list[Exception] = []
+
+        async def move() -> None:
+            try:
+                await drone.move_to(x=10.0)
+            except (AutopilotRebootedError, NotArmedError) as exc:
+                caught.append(exc)
+
+        async with anyio.create_task_group() as tg:
+            tg.start_soon(move)
+            await anyio.sleep(1.0)
+            t0 = anyio.current_time()
+            v.reboot(downtime=1.0)
+        assert anyio.current_time() - t0 < 8.0
+        assert len(caught) == 1 and "rebooted" in str(caught[0]), caught

@@ -566,6 +566,10 @@ class PymavlinkTransport(VehicleTransport):
     def is_connected(self) -> bool:
         return self._running and self._proto.is_connected
 
+    @property
+    def reboots(self) -> int:
+        return self.reboot_count
+
     def silence(self) -> float:
         """Seconds since the autopilot last sent anything (any message; inf: never)."""
         return self._proto.silence(time.monotonic())
