@@ -265,19 +265,38 @@ class FlightSequencer:
             f"takeoff to {altitude:.2f} m failed after {attempts} attempt(s): {last_reason}"
         )
 
+    ARM_WAIT_REPORT: float = 5.0
+    """While the vehicle is not armable yet: one log line when the wait starts (with the
+    autopilot's reason), an update this often (s), one line when it is done."""
+
     async def _arm_until(self, deadline: float) -> None:
         """Arm (firmware mode + arm), retrying rejections until ``deadline``."""
         drone = self._drone
         clock = drone.clock
+        started: float | None = None
+        next_report = 0.0
         while True:
             try:
                 await drone.arm()
-                return
             except (CommandRejectedError, CommandTimeoutError) as exc:
-                if clock.monotonic() + 1.0 >= deadline:
+                now = clock.monotonic()
+                reason = _refusal_reason(exc)
+                if now + 1.0 >= deadline:
                     raise
-                logger.info("arming not accepted yet (%s); retrying", exc)
+                if started is None:
+                    started, next_report = now, now + self.ARM_WAIT_REPORT
+                    logger.info("waiting for the vehicle to become armable: %s", reason)
+                elif now >= next_report:
+                    next_report += self.ARM_WAIT_REPORT
+                    logger.info("still not armable after %.0f s: %s", now - started, reason)
+                else:
+                    logger.debug("arming refused (%s); retrying", reason)
+                drone._emit_event("progress", task="arming", waited=now - started, reason=reason)
                 await clock.sleep(1.0)
+                continue
+            if started is not None:
+                logger.info("armed after waiting %.0f s", clock.monotonic() - started)
+            return
 
     async def _safe_disarm(self) -> None:
         try:
@@ -422,3 +441,10 @@ class FlightSequencer:
                 return False
             next_poll += self._SETTLE_POLL
             await clock.sleep_until(next_poll)
+
+
+def _refusal_reason(exc: Exception) -> str:
+    """What the autopilot said (its STATUSTEXTs) or the result, for one log line."""
+    if isinstance(exc, CommandRejectedError):
+        return exc.detail or exc.result_name
+    return "no answer to the arm command"

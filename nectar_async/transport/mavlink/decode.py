@@ -61,6 +61,13 @@ __all__ = ["StreamSink", "TelemetryDecoder", "geoid_height", "quaternion_to_eule
 
 logger = logging.getLogger(__name__)
 
+TEXT_REPEAT_QUIET = 60.0
+"""A STATUSTEXT repeated within this many seconds is logged at DEBUG, not again at its level.
+Arming refusals ("PreArm: ...", "Arm: ...", PX4's "Arming denied ...") count as one text: the
+SDK's arming wait reports the latest reason in its own lines."""
+_ARMING_PREFIXES = ("PreArm:", "Arm:", "Arming denied")
+_ARMING_REFUSAL = "\x00arming refusal"
+
 Message = Any
 
 MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY = 197
@@ -181,6 +188,7 @@ class TelemetryDecoder:
         self._sensors: dict[int, DistanceReading] = {}
         self._last_gpi = -math.inf
         self._text_chunks: dict[int, list[str]] = {}
+        self._text_logged: dict[str, float] = {}
         self.last_state: VehicleState | None = None
         self.origin: GeoPoint | None = None
         self.handlers: dict[int, Callable[[Message, float], None]] = {
@@ -385,8 +393,17 @@ class TelemetryDecoder:
         if not text:
             return
         severity = int(m.severity)
+        # an autopilot repeats its refusals (ArduPilot: a PreArm line every 30 s and one per
+        # arming attempt while it is not ready): log a text once, its repeats quietly
+        key = _ARMING_REFUSAL if text.startswith(_ARMING_PREFIXES) else text
+        last = self._text_logged.get(key)
+        repeat = last is not None and now - last < TEXT_REPEAT_QUIET
+        if not repeat:
+            self._text_logged[key] = now
+            if len(self._text_logged) > 64:
+                self._text_logged.pop(next(iter(self._text_logged)))
         logger.log(
-            _SEVERITY_LEVEL.get(severity, logging.INFO),
+            logging.DEBUG if repeat else _SEVERITY_LEVEL.get(severity, logging.INFO),
             "autopilot %d: %s",
             self.system_id,
             text,
