@@ -77,6 +77,7 @@ nav:
   - PID tuning: pid-tuning.md
   - Multi-vehicle: multi-vehicle.md
   - Sync facade: sync.md
+  - Coming from MAVSDK, DroneKit, pymavlink: coming-from.md
   - Recording & tools: tools.md
   - Contributing to the docs: contributing-docs.md
   - API reference:
