@@ -584,6 +584,7 @@ class ArduCopter(Autopilot):
 
     def on_liftoff(self) -> None:
         self.land_complete = False
+        self.disarm_at = None
         if self.takeoff is not None:
             self.landed_state = LANDED_TAKEOFF
 

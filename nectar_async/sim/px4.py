@@ -642,6 +642,7 @@ class Px4(Autopilot):
 
     def on_liftoff(self) -> None:
         self.landed_detected = False
+        self.disarm_at = None  # the auto-disarm after landing is off once flying again
         self.statustext(SEV_INFO, "Takeoff detected")
         if self.main == MAIN_AUTO and self.sub == SUB_TAKEOFF:
             self.landed_state = LANDED_TAKEOFF

@@ -293,3 +293,16 @@ def test_do_reposition_speed_and_command_int_position() -> None:
     e, n, u = h.ap.reposition
     assert abs(n - h.ap.home_local[1] - 10.0) < 0.05 and abs(e - h.ap.home_local[0]) < 0.05
     assert abs(u - 4.0) < 1e-6
+
+
+def test_a_takeoff_before_the_auto_disarm_cancels_it() -> None:
+    """PX4 disarms COM_DISARM_LAND after "Landing detected" only while still landed."""
+    h = Harness("px4")
+    h.px4_airborne()
+    h.run(2.0)
+    assert h.cmd(21) == 0  # NAV_LAND
+    h.run(30.0, until=lambda v: v.landed and v.ap.landed_detected)
+    assert h.v.armed
+    assert h.cmd(22, *([float("nan")] * 7)) == 0  # take off again at once
+    h.run(6.0)
+    assert h.v.armed and not h.v.landed
