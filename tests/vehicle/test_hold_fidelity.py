@@ -138,6 +138,7 @@ async def test_px4_recorded_worst_case_velocity_error_does_not_sink_the_vehicle(
     async with mission("px4") as (v, m):
         v.set_velocity_error(east=0.1, north=-0.1, up=0.15)
         await _fly(v, m)
+        print(_report(m))  # the figures, for -s
         assert not m.failures(), _report(m)
         assert len(m.verdicts) == 10
 
@@ -146,4 +147,5 @@ async def test_px4_recorded_worst_case_velocity_error_does_not_sink_the_vehicle(
 async def test_realistic_defaults_hold_every_unmoved_axis(firmware: str) -> None:
     async with mission(firmware, seed=11) as (v, m):
         await _fly(v, m)
+        print(_report(m))  # the figures, for -s
         assert not m.failures(), _report(m)
