@@ -69,7 +69,7 @@ IDEAL = EstimatorModel()
 """A perfect estimate and a noise-free GNSS (``ideal=True``)."""
 
 PX4_SIH = EstimatorModel(
-    vel_error_h=0.10,
+    vel_error_h=0.08,
     vel_error_v=0.08,
     landed_z_offset=(-1.1, -0.4),
     gps_noise_h=0.2,

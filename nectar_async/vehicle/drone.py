@@ -159,6 +159,8 @@ class VehicleDrone(ABC):
     """Proportional gain (1/s) of the SDK's hold of an axis a velocity command does not move."""
     HOLD_MAX_SPEED: float = 1.0
     """Largest correction (m/s) that hold adds to a velocity command."""
+    HOLD_BRAKE_DECEL: float = 2.0
+    """Deceleration (m/s²) assumed to place a hold point ahead of a moving vehicle."""
     LINK_GRACE: float = 10.0
     """How long (s) a motion or wait rides out a lost link, the vehicle holding, before it
     raises ConnectionLostError."""
@@ -689,7 +691,14 @@ class VehicleDrone(ABC):
         p = self._ekf_pose() or self.telemetry.local_pose.value
         if p is None:
             return _Velocity(Vec3(), TargetFrame.LOCAL, 0.0, None)
-        return LocalTarget(p.x, p.y, p.z, yaw=p.yaw)
+        x, y = p.x, p.y
+        vx, vy = p.velocity.x, p.velocity.y
+        speed = math.hypot(vx, vy)
+        if speed > 0.2:
+            # hold where the vehicle can stop, not where it was: no braking-and-coming-back
+            d = speed * speed / (2.0 * self.HOLD_BRAKE_DECEL)
+            x, y = x + vx / speed * d, y + vy / speed * d
+        return LocalTarget(x, y, p.z, yaw=p.yaw)
 
     async def _hold(self) -> None:
         """Stop: zero velocity (default) and forget any persistent setpoint."""

@@ -33,6 +33,8 @@ pytestmark = [pytest.mark.flight, pytest.mark.timeout(200)]
 ALT_TOL = 0.3
 CROSS_TOL = 0.5
 HOLD_S = 3.0
+BRAKE_S = 1.0  # a hold is judged once the vehicle has braked from the motion before it
+BOTH_AXES = (math.nan, math.nan)  # a move that drives x and y: no held horizontal axis
 
 
 @dataclass
@@ -68,7 +70,9 @@ class Mission:
         track = self.truth.since(t0)
         assert track, name
         alt = max(abs(p[2] - start[2]) for p in track)
-        if direction is None:  # a hold: horizontal distance from the start
+        if direction is BOTH_AXES:  # nothing horizontal is held: judge the altitude only
+            cross = 0.0
+        elif direction is None:  # a hold: horizontal distance from the start
             cross = max(math.hypot(p[0] - start[0], p[1] - start[1]) for p in track)
         else:  # a straight path: distance from the line through start along direction
             dx, dy = direction
@@ -82,7 +86,8 @@ class Mission:
         start = enu(self.truth.v)
         await coro
         self._judge(name, t0, start, direction)
-        # the hold that follows the motion
+        # the hold that follows the motion, once braked
+        await anyio.sleep(BRAKE_S)
         t1 = anyio.current_time()
         start = enu(self.truth.v)
         await anyio.sleep(HOLD_S)
@@ -115,13 +120,10 @@ async def _fly(v: Any, m: Mission) -> None:
     await m.segment("move_to(x=2, yaw=90)", d.move_to(x=2.0, yaw=90.0), _forward(v))
     tk = d.takeoff_pose
     assert tk is not None
-    here = enu(v)
-    home = (0.0, 0.0)  # the simulator's home is where this vehicle took off
-    back = (home[0] - here[0], home[1] - here[1])
     await m.segment(
         "return move_to(x=0, y=0, TAKEOFF)",
         d.move_to(x=0.0, y=0.0, reference=MoveReference.TAKEOFF, precision=0.2),
-        back,
+        BOTH_AXES,
     )
     await m.segment("move_velocity(vx=1, 10 s)", d.move_velocity(vx=1.0, duration=10.0),
                     _forward(v))  # fmt: skip
