@@ -157,6 +157,12 @@ class ProgressView:
                 goal = max(float(data.get("goal") or 0.0), 0.01)
                 self._bar = self._progress("takeoff climb", total=goal, unit="m",
                                            stream=self._stream)  # fmt: skip
+            elif task == "land":
+                start = max(float(data.get("start") or 0.0), 0.01)
+                self._bar = self._progress("landing, height to go", total=start, unit="m",
+                                           stream=self._stream)  # fmt: skip
+            elif task == "arming":
+                self._skip = True  # the arming wait speaks through its log lines
             else:
                 first = float(data.get("distance") or 0.0)
                 self._skip = first < self.MIN_DISTANCE
@@ -167,6 +173,8 @@ class ProgressView:
             return
         if task == "climb":
             self._bar.update(float(data.get("climb") or 0.0))
+        elif task == "land":
+            self._bar.update_remaining(max(float(data.get("altitude") or 0.0), 0.0))
         else:
             self._bar.update_remaining(float(data.get("distance") or 0.0))
 

@@ -420,6 +420,8 @@ class FlightSequencer:
                     logger.info("touchdown detected (alt %s)", "?" if med is None else f"{med:.2f}")
                     drone._emit_event("phase", name="touchdown")
                 elif now >= next_log:
+                    if alt is not None and start_alt is not None:
+                        drone._emit_event("progress", task="land", altitude=alt, start=start_alt)
                     logger.info(
                         "descending: alt %s, vz %s",
                         "?" if alt is None else f"{alt:.2f} m",
