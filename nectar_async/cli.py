@@ -13,7 +13,7 @@ from collections.abc import Sequence
 __all__ = ["main"]
 
 _COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("nectar_async.demo", "fly the demo mission on the built-in simulator"),
+    "demo": ("nectar_async.demo", "fly the demo mission (built-in simulator, or --connect URL)"),
     "sim": ("nectar_async.sim.cli", "run the built-in MAVLink autopilot simulator"),
     "telemetry": ("nectar_async.tools.telemetry_view", "live terminal view of vehicles"),
     "params": ("nectar_async.tools.params", "read or set autopilot parameters"),

@@ -1,10 +1,16 @@
-"""``nectar-async demo``: fly a short mission on the built-in simulator.
+"""``nectar-async demo``: fly a short mission on the built-in simulator, or on a vehicle.
 
 Starts the simulator in-process (ephemeral loopback ports), connects to it like
 any vehicle and flies: takeoff, a BODY square with a yaw turn at each corner, a
 GPS waypoint with POSITION_GLOBAL, RTL and land, printing progress as it goes.
 
+With ``--connect URL`` the same mission flies on that vehicle or SITL instead
+(no simulator is started). That arms real motors, so the command first asks for
+``yes`` on the terminal; ``--yes`` skips the question, and without a terminal
+(stdin not a TTY) and without ``--yes`` it refuses.
+
     nectar-async demo [--firmware ardupilot|px4] [--record DIR]
+    nectar-async demo --connect URL [--firmware ardupilot|px4] [--yes]
 """
 
 from __future__ import annotations
@@ -19,16 +25,71 @@ from typing import Any
 
 import anyio
 
-__all__ = ["main", "run_demo"]
+__all__ = ["DemoError", "main", "run_demo"]
+
+WAYPOINT_EAST = 6.0
+WAYPOINT_NORTH = 6.0
+WAYPOINT_ALTITUDE = 4.0
+"""The GPS waypoint: metres east and north of the start, metres above home."""
+
+GPS_WAIT = 30.0
+"""With ``--connect``: seconds to wait for a GPS position before arming."""
+
+
+class DemoError(Exception):
+    """The demo cannot fly (no GPS position on the vehicle, ...); the message says why."""
+
+
+def _connection_string(text: str) -> str:
+    """argparse type of ``--connect``: a malformed string is a usage error, before any I/O."""
+    from nectar_async.transport.mavlink.link import parse_connection_string
+
+    try:
+        parse_connection_string(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not value > 0 or math.isinf(value):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return value
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="nectar-async demo",
         description="Fly takeoff, a BODY square, a GPS waypoint, RTL and land on the "
-        "built-in simulator.",
+        "built-in simulator, or with --connect on a vehicle or SITL.",
     )
-    p.add_argument("--firmware", choices=["ardupilot", "px4"], default="px4")
+    p.add_argument(
+        "--connect",
+        metavar="URL",
+        type=_connection_string,
+        default=None,
+        help="fly on this vehicle or SITL instead of the built-in simulator (a connection "
+        "string: tcp:127.0.0.1:5760, udp://:14540, serial:///dev/ttyACM0:57600, ...)",
+    )
+    p.add_argument(
+        "--firmware",
+        choices=["ardupilot", "px4"],
+        default=None,
+        help="the simulator's personality (default px4); with --connect, the vehicle's "
+        "firmware (default: from its heartbeat)",
+    )
+    p.add_argument("--yes", action="store_true", help="with --connect: arm without asking first")
+    p.add_argument(
+        "--timeout",
+        type=_seconds,
+        default=15.0,
+        metavar="S",
+        help="with --connect: seconds to wait for the vehicle's heartbeat (default 15)",
+    )
     p.add_argument("--record", metavar="DIR", default=None,
                    help="record the flight (flight.tlog + flight.jsonl) into DIR")  # fmt: skip
     p.add_argument("--side", type=float, default=2.0, help="side of the square (m)")
@@ -38,18 +99,28 @@ def _parser() -> argparse.ArgumentParser:
 
 
 async def run_demo(
-    firmware: str = "px4",
+    firmware: str | None = "px4",
     *,
     record: str | None = None,
     side: float = 2.0,
     altitude: float = 2.0,
     out: Any = None,
     quiet: bool = False,
+    url: str | None = None,
+    timeout: float = 15.0,
 ) -> int:
-    """The demo mission as a coroutine; returns a process exit code."""
+    """The demo mission as a coroutine; returns a process exit code.
+
+    Without ``url`` it flies the built-in simulator (``firmware`` is its
+    personality, None: px4). With ``url`` it flies that vehicle (``firmware``
+    None: from the heartbeat; ``timeout`` seconds for it) and asks nothing:
+    the confirmation is :func:`main`'s. Raises :class:`DemoError` when the
+    vehicle cannot fly the mission (no GPS position within ``GPS_WAIT``) and
+    whatever :func:`nectar_async.connect` raises.
+    """
     from nectar_async.geo.gps import GPSUtils
     from nectar_async.sim.simulator import Simulator
-    from nectar_async.types import NavigationMethod
+    from nectar_async.types import Firmware, NavigationMethod
     from nectar_async.vehicle import connect
 
     stream = out or sys.stdout
@@ -62,17 +133,37 @@ async def run_demo(
             view.end()
         print(f"[{time.monotonic() - t0:6.1f} s] {text}", file=stream, flush=True)
 
-    ports: dict[str, Any] = (
-        {"tcp_base_port": 0}
-        if firmware == "ardupilot"
-        else {"udp_local_base_port": 0, "udp_remote_base_port": None}
-    )
     async with AsyncExitStack() as stack:
-        sim = await stack.enter_async_context(Simulator(firmware=firmware, **ports))
-        v = sim.vehicles[0]
-        say(f"simulator up: {firmware} on {v.connection_string}")
-        drone = await stack.enter_async_context(connect(v.connection_string, simulator=True))
+        start: tuple[float, float] | None = None
+        if url is None:
+            firmware = firmware or "px4"
+            ports: dict[str, Any] = (
+                {"tcp_base_port": 0}
+                if firmware == "ardupilot"
+                else {"udp_local_base_port": 0, "udp_remote_base_port": None}
+            )
+            sim = await stack.enter_async_context(Simulator(firmware=firmware, **ports))
+            v = sim.vehicles[0]
+            start = v.home[0], v.home[1]
+            say(f"simulator up: {firmware} on {v.connection_string}")
+            drone = await stack.enter_async_context(connect(v.connection_string, simulator=True))
+        else:
+            say(f"connecting to {url}")
+            drone = await stack.enter_async_context(
+                connect(url, firmware=Firmware(firmware) if firmware else "auto", timeout=timeout)
+            )
         say(f"connected: {type(drone).__name__}, mode {drone.mode}")
+        if start is None:
+            # Before arming: a vehicle without a position cannot fly the GPS leg.
+            try:
+                fix = await drone.gps.wait_value(GPS_WAIT)
+            except TimeoutError:
+                raise DemoError(
+                    f"no GPS position from {url} within {GPS_WAIT:.0f} s; the demo flies a "
+                    "GPS waypoint, so it needs a vehicle with GPS (nothing was armed)"
+                ) from None
+            start = fix.latitude, fix.longitude
+            say(f"start position {start[0]:.7f}, {start[1]:.7f}")
         if record is not None:
             from nectar_async.recording import record_flight
 
@@ -101,10 +192,11 @@ async def run_demo(
             ok &= await drone.move_to(x=side)
             say(f"  turn 90° left at {where()}")
             ok &= await drone.move_to(yaw=90.0)
-        home_lat, home_lon, _ = v.home
-        lat, lon = GPSUtils.destination(home_lat, home_lon, 6.0, 6.0)
-        say(f"GPS waypoint {lat:.7f}, {lon:.7f} at 4 m (POSITION_GLOBAL)")
-        ok &= await drone.move_to_gps(lat, lon, 4.0, method=NavigationMethod.POSITION_GLOBAL)
+        lat, lon = GPSUtils.destination(start[0], start[1], WAYPOINT_EAST, WAYPOINT_NORTH)
+        say(f"GPS waypoint {lat:.7f}, {lon:.7f} at {WAYPOINT_ALTITUDE:.0f} m (POSITION_GLOBAL)")
+        ok &= await drone.move_to_gps(
+            lat, lon, WAYPOINT_ALTITUDE, method=NavigationMethod.POSITION_GLOBAL
+        )
         say(f"  at {where()}")
         say("RTL and land")
         ok &= await drone.rtl()
@@ -188,8 +280,46 @@ async def show_progress(drone: Any, stream: Any) -> None:
     await ProgressView(stream).follow(drone)
 
 
+def _plan(args: argparse.Namespace) -> str:
+    return (
+        f"arm and take off to {args.altitude:.1f} m, fly a {args.side:.1f} m square (turning "
+        f"90° at each corner), a GPS waypoint {WAYPOINT_EAST:.0f} m east and "
+        f"{WAYPOINT_NORTH:.0f} m north of the start at {WAYPOINT_ALTITUDE:.0f} m, then return "
+        "to launch and land"
+    )
+
+
+def confirm(args: argparse.Namespace, stdin: Any, stdout: Any, stderr: Any) -> bool:
+    """With ``--connect``: may the demo arm that vehicle? (True with ``--yes``.)
+
+    Asks for ``yes`` on a terminal; without one it refuses (a script must say ``--yes``).
+    """
+    if args.connect is None or args.yes:
+        return True
+    if not _is_tty(stdin):
+        stderr.write(
+            f"nectar-async demo: --connect {args.connect} arms and flies a real vehicle, and "
+            "there is no terminal to confirm on (stdin is not a TTY); pass --yes to fly "
+            "anyway\n"
+        )
+        return False
+    stdout.write(
+        f"This will {_plan(args)}, on the vehicle at {args.connect}.\n"
+        "Clear the area around it and keep a way to take over (RC transmitter, ground "
+        "station).\nType yes to fly: "
+    )
+    stdout.flush()
+    answer = stdin.readline()
+    if answer.strip().lower() == "yes":
+        return True
+    stderr.write("nectar-async demo: not confirmed, nothing was armed\n")
+    return False
+
+
 def main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
+    if not confirm(args, sys.stdin, sys.stdout, sys.stderr):
+        return 1
     if not args.quiet:
         handler = logging.StreamHandler(sys.stdout)
         handler.setFormatter(logging.Formatter("           %(message)s"))
@@ -201,15 +331,24 @@ def main(argv: list[str]) -> int:
         root.setLevel(logging.WARNING)
         if not _is_tty(sys.stdout):
             logging.getLogger("nectar_async.vehicle").setLevel(logging.INFO)
-    return anyio.run(
-        lambda: run_demo(
-            args.firmware,
-            record=args.record,
-            side=args.side,
-            altitude=args.altitude,
-            quiet=args.quiet,
+    from nectar_async.errors import NectarError
+
+    try:
+        return anyio.run(
+            lambda: run_demo(
+                args.firmware,
+                record=args.record,
+                side=args.side,
+                altitude=args.altitude,
+                quiet=args.quiet,
+                url=args.connect,
+                timeout=args.timeout,
+            )
         )
-    )
+    except (NectarError, DemoError, OSError) as exc:
+        # A vehicle that is not there, refuses or fails: one clear line, no traceback.
+        sys.stderr.write(f"nectar-async demo: {type(exc).__name__}: {exc}\n")
+        return 1
 
 
 if __name__ == "__main__":
