@@ -28,9 +28,10 @@ async def main(url: str = DEFAULT_URL) -> None:
         ]
         for (east, north), method in legs:
             lat, lon = GPSUtils.destination(home.latitude, home.longitude, east, north)
-            ok = await drone.move_to_gps(lat, lon, 4.0, method=method, precision=0.8)
+            # returns when reached; MotionTimeoutError if not in time (the vehicle holds)
+            await drone.move_to_gps(lat, lon, 4.0, method=method, precision=0.8)
             g = drone.gps.get()
-            print(f"{method.name}: reached={ok} at {g.latitude:.7f}, {g.longitude:.7f}, "
+            print(f"{method.name}: reached {g.latitude:.7f}, {g.longitude:.7f}, "
                   f"{drone.rel_alt.get():.1f} m above home")  # fmt: skip
         await drone.rtl()  # back to the takeoff point (PID_EKF) and land
 

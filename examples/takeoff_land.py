@@ -22,8 +22,8 @@ async def main(url: str = DEFAULT_URL) -> None:
         await drone.takeoff(1.5)
         print(f"airborne: {drone.local_pose.get().z:.2f} m")
         await anyio.sleep(2.0)
-        landed = await drone.land()
-        print(f"landed: {landed}, motors armed: {drone.is_armed}")
+        await drone.land()  # returns once landed; MotionTimeoutError if not in time
+        print(f"landed, motors armed: {drone.is_armed}")
 
 
 if __name__ == "__main__":

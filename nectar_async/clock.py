@@ -1,22 +1,35 @@
-"""Monotonic time and sleeping behind one small interface.
+"""Monotonic time, sleeping and timeouts behind one small interface.
 
-The vehicle core never calls ``time`` or ``anyio.sleep`` directly: it asks its
-clock, so tests (and a simulator in the same process) can share one.
+Nothing in the vehicle core, the telemetry topics, the PID loop or a transport
+calls ``time.monotonic``, ``anyio.sleep`` or ``anyio.fail_after`` directly: each
+asks the clock it was given, so one clock drives a whole vehicle.
+
+* :data:`system_clock` (:class:`SystemClock`) is the real one, the default
+  everywhere;
+* :class:`ManualClock` is time that only moves when told to (or, with
+  ``autojump``, when something sleeps): the sequencer and navigator are tested on
+  it without real time passing.
 """
 
 from __future__ import annotations
 
+import heapq
+import itertools
+import math
 import time
+from collections.abc import Callable, Generator
+from contextlib import AbstractContextManager, contextmanager
 from typing import Protocol, runtime_checkable
 
 import anyio
+import anyio.lowlevel
 
-__all__ = ["Clock", "SystemClock", "system_clock"]
+__all__ = ["Clock", "ManualClock", "SystemClock", "system_clock"]
 
 
 @runtime_checkable
 class Clock(Protocol):
-    """Monotonic seconds and sleeping on the same time base."""
+    """Monotonic seconds, sleeping and timeouts on the same time base."""
 
     def monotonic(self) -> float:
         """Seconds on a monotonic time base."""
@@ -30,9 +43,19 @@ class Clock(Protocol):
         """Sleep until ``monotonic() >= deadline``."""
         ...
 
+    def fail_after(self, seconds: float | None) -> AbstractContextManager[anyio.CancelScope]:
+        """A scope that raises ``TimeoutError`` when its body runs longer than ``seconds``
+        (None: no limit)."""
+        ...
+
+    def move_on_after(self, seconds: float | None) -> AbstractContextManager[anyio.CancelScope]:
+        """A scope whose body is cancelled after ``seconds``; it yields the
+        ``anyio.CancelScope`` (``cancelled_caught`` tells whether time ran out)."""
+        ...
+
 
 class SystemClock:
-    """The real clock: ``time.monotonic`` and ``anyio.sleep``."""
+    """The real clock: ``time.monotonic``, ``anyio.sleep`` and anyio's cancel scopes."""
 
     __slots__ = ()
 
@@ -45,6 +68,93 @@ class SystemClock:
     async def sleep_until(self, deadline: float) -> None:
         await anyio.sleep(max(0.0, deadline - time.monotonic()))
 
+    def fail_after(self, seconds: float | None) -> AbstractContextManager[anyio.CancelScope]:
+        return anyio.fail_after(seconds)
+
+    def move_on_after(self, seconds: float | None) -> AbstractContextManager[anyio.CancelScope]:
+        return anyio.move_on_after(seconds)
+
 
 system_clock = SystemClock()
 """The shared real clock (stateless, safe to share between vehicles)."""
+
+
+class ManualClock:
+    """A clock whose time moves only when :meth:`advance` is called, or, with
+    ``autojump=True``, to the next deadline whenever a task sleeps on it.
+
+    Sleepers and timeouts scheduled on it wake in deadline order as time moves;
+    ``on_advance`` callbacks see every step (a test's vehicle model integrates its
+    physics there). Autojump suits tests where one task drives the flow (the
+    sequencer polling, the PID loop ticking): each sleep moves time forward at once,
+    so minutes of flight run in milliseconds.
+    """
+
+    def __init__(self, start: float = 0.0, *, autojump: bool = True) -> None:
+        if not math.isfinite(start):
+            raise ValueError(f"start must be finite, got {start!r}")
+        self._now = float(start)
+        self.autojump = autojump
+        self._timers: list[tuple[float, int, Callable[[], None]]] = []
+        self._ids = itertools.count()
+        self._listeners: list[Callable[[float, float], None]] = []
+
+    def monotonic(self) -> float:
+        return self._now
+
+    def on_advance(self, callback: Callable[[float, float], None]) -> None:
+        """Call ``callback(now, dt)`` after every step of time (``advance`` splits a long
+        step at every timer deadline, so callbacks see each deadline)."""
+        self._listeners.append(callback)
+
+    def advance(self, seconds: float) -> None:
+        """Move time forward by ``seconds`` (>= 0), firing timers and listeners in order."""
+        if not math.isfinite(seconds) or seconds < 0.0:
+            raise ValueError(f"a clock only moves forward by a finite amount, got {seconds!r}")
+        self._advance_to(self._now + seconds)
+
+    def _advance_to(self, target: float) -> None:
+        timers = self._timers
+        while True:
+            step_to = min(target, timers[0][0]) if timers else target
+            if step_to > self._now:
+                dt = step_to - self._now
+                self._now = step_to
+                for listener in self._listeners:
+                    listener(self._now, dt)
+            while timers and timers[0][0] <= self._now:
+                heapq.heappop(timers)[2]()
+            if self._now >= target:
+                return
+
+    def _call_at(self, deadline: float, callback: Callable[[], None]) -> None:
+        heapq.heappush(self._timers, (deadline, next(self._ids), callback))
+
+    async def sleep(self, seconds: float) -> None:
+        await self.sleep_until(self._now + max(0.0, seconds))
+
+    async def sleep_until(self, deadline: float) -> None:
+        if deadline <= self._now:
+            await anyio.lowlevel.checkpoint()
+            return
+        if self.autojump:
+            self._advance_to(deadline)
+            await anyio.lowlevel.checkpoint()
+            return
+        event = anyio.Event()
+        self._call_at(deadline, event.set)
+        await event.wait()
+
+    @contextmanager
+    def move_on_after(self, seconds: float | None) -> Generator[anyio.CancelScope]:
+        with anyio.CancelScope() as scope:
+            if seconds is not None:
+                self._call_at(self._now + max(0.0, seconds), scope.cancel)
+            yield scope
+
+    @contextmanager
+    def fail_after(self, seconds: float | None) -> Generator[anyio.CancelScope]:
+        with self.move_on_after(seconds) as scope:
+            yield scope
+        if scope.cancelled_caught:
+            raise TimeoutError

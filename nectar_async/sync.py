@@ -42,19 +42,21 @@ import threading
 from collections.abc import Awaitable, Callable, Iterator
 from contextlib import AbstractContextManager
 from types import TracebackType
-from typing import Any, Self, TypeVar, cast
+from typing import Any, Self, TypeVar, cast, overload
 
 import anyio
 from anyio.from_thread import BlockingPortal, start_blocking_portal
 
 from nectar_async.telemetry import Topic, TopicIterator
-from nectar_async.transport.base import TransportTelemetry
+from nectar_async.transport.base import ProgressCallback, TransportTelemetry
 from nectar_async.vehicle.connect import connect as _async_connect
 from nectar_async.vehicle.drone import VehicleDrone
+from nectar_async.vehicle.params import VehicleParams
 
 __all__ = [
     "SyncConnection",
     "SyncDrone",
+    "SyncParams",
     "SyncRuntime",
     "SyncTelemetry",
     "SyncTopic",
@@ -156,7 +158,13 @@ class SyncRuntime:
 
     # ------------------------------------------------------------------ blocking calls
 
-    def run(self, fn: Callable[..., Awaitable[T] | T], /, *args: Any, **kwargs: Any) -> T:
+    @overload
+    def run(self, fn: Callable[..., Awaitable[T]], /, *args: Any, **kwargs: Any) -> T: ...
+
+    @overload
+    def run(self, fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> T: ...
+
+    def run(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any:
         """Run ``fn(*args, **kwargs)`` on the event-loop thread and wait for its result.
 
         ``fn`` may be a coroutine function or a plain function. Exceptions
@@ -168,11 +176,11 @@ class SyncRuntime:
         portal = self.portal
         finished = threading.Event()
 
-        async def runner() -> T:
+        async def runner() -> Any:
             try:
                 result = fn(*args, **kwargs)
                 if inspect.isawaitable(result):
-                    return cast(T, await result)
+                    return await result
                 return result
             finally:
                 finished.set()
@@ -248,7 +256,36 @@ def _wrap_result(runtime: SyncRuntime, value: Any) -> Any:
         return SyncTopic(value, runtime)
     if isinstance(value, TransportTelemetry):
         return SyncTelemetry(value, runtime)
+    if isinstance(value, VehicleParams):
+        return SyncParams(value, runtime)
     return value
+
+
+class SyncParams:
+    """``drone.params`` for synchronous code: ``get`` / ``set`` / ``all``, blocking."""
+
+    __slots__ = ("_params", "_runtime")
+
+    def __init__(self, params: VehicleParams, runtime: SyncRuntime) -> None:
+        self._params = params
+        self._runtime = runtime
+
+    def __repr__(self) -> str:
+        return f"Sync{self._params!r}"
+
+    def get(self, name: str, *, timeout: float | None = None) -> float:
+        """The value of parameter ``name`` (see :meth:`VehicleParams.get`)."""
+        return self._runtime.run(self._params.get, name, timeout=timeout)
+
+    def set(self, name: str, value: float, *, timeout: float | None = None) -> float:
+        """Set parameter ``name``; the echoed value (see :meth:`VehicleParams.set`)."""
+        return self._runtime.run(self._params.set, name, value, timeout=timeout)
+
+    def all(
+        self, *, timeout: float | None = None, progress: ProgressCallback | None = None
+    ) -> dict[str, float]:
+        """Every parameter (see :meth:`VehicleParams.all`)."""
+        return self._runtime.run(self._params.all, timeout=timeout, progress=progress)
 
 
 class _SyncTopicBase[T]:

@@ -19,12 +19,12 @@ Rules:
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from typing import TypeVar
 
 import anyio
 
+from nectar_async.clock import Clock, system_clock
 from nectar_async.errors import TransportClosedError
 
 __all__ = ["Topic", "TopicIterator"]
@@ -35,13 +35,15 @@ T = TypeVar("T")
 class Topic[T]:
     """The latest value of one telemetry kind, readable by any number of tasks."""
 
-    __slots__ = ("_closed", "_event", "_seq", "_stamp", "_value", "name")
+    __slots__ = ("_clock", "_closed", "_event", "_now", "_seq", "_stamp", "_value", "name")
 
-    def __init__(self, name: str, initial: T | None = None) -> None:
+    def __init__(self, name: str, initial: T | None = None, *, clock: Clock = system_clock) -> None:
         self.name = name
+        self._clock = clock
+        self._now = clock.monotonic
         self._value: T | None = initial
         self._seq = 0 if initial is None else 1
-        self._stamp = time.monotonic() if initial is not None else 0.0
+        self._stamp = self._now() if initial is not None else 0.0
         self._event: anyio.Event | None = None
         self._closed = False
 
@@ -56,7 +58,7 @@ class Topic[T]:
             return
         self._value = value
         self._seq += 1
-        self._stamp = time.monotonic()
+        self._stamp = self._now()
         ev = self._event
         if ev is not None:
             self._event = None
@@ -84,7 +86,7 @@ class Topic[T]:
 
     @property
     def timestamp(self) -> float:
-        """``time.monotonic()`` of the last publish (0.0 before the first)."""
+        """The clock's ``monotonic()`` at the last publish (0.0 before the first)."""
         return self._stamp
 
     @property
@@ -95,7 +97,7 @@ class Topic[T]:
         """Seconds since the last publish (infinite before the first)."""
         if self._seq == 0:
             return float("inf")
-        return time.monotonic() - self._stamp
+        return self._now() - self._stamp
 
     def get(self) -> T:
         """The latest value; ``LookupError`` if nothing has been published yet."""
@@ -113,7 +115,7 @@ class Topic[T]:
     async def next(self, timeout: float | None = None) -> T:
         """Wait for the next value published after this call."""
         seq = self._seq
-        with anyio.fail_after(timeout):
+        with self._clock.fail_after(timeout):
             await self._wait_after(seq)
         if self._seq == seq or self._value is None:
             raise TransportClosedError(f"telemetry topic {self.name!r} was closed")
@@ -125,7 +127,7 @@ class Topic[T]:
         Raises ``TimeoutError`` after ``timeout`` seconds (None: wait forever),
         :class:`TransportClosedError` if the topic closes first.
         """
-        with anyio.fail_after(timeout):
+        with self._clock.fail_after(timeout):
             while True:
                 seq = self._seq
                 value = self._value

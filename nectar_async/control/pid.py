@@ -30,14 +30,19 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Self, cast
 
+from nectar_async.clock import Clock, system_clock
+from nectar_async.config_files import (
+    config_number,
+    preset_path,
+    read_yaml_mapping,
+    write_yaml_mapping,
+)
 from nectar_async.errors import ConfigError
-from nectar_async.presets import config_number, read_yaml_mapping, write_yaml_mapping
 
 __all__ = ["PID", "AxisName", "DerivativeMode", "PIDConfig", "PositionPIDConfig"]
 
@@ -351,9 +356,7 @@ class PositionPIDConfig:
     @classmethod
     def from_preset(cls, firmware: object, name: str) -> PositionPIDConfig:
         """Load a shipped preset, e.g. ``("px4", "position_sim_outdoor")``."""
-        from nectar_async.presets import load_pid_preset
-
-        return load_pid_preset(firmware, name)
+        return PositionPIDConfig.from_yaml(preset_path(firmware, name))
 
     @classmethod
     def load(cls, source: PIDSource, *, base: PositionPIDConfig | None = None) -> Self:
@@ -382,6 +385,7 @@ class PID:
     """
 
     __slots__ = (
+        "_clock",
         "_config",
         "_d_filtered",
         "_integral",
@@ -395,7 +399,10 @@ class PID:
         "name",
     )
 
-    def __init__(self, config: PIDConfig | None = None, *, name: str = "") -> None:
+    def __init__(
+        self, config: PIDConfig | None = None, *, name: str = "", clock: Clock = system_clock
+    ) -> None:
+        self._clock = clock
         self.name = name
         self._config = config or PIDConfig()
         self._integral = 0.0
@@ -465,8 +472,8 @@ class PID:
         """One step: returns the clamped output for ``error`` (target - current).
 
         ``dt`` (s) is the time since the previous update; when omitted it is
-        derived from ``now`` (monotonic seconds; ``time.monotonic()`` when
-        both are omitted). The first update has no previous time, so it is
+        derived from ``now`` (monotonic seconds; the PID's clock when both are
+        omitted). The first update has no previous time, so it is
         proportional only. ``measurement`` is used by
         ``derivative_on="measurement"``.
         """
@@ -476,7 +483,7 @@ class PID:
         if measurement is not None and not math.isfinite(measurement):
             raise ValueError(f"PID {self.name or ''} measurement must be finite, got {measurement}")
         if dt is None:
-            t = time.monotonic() if now is None else float(now)
+            t = self._clock.monotonic() if now is None else float(now)
             if not math.isfinite(t):
                 raise ValueError(f"PID {self.name or ''} now must be finite, got {now!r}")
             step = None if self._last_now is None else t - self._last_now

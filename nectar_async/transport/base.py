@@ -19,11 +19,14 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import AsyncIterator, Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import AsyncIterator, Callable, Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
 from types import MappingProxyType, TracebackType
 from typing import Any, Literal, Self
 
+from nectar_async.clock import Clock, system_clock
+from nectar_async.errors import CapabilityNotSupportedError
 from nectar_async.telemetry import Topic
 from nectar_async.types import (
     Attitude,
@@ -49,9 +52,11 @@ SpeedKind = Literal["horizontal", "up", "down"]
 
 __all__ = [
     "CommandResult",
+    "Feature",
     "LinkStats",
     "ProgressCallback",
     "SpeedKind",
+    "TransportCapabilities",
     "TransportTelemetry",
     "VehicleTransport",
 ]
@@ -60,6 +65,83 @@ ProgressCallback = Callable[[float], None]
 """Called with a completion fraction 0..1 (or a percentage for IN_PROGRESS ACKs)."""
 
 EMPTY_SENSORS: Mapping[int, DistanceReading] = MappingProxyType({})
+
+
+class Feature(StrEnum):
+    """What a transport can carry beyond telemetry, arm/disarm and mode changes.
+
+    A transport declares the set it supports (:attr:`VehicleTransport.capabilities`);
+    the vehicle core asks before it sends, so an unsupported request raises
+    :class:`~nectar_async.errors.CapabilityNotSupportedError` and nothing is sent.
+    """
+
+    FCU_TAKEOFF = "fcu_takeoff"
+    """The autopilot's own takeoff command."""
+    FCU_LAND = "fcu_land"
+    FCU_RTL = "fcu_rtl"
+    PARAMETERS = "parameters"
+    """Read, write and list autopilot parameters."""
+    STREAM_RATES = "stream_rates"
+    """Change how often a telemetry topic is sent."""
+    SPEED_CHANGE = "speed_change"
+    ACTUATORS = "actuators"
+    GRIPPER = "gripper"
+    EKF_ORIGIN = "ekf_origin"
+    """Set the EKF origin (GPS-less flight)."""
+    VELOCITY_SETPOINT = "velocity_setpoint"
+    LOCAL_SETPOINT = "local_setpoint"
+    GLOBAL_SETPOINT = "global_setpoint"
+    VISION_POSE = "vision_pose"
+    """Forward an external (vision / motion-capture) pose."""
+
+
+ALL_FEATURES = frozenset(Feature)
+
+
+@dataclass(frozen=True, slots=True)
+class TransportCapabilities:
+    """A transport's own declaration of what it can carry.
+
+    ``features`` is what it supports; ``notes`` says why a missing feature is
+    missing (shown in the error); ``excluded_methods`` are navigation methods it
+    cannot carry (the capability matrix removes them).
+    """
+
+    transport: str
+    features: frozenset[Feature] = ALL_FEATURES
+    notes: Mapping[Feature, str] = field(default_factory=dict)
+    excluded_methods: frozenset[NavigationMethod] = frozenset()
+
+    def supports(self, feature: Feature) -> bool:
+        """True when the transport carries ``feature``."""
+        return feature in self.features
+
+    def require(self, feature: Feature) -> None:
+        """Raise ``CapabilityNotSupportedError`` unless the transport carries ``feature``."""
+        if feature in self.features:
+            return
+        why = self.notes.get(feature)
+        raise CapabilityNotSupportedError(
+            f"the {self.transport} transport cannot carry {feature.value.replace('_', ' ')}"
+            + (f": {why}" if why else "")
+        )
+
+
+STREAM_TOPICS = frozenset(
+    {
+        "local_pose",
+        "gps",
+        "gps_info",
+        "attitude",
+        "battery",
+        "landed_state",
+        "home",
+        "distance_sensors",
+        "origin",
+    }
+)
+"""Topics whose rate :meth:`VehicleTransport.set_stream_rate` can change (``rel_alt`` and
+``heading`` come with ``gps``; ``rangefinder`` with ``distance_sensors``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,22 +201,25 @@ class TransportTelemetry:
         "vision_pose",
     )
 
-    def __init__(self) -> None:
-        self.state: Topic[VehicleState] = Topic("state")
-        self.local_pose: Topic[LocalPose] = Topic("local_pose")
-        self.vision_pose: Topic[LocalPose] = Topic("vision_pose")
-        self.gps: Topic[GeoPoint] = Topic("gps")
-        self.gps_info: Topic[GpsInfo] = Topic("gps_info")
-        self.heading: Topic[float] = Topic("heading")
-        self.rel_alt: Topic[float] = Topic("rel_alt")
-        self.rangefinder: Topic[float] = Topic("rangefinder")
-        self.distance_sensors: Topic[Mapping[int, DistanceReading]] = Topic("distance_sensors")
-        self.attitude: Topic[Attitude] = Topic("attitude")
-        self.home: Topic[HomePosition] = Topic("home")
-        self.battery: Topic[BatteryState] = Topic("battery")
-        self.landed_state: Topic[LandedState] = Topic("landed_state")
-        self.status_text: Topic[StatusText] = Topic("status_text")
-        self.origin: Topic[GeoPoint] = Topic("origin")
+    def __init__(self, clock: Clock = system_clock) -> None:
+        c = clock
+        self.state: Topic[VehicleState] = Topic("state", clock=c)
+        self.local_pose: Topic[LocalPose] = Topic("local_pose", clock=c)
+        self.vision_pose: Topic[LocalPose] = Topic("vision_pose", clock=c)
+        self.gps: Topic[GeoPoint] = Topic("gps", clock=c)
+        self.gps_info: Topic[GpsInfo] = Topic("gps_info", clock=c)
+        self.heading: Topic[float] = Topic("heading", clock=c)
+        self.rel_alt: Topic[float] = Topic("rel_alt", clock=c)
+        self.rangefinder: Topic[float] = Topic("rangefinder", clock=c)
+        self.distance_sensors: Topic[Mapping[int, DistanceReading]] = Topic(
+            "distance_sensors", clock=c
+        )
+        self.attitude: Topic[Attitude] = Topic("attitude", clock=c)
+        self.home: Topic[HomePosition] = Topic("home", clock=c)
+        self.battery: Topic[BatteryState] = Topic("battery", clock=c)
+        self.landed_state: Topic[LandedState] = Topic("landed_state", clock=c)
+        self.status_text: Topic[StatusText] = Topic("status_text", clock=c)
+        self.origin: Topic[GeoPoint] = Topic("origin", clock=c)
         """The EKF origin (GPS_GLOBAL_ORIGIN on MAVLink): where local (0, 0, 0) lies."""
 
     def topics(self) -> dict[str, Topic[Any]]:
@@ -155,6 +240,8 @@ class VehicleTransport(ABC):
     """
 
     telemetry: TransportTelemetry
+    clock: Clock = system_clock
+    """The clock every timeout, retry and topic age of this transport runs on."""
 
     # ------------------------------------------------------------- lifecycle
 
@@ -194,11 +281,17 @@ class VehicleTransport(ABC):
         """True while the autopilot is heard (raw link state)."""
 
     @property
+    def capabilities(self) -> TransportCapabilities:
+        """What this transport can carry (its own declaration; the capability matrix and
+        every intent read it). The default is everything; a transport that lacks something
+        overrides this, e.g. PX4's uXRCE-DDS bridge has no global setpoint and no
+        parameter service."""
+        return TransportCapabilities(type(self).__name__)
+
+    @property
     def excluded_methods(self) -> frozenset[NavigationMethod]:
-        """Navigation methods this transport cannot carry (its capability declaration; the
-        capability matrix removes them). The MAVLink transport carries them all; PX4's
-        uXRCE-DDS bridge, for one, has no global setpoint (POSITION_GLOBAL)."""
-        return frozenset()
+        """Navigation methods this transport cannot carry (from :attr:`capabilities`)."""
+        return self.capabilities.excluded_methods
 
     @property
     def reboots(self) -> int:
@@ -278,22 +371,6 @@ class VehicleTransport(ABC):
         """Ask the autopilot for ``speed`` m/s: ``"horizontal"``, ``"up"`` or ``"down"``."""
 
     @abstractmethod
-    async def send_command(
-        self,
-        command: int,
-        params: Sequence[float] = (),
-        *,
-        use_int: bool = False,
-        timeout: float | None = None,
-        progress: ProgressCallback | None = None,
-    ) -> CommandResult:
-        """Send any MAV_CMD (up to 7 params; COMMAND_INT when ``use_int``).
-
-        Returns the ACCEPTED result; raises ``CommandRejectedError`` /
-        ``CommandTimeoutError``.
-        """
-
-    @abstractmethod
     async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
         """Set a parameter; returns the value the autopilot echoed."""
 
@@ -308,8 +385,10 @@ class VehicleTransport(ABC):
         """Download the whole parameter list (re-requesting missing indices)."""
 
     @abstractmethod
-    async def set_message_interval(self, message_id: int, rate_hz: float) -> None:
-        """Ask for ``message_id`` at ``rate_hz`` (0: default rate, negative: stop)."""
+    async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
+        """Ask the autopilot to send telemetry ``topic`` (a name of :data:`STREAM_TOPICS`)
+        at ``rate_hz`` (0: its default rate, negative: stop). ``ValueError`` for another
+        name or a non-finite rate."""
 
     @abstractmethod
     async def set_gps_global_origin(

@@ -22,22 +22,28 @@ setpoint, shielded from the cancellation) before the cancellation goes on.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from abc import ABC, abstractmethod
-from collections.abc import AsyncIterator, Callable, Mapping
+from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Self
+from typing import Any, Concatenate, Literal, Self
 
 import anyio
 from anyio.abc import TaskGroup
 
 from nectar_async.clock import Clock, system_clock
 from nectar_async.control.pid import PositionPIDConfig
-from nectar_async.errors import NotArmedError, NotConnectedError, TransportClosedError
+from nectar_async.errors import (
+    MotionTimeoutError,
+    NotArmedError,
+    NotConnectedError,
+    TransportClosedError,
+)
 from nectar_async.events import EventStream, FlightEvent
 from nectar_async.frames import heading_to_yaw, rotate_xy
 from nectar_async.geo.geoid import checked_latitude, checked_longitude
@@ -70,6 +76,7 @@ from nectar_async.types import (
 )
 from nectar_async.vehicle.capabilities import Capabilities
 from nectar_async.vehicle.navigator import VehicleNavigator, altitude_source_reading
+from nectar_async.vehicle.params import VehicleParams
 from nectar_async.vehicle.sequencer import FlightSequencer
 from nectar_async.vehicle.setpoint_config import SetpointConfig
 from nectar_async.vehicle.targets import (
@@ -139,6 +146,35 @@ class _Frame:
     takeoff: ReferencePose | None
 
 
+def _done_or_raise[D: "VehicleDrone", **P](
+    operation: str,
+) -> Callable[
+    [Callable[Concatenate[D, P], Awaitable[bool]]],
+    Callable[Concatenate[D, P], Awaitable[Literal[True]]],
+]:
+    """The motion-call policy: return True when done; a timeout raises
+    :class:`~nectar_async.errors.MotionTimeoutError` (the vehicle holds), every other
+    failure its own error. No motion call reports failure through its return value."""
+
+    def wrap(
+        fn: Callable[Concatenate[D, P], Awaitable[bool]],
+    ) -> Callable[Concatenate[D, P], Awaitable[Literal[True]]]:
+        @functools.wraps(fn)
+        async def run(drone: D, /, *args: P.args, **kwargs: P.kwargs) -> Literal[True]:
+            drone.navigator.last_result = None
+            started = drone.clock.monotonic()
+            if await fn(drone, *args, **kwargs):
+                return True
+            r = drone.navigator.last_result
+            if r is None:
+                raise MotionTimeoutError(operation, drone.clock.monotonic() - started)
+            raise MotionTimeoutError(operation, r.elapsed, r.distance)
+
+        return run
+
+    return wrap
+
+
 class VehicleDrone(ABC):
     """One vehicle: the whole public API of SPEC 9 over a :class:`VehicleTransport`."""
 
@@ -187,8 +223,9 @@ class VehicleDrone(ABC):
         )
         self._setpoint_config_source = setpoint_config
         self._setpoint_config: SetpointConfig | None = None
-        self.sequencer = FlightSequencer(self, **dict(sequencer_constants or {}))
-        self.navigator = VehicleNavigator(self)
+        self._port = _DronePort(self)
+        self.sequencer = FlightSequencer(self._port, **dict(sequencer_constants or {}))
+        self.navigator = VehicleNavigator(self._port)
         self._takeoff: TakeoffPose | None = None
         self._tg: TaskGroup | None = None
         self._last_setpoint: _Setpoint | None = None
@@ -196,6 +233,8 @@ class VehicleDrone(ABC):
         self._speed_caps: dict[str, float] = {}
         self._vision_fallback_warned = False
         self._closed = False
+        self.params = VehicleParams(transport)
+        """The autopilot's parameters: ``await drone.params.get(name)`` / ``set`` / ``all``."""
         self.events = EventStream("events")
         """Lossless stream of :class:`~nectar_async.events.FlightEvent`: targets, PID
         commands, sequencer phases and progress (what the flight recorder writes)."""
@@ -798,6 +837,7 @@ class VehicleDrone(ABC):
 
     # ------------------------------------------------------------------ public API
 
+    @_done_or_raise("takeoff")
     async def takeoff(
         self,
         altitude: float = 1.5,
@@ -806,7 +846,7 @@ class VehicleDrone(ABC):
         precision: float = 0.12,
         timeout: float = 25.0,
     ) -> bool:
-        """Arm and take off to ``altitude`` m (SPEC 6). True on success; ``TakeoffError``
+        """Arm and take off to ``altitude`` m (SPEC 6). True when done; ``TakeoffError``
         when every attempt failed."""
         async with self._motion("takeoff"):
             return await self.sequencer.takeoff(
@@ -817,14 +857,17 @@ class VehicleDrone(ABC):
                 timeout=timeout,
             )
 
+    @_done_or_raise("land")
     async def land(self, timeout: float = 60.0) -> bool:
-        """Land and wait for touchdown and FCU confirmation. False on timeout.
+        """Land and wait for touchdown and FCU confirmation. True when landed;
+        ``MotionTimeoutError`` when not within ``timeout``.
 
         May return True while still armed (disarm delay); see :attr:`is_armed`.
         """
         async with self._motion("land"):
             return await self.sequencer.land(timeout=timeout)
 
+    @_done_or_raise("move_to")
     async def move_to(
         self,
         x: float | None = None,
@@ -840,7 +883,7 @@ class VehicleDrone(ABC):
     ) -> bool:
         """Move by offsets (m) and yaw (degrees, CCW positive) from ``reference``.
 
-        True when reached, False on timeout (the vehicle then holds). See SPEC 7
+        True when reached; ``MotionTimeoutError`` on timeout (the vehicle then holds). See SPEC 7
         for None semantics, the ground-collision guard and the altitude sources.
         """
         axes = validate_axes(x, y, z, yaw)
@@ -917,7 +960,7 @@ class VehicleDrone(ABC):
             precision=precision,
             timeout=timeout,
             pid_config=self._pid_config,
-            altitude_reading=altitude_source_reading(self, target.altitude.source),
+            altitude_reading=altitude_source_reading(self._port, target.altitude.source),
             max_horizontal_speed=self._speed_caps.get("horizontal"),
             max_vertical_speed=self._vertical_cap(),
         )
@@ -981,6 +1024,7 @@ class VehicleDrone(ABC):
         heading = None if yaw is None else yaw_to_heading(yaw)
         return GPSUtils.create_global_target(lat, lon, rel_alt, heading, home.point.altitude)
 
+    @_done_or_raise("move_to_gps")
     async def move_to_gps(
         self,
         latitude: float,
@@ -994,7 +1038,8 @@ class VehicleDrone(ABC):
         timeout: float | None = None,
     ) -> bool:
         """Fly to a GPS waypoint, ``altitude`` m above home, ``yaw`` a compass heading
-        in degrees (None: not controlled). True when reached, False on timeout."""
+        in degrees (None: not controlled). True when reached; ``MotionTimeoutError`` on
+        timeout (the vehicle then holds)."""
         lat = checked_latitude("latitude", latitude)
         lon = checked_longitude("longitude", longitude)  # any finite value, wrapped
         alt = require_finite("altitude", altitude)
@@ -1103,8 +1148,9 @@ class VehicleDrone(ABC):
         *,
         reference: MoveReference = MoveReference.BODY,
         duration: float | None = None,
-    ) -> None:
-        """Velocity command (m/s, ``yaw_rate`` rad/s CCW positive).
+    ) -> Literal[True]:
+        """Velocity command (m/s, ``yaw_rate`` rad/s CCW positive). True once sent (with
+        ``duration``: once done and holding).
 
         BODY: forward/left/up; WORLD: east/north/up; TAKEOFF: along the takeoff
         heading. With ``duration`` it moves that long then holds position; without,
@@ -1136,10 +1182,11 @@ class VehicleDrone(ABC):
             if duration is None:
                 logger.info("move_velocity %s %s: in force until the next command", reference.name,
                             v)  # fmt: skip
-                return
+                return True
             logger.info("move_velocity %s %s for %.1f s", reference.name, v, duration)
             await self.clock.sleep(duration)
             await self._hold()  # a position hold (PX4: the pump streams the hold point)
+        return True
 
     def _velocity_setpoint(self, v: Vec3, wz: float, reference: MoveReference) -> _Velocity:
         """The setpoint of ``move_velocity``; where the firmware needs it, with the axes the
@@ -1171,6 +1218,7 @@ class VehicleDrone(ABC):
             return None
         return _AxisHold(p.position, 0.0, (False, False, True))
 
+    @_done_or_raise("rtl")
     async def rtl(
         self,
         altitude: float | None = None,
@@ -1179,7 +1227,8 @@ class VehicleDrone(ABC):
         *,
         timeout: float = 120.0,
     ) -> bool:
-        """Return to the takeoff position (SPEC 8). True when home (and landed if ``land``)."""
+        """Return to the takeoff position (SPEC 8). True when home (and landed if ``land``);
+        ``MotionTimeoutError`` when not within ``timeout``."""
         if altitude is not None:
             altitude = require_finite("altitude", altitude)
             if altitude <= 0.0:
@@ -1209,11 +1258,8 @@ class VehicleDrone(ABC):
         # SPEC 8 flies move_to(x=0, y=0, z=0, TAKEOFF), whose z=0 the ground-collision guard
         # turns into "hold altitude" with a warning; z=None is that same move, minus the
         # warning a user would otherwise see on every RTL.
-        ok = await self.move_to(x=0.0, y=0.0, z=None, reference=MoveReference.TAKEOFF, method=ekf,
-                                precision=0.3, timeout=timeout)  # fmt: skip
-        if not ok:
-            logger.warning("rtl: did not reach the takeoff position within %.0f s", timeout)
-            return False
+        await self.move_to(x=0.0, y=0.0, z=None, reference=MoveReference.TAKEOFF, method=ekf,
+                           precision=0.3, timeout=timeout)  # fmt: skip
         if land:
             return await self.land()
         return True
@@ -1275,3 +1321,133 @@ def _positive(name: str, value: float) -> float:
     if v <= 0.0:
         raise ValueError(f"{name} must be > 0, got {value}")
     return v
+
+
+class _DronePort:
+    """The drone as the sequencer, navigator and link watch see it (a
+    :class:`~nectar_async.vehicle.ports.FlightPort`): every call goes through the
+    drone's firmware hooks, so PX4 and ArduPilot differ behind it."""
+
+    __slots__ = ("_drone",)
+
+    def __init__(self, drone: VehicleDrone) -> None:
+        self._drone = drone
+
+    # FlightPort ---------------------------------------------------------------
+    @property
+    def telemetry(self) -> TransportTelemetry:
+        return self._drone.telemetry
+
+    @property
+    def clock(self) -> Clock:
+        return self._drone.clock
+
+    @property
+    def commands(self) -> _DronePort:
+        return self
+
+    @property
+    def setpoints(self) -> _DronePort:
+        return self
+
+    @property
+    def events(self) -> _DronePort:
+        return self
+
+    @property
+    def link(self) -> _DronePort:
+        return self
+
+    @property
+    def armed(self) -> bool:
+        return self._drone.is_armed
+
+    @property
+    def mode(self) -> str:
+        return self._drone.mode
+
+    @property
+    def has_takeoff_pose(self) -> bool:
+        return self._drone.takeoff_pose is not None
+
+    def capture_takeoff_pose(self) -> None:
+        self._drone._capture_takeoff_pose()
+
+    def require_ready(self, operation: str) -> None:
+        self._drone._require_ready(operation)
+
+    def rangefinder(self) -> float | None:
+        return self._drone._fresh_rangefinder()
+
+    def yaw(self) -> float | None:
+        return self._drone._current_yaw()
+
+    def altitude_reader(self, target: float | None) -> Callable[[], float | None]:
+        return self._drone._sequencer_altitude_reader(target)
+
+    async def climb_to(self, altitude: float, precision: float) -> None:
+        await self._drone.move_to(z=altitude, reference=MoveReference.TAKEOFF, precision=precision)
+
+    # CommandSink --------------------------------------------------------------
+    async def arm(self) -> None:
+        await self._drone.arm()
+
+    async def disarm(self) -> None:
+        await self._drone.transport.disarm()
+
+    async def takeoff(self, altitude: float) -> None:
+        await self._drone._command_takeoff(altitude)
+
+    async def land(self) -> None:
+        await self._drone._command_land()
+
+    # SetpointChannel ----------------------------------------------------------
+    async def velocity(
+        self,
+        velocity: Vec3,
+        frame: TargetFrame,
+        *,
+        yaw_rate: float | None = None,
+        yaw: float | None = None,
+    ) -> None:
+        await self._drone._emit_velocity(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
+
+    async def position(self, target: LocalTarget | GlobalTarget) -> None:
+        await self._drone._emit_position(target)
+
+    async def prepare_position(self, precision: float) -> None:
+        await self._drone._prepare_position_setpoint(precision)
+
+    async def hold(self) -> None:
+        await self._drone._hold()
+
+    # EventSink ----------------------------------------------------------------
+    @property
+    def wanted(self) -> bool:
+        return bool(self._drone.events.readers)
+
+    def emit(self, kind: str, **data: float | str | None) -> None:
+        self._drone._emit_event(kind, **data)
+
+    # LinkPort -----------------------------------------------------------------
+    @property
+    def url(self) -> str:
+        return self._drone.url
+
+    @property
+    def connected(self) -> bool:
+        return self._drone.is_fcu_connected
+
+    @property
+    def reboots(self) -> int:
+        return self._drone.transport.reboots
+
+    @property
+    def grace(self) -> float:
+        return self._drone.LINK_GRACE
+
+    def silence(self) -> float:
+        return self._drone.transport.silence()
+
+    async def resume(self, operation: str) -> None:
+        await self._drone._resume_after_link_loss(operation)

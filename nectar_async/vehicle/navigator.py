@@ -3,8 +3,8 @@
 :meth:`VehicleNavigator.navigate_pid` runs a deadline-scheduled loop
 (``next = previous + period``, never ``sleep(period)`` after the work): each
 tick it reads the pose, computes position and yaw errors in the body frame,
-updates one PID per axis and publishes a BODY velocity through the drone's
-``_emit_velocity`` hook, until every active axis is within ``precision`` and
+updates one PID per axis and publishes a BODY velocity through the port's
+setpoint channel, until every active axis is within ``precision`` and
 the yaw within 3°.
 
 * yaw first: with a yaw target and a horizontal axis, phase 1 rotates in
@@ -52,7 +52,7 @@ from nectar_async.vehicle.link import LinkWatch
 from nectar_async.vehicle.targets import YAW_THRESHOLD, PidTarget
 
 if TYPE_CHECKING:
-    from nectar_async.vehicle.drone import VehicleDrone
+    from nectar_async.vehicle.ports import FlightPort
 
 __all__ = ["LoopStats", "NavigationResult", "VehicleNavigator"]
 
@@ -97,8 +97,8 @@ class VehicleNavigator:
     EVENT_DECIMATION: int = 5
     """Publish one ``pid`` flight event every this many ticks (20 Hz at 100 Hz)."""
 
-    def __init__(self, drone: VehicleDrone) -> None:
-        self._drone = drone
+    def __init__(self, port: FlightPort) -> None:
+        self._port = port
         self.stats = LoopStats()
         self.last_result: NavigationResult | None = None
 
@@ -123,9 +123,12 @@ class VehicleNavigator:
         ``target.altitude.altitude_target`` is set. ``distance_fn`` replaces the
         horizontal part of the arrival distance (geodesic for GPS waypoints).
         """
-        drone = self._drone
-        clock = drone.clock
-        pids = {axis: PID(pid_config.axis(axis), name=axis) for axis in ("x", "y", "z", "yaw")}
+        port = self._port
+        clock = port.clock
+        pids = {
+            axis: PID(pid_config.axis(axis), name=axis, clock=clock)
+            for axis in ("x", "y", "z", "yaw")
+        }
         ax, ay, az = target.active
         yaw_target = target.yaw
         yaw_first = yaw_target is not None and (ax or ay)
@@ -140,12 +143,12 @@ class VehicleNavigator:
         next_log = start
         no_pose_since: float | None = None
         holding = False
-        link = LinkWatch(drone, "move_to")
+        link = LinkWatch(port, "move_to")
         phase = 1 if yaw_first else 2
         hold_point: Vec3 | None = None  # call-time position, held during phase 1
         distance = math.inf
         dyaw: float | None = None
-        if drone.events.readers:
+        if port.events.wanted:
             self._emit_pid_target(target, pose())
         logger.debug(
             "navigate_pid: target %s active %s yaw %s alt %s",
@@ -161,10 +164,10 @@ class VehicleNavigator:
             last_tick = now
             self.stats.ticks += 1
             link_up = link.steady() or await link.ok()
-            if link_up and not drone.is_armed:
+            if link_up and not port.armed:
                 raise NotArmedError(
-                    f"move_to: the vehicle at {drone.url} disarmed during the move "
-                    f"(mode {drone.mode}): a failsafe or the pilot; take off again"
+                    f"move_to: the vehicle at {port.link.url} disarmed during the move "
+                    f"(mode {port.mode}): a failsafe or the pilot; take off again"
                 )
             p = pose() if link_up else None
             if p is None:
@@ -179,7 +182,7 @@ class VehicleNavigator:
                 if not holding:
                     # a position hold (PX4: at the last known pose), not a zero velocity
                     holding = True
-                    await drone._hold()
+                    await port.setpoints.hold()
                     for pid in pids.values():
                         pid.reset()
             else:
@@ -213,7 +216,7 @@ class VehicleNavigator:
                         pid.reset()
                     continue
                 if phase == 2 and distance <= precision and yaw_ok:
-                    await drone._emit_velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
+                    await port.setpoints.velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
                     self.last_result = NavigationResult(True, distance, dyaw, now - start)
                     logger.info(
                         "target reached: distance %.3f m%s in %.1f s",
@@ -242,13 +245,13 @@ class VehicleNavigator:
                         vx, vy = vx * max_horizontal_speed / h, vy * max_horizontal_speed / h
                 if max_vertical_speed is not None:
                     vz = max(-max_vertical_speed, min(max_vertical_speed, vz))
-                await drone._emit_velocity(Vec3(vx, vy, vz), TargetFrame.BODY, yaw_rate=wz)
-                if drone.events.readers and self.stats.ticks % self.EVENT_DECIMATION == 0:
-                    drone._emit_event(
+                await port.setpoints.velocity(Vec3(vx, vy, vz), TargetFrame.BODY, yaw_rate=wz)
+                if port.events.wanted and self.stats.ticks % self.EVENT_DECIMATION == 0:
+                    port.events.emit(
                         "pid", vx=vx, vy=vy, vz=vz, yaw_rate=wz, ex=bx, ey=by, ez=ez, eyaw=dyaw
                     )
                 if now >= next_log:
-                    drone._emit_event("progress", task="navigate", distance=distance)
+                    port.events.emit("progress", task="navigate", distance=distance)
                     logger.info(
                         "distance to go %.2f m%s",
                         distance,
@@ -256,7 +259,7 @@ class VehicleNavigator:
                     )
                     next_log = now + self.PROGRESS_LOG_INTERVAL
             if now >= deadline:
-                await drone._emit_velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
+                await port.setpoints.velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
                 self.last_result = NavigationResult(False, distance, dyaw, now - start)
                 logger.warning(
                     "navigate_pid: timeout after %.1f s, %.2f m to go; holding", timeout, distance
@@ -276,14 +279,14 @@ class VehicleNavigator:
         shifted by the current offset between that frame and the EKF pose, so a
         recorded flight plots targets and the EKF path in one frame.
         """
-        drone = self._drone
-        ekf = drone.telemetry.local_pose.value
+        port = self._port
+        ekf = port.telemetry.local_pose.value
         off = Vec3()
         if p is not None and ekf is not None:
             off = ekf.position - p.position
         ax, ay, az = target.active
         pos = target.position
-        drone._emit_event(
+        port.events.emit(
             "target",
             x=pos.x + off.x if ax else None,
             y=pos.y + off.y if ay else None,
@@ -296,18 +299,18 @@ class VehicleNavigator:
         self, target: LocalTarget | GlobalTarget, target_rel_alt: float | None
     ) -> None:
         """Publish a setpoint target as a ``target`` event (global: also in EKF ENU)."""
-        drone = self._drone
+        port = self._port
         if isinstance(target, LocalTarget):
-            drone._emit_event(
+            port.events.emit(
                 "target", x=target.x, y=target.y, z=target.z, yaw=target.yaw, method="setpoint"
             )
             return
         from nectar_async.geo.gps import GPSUtils
 
         x = y = z = None
-        ekf = drone.telemetry.local_pose.value
-        g = drone.telemetry.gps.value
-        rel = drone.telemetry.rel_alt.value
+        ekf = port.telemetry.local_pose.value
+        g = port.telemetry.gps.value
+        rel = port.telemetry.rel_alt.value
         if ekf is not None and g is not None:
             east, north = GPSUtils.local_offset(
                 g.latitude, g.longitude, target.latitude, target.longitude
@@ -315,7 +318,7 @@ class VehicleNavigator:
             x, y = ekf.x + east, ekf.y + north
             if rel is not None and target_rel_alt is not None:
                 z = ekf.z + (target_rel_alt - rel)
-        drone._emit_event(
+        port.events.emit(
             "target",
             x=x,
             y=y,
@@ -346,11 +349,11 @@ class VehicleNavigator:
         """
         from nectar_async.geo.gps import GPSUtils
 
-        drone = self._drone
-        clock = drone.clock
+        port = self._port
+        clock = port.clock
         if isinstance(target, GlobalTarget) and target_rel_alt is None:
             raise ValueError("navigate_setpoint: a GlobalTarget needs target_rel_alt")
-        await drone._prepare_position_setpoint(precision)
+        await port.setpoints.prepare_position(precision)
         period = 1.0 / self.SETPOINT_RATE_HZ
         start = clock.monotonic()
         deadline = start + timeout
@@ -359,9 +362,9 @@ class VehicleNavigator:
         distance = math.inf
         dyaw: float | None = None
         alt_tol = precision if alt_threshold is None else alt_threshold
-        if drone.events.readers:
+        if port.events.wanted:
             self._emit_setpoint_target(target, target_rel_alt)
-        link = LinkWatch(drone, "move_to")
+        link = LinkWatch(port, "move_to")
         while True:
             now = clock.monotonic()
             if not (link.steady() or await link.ok()):
@@ -372,19 +375,19 @@ class VehicleNavigator:
                 next_tick = max(next_tick + period, now)
                 await clock.sleep_until(next_tick)
                 continue
-            await drone._emit_position(target)
+            await port.setpoints.position(target)
             reached = False
-            yaw_now = drone._current_yaw()
+            yaw_now = port.yaw()
             if target.yaw is not None and yaw_now is not None:
                 dyaw = wrap_pi(target.yaw - yaw_now)
             if isinstance(target, LocalTarget):
-                p = drone.telemetry.local_pose.value
+                p = port.telemetry.local_pose.value
                 if p is not None:
                     distance = (p.position - target.position).norm()
                     reached = distance <= precision
             else:
-                g = drone.telemetry.gps.value
-                rel = drone.telemetry.rel_alt.value
+                g = port.telemetry.gps.value
+                rel = port.telemetry.rel_alt.value
                 if g is not None and rel is not None and target_rel_alt is not None:
                     ok, horiz, alt_diff = GPSUtils.check_reached(
                         g.latitude,
@@ -404,7 +407,7 @@ class VehicleNavigator:
                 logger.info("setpoint reached: %.2f m in %.1f s", distance, now - start)
                 return True
             if now >= next_log:
-                drone._emit_event("progress", task="navigate", distance=distance)
+                port.events.emit("progress", task="navigate", distance=distance)
                 logger.info(
                     "distance to go %.2f m%s",
                     distance,
@@ -423,10 +426,10 @@ class VehicleNavigator:
             await clock.sleep_until(next_tick)
 
 
-def altitude_source_reading(drone: VehicleDrone, source: AltitudeSource) -> ReadingFn | None:
+def altitude_source_reading(port: FlightPort, source: AltitudeSource) -> ReadingFn | None:
     """The live reading of a LIDAR / REL_ALT altitude source (None for position-based)."""
     if source is AltitudeSource.LIDAR:
-        return drone._fresh_rangefinder
+        return port.rangefinder
     if source is AltitudeSource.REL_ALT:
-        return lambda: drone.telemetry.rel_alt.value
+        return lambda: port.telemetry.rel_alt.value
     return None

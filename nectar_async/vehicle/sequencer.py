@@ -1,9 +1,10 @@
 """Takeoff and landing as coroutine state machines (SPEC section 6).
 
 :class:`FlightSequencer` owns the velocity-based settle/touchdown detection
-and the ``is_airborne`` decision tree. It talks to its drone through a few
-methods (arm, disarm, ``_command_takeoff``, ``_command_land``, ``move_to``)
-and reads telemetry topics; it never touches the transport directly.
+and the ``is_airborne`` decision tree. It runs on a
+:class:`~nectar_async.vehicle.ports.FlightPort` (telemetry readers, a command sink,
+an event sink, the link and a clock), not on the drone: the drone hands it one, a
+test hands it a vehicle model on a ``ManualClock``.
 
 Settling uses the *mean* vertical speed over a window (the least-squares
 slope of the altitude samples of the last ``_SETTLE_WINDOW`` seconds) and the
@@ -11,7 +12,7 @@ slope of the altitude samples of the last ``_SETTLE_WINDOW`` seconds) and the
 rangefinder/EKF/vision neither fake a settle nor restart the detection.
 
 Every constant of SPEC 6 is a class attribute with its default; a drone can
-override any of them per instance (``FlightSequencer(drone, _SPIN_UP_DELAY=1.0)``
+override any of them per instance (``FlightSequencer(port, _SPIN_UP_DELAY=1.0)``
 or ``drone.sequencer.configure(_SPIN_UP_DELAY=1.0)``).
 """
 
@@ -26,11 +27,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from nectar_async.errors import CommandRejectedError, CommandTimeoutError, TakeoffError
-from nectar_async.types import LandedState, MoveReference, SystemStatus
+from nectar_async.types import LandedState, SystemStatus
 from nectar_async.vehicle.link import LinkWatch
 
 if TYPE_CHECKING:
-    from nectar_async.vehicle.drone import VehicleDrone
+    from nectar_async.vehicle.ports import FlightPort
 
 __all__ = ["SEQUENCER_CONSTANTS", "AltitudeSample", "FlightSequencer", "mean_vertical_speed"]
 
@@ -113,8 +114,8 @@ class FlightSequencer:
     _LAND_SETTLE_WINDOW: float = SEQUENCER_CONSTANTS["_LAND_SETTLE_WINDOW"]
     _LAND_STOP_VELOCITY: float = SEQUENCER_CONSTANTS["_LAND_STOP_VELOCITY"]
 
-    def __init__(self, drone: VehicleDrone, **overrides: float) -> None:
-        self._drone = drone
+    def __init__(self, port: FlightPort, **overrides: float) -> None:
+        self._port = port
         self.configure(**overrides)
 
     def configure(self, **overrides: float) -> None:
@@ -140,7 +141,7 @@ class FlightSequencer:
 
     def is_airborne(self) -> bool:
         """SPEC 6 decision tree (priority aligned with MAVSDK ``in_air``)."""
-        tel = self._drone.telemetry
+        tel = self._port.telemetry
         state = tel.state.value
         if state is None or not state.armed:
             return False
@@ -149,7 +150,7 @@ class FlightSequencer:
             return False
         if landed in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
             return True
-        rng = self._drone._fresh_rangefinder()
+        rng = self._port.rangefinder()
         status = state.system_status
         if status is SystemStatus.STANDBY:
             return False
@@ -162,10 +163,10 @@ class FlightSequencer:
 
         STANDBY counts only while no landed state says the vehicle is flying.
         """
-        state = self._drone.telemetry.state.value
+        state = self._port.telemetry.state.value
         if state is None or not state.armed:
             return True
-        landed = self._drone.telemetry.landed_state.value
+        landed = self._port.telemetry.landed_state.value
         if landed is LandedState.ON_GROUND:
             return True
         if landed in (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING):
@@ -188,7 +189,7 @@ class FlightSequencer:
 
         Raises :class:`TakeoffError` when every attempt failed.
         """
-        drone = self._drone
+        port = self._port
         if not math.isfinite(altitude) or altitude <= 0.0:
             raise ValueError(
                 f"takeoff altitude must be a positive number of metres, got {altitude}"
@@ -199,22 +200,22 @@ class FlightSequencer:
             raise ValueError(f"timeout must be > 0 s, got {timeout}")
         if not math.isfinite(precision) or precision <= 0.0:
             raise ValueError(f"precision must be > 0 m, got {precision}")
-        drone._require_ready("takeoff")
+        port.require_ready("takeoff")
         if self.is_airborne():
-            tel = drone.telemetry
+            tel = port.telemetry
             logger.info(
                 "takeoff: already airborne (state %s, landed %s, rangefinder %s), nothing to do",
                 tel.state.value,
                 tel.landed_state.value,
-                drone._fresh_rangefinder(),
+                port.rangefinder(),
             )
             return True
-        clock = drone.clock
+        clock = port.clock
         attempts = max_retries + 1
         last_reason = ""
         for attempt in range(1, attempts + 1):
             logger.info("takeoff attempt %d/%d to %.2f m", attempt, attempts, altitude)
-            drone._emit_event("phase", name="arming", attempt=attempt, altitude=altitude)
+            port.events.emit("phase", name="arming", attempt=attempt, altitude=altitude)
             deadline = clock.monotonic() + timeout
             try:
                 await self._arm_until(deadline)
@@ -222,11 +223,11 @@ class FlightSequencer:
                 last_reason = f"arming failed: {exc}"
                 logger.warning("takeoff attempt %d: %s", attempt, last_reason)
                 continue
-            drone._emit_event("phase", name="spin_up")
+            port.events.emit("phase", name="spin_up")
             await clock.sleep(self._SPIN_UP_DELAY)
-            if attempt == 1 or drone.takeoff_pose is None:
-                drone._capture_takeoff_pose()
-            read_alt = drone._sequencer_altitude_reader(altitude)
+            if attempt == 1 or not port.has_takeoff_pose:
+                port.capture_takeoff_pose()
+            read_alt = port.altitude_reader(altitude)
             start_alt = read_alt()
             if start_alt is None:
                 last_reason = "no altitude reading (no rangefinder, local pose or rel_alt)"
@@ -234,20 +235,19 @@ class FlightSequencer:
                 await self._safe_disarm()
                 continue
             try:
-                await drone._command_takeoff(altitude)
+                await port.commands.takeoff(altitude)
             except (CommandRejectedError, CommandTimeoutError) as exc:
                 last_reason = f"takeoff command failed: {exc}"
                 logger.warning("takeoff attempt %d: %s", attempt, last_reason)
                 await self._safe_disarm()
                 continue
-            drone._emit_event("phase", name="climb", start_alt=start_alt, altitude=altitude)
+            port.events.emit("phase", name="climb", start_alt=start_alt, altitude=altitude)
             outcome = await self.wait_takeoff_settle(altitude, start_alt, read_alt, deadline)
             if outcome == "settled":
                 if adjust_altitude:
-                    await drone.move_to(z=altitude, reference=MoveReference.TAKEOFF,
-                                        precision=precision)  # fmt: skip
+                    await port.climb_to(altitude, precision)
                 logger.info("takeoff complete at %.2f m", read_alt() or float("nan"))
-                drone._emit_event("phase", name="takeoff_complete")
+                port.events.emit("phase", name="takeoff_complete")
                 return True
             if outcome == "lifted":
                 raise TakeoffError(
@@ -259,7 +259,7 @@ class FlightSequencer:
                 "disarmed during the climb" if outcome == "disarmed" else "no liftoff detected"
             )
             logger.warning("takeoff attempt %d: %s; disarming and retrying", attempt, last_reason)
-            drone._emit_event("phase", name="retry", reason=last_reason)
+            port.events.emit("phase", name="retry", reason=last_reason)
             await self._safe_disarm()
         raise TakeoffError(
             f"takeoff to {altitude:.2f} m failed after {attempts} attempt(s): {last_reason}"
@@ -271,13 +271,13 @@ class FlightSequencer:
 
     async def _arm_until(self, deadline: float) -> None:
         """Arm (firmware mode + arm), retrying rejections until ``deadline``."""
-        drone = self._drone
-        clock = drone.clock
+        port = self._port
+        clock = port.clock
         started: float | None = None
         next_report = 0.0
         while True:
             try:
-                await drone.arm()
+                await port.commands.arm()
             except (CommandRejectedError, CommandTimeoutError) as exc:
                 now = clock.monotonic()
                 reason = _refusal_reason(exc)
@@ -291,7 +291,7 @@ class FlightSequencer:
                     logger.info("still not armable after %.0f s: %s", now - started, reason)
                 else:
                     logger.debug("arming refused (%s); retrying", reason)
-                drone._emit_event("progress", task="arming", waited=now - started, reason=reason)
+                port.events.emit("progress", task="arming", waited=now - started, reason=reason)
                 await clock.sleep(1.0)
                 continue
             if started is not None:
@@ -300,7 +300,7 @@ class FlightSequencer:
 
     async def _safe_disarm(self) -> None:
         try:
-            await self._drone._transport.disarm()
+            await self._port.commands.disarm()
         except (CommandRejectedError, CommandTimeoutError) as exc:
             logger.warning("disarm after a failed takeoff attempt was refused: %s", exc)
 
@@ -313,20 +313,20 @@ class FlightSequencer:
     ) -> str:
         """Poll until the climb settles. Returns "settled", "lifted" (timeout after
         liftoff), "no_liftoff" or "disarmed"."""
-        drone = self._drone
-        clock = drone.clock
+        port = self._port
+        clock = port.clock
         window = _Window(self._SETTLE_WINDOW)
         lifted = False
         next_log = clock.monotonic()
         next_poll = clock.monotonic()
-        link = LinkWatch(drone, "takeoff")
+        link = LinkWatch(port, "takeoff")
         while True:
             now = clock.monotonic()
             if not (link.steady() or await link.ok()):
                 next_poll += self._SETTLE_POLL
                 await clock.sleep_until(next_poll)
                 continue
-            state = drone.telemetry.state.value
+            state = port.telemetry.state.value
             if state is not None and not state.armed:
                 return "disarmed"
             alt = read_alt()
@@ -338,7 +338,7 @@ class FlightSequencer:
                 lifted = True
             vz = window.speed()
             if now >= next_log:
-                drone._emit_event("progress", task="climb", climb=climb, goal=target - start_alt)
+                port.events.emit("progress", task="climb", climb=climb, goal=target - start_alt)
                 logger.info(
                     "climb: %.2f m of %.2f m (alt %.2f, vz %s)",
                     climb,
@@ -352,7 +352,7 @@ class FlightSequencer:
                 slow = abs(vz) < self._SETTLE_VELOCITY
                 if slow and lifted and med >= target - band:
                     logger.info("climb settled at %.2f m (vz %+.2f m/s)", med, vz)
-                    drone._emit_event("phase", name="settled", altitude=med)
+                    port.events.emit("phase", name="settled", altitude=med)
                     return "settled"
                 if slow and not lifted and self.is_airborne() and med >= target - band:
                     # Height gain below the liftoff delta, but the vehicle is in the air.
@@ -367,36 +367,36 @@ class FlightSequencer:
 
     async def land(self, timeout: float = 60.0) -> bool:
         """Land and wait for touchdown + FCU confirmation (SPEC 6). False on timeout."""
-        drone = self._drone
+        port = self._port
         if not math.isfinite(timeout) or timeout <= 0.0:
             raise ValueError(f"timeout must be > 0 s, got {timeout}")
-        drone._require_ready("land")
-        clock = drone.clock
-        read_alt = drone._sequencer_altitude_reader(None)
+        port.require_ready("land")
+        clock = port.clock
+        read_alt = port.altitude_reader(None)
         start_alt = read_alt()
-        await drone._command_land()
+        await port.commands.land()
         logger.info("landing from %s m", "?" if start_alt is None else f"{start_alt:.2f}")
-        drone._emit_event("phase", name="landing", start_alt=start_alt)
+        port.events.emit("phase", name="landing", start_alt=start_alt)
         return await self.wait_landed(start_alt, read_alt, clock.monotonic() + timeout)
 
     async def wait_landed(
         self, start_alt: float | None, read_alt: Callable[[], float | None], deadline: float
     ) -> bool:
         """Velocity touchdown, then FCU confirmation; False at ``deadline``."""
-        drone = self._drone
-        clock = drone.clock
+        port = self._port
+        clock = port.clock
         window = _Window(self._LAND_SETTLE_WINDOW)
         touchdown = False
         next_log = clock.monotonic()
         next_poll = clock.monotonic()
-        link = LinkWatch(drone, "land")
+        link = LinkWatch(port, "land")
         while True:
             now = clock.monotonic()
             if not (link.steady() or await link.ok()):
                 next_poll += self._SETTLE_POLL
                 await clock.sleep_until(next_poll)
                 continue
-            state = drone.telemetry.state.value
+            state = port.telemetry.state.value
             disarmed = state is not None and not state.armed
             alt = read_alt()
             if alt is not None:
@@ -418,10 +418,10 @@ class FlightSequencer:
                 ):
                     touchdown = True
                     logger.info("touchdown detected (alt %s)", "?" if med is None else f"{med:.2f}")
-                    drone._emit_event("phase", name="touchdown")
+                    port.events.emit("phase", name="touchdown")
                 elif now >= next_log:
                     if alt is not None and start_alt is not None:
-                        drone._emit_event("progress", task="land", altitude=alt, start=start_alt)
+                        port.events.emit("progress", task="land", altitude=alt, start=start_alt)
                     logger.info(
                         "descending: alt %s, vz %s",
                         "?" if alt is None else f"{alt:.2f} m",
@@ -429,12 +429,12 @@ class FlightSequencer:
                     )
                     next_log = now + self._SETTLE_LOG_INTERVAL
             if touchdown:
-                no_flight_state = drone.telemetry.landed_state.sequence == 0 and (
+                no_flight_state = port.telemetry.landed_state.sequence == 0 and (
                     state is None or state.system_status is SystemStatus.UNINIT
                 )
                 if self.is_fcu_landed() or no_flight_state:
-                    logger.info("landed (FCU confirmed; armed=%s)", drone.is_armed)
-                    drone._emit_event("phase", name="landed")
+                    logger.info("landed (FCU confirmed; armed=%s)", port.armed)
+                    port.events.emit("phase", name="landed")
                     return True
             if now >= deadline:
                 logger.warning(

@@ -28,13 +28,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Self
 
-from nectar_async.errors import ConfigError
-from nectar_async.presets import (
+from nectar_async.config_files import (
+    SETPOINT_PRESET,
     config_number,
     firmware_name,
+    preset_path,
     read_yaml_mapping,
     write_yaml_mapping,
 )
+from nectar_async.errors import ConfigError
 
 __all__ = [
     "ARDUPILOT_LEGACY_PARAMS",
@@ -173,9 +175,7 @@ class SetpointConfig:
     @classmethod
     def from_preset(cls, firmware: object) -> SetpointConfig:
         """The shipped ``setpoint_limits`` preset of a firmware."""
-        from nectar_async.presets import load_setpoint_preset
-
-        return load_setpoint_preset(firmware)
+        return SetpointConfig.from_yaml(preset_path(firmware, SETPOINT_PRESET))
 
     def to_yaml(self, path: str | Path | None = None) -> str:
         """YAML text; also written to ``path`` when given."""

@@ -1,30 +1,13 @@
-"""The Clock interface and the real SystemClock."""
+"""The Clock interface, the real SystemClock and the ManualClock tests run on."""
 
 from __future__ import annotations
 
 import time
 
 import anyio
+import pytest
 
-from nectar_async.clock import Clock, SystemClock, system_clock
-
-
-class ManualClock:
-    """A test clock: time only moves when sleeping (proves the Protocol is usable)."""
-
-    def __init__(self) -> None:
-        self.now = 0.0
-
-    def monotonic(self) -> float:
-        return self.now
-
-    async def sleep(self, seconds: float) -> None:
-        self.now += max(0.0, seconds)
-        await anyio.lowlevel.checkpoint()
-
-    async def sleep_until(self, deadline: float) -> None:
-        self.now = max(self.now, deadline)
-        await anyio.lowlevel.checkpoint()
+from nectar_async.clock import Clock, ManualClock, SystemClock, system_clock
 
 
 def test_protocol_conformance() -> None:
@@ -74,3 +57,59 @@ async def test_deadline_loop_with_manual_clock() -> None:
         ticks.append(clock.monotonic())
     assert len(ticks) == 5
     assert all(abs(t - period * (i + 1)) < 1e-12 for i, t in enumerate(ticks))
+
+
+async def test_manual_clock_without_autojump_wakes_sleepers_in_deadline_order() -> None:
+    clock = ManualClock(autojump=False)
+    woke: list[tuple[str, float]] = []
+
+    async def sleeper(name: str, delay: float) -> None:
+        await clock.sleep(delay)
+        woke.append((name, clock.monotonic()))
+
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(sleeper, "late", 2.0)
+        tg.start_soon(sleeper, "early", 0.5)
+        await anyio.wait_all_tasks_blocked()
+        clock.advance(1.0)
+        await anyio.wait_all_tasks_blocked()
+        assert woke == [("early", 1.0)]  # woken by the step past its deadline
+        clock.advance(0.5)
+        await anyio.wait_all_tasks_blocked()
+        assert woke == [("early", 1.0)]
+        clock.advance(0.5)
+    assert woke == [("early", 1.0), ("late", 2.0)]
+    assert clock.monotonic() == 2.0
+
+
+async def test_manual_clock_timeouts_follow_its_time_not_real_time() -> None:
+    clock = ManualClock()
+    never = anyio.Event()
+    started = time.monotonic()
+    with pytest.raises(TimeoutError), clock.fail_after(3600.0):
+        while True:  # a poll loop on the clock: the hour passes at once
+            await clock.sleep(60.0)
+            if never.is_set():
+                break
+    assert clock.monotonic() == pytest.approx(3600.0)
+    assert time.monotonic() - started < 5.0
+    with clock.move_on_after(10.0) as scope:
+        await clock.sleep(5.0)
+    assert not scope.cancelled_caught
+    with clock.move_on_after(10.0) as scope:
+        await clock.sleep(20.0)
+        await clock.sleep(0.0)
+    assert scope.cancelled_caught
+
+
+def test_manual_clock_listeners_see_every_step_and_refuse_going_back() -> None:
+    clock = ManualClock(start=10.0)
+    steps: list[tuple[float, float]] = []
+    clock.on_advance(lambda now, dt: steps.append((now, dt)))
+    clock.advance(0.25)
+    clock.advance(0.0)
+    assert steps == [(10.25, 0.25)]
+    with pytest.raises(ValueError):
+        clock.advance(-1.0)
+    with pytest.raises(ValueError):
+        clock.advance(float("nan"))

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import random
 import time
-from collections.abc import AsyncIterator, Sequence
+from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 
 import anyio
@@ -19,7 +19,6 @@ from nectar_async.errors import CommandRejectedError, NotConnectedError, Paramet
 from nectar_async.frames import rotate_xy, wrap_pi
 from nectar_async.geo.gps import GPSUtils
 from nectar_async.transport.base import (
-    CommandResult,
     LinkStats,
     ProgressCallback,
     SpeedKind,
@@ -269,18 +268,6 @@ class FakeTransport(VehicleTransport):
     async def change_speed(self, speed: float, kind: SpeedKind) -> None:
         self.sent.append(Sent("change_speed", (speed, kind)))
 
-    async def send_command(
-        self,
-        command: int,
-        params: Sequence[float] = (),
-        *,
-        use_int: bool = False,
-        timeout: float | None = None,
-        progress: ProgressCallback | None = None,
-    ) -> CommandResult:
-        self.sent.append(Sent("command", (command, tuple(params))))
-        return CommandResult(command, 0)
-
     async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
         self.sent.append(Sent("param", (name, value)))
         self.params[name] = value
@@ -296,8 +283,8 @@ class FakeTransport(VehicleTransport):
     ) -> dict[str, float]:
         return dict(self.params)
 
-    async def set_message_interval(self, message_id: int, rate_hz: float) -> None:
-        return None
+    async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
+        self.sent.append(Sent("stream_rate", (topic, rate_hz)))
 
     async def set_gps_global_origin(
         self, latitude: float, longitude: float, altitude_amsl: float

@@ -12,7 +12,15 @@ from contextlib import asynccontextmanager
 import anyio
 import pytest
 
-from nectar_async.errors import CapabilityNotSupportedError, NotArmedError, TakeoffError
+from nectar_async.errors import (
+    CapabilityNotSupportedError,
+    MotionError,
+    MotionTimeoutError,
+    NotArmedError,
+    ParameterError,
+    TakeoffError,
+)
+from nectar_async.transport.base import ALL_FEATURES, Feature, TransportCapabilities
 from nectar_async.types import (
     AltitudeSource,
     Firmware,
@@ -305,11 +313,17 @@ async def test_set_speed_actuator_gripper_config() -> None:
 
 
 class _NoGlobalSetpoints(FakeTransport):
-    """A transport that declares it cannot carry global setpoints (as uXRCE-DDS)."""
+    """A transport that declares it cannot carry global setpoints nor parameters (as
+    uXRCE-DDS)."""
 
     @property
-    def excluded_methods(self) -> frozenset[NavigationMethod]:
-        return frozenset({NavigationMethod.POSITION_GLOBAL})
+    def capabilities(self) -> TransportCapabilities:
+        return TransportCapabilities(
+            "fake-dds",
+            features=ALL_FEATURES - {Feature.GLOBAL_SETPOINT, Feature.PARAMETERS},
+            notes={Feature.PARAMETERS: "no parameter service over this bridge"},
+            excluded_methods=frozenset({NavigationMethod.POSITION_GLOBAL}),
+        )
 
 
 @pytest.mark.parametrize("fw", [Firmware.ARDUPILOT, Firmware.PX4])
@@ -325,3 +339,43 @@ async def test_the_capability_matrix_reads_the_transport_declaration(fw: Firmwar
                 await drone.move_to(x=1.0, method=NavigationMethod.POSITION_GLOBAL)
             assert not [s for s in t.sent[n:] if s.kind in ("global", "command")]
             assert await drone.move_to(x=0.5, method=NavigationMethod.POSITION)
+
+            with pytest.raises(CapabilityNotSupportedError, match="no parameter service"):
+                await drone.params.get("WP_SPD")
+            n = len(t.sent)
+            with pytest.raises(CapabilityNotSupportedError):
+                await drone.params.set("WP_SPD", 3.0)
+            assert not [s for s in t.sent[n:] if s.kind == "param"]
+
+
+async def test_motion_calls_return_true_or_raise_never_false() -> None:
+    async with flying() as (drone, _t):
+        assert await drone.takeoff(1.5) is True
+        assert await drone.move_to(x=0.5) is True
+        assert await drone.move_velocity(vx=0.2, duration=0.2) is True
+        with pytest.raises(MotionTimeoutError) as info:
+            await drone.move_to(x=30.0, timeout=0.5)
+        err = info.value
+        assert isinstance(err, MotionError) and isinstance(err, TimeoutError)
+        assert err.operation == "move_to" and err.elapsed == pytest.approx(0.5, abs=0.2)
+        assert err.distance is not None and 20.0 < err.distance < 30.0
+        assert "m to go" in str(err)
+        with pytest.raises(MotionTimeoutError, match="land: not done within"):
+            await drone.land(timeout=0.3)
+        assert await drone.land() is True
+
+
+async def test_params_are_checked_before_the_wire() -> None:
+    async with flying() as (drone, t):
+        assert await drone.params.get("WP_SPD") == 5.0
+        assert await drone.params.set("WP_SPD", 3) == 3.0
+        assert (await drone.params.all())["WP_SPD"] == 3.0
+        with pytest.raises(ParameterError):
+            await drone.params.get("NOPE")
+        n = len(t.sent)
+        for name, value in [("X" * 17, 1.0), ("", 1.0), ("WP_SPD", math.nan), ("WP_SPD", True)]:
+            with pytest.raises(ValueError):
+                await drone.params.set(name, value)  # type: ignore[arg-type]
+        with pytest.raises(ValueError):
+            await drone.params.get("caf\u00e9")
+        assert len(t.sent) == n

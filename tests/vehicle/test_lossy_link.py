@@ -131,7 +131,7 @@ async def test_get_all_params_completes_over_20_percent_loss(firmware: str) -> N
     async with flight(firmware) as (_sim, v, drone):
         v.set_packet_loss(uplink=0.2, downlink=0.2)
         v.set_latency(0.02, 0.01)
-        params = await drone.transport.get_all_params(timeout=60.0)
+        params = await drone.params.all(timeout=60.0)
         expected = {k for k in v.params.as_dict() if k != "_HASH_CHECK"}
         assert set(params) == expected
 

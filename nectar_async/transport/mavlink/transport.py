@@ -50,6 +50,7 @@ import anyio
 import anyio.abc
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from nectar_async.clock import Clock, system_clock
 from nectar_async.errors import (
     CapabilityNotSupportedError,
     CommandRejectedError,
@@ -154,6 +155,20 @@ _PUMP_AFTER = frozenset({0, 22, 77, 148})
 """Messages after which the protocol may have produced events or replies."""
 
 
+_TOPIC_MESSAGES: dict[str, tuple[int, ...]] = {
+    "local_pose": (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,),
+    "gps": (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
+    "gps_info": (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,),
+    "attitude": (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
+    "battery": (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_BATTERY_STATUS),
+    "landed_state": (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,),
+    "home": (mavlink.MAVLINK_MSG_ID_HOME_POSITION,),
+    "distance_sensors": (mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR,),
+    "origin": (mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,),
+}
+"""The MAVLink messages behind each rate-settable topic (``STREAM_TOPICS``)."""
+
+
 def _message_id(name_or_id: str | int) -> int:
     if isinstance(name_or_id, int):
         return name_or_id
@@ -205,7 +220,9 @@ class PymavlinkTransport(VehicleTransport):
         link_grace: float = 10.0,
         arm_confirm_timeout: float = 2.5,
         stream_buffer: int = 1024,
+        clock: Clock = system_clock,
     ) -> None:
+        self._clock = self.clock = clock
         if connection is None:
             if url is None:
                 raise ValueError("give a connection string (url) or a shared connection")
@@ -249,7 +266,7 @@ class PymavlinkTransport(VehicleTransport):
         self._fixed_codec = mode_codec
         self._codec: ModeCodec | None = mode_codec
         self._firmware: Firmware | None = mode_codec.firmware if mode_codec else None
-        self.telemetry = TransportTelemetry()
+        self.telemetry = TransportTelemetry(clock)
         self._sinks: list[_StreamReader] = []
         self._stream_buffer = stream_buffer
         self._decoder = TelemetryDecoder(
@@ -278,7 +295,7 @@ class PymavlinkTransport(VehicleTransport):
         """Messages dropped because a field held an impossible value (logged once, then
         at debug level)."""
         """Autopilot reboots noticed (boot time going backwards, heartbeat back in BOOT)."""
-        self._t0 = time.monotonic()
+        self._t0 = self._clock.monotonic()
 
     # ------------------------------------------------------------ plumbing
 
@@ -341,7 +358,7 @@ class PymavlinkTransport(VehicleTransport):
         """Process protocol events and flush its outbox."""
         proto = self._proto
         for ev in proto.events():
-            self._on_event(ev, time.monotonic() if now is None else now)
+            self._on_event(ev, self._clock.monotonic() if now is None else now)
         out = proto.messages_to_send()
         if out:
             sysid = proto.system_id
@@ -428,7 +445,7 @@ class PymavlinkTransport(VehicleTransport):
             if not unanswered:
                 break
             pending = unanswered
-            await anyio.sleep(1.0)
+            await self._clock.sleep(1.0)
         with contextlib.suppress(CommandRejectedError, CommandTimeoutError, NotConnectedError):
             await self.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
         self._streams_requested.set()
@@ -436,12 +453,12 @@ class PymavlinkTransport(VehicleTransport):
     async def _timer_loop(self) -> None:
         proto = self._proto
         while True:
-            now = time.monotonic()
+            now = self._clock.monotonic()
             proto.handle_timeout(now)
             self._pump(now)
-            delay = min(max(proto.next_deadline() - time.monotonic(), 0.0), 0.5)
+            delay = min(max(proto.next_deadline() - self._clock.monotonic(), 0.0), 0.5)
             wake = self._wake
-            with anyio.move_on_after(delay):
+            with self._clock.move_on_after(delay):
                 await wake.wait()
             if wake.is_set():
                 self._wake = anyio.Event()
@@ -473,7 +490,7 @@ class PymavlinkTransport(VehicleTransport):
         return sysid
 
     def _time_boot_ms(self) -> int:
-        return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
+        return int((self._clock.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
 
     # ------------------------------------------------------------ lifecycle
 
@@ -490,7 +507,7 @@ class PymavlinkTransport(VehicleTransport):
         await tg.__aenter__()
         self._tg = tg
         self._running = True
-        self._t0 = time.monotonic()
+        self._t0 = self._clock.monotonic()
         try:
             tg.start_soon(self._timer_loop)
             sysid = self._proto.system_id
@@ -499,7 +516,9 @@ class PymavlinkTransport(VehicleTransport):
                 self._bound_route = sysid
                 # a heartbeat already heard on a shared connection binds us at once
                 if sysid in self._conn.autopilots:
-                    self._on_wildcard_until_bound(self._conn.autopilots[sysid], time.monotonic())
+                    self._on_wildcard_until_bound(
+                        self._conn.autopilots[sysid], self._clock.monotonic()
+                    )
             else:
                 self._conn.add_wildcard(self._on_wildcard)
         except BaseException:
@@ -572,7 +591,7 @@ class PymavlinkTransport(VehicleTransport):
 
     def silence(self) -> float:
         """Seconds since the autopilot last sent anything (any message; inf: never)."""
-        return self._proto.silence(time.monotonic())
+        return self._proto.silence(self._clock.monotonic())
 
     @property
     def firmware(self) -> Firmware | None:
@@ -591,8 +610,8 @@ class PymavlinkTransport(VehicleTransport):
         return self._codec
 
     @property
-    def capabilities(self) -> int | None:
-        """AUTOPILOT_VERSION.capabilities once received."""
+    def autopilot_capabilities(self) -> int | None:
+        """AUTOPILOT_VERSION.capabilities (MAV_PROTOCOL_CAPABILITY bits) once received."""
         return self._proto.capabilities
 
     async def wait_heartbeat(self, timeout: float) -> VehicleState:
@@ -608,7 +627,7 @@ class PymavlinkTransport(VehicleTransport):
 
     async def wait_streams_requested(self, timeout: float) -> None:
         """Wait until the on-connect stream requests were sent and answered."""
-        with anyio.fail_after(timeout):
+        with self._clock.fail_after(timeout):
             await self._streams_requested.wait()
 
     def link_stats(self) -> LinkStats:
@@ -662,7 +681,7 @@ class PymavlinkTransport(VehicleTransport):
             op = self._proto.start_command(
                 command,
                 params,
-                now=time.monotonic(),
+                now=self._clock.monotonic(),
                 use_int=use_int,
                 frame=frame,
                 timeout=timeout,
@@ -704,7 +723,7 @@ class PymavlinkTransport(VehicleTransport):
                 raise  # a plain refusal of the first send
             # every ACK lost, or a retry refused because the first send already worked
             # (ArduPilot answers a second NAV_TAKEOFF with FAILED once it is climbing)
-            with anyio.move_on_after(self.EFFECT_WAIT if wait is None else wait):
+            with self._clock.move_on_after(self.EFFECT_WAIT if wait is None else wait):
                 await topic.wait_for(lambda _v: effect(), None)
             if not effect():
                 raise
@@ -754,7 +773,7 @@ class PymavlinkTransport(VehicleTransport):
             )
         name = codec.normalize(mode)
         params = codec.set_mode_params(name)
-        deadline = time.monotonic() + timeout
+        deadline = self._clock.monotonic() + timeout
 
         def visible() -> bool:
             v = self.telemetry.state.value
@@ -763,7 +782,7 @@ class PymavlinkTransport(VehicleTransport):
         await self._command_or_effect(
             MAV_CMD_DO_SET_MODE, params, visible, self.telemetry.state, f"mode {name}"
         )
-        remaining = max(0.0, deadline - time.monotonic())
+        remaining = max(0.0, deadline - self._clock.monotonic())
         if await self._wait_state(lambda s: s.mode == name and s.connected, remaining) is None:
             current = self.telemetry.state.value
             raise CommandTimeoutError(
@@ -812,7 +831,18 @@ class PymavlinkTransport(VehicleTransport):
     async def command_rtl(self) -> None:
         await self.send_command(MAV_CMD_NAV_RETURN_TO_LAUNCH, ())
 
+    async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
+        ids = _TOPIC_MESSAGES.get(topic)
+        if ids is None:
+            raise ValueError(
+                f"no stream rate for topic {topic!r}; one of {sorted(_TOPIC_MESSAGES)}"
+            )
+        rate = require_finite("rate_hz", rate_hz)
+        for msg_id in ids:
+            await self.set_message_interval(msg_id, rate)
+
     async def set_message_interval(self, message_id: int, rate_hz: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for one MAVLink message (MAVLink-only extra)."""
         if not isinstance(message_id, int) or message_id < 0:
             raise ValueError(f"message_id must be a MAVLink message id, got {message_id!r}")
         rate = require_finite("rate_hz", rate_hz)
@@ -942,7 +972,7 @@ class PymavlinkTransport(VehicleTransport):
         """
         self._require_bound()
         op = self._proto.start_param_read(
-            name, now=time.monotonic(), timeout=self._per_attempt(timeout)
+            name, now=self._clock.monotonic(), timeout=self._per_attempt(timeout)
         )
         entry = await self._await(op)
         return float(entry.value)
@@ -960,7 +990,7 @@ class PymavlinkTransport(VehicleTransport):
                 name,
                 value,
                 entry.param_type,
-                now=time.monotonic(),
+                now=self._clock.monotonic(),
                 timeout=self._per_attempt(timeout),
             )
             echoed = await self._await(op)
@@ -972,7 +1002,7 @@ class PymavlinkTransport(VehicleTransport):
         self._require_bound()
         async with self._list_lock:
             op = self._proto.start_param_list(
-                now=time.monotonic(),
+                now=self._clock.monotonic(),
                 timeout=60.0 if timeout is None else timeout,
                 progress=progress,
             )
@@ -1114,7 +1144,7 @@ class PymavlinkTransport(VehicleTransport):
             require_finite(f"pose.{name}", getattr(pose, name))
         sysid = self._require_bound()
         p = pose.position
-        usec = int((time.monotonic() - self._t0) * 1e6)
+        usec = int((self._clock.monotonic() - self._t0) * 1e6)
         self._conn.send_nowait(
             mavlink.MAVLink_vision_position_estimate_message(
                 usec, p.y, p.x, -p.z, pose.roll, -pose.pitch, enu_yaw_to_ned(pose.yaw)
@@ -1125,7 +1155,12 @@ class PymavlinkTransport(VehicleTransport):
             pose
             if pose.timestamp
             else LocalPose(
-                pose.position, pose.yaw, pose.velocity, pose.roll, pose.pitch, time.monotonic()
+                pose.position,
+                pose.yaw,
+                pose.velocity,
+                pose.roll,
+                pose.pitch,
+                self._clock.monotonic(),
             )
         )
         self._decoder.publish(self.telemetry.vision_pose, stamped)
