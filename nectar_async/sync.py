@@ -47,6 +47,7 @@ from typing import Any, Self, TypeVar, cast, overload
 import anyio
 from anyio.from_thread import BlockingPortal, start_blocking_portal
 
+from nectar_async.sync_types import SyncDroneAPI
 from nectar_async.telemetry import Topic, TopicIterator
 from nectar_async.transport.base import ProgressCallback, TransportTelemetry
 from nectar_async.vehicle.connect import connect as _async_connect
@@ -545,10 +546,10 @@ class SyncConnection:
         self._release: Callable[[], None] | None = None
         self._drone: SyncDrone | None = None
 
-    def open(self) -> SyncDrone:
+    def open(self) -> SyncDroneAPI:
         """Connect and return the drone (``with`` calls this; pair it with ``close``)."""
         if self._drone is not None:
-            return self._drone
+            return cast(SyncDroneAPI, self._drone)
         if self._lifecycle is not None:
             raise RuntimeError("this connection was closed; call connect() again")
         _refuse_async_context(self.open)
@@ -586,7 +587,7 @@ class SyncConnection:
         self._release = leave
         facade = sync_class(type(drone))(drone, self._runtime, self)
         self._drone = facade
-        return facade
+        return cast(SyncDroneAPI, facade)
 
     def close(self) -> None:
         """Leave the async context (stops the drone and the transport) and release the thread."""
@@ -607,7 +608,7 @@ class SyncConnection:
             self._drone = None
             self._runtime.release()
 
-    def __enter__(self) -> SyncDrone:
+    def __enter__(self) -> SyncDroneAPI:
         return self.open()
 
     def __exit__(

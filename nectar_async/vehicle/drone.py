@@ -23,6 +23,7 @@ setpoint, shielded from the cancellation) before the cancellation goes on.
 from __future__ import annotations
 
 import functools
+import inspect
 import logging
 import math
 from abc import ABC, abstractmethod
@@ -89,7 +90,7 @@ from nectar_async.vehicle.targets import (
     validate_axes,
 )
 
-__all__ = ["SpeedAxis", "TakeoffPose", "VehicleDrone"]
+__all__ = ["PidSource", "SpeedAxis", "TakeoffPose", "VehicleDrone"]
 
 logger = logging.getLogger(__name__)
 
@@ -170,6 +171,10 @@ def _done_or_raise[D: "VehicleDrone", **P](
                 raise MotionTimeoutError(operation, drone.clock.monotonic() - started)
             raise MotionTimeoutError(operation, r.elapsed, r.distance)
 
+        # what callers get (and the sync facade's typed API shows): True, or an exception
+        run.__signature__ = inspect.signature(fn).replace(  # type: ignore[attr-defined]
+            return_annotation="Literal[True]"
+        )
         return run
 
     return wrap
