@@ -1,0 +1,154 @@
+"""MAVSDK <-> nectar frames, in one place: NED/FRD (MAVSDK) to ENU/FLU (nectar) and back.
+
+Pure functions on plain numbers and nectar types; no MAVSDK object appears here,
+so every sign is testable without the native library. The conventions are the
+MAVLink decoder's (:mod:`nectar_async.transport.mavlink.decode`):
+
+* MAVSDK ``PositionVelocityNed`` (LOCAL_POSITION_NED: north, east, down) ->
+  ENU ``(east, north, -down)``, the same for the velocity;
+* ``EulerAngle`` (ATTITUDE, degrees, FRD body in a NED world): roll unchanged,
+  pitch negated, yaw ``pi/2 - yaw`` (ENU); ``AngularVelocityBody`` (rad/s,
+  FRD): roll rate unchanged, pitch and yaw rates negated; the compass heading
+  is the NED yaw in degrees;
+* outbound, the same maps reversed: ENU velocity -> NED, FLU body velocity ->
+  FRD, ENU yaw -> NED degrees, a counter-clockwise yaw rate -> clockwise.
+
+MAVSDK's Offboard setpoints always carry a yaw (NED) or a yaw rate (body): there
+is no "yaw not controlled". The outbound helpers therefore take the vehicle's
+current ENU yaw and hold it when the caller leaves yaw free.
+"""
+
+from __future__ import annotations
+
+import math
+
+from nectar_async.frames import body_to_world, enu_yaw_to_ned, ned_yaw_to_enu, world_to_body
+from nectar_async.types import Attitude, LocalPose, Vec3
+
+__all__ = [
+    "NedVelocityYaw",
+    "attitude_from_frd",
+    "body_offset_to_world",
+    "heading_from_ned_yaw",
+    "ned_to_enu_vec",
+    "pose_from_ned",
+    "pose_to_ned",
+    "position_setpoint",
+    "velocity_setpoint",
+    "yaw_enu_to_ned_deg",
+]
+
+NedVelocityYaw = tuple[str, float, float, float, float]
+"""An Offboard velocity setpoint: ``("ned", north, east, down, yaw_deg)`` or
+``("body", forward, right, down, yawspeed_deg_s)``."""
+
+
+def ned_to_enu_vec(north: float, east: float, down: float) -> Vec3:
+    """A NED world vector as ENU."""
+    return Vec3(east, north, -down)
+
+
+def pose_from_ned(
+    position: tuple[float, float, float],
+    velocity: tuple[float, float, float],
+    roll: float,
+    pitch: float,
+    yaw: float,
+    timestamp: float,
+) -> LocalPose:
+    """LOCAL_POSITION_NED (as MAVSDK's PositionVelocityNed) -> an ENU LocalPose; roll, pitch
+    (FLU) and yaw (ENU) come from the latest attitude, as in the MAVLink decoder."""
+    return LocalPose(
+        ned_to_enu_vec(*position), yaw, ned_to_enu_vec(*velocity), roll, pitch, timestamp
+    )
+
+
+def heading_from_ned_yaw(yaw_ned_rad: float) -> float:
+    """Compass heading (NED degrees in [0, 360)) of a NED yaw."""
+    return math.degrees(yaw_ned_rad) % 360.0
+
+
+def attitude_from_frd(
+    roll_deg: float,
+    pitch_deg: float,
+    yaw_deg: float,
+    roll_rate: float,
+    pitch_rate: float,
+    yaw_rate: float,
+    timestamp: float,
+) -> tuple[Attitude, float]:
+    """MAVSDK EulerAngle (degrees, FRD/NED) and AngularVelocityBody (rad/s, FRD) -> an FLU/ENU
+    Attitude and the compass heading (degrees)."""
+    yaw_ned = math.radians(yaw_deg)
+    attitude = Attitude(
+        math.radians(roll_deg),
+        -math.radians(pitch_deg),
+        ned_yaw_to_enu(yaw_ned),
+        roll_rate,
+        -pitch_rate,
+        -yaw_rate,
+        timestamp,
+    )
+    return attitude, heading_from_ned_yaw(yaw_ned)
+
+
+def yaw_enu_to_ned_deg(yaw_enu: float) -> float:
+    """ENU yaw (rad) -> NED yaw in degrees, as MAVSDK's Offboard setpoints take it."""
+    return math.degrees(enu_yaw_to_ned(yaw_enu))
+
+
+def velocity_setpoint(
+    velocity: Vec3,
+    *,
+    body: bool,
+    current_yaw: float,
+    yaw: float | None,
+    yaw_rate: float | None,
+) -> NedVelocityYaw:
+    """Pick the MAVSDK Offboard velocity setpoint for a nectar velocity target.
+
+    ``velocity`` is FLU (``body``) or ENU; ``yaw`` is ENU rad (LOCAL) or heading-relative
+    rad (BODY, counter-clockwise positive, as the MAVLink transport's BODY_NED yaw);
+    ``yaw_rate`` rad/s counter-clockwise. MAVSDK has a NED velocity with a yaw *angle*
+    and a body (FRD) velocity with a yaw *rate*, so:
+
+    * a yaw angle (either frame): NED velocity with that yaw (a yaw rate given as well
+      is only PX4's feed-forward on MAVLink, and is dropped);
+    * a non-zero yaw rate: body velocity with the rate (a LOCAL velocity is rotated into
+      the body frame at the current yaw, re-done on every send);
+    * otherwise (no yaw, zero or no yaw rate): LOCAL -> NED velocity holding the current
+      yaw; BODY -> body velocity with a zero yaw rate.
+    """
+    if yaw is not None:
+        target = current_yaw + yaw if body else yaw
+        world = body_to_world(velocity, current_yaw) if body else velocity
+        return ("ned", world.y, world.x, -world.z, yaw_enu_to_ned_deg(target))
+    rate = 0.0 if yaw_rate is None else yaw_rate
+    if body or rate != 0.0:
+        flu = velocity if body else world_to_body(velocity, current_yaw)
+        return ("body", flu.x, -flu.y, -flu.z, -math.degrees(rate))
+    return ("ned", velocity.y, velocity.x, -velocity.z, yaw_enu_to_ned_deg(current_yaw))
+
+
+def body_offset_to_world(
+    offset: Vec3, position: Vec3, current_yaw: float, yaw: float | None
+) -> tuple[Vec3, float]:
+    """A BODY LocalTarget (FLU offsets from the current pose, heading-relative yaw) -> an
+    absolute ENU position and ENU yaw (MAVSDK has no BODY_OFFSET_NED position setpoint)."""
+    world = position + body_to_world(offset, current_yaw)
+    return world, current_yaw + (yaw if yaw is not None else 0.0)
+
+
+def position_setpoint(position: Vec3, yaw: float) -> tuple[float, float, float, float]:
+    """An ENU position and ENU yaw -> MAVSDK's PositionNedYaw fields (north, east, down,
+    yaw degrees)."""
+    return position.y, position.x, -position.z, yaw_enu_to_ned_deg(yaw)
+
+
+def pose_to_ned(
+    pose: LocalPose,
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """An ENU/FLU pose -> NED position and FRD/NED (roll, pitch, yaw) radians, as
+    VISION_POSITION_ESTIMATE carries them."""
+    p = pose.position
+    return (p.y, p.x, -p.z), (pose.roll, -pose.pitch, enu_yaw_to_ned(pose.yaw))

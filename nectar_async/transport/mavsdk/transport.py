@@ -1,0 +1,1538 @@
+"""MavsdkTransport: the transport contract on MAVSDK (the ``mavsdk`` 4.x native binding).
+
+::
+
+    async with MavsdkTransport("mavsdk:udpin://0.0.0.0:14540") as t:
+        await t.wait_heartbeat(10)
+        await t.arm()
+
+It proves the :class:`~nectar_async.transport.base.VehicleTransport` contract on a
+second, independent MAVLink stack: MAVSDK's C++ core (libcmavsdk through ctypes, no
+``mavsdk_server``) owns the link, the heartbeats, the retransmissions and the
+parameter protocol; this module only maps MAVSDK's plugins onto the contract.
+
+What goes through which plugin:
+
+* telemetry: the Telemetry plugin's subscriptions (attitude, local position and
+  velocity, global position, GPS, battery, landed state, home, status text),
+  converted to ENU/FLU in :mod:`.convert` with the MAVLink decoder's exact
+  semantics. MavlinkDirect (MAVSDK's raw-message plugin) is read where the typed
+  telemetry loses what the decoder relies on: HEARTBEAT (MAVSDK's ``FlightMode``
+  folds GUIDED into "offboard" and has no system status, so the mode *names* and
+  ``system_status`` come from the heartbeat through the same mode codecs as the
+  MAVLink transport), DISTANCE_SENSOR (Telemetry keeps one sensor without id, type
+  or quality) and GPS_GLOBAL_ORIGIN (Telemetry has no subscription for it);
+* commands: Action (arm, force arm, disarm, kill = force disarm, takeoff with
+  ``set_takeoff_altitude``, land, return to launch, hold, actuators, speed, EKF
+  origin), Gripper, Param (int and float parameters), Telemetry ``set_rate_*``;
+* modes: PX4 ``OFFBOARD`` is ``Offboard.start`` (MAVSDK refuses it until a setpoint
+  was sent), ``AUTO.LOITER`` ``Action.hold``, ``AUTO.LAND`` / ``AUTO.RTL`` the Action
+  land / return-to-launch; ArduPilot ``BRAKE`` is ``Action.hold`` (MAVSDK's "hold" on
+  ArduCopter), ``LAND`` / ``RTL`` the Action ones. Every other mode name of the
+  firmware (ArduPilot ``GUIDED``, ``LOITER``, PX4 ``POSCTL``, ...) has no plugin, and
+  goes as MAV_CMD_DO_SET_MODE through MavlinkDirect's ``send_command`` (MAVSDK's
+  command sender: retransmission and the final COMMAND_ACK);
+* setpoints: Offboard (NED / body velocity, NED / global position), Mocap (vision
+  position estimate).
+
+MAVSDK behaviours that differ from the MAVLink transport (each one documented where
+it happens):
+
+* MAVSDK re-sends the last Offboard setpoint at 20 Hz until ``Offboard.stop``: a
+  velocity setpoint does not expire on ArduPilot (GUID_TIMEOUT) while MAVSDK runs.
+  On ArduPilot a mode change, FCU takeoff, land or RTL first stops that stream
+  (``Offboard.stop``, which passes through BRAKE), so a stale target is never obeyed
+  when GUIDED is entered again or cuts short the next NAV_TAKEOFF; on PX4 the stream
+  is harmless outside OFFBOARD and left alone.
+* MAVSDK's setpoints always control yaw: a target that leaves yaw free holds the
+  current yaw (:mod:`.convert`).
+* no reboot detection (``reboots`` stays 0) and no sequence-gap counting
+  (:meth:`link_stats` counts what MAVSDK delivered and what was asked of it).
+
+What it cannot carry is in :attr:`MavsdkTransport.capabilities`.
+
+Needs the asyncio backend (MAVSDK's callbacks arrive on its own threads and are
+handed to the loop with ``call_soon_threadsafe``). ``start()`` and ``stop()`` (or
+``async with``) must run in the same task.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import re
+import threading
+from collections import deque
+from collections.abc import AsyncIterator, Callable, Mapping
+from types import MappingProxyType
+from typing import Any, TypeVar
+
+import anyio
+import anyio.abc
+import anyio.to_thread
+
+from nectar_async.clock import Clock, system_clock
+from nectar_async.errors import (
+    CapabilityNotSupportedError,
+    CommandRejectedError,
+    CommandTimeoutError,
+    NotConnectedError,
+    ParameterError,
+    TransportClosedError,
+)
+from nectar_async.telemetry import Topic
+from nectar_async.transport.base import (
+    STREAM_TOPICS,
+    Feature,
+    LinkStats,
+    ProgressCallback,
+    SpeedKind,
+    TransportCapabilities,
+    TransportTelemetry,
+    VehicleTransport,
+)
+from nectar_async.transport.mavlink.decode import geoid_height
+from nectar_async.transport.mavlink.modes import ModeCodec, codec_for_firmware
+from nectar_async.transport.mavsdk import convert
+from nectar_async.types import (
+    BatteryState,
+    DistanceReading,
+    Firmware,
+    GeoPoint,
+    GlobalTarget,
+    GpsFix,
+    GpsInfo,
+    HomePosition,
+    LandedState,
+    LocalPose,
+    LocalTarget,
+    SensorOrientation,
+    StatusText,
+    SystemStatus,
+    TargetFrame,
+    Vec3,
+    VehicleState,
+    require_finite,
+)
+
+try:  # the native binding is an optional dependency (extra "mavsdk")
+    import mavsdk as _mavsdk
+    from mavsdk import logging as _mavsdk_logging
+    from mavsdk.plugins.action import Action as _Action
+    from mavsdk.plugins.gripper import Gripper as _Gripper
+    from mavsdk.plugins.mavlink_direct import MavlinkDirect as _MavlinkDirect
+    from mavsdk.plugins.mavlink_direct import MavlinkMessage as _MavlinkMessage
+    from mavsdk.plugins.mocap import AngleBody as _AngleBody
+    from mavsdk.plugins.mocap import Covariance as _Covariance
+    from mavsdk.plugins.mocap import Mocap as _Mocap
+    from mavsdk.plugins.mocap import PositionBody as _PositionBody
+    from mavsdk.plugins.mocap import VisionPositionEstimate as _VisionPositionEstimate
+    from mavsdk.plugins.offboard import Offboard as _Offboard
+    from mavsdk.plugins.offboard import PositionGlobalYaw as _PositionGlobalYaw
+    from mavsdk.plugins.offboard import PositionNedYaw as _PositionNedYaw
+    from mavsdk.plugins.offboard import VelocityBodyYawspeed as _VelocityBodyYawspeed
+    from mavsdk.plugins.offboard import VelocityNedYaw as _VelocityNedYaw
+    from mavsdk.plugins.param import Param as _Param
+    from mavsdk.plugins.telemetry import Telemetry as _Telemetry
+
+    _IMPORT_ERROR: ImportError | None = None
+except ImportError as _exc:  # pragma: no cover - exercised only without the extra
+    _IMPORT_ERROR = _exc
+
+__all__ = ["DEFAULT_STREAM_RATES", "MavsdkTransport", "parse_mavsdk_url"]
+
+logger = logging.getLogger(__name__)
+native_logger = logging.getLogger("nectar_async.transport.mavsdk.native")
+"""MAVSDK's own log lines (its C++ core), forwarded instead of printed to stdout."""
+
+T = TypeVar("T")
+
+DEFAULT_STREAM_RATES: Mapping[str, float] = MappingProxyType(
+    {
+        "attitude": 30.0,
+        "local_pose": 30.0,
+        "gps": 10.0,
+        "gps_info": 5.0,
+        "battery": 2.0,
+        "landed_state": 5.0,
+        "home": 1.0,
+        "distance_sensors": 10.0,
+    }
+)
+"""Topic rates (Hz) asked for on connect, as the MAVLink transport does (ArduPilot sends
+nothing until asked; MAVSDK does not ask on its own)."""
+
+# ---------------------------------------------------------------------------- URLs
+
+_NET_SCHEMES = frozenset({"udp", "udpin", "udpout", "tcp", "tcpin", "tcpout"})
+_SERIAL_SCHEMES = frozenset({"serial", "serial_flowcontrol"})
+_NET_RE = re.compile(r"^(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.\-]*):(?P<port>\d{1,5})$")
+_SERIAL_RE = re.compile(r"^(?P<dev>/[^:]+|[A-Za-z]+\d*)(?::(?P<baud>\d+))?$")
+_URL_HELP = (
+    "a MAVSDK connection URL looks like mavsdk:udpin://0.0.0.0:14540, "
+    "mavsdk:udpout://127.0.0.1:14580, mavsdk:tcpout://127.0.0.1:5760, "
+    "mavsdk:tcpin://0.0.0.0:5760 or mavsdk:serial:///dev/ttyACM0:57600 "
+    "(the 'mavsdk:' prefix is optional)"
+)
+
+
+def parse_mavsdk_url(url: str) -> str:
+    """The MAVSDK connection URL inside ``url`` (``mavsdk:<url>`` or a bare MAVSDK URL).
+
+    Raises ``ValueError`` naming the problem for anything MAVSDK would not take:
+    an unknown scheme, a missing or out-of-range port, a pymavlink-style string
+    (``tcp:127.0.0.1:5760``).
+    """
+    if not isinstance(url, str):
+        raise ValueError(f"connection URL must be a string, got {type(url).__name__}; {_URL_HELP}")
+    text = url.strip()
+    if text.startswith("mavsdk:") and not text.startswith("mavsdk://"):
+        text = text[len("mavsdk:") :]
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        raise ValueError(f"{url!r} is not a MAVSDK URL (no '<scheme>://'); {_URL_HELP}")
+    scheme = scheme.lower()
+    if scheme in _NET_SCHEMES:
+        m = _NET_RE.match(rest)
+        if m is None:
+            raise ValueError(f"{url!r}: expected {scheme}://<host>:<port>; {_URL_HELP}")
+        port = int(m.group("port"))
+        if not 1 <= port <= 65535:
+            raise ValueError(f"{url!r}: port {port} is outside 1..65535")
+        if scheme in ("udpout", "tcpout", "tcp") and not m.group("host"):
+            raise ValueError(f"{url!r}: {scheme} needs the remote host; {_URL_HELP}")
+        return f"{scheme}://{rest}"
+    if scheme in _SERIAL_SCHEMES:
+        m = _SERIAL_RE.match(rest)
+        if m is None:
+            raise ValueError(f"{url!r}: expected {scheme}://<device>[:<baud>]; {_URL_HELP}")
+        baud = m.group("baud")
+        if baud is not None and int(baud) <= 0:
+            raise ValueError(f"{url!r}: baud rate must be positive")
+        return f"{scheme}://{rest}"
+    raise ValueError(f"{url!r}: unknown MAVSDK scheme {scheme!r}; {_URL_HELP}")
+
+
+# ---------------------------------------------------------------------------- helpers
+
+MAV_CMD_DO_SET_MODE = 176
+MAV_AUTOPILOT_INVALID = 8
+_AUTOPILOT_FIRMWARE = {3: Firmware.ARDUPILOT, 12: Firmware.PX4}
+_ORIENTATION_DOWN = 25
+_GPS_FALLBACK_AFTER = 2.0
+_TEXT_REPEAT_QUIET = 60.0
+_ARMING_PREFIXES = ("PreArm:", "Arm:", "Arming denied")
+_SEVERITY_LEVEL = {
+    0: logging.CRITICAL,
+    1: logging.CRITICAL,
+    2: logging.ERROR,
+    3: logging.ERROR,
+    4: logging.WARNING,
+    5: logging.INFO,
+    6: logging.INFO,
+    7: logging.DEBUG,
+}
+_NATIVE_LEVEL = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
+
+# MAVSDK result names -> the MAV_RESULT a refusal is reported as
+_REJECTED_AS = {
+    "BUSY": 1,
+    "COMMAND_DENIED": 2,
+    "COMMAND_DENIED_LANDED_STATE_UNKNOWN": 2,
+    "COMMAND_DENIED_NOT_LANDED": 2,
+    "UNSUPPORTED": 3,
+    "NO_VTOL_TRANSITION_SUPPORT": 3,
+    "FAILED": 4,
+    "NO_SETPOINT_SET": 4,
+}
+_ARGUMENT_ERRORS = frozenset({"PARAMETER_ERROR", "INVALID_ARGUMENT", "INVALID_REQUEST_DATA"})
+_LINK_ERRORS = frozenset({"NO_SYSTEM", "CONNECTION_ERROR"})
+
+_FEATURES_ALL = frozenset(Feature)
+_ACTUATOR_NOTE_ARDUPILOT = (
+    "MAVSDK's Action.set_actuator sends MAV_CMD_DO_SET_SERVO on ArduPilot (a servo channel "
+    "and a raw PWM value), not MAV_CMD_DO_SET_ACTUATOR's -1..1 outputs"
+)
+_ACTUATOR_NOTE_UNKNOWN = (
+    "not known before the autopilot is identified (MAVSDK carries it on PX4 only: on "
+    "ArduPilot its Action.set_actuator sends DO_SET_SERVO with a raw PWM value)"
+)
+
+_install_lock = threading.Lock()
+_native_log_installed = False
+
+
+def _forward_native_log(level: Any, message: str, file: str | None, line: int) -> bool:
+    native_logger.log(_NATIVE_LEVEL.get(int(level), logging.INFO), "%s", message)
+    return True  # handled: MAVSDK does not print it
+
+
+def _install_native_log() -> None:
+    """Forward MAVSDK's log to :data:`native_logger` (process-wide, once)."""
+    global _native_log_installed
+    with _install_lock:
+        if _native_log_installed:
+            return
+        _mavsdk_logging.log_subscribe(_forward_native_log)
+        _native_log_installed = True
+
+
+def _finite_or_none(v: float | None) -> float | None:
+    return v if v is not None and math.isfinite(v) else None
+
+
+class _StreamReader:
+    """One ``stream()`` reader: a bounded deque and a wake-up event."""
+
+    __slots__ = ("dropped", "event", "items")
+
+    def __init__(self, maxlen: int) -> None:
+        self.items: deque[tuple[str, object]] = deque(maxlen=maxlen)
+        self.event = anyio.Event()
+        self.dropped = 0
+
+    def push(self, name: str, value: object) -> None:
+        if len(self.items) == self.items.maxlen:
+            self.dropped += 1
+        self.items.append((name, value))
+        if not self.event.is_set():
+            self.event.set()
+
+
+Handler = Callable[[Any, float], None]
+
+
+class MavsdkTransport(VehicleTransport):
+    """The MAVSDK transport (see the module docstring).
+
+    * ``url``: ``mavsdk:<MAVSDK URL>`` or the bare MAVSDK URL (``udpin://0.0.0.0:14540``,
+      ``tcpout://127.0.0.1:5760``, ``serial:///dev/ttyACM0:57600``); a malformed one
+      raises ``ValueError`` here, before anything is opened.
+    * ``system_id``: the autopilot to bind (None: the first one MAVSDK discovers).
+    * ``firmware``: the firmware family when the heartbeat's autopilot field does not
+      say (it normally does: 3 ArduPilot, 12 PX4); given, it wins.
+    * ``source_system`` / ``source_component``: this side's MAVLink ids (None: MAVSDK's
+      ground-station defaults, 245/190).
+    * ``stream_rates``: topic -> Hz asked for on connect (merged over
+      :data:`DEFAULT_STREAM_RATES`; None removes a topic).
+    * ``call_timeout``: outer bound of any one MAVSDK call (MAVSDK times out and
+      retransmits on its own well within it).
+    """
+
+    LINK_TIMEOUT: float = 3.0
+    """Seconds without any message from the autopilot before the link counts as lost."""
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        clock: Clock = system_clock,
+        system_id: int | None = None,
+        firmware: Firmware | str | None = None,
+        source_system: int | None = None,
+        source_component: int | None = None,
+        stream_rates: Mapping[str, float | None] | None = None,
+        call_timeout: float = 15.0,
+        link_timeout: float | None = None,
+        arm_confirm_timeout: float = 2.5,
+        stream_buffer: int = 1024,
+        forward_native_log: bool = True,
+    ) -> None:
+        self._mavsdk_url = parse_mavsdk_url(url)
+        if _IMPORT_ERROR is not None:
+            raise ImportError(
+                "MavsdkTransport needs the 'mavsdk' package (>= 4, the native binding): "
+                "pip install 'nectar-async[mavsdk]'"
+            ) from _IMPORT_ERROR
+        if system_id is not None and not (isinstance(system_id, int) and 1 <= system_id <= 255):
+            raise ValueError(f"system_id must be an int in 1..255, got {system_id!r}")
+        for name, ident in (
+            ("source_system", source_system),
+            ("source_component", source_component),
+        ):
+            if ident is not None and not (isinstance(ident, int) and 1 <= ident <= 255):
+                raise ValueError(f"{name} must be an int in 1..255, got {ident!r}")
+        if isinstance(firmware, str):
+            try:
+                firmware = Firmware(firmware.lower())
+            except ValueError:
+                raise ValueError(
+                    f"firmware must be 'ardupilot', 'px4' or None, got {firmware!r}"
+                ) from None
+        rates = dict(DEFAULT_STREAM_RATES)
+        for topic, rate in (stream_rates or {}).items():
+            if topic not in STREAM_TOPICS:
+                raise ValueError(
+                    f"stream_rates: unknown topic {topic!r}; one of {sorted(STREAM_TOPICS)}"
+                )
+            if rate is None:
+                rates.pop(topic, None)
+            else:
+                rates[topic] = require_finite(f"stream_rates[{topic!r}]", rate)
+        self._url = url
+        self._clock = self.clock = clock
+        self._wanted_sysid = system_id
+        self._fixed_firmware = firmware
+        self._firmware: Firmware | None = firmware
+        self._codec: ModeCodec | None = codec_for_firmware(firmware) if firmware else None
+        self._source = (source_system, source_component)
+        self._rates = rates
+        self._call_timeout = require_finite("call_timeout", call_timeout)
+        self._link_timeout = self.LINK_TIMEOUT if link_timeout is None else link_timeout
+        self._arm_confirm_timeout = arm_confirm_timeout
+        self._stream_buffer = stream_buffer
+        self._forward_native_log = forward_native_log
+        self.telemetry = TransportTelemetry(clock)
+        self._sinks: list[_StreamReader] = []
+
+        # MAVSDK objects (created in start / on discovery)
+        self._mavsdk: Any = None
+        self._system: Any = None
+        self._action: Any = None
+        self._offboard: Any = None
+        self._telem: Any = None
+        self._param: Any = None
+        self._mocap: Any = None
+        self._gripper: Any = None
+        self._direct: Any = None
+
+        # lifecycle
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._tg: anyio.abc.TaskGroup | None = None
+        self._running = False
+        self._closed = False
+        self._accepting = False
+        self._sysid: int | None = None
+        self._compid: int | None = None
+        self._threads = 0
+        self._threads_lock = threading.Lock()
+
+        # the MAVSDK-thread -> loop inbox
+        self._inbox: deque[tuple[Handler, Any]] = deque(maxlen=8192)
+        self._inbox_lock = threading.Lock()
+        self._drain_scheduled = False
+        self._inbox_dropped = 0
+
+        # link state and counters (loop thread)
+        self._connected = False
+        self._last_rx = -math.inf
+        self._received = 0
+        self._sent = 0
+        self._rejected = 0
+
+        # decoder state (loop thread)
+        self._roll = 0.0
+        self._pitch = 0.0
+        self._yaw: float | None = None
+        self._rates_frd = (0.0, 0.0, 0.0)
+        self._fix = GpsFix.NO_GPS
+        self._sats = 0
+        self._last_gpi = -math.inf
+        self._sensors: dict[int, DistanceReading] = {}
+        self._text_logged: dict[str, float] = {}
+        self._last_state: VehicleState | None = None
+        self._param_types: dict[str, type] = {}
+        self._streaming = False
+        """True while MAVSDK re-sends an Offboard setpoint (from the first set_* until
+        Offboard.stop)."""
+
+    # ================================================================= plumbing
+
+    def _post(self, handler: Handler, data: Any) -> None:
+        """From a MAVSDK thread: queue ``data`` for ``handler`` on the event loop."""
+        if not self._accepting:
+            return
+        inbox = self._inbox
+        if len(inbox) == inbox.maxlen:
+            self._inbox_dropped += 1
+        inbox.append((handler, data))
+        with self._inbox_lock:
+            if self._drain_scheduled:
+                return
+            self._drain_scheduled = True
+        loop = self._loop
+        if loop is None:
+            return
+        with contextlib.suppress(RuntimeError):  # the loop closed under us
+            loop.call_soon_threadsafe(self._drain)
+
+    def _drain(self) -> None:
+        with self._inbox_lock:
+            self._drain_scheduled = False
+        if not self._running:
+            self._inbox.clear()
+            return
+        now = self._clock.monotonic()
+        inbox = self._inbox
+        while inbox:
+            handler, data = inbox.popleft()
+            self._received += 1
+            self._last_rx = now
+            if not self._connected and self._sysid is not None:
+                self._connected = True
+            try:
+                handler(data, now)
+            except Exception as exc:
+                # an impossible value from a faulty peer: drop it, keep the receive path
+                self._rejected += 1
+                log = logger.warning if self._rejected == 1 else logger.debug
+                log("dropped a %s update: %s", getattr(handler, "__name__", "?"), exc)
+
+    def _callback(self, handler: Handler) -> Callable[[Any, Any], None]:
+        def cb(data: Any, _user_data: Any = None) -> None:
+            self._post(handler, data)
+
+        return cb
+
+    def _raw_callback(self, handler: Handler) -> Callable[[Any, Any], None]:
+        """MavlinkDirect messages: parse the JSON fields on MAVSDK's thread, not the loop."""
+
+        def cb(msg: Any, _user_data: Any = None) -> None:
+            try:
+                fields = json.loads(msg.fields_json)
+            except (ValueError, TypeError):
+                return
+            self._post(handler, (int(msg.system_id), int(msg.component_id), fields))
+
+        return cb
+
+    def _pub(self, topic: Topic[Any], value: object) -> None:
+        topic.publish(value)
+        if self._sinks:
+            name = topic.name
+            for sink in self._sinks:
+                sink.push(name, value)
+
+    def _require_bound(self) -> None:
+        if not self._running:
+            raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
+        if self._system is None or self._sysid is None:
+            raise NotConnectedError(
+                f"no autopilot discovered on {self._mavsdk_url} yet; await wait_heartbeat() first"
+            )
+
+    async def _blocking(
+        self,
+        what: str,
+        fn: Callable[..., T],
+        *args: Any,
+        translate: Callable[[str, Exception], Exception] | None = None,
+    ) -> T:
+        """Run a blocking MAVSDK call in a worker thread, bounded by ``call_timeout``; MAVSDK
+        errors become the library's (``translate``, default :meth:`_translate`)."""
+        self._require_bound()
+        with self._threads_lock:
+            self._threads += 1
+
+        def work() -> T:
+            try:
+                return fn(*args)
+            finally:
+                with self._threads_lock:
+                    self._threads -= 1
+
+        self._sent += 1
+        try:
+            with self._clock.move_on_after(self._call_timeout) as scope:
+                return await anyio.to_thread.run_sync(work, abandon_on_cancel=True)
+        except _mavsdk.MavsdkError as exc:
+            raise (translate or self._translate)(what, exc) from exc
+        if scope.cancelled_caught:
+            if translate is not None:
+                raise translate(what, TimeoutError(f"no answer within {self._call_timeout:.1f} s"))
+            raise CommandTimeoutError(what, self._call_timeout)
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    def _translate(self, what: str, exc: Exception) -> Exception:
+        result = getattr(exc, "result", None)
+        name = getattr(result, "name", None) or type(exc).__name__
+        detail = f"MAVSDK {name}"
+        if name in _LINK_ERRORS:
+            return NotConnectedError(f"{what}: {detail}; the autopilot is not connected")
+        if name == "TIMEOUT":
+            return CommandTimeoutError(f"{what} ({detail})", self._call_timeout)
+        if name in _ARGUMENT_ERRORS:
+            return ValueError(f"{what}: {detail}: MAVSDK refused the arguments")
+        if name == "NO_SETPOINT_SET":
+            detail += ": send a setpoint before entering offboard control"
+        return CommandRejectedError(what, _REJECTED_AS.get(name, 4), detail)
+
+    def _translate_param(self, what: str, exc: Exception) -> Exception:
+        name = getattr(getattr(exc, "result", None), "name", None) or type(exc).__name__
+        if isinstance(exc, TimeoutError):
+            return ParameterError(f"{what}: {exc}")
+        if name in _LINK_ERRORS:
+            return NotConnectedError(f"{what}: MAVSDK {name}; the autopilot is not connected")
+        if name == "TIMEOUT":
+            return ParameterError(
+                f"{what}: no reply (MAVSDK TIMEOUT); the autopilot has no such parameter "
+                "or the link is down"
+            )
+        return ParameterError(f"{what}: MAVSDK {name}")
+
+    # ================================================================= lifecycle
+
+    async def start(self) -> None:
+        if self._running:
+            return
+        if self._closed:
+            raise TransportClosedError("a stopped transport cannot be restarted; create a new one")
+        try:
+            self._loop = asyncio.get_running_loop()
+        except RuntimeError:
+            raise RuntimeError("MavsdkTransport needs the asyncio backend") from None
+        if self._forward_native_log:
+            _install_native_log()
+        config = _mavsdk.Configuration.create_with_component_type(
+            _mavsdk.ComponentType.GROUND_STATION
+        )
+        sysid, compid = self._source
+        if sysid is not None:
+            config.system_id = sysid
+        if compid is not None:
+            config.component_id = compid
+        self._mavsdk = _mavsdk.Mavsdk(config)
+        try:
+            await anyio.to_thread.run_sync(
+                self._mavsdk.add_any_connection_with_handle, self._mavsdk_url
+            )
+        except _mavsdk.MavsdkError as exc:
+            mavsdk_obj, self._mavsdk = self._mavsdk, None
+            await anyio.to_thread.run_sync(mavsdk_obj.destroy)
+            self._closed = True
+            raise NotConnectedError(f"MAVSDK could not open {self._mavsdk_url}: {exc}") from exc
+        tg = anyio.create_task_group()
+        await tg.__aenter__()
+        self._tg = tg
+        self._running = True
+        tg.start_soon(self._bind_task)
+        tg.start_soon(self._watchdog_task)
+
+    async def stop(self) -> None:
+        if not self._running:
+            self._closed = True
+            return
+        self._running = False
+        self._closed = True
+        self._accepting = False
+        tg, self._tg = self._tg, None
+        if tg is not None:
+            tg.cancel_scope.cancel()
+            with contextlib.suppress(Exception):
+                await tg.__aexit__(None, None, None)
+        # a MAVSDK call still running in a worker thread must end before its plugin goes
+        with self._clock.move_on_after(self.STOP_GRACE):
+            while self._threads:
+                await self._clock.sleep(0.02)
+        if self._threads:
+            logger.warning("%d MAVSDK call(s) still running at stop", self._threads)
+        mavsdk_obj, self._mavsdk = self._mavsdk, None
+        self._system = None
+        if mavsdk_obj is not None:
+            with anyio.CancelScope(shield=True):
+                await anyio.to_thread.run_sync(mavsdk_obj.destroy)
+        self._inbox.clear()
+        for sink in self._sinks:
+            sink.event.set()
+        self.telemetry.close()
+
+    STOP_GRACE: float = 5.0
+    """How long ``stop`` waits for MAVSDK calls still running in worker threads."""
+
+    async def _bind_task(self) -> None:
+        """Find the autopilot, create the plugins, subscribe, ask for the streams."""
+        system = None
+        while system is None:
+            system = await anyio.to_thread.run_sync(self._find_system)
+            if system is None:
+                await self._clock.sleep(0.1)
+        self._system = system
+        self._sysid = int(system.get_system_id())
+        if self._firmware is None:
+            fw = {1: Firmware.PX4, 2: Firmware.ARDUPILOT}.get(int(system.autopilot_type()))
+            self._set_firmware(fw)
+        await anyio.to_thread.run_sync(self._create_plugins, system)
+        self._accepting = True
+        logger.info("MAVSDK bound to system %d on %s", self._sysid, self._mavsdk_url)
+        for topic, rate in self._rates.items():
+            try:
+                await self.set_stream_rate(topic, rate)
+            except (CommandRejectedError, CommandTimeoutError, NotConnectedError) as exc:
+                logger.warning("stream rate for %s at %g Hz not set: %s", topic, rate, exc)
+        with contextlib.suppress(Exception):
+            origin = await self._blocking(
+                "get_gps_global_origin", self._telem.get_gps_global_origin
+            )
+            self._publish_origin(
+                origin.latitude_deg,
+                origin.longitude_deg,
+                origin.altitude_m,
+                self._clock.monotonic(),
+            )
+
+    def _find_system(self) -> Any:
+        """Blocking: the wanted autopilot among MAVSDK's systems, or None yet."""
+        mavsdk_obj = self._mavsdk
+        if mavsdk_obj is None:
+            return None
+        chosen = None
+        for s in mavsdk_obj.get_systems():
+            if (
+                chosen is None
+                and s.has_autopilot()
+                and (self._wanted_sysid is None or s.get_system_id() == self._wanted_sysid)
+            ):
+                chosen = s
+            else:
+                s.destroy()
+        return chosen
+
+    def _create_plugins(self, system: Any) -> None:
+        """Blocking: the plugins and every subscription."""
+        self._action = _Action(system)
+        self._offboard = _Offboard(system)
+        self._telem = _Telemetry(system)
+        self._param = _Param(system)
+        self._mocap = _Mocap(system)
+        self._gripper = _Gripper(system)
+        self._direct = _MavlinkDirect(system)
+        t, cb, raw = self._telem, self._callback, self._raw_callback
+        t.subscribe_attitude_euler(cb(self._on_attitude))
+        t.subscribe_attitude_angular_velocity_body(cb(self._on_body_rates))
+        t.subscribe_position_velocity_ned(cb(self._on_local_position))
+        t.subscribe_position(cb(self._on_position))
+        t.subscribe_gps_info(cb(self._on_gps_info))
+        t.subscribe_raw_gps(cb(self._on_raw_gps))
+        t.subscribe_battery(cb(self._on_battery))
+        t.subscribe_landed_state(cb(self._on_landed_state))
+        t.subscribe_home(cb(self._on_home))
+        t.subscribe_status_text(cb(self._on_status_text))
+        d = self._direct
+        d.subscribe_message("HEARTBEAT", raw(self._on_heartbeat))
+        d.subscribe_message("DISTANCE_SENSOR", raw(self._on_distance_sensor))
+        d.subscribe_message("GPS_GLOBAL_ORIGIN", raw(self._on_origin))
+
+    async def _watchdog_task(self) -> None:
+        while True:
+            await self._clock.sleep(0.25)
+            if self._connected and self._clock.monotonic() - self._last_rx > self._link_timeout:
+                self._connected = False
+                logger.warning(
+                    "autopilot %s on %s silent for %.1f s: link lost",
+                    self._sysid,
+                    self._mavsdk_url,
+                    self._link_timeout,
+                )
+                self._publish_disconnected(self._clock.monotonic())
+
+    def _set_firmware(self, fw: Firmware | None) -> None:
+        if fw is None or self._fixed_firmware is not None or fw is self._firmware:
+            return
+        self._firmware = fw
+        self._codec = codec_for_firmware(fw)
+
+    # ================================================================= properties
+
+    @property
+    def url(self) -> str:
+        return self._url
+
+    @property
+    def mavsdk_url(self) -> str:
+        """The connection URL as MAVSDK takes it (without the ``mavsdk:`` prefix)."""
+        return self._mavsdk_url
+
+    @property
+    def is_running(self) -> bool:
+        return self._running
+
+    @property
+    def is_connected(self) -> bool:
+        return self._running and self._connected
+
+    def silence(self) -> float:
+        """Seconds since the autopilot last sent anything MAVSDK delivered (inf: never)."""
+        return max(0.0, self._clock.monotonic() - self._last_rx)
+
+    @property
+    def firmware(self) -> Firmware | None:
+        return self._firmware
+
+    @property
+    def system_id(self) -> int | None:
+        return self._sysid
+
+    @property
+    def mode_codec(self) -> ModeCodec | None:
+        """The mode-name codec of the firmware (None before it is known)."""
+        return self._codec
+
+    @property
+    def capabilities(self) -> TransportCapabilities:
+        """What MAVSDK carries here. Everything but actuators on ArduPilot (and, before the
+        firmware is known, actuators at all). Partial support is documented on the methods:
+        ``change_speed`` sets the horizontal speed only; ``set_stream_rate`` cannot rate
+        ``origin``."""
+        fw = self._firmware
+        if fw is Firmware.PX4:
+            return TransportCapabilities("MAVSDK", _FEATURES_ALL)
+        note = _ACTUATOR_NOTE_ARDUPILOT if fw is Firmware.ARDUPILOT else _ACTUATOR_NOTE_UNKNOWN
+        return TransportCapabilities(
+            "MAVSDK", _FEATURES_ALL - {Feature.ACTUATORS}, {Feature.ACTUATORS: note}
+        )
+
+    async def wait_heartbeat(self, timeout: float) -> VehicleState:
+        if not self._running:
+            raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
+        try:
+            return await self.telemetry.state.wait_for(lambda s: s.connected, timeout)
+        except TimeoutError:
+            raise NotConnectedError(
+                f"no autopilot heartbeat through MAVSDK on {self._mavsdk_url} within "
+                f"{timeout:.1f} s; check the connection URL (udpin:// listens, udpout:// and "
+                "tcpout:// connect), that the autopilot is running, and its system id"
+            ) from None
+
+    def link_stats(self) -> LinkStats:
+        """What MAVSDK lets us count: updates delivered (``received``), calls and setpoints
+        handed to MAVSDK (``sent``), updates dropped because the loop fell behind
+        (``dropped``) and updates refused as impossible (``malformed``). MAVSDK does not
+        expose sequence gaps or byte counts."""
+        return LinkStats(
+            received=self._received,
+            sent=self._sent,
+            dropped=self._inbox_dropped,
+            malformed=self._rejected,
+        )
+
+    async def stream(self) -> AsyncIterator[tuple[str, object]]:
+        reader = _StreamReader(self._stream_buffer)
+        self._sinks.append(reader)
+        try:
+            while True:
+                while reader.items:
+                    yield reader.items.popleft()
+                if not self._running:
+                    return
+                await reader.event.wait()
+                reader.event = anyio.Event()
+        finally:
+            with contextlib.suppress(ValueError):
+                self._sinks.remove(reader)
+
+    # ================================================================= telemetry in
+
+    def _on_heartbeat(self, data: tuple[int, int, dict[str, Any]], now: float) -> None:
+        sysid, compid, f = data
+        if sysid != self._sysid:
+            return
+        if self._compid is None:
+            if int(f.get("autopilot", MAV_AUTOPILOT_INVALID)) == MAV_AUTOPILOT_INVALID:
+                return  # a camera, a gimbal, a GCS on the same system id
+            self._compid = compid
+            self._set_firmware(_AUTOPILOT_FIRMWARE.get(int(f["autopilot"])))
+        elif compid != self._compid:
+            return
+        custom = int(f.get("custom_mode", 0))
+        base = int(f.get("base_mode", 0))
+        codec = self._codec
+        mode = codec.decode(custom, base) if codec is not None else f"UNKNOWN({custom})"
+        try:
+            status = SystemStatus(int(f.get("system_status", 0)))
+        except ValueError:
+            status = SystemStatus.UNINIT
+        state = VehicleState(
+            connected=True,
+            armed=bool(base & 0x80),
+            mode=mode,
+            system_status=status,
+            firmware=self._firmware,
+            system_id=sysid,
+            timestamp=now,
+        )
+        self._connected = True
+        self._last_state = state
+        self._pub(self.telemetry.state, state)
+
+    def _publish_disconnected(self, now: float) -> None:
+        last = self._last_state
+        state = VehicleState(
+            connected=False,
+            armed=last.armed if last else False,
+            mode=last.mode if last else "UNKNOWN",
+            system_status=last.system_status if last else SystemStatus.UNINIT,
+            firmware=self._firmware,
+            system_id=self._sysid or 0,
+            timestamp=now,
+        )
+        self._last_state = state
+        self._pub(self.telemetry.state, state)
+
+    def _on_body_rates(self, av: Any, now: float) -> None:
+        self._rates_frd = (float(av.roll_rad_s), float(av.pitch_rad_s), float(av.yaw_rad_s))
+
+    def _on_attitude(self, e: Any, now: float) -> None:
+        p, q, r = self._rates_frd
+        att, heading = convert.attitude_from_frd(
+            float(e.roll_deg), float(e.pitch_deg), float(e.yaw_deg), p, q, r, now
+        )
+        if not (math.isfinite(att.roll) and math.isfinite(att.pitch) and math.isfinite(att.yaw)):
+            raise ValueError(f"non-finite attitude {e}")
+        self._roll, self._pitch, self._yaw = att.roll, att.pitch, att.yaw
+        self._pub(self.telemetry.attitude, att)
+        self._pub(self.telemetry.heading, heading)
+
+    def _on_local_position(self, pv: Any, now: float) -> None:
+        p, v = pv.position, pv.velocity
+        pos = (float(p.north_m), float(p.east_m), float(p.down_m))
+        if not all(map(math.isfinite, pos)):
+            raise ValueError(f"non-finite local position {pv}")
+        vn, ve, vd = (x if math.isfinite(x) else 0.0 for x in (
+            float(v.north_m_s), float(v.east_m_s), float(v.down_m_s)))  # fmt: skip
+        self._pub(
+            self.telemetry.local_pose,
+            convert.pose_from_ned(
+                pos, (vn, ve, vd), self._roll, self._pitch, self._yaw or 0.0, now
+            ),
+        )
+
+    def _geo(self, lat: float, lon: float, amsl: float, rel: float | None, now: float) -> GeoPoint:
+        return GeoPoint(lat, lon, amsl + geoid_height(lat, lon), amsl, rel, now)
+
+    def _on_position(self, pos: Any, now: float) -> None:
+        rel = float(pos.relative_altitude_m)
+        if math.isfinite(rel):
+            self._pub(self.telemetry.rel_alt, rel)
+        lat = float(pos.latitude_deg)
+        lon = float(pos.longitude_deg)
+        amsl = float(pos.absolute_altitude_m)
+        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(amsl)):
+            return
+        if lat == 0.0 and lon == 0.0:
+            return  # no fix yet, as GLOBAL_POSITION_INT's (0, 0)
+        self._last_gpi = now
+        self._pub(
+            self.telemetry.gps, self._geo(lat, lon, amsl, rel if math.isfinite(rel) else None, now)
+        )
+
+    def _on_gps_info(self, info: Any, now: float) -> None:
+        try:
+            self._fix = GpsFix(int(info.fix_type))
+        except ValueError:
+            self._fix = GpsFix.NO_FIX
+        sats = int(info.num_satellites)
+        self._sats = sats if 0 <= sats != 255 else 0
+
+    def _on_raw_gps(self, raw: Any, now: float) -> None:
+        h_unc = float(raw.horizontal_uncertainty_m)
+        v_unc = float(raw.vertical_uncertainty_m)
+        hdop = float(raw.hdop)
+        vdop = float(raw.vdop)
+        # GPS_RAW_INT: h_acc/v_acc (mm) when filled, else eph/epv (HDOP/VDOP * 100, 65535 unknown)
+        eph = h_unc if h_unc > 0 else (hdop if math.isfinite(hdop) and hdop < 655.0 else None)
+        epv = v_unc if v_unc > 0 else (vdop if math.isfinite(vdop) and vdop < 655.0 else None)
+        fix = self._fix
+        self._pub(self.telemetry.gps_info, GpsInfo(fix, self._sats, eph, epv, now))
+        lat, lon = float(raw.latitude_deg), float(raw.longitude_deg)
+        amsl = float(raw.absolute_altitude_m)
+        if (
+            fix >= GpsFix.FIX_3D
+            and now - self._last_gpi > _GPS_FALLBACK_AFTER
+            and not (lat == 0.0 and lon == 0.0)
+            and math.isfinite(lat)
+            and math.isfinite(lon)
+            and math.isfinite(amsl)
+        ):
+            ell = float(raw.altitude_ellipsoid_m)
+            if not (math.isfinite(ell) and ell != 0.0):
+                ell = amsl + geoid_height(lat, lon)
+            self._pub(self.telemetry.gps, GeoPoint(lat, lon, ell, amsl, None, now))
+
+    def _on_battery(self, b: Any, now: float) -> None:
+        if int(b.id) != 0:
+            return
+        rem = _finite_or_none(float(b.remaining_percent))
+        voltage = _finite_or_none(float(b.voltage_v))
+        self._pub(
+            self.telemetry.battery,
+            BatteryState(
+                voltage if voltage is not None and voltage > 0 else None,
+                _finite_or_none(float(b.current_battery_a)),
+                rem * 0.01 if rem is not None and rem >= 0 else None,
+                now,
+            ),
+        )
+
+    def _on_landed_state(self, ls: Any, now: float) -> None:
+        try:
+            state = LandedState(int(ls))
+        except ValueError:
+            state = LandedState.UNDEFINED
+        self._pub(self.telemetry.landed_state, state)
+
+    def _on_home(self, h: Any, now: float) -> None:
+        lat, lon, amsl = float(h.latitude_deg), float(h.longitude_deg), float(h.absolute_altitude_m)
+        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(amsl)):
+            return
+        local = (float(h.local_north_m), float(h.local_east_m), float(h.local_down_m))
+        enu = convert.ned_to_enu_vec(*local) if all(map(math.isfinite, local)) else Vec3()
+        self._pub(self.telemetry.home, HomePosition(self._geo(lat, lon, amsl, 0.0, now), enu, now))
+
+    def _on_status_text(self, st: Any, now: float) -> None:
+        text = str(st.text).split("\x00", 1)[0].rstrip()
+        if not text:
+            return
+        # MAVSDK's StatusTextType counts up from DEBUG (0) to EMERGENCY (7): MAV_SEVERITY reversed
+        severity = 7 - max(0, min(7, int(st.type)))
+        key = "\x00arming refusal" if text.startswith(_ARMING_PREFIXES) else text
+        last = self._text_logged.get(key)
+        repeat = last is not None and now - last < _TEXT_REPEAT_QUIET
+        if not repeat:
+            self._text_logged[key] = now
+            if len(self._text_logged) > 64:
+                self._text_logged.pop(next(iter(self._text_logged)))
+        logger.log(
+            logging.DEBUG if repeat else _SEVERITY_LEVEL.get(severity, logging.INFO),
+            "autopilot %s: %s",
+            self._sysid,
+            text,
+        )
+        self._pub(self.telemetry.status_text, StatusText(text, severity, now))
+
+    def _on_distance_sensor(self, data: tuple[int, int, dict[str, Any]], now: float) -> None:
+        sysid, _compid, f = data
+        if sysid != self._sysid:
+            return
+        raw = int(f["orientation"])
+        sensor_id = int(f.get("id", 0))
+        quality = int(f.get("signal_quality", 0) or 0)
+        reading = DistanceReading(
+            int(f["current_distance"]) * 0.01,
+            SensorOrientation.from_raw(raw),
+            int(f["min_distance"]) * 0.01,
+            int(f["max_distance"]) * 0.01,
+            sensor_id,
+            int(f.get("type", 0)),
+            quality if quality > 0 else None,
+            raw,
+            now,
+        )
+        self._sensors[sensor_id] = reading
+        self._pub(self.telemetry.distance_sensors, MappingProxyType(dict(self._sensors)))
+        if raw == _ORIENTATION_DOWN:
+            self._pub(self.telemetry.rangefinder, reading.distance)
+
+    def _on_origin(self, data: tuple[int, int, dict[str, Any]], now: float) -> None:
+        sysid, _compid, f = data
+        if sysid != self._sysid:
+            return
+        self._publish_origin(
+            int(f["latitude"]) * 1e-7, int(f["longitude"]) * 1e-7, int(f["altitude"]) * 1e-3, now
+        )
+
+    def _publish_origin(self, lat: float, lon: float, amsl: float, now: float) -> None:
+        self._pub(self.telemetry.origin, self._geo(lat, lon, amsl, None, now))
+
+    # ================================================================= commands
+
+    def _current_mode(self) -> str | None:
+        st = self.telemetry.state.value
+        return st.mode if st is not None else None
+
+    async def _arm_disarm(self, arm: bool, force: bool) -> None:
+        self._require_bound()
+        state = self.telemetry.state
+        seq = state.sequence
+        a = self._action
+        if arm:
+            what, fn = ("arm (forced)", a.arm_force) if force else ("arm", a.arm)
+        else:
+            what, fn = ("disarm (forced: kill)", a.kill) if force else ("disarm", a.disarm)
+        await self._blocking(what, fn)
+
+        def shows(s: VehicleState) -> bool:
+            return s.armed == arm and state.sequence > seq
+
+        try:
+            await state.wait_for(shows, self._arm_confirm_timeout)
+        except TimeoutError:
+            logger.warning(
+                "%s accepted but no heartbeat showed the vehicle %s within %.1f s",
+                what,
+                "armed" if arm else "disarmed",
+                self._arm_confirm_timeout,
+            )
+
+    async def arm(self, *, force: bool = False) -> None:
+        """Arm (``Action.arm``; ``force``: ``Action.arm_force``, no pre-arm checks). On PX4,
+        MAVSDK first switches a vehicle in AUTO.MISSION or AUTO.RTL to Hold."""
+        await self._arm_disarm(True, force)
+
+    async def disarm(self, *, force: bool = False) -> None:
+        """Disarm (``Action.disarm``; ``force``: ``Action.kill``, which stops the motors even
+        in flight)."""
+        await self._arm_disarm(False, force)
+
+    async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
+        """Switch mode by name; returns once the autopilot accepted and a heartbeat shows it
+        (``CommandTimeoutError`` after ``timeout`` otherwise). See the module docstring for
+        which plugin carries which name."""
+        self._require_bound()
+        codec = self._codec
+        if codec is None:
+            raise CapabilityNotSupportedError(
+                f"set_mode({mode!r}): the firmware is not known yet; pass firmware="
+            )
+        name = codec.normalize(mode)
+        deadline = self._clock.monotonic() + timeout
+        await self._switch_mode(name)
+        remaining = max(0.0, deadline - self._clock.monotonic())
+        try:
+            await self.telemetry.state.wait_for(lambda s: s.mode == name and s.connected, remaining)
+        except TimeoutError:
+            raise CommandTimeoutError(
+                f"mode {name} (accepted, but the heartbeat still shows "
+                f"{self._current_mode() or 'nothing'})",
+                timeout,
+            ) from None
+
+    async def _switch_mode(self, name: str) -> None:
+        a = self._action
+        if self._firmware is Firmware.PX4:
+            plugin_modes: dict[str, tuple[str, Callable[[], Any]]] = {
+                "OFFBOARD": ("mode OFFBOARD (Offboard.start)", self._offboard.start),
+                "AUTO.LOITER": ("mode AUTO.LOITER (Action.hold)", a.hold),
+                "AUTO.LAND": ("mode AUTO.LAND (Action.land)", a.land),
+                "AUTO.RTL": ("mode AUTO.RTL (Action.return_to_launch)", a.return_to_launch),
+            }
+        else:
+            await self._drop_stale_stream(name)
+            plugin_modes = {
+                "BRAKE": ("mode BRAKE (Action.hold)", a.hold),
+                "LAND": ("mode LAND (Action.land)", a.land),
+                "RTL": ("mode RTL (Action.return_to_launch)", a.return_to_launch),
+            }
+        entry = plugin_modes.get(name)
+        if entry is not None:
+            what, fn = entry
+            await self._blocking(what, fn)
+            return
+        await self._do_set_mode(name)
+
+    async def _do_set_mode(self, name: str) -> None:
+        """MAV_CMD_DO_SET_MODE through MavlinkDirect (no plugin has the mode)."""
+        assert self._codec is not None
+        p1, p2, p3 = self._codec.set_mode_params(name)
+        target = self._sysid or 1
+        comp = self._compid or 1
+        fields = {
+            "target_system": target,
+            "target_component": comp,
+            "command": MAV_CMD_DO_SET_MODE,
+            "confirmation": 0,
+            "param1": p1,
+            "param2": p2,
+            "param3": p3,
+            "param4": 0.0,
+            "param5": 0.0,
+            "param6": 0.0,
+            "param7": 0.0,
+        }
+        msg = _MavlinkMessage(
+            message_name="COMMAND_LONG",
+            system_id=0,
+            component_id=0,
+            target_system_id=target,
+            target_component_id=comp,
+            fields_json=json.dumps(fields),
+        )
+        what = f"mode {name} (DO_SET_MODE)"
+        ack = await self._blocking(what, self._direct.send_command, msg)
+        try:
+            result = int(json.loads(ack.fields_json)["result"])
+        except (ValueError, KeyError, TypeError):
+            raise CommandTimeoutError(
+                f"{what}: no readable COMMAND_ACK", self._call_timeout
+            ) from None
+        if result != 0:
+            raise CommandRejectedError(what, result)
+
+    async def _drop_stale_stream(self, mode: str | None) -> None:
+        """ArduPilot: stop MAVSDK's setpoint stream before a mode change or FCU command, so
+        the last target is not obeyed when GUIDED is entered again (and cannot cut short a
+        NAV_TAKEOFF). Staying in GUIDED keeps the stream. ``Offboard.stop`` switches to BRAKE
+        on its way; the caller's own mode change follows at once."""
+        if not self._streaming or self._firmware is not Firmware.ARDUPILOT:
+            return
+        if mode == "GUIDED" and self._current_mode() == "GUIDED":
+            return
+        self._streaming = False
+        try:
+            await self._blocking("Offboard.stop", self._offboard.stop)
+        except (CommandRejectedError, CommandTimeoutError) as exc:
+            # the stream stops either way; only MAVSDK's BRAKE switch failed
+            logger.info("setpoint stream stopped (MAVSDK's switch to BRAKE failed: %s)", exc)
+
+    async def command_takeoff(self, altitude: float) -> None:
+        """FCU takeoff: ``Action.set_takeoff_altitude`` then ``Action.takeoff`` (PX4: AUTO.TAKEOFF
+        with MIS_TAKEOFF_ALT; ArduPilot: NAV_TAKEOFF in GUIDED, armed)."""
+        self.capabilities.require(Feature.FCU_TAKEOFF)
+        alt = require_finite("altitude", altitude)
+        if alt <= 0:
+            raise ValueError(f"takeoff altitude must be > 0 m, got {alt}")
+        self._require_bound()
+        if self._streaming and self._firmware is Firmware.ARDUPILOT:
+            await self._drop_stale_stream(None)
+            await self.set_mode("GUIDED")
+        await self._blocking("set_takeoff_altitude", self._action.set_takeoff_altitude, alt)
+        await self._blocking("takeoff", self._action.takeoff)
+
+    async def command_land(self) -> None:
+        """FCU land (``Action.land``)."""
+        self.capabilities.require(Feature.FCU_LAND)
+        self._require_bound()
+        await self._drop_stale_stream(None)
+        await self._blocking("land", self._action.land)
+
+    async def command_rtl(self) -> None:
+        """FCU return to launch (``Action.return_to_launch``)."""
+        self.capabilities.require(Feature.FCU_RTL)
+        self._require_bound()
+        await self._drop_stale_stream(None)
+        await self._blocking("return_to_launch", self._action.return_to_launch)
+
+    async def set_actuator(self, index: int, value: float) -> None:
+        """``Action.set_actuator`` (MAV_CMD_DO_SET_ACTUATOR on PX4; not carried on ArduPilot,
+        see :attr:`capabilities`)."""
+        self.capabilities.require(Feature.ACTUATORS)
+        v = require_finite("value", value)
+        await self._blocking(f"set_actuator({index})", self._action.set_actuator, int(index), v)
+
+    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
+        """Gripper plugin grab / release (MAV_CMD_DO_GRIPPER)."""
+        self.capabilities.require(Feature.GRIPPER)
+        self._require_bound()
+        g = self._gripper
+        if grab:
+            await self._blocking(f"gripper {instance} grab", g.grab, int(instance))
+        else:
+            await self._blocking(f"gripper {instance} release", g.release, int(instance))
+
+    async def change_speed(self, speed: float, kind: SpeedKind) -> None:
+        """``Action.set_current_speed``: the horizontal (ground) speed only. MAVSDK has no
+        climb or descent speed command, so ``"up"`` / ``"down"`` raise
+        ``CapabilityNotSupportedError`` (set the firmware's speed parameters instead)."""
+        self.capabilities.require(Feature.SPEED_CHANGE)
+        if kind != "horizontal":
+            raise CapabilityNotSupportedError(
+                f"the MAVSDK transport cannot change the {kind!r} speed: Action.set_current_speed "
+                "sets the horizontal speed only (set the firmware's climb/descent speed "
+                "parameters instead)"
+            )
+        s = require_finite("speed", speed)
+        await self._blocking("set_current_speed", self._action.set_current_speed, s)
+
+    _RATE_SETTERS: Mapping[str, str] = MappingProxyType(
+        {
+            "local_pose": "set_rate_position_velocity_ned",
+            "gps": "set_rate_position",
+            "gps_info": "set_rate_raw_gps",
+            "attitude": "set_rate_attitude_euler",
+            "battery": "set_rate_battery",
+            "landed_state": "set_rate_landed_state",
+            "home": "set_rate_home",
+            "distance_sensors": "set_rate_distance_sensor",
+        }
+    )
+
+    async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
+        """Telemetry ``set_rate_*`` (0: the autopilot's default rate, negative: stop).
+        ``origin`` has no MAVSDK rate setter: ``CapabilityNotSupportedError``."""
+        self.capabilities.require(Feature.STREAM_RATES)
+        if topic not in STREAM_TOPICS:
+            raise ValueError(f"no stream rate for topic {topic!r}; one of {sorted(STREAM_TOPICS)}")
+        rate = require_finite("rate_hz", rate_hz)
+        setter = self._RATE_SETTERS.get(topic)
+        if setter is None:
+            raise CapabilityNotSupportedError(
+                f"the MAVSDK transport cannot set the {topic!r} rate: MAVSDK's Telemetry plugin "
+                "has no rate setter for it"
+            )
+        self._require_bound()
+        await self._blocking(
+            f"stream rate {topic} {rate:g} Hz",
+            getattr(self._telem, setter),
+            rate if rate >= 0 else -1.0,
+        )
+
+    async def set_gps_global_origin(
+        self, latitude: float, longitude: float, altitude_amsl: float
+    ) -> None:
+        """``Action.set_gps_global_origin`` (SET_GPS_GLOBAL_ORIGIN; MAVSDK waits for the
+        GPS_GLOBAL_ORIGIN echo). ``CommandRejectedError`` when the autopilot keeps another
+        origin, ``CommandTimeoutError`` when no echo came."""
+        self.capabilities.require(Feature.EKF_ORIGIN)
+        lat = require_finite("latitude", latitude)
+        lon = require_finite("longitude", longitude)
+        alt = require_finite("altitude_amsl", altitude_amsl)
+        if not -90 <= lat <= 90 or not -180 <= lon <= 180:
+            raise ValueError(f"origin ({lat}, {lon}) is outside [-90, 90] x [-180, 180]")
+        self._require_bound()
+        origin = self.telemetry.origin
+
+        def matches(p: GeoPoint) -> bool:
+            return (
+                abs(p.latitude - lat) <= 1.5e-7
+                and abs(p.longitude - lon) <= 1.5e-7
+                and p.amsl is not None
+                and abs(p.amsl - alt) < 0.01
+            )
+
+        def kept() -> CommandRejectedError | None:
+            p = origin.value
+            if p is None or matches(p):
+                return None
+            return CommandRejectedError(
+                "set_gps_global_origin",
+                4,
+                f"the autopilot kept origin {p.latitude:.7f}, {p.longitude:.7f}, {p.amsl} m",
+            )
+
+        try:
+            await self._blocking(
+                "set_gps_global_origin", self._action.set_gps_global_origin, lat, lon, alt
+            )
+        except CommandTimeoutError:
+            refused = kept()
+            if refused is not None:
+                raise refused from None
+            raise
+        with contextlib.suppress(TimeoutError):
+            await origin.wait_for(matches, 1.0)
+        refused = kept()
+        if refused is not None:
+            raise refused
+
+    # ================================================================= parameters
+
+    async def _param_call(
+        self, what: str, timeout: float | None, fn: Callable[..., T], *args: Any
+    ) -> T:
+        if timeout is not None:
+            require_finite("timeout", timeout)
+            if timeout <= 0:
+                raise ValueError(f"timeout must be positive, got {timeout}")
+        with self._clock.move_on_after(timeout) as scope:
+            return await self._blocking(what, fn, *args, translate=self._translate_param)
+        if scope.cancelled_caught:
+            raise ParameterError(f"{what}: no reply within {timeout:.1f} s")
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    @staticmethod
+    def _is_wrong_type(exc: ParameterError) -> bool:
+        return getattr(getattr(exc.__cause__, "result", None), "name", "") == "WRONG_TYPE"
+
+    async def get_param(self, name: str, *, timeout: float | None = None) -> float:
+        """Read a parameter (Param plugin; its type is learnt on the first read: float is
+        tried first, an integer parameter answers WRONG_TYPE and is read as int)."""
+        self.capabilities.require(Feature.PARAMETERS)
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"parameter name must be a non-empty string, got {name!r}")
+        self._require_bound()
+        p = self._param
+        kinds: list[type] = [self._param_types[name]] if name in self._param_types else [float, int]
+        for kind in kinds:
+            fn = p.get_param_float if kind is float else p.get_param_int
+            try:
+                value = await self._param_call(f"get parameter {name}", timeout, fn, name)
+            except ParameterError as exc:
+                if kind is float and len(kinds) > 1 and self._is_wrong_type(exc):
+                    continue
+                raise
+            self._param_types[name] = kind
+            return float(value)
+        raise ParameterError(f"get parameter {name}: neither a float nor an int parameter")
+
+    async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
+        """Set a parameter with its own type (read first when not known yet); an integer
+        parameter takes integral values only. Returns the value set (MAVSDK confirms the
+        autopilot's echo)."""
+        self.capabilities.require(Feature.PARAMETERS)
+        v = require_finite(f"parameter {name}", value)
+        self._require_bound()
+        if name not in self._param_types:
+            await self.get_param(name, timeout=timeout)
+        p = self._param
+        if self._param_types[name] is int:
+            if v != round(v):
+                raise ParameterError(f"parameter {name} is an integer; cannot set it to {v}")
+            await self._param_call(
+                f"set parameter {name}", timeout, p.set_param_int, name, round(v)
+            )
+            return float(round(v))
+        await self._param_call(f"set parameter {name}", timeout, p.set_param_float, name, v)
+        return v
+
+    async def get_all_params(
+        self, *, timeout: float | None = None, progress: ProgressCallback | None = None
+    ) -> dict[str, float]:
+        """The whole list (``Param.get_all_params``; MAVSDK re-requests missing indices).
+        MAVSDK reports no progress: ``progress`` gets 1.0 once, at the end."""
+        self.capabilities.require(Feature.PARAMETERS)
+        self._require_bound()
+        every = await self._param_call(
+            "get all parameters", 60.0 if timeout is None else timeout, self._param.get_all_params
+        )
+        values: dict[str, float] = {}
+        for ip in every.int_params:
+            values[str(ip.name)] = float(ip.value)
+            self._param_types[str(ip.name)] = int
+        for fp in every.float_params:
+            values[str(fp.name)] = float(fp.value)
+            self._param_types[str(fp.name)] = float
+        if progress is not None:
+            progress(1.0)
+        return values
+
+    # ================================================================= setpoints
+
+    def _yaw_now(self) -> float:
+        if self._yaw is None:
+            raise NotConnectedError(
+                "no attitude from the autopilot yet: MAVSDK's setpoints always carry a yaw, "
+                "and the current one is needed to hold it"
+            )
+        return self._yaw
+
+    def _offboard_call(self, what: str, fn: Callable[[Any], Any], arg: Any) -> None:
+        """A setpoint: MAVSDK stores it, sends it at once and re-sends it at 20 Hz. Quick, so
+        called on the loop (no thread hop, setpoints stay in order)."""
+        try:
+            fn(arg)
+        except _mavsdk.MavsdkError as exc:
+            raise self._translate(what, exc) from exc
+        self._sent += 1
+        self._streaming = True
+
+    async def send_velocity_target(
+        self,
+        velocity: Vec3,
+        frame: TargetFrame,
+        *,
+        yaw_rate: float | None = None,
+        yaw: float | None = None,
+    ) -> None:
+        """Offboard ``set_velocity_ned`` / ``set_velocity_body`` (see
+        :func:`.convert.velocity_setpoint` for which, and how a free yaw is held)."""
+        self.capabilities.require(Feature.VELOCITY_SETPOINT)
+        velocity.checked("velocity")
+        if yaw is not None:
+            require_finite("yaw", yaw)
+        if yaw_rate is not None:
+            require_finite("yaw_rate", yaw_rate)
+        if frame not in (TargetFrame.BODY, TargetFrame.LOCAL):
+            raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
+        self._require_bound()
+        kind, a, b, c, d = convert.velocity_setpoint(
+            velocity,
+            body=frame is TargetFrame.BODY,
+            current_yaw=self._yaw_now(),
+            yaw=yaw,
+            yaw_rate=yaw_rate,
+        )
+        off = self._offboard
+        if kind == "ned":
+            self._offboard_call(
+                "set_velocity_ned", off.set_velocity_ned, _VelocityNedYaw(a, b, c, d)
+            )
+        else:
+            self._offboard_call(
+                "set_velocity_body", off.set_velocity_body, _VelocityBodyYawspeed(a, b, c, d)
+            )
+
+    async def send_local_target(self, target: LocalTarget) -> None:
+        """Offboard ``set_position_ned`` (a BODY target is made absolute from the current pose
+        first; a free yaw holds the current one)."""
+        self.capabilities.require(Feature.LOCAL_SETPOINT)
+        if not isinstance(target, LocalTarget):
+            raise ValueError(f"send_local_target needs a LocalTarget, got {type(target).__name__}")
+        target.position.checked("target")
+        self._require_bound()
+        current = self._yaw_now()
+        if target.frame is TargetFrame.BODY:
+            pose = self.telemetry.local_pose.value
+            if pose is None:
+                raise NotConnectedError("a BODY position target needs the local pose; none yet")
+            pos, yaw = convert.body_offset_to_world(
+                target.position, pose.position, current, target.yaw
+            )
+        else:
+            pos, yaw = target.position, target.yaw if target.yaw is not None else current
+        self._offboard_call(
+            "set_position_ned",
+            self._offboard.set_position_ned,
+            _PositionNedYaw(*convert.position_setpoint(pos, yaw)),
+        )
+
+    async def send_global_target(self, target: GlobalTarget) -> None:
+        """Offboard ``set_position_global`` with an AMSL altitude (a free yaw holds the
+        current one)."""
+        self.capabilities.require(Feature.GLOBAL_SETPOINT)
+        if not isinstance(target, GlobalTarget):
+            raise ValueError(
+                f"send_global_target needs a GlobalTarget, got {type(target).__name__}"
+            )
+        require_finite("altitude_amsl", target.altitude_amsl)
+        self._require_bound()
+        yaw = target.yaw if target.yaw is not None else self._yaw_now()
+        self._offboard_call(
+            "set_position_global",
+            self._offboard.set_position_global,
+            _PositionGlobalYaw(
+                target.latitude,
+                target.longitude,
+                target.altitude_amsl,
+                convert.yaw_enu_to_ned_deg(yaw),
+                _PositionGlobalYaw.AltitudeType.AMSL,
+            ),
+        )
+
+    async def send_vision_pose(self, pose: LocalPose) -> None:
+        """Mocap ``set_vision_position_estimate`` (VISION_POSITION_ESTIMATE, NED, covariance
+        unknown); also publishes ``vision_pose``."""
+        self.capabilities.require(Feature.VISION_POSE)
+        if not isinstance(pose, LocalPose):
+            raise ValueError(f"send_vision_pose needs a LocalPose, got {type(pose).__name__}")
+        pose.position.checked("pose.position")
+        for name in ("yaw", "roll", "pitch"):
+            require_finite(f"pose.{name}", getattr(pose, name))
+        self._require_bound()
+        now = self._clock.monotonic()
+        position_ned, angles_ned = convert.pose_to_ned(pose)
+        estimate = _VisionPositionEstimate(
+            int(now * 1e6),
+            _PositionBody(*position_ned),
+            _AngleBody(*angles_ned),
+            _Covariance([math.nan]),
+            0,
+        )
+        try:
+            self._mocap.set_vision_position_estimate(estimate)
+        except _mavsdk.MavsdkError as exc:
+            raise self._translate("set_vision_position_estimate", exc) from exc
+        self._sent += 1
+        stamped = (
+            pose
+            if pose.timestamp
+            else LocalPose(pose.position, pose.yaw, pose.velocity, pose.roll, pose.pitch, now)
+        )
+        self._pub(self.telemetry.vision_pose, stamped)
+
+    def __repr__(self) -> str:
+        return (
+            f"MavsdkTransport({self._url!r}, system_id={self._sysid}, "
+            f"firmware={self._firmware.value if self._firmware else None})"
+        )
