@@ -89,10 +89,29 @@ class Connection:
     def _make_transport(self) -> VehicleTransport:
         if self._factory is not None:
             return self._factory(self.url)
+        clock = self._drone_kwargs.get("clock", system_clock)
+        transport: VehicleTransport
+        if self.url.startswith(MAVSDK_PREFIX):
+            if self._transport_kwargs:
+                raise ValueError(
+                    "signing_key / require_signing configure the built-in MAVLink transport; "
+                    "MAVSDK does its own signing setup"
+                )
+            try:
+                from nectar_async.transport.mavsdk import MavsdkTransport
+            except ImportError as exc:  # pragma: no cover - the extra is not installed
+                raise ImportError(
+                    f"{self.url}: the MAVSDK transport needs the mavsdk package: "
+                    "pip install 'nectar-async[mavsdk]'"
+                ) from exc
+            transport = MavsdkTransport(
+                self.url, clock=clock, system_id=self._system_id, firmware=self._firmware
+            )
+            return transport
         from nectar_async.transport.mavlink import PymavlinkTransport
 
-        transport: VehicleTransport = PymavlinkTransport(
-            self.url, system_id=self._system_id, **self._transport_kwargs
+        transport = PymavlinkTransport(
+            self.url, system_id=self._system_id, clock=clock, **self._transport_kwargs
         )
         return transport
 
@@ -160,6 +179,11 @@ class Connection:
                 await transport.stop()
 
 
+MAVSDK_PREFIX = "mavsdk:"
+"""A connection string starting with this (``mavsdk:udpin://0.0.0.0:14540``) flies through
+the MAVSDK transport (the ``mavsdk`` extra) instead of the built-in MAVLink one."""
+
+
 def connect(
     url: str,
     *,
@@ -181,7 +205,9 @@ def connect(
     """Connect to one vehicle: ``async with connect(url) as drone: ...``.
 
     * ``url``: a MAVLink connection string (``tcp:127.0.0.1:5760``,
-      ``udp://:14540``, ``serial:/dev/ttyACM0:921600``, ...).
+      ``udp://:14540``, ``serial:/dev/ttyACM0:921600``, ...) for the built-in MAVLink
+      transport, or ``mavsdk:`` and a MAVSDK connection URL
+      (``mavsdk:udpin://0.0.0.0:14540``) for the MAVSDK transport.
     * ``firmware``: ``"auto"`` (from the heartbeat), ``"ardupilot"`` or ``"px4"``.
     * ``timeout``: seconds to wait for a live heartbeat
       (:class:`~nectar_async.errors.NotConnectedError` after it).

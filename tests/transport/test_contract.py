@@ -1,0 +1,172 @@
+"""The transport contract: one suite every transport must pass, on both personalities.
+
+Each case opens a real transport (the built-in MAVLink one, MAVSDK's) on the built-in
+simulator over loopback sockets and checks what the vehicle core relies on: the
+capability declaration and that undeclared intents raise before anything is sent,
+telemetry in ENU against the simulator's truth, validation before the wire,
+parameters, stream rates, and a clean stop. A new transport joins by adding itself to
+``TRANSPORTS``.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
+from typing import Any
+
+import anyio
+import pytest
+
+from nectar_async.errors import CapabilityNotSupportedError, ParameterError
+from nectar_async.sim import Simulator
+from nectar_async.transport.base import (
+    ALL_FEATURES,
+    STREAM_TOPICS,
+    Feature,
+    TransportCapabilities,
+    VehicleTransport,
+)
+from nectar_async.transport.mavlink import PymavlinkTransport
+from nectar_async.types import Firmware, LocalPose, LocalTarget, TargetFrame, Vec3
+
+SIM_FAST: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
+
+
+def _mavlink(v: Any, fw: str) -> VehicleTransport:
+    return PymavlinkTransport(v.connection_string)
+
+
+def _mavsdk(v: Any, fw: str) -> VehicleTransport:
+    mod = pytest.importorskip("nectar_async.transport.mavsdk")
+    transport: VehicleTransport = mod.MavsdkTransport("mavsdk:" + v.mavsdk_address)
+    return transport
+
+
+TRANSPORTS: dict[str, Callable[[Any, str], VehicleTransport]] = {
+    "mavlink": _mavlink,
+    "mavsdk": _mavsdk,
+}
+CASES = [(t, fw) for t in TRANSPORTS for fw in ("px4", "ardupilot")]
+
+
+def _sim_ports(fw: str) -> dict[str, Any]:
+    if fw == "ardupilot":
+        return {"tcp_base_port": 0}
+    return {"udp_local_base_port": 0, "udp_remote_base_port": _free_udp_port()}
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@asynccontextmanager
+async def opened(kind: str, fw: str) -> AsyncIterator[tuple[Any, VehicleTransport]]:
+    async with Simulator(firmware=fw, **_sim_ports(fw), **SIM_FAST) as sim:
+        v = sim.vehicles[0]
+        transport = TRANSPORTS[kind](v, fw)
+        async with transport:
+            await transport.wait_heartbeat(15.0)
+            yield v, transport
+
+
+@pytest.fixture(params=CASES, ids=[f"{t}-{fw}" for t, fw in CASES])
+def case(request: pytest.FixtureRequest) -> tuple[str, str]:
+    kind, fw = request.param
+    return kind, fw
+
+
+@pytest.mark.timeout(180)
+async def test_the_contract(case: tuple[str, str]) -> None:
+    kind, fw = case
+    async with opened(kind, fw) as (v, t):
+        # ---- identity and link
+        assert t.is_running and t.is_connected
+        assert t.firmware is (Firmware.PX4 if fw == "px4" else Firmware.ARDUPILOT)
+        assert t.system_id == v.sysid
+        assert t.silence() < 5.0
+        assert t.url
+        # ---- the capability declaration
+        caps = t.capabilities
+        assert isinstance(caps, TransportCapabilities)
+        assert caps.features <= ALL_FEATURES
+        assert t.excluded_methods == caps.excluded_methods
+        for feature in ALL_FEATURES - caps.features:
+            with pytest.raises(CapabilityNotSupportedError):
+                caps.require(feature)
+        # ---- telemetry in ENU, against the simulator's truth
+        pose = await t.telemetry.local_pose.wait_value(15.0)
+        assert isinstance(pose, LocalPose)
+        await v.wait_for(lambda s: s.ekf_ready, timeout=15.0)
+        pose = await t.telemetry.local_pose.next(5.0)
+        tx, ty, tz = v.position
+        assert math.hypot(pose.x - tx, pose.y - ty) < 1.5
+        assert abs(pose.z - tz) < 1.5
+        yaw_truth = v.yaw
+        assert abs(math.remainder(pose.yaw - yaw_truth, math.tau)) < math.radians(10)
+        state = await t.telemetry.state.wait_value(5.0)
+        assert state.connected and not state.armed and state.mode
+        gps = await t.telemetry.gps.wait_value(15.0)
+        lat, lon, _alt, _ = v.geodetic
+        assert abs(gps.latitude - lat) < 1e-4 and abs(gps.longitude - lon) < 1e-4
+        # ---- validation before the wire
+        with pytest.raises(ValueError):
+            await t.send_velocity_target(Vec3(math.nan, 0.0, 0.0), TargetFrame.LOCAL)
+        with pytest.raises(ValueError):
+            await t.set_mode("NO_SUCH_MODE")
+        with pytest.raises(ValueError):
+            LocalTarget(math.inf, 0.0, 1.0)
+        # ---- stream rates by topic
+        if caps.supports(Feature.STREAM_RATES):
+            with pytest.raises(ValueError):
+                await t.set_stream_rate("no_such_topic", 5.0)
+            await t.set_stream_rate("attitude", 10.0)
+        else:
+            with pytest.raises(CapabilityNotSupportedError):
+                await t.set_stream_rate(sorted(STREAM_TOPICS)[0], 5.0)
+        # ---- parameters
+        name = "MPC_XY_VEL_MAX" if fw == "px4" else "WP_SPD"  # Copter 4.7 names
+        if caps.supports(Feature.PARAMETERS):
+            before = await t.get_param(name)
+            echoed = await t.set_param(name, before + 1.0)
+            assert echoed == pytest.approx(before + 1.0, abs=1e-3)
+            assert v.params.get(name) == pytest.approx(before + 1.0, abs=1e-3)
+            await t.set_param(name, before)
+            with pytest.raises(ParameterError):
+                await t.get_param("NO_SUCH_PARAM")
+        else:
+            with pytest.raises(CapabilityNotSupportedError):
+                await t.get_param(name)
+    # ---- a clean stop: topics closed, idempotent
+    assert not t.is_running
+    assert t.telemetry.state.closed
+    await t.stop()
+
+
+@pytest.mark.timeout(240)
+async def test_arm_takeoff_land_through_the_contract(case: tuple[str, str]) -> None:
+    """The intents the sequencer uses, straight on the transport."""
+    kind, fw = case
+    async with opened(kind, fw) as (v, t):
+        await v.wait_for(lambda s: s.ekf_ready, timeout=20.0)
+        mode = "OFFBOARD" if fw == "px4" else "GUIDED"
+        if fw == "ardupilot":
+            await t.set_mode(mode)
+        with anyio.fail_after(60):
+            while True:  # not armable until the autopilot says so (ArduPilot pre-arm)
+                try:
+                    await t.arm()
+                    break
+                except Exception:
+                    await anyio.sleep(1.0)
+        assert v.armed
+        await t.command_takeoff(2.0)
+        await v.wait_for(lambda s: s.position[2] > 1.5, timeout=60.0)
+        up = await t.telemetry.local_pose.next(5.0)
+        assert up.z > 1.0  # ENU: up is positive
+        await t.command_land()
+        await v.wait_for(lambda s: not s.armed, timeout=90.0)
+        assert v.position[2] < 0.3
