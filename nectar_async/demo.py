@@ -109,7 +109,11 @@ async def run_demo(
     url: str | None = None,
     timeout: float = 15.0,
 ) -> int:
-    """The demo mission as a coroutine; returns a process exit code.
+    """The demo mission as a coroutine; returns 0 once it has flown.
+
+    Every step returns when done or raises (``MotionTimeoutError`` when one is not
+    done in time, the vehicle then holding); :func:`main` turns an error into one
+    line and exit status 1.
 
     Without ``url`` it flies the built-in simulator (``firmware`` is its
     personality, None: px4). With ``url`` it flies that vehicle (``firmware``
@@ -183,26 +187,25 @@ async def run_demo(
                 return "?"
             return f"({p.x:+.2f}, {p.y:+.2f}, {p.z:+.2f}) m, yaw {math.degrees(p.yaw):+.0f}°"
 
-        ok = True
         say(f"takeoff to {altitude:.1f} m")
-        ok &= await drone.takeoff(altitude)
+        await drone.takeoff(altitude)
         say(f"airborne at {where()}")
         for corner in range(4):
             say(f"square side {corner + 1}: {side:.1f} m forward (BODY)")
-            ok &= await drone.move_to(x=side)
+            await drone.move_to(x=side)
             say(f"  turn 90° left at {where()}")
-            ok &= await drone.move_to(yaw=90.0)
+            await drone.move_to(yaw=90.0)
         lat, lon = GPSUtils.destination(start[0], start[1], WAYPOINT_EAST, WAYPOINT_NORTH)
         say(f"GPS waypoint {lat:.7f}, {lon:.7f} at {WAYPOINT_ALTITUDE:.0f} m (POSITION_GLOBAL)")
-        ok &= await drone.move_to_gps(
+        await drone.move_to_gps(
             lat, lon, WAYPOINT_ALTITUDE, method=NavigationMethod.POSITION_GLOBAL
         )
         say(f"  at {where()}")
         say("RTL and land")
-        ok &= await drone.rtl()
+        await drone.rtl()
         say(f"landed at {where()}, armed={drone.is_armed}")
-    say("demo complete" if ok else "demo finished with a step that did not arrive in time")
-    return 0 if ok else 1
+    say("demo complete")
+    return 0
 
 
 def _is_tty(stream: Any) -> bool:
