@@ -72,6 +72,7 @@ nav:
   - Getting started: getting-started.md
   - Concepts: concepts.md
   - Firmware notes: firmware.md
+  - Behaviour reference: behaviour.md
   - Transports & connection strings: transports.md
   - Simulator: simulator.md
   - PID tuning: pid-tuning.md
