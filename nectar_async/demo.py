@@ -41,11 +41,22 @@ class DemoError(Exception):
 
 
 def _connection_string(text: str) -> str:
-    """argparse type of ``--connect``: a malformed string is a usage error, before any I/O."""
-    from nectar_async.transport.mavlink.link import parse_connection_string
+    """argparse type of ``--connect``: a malformed string is a usage error, before any I/O.
+
+    Checked by the parser of the transport it selects: ``mavsdk:<url>`` the MAVSDK one,
+    anything else the built-in MAVLink one.
+    """
+    from nectar_async.vehicle.connect import MAVSDK_PREFIX
 
     try:
-        parse_connection_string(text)
+        if text.strip().startswith(MAVSDK_PREFIX):
+            from nectar_async.transport.mavsdk import parse_mavsdk_url
+
+            parse_mavsdk_url(text)
+        else:
+            from nectar_async.transport.mavlink.link import parse_connection_string
+
+            parse_connection_string(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
@@ -73,7 +84,8 @@ def _parser() -> argparse.ArgumentParser:
         type=_connection_string,
         default=None,
         help="fly on this vehicle or SITL instead of the built-in simulator (a connection "
-        "string: tcp:127.0.0.1:5760, udp://:14540, serial:///dev/ttyACM0:57600, ...)",
+        "string: tcp:127.0.0.1:5760, udp://:14540, serial:///dev/ttyACM0:57600, ...; "
+        "mavsdk:<url> flies through MAVSDK)",
     )
     p.add_argument(
         "--firmware",
@@ -348,8 +360,9 @@ def main(argv: list[str]) -> int:
                 timeout=args.timeout,
             )
         )
-    except (NectarError, DemoError, OSError) as exc:
-        # A vehicle that is not there, refuses or fails: one clear line, no traceback.
+    except (NectarError, DemoError, OSError, ImportError) as exc:
+        # A vehicle that is not there, refuses or fails, or a missing extra (mavsdk:): one
+        # clear line, no traceback.
         sys.stderr.write(f"nectar-async demo: {type(exc).__name__}: {exc}\n")
         return 1
 

@@ -151,6 +151,13 @@ def test_options() -> None:
         15.0,
     )
     assert _args().firmware is None  # the simulator's default personality is px4 (run_demo)
-    for bad in (["--timeout", "0"], ["--timeout", "inf"], ["--connect", "http://x:80"]):
+    assert _args("--connect", "mavsdk:udpin://0.0.0.0:14540").connect.startswith("mavsdk:")
+    bad_args = (
+        ["--timeout", "0"],
+        ["--timeout", "inf"],
+        ["--connect", "http://x:80"],
+        ["--connect", "mavsdk:tcp:127.0.0.1:5760"],  # a pymavlink string is no MAVSDK URL
+    )
+    for bad in bad_args:
         with pytest.raises(SystemExit):
             _args(*bad)
