@@ -520,9 +520,11 @@ class MavsdkTransport(VehicleTransport):
         fn: Callable[..., T],
         *args: Any,
         translate: Callable[[str, Exception], Exception] | None = None,
+        limit: float | None = None,
     ) -> T:
         """Run a blocking MAVSDK call in a worker thread, bounded by ``call_timeout``; MAVSDK
-        errors become the library's (``translate``, default :meth:`_translate`)."""
+        errors become the library's (``translate``, default :meth:`_translate`). ``limit``
+        replaces ``call_timeout`` for a call that may legitimately take longer."""
         self._require_bound()
         with self._threads_lock:
             self._threads += 1
@@ -536,14 +538,15 @@ class MavsdkTransport(VehicleTransport):
 
         self._sent += 1
         try:
-            with self._clock.move_on_after(self._call_timeout) as scope:
+            bound = self._call_timeout if limit is None else limit
+            with self._clock.move_on_after(bound) as scope:
                 return await anyio.to_thread.run_sync(work, abandon_on_cancel=True)
         except _mavsdk.MavsdkError as exc:
             raise (translate or self._translate)(what, exc) from exc
         if scope.cancelled_caught:
             if translate is not None:
-                raise translate(what, TimeoutError(f"no answer within {self._call_timeout:.1f} s"))
-            raise CommandTimeoutError(what, self._call_timeout)
+                raise translate(what, TimeoutError(f"no answer within {bound:.1f} s"))
+            raise CommandTimeoutError(what, bound)
         raise AssertionError("unreachable")  # pragma: no cover
 
     def _translate(self, what: str, exc: Exception) -> Exception:
@@ -662,16 +665,19 @@ class MavsdkTransport(VehicleTransport):
                 await self.set_stream_rate(topic, rate)
             except (CommandRejectedError, CommandTimeoutError, NotConnectedError) as exc:
                 logger.warning("stream rate for %s at %g Hz not set: %s", topic, rate, exc)
+        # ask for GPS_GLOBAL_ORIGIN once (ArduPilot sends it once at boot, PX4 on request);
+        # it arrives through the MavlinkDirect subscription, the reply is only a fallback
         with contextlib.suppress(Exception):
             origin = await self._blocking(
                 "get_gps_global_origin", self._telem.get_gps_global_origin
             )
-            self._publish_origin(
-                origin.latitude_deg,
-                origin.longitude_deg,
-                origin.altitude_m,
-                self._clock.monotonic(),
-            )
+            if self.telemetry.origin.value is None:
+                self._publish_origin(
+                    origin.latitude_deg,
+                    origin.longitude_deg,
+                    round(origin.altitude_m, 3),  # a float32 in MAVSDK, mm on the wire
+                    self._clock.monotonic(),
+                )
 
     def _find_system(self) -> Any:
         """Blocking: the wanted autopilot among MAVSDK's systems, or None yet."""
@@ -1326,7 +1332,13 @@ class MavsdkTransport(VehicleTransport):
             if timeout <= 0:
                 raise ValueError(f"timeout must be positive, got {timeout}")
         with self._clock.move_on_after(timeout) as scope:
-            return await self._blocking(what, fn, *args, translate=self._translate_param)
+            return await self._blocking(
+                what,
+                fn,
+                *args,
+                translate=self._translate_param,
+                limit=None if timeout is None else max(timeout, self._call_timeout),
+            )
         if scope.cancelled_caught:
             raise ParameterError(f"{what}: no reply within {timeout:.1f} s")
         raise AssertionError("unreachable")  # pragma: no cover
