@@ -139,17 +139,17 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
 
     @property
     def capabilities(self) -> Capabilities:
-        """What this vehicle supports (the SPEC 7 matrix minus exclusions)."""
+        """What this vehicle supports (the capability matrix minus exclusions)."""
 
     def configure_sequencer(self, **constants: float) -> None:
-        """Override SPEC 6 constants for this drone (``_SPIN_UP_DELAY=1.0``, ...)."""
+        """Override sequencer constants for this drone (``_SPIN_UP_DELAY=1.0``, ...)."""
 
     def disarm(self, *, force: bool = ...) -> None:
         """Disarm the motors."""
 
     @property
     def distance_sensors(self) -> Mapping[int, DistanceReading]:
-        """Latest reading per distance sensor id (SPEC 5)."""
+        """Latest reading per distance sensor id (docs/behaviour.md#distance-sensors)."""
 
     def get_distance(self, orientation: SensorOrientation) -> DistanceReading | None:
         """Latest reading of a sensor facing ``orientation``, or None."""
@@ -175,7 +175,7 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
 
     @property
     def is_airborne(self) -> bool:
-        """In the air, per the SPEC 6 decision tree."""
+        """In the air, per the docs/behaviour.md#airborne decision tree."""
 
     @property
     def is_armed(self) -> bool:
@@ -269,7 +269,7 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
         *,
         timeout: float = ...,
     ) -> Literal[True]:
-        """Return to the takeoff position (SPEC 8). True when home (and landed if ``land``);"""
+        """Return to the takeoff position. True when home (and landed if ``land``);"""
 
     def set_actuator(self, index: int, value: float) -> None:
         """Set actuator ``index`` (1-6) to ``value`` in [-1, 1]."""
@@ -313,7 +313,7 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
         precision: float = ...,
         timeout: float = ...,
     ) -> Literal[True]:
-        """Arm and take off to ``altitude`` m (SPEC 6). True when done; ``TakeoffError``"""
+        """Arm and take off to ``altitude`` m. True when done; ``TakeoffError`` when every"""
 
     @property
     def takeoff_pose(self) -> TakeoffPose | None:

@@ -1,4 +1,4 @@
-"""Plain data types and enums of the vehicle core (SPEC section 2).
+"""Plain data types and enums of the vehicle core (docs/behaviour.md#conventions).
 
 Everything here is frozen and slotted. Conventions, everywhere in the core:
 
@@ -68,7 +68,7 @@ def _optional_finite(name: str, value: float | None) -> float | None:
 
 
 class MoveReference(Enum):
-    """Origin and heading of a relative move (SPEC section 7)."""
+    """Origin and heading of a relative move (docs/behaviour.md#navigation)."""
 
     BODY = "body"
     """Offsets from the current position, in the current heading (FLU)."""
@@ -92,7 +92,7 @@ class NavigationMethod(Enum):
 
 
 class AltitudeSource(Enum):
-    """Which sensor drives the altitude axis of a PID move (SPEC section 7)."""
+    """Which sensor drives the altitude axis of a PID move (docs/behaviour.md#navigation)."""
 
     AUTO = "auto"
     LIDAR = "lidar"
@@ -400,7 +400,7 @@ class GlobalTarget:
 
 @dataclass(frozen=True, slots=True)
 class DistanceReading:
-    """One distance sensor's latest reading (SPEC section 5), metres."""
+    """One distance sensor's latest reading (docs/behaviour.md#distance-sensors), metres."""
 
     distance: float
     orientation: SensorOrientation

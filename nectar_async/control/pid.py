@@ -1,4 +1,4 @@
-"""PID controllers of the SDK's velocity navigation (SPEC section 11).
+"""PID controllers of the SDK's velocity navigation (docs/behaviour.md#pid-defaults).
 
 A :class:`PID` turns a position (or yaw) error into a velocity command:
 

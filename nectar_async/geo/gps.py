@@ -1,4 +1,4 @@
-"""GPS utilities (SPEC section 12): geoid correction, geodesic arrival, global targets.
+"""GPS utilities (docs/behaviour.md#gps): geoid correction, geodesic arrival, global targets.
 
 Module functions and the :class:`GPSUtils` namespace (static methods, as in
 the original) do the same thing. Every function validates its input:

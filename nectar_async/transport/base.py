@@ -1,4 +1,4 @@
-"""The transport contract (SPEC section 1, in its async shape).
+"""The transport contract (docs/behaviour.md#transport-contract, in its async shape).
 
 A transport owns the link to one autopilot. It exposes
 

@@ -1,4 +1,6 @@
-"""ArduPilot Copter semantics (SPEC 9): GUIDED, FCU takeoff, LAND, RTL, WPNAV/WP_*.
+"""ArduPilot Copter semantics: GUIDED, FCU takeoff, LAND, RTL, WPNAV/WP_*.
+
+See docs/behaviour.md#firmware.
 
 ArduPilot 4.7 renamed and rescaled the WPNAV parameters (WPNAV_SPEED cm/s ->
 WP_SPD m/s, ..., WPNAV_RADIUS cm -> WP_RADIUS_M m). Which set a vehicle has is
@@ -24,7 +26,7 @@ DEFAULT_EKF_ORIGIN = (-35.3632620, 149.1652373, 584.0)
 """EKF origin set for indoor flight when the vehicle has none (lat, lon, AMSL m)."""
 
 PARAM_ALIASES: dict[str, str] = {"WP_JERK": "WPNAV_JERK"}
-"""Same-unit alternates tried when a vehicle lacks a name (SPEC 9: "set_param each (+alias)").
+"""Same-unit alternates tried when a vehicle lacks a name (docs/behaviour.md#firmware).
 Firmware that renamed the WPNAV_* speeds to WP_* kept WPNAV_JERK (already m/s³) in some
 builds, so the jerk limit falls back to it."""
 

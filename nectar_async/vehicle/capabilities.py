@@ -1,4 +1,6 @@
-"""The capability matrix of SPEC section 7, as data, and the one check that enforces it.
+"""The capability matrix as data, and the one check that enforces it.
+
+See docs/behaviour.md#capability-matrix.
 
 Every motion call asks :func:`check` (through :class:`Capabilities`) *before*
 anything is sent to the vehicle. A combination that is not a supported row

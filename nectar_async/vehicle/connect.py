@@ -6,7 +6,7 @@ One idiom everywhere::
         await drone.takeoff(1.5)
 
 ``connect`` returns an async context manager. Entering it opens the
-transport, waits (up to ``timeout``) for a live autopilot heartbeat (SPEC 3),
+transport, waits (up to ``timeout``) for a live autopilot heartbeat (docs/behaviour.md#connection),
 picks :class:`ArduPilotDrone` or :class:`Px4Drone` from the heartbeat's
 autopilot field (unless ``firmware`` says which), loads the PID preset and the
 setpoint configuration and starts the drone's tasks. Leaving it stops every
@@ -215,7 +215,8 @@ def connect(
       picks the ``position_sim_*`` presets; ``pid_config_file`` replaces the
       preset, ``pid_config`` (dict/path/object) is merged over it.
     * ``setpoint_config``: FCU speed limits to apply at connect (optional).
-    * ``sequencer_constants``: SPEC 6 constants overridden for this drone.
+    * ``sequencer_constants``: sequencer constants overridden for this drone
+      (docs/behaviour.md#sequencer-constants).
     * ``signing_key``: MAVLink 2 signing (32 bytes, e.g.
       ``signing_key_from_passphrase("...")``); ``require_signing`` drops unsigned and
       wrongly signed packets from the vehicle side too.

@@ -1,10 +1,10 @@
-"""The firmware-agnostic vehicle (SPEC sections 3-11).
+"""The firmware-agnostic vehicle (docs/behaviour.md).
 
 :class:`VehicleDrone` holds every piece of flight behaviour once: target
 computation, capability checks, the navigator and the sequencer. Firmware
 subclasses (:class:`~nectar_async.vehicle.ardupilot.ArduPilotDrone`,
 :class:`~nectar_async.vehicle.px4.Px4Drone`) override only the hooks of the
-SPEC 9 table. The transport below converts to and from the wire.
+docs/behaviour.md#firmware table. The transport below converts to and from the wire.
 
 A drone is an async context manager owning an anyio task group (the setpoint
 pump, and whatever a firmware starts): leaving the context stops every task.
@@ -181,7 +181,7 @@ def _done_or_raise[D: "VehicleDrone", **P](
 
 
 class VehicleDrone(ABC):
-    """One vehicle: the whole public API of SPEC 9 over a :class:`VehicleTransport`."""
+    """One vehicle: the whole public API over a :class:`VehicleTransport`."""
 
     firmware: Firmware
     PUMP_RATE_HZ: float = 20.0
@@ -347,7 +347,7 @@ class VehicleDrone(ABC):
 
     @property
     def is_airborne(self) -> bool:
-        """In the air, per the SPEC 6 decision tree."""
+        """In the air, per the docs/behaviour.md#airborne decision tree."""
         return self.sequencer.is_airborne()
 
     @property
@@ -364,7 +364,7 @@ class VehicleDrone(ABC):
     @property
     @abstractmethod
     def capabilities(self) -> Capabilities:
-        """What this vehicle supports (the SPEC 7 matrix minus exclusions)."""
+        """What this vehicle supports (the capability matrix minus exclusions)."""
 
     @property
     def pid_config(self) -> PositionPIDConfig:
@@ -450,7 +450,7 @@ class VehicleDrone(ABC):
 
     @property
     def distance_sensors(self) -> Mapping[int, DistanceReading]:
-        """Latest reading per distance sensor id (SPEC 5)."""
+        """Latest reading per distance sensor id (docs/behaviour.md#distance-sensors)."""
         v = self.telemetry.distance_sensors.value
         return {} if v is None else v
 
@@ -754,7 +754,7 @@ class VehicleDrone(ABC):
         self._require_ready("hold")
         await self._hold()
 
-    # ------------------------------------------------------------------ hooks (SPEC 9)
+    # ------------------------------------------------------------------ firmware hooks
 
     @abstractmethod
     async def arm(self) -> None:
@@ -851,8 +851,8 @@ class VehicleDrone(ABC):
         precision: float = 0.12,
         timeout: float = 25.0,
     ) -> bool:
-        """Arm and take off to ``altitude`` m (SPEC 6). True when done; ``TakeoffError``
-        when every attempt failed."""
+        """Arm and take off to ``altitude`` m. True when done; ``TakeoffError`` when every
+        attempt failed (docs/behaviour.md#takeoff)."""
         async with self._motion("takeoff"):
             return await self.sequencer.takeoff(
                 altitude=altitude,
@@ -888,8 +888,9 @@ class VehicleDrone(ABC):
     ) -> bool:
         """Move by offsets (m) and yaw (degrees, CCW positive) from ``reference``.
 
-        True when reached; ``MotionTimeoutError`` on timeout (the vehicle then holds). See SPEC 7
-        for None semantics, the ground-collision guard and the altitude sources.
+        True when reached; ``MotionTimeoutError`` on timeout (the vehicle then holds). See
+        docs/behaviour.md#navigation for None semantics, the ground-collision guard and the
+        altitude sources.
         """
         axes = validate_axes(x, y, z, yaw)
         self.capabilities.check(
@@ -1232,8 +1233,8 @@ class VehicleDrone(ABC):
         *,
         timeout: float = 120.0,
     ) -> bool:
-        """Return to the takeoff position (SPEC 8). True when home (and landed if ``land``);
-        ``MotionTimeoutError`` when not within ``timeout``."""
+        """Return to the takeoff position. True when home (and landed if ``land``);
+        ``MotionTimeoutError`` when not within ``timeout`` (docs/behaviour.md#rtl)."""
         if altitude is not None:
             altitude = require_finite("altitude", altitude)
             if altitude <= 0.0:
@@ -1260,7 +1261,8 @@ class VehicleDrone(ABC):
         if altitude is not None:
             await self.move_to(z=altitude, reference=MoveReference.TAKEOFF, method=ekf,
                                timeout=timeout)  # fmt: skip
-        # SPEC 8 flies move_to(x=0, y=0, z=0, TAKEOFF), whose z=0 the ground-collision guard
+        # RTL (docs/behaviour.md#rtl) flies move_to(x=0, y=0, z=0, TAKEOFF), whose z=0 the
+        # ground-collision guard
         # turns into "hold altitude" with a warning; z=None is that same move, minus the
         # warning a user would otherwise see on every RTL.
         await self.move_to(x=0.0, y=0.0, z=None, reference=MoveReference.TAKEOFF, method=ekf,
@@ -1317,7 +1319,7 @@ class VehicleDrone(ABC):
         return self._pid_config
 
     def configure_sequencer(self, **constants: float) -> None:
-        """Override SPEC 6 constants for this drone (``_SPIN_UP_DELAY=1.0``, ...)."""
+        """Override sequencer constants for this drone (``_SPIN_UP_DELAY=1.0``, ...)."""
         self.sequencer.configure(**constants)
 
 

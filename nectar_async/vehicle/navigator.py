@@ -1,4 +1,4 @@
-"""Navigation loops (SPEC section 7): the 100 Hz PID loop and setpoint navigation.
+"""Navigation loops (docs/behaviour.md#navigation): the 100 Hz PID loop and setpoint navigation.
 
 :meth:`VehicleNavigator.navigate_pid` runs a deadline-scheduled loop
 (``next = previous + period``, never ``sleep(period)`` after the work): each

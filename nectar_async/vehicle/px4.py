@@ -1,4 +1,6 @@
-"""PX4 multirotor semantics (SPEC 9): OFFBOARD with the setpoint pump, AUTO.* modes.
+"""PX4 multirotor semantics: OFFBOARD with the setpoint pump, AUTO.* modes.
+
+See docs/behaviour.md#firmware.
 
 The offboard pump is a task of the drone's task group: it re-sends the last
 setpoint at :attr:`Px4Drone.PUMP_RATE_HZ` (hold at the current pose when

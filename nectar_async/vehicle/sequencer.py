@@ -1,4 +1,4 @@
-"""Takeoff and landing as coroutine state machines (SPEC section 6).
+"""Takeoff and landing as coroutine state machines (docs/behaviour.md#takeoff).
 
 :class:`FlightSequencer` owns the velocity-based settle/touchdown detection
 and the ``is_airborne`` decision tree. It runs on a
@@ -11,7 +11,8 @@ slope of the altitude samples of the last ``_SETTLE_WINDOW`` seconds) and the
 *median* altitude of that window, so isolated ±0.2–0.3 m spikes from the
 rangefinder/EKF/vision neither fake a settle nor restart the detection.
 
-Every constant of SPEC 6 is a class attribute with its default; a drone can
+Every sequencer constant (docs/behaviour.md#sequencer-constants) is a class attribute
+with its default; a drone can
 override any of them per instance (``FlightSequencer(port, _SPIN_UP_DELAY=1.0)``
 or ``drone.sequencer.configure(_SPIN_UP_DELAY=1.0)``).
 """
@@ -51,7 +52,7 @@ SEQUENCER_CONSTANTS: dict[str, float] = {
     "_LAND_SETTLE_WINDOW": 1.2,
     "_LAND_STOP_VELOCITY": 0.05,
 }
-"""Every SPEC 6 constant and its default (seconds, metres, m/s)."""
+"""Every sequencer constant and its default (seconds, metres, m/s)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,7 +120,7 @@ class FlightSequencer:
         self.configure(**overrides)
 
     def configure(self, **overrides: float) -> None:
-        """Override constants for this drone only (names as in SPEC 6, leading underscore
+        """Override constants for this drone only (names as in docs/behaviour.md, leading underscore
         optional). Unknown names or non-positive values raise ``ValueError``."""
         for key, value in overrides.items():
             name = key if key.startswith("_") else f"_{key}"
@@ -140,7 +141,7 @@ class FlightSequencer:
     # ------------------------------------------------------------------ in-air decision
 
     def is_airborne(self) -> bool:
-        """SPEC 6 decision tree (priority aligned with MAVSDK ``in_air``)."""
+        """The in-air decision tree (docs/behaviour.md#airborne), aligned with MAVSDK ``in_air``."""
         tel = self._port.telemetry
         state = tel.state.value
         if state is None or not state.armed:
@@ -185,7 +186,7 @@ class FlightSequencer:
         precision: float = 0.12,
         timeout: float = 25.0,
     ) -> bool:
-        """Arm, take off, wait for the climb to settle (SPEC 6). True on success.
+        """Arm, take off, wait for the climb to settle (docs/behaviour.md#takeoff). True on success.
 
         Raises :class:`TakeoffError` when every attempt failed.
         """
@@ -366,7 +367,9 @@ class FlightSequencer:
     # ------------------------------------------------------------------ landing
 
     async def land(self, timeout: float = 60.0) -> bool:
-        """Land and wait for touchdown + FCU confirmation (SPEC 6). False on timeout."""
+        """Land and wait for touchdown + FCU confirmation (docs/behaviour.md#landing).
+
+        False on timeout (the drone turns that into ``MotionTimeoutError``)."""
         port = self._port
         if not math.isfinite(timeout) or timeout <= 0.0:
             raise ValueError(f"timeout must be > 0 s, got {timeout}")

@@ -1,4 +1,4 @@
-"""Limits the FCU applies to position setpoints, in SI units (SPEC section 10).
+"""Limits the FCU applies to position setpoints, in SI units (docs/behaviour.md#setpoint-limits).
 
 :class:`SetpointConfig` holds horizontal/climb/descent speed (m/s),
 horizontal/vertical acceleration (m/s²), jerk (m/s³) and the waypoint

@@ -1,4 +1,4 @@
-"""Stateless target computation for ``move_to`` (SPEC section 7).
+"""Stateless target computation for ``move_to`` (docs/behaviour.md#navigation).
 
 Everything here is pure: it takes the current pose, the takeoff pose and the
 user's axis values and returns a target. No I/O, no telemetry access.
@@ -14,7 +14,7 @@ Conventions:
   = takeoff position, x along the takeoff heading) and a ``None`` axis keeps
   the *current* value on that axis of the takeoff frame.
 
-``None`` semantics differ per method (SPEC 7):
+``None`` semantics differ per method (docs/behaviour.md#none-axes):
 
 * PID / PID_EKF: ``None`` takes the axis out of the arrival distance; the
   navigator holds it at its call-time value (the target's value on that axis),
@@ -188,7 +188,7 @@ def resolve_altitude(
     lidar: float | None,
     rel_alt: float | None,
 ) -> AltitudeResolution:
-    """Resolve the altitude source of a PID move (SPEC 7 table).
+    """Resolve the altitude source of a PID move (docs/behaviour.md#altitude-sources table).
 
     LIDAR: BODY -> ``lidar + z``, TAKEOFF -> ``z`` (absolute AGL); falls back
     to position-based when no reading exists or the reading/target exceeds
