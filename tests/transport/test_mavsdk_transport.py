@@ -46,7 +46,12 @@ Simulator = sim_mod.Simulator
 
 pytestmark = [pytest.mark.flight, pytest.mark.timeout(60)]
 
-FAST: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.3}
+FAST: dict[str, Any] = {
+    "boot_time": 0.3,
+    "ekf_time": 1.0,
+    "takeoff_spool_delay": 0.3,
+    "land_detect_delay": 0.5,
+}
 FIRMWARES = ["ardupilot", "px4"]
 
 
@@ -300,6 +305,13 @@ async def test_telemetry_params_and_refusals_on_the_ground(firmware: str) -> Non
         with pytest.raises(ValueError, match="unknown"):
             await t.set_mode("NOT_A_MODE")
 
+        if not px4:
+            # ArduPilot reboots: the TCP link drops, MAVSDK reconnects, the autopilot has
+            # forgotten every stream rate; the stalled ATTITUDE makes the transport ask again
+            v.reboot(0.5)
+            await v.wait_for(lambda _s: tel.attitude.age() > 1.0, timeout=3)
+            await tel.attitude.next(8)
+
 
 async def test_ekf_origin_indoor() -> None:
     """Without GPS the client sets the EKF origin; it comes back on the origin topic."""
@@ -313,17 +325,22 @@ async def test_ekf_origin_indoor() -> None:
         )
 
 
-async def test_link_loss_and_return() -> None:
+async def test_link_loss_reboot_and_return() -> None:
     """An outage: ``connected=False`` on the state topic after ``link_timeout``, back with the
-    next heartbeat; ``silence`` counts the quiet time."""
-    async with session("ardupilot", transport_kwargs={"link_timeout": 1.0}) as (v, t):
+    next heartbeat; ``silence`` counts the quiet time. A reboot is counted (the boot time
+    went back) and the telemetry comes back."""
+    async with session("px4", transport_kwargs={"link_timeout": 1.0}) as (v, t):
         state = t.telemetry.state
         v.outage(2.0)
         lost = await state.wait_for(lambda s: not s.connected, 3)
-        assert lost.mode == "STABILIZE"  # the last known state, marked disconnected
+        assert lost.mode == "AUTO.LOITER"  # the last known state, marked disconnected
         assert not t.is_connected and t.silence() >= 1.0
         await state.wait_for(lambda s: s.connected, 4)
         assert t.is_connected and t.silence() < 1.0
+        assert t.reboots == 0
+        v.reboot(0.5)
+        await state.wait_for(lambda _s: t.reboots == 1, 5)
+        await t.telemetry.attitude.next(2)
 
 
 # ----------------------------------------------------------------------- flights

@@ -46,8 +46,18 @@ it happens):
   is harmless outside OFFBOARD and left alone.
 * MAVSDK's setpoints always control yaw: a target that leaves yaw free holds the
   current yaw (:mod:`.convert`).
-* no reboot detection (``reboots`` stays 0) and no sequence-gap counting
-  (:meth:`link_stats` counts what MAVSDK delivered and what was asked of it).
+* no sequence-gap counting (:meth:`link_stats` counts what MAVSDK delivered and what
+  was asked of it). Reboots are noticed as the MAVLink transport does (ATTITUDE's boot
+  time going back, the heartbeat back in BOOT); the stream rates are asked for again
+  after a reboot, a link outage, or when ATTITUDE stops while the link is up (MAVSDK
+  reconnects a dropped TCP link on its own, but never re-asks for the rates). An
+  ArduPilot reboot over TCP shorter than ``link_timeout`` may go uncounted (its streams
+  stop, so no boot time is seen going back), though its telemetry comes back.
+* ``vision_pose`` carries what :meth:`MavsdkTransport.send_vision_pose` forwards; a
+  visual-odometry component's own ODOMETRY (which the MAVLink decoder reads) is not
+  read.
+* MAVSDK's own log lines go to the ``nectar_async.transport.mavsdk.native`` logger
+  (process-wide, installed by the first transport started) instead of stdout.
 
 What it cannot carry is in :attr:`MavsdkTransport.capabilities`.
 
@@ -418,6 +428,7 @@ class MavsdkTransport(VehicleTransport):
 
         # link state and counters (loop thread)
         self._connected = False
+        self._lost_once = False
         self._last_rx = -math.inf
         self._received = 0
         self._sent = 0
@@ -435,6 +446,13 @@ class MavsdkTransport(VehicleTransport):
         self._text_logged: dict[str, float] = {}
         self._last_state: VehicleState | None = None
         self._param_types: dict[str, type] = {}
+        self._reboots = 0
+        self._boot_us: int | None = None
+        self._left_boot = False
+        self._streams_pending = False
+        self._streams_task_running = False
+        self._streams_requested = anyio.Event()
+        self._last_stream_request = -math.inf
         self._streaming = False
         """True while MAVSDK re-sends an Offboard setpoint (from the first set_* until
         Offboard.stop)."""
@@ -472,7 +490,7 @@ class MavsdkTransport(VehicleTransport):
             self._received += 1
             self._last_rx = now
             if not self._connected and self._sysid is not None:
-                self._connected = True
+                self._link_restored()
             try:
                 handler(data, now)
             except Exception as exc:
@@ -480,6 +498,12 @@ class MavsdkTransport(VehicleTransport):
                 self._rejected += 1
                 log = logger.warning if self._rejected == 1 else logger.debug
                 log("dropped a %s update: %s", getattr(handler, "__name__", "?"), exc)
+
+    def _link_restored(self) -> None:
+        self._connected = True
+        if self._lost_once:
+            logger.info("autopilot %s on %s heard again", self._sysid, self._mavsdk_url)
+            self._schedule_stream_requests()
 
     def _callback(self, handler: Handler) -> Callable[[Any, Any], None]:
         def cb(data: Any, _user_data: Any = None) -> None:
@@ -611,8 +635,15 @@ class MavsdkTransport(VehicleTransport):
         await tg.__aenter__()
         self._tg = tg
         self._running = True
-        tg.start_soon(self._bind_task)
-        tg.start_soon(self._watchdog_task)
+        tg.start_soon(self._guarded, self._bind_task, "binding to the autopilot")
+        tg.start_soon(self._guarded, self._watchdog_task, "the link watchdog")
+
+    async def _guarded(self, task: Callable[[], Any], what: str) -> None:
+        """A background task whose failure is logged instead of cancelling its siblings."""
+        try:
+            await task()
+        except Exception:
+            logger.exception("MAVSDK transport %s: %s failed", self._mavsdk_url, what)
 
     async def stop(self) -> None:
         if not self._running:
@@ -660,10 +691,33 @@ class MavsdkTransport(VehicleTransport):
         await anyio.to_thread.run_sync(self._create_plugins, system)
         self._accepting = True
         logger.info("MAVSDK bound to system %d on %s", self._sysid, self._mavsdk_url)
-        for topic, rate in self._rates.items():
+        self._schedule_stream_requests()
+
+    def _schedule_stream_requests(self) -> None:
+        """Ask for the telemetry streams (on binding, after a reboot or a link outage: an
+        autopilot that rebooted forgets them, and MAVSDK does not ask again on its own)."""
+        self._streams_pending = True
+        if self._tg is not None and not self._streams_task_running:
+            self._streams_task_running = True
+            self._tg.start_soon(self._guarded, self._stream_request_task, "stream requests")
+
+    async def _stream_request_task(self) -> None:
+        try:
+            while self._streams_pending:
+                self._streams_pending = False
+                await self._request_streams()
+        finally:
+            self._streams_task_running = False
+
+    async def _request_streams(self) -> None:
+        self._last_stream_request = self._clock.monotonic()
+        for topic, rate in list(self._rates.items()):
             try:
                 await self.set_stream_rate(topic, rate)
-            except (CommandRejectedError, CommandTimeoutError, NotConnectedError) as exc:
+            except NotConnectedError as exc:
+                logger.info("stream requests interrupted (%s); retried when the link returns", exc)
+                return
+            except (CommandRejectedError, CommandTimeoutError) as exc:
                 logger.warning("stream rate for %s at %g Hz not set: %s", topic, rate, exc)
         # ask for GPS_GLOBAL_ORIGIN once (ArduPilot sends it once at boot, PX4 on request);
         # it arrives through the MavlinkDirect subscription, the reply is only a fallback
@@ -678,6 +732,18 @@ class MavsdkTransport(VehicleTransport):
                     round(origin.altitude_m, 3),  # a float32 in MAVSDK, mm on the wire
                     self._clock.monotonic(),
                 )
+        self._streams_requested.set()
+
+    async def wait_streams_requested(self, timeout: float) -> None:
+        """Wait until the on-connect stream requests were answered (or failed)."""
+        with self._clock.fail_after(timeout):
+            await self._streams_requested.wait()
+
+    def _rebooted(self, reason: str) -> None:
+        self._reboots += 1
+        logger.warning("autopilot %s rebooted (%s)", self._sysid, reason)
+        self._param_types.clear()
+        self._schedule_stream_requests()
 
     def _find_system(self) -> Any:
         """Blocking: the wanted autopilot among MAVSDK's systems, or None yet."""
@@ -726,6 +792,7 @@ class MavsdkTransport(VehicleTransport):
             await self._clock.sleep(0.25)
             if self._connected and self._clock.monotonic() - self._last_rx > self._link_timeout:
                 self._connected = False
+                self._lost_once = True
                 logger.warning(
                     "autopilot %s on %s silent for %.1f s: link lost",
                     self._sysid,
@@ -733,6 +800,29 @@ class MavsdkTransport(VehicleTransport):
                     self._link_timeout,
                 )
                 self._publish_disconnected(self._clock.monotonic())
+            elif self._streams_stalled():
+                logger.info(
+                    "autopilot %s: the attitude stream stopped while the link is up (a reboot "
+                    "that forgot the stream rates?); asking for the streams again",
+                    self._sysid,
+                )
+                self._schedule_stream_requests()
+
+    STREAM_STALL: float = 2.0
+    """Seconds without a requested ATTITUDE while other messages arrive before the streams are
+    asked for again: an ArduPilot that rebooted within ``link_timeout`` (its TCP link dropped
+    and MAVSDK reconnected) keeps sending heartbeats but forgot every stream rate."""
+
+    def _streams_stalled(self) -> bool:
+        if not (self._connected and self._streams_requested.is_set()):
+            return False
+        if self._rates.get("attitude", 0.0) <= 0.0 or self._streams_task_running:
+            return False
+        now = self._clock.monotonic()
+        return (
+            self.telemetry.attitude.age() > self.STREAM_STALL
+            and now - self._last_stream_request > 2.0 * self.STREAM_STALL
+        )
 
     def _set_firmware(self, fw: Firmware | None) -> None:
         if fw is None or self._fixed_firmware is not None or fw is self._firmware:
@@ -762,6 +852,12 @@ class MavsdkTransport(VehicleTransport):
     def silence(self) -> float:
         """Seconds since the autopilot last sent anything MAVSDK delivered (inf: never)."""
         return max(0.0, self._clock.monotonic() - self._last_rx)
+
+    @property
+    def reboots(self) -> int:
+        """Reboots noticed: ATTITUDE's boot time going back by more than a second, or the
+        heartbeat back in BOOT after having left it (as the MAVLink transport)."""
+        return self._reboots
 
     @property
     def firmware(self) -> Firmware | None:
@@ -850,6 +946,12 @@ class MavsdkTransport(VehicleTransport):
             status = SystemStatus(int(f.get("system_status", 0)))
         except ValueError:
             status = SystemStatus.UNINIT
+        if status is SystemStatus.BOOT:
+            if self._left_boot:
+                self._left_boot = False
+                self._rebooted("heartbeat status went back to BOOT")
+        else:
+            self._left_boot = True
         state = VehicleState(
             connected=True,
             armed=bool(base & 0x80),
@@ -888,6 +990,14 @@ class MavsdkTransport(VehicleTransport):
         if not (math.isfinite(att.roll) and math.isfinite(att.pitch) and math.isfinite(att.yaw)):
             raise ValueError(f"non-finite attitude {e}")
         self._roll, self._pitch, self._yaw = att.roll, att.pitch, att.yaw
+        boot_us = int(e.timestamp_us)  # ATTITUDE's time_boot_ms
+        if boot_us > 0:
+            last = self._boot_us
+            self._boot_us = boot_us
+            if last is not None and boot_us + 1_000_000 < last:
+                self._rebooted(
+                    f"boot time went back from {last // 1000} ms to {boot_us // 1000} ms"
+                )
         self._pub(self.telemetry.attitude, att)
         self._pub(self.telemetry.heading, heading)
 
@@ -1255,8 +1365,9 @@ class MavsdkTransport(VehicleTransport):
     )
 
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
-        """Telemetry ``set_rate_*`` (0: the autopilot's default rate, negative: stop).
-        ``origin`` has no MAVSDK rate setter: ``CapabilityNotSupportedError``."""
+        """Telemetry ``set_rate_*`` (0: the autopilot's default rate, negative: stop). The rate
+        is kept and asked for again after a reboot or an outage. ``origin`` has no MAVSDK rate
+        setter: ``CapabilityNotSupportedError``."""
         self.capabilities.require(Feature.STREAM_RATES)
         if topic not in STREAM_TOPICS:
             raise ValueError(f"no stream rate for topic {topic!r}; one of {sorted(STREAM_TOPICS)}")
@@ -1273,6 +1384,7 @@ class MavsdkTransport(VehicleTransport):
             getattr(self._telem, setter),
             rate if rate >= 0 else -1.0,
         )
+        self._rates[topic] = rate  # asked for again after a reboot or an outage
 
     async def set_gps_global_origin(
         self, latitude: float, longitude: float, altitude_amsl: float
