@@ -561,12 +561,18 @@ class MavsdkTransport(VehicleTransport):
                     self._threads -= 1
 
         self._sent += 1
+        started = self._clock.monotonic()
         try:
             bound = self._call_timeout if limit is None else limit
             with self._clock.move_on_after(bound) as scope:
                 return await anyio.to_thread.run_sync(work, abandon_on_cancel=True)
         except _mavsdk.MavsdkError as exc:
-            raise (translate or self._translate)(what, exc) from exc
+            err = (translate or self._translate)(what, exc)
+            if isinstance(err, CommandTimeoutError):
+                err = CommandTimeoutError(
+                    err.command, max(0.0, self._clock.monotonic() - started), err.attempts
+                )
+            raise err from exc
         if scope.cancelled_caught:
             if translate is not None:
                 raise translate(what, TimeoutError(f"no answer within {bound:.1f} s"))
@@ -580,7 +586,9 @@ class MavsdkTransport(VehicleTransport):
         if name in _LINK_ERRORS:
             return NotConnectedError(f"{what}: {detail}; the autopilot is not connected")
         if name == "TIMEOUT":
-            return CommandTimeoutError(f"{what} ({detail})", self._call_timeout)
+            return CommandTimeoutError(
+                f"{what} ({detail}, after MAVSDK's own retransmissions)", self._call_timeout
+            )
         if name in _ARGUMENT_ERRORS:
             return ValueError(f"{what}: {detail}: MAVSDK refused the arguments")
         if name == "NO_SETPOINT_SET":
@@ -626,11 +634,14 @@ class MavsdkTransport(VehicleTransport):
             await anyio.to_thread.run_sync(
                 self._mavsdk.add_any_connection_with_handle, self._mavsdk_url
             )
-        except _mavsdk.MavsdkError as exc:
+        except BaseException as exc:
             mavsdk_obj, self._mavsdk = self._mavsdk, None
-            await anyio.to_thread.run_sync(mavsdk_obj.destroy)
+            with anyio.CancelScope(shield=True):
+                await anyio.to_thread.run_sync(mavsdk_obj.destroy)
             self._closed = True
-            raise NotConnectedError(f"MAVSDK could not open {self._mavsdk_url}: {exc}") from exc
+            if isinstance(exc, _mavsdk.MavsdkError):
+                raise NotConnectedError(f"MAVSDK could not open {self._mavsdk_url}: {exc}") from exc
+            raise
         tg = anyio.create_task_group()
         await tg.__aenter__()
         self._tg = tg
@@ -683,12 +694,12 @@ class MavsdkTransport(VehicleTransport):
             system = await anyio.to_thread.run_sync(self._find_system)
             if system is None:
                 await self._clock.sleep(0.1)
-        self._system = system
         self._sysid = int(system.get_system_id())
         if self._firmware is None:
             fw = {1: Firmware.PX4, 2: Firmware.ARDUPILOT}.get(int(system.autopilot_type()))
             self._set_firmware(fw)
         await anyio.to_thread.run_sync(self._create_plugins, system)
+        self._system = system  # commands are accepted from here on: the plugins exist
         self._accepting = True
         logger.info("MAVSDK bound to system %d on %s", self._sysid, self._mavsdk_url)
         self._schedule_stream_requests()
