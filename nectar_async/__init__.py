@@ -47,7 +47,7 @@ from nectar_async.types import (
     Vec3,
     VehicleState,
 )
-from nectar_async.vehicle import ArduPilotDrone, Px4Drone, VehicleDrone, connect
+from nectar_async.vehicle import ArduPilotDrone, Px4Drone, VehicleDrone, connect, connect_all
 
 __version__ = "0.1.0"
 
@@ -100,4 +100,5 @@ __all__ = [
     "VehicleState",
     "__version__",
     "connect",
+    "connect_all",
 ]

@@ -42,6 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, default=1, help="number of vehicles (sysid 1..N)")
     p.add_argument("--home", type=_home, default=None, help="LAT,LON,ALT_AMSL")
     p.add_argument("--spacing", type=float, default=0.0, help="metres east between vehicles")
+    p.add_argument(
+        "--shared-port",
+        action="store_true",
+        help="every vehicle on one port (ArduPilot: --tcp-port; PX4: --udp-local/--udp-remote), "
+        "as behind a MAVLink router",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--bind", default="127.0.0.1", help="address to bind (default loopback)")
     p.add_argument("--tcp-port", type=int, default=5760, help="ArduPilot TCP base port (+10*i)")
@@ -136,6 +142,7 @@ def make_simulator(args: argparse.Namespace) -> Simulator:
         udp_local_base_port=args.udp_local,
         udp_remote_base_port=args.udp_remote or None,
         spacing=args.spacing,
+        shared_port=args.shared_port,
         legacy_wpnav=args.legacy_params,
         boot_time=args.boot_time,
         ekf_time=args.ekf_time,

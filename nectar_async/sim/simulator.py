@@ -13,6 +13,7 @@ from typing import Any, Self
 
 from .config import DEFAULT_HOME_ARDUPILOT, DEFAULT_HOME_PX4, VehicleOptions
 from .geodesy import LocalTangentPlane
+from .links import Link, TcpServerEndpoint, UdpEndpoint
 from .vehicle import SimVehicle
 
 log = logging.getLogger(__name__)
@@ -56,6 +57,13 @@ class Simulator:
     ``options`` is the template :class:`VehicleOptions`; keyword arguments of
     VehicleOptions (``ekf_time``, ``legacy_wpnav``, ``vio``, ...) can be given
     directly. ``spacing`` places vehicle i ``i*spacing`` metres east of home.
+
+    ``shared_port=True`` puts every vehicle on *one* endpoint, as a MAVLink router or
+    a mesh radio does: ArduPilot's TCP server on ``tcp_base_port``, PX4's UDP socket on
+    ``udp_local_base_port`` sending to ``udp_remote_base_port``. Every vehicle sends
+    through it (each with its own system id) and sees every message that arrives (each
+    ignores what is addressed to another system). Vehicles on a shared port share the
+    signing configuration of vehicle 1.
     """
 
     def __init__(
@@ -73,6 +81,7 @@ class Simulator:
         udp_remote_base_port: int | None = 14540,
         options: VehicleOptions | None = None,
         spacing: float = 0.0,
+        shared_port: bool = False,
         **option_overrides: Any,
     ) -> None:
         if firmware not in FIRMWARES:
@@ -119,17 +128,49 @@ class Simulator:
                 remote = udp_remote_base_port + i if udp_remote_base_port else None
                 v = SimVehicle(i, firmware, opts, rng, host, None, bind, remote)
             self.vehicles.append(v)
+        self.shared_port = shared_port
+        self._shared: TcpServerEndpoint | UdpEndpoint | None = None
+        if shared_port:
+            self._share_one_endpoint(tcp_base_port, udp_local_base_port, udp_remote_base_port)
+
+    def _share_one_endpoint(self, tcp_port: int, udp_local: int, udp_remote: int | None) -> None:
+        first = self.vehicles[0]
+        if self.firmware == "ardupilot":
+            tcp = TcpServerEndpoint(self.host, tcp_port, self._dispatch, first.signing)
+            tcp.on_connect = self._dispatch_connect
+            self._shared = tcp
+            for v in self.vehicles:
+                v.share_endpoint(tcp, None)
+        else:
+            host = self.host if self.host != "0.0.0.0" else "127.0.0.1"
+            remote = (host, udp_remote) if udp_remote else None
+            udp = UdpEndpoint(self.host, udp_local, remote, self._dispatch, signing=first.signing)
+            self._shared = udp
+            for v in self.vehicles:
+                v.share_endpoint(None, udp)
+
+    def _dispatch(self, msgs: list[Any], link: Link) -> None:
+        for v in self.vehicles:
+            v.on_shared_messages(msgs, link)
+
+    def _dispatch_connect(self, link: Link) -> None:
+        for v in self.vehicles:
+            v.on_shared_connect(link)
 
     # ------------------------------------------------------------ lifecycle
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
         now = loop.time()
         try:
+            if self._shared is not None:
+                await self._shared.start()
             for v in self.vehicles:
                 await v.start(now)
         except BaseException:
             for v in self.vehicles:
                 await v.stop()
+            if self._shared is not None:
+                await self._shared.stop()
             raise
         self.stats = TickStats(started=now)
         self._task = asyncio.create_task(self._run(), name="nectar-sim-tick")
@@ -142,6 +183,8 @@ class Simulator:
             self._task = None
         for v in self.vehicles:
             await v.stop()
+        if self._shared is not None:
+            await self._shared.stop()
 
     async def __aenter__(self) -> Self:
         await self.start()

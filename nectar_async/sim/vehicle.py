@@ -87,6 +87,7 @@ class SimVehicle:
         self.set_signing_key(opts.signing_key)
         self._tcp: TcpServerEndpoint | None = None
         self._udp: UdpEndpoint | None = None
+        self._owns_endpoints = True
         if tcp_port is not None:
             self._tcp = TcpServerEndpoint(host, tcp_port, self._on_messages, self.signing)
             self._tcp.on_connect = self._on_tcp_connect
@@ -129,16 +130,26 @@ class SimVehicle:
         old = self.ap
         self.ap = self._make_autopilot(now)
         self.ap.body.wind = old.body.wind
+        if not self._owns_endpoints:
+            return
         if self._tcp is not None:
             await self._tcp.start()
         if self._udp is not None:
             await self._udp.start()
 
     async def stop(self) -> None:
+        if not self._owns_endpoints:
+            return
         if self._tcp is not None:
             await self._tcp.stop()
         if self._udp is not None:
             await self._udp.stop()
+
+    def share_endpoint(self, tcp: TcpServerEndpoint | None, udp: UdpEndpoint | None) -> None:
+        """Send through an endpoint the simulator owns and shares between its vehicles (a
+        MAVLink router's one port); the simulator feeds this vehicle what arrives there."""
+        self._tcp, self._udp = tcp, udp
+        self._owns_endpoints = False
 
     # ------------------------------------------------------------ endpoints
     @property
@@ -188,6 +199,15 @@ class SimVehicle:
         }
 
     # ------------------------------------------------------------- messages
+    def on_shared_messages(self, msgs: list[Any], link: Link) -> None:
+        """Messages that arrived on the shared endpoint (every vehicle sees every message;
+        each autopilot ignores what is addressed to another system)."""
+        self._on_messages(msgs, link)
+
+    def on_shared_connect(self, link: Link) -> None:
+        """A client connected to the shared TCP endpoint."""
+        self._on_tcp_connect(link)
+
     def _on_tcp_connect(self, link: Link) -> None:
         # ArduPilot answers a new TCP client with a HEARTBEAT at once (two back to back
         # right after connect in the recording)
@@ -278,7 +298,7 @@ class SimVehicle:
             self.ap.body.terrain = old.body.terrain
             if self._tcp is not None:
                 self._tcp.accepting = True
-            if self._udp is not None:
+            if self._udp is not None and self._owns_endpoints:
                 self._udp.reset_remote()
         # A tick's telemetry leaves in one TCP write (one segment, one wake-up
         # of the client) instead of one per message.
@@ -534,6 +554,7 @@ class SimVehicle:
         self.reboots += 1
         self.offline_until = now + downtime
         self._reboot_done_pending = True
-        if self._tcp is not None:
+        if self._tcp is not None and self._owns_endpoints:
+            # (behind a shared port the router stays up: only this vehicle goes quiet)
             self._tcp.accepting = False
             self._tcp.drop_clients()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from nectar_async.vehicle.ardupilot import ArduPilotDrone
 from nectar_async.vehicle.capabilities import CAPABILITY_MATRIX, Capabilities, CapabilityRow
-from nectar_async.vehicle.connect import Connection, connect
+from nectar_async.vehicle.connect import Connection, connect, connect_all
 from nectar_async.vehicle.drone import TakeoffPose, VehicleDrone
 from nectar_async.vehicle.navigator import VehicleNavigator
 from nectar_async.vehicle.px4 import Px4Drone
@@ -22,4 +22,5 @@ __all__ = [
     "VehicleDrone",
     "VehicleNavigator",
     "connect",
+    "connect_all",
 ]

@@ -16,7 +16,8 @@ task the drone and the transport started.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Mapping
+from collections.abc import AsyncIterator, Callable, Mapping
+from contextlib import AsyncExitStack, asynccontextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
@@ -30,7 +31,7 @@ from nectar_async.vehicle.drone import PidSource, VehicleDrone
 from nectar_async.vehicle.px4 import Px4Drone
 from nectar_async.vehicle.setpoint_config import SetpointConfig
 
-__all__ = ["Connection", "FirmwareChoice", "connect", "drone_class"]
+__all__ = ["Connection", "FirmwareChoice", "connect", "connect_all", "drone_class"]
 
 logger = logging.getLogger(__name__)
 
@@ -243,3 +244,87 @@ def connect(
         drone_kwargs=kwargs,
         transport_kwargs=signing,
     )
+
+
+@asynccontextmanager
+async def connect_all(
+    url: str,
+    *,
+    count: int,
+    firmware: FirmwareChoice = "auto",
+    timeout: float = 15.0,
+    is_indoor: bool = False,
+    pose_source: PoseSource | None = None,
+    pid_config_file: str | Path | None = None,
+    pid_config: PidSource | None = None,
+    simulator: bool = False,
+    setpoint_config: SetpointConfig | Mapping[str, Any] | str | Path | None = None,
+    sequencer_constants: Mapping[str, float] | None = None,
+    clock: Clock = system_clock,
+    signing_key: bytes | None = None,
+    require_signing: bool = False,
+) -> AsyncIterator[list[VehicleDrone]]:
+    """Connect to ``count`` vehicles sharing one link (a MAVLink router's port, a mesh
+    radio, a simulator with ``shared_port=True``)::
+
+        async with nectar_async.connect_all("udpin://0.0.0.0:14540", count=3) as drones:
+            async with anyio.create_task_group() as tg:
+                for d in drones:
+                    tg.start_soon(d.takeoff, 2.0)
+
+    One socket is opened; it waits (up to ``timeout``) until ``count`` autopilots are
+    heard and yields one drone per autopilot, sorted by system id, each with its own
+    transport on the shared link. Fewer autopilots than ``count`` raise
+    ``NotConnectedError`` naming those found. The other arguments are those of
+    :func:`connect` and apply to every drone. Leaving the block stops every drone, then
+    the link. The MAVLink transport only (``mavsdk:`` URLs are refused).
+    """
+    if url.startswith(MAVSDK_PREFIX):
+        raise ValueError(
+            f"{url}: connect_all shares one MAVLink link between drones; the MAVSDK transport "
+            "connects one vehicle (use connect())"
+        )
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise ValueError(f"count must be an integer >= 1, got {count!r}")
+    if not timeout > 0:
+        raise ValueError(f"timeout must be > 0 s, got {timeout}")
+    choice = _firmware_choice(firmware)
+    drone_kwargs: dict[str, Any] = {
+        "is_indoor": is_indoor,
+        "pose_source": pose_source,
+        "pid_config_file": pid_config_file,
+        "pid_config": pid_config,
+        "simulator": simulator,
+        "setpoint_config": setpoint_config,
+        "clock": clock,
+        "sequencer_constants": sequencer_constants,
+    }
+    link_options: dict[str, Any] = {}
+    if signing_key is not None or require_signing:
+        link_options = {"signing_key": signing_key, "require_signing": require_signing}
+    from nectar_async.transport.mavlink import discover_vehicles
+
+    async with (
+        discover_vehicles(
+            url, count=count, timeout=timeout, clock=clock, **link_options
+        ) as transports,
+        AsyncExitStack() as stack,
+    ):
+        drones: list[VehicleDrone] = []
+        for transport in transports:
+            fw = choice or transport.firmware
+            if fw is None:
+                raise NotConnectedError(
+                    f"system {transport.system_id} on {url} names no known autopilot; "
+                    "pass firmware='ardupilot' or 'px4'"
+                )
+            drone = drone_class(fw)(transport, **drone_kwargs)
+            await stack.enter_async_context(drone)
+            drones.append(drone)
+        logger.info(
+            "connected to %d vehicles on %s: systems %s",
+            len(drones),
+            url,
+            ", ".join(str(t.system_id) for t in transports),
+        )
+        yield drones
