@@ -14,6 +14,7 @@ import logging
 import math
 
 from nectar_async.errors import CommandTimeoutError, ParameterError
+from nectar_async.transport.base import Feature
 from nectar_async.types import Firmware
 from nectar_async.vehicle.capabilities import Capabilities
 from nectar_async.vehicle.drone import SpeedAxis, VehicleDrone
@@ -107,6 +108,7 @@ class ArduPilotDrone(VehicleDrone):
         self._radius = radius
 
     async def _change_speed(self, speed: float, axis: SpeedAxis) -> None:
+        self._transport.capabilities.require(Feature.SPEED_CHANGE)
         await self._transport.change_speed(speed, axis)
 
     async def _load_firmware_config(self) -> None:

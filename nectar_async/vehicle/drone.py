@@ -50,7 +50,7 @@ from nectar_async.frames import heading_to_yaw, rotate_xy
 from nectar_async.geo.geoid import checked_latitude, checked_longitude
 from nectar_async.geo.gps import GPSUtils
 from nectar_async.telemetry import Topic
-from nectar_async.transport.base import SpeedKind, TransportTelemetry, VehicleTransport
+from nectar_async.transport.base import Feature, SpeedKind, TransportTelemetry, VehicleTransport
 from nectar_async.types import (
     AltitudeSource,
     Attitude,
@@ -1289,6 +1289,7 @@ class VehicleDrone(ABC):
         if not -1.0 <= v <= 1.0:
             raise ValueError(f"actuator value must be within [-1, 1], got {v}")
         self._require_ready("set_actuator")
+        self._transport.capabilities.require(Feature.ACTUATORS)
         await self._transport.set_actuator(index, v)
 
     async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
@@ -1298,6 +1299,7 @@ class VehicleDrone(ABC):
         if isinstance(instance, bool) or not isinstance(instance, int) or instance < 1:
             raise ValueError(f"gripper instance must be an integer >= 1, got {instance!r}")
         self._require_ready("set_gripper")
+        self._transport.capabilities.require(Feature.GRIPPER)
         await self._transport.set_gripper(grab, instance=instance)
 
     async def set_setpoint_config(

@@ -6,6 +6,7 @@ real PymavlinkTransport over real sockets: nothing is mocked.
 
 from __future__ import annotations
 
+import socket
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -20,18 +21,31 @@ Simulator = sim_mod.Simulator
 SIM_FAST: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
 SEQ_FAST = {"_SPIN_UP_DELAY": 0.3}
 FIRMWARES = ["ardupilot", "px4"]
+TRANSPORTS = ["mavlink", "mavsdk"]
+"""The transports the end-to-end suite flies with (``flight(..., transport=)``)."""
 
 
-def sim_ports(firmware: str) -> dict[str, Any]:
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def sim_ports(firmware: str, transport: str = "mavlink") -> dict[str, Any]:
     if firmware == "ardupilot":
         return {"tcp_base_port": 0}
+    if transport == "mavsdk":  # MAVSDK listens (udpin) where PX4 sends, as with SITL
+        return {"udp_local_base_port": 0, "udp_remote_base_port": _free_udp_port()}
     return {"udp_local_base_port": 0, "udp_remote_base_port": None}
 
 
 @asynccontextmanager
-async def simulator(firmware: str, count: int = 1, **kwargs: Any) -> AsyncIterator[Any]:
+async def simulator(
+    firmware: str, count: int = 1, *, transport: str = "mavlink", **kwargs: Any
+) -> AsyncIterator[Any]:
     opts = {**SIM_FAST, **kwargs}
-    async with Simulator(firmware=firmware, count=count, **sim_ports(firmware), **opts) as sim:
+    ports = sim_ports(firmware, transport)
+    async with Simulator(firmware=firmware, count=count, **ports, **opts) as sim:
         yield sim
 
 
@@ -41,16 +55,21 @@ async def flight(
     *,
     sim_kwargs: dict[str, Any] | None = None,
     fast: bool = True,
+    transport: str = "mavlink",
     **connect_kwargs: Any,
 ) -> AsyncIterator[tuple[Any, Any, VehicleDrone]]:
-    """(sim, sim vehicle 0, drone) with the simulator running and the drone connected."""
-    async with simulator(firmware, **(sim_kwargs or {})) as sim:
+    """(sim, sim vehicle 0, drone) with the simulator running and the drone connected
+    through ``transport`` ("mavlink": the built-in one; "mavsdk": MavsdkTransport)."""
+    if transport == "mavsdk":
+        pytest.importorskip("mavsdk")
+    async with simulator(firmware, transport=transport, **(sim_kwargs or {})) as sim:
         v = sim.vehicles[0]
+        url = v.connection_string if transport == "mavlink" else "mavsdk:" + v.mavsdk_address
         kwargs: dict[str, Any] = {"simulator": True, "timeout": 10.0}
         if fast:
             kwargs["sequencer_constants"] = SEQ_FAST
         kwargs.update(connect_kwargs)
-        async with connect(v.connection_string, **kwargs) as drone:
+        async with connect(url, **kwargs) as drone:
             yield sim, v, drone
 
 

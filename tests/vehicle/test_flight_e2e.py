@@ -19,14 +19,16 @@ from nectar_async.frames import rotate_xy
 from nectar_async.geo.gps import GPSUtils
 from nectar_async.types import (
     AltitudeSource,
+    LocalPose,
     MoveReference,
     NavigationMethod,
     PoseSource,
     RTLMethod,
+    Vec3,
 )
 from nectar_async.vehicle import VehicleDrone
 
-from .flight_helpers import FIRMWARES, enu, flight
+from .flight_helpers import FIRMWARES, TRANSPORTS, enu, flight
 
 pytestmark = [pytest.mark.flight, pytest.mark.timeout(150)]
 
@@ -94,11 +96,12 @@ async def test_default_constants_flight(firmware: str) -> None:
         await drone.state.wait_for(lambda s: not s.armed, 20.0)
 
 
+@pytest.mark.parametrize("transport", TRANSPORTS)
 @pytest.mark.parametrize("firmware", FIRMWARES)
-async def test_matrix_move_to_gps_pose_source(firmware: str) -> None:
+async def test_matrix_move_to_gps_pose_source(firmware: str, transport: str) -> None:
     """Every supported move_to / move_velocity row with the GPS pose source, plus the
-    unsupported rows, which raise before anything is sent."""
-    async with flight(firmware) as (_sim, v, drone):
+    unsupported rows, which raise before anything is sent; over every transport."""
+    async with flight(firmware, transport=transport) as (_sim, v, drone):
         assert drone.pose_source is PoseSource.GPS
         await raises_before_sending(drone, drone.move_to(x=1.0, reference=WORLD), "WORLD")
         assert await drone.takeoff(2.0)
@@ -158,9 +161,10 @@ async def test_matrix_move_to_gps_pose_source(firmware: str) -> None:
         assert await drone.land()
 
 
+@pytest.mark.parametrize("transport", TRANSPORTS)
 @pytest.mark.parametrize("firmware", FIRMWARES)
-async def test_move_to_gps_rows_and_rtl_navigate(firmware: str) -> None:
-    async with flight(firmware) as (_sim, v, drone):
+async def test_move_to_gps_rows_and_rtl_navigate(firmware: str, transport: str) -> None:
+    async with flight(firmware, transport=transport) as (_sim, v, drone):
         assert await drone.takeoff(2.0)
         home_lat, home_lon, _home_amsl = v.home
         for i, method in enumerate((PID, EKF, GLOB)):
@@ -180,11 +184,30 @@ async def test_move_to_gps_rows_and_rtl_navigate(firmware: str) -> None:
         assert not drone.is_airborne
 
 
+async def _forward_truth_as_vision(v: Any, drone: VehicleDrone) -> None:
+    """A vision system of the test's own: the simulator's truth, sent at 30 Hz through the
+    transport's vision-pose intent (what a user's VIO / motion capture does)."""
+    while True:
+        x, y, z = enu(v)
+        await drone.transport.send_vision_pose(LocalPose(Vec3(x, y, z), float(v.yaw)))
+        await anyio.sleep(1 / 30)
+
+
+@pytest.mark.parametrize("transport", TRANSPORTS)
 @pytest.mark.parametrize("firmware", FIRMWARES)
-async def test_vision_pose_source_rows(firmware: str) -> None:
-    """VISION pose source (raw VIO pose from the simulator's VIO component)."""
-    async with flight(firmware, sim_kwargs={"vio": True, "vio_drift": 0.0},
-                      pose_source=PoseSource.VISION) as (_sim, _v, drone):  # fmt: skip
+async def test_vision_pose_source_rows(firmware: str, transport: str) -> None:
+    """VISION pose source: over MAVLink the raw VIO pose of the simulator's VIO component
+    (its ODOMETRY); MAVSDK does not read another component's ODOMETRY, so there the pose
+    is forwarded with ``send_vision_pose``, as a user's own vision system would."""
+    vio = transport == "mavlink"
+    sim_kwargs = {"vio": True, "vio_drift": 0.0} if vio else {}
+    async with (
+        flight(firmware, transport=transport, sim_kwargs=sim_kwargs,
+               pose_source=PoseSource.VISION) as (_sim, v, drone),
+        anyio.create_task_group() as tg,
+    ):  # fmt: skip
+        if not vio:
+            tg.start_soon(_forward_truth_as_vision, v, drone)
         await drone.vision_pose.wait_value(5.0)
         await raises_before_sending(drone, drone.move_to(x=1.0, method=GLOB), "needs GPS")
         await raises_before_sending(drone, drone.move_to_gps(0.0, 0.0, 2.0), "needs GPS")
@@ -205,6 +228,7 @@ async def test_vision_pose_source_rows(firmware: str) -> None:
             )  # fmt: skip
             assert ok, (method, alt, ref)
         assert await drone.land()
+        tg.cancel_scope.cancel()
 
 
 @pytest.mark.parametrize("firmware", FIRMWARES)

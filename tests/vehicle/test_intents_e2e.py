@@ -8,17 +8,31 @@ from __future__ import annotations
 
 import pytest
 
-from .flight_helpers import FIRMWARES, flight
+from nectar_async.errors import CapabilityNotSupportedError
+from nectar_async.transport.base import Feature
+
+from .flight_helpers import FIRMWARES, TRANSPORTS, flight
 
 pytestmark = [pytest.mark.flight, pytest.mark.timeout(60)]
 
 
+@pytest.mark.parametrize("transport", TRANSPORTS)
 @pytest.mark.parametrize("firmware", FIRMWARES)
-async def test_actuator_gripper_and_speed_reach_the_autopilot(firmware: str) -> None:
-    async with flight(firmware) as (_sim, v, drone):
+async def test_actuator_gripper_and_speed_reach_the_autopilot(
+    firmware: str, transport: str
+) -> None:
+    async with flight(firmware, transport=transport) as (_sim, v, drone):
         await drone.state.wait_for(lambda s: s.connected, timeout=5)
-        await drone.set_actuator(2, 0.5)
-        assert v.actuators.get(2) == pytest.approx(0.5)
+        if drone.transport.capabilities.supports(Feature.ACTUATORS):
+            await drone.set_actuator(2, 0.5)
+            assert v.actuators.get(2) == pytest.approx(0.5)
+        else:  # MAVSDK on ArduPilot (declared): refused before anything is sent
+            assert transport == "mavsdk" and firmware == "ardupilot"
+            sent = drone.transport.link_stats().sent
+            with pytest.raises(CapabilityNotSupportedError, match="actuator"):
+                await drone.set_actuator(2, 0.5)
+            assert drone.transport.link_stats().sent == sent
+            assert v.actuators.get(2) is None
         await drone.set_gripper(True)
         assert v.grippers.get(1) == 1
         await drone.set_gripper(False, instance=2)
