@@ -43,7 +43,6 @@ from nectar_async.errors import (
     MotionTimeoutError,
     NotArmedError,
     NotConnectedError,
-    TransportClosedError,
 )
 from nectar_async.events import EventStream, FlightEvent
 from nectar_async.frames import heading_to_yaw, rotate_xy
@@ -80,6 +79,14 @@ from nectar_async.vehicle.navigator import VehicleNavigator, altitude_source_rea
 from nectar_async.vehicle.params import VehicleParams
 from nectar_async.vehicle.sequencer import FlightSequencer
 from nectar_async.vehicle.setpoint_config import SetpointConfig
+from nectar_async.vehicle.setpoints import (
+    AxisHold,
+    GuidedChannel,
+    HoldTuning,
+    Setpoint,
+    SetpointChannel,
+    VelocitySetpoint,
+)
 from nectar_async.vehicle.targets import (
     LIDAR_ALTITUDE_LIMIT,
     AxisValues,
@@ -110,32 +117,6 @@ class TakeoffPose:
     @property
     def yaw(self) -> float:
         return self.local.yaw
-
-
-@dataclass(frozen=True, slots=True)
-class _AxisHold:
-    """Axes a velocity command does not move, held at their call-time EKF position.
-
-    ``axes`` is the (x, y, z) mask in a world-fixed frame whose ENU yaw is
-    ``frame_yaw`` (x/y are only held when that frame does not turn with the
-    vehicle, i.e. not for a BODY velocity with a yaw rate).
-    """
-
-    point: Vec3
-    frame_yaw: float
-    axes: tuple[bool, bool, bool]
-
-
-@dataclass(frozen=True, slots=True)
-class _Velocity:
-    velocity: Vec3
-    frame: TargetFrame
-    yaw_rate: float | None
-    yaw: float | None
-    hold: _AxisHold | None = None
-
-
-_Setpoint = _Velocity | LocalTarget | GlobalTarget
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,12 +171,9 @@ class VehicleDrone(ABC):
     """A pose older than this (s) is not used for navigation."""
     RANGEFINDER_MAX_AGE: float = 0.6
     DEFAULT_MOVE_TIMEOUT: float = 60.0
-    _pump_keeps_last: bool = False
-    """True when the pump must keep re-sending the last setpoint (PX4 OFFBOARD)."""
-    _velocity_holds_axes: bool = False
-    """True when the SDK must hold the axes a velocity command does not move (PX4: a zero
-    velocity setpoint is not a hold there); False where the FCU does it (ArduPilot GUIDED
-    integrates the velocity into a position target)."""
+    _setpoint_channel: type[SetpointChannel] = GuidedChannel
+    """How this firmware holds setpoints (PX4: :class:`OffboardChannel`, which keeps and
+    streams the last one and holds with positions; see :mod:`nectar_async.vehicle.setpoints`)."""
     HOLD_GAIN: float = 1.0
     """Proportional gain (1/s) of the SDK's hold of an axis a velocity command does not move."""
     HOLD_MAX_SPEED: float = 1.0
@@ -233,8 +211,13 @@ class VehicleDrone(ABC):
         self.navigator = VehicleNavigator(self._port)
         self._takeoff: TakeoffPose | None = None
         self._tg: TaskGroup | None = None
-        self._last_setpoint: _Setpoint | None = None
-        self._last_send = -math.inf
+        self._setpoints = self._setpoint_channel(
+            transport,
+            clock,
+            self._ekf_pose,
+            tuning=HoldTuning(self.HOLD_GAIN, self.HOLD_MAX_SPEED, self.HOLD_BRAKE_DECEL),
+            rate_hz=self.PUMP_RATE_HZ,
+        )
         self._speed_caps: dict[str, float] = {}
         self._vision_fallback_warned = False
         self._closed = False
@@ -680,74 +663,36 @@ class VehicleDrone(ABC):
                     logger.warning("%s interrupted and the hold could not be sent: %s", name, exc)
             raise
 
-    def _held_velocity(self, sp: _Velocity, hold: _AxisHold) -> Vec3:
-        """The commanded velocity plus a P correction towards the hold point on held axes."""
-        p = self._ekf_pose()
-        v = sp.velocity
-        if p is None:
-            return v
-        k, cap = self.HOLD_GAIN, self.HOLD_MAX_SPEED
-        hx, hy, hz = hold.axes
-        cz = max(-cap, min(cap, k * (hold.point.z - p.z))) if hz else 0.0
-        if not (hx or hy):
-            return Vec3(v.x, v.y, v.z + cz)
-        rx, ry = rotate_xy(hold.point.x - p.x, hold.point.y - p.y, -hold.frame_yaw)
-        cx = max(-cap, min(cap, k * rx)) if hx else 0.0
-        cy = max(-cap, min(cap, k * ry)) if hy else 0.0
-        wx, wy = rotate_xy(cx, cy, hold.frame_yaw)
-        return Vec3(v.x + wx, v.y + wy, v.z + cz)
+    # setpoints go through the firmware's channel, which owns the last one ---------------
 
-    async def _send(self, sp: _Setpoint) -> None:
-        t = self._transport
-        if isinstance(sp, _Velocity):
-            v = sp.velocity if sp.hold is None else self._held_velocity(sp, sp.hold)
-            await t.send_velocity_target(v, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw)
-        elif isinstance(sp, LocalTarget):
-            await t.send_local_target(sp)
-        else:
-            await t.send_global_target(sp)
-        self._last_send = self.clock.monotonic()
+    @property
+    def _last_setpoint(self) -> Setpoint | None:
+        return self._setpoints.last
 
-    async def _setpoint_pump(self) -> None:
-        """Re-send the last setpoint at :attr:`PUMP_RATE_HZ` while there is one."""
-        period = 1.0 / self.PUMP_RATE_HZ
-        next_tick = self.clock.monotonic()
-        logger.debug("setpoint pump started at %.0f Hz", self.PUMP_RATE_HZ)
-        while True:
-            sp = self._last_setpoint
-            now = self.clock.monotonic()
-            if sp is not None and now - self._last_send >= 0.9 * period:
-                try:
-                    await self._send(sp)
-                except TransportClosedError:
-                    logger.info("setpoint pump: transport closed, stopping")
-                    return
-                except Exception as exc:
-                    logger.warning("setpoint pump: send failed: %s", exc)
-            next_tick += period
-            if next_tick < now - period:
-                next_tick = now + period
-            await self.clock.sleep_until(next_tick)
+    @_last_setpoint.setter
+    def _last_setpoint(self, sp: Setpoint | None) -> None:
+        self._setpoints.last = sp
 
-    def _hold_setpoint(self) -> _Setpoint:
-        """What "hold" means: a position target at the current pose (the last one known when
-        the link is quiet), or zero velocity when no pose ever arrived."""
-        p = self._ekf_pose() or self.telemetry.local_pose.value
-        if p is None:
-            return _Velocity(Vec3(), TargetFrame.LOCAL, 0.0, None)
-        x, y = p.x, p.y
-        vx, vy = p.velocity.x, p.velocity.y
-        speed = math.hypot(vx, vy)
-        if speed > 0.2:
-            # hold where the vehicle can stop, not where it was: no braking-and-coming-back
-            d = speed * speed / (2.0 * self.HOLD_BRAKE_DECEL)
-            x, y = x + vx / speed * d, y + vy / speed * d
-        return LocalTarget(x, y, p.z, yaw=p.yaw)
+    @property
+    def _pump_keeps_last(self) -> bool:
+        return self._setpoints.keeps_last
+
+    @property
+    def _velocity_holds_axes(self) -> bool:
+        return self._setpoints.holds_axes
+
+    async def _send(self, sp: Setpoint) -> None:
+        await self._setpoints.send(sp)
+
+    def _hold_setpoint(self) -> Setpoint:
+        """What "hold" means: a position target where the vehicle can stop (the last pose
+        known when the link is quiet), or zero velocity when no pose ever arrived."""
+        return self._setpoints.hold_point(self.telemetry.local_pose.value)
 
     async def _hold(self) -> None:
-        """Stop: zero velocity (default) and forget any persistent setpoint."""
-        self._last_setpoint = None
-        await self._send(_Velocity(Vec3(), TargetFrame.LOCAL, 0.0, None))
+        """Stop and hold, the firmware's way (GUIDED: zero velocity; OFFBOARD: a position
+        setpoint kept by the pump)."""
+        await self._setpoints.hold(self.telemetry.local_pose.value)
 
     async def hold(self) -> None:
         """Stop any motion and hold the current position."""
@@ -802,16 +747,11 @@ class VehicleDrone(ABC):
         yaw: float | None = None,
     ) -> None:
         """Publish a velocity setpoint (PX4 also keeps it for the pump)."""
-        sp = _Velocity(velocity, frame, yaw_rate, yaw)
-        if self._pump_keeps_last:
-            self._last_setpoint = sp
-        await self._send(sp)
+        await self._setpoints.velocity(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
 
     async def _emit_position(self, target: LocalTarget | GlobalTarget) -> None:
         """Publish a position setpoint (PX4 also keeps it for the pump)."""
-        if self._pump_keeps_last:
-            self._last_setpoint = target
-        await self._send(target)
+        await self._setpoints.position(target)
 
     @abstractmethod
     async def _change_speed(self, speed: float, axis: SpeedAxis) -> None:
@@ -819,7 +759,7 @@ class VehicleDrone(ABC):
 
     async def _load_firmware_config(self) -> None:
         """Start the setpoint pump; load (and apply, when given) the setpoint configuration."""
-        self.start_task(self._setpoint_pump, name=f"setpoint-pump[{self.url}]")
+        self.start_task(self._setpoints.pump, name=f"setpoint-pump[{self.url}]")
         src = self._setpoint_config_source
         if src is None:
             return
@@ -1194,7 +1134,7 @@ class VehicleDrone(ABC):
             await self._hold()  # a position hold (PX4: the pump streams the hold point)
         return True
 
-    def _velocity_setpoint(self, v: Vec3, wz: float, reference: MoveReference) -> _Velocity:
+    def _velocity_setpoint(self, v: Vec3, wz: float, reference: MoveReference) -> VelocitySetpoint:
         """The setpoint of ``move_velocity``; where the firmware needs it, with the axes the
         command does not move held at their current EKF position (``vz == 0`` is level
         flight; a zero horizontal component holds the cross-track when the axes are fixed in
@@ -1209,20 +1149,20 @@ class VehicleDrone(ABC):
             frame_yaw = p.yaw if p is not None else 0.0
         fixed = reference is not MoveReference.BODY or wz == 0.0
         if reference is MoveReference.BODY and not (p is not None and fixed):
-            return _Velocity(v, TargetFrame.BODY, wz, None, self._z_hold(p, v))
+            return VelocitySetpoint(v, TargetFrame.BODY, wz, None, self._z_hold(p, v))
         ex, ey = rotate_xy(v.x, v.y, frame_yaw)
         world = Vec3(ex, ey, v.z)
         if p is None:
-            return _Velocity(world, TargetFrame.LOCAL, wz, None)
+            return VelocitySetpoint(world, TargetFrame.LOCAL, wz, None)
         axes = (fixed and v.x == 0.0, fixed and v.y == 0.0, v.z == 0.0)
-        hold = _AxisHold(p.position, frame_yaw, axes) if any(axes) else None
-        return _Velocity(world, TargetFrame.LOCAL, wz, None, hold)
+        hold = AxisHold(p.position, frame_yaw, axes) if any(axes) else None
+        return VelocitySetpoint(world, TargetFrame.LOCAL, wz, None, hold)
 
     @staticmethod
-    def _z_hold(p: LocalPose | None, v: Vec3) -> _AxisHold | None:
+    def _z_hold(p: LocalPose | None, v: Vec3) -> AxisHold | None:
         if p is None or v.z != 0.0:
             return None
-        return _AxisHold(p.position, 0.0, (False, False, True))
+        return AxisHold(p.position, 0.0, (False, False, True))
 
     @_done_or_raise("rtl")
     async def rtl(

@@ -28,6 +28,7 @@ from nectar_async.errors import ControlLostError
 from nectar_async.types import Firmware, LocalTarget
 from nectar_async.vehicle.capabilities import Capabilities
 from nectar_async.vehicle.drone import SpeedAxis, VehicleDrone
+from nectar_async.vehicle.setpoints import OffboardChannel
 
 __all__ = ["Px4Drone"]
 
@@ -48,8 +49,7 @@ class Px4Drone(VehicleDrone):
     PRE_STREAM = 0.6
     """Seconds of setpoints streamed before asking for OFFBOARD (PX4 needs some within 1 s)."""
 
-    _pump_keeps_last = True
-    _velocity_holds_axes = True
+    _setpoint_channel = OffboardChannel
 
     @property
     def capabilities(self) -> Capabilities:
@@ -135,12 +135,6 @@ class Px4Drone(VehicleDrone):
                        mode)  # fmt: skip
         self._last_setpoint = self._hold_setpoint()
         await self._enter_offboard()
-
-    async def _hold(self) -> None:
-        """Hold: a position setpoint at the current pose, kept by the pump."""
-        sp = self._hold_setpoint()
-        self._last_setpoint = sp
-        await self._send(sp)
 
     async def _change_speed(self, speed: float, axis: SpeedAxis) -> None:
         await self._transport.set_param(_SPEED_PARAMS[axis], speed)

@@ -138,9 +138,20 @@ async def test_the_facade_refuses_to_block_async_code() -> None:
 
 
 def _interrupt_main_after(delay: float) -> threading.Timer:
-    """Deliver a real SIGINT to the main thread (what Ctrl-C does) after ``delay``."""
+    """Deliver a real SIGINT to the main thread (what Ctrl-C does) after ``delay``.
+
+    The script under test runs with Python's own Ctrl-C handling: in a test process an
+    earlier test's event loop runner may have left its SIGINT handler behind (asyncio's
+    runner cancels its main task on the first Ctrl-C instead of raising), so the default
+    handler is put back first (and named in the failure if it was not in place)."""
     main = threading.main_thread().ident
     assert main is not None and threading.get_ident() == main, "must run in the main thread"
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is not signal.default_int_handler:
+        import warnings
+
+        warnings.warn(f"SIGINT handler was {previous!r}; restored the default", stacklevel=2)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(delay, signal.pthread_kill, args=(main, signal.SIGINT))
     timer.daemon = True
     timer.start()

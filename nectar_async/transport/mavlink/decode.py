@@ -36,6 +36,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from nectar_async.frames import ned_yaw_to_enu
 from nectar_async.transport.base import TransportTelemetry
+from nectar_async.transport.common import StatusTextLog
 from nectar_async.types import (
     Attitude,
     BatteryState,
@@ -61,12 +62,6 @@ __all__ = ["StreamSink", "TelemetryDecoder", "geoid_height", "quaternion_to_eule
 
 logger = logging.getLogger(__name__)
 
-TEXT_REPEAT_QUIET = 60.0
-"""A STATUSTEXT repeated within this many seconds is logged at DEBUG, not again at its level.
-Arming refusals ("PreArm: ...", "Arm: ...", PX4's "Arming denied ...") count as one text: the
-SDK's arming wait reports the latest reason in its own lines."""
-_ARMING_PREFIXES = ("PreArm:", "Arm:", "Arming denied")
-_ARMING_REFUSAL = "\x00arming refusal"
 
 Message = Any
 
@@ -147,18 +142,6 @@ class StreamSink(Protocol):
     def push(self, name: str, value: object) -> None: ...
 
 
-_SEVERITY_LEVEL = {
-    0: logging.CRITICAL,
-    1: logging.CRITICAL,
-    2: logging.ERROR,
-    3: logging.ERROR,
-    4: logging.WARNING,
-    5: logging.INFO,
-    6: logging.INFO,
-    7: logging.DEBUG,
-}
-
-
 class TelemetryDecoder:
     """Decodes the messages of one autopilot into a :class:`TransportTelemetry`.
 
@@ -188,7 +171,7 @@ class TelemetryDecoder:
         self._sensors: dict[int, DistanceReading] = {}
         self._last_gpi = -math.inf
         self._text_chunks: dict[int, list[str]] = {}
-        self._text_logged: dict[str, float] = {}
+        self._texts = StatusTextLog(logger)
         self.last_state: VehicleState | None = None
         self.origin: GeoPoint | None = None
         self.handlers: dict[int, Callable[[Message, float], None]] = {
@@ -393,21 +376,7 @@ class TelemetryDecoder:
         if not text:
             return
         severity = int(m.severity)
-        # an autopilot repeats its refusals (ArduPilot: a PreArm line every 30 s and one per
-        # arming attempt while it is not ready): log a text once, its repeats quietly
-        key = _ARMING_REFUSAL if text.startswith(_ARMING_PREFIXES) else text
-        last = self._text_logged.get(key)
-        repeat = last is not None and now - last < TEXT_REPEAT_QUIET
-        if not repeat:
-            self._text_logged[key] = now
-            if len(self._text_logged) > 64:
-                self._text_logged.pop(next(iter(self._text_logged)))
-        logger.log(
-            logging.DEBUG if repeat else _SEVERITY_LEVEL.get(severity, logging.INFO),
-            "autopilot %d: %s",
-            self.system_id,
-            text,
-        )
+        self._texts.log(self.system_id, text, severity, now)
         self._pub(self.t.status_text, StatusText(text, severity, now))
 
     def odometry(self, m: Message, now: float) -> None:

@@ -42,7 +42,6 @@ import contextlib
 import logging
 import math
 import time
-from collections import deque
 from collections.abc import AsyncIterator, Callable, Mapping, Sequence
 from typing import Any
 
@@ -68,6 +67,7 @@ from nectar_async.transport.base import (
     TransportTelemetry,
     VehicleTransport,
 )
+from nectar_async.transport.common import StreamReader, stream_from
 from nectar_async.transport.mavlink.connection import (
     MavlinkConnection,
     RawListener,
@@ -178,25 +178,6 @@ def _message_id(name_or_id: str | int) -> int:
     return int(msg_id)
 
 
-class _StreamReader:
-    """One ``stream()`` reader: a bounded deque and a wake-up event."""
-
-    __slots__ = ("dropped", "event", "items")
-
-    def __init__(self, maxlen: int) -> None:
-        self.items: deque[tuple[str, object]] = deque(maxlen=maxlen)
-        self.event = anyio.Event()
-        self.dropped = 0
-
-    def push(self, name: str, value: object) -> None:
-        items = self.items
-        if len(items) == items.maxlen:
-            self.dropped += 1
-        items.append((name, value))
-        if not self.event.is_set():
-            self.event.set()
-
-
 class PymavlinkTransport(VehicleTransport):
     """The direct MAVLink transport (see the module docstring)."""
 
@@ -267,7 +248,7 @@ class PymavlinkTransport(VehicleTransport):
         self._codec: ModeCodec | None = mode_codec
         self._firmware: Firmware | None = mode_codec.firmware if mode_codec else None
         self.telemetry = TransportTelemetry(clock)
-        self._sinks: list[_StreamReader] = []
+        self._sinks: list[StreamReader] = []
         self._stream_buffer = stream_buffer
         self._decoder = TelemetryDecoder(
             self.telemetry,
@@ -633,20 +614,8 @@ class PymavlinkTransport(VehicleTransport):
     def link_stats(self) -> LinkStats:
         return self._conn.stats()
 
-    async def stream(self) -> AsyncIterator[tuple[str, object]]:
-        reader = _StreamReader(self._stream_buffer)
-        self._sinks.append(reader)
-        try:
-            while True:
-                while reader.items:
-                    yield reader.items.popleft()
-                if not self._running:
-                    return
-                await reader.event.wait()
-                reader.event = anyio.Event()
-        finally:
-            with contextlib.suppress(ValueError):
-                self._sinks.remove(reader)
+    def stream(self) -> AsyncIterator[tuple[str, object]]:
+        return stream_from(self._sinks, self._stream_buffer, lambda: self._running)
 
     def add_raw_listener(self, callback: RawListener) -> None:
         """``callback(packet, unix_time, incoming)`` for every raw packet on the link."""

@@ -104,6 +104,7 @@ from nectar_async.transport.base import (
     TransportTelemetry,
     VehicleTransport,
 )
+from nectar_async.transport.common import StatusTextLog, StreamReader, stream_from
 from nectar_async.transport.mavlink.decode import geoid_height
 from nectar_async.transport.mavlink.modes import ModeCodec, codec_for_firmware
 from nectar_async.transport.mavsdk import convert
@@ -233,18 +234,6 @@ MAV_AUTOPILOT_INVALID = 8
 _AUTOPILOT_FIRMWARE = {3: Firmware.ARDUPILOT, 12: Firmware.PX4}
 _ORIENTATION_DOWN = 25
 _GPS_FALLBACK_AFTER = 2.0
-_TEXT_REPEAT_QUIET = 60.0
-_ARMING_PREFIXES = ("PreArm:", "Arm:", "Arming denied")
-_SEVERITY_LEVEL = {
-    0: logging.CRITICAL,
-    1: logging.CRITICAL,
-    2: logging.ERROR,
-    3: logging.ERROR,
-    4: logging.WARNING,
-    5: logging.INFO,
-    6: logging.INFO,
-    7: logging.DEBUG,
-}
 _NATIVE_LEVEL = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
 
 # MAVSDK result names -> the MAV_RESULT a refusal is reported as
@@ -292,24 +281,6 @@ def _install_native_log() -> None:
 
 def _finite_or_none(v: float | None) -> float | None:
     return v if v is not None and math.isfinite(v) else None
-
-
-class _StreamReader:
-    """One ``stream()`` reader: a bounded deque and a wake-up event."""
-
-    __slots__ = ("dropped", "event", "items")
-
-    def __init__(self, maxlen: int) -> None:
-        self.items: deque[tuple[str, object]] = deque(maxlen=maxlen)
-        self.event = anyio.Event()
-        self.dropped = 0
-
-    def push(self, name: str, value: object) -> None:
-        if len(self.items) == self.items.maxlen:
-            self.dropped += 1
-        self.items.append((name, value))
-        if not self.event.is_set():
-            self.event.set()
 
 
 Handler = Callable[[Any, float], None]
@@ -396,7 +367,7 @@ class MavsdkTransport(VehicleTransport):
         self._stream_buffer = stream_buffer
         self._forward_native_log = forward_native_log
         self.telemetry = TransportTelemetry(clock)
-        self._sinks: list[_StreamReader] = []
+        self._sinks: list[StreamReader] = []
 
         # MAVSDK objects (created in start / on discovery)
         self._mavsdk: Any = None
@@ -443,7 +414,7 @@ class MavsdkTransport(VehicleTransport):
         self._sats = 0
         self._last_gpi = -math.inf
         self._sensors: dict[int, DistanceReading] = {}
-        self._text_logged: dict[str, float] = {}
+        self._texts = StatusTextLog(logger)
         self._last_state: VehicleState | None = None
         self._param_types: dict[str, type] = {}
         self._reboots = 0
@@ -921,20 +892,8 @@ class MavsdkTransport(VehicleTransport):
             malformed=self._rejected,
         )
 
-    async def stream(self) -> AsyncIterator[tuple[str, object]]:
-        reader = _StreamReader(self._stream_buffer)
-        self._sinks.append(reader)
-        try:
-            while True:
-                while reader.items:
-                    yield reader.items.popleft()
-                if not self._running:
-                    return
-                await reader.event.wait()
-                reader.event = anyio.Event()
-        finally:
-            with contextlib.suppress(ValueError):
-                self._sinks.remove(reader)
+    def stream(self) -> AsyncIterator[tuple[str, object]]:
+        return stream_from(self._sinks, self._stream_buffer, lambda: self._running)
 
     # ================================================================= telemetry in
 
@@ -1114,19 +1073,7 @@ class MavsdkTransport(VehicleTransport):
             return
         # MAVSDK's StatusTextType counts up from DEBUG (0) to EMERGENCY (7): MAV_SEVERITY reversed
         severity = 7 - max(0, min(7, int(st.type)))
-        key = "\x00arming refusal" if text.startswith(_ARMING_PREFIXES) else text
-        last = self._text_logged.get(key)
-        repeat = last is not None and now - last < _TEXT_REPEAT_QUIET
-        if not repeat:
-            self._text_logged[key] = now
-            if len(self._text_logged) > 64:
-                self._text_logged.pop(next(iter(self._text_logged)))
-        logger.log(
-            logging.DEBUG if repeat else _SEVERITY_LEVEL.get(severity, logging.INFO),
-            "autopilot %s: %s",
-            self._sysid,
-            text,
-        )
+        self._texts.log(self._sysid, text, severity, now)
         self._pub(self.telemetry.status_text, StatusText(text, severity, now))
 
     def _on_distance_sensor(self, data: tuple[int, int, dict[str, Any]], now: float) -> None:
