@@ -180,6 +180,13 @@ class Connection:
                 await transport.stop()
 
 
+def _signing_options(key: bytes | None, required: bool) -> dict[str, Any]:
+    """The MAVLink link's signing arguments (none when signing is off)."""
+    if key is None and not required:
+        return {}
+    return {"signing_key": key, "require_signing": required}
+
+
 MAVSDK_PREFIX = "mavsdk:"
 """A connection string starting with this (``mavsdk:udpin://0.0.0.0:14540``) flies through
 the MAVSDK transport (the ``mavsdk`` extra) instead of the built-in MAVLink one."""
@@ -222,19 +229,17 @@ def connect(
       ``signing_key_from_passphrase("...")``); ``require_signing`` drops unsigned and
       wrongly signed packets from the vehicle side too.
     """
-    kwargs: dict[str, Any] = {
-        "is_indoor": is_indoor,
-        "pose_source": pose_source,
-        "pid_config_file": pid_config_file,
-        "pid_config": pid_config,
-        "simulator": simulator,
-        "setpoint_config": setpoint_config,
-        "clock": clock,
-        "sequencer_constants": sequencer_constants,
-    }
-    signing: dict[str, Any] = {}
-    if signing_key is not None or require_signing:
-        signing = {"signing_key": signing_key, "require_signing": require_signing}
+    kwargs: dict[str, Any] = dict(
+        is_indoor=is_indoor,
+        pose_source=pose_source,
+        pid_config_file=pid_config_file,
+        pid_config=pid_config,
+        simulator=simulator,
+        setpoint_config=setpoint_config,
+        clock=clock,
+        sequencer_constants=sequencer_constants,
+    )
+    signing = _signing_options(signing_key, require_signing)
     return Connection(
         url,
         firmware=firmware,
@@ -289,19 +294,17 @@ async def connect_all(
     if not timeout > 0:
         raise ValueError(f"timeout must be > 0 s, got {timeout}")
     choice = _firmware_choice(firmware)
-    drone_kwargs: dict[str, Any] = {
-        "is_indoor": is_indoor,
-        "pose_source": pose_source,
-        "pid_config_file": pid_config_file,
-        "pid_config": pid_config,
-        "simulator": simulator,
-        "setpoint_config": setpoint_config,
-        "clock": clock,
-        "sequencer_constants": sequencer_constants,
-    }
-    link_options: dict[str, Any] = {}
-    if signing_key is not None or require_signing:
-        link_options = {"signing_key": signing_key, "require_signing": require_signing}
+    drone_kwargs: dict[str, Any] = dict(
+        is_indoor=is_indoor,
+        pose_source=pose_source,
+        pid_config_file=pid_config_file,
+        pid_config=pid_config,
+        simulator=simulator,
+        setpoint_config=setpoint_config,
+        clock=clock,
+        sequencer_constants=sequencer_constants,
+    )
+    link_options = _signing_options(signing_key, require_signing)
     from nectar_async.transport.mavlink import discover_vehicles
 
     async with (
