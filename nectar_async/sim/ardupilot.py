@@ -39,10 +39,12 @@ from .autopilot import (
     ACCEPTED,
     CMD_COMPONENT_ARM_DISARM,
     CMD_CONDITION_YAW,
+    CMD_DO_REPOSITION,
     CMD_DO_SET_MODE,
     CMD_NAV_LAND,
     CMD_NAV_RETURN_TO_LAUNCH,
     CMD_NAV_TAKEOFF,
+    DENIED,
     FAILED,
     LANDED_IN_AIR,
     LANDED_LANDING,
@@ -55,6 +57,14 @@ from .autopilot import (
     STATE_BOOT,
     STATE_CRITICAL,
     STATE_STANDBY,
+    TM_AX,
+    TM_AY,
+    TM_AZ,
+    TM_VX,
+    TM_VY,
+    TM_VZ,
+    TM_YAW,
+    TM_YAW_RATE,
     UNSUPPORTED,
     Autopilot,
     Command,
@@ -328,7 +338,33 @@ class ArduCopter(Autopilot):
             return self.set_mode(RTL)
         if c == CMD_CONDITION_YAW:
             return self.condition_yaw(p[0], p[1], p[2], p[3])
+        if c == CMD_DO_REPOSITION:
+            return self.cmd_reposition(cmd)
         return super().command(cmd)
+
+    _POSITION_ONLY = TM_VX | TM_VY | TM_VZ | TM_AX | TM_AY | TM_AZ | TM_YAW | TM_YAW_RATE
+
+    def cmd_reposition(self, cmd: Command) -> int:
+        """As Copter's COMMAND_INT handler: outside GUIDED only with the change-mode flag
+        (param2 bit 0), the point checked, then GUIDED flies to it (a position target)."""
+        if not cmd.is_int:
+            return UNSUPPORTED  # Copter takes DO_REPOSITION as COMMAND_INT only
+        p = cmd.params
+        if self.mode != GUIDED and not ival(p[1]) & 1:
+            return DENIED
+        lat, lon = cmd.lat_lon()
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or not math.isfinite(p[6]):
+            return DENIED
+        try:
+            e, n, u = self.global_to_local(cmd.frame, lat, lon, p[6])
+        except ValueError:
+            return DENIED
+        if self.mode != GUIDED and self.set_mode(GUIDED) != ACCEPTED:
+            return FAILED
+        sp = Setpoint((e, n, u), None, None, None, cmd.frame, self._POSITION_ONLY, self.now,
+                      (lat, lon, p[6]))  # fmt: skip
+        self._accept_setpoint(sp)
+        return ACCEPTED
 
     def arm_disarm(self, arm: bool, force: bool) -> int:
         if not arm:

@@ -91,6 +91,8 @@ class Feature(StrEnum):
     VELOCITY_SETPOINT = "velocity_setpoint"
     LOCAL_SETPOINT = "local_setpoint"
     GLOBAL_SETPOINT = "global_setpoint"
+    REPOSITION = "reposition"
+    """The autopilot's own fly-to-a-point (MAVLink MAV_CMD_DO_REPOSITION)."""
     VISION_POSE = "vision_pose"
     """Forward an external (vision / motion-capture) pose."""
 
@@ -357,6 +359,12 @@ class VehicleTransport(ABC):
     @abstractmethod
     async def command_rtl(self) -> None:
         """FCU return to launch (MAV_CMD_NAV_RETURN_TO_LAUNCH)."""
+
+    @abstractmethod
+    async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
+        """Ask the autopilot to fly to ``target`` on its own (WGS84, AMSL altitude; yaw
+        ENU rad or None: unchanged), at ``speed`` m/s (None: its default). PX4 goes to
+        AUTO.LOITER and flies there; ArduPilot does it in GUIDED (switching to it)."""
 
     @abstractmethod
     async def set_actuator(self, index: int, value: float) -> None:

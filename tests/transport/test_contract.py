@@ -20,6 +20,7 @@ import anyio
 import pytest
 
 from nectar_async.errors import CapabilityNotSupportedError, ParameterError
+from nectar_async.geo.gps import GPSUtils
 from nectar_async.sim import Simulator
 from nectar_async.transport.base import (
     ALL_FEATURES,
@@ -29,7 +30,14 @@ from nectar_async.transport.base import (
     VehicleTransport,
 )
 from nectar_async.transport.mavlink import PymavlinkTransport
-from nectar_async.types import Firmware, LocalPose, LocalTarget, TargetFrame, Vec3
+from nectar_async.types import (
+    Firmware,
+    GlobalTarget,
+    LocalPose,
+    LocalTarget,
+    TargetFrame,
+    Vec3,
+)
 
 SIM_FAST: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
 
@@ -167,6 +175,19 @@ async def test_arm_takeoff_land_through_the_contract(case: tuple[str, str]) -> N
         await v.wait_for(lambda s: s.position[2] > 1.5, timeout=60.0)
         up = await t.telemetry.local_pose.next(5.0)
         assert up.z > 1.0  # ENU: up is positive
+        # the autopilot's own fly-to-a-point: 6 m north, 3 m above home
+        home_lat, home_lon, home_amsl = v.home
+        lat, lon = GPSUtils.destination(home_lat, home_lon, 0.0, 6.0)
+        await t.reposition(GlobalTarget(lat, lon, home_amsl + 3.0), speed=3.0)
+        await v.wait_for(
+            lambda s: (
+                math.hypot(s.position[0], s.position[1] - 6.0) < 1.0
+                and abs(s.position[2] - 3.0) < 0.7
+            ),
+            timeout=40.0,
+        )
+        with pytest.raises(ValueError):
+            await t.reposition(GlobalTarget(lat, lon, home_amsl + 3.0), speed=-1.0)
         await t.command_land()
         await v.wait_for(lambda s: not s.armed, timeout=90.0)
         assert v.position[2] < 0.3

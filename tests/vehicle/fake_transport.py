@@ -283,6 +283,9 @@ class FakeTransport(VehicleTransport):
     ) -> dict[str, float]:
         return dict(self.params)
 
+    async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
+        self.sent.append(Sent("reposition", (target, speed)))
+
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
         self.sent.append(Sent("stream_rate", (topic, rate_hz)))
 

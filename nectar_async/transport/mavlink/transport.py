@@ -57,7 +57,7 @@ from nectar_async.errors import (
     NotConnectedError,
     TransportClosedError,
 )
-from nectar_async.frames import enu_yaw_to_ned
+from nectar_async.frames import enu_yaw_to_ned, yaw_to_heading
 from nectar_async.telemetry import Topic
 from nectar_async.transport.base import (
     CommandResult,
@@ -150,6 +150,7 @@ TYPE_MASK_POSITION = _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW_RATE  # + yaw bit a
 MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_CMD_DO_SET_ACTUATOR = 187
 MAV_CMD_DO_GRIPPER = 211
+MAV_CMD_DO_REPOSITION = 192
 _SPEED_TYPE = {"horizontal": 1.0, "up": 2.0, "down": 3.0}
 _PUMP_AFTER = frozenset({0, 22, 77, 148})
 """Messages after which the protocol may have produced events or replies."""
@@ -821,6 +822,19 @@ class PymavlinkTransport(VehicleTransport):
     async def request_message(self, message_id: int, *params: float) -> None:
         """MAV_CMD_REQUEST_MESSAGE: ask for one message now."""
         await self.send_command(MAV_CMD_REQUEST_MESSAGE, (float(message_id), *params))
+
+    async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
+        """MAV_CMD_DO_REPOSITION as COMMAND_INT in MAV_FRAME_GLOBAL (AMSL), with the
+        change-mode flag (ArduPilot switches to GUIDED, PX4 to AUTO.LOITER)."""
+        if not isinstance(target, GlobalTarget):
+            raise ValueError(f"reposition needs a GlobalTarget, got {type(target).__name__}")
+        v = -1.0 if speed is None else require_finite("speed", speed)
+        if speed is not None and v <= 0.0:
+            raise ValueError(f"speed must be > 0 m/s, got {speed}")
+        heading = math.nan if target.yaw is None else yaw_to_heading(target.yaw)
+        lat_e7, lon_e7 = round(target.latitude * 1e7), round(target.longitude * 1e7)
+        params = (v, 1.0, 0.0, heading, lat_e7, lon_e7, target.altitude_amsl)
+        await self.send_command(MAV_CMD_DO_REPOSITION, params, use_int=True, frame=0)
 
     async def set_actuator(self, index: int, value: float) -> None:
         params = [math.nan] * 7

@@ -1278,6 +1278,29 @@ class MavsdkTransport(VehicleTransport):
         await self._drop_stale_stream(None)
         await self._blocking("return_to_launch", self._action.return_to_launch)
 
+    async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
+        """``Action.goto_location`` (MAV_CMD_DO_REPOSITION): the autopilot flies there on its
+        own. A ``speed`` goes first through ``set_current_speed``. MAVSDK's setpoint stream
+        is stopped first (on ArduPilot it would overwrite the target)."""
+        self.capabilities.require(Feature.REPOSITION)
+        if not isinstance(target, GlobalTarget):
+            raise ValueError(f"reposition needs a GlobalTarget, got {type(target).__name__}")
+        if speed is not None and not require_finite("speed", speed) > 0.0:
+            raise ValueError(f"speed must be > 0 m/s, got {speed}")
+        self._require_bound()
+        await self._drop_stale_stream(None)
+        if speed is not None:
+            await self._blocking("set_current_speed", self._action.set_current_speed, speed)
+        yaw = math.nan if target.yaw is None else convert.yaw_enu_to_ned_deg(target.yaw)
+        await self._blocking(
+            "goto_location",
+            self._action.goto_location,
+            target.latitude,
+            target.longitude,
+            target.altitude_amsl,
+            yaw,
+        )
+
     async def set_actuator(self, index: int, value: float) -> None:
         """``Action.set_actuator`` (MAV_CMD_DO_SET_ACTUATOR on PX4; not carried on ArduPilot,
         see :attr:`capabilities`)."""
