@@ -40,7 +40,7 @@ import logging
 import signal
 import threading
 from collections.abc import Awaitable, Callable, Iterator
-from contextlib import AbstractContextManager
+from contextlib import AbstractAsyncContextManager, AbstractContextManager
 from types import TracebackType
 from typing import Any, Self, TypeVar, cast, overload
 
@@ -51,17 +51,20 @@ from nectar_async.sync_types import SyncDroneAPI
 from nectar_async.telemetry import Topic, TopicIterator
 from nectar_async.transport.base import ProgressCallback, TransportTelemetry
 from nectar_async.vehicle.connect import connect as _async_connect
+from nectar_async.vehicle.connect import connect_all as _async_connect_all
 from nectar_async.vehicle.drone import VehicleDrone
 from nectar_async.vehicle.params import VehicleParams
 
 __all__ = [
     "SyncConnection",
     "SyncDrone",
+    "SyncFleetConnection",
     "SyncParams",
     "SyncRuntime",
     "SyncTelemetry",
     "SyncTopic",
     "connect",
+    "connect_all",
     "sync_class",
 ]
 
@@ -539,22 +542,32 @@ class SyncConnection:
 
     def __init__(self, runtime: SyncRuntime, url: str, kwargs: dict[str, Any]) -> None:
         # Validate the arguments here, in the caller's thread, before any I/O.
-        self._async_cm = _async_connect(url, **kwargs)
+        self._async_cm: AbstractAsyncContextManager[Any] = self._make_async_cm(url, kwargs)
         self._runtime = runtime
         self.url = url
         self._lifecycle: concurrent.futures.Future[None] | None = None
         self._release: Callable[[], None] | None = None
-        self._drone: SyncDrone | None = None
+        self._drone: Any = None
+
+    def _make_async_cm(self, url: str, kwargs: dict[str, Any]) -> AbstractAsyncContextManager[Any]:
+        return _async_connect(url, **kwargs)
+
+    def _facade(self, entered: Any) -> Any:
+        drone: VehicleDrone = entered
+        return sync_class(type(drone))(drone, self._runtime, self)
 
     def open(self) -> SyncDroneAPI:
         """Connect and return the drone (``with`` calls this; pair it with ``close``)."""
+        return cast(SyncDroneAPI, self._open())
+
+    def _open(self) -> Any:
         if self._drone is not None:
-            return cast(SyncDroneAPI, self._drone)
+            return self._drone
         if self._lifecycle is not None:
             raise RuntimeError("this connection was closed; call connect() again")
         _refuse_async_context(self.open)
         portal = self._runtime.acquire()
-        entered: concurrent.futures.Future[tuple[VehicleDrone, Callable[[], None]]]
+        entered: concurrent.futures.Future[tuple[Any, Callable[[], None]]]
         entered = concurrent.futures.Future()
         acm = self._async_cm
 
@@ -585,9 +598,9 @@ class SyncConnection:
             raise
         drone, leave = entered.result()
         self._release = leave
-        facade = sync_class(type(drone))(drone, self._runtime, self)
+        facade = self._facade(drone)
         self._drone = facade
-        return cast(SyncDroneAPI, facade)
+        return facade
 
     def close(self) -> None:
         """Leave the async context (stops the drone and the transport) and release the thread."""
@@ -618,6 +631,37 @@ class SyncConnection:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+class SyncFleetConnection(SyncConnection):
+    """The context manager returned by :func:`connect_all`: one sync drone per autopilot on
+    one shared link. Closing it (or any of its drones) closes them all."""
+
+    def _make_async_cm(self, url: str, kwargs: dict[str, Any]) -> AbstractAsyncContextManager[Any]:
+        return _async_connect_all(url, **kwargs)
+
+    def _facade(self, entered: Any) -> Any:
+        drones: list[VehicleDrone] = entered
+        return [sync_class(type(d))(d, self._runtime, self) for d in drones]
+
+    def open(self) -> list[SyncDroneAPI]:  # type: ignore[override]
+        """Connect and return the drones, sorted by system id."""
+        return cast(list[SyncDroneAPI], self._open())
+
+    def __enter__(self) -> list[SyncDroneAPI]:  # type: ignore[override]
+        return self.open()
+
+
+def connect_all(url: str, *, count: int, **kwargs: Any) -> SyncFleetConnection:
+    """Connect to ``count`` vehicles on one link for synchronous code::
+
+        with nectar_async.sync.connect_all("udpin://0.0.0.0:14540", count=3) as drones:
+            for drone in drones:
+                drone.takeoff(1.5)    # one after the other: each call blocks
+
+    The arguments are those of :func:`nectar_async.connect_all`. Blocking calls run one at a
+    time; fly vehicles *simultaneously* with the async API."""
+    return SyncFleetConnection(SyncRuntime.shared(), url, {"count": count, **kwargs})
 
 
 def _wait_done(future: concurrent.futures.Future[Any], timeout: float) -> bool:

@@ -227,3 +227,16 @@ def test_two_sync_drones_share_one_thread(sim_thread: StartSim) -> None:
     assert shared.users == users_before
     if users_before == 0:
         assert not shared.running and _loop_threads() == []  # the thread went away
+
+
+def test_connect_all_gives_sync_drones_on_one_link(sim_thread: StartSim) -> None:
+    st = sim_thread("ardupilot", count=2, shared_port=True)
+    (url,) = set(st.urls)  # one port for both vehicles
+    with sync.connect_all(url, count=2, timeout=15) as drones:
+        assert [d.telemetry.state.wait_for(lambda s: s.connected, 5).system_id for d in drones] == [
+            1,
+            2,
+        ]
+        drones[1].params.set("WP_SPD", 4.5)
+        assert st.sim.vehicles[1].params.get("WP_SPD") == 4.5
+        assert drones[0].params.get("WP_SPD") != 4.5
