@@ -673,14 +673,6 @@ class VehicleDrone(ABC):
     def _last_setpoint(self, sp: Setpoint | None) -> None:
         self._setpoints.last = sp
 
-    @property
-    def _pump_keeps_last(self) -> bool:
-        return self._setpoints.keeps_last
-
-    @property
-    def _velocity_holds_axes(self) -> bool:
-        return self._setpoints.holds_axes
-
     async def _send(self, sp: Setpoint) -> None:
         await self._setpoints.send(sp)
 
@@ -737,21 +729,6 @@ class VehicleDrone(ABC):
     async def _prepare_position_setpoint(self, precision: float) -> None:
         """Called before a position setpoint move (no-op by default)."""
         return
-
-    async def _emit_velocity(
-        self,
-        velocity: Vec3,
-        frame: TargetFrame,
-        *,
-        yaw_rate: float | None = None,
-        yaw: float | None = None,
-    ) -> None:
-        """Publish a velocity setpoint (PX4 also keeps it for the pump)."""
-        await self._setpoints.velocity(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
-
-    async def _emit_position(self, target: LocalTarget | GlobalTarget) -> None:
-        """Publish a position setpoint (PX4 also keeps it for the pump)."""
-        await self._setpoints.position(target)
 
     @abstractmethod
     async def _change_speed(self, speed: float, axis: SpeedAxis) -> None:
@@ -853,11 +830,11 @@ class VehicleDrone(ABC):
             )
         async with self._motion("move_to"):
             await self._ensure_offboard_ready()
-            self._last_setpoint = self._hold_setpoint() if self._pump_keeps_last else None
+            self._setpoints.prepare_hold(self.telemetry.local_pose.value)
             if method in (NavigationMethod.PID, NavigationMethod.PID_EKF):
                 ok = await self._move_pid(axes, reference, method, altitude_source, precision,
                                           timeout)  # fmt: skip
-                if self._pump_keeps_last:
+                if self._setpoints.keeps_last:
                     await self._hold()
                 return ok
             if method is NavigationMethod.POSITION:
@@ -1024,7 +1001,7 @@ class VehicleDrone(ABC):
                     target, precision=precision, timeout=timeout, target_rel_alt=alt
                 )
             ok = await self._move_gps_pid(lat, lon, alt, heading, method, precision, timeout)
-            if self._pump_keeps_last:
+            if self._setpoints.keeps_last:
                 await self._hold()
             return ok
 
@@ -1139,7 +1116,7 @@ class VehicleDrone(ABC):
         command does not move held at their current EKF position (``vz == 0`` is level
         flight; a zero horizontal component holds the cross-track when the axes are fixed in
         the world: WORLD, TAKEOFF, or BODY without a yaw rate)."""
-        p = self._ekf_pose() if self._velocity_holds_axes else None
+        p = self._ekf_pose() if self._setpoints.holds_axes else None
         if reference is MoveReference.TAKEOFF:
             assert self._takeoff is not None
             frame_yaw = self._takeoff.yaw
@@ -1359,10 +1336,10 @@ class _DronePort:
         yaw_rate: float | None = None,
         yaw: float | None = None,
     ) -> None:
-        await self._drone._emit_velocity(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
+        await self._drone._setpoints.velocity(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
 
     async def position(self, target: LocalTarget | GlobalTarget) -> None:
-        await self._drone._emit_position(target)
+        await self._drone._setpoints.position(target)
 
     async def prepare_position(self, precision: float) -> None:
         await self._drone._prepare_position_setpoint(precision)

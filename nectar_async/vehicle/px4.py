@@ -88,7 +88,7 @@ class Px4Drone(VehicleDrone):
         logger.info("offboard climb to z=%.2f m", target.z)
         if self.mode != self.OFFBOARD_MODE:
             await self._enter_offboard()
-        await self._emit_position(target)
+        await self._setpoints.position(target)
 
     async def _command_land(self) -> None:
         self._last_setpoint = self._hold_setpoint()

@@ -192,10 +192,6 @@ class SetpointChannel:
         self.last = None
         await self.send(STOP)
 
-    def forget(self) -> None:
-        """Nothing in force any more (the autopilot flies on its own: land, RTL, exit)."""
-        self.last = None
-
     # ------------------------------------------------------------------ pump
 
     async def pump(self) -> None:
