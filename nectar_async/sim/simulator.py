@@ -9,12 +9,15 @@ import logging
 import random
 import time
 from types import TracebackType
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any, Self
 
 from .config import DEFAULT_HOME_ARDUPILOT, DEFAULT_HOME_PX4, VehicleOptions
 from .geodesy import LocalTangentPlane
 from .links import Link, TcpServerEndpoint, UdpEndpoint
 from .vehicle import SimVehicle
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .px4_dds import Px4DdsBridge
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +67,12 @@ class Simulator:
     through it (each with its own system id) and sees every message that arrives (each
     ignores what is addressed to another system). Vehicles on a shared port share the
     signing configuration of vehicle 1.
+
+    ``dds=True`` (PX4 only, needs the ``dds`` extra) adds the uXRCE-DDS personality: vehicle
+    ``i`` also publishes PX4's ``fmu/out`` topics and obeys ``fmu/in`` on DDS domain
+    ``dds_domain`` under ``rt/fmu`` (i = 0) or ``rt/px4_<i>/fmu``, as PX4 with its agent
+    does (:mod:`nectar_async.sim.px4_dds`); ``dds_config`` replaces the loopback-only
+    Cyclone DDS configuration.
     """
 
     def __init__(
@@ -82,10 +91,15 @@ class Simulator:
         options: VehicleOptions | None = None,
         spacing: float = 0.0,
         shared_port: bool = False,
+        dds: bool = False,
+        dds_domain: int = 0,
+        dds_config: str | None = None,
         **option_overrides: Any,
     ) -> None:
         if firmware not in FIRMWARES:
             raise ValueError(f"firmware must be one of {FIRMWARES}, not {firmware!r}")
+        if dds and firmware != "px4":
+            raise ValueError("dds=True is PX4's uXRCE-DDS bridge: it needs firmware='px4'")
         if count < 1:
             raise ValueError("count must be >= 1")
         self.firmware = firmware
@@ -132,6 +146,13 @@ class Simulator:
         self._shared: TcpServerEndpoint | UdpEndpoint | None = None
         if shared_port:
             self._share_one_endpoint(tcp_base_port, udp_local_base_port, udp_remote_base_port)
+        self.dds_bridges: list[Px4DdsBridge] = []
+        if dds:
+            from .px4_dds import Px4DdsBridge
+
+            self.dds_bridges = [
+                Px4DdsBridge(v, dds_domain, i, dds_config) for i, v in enumerate(self.vehicles)
+            ]
 
     def _share_one_endpoint(self, tcp_port: int, udp_local: int, udp_remote: int | None) -> None:
         first = self.vehicles[0]
@@ -166,7 +187,11 @@ class Simulator:
                 await self._shared.start()
             for v in self.vehicles:
                 await v.start(now)
+            for bridge in self.dds_bridges:
+                bridge.start()
         except BaseException:
+            for bridge in self.dds_bridges:
+                bridge.stop()
             for v in self.vehicles:
                 await v.stop()
             if self._shared is not None:
@@ -181,6 +206,8 @@ class Simulator:
             with contextlib.suppress(asyncio.CancelledError):
                 await self._task
             self._task = None
+        for bridge in self.dds_bridges:
+            bridge.stop()
         for v in self.vehicles:
             await v.stop()
         if self._shared is not None:
@@ -227,6 +254,11 @@ class Simulator:
                     v.tick(now, dt)
                 except Exception:  # one broken vehicle must not stop the others
                     log.exception("vehicle %d tick failed", v.sysid)
+            for bridge in self.dds_bridges:
+                try:
+                    bridge.tick(now)
+                except Exception:
+                    log.exception("vehicle %d DDS tick failed", bridge.vehicle.sysid)
             st.busy += time.perf_counter() - t0
             st.ticks += 1
             next_t += dt

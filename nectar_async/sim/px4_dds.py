@@ -1,0 +1,524 @@
+"""The DDS personality of the simulated PX4: what ``uxrce_dds_client`` and a Micro XRCE-DDS
+agent put on a DDS domain (``Simulator(firmware="px4", dds=True)``).
+
+The same simulated vehicle that speaks MAVLink also publishes the bridge's ``fmu/out``
+topics and obeys its ``fmu/in`` topics, so a DDS client (``Px4DdsTransport``) flies it with
+no PX4 and no agent. Nothing of the vehicle is duplicated here: inputs become the
+personality's own commands and setpoints (:class:`~nectar_async.sim.autopilot.Command`,
+SET_POSITION_TARGET_LOCAL_NED, VISION_POSITION_ESTIMATE through ``Autopilot.handle``), and
+the outputs are read from the personality's own MAVLink builders (mode, arming, the EKF
+estimate, GNSS with its noise, home, landed state, battery, distance sensors), so both
+links always tell the same story.
+
+Rules, as recorded on PX4 1.16 SIH with agent v2.4.2 (see docs/transports.md):
+
+* rates: ``vehicle_status`` 2 Hz and at once on a change of mode, arming or failsafe
+  (at most 5 Hz, the bridge's rate limit); ``vehicle_local_position``,
+  ``vehicle_attitude`` and ``vehicle_global_position`` 50 Hz; ``vehicle_odometry``
+  100 Hz (capped at the simulator's tick rate, 50 Hz by default);
+  ``vehicle_gps_position`` 8 Hz; ``vehicle_land_detected`` 1 Hz and on change;
+  ``home_position`` 1 Hz once set; ``battery_status`` 1 Hz; ``distance_sensor`` 10 Hz
+  with a rangefinder;
+* ``fmu/in/vehicle_command``: executed as the MAVLink command is (same checks, same
+  results), addressed to this system or to 0, answered on ``fmu/out/vehicle_command_ack``
+  with the command's source as target;
+* offboard: ``fmu/in/offboard_control_mode`` is the heartbeat. A ``trajectory_setpoint``
+  counts only while a heartbeat arrived within ``COM_OF_LOSS_T``; the heartbeat keeps the
+  setpoint stream alive (PX4 wants it at >= 2 Hz); when it stops, the personality's
+  offboard-loss failsafe fires exactly as on MAVLink;
+* ``fmu/in/vehicle_visual_odometry``: a NED pose is the vision position estimate.
+
+Link faults apply: during an outage (``vehicle.outage``) or a reboot nothing is read
+or published; ``set_packet_loss`` drops samples in each direction.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from nectar_async.interfaces import px4_dds
+
+from .autopilot import FRAME_LOCAL_NED, TM_VX, TM_VY, TM_VZ, TM_X, TM_Y, TM_YAW, TM_YAW_RATE
+from .autopilot import Command as ApCommand
+from .px4 import MODES, Px4
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .vehicle import SimVehicle
+
+__all__ = ["Px4DdsBridge"]
+
+log = logging.getLogger(__name__)
+
+TM_Z = 4
+TM_ACCEL = 64 | 128 | 256
+# name -> Hz; vehicle_status and vehicle_land_detected are also sent on change
+RATES: dict[str, float] = {
+    "vehicle_status": 2.0,
+    "vehicle_local_position": 50.0,
+    "vehicle_attitude": 50.0,
+    "vehicle_global_position": 50.0,
+    "vehicle_odometry": 100.0,
+    "vehicle_gps_position": 8.0,
+    "vehicle_land_detected": 1.0,
+    "home_position": 1.0,
+    "battery_status": 1.0,
+    "distance_sensor": 10.0,
+}
+STATUS_MIN_INTERVAL = 0.2
+"""The bridge's rate limit of vehicle_status (5 Hz): the quickest a change shows."""
+
+OUT_TYPES = {
+    "vehicle_status": "VehicleStatus",
+    "vehicle_local_position": "VehicleLocalPosition",
+    "vehicle_attitude": "VehicleAttitude",
+    "vehicle_global_position": "VehicleGlobalPosition",
+    "vehicle_odometry": "VehicleOdometry",
+    "vehicle_gps_position": "SensorGps",
+    "vehicle_land_detected": "VehicleLandDetected",
+    "home_position": "HomePosition",
+    "battery_status": "BatteryStatus",
+    "distance_sensor": "DistanceSensor",
+    "vehicle_command_ack": "VehicleCommandAck",
+}
+IN_TYPES = {
+    "vehicle_command": "VehicleCommand",
+    "offboard_control_mode": "OffboardControlMode",
+    "trajectory_setpoint": "TrajectorySetpoint",
+    "vehicle_visual_odometry": "VehicleOdometry",
+}
+IN_DEPTH = {"vehicle_command": 8}  # PX4's vehicle_command ORB queue
+
+
+def _finite(v: float) -> bool:
+    return math.isfinite(v)
+
+
+class Px4DdsBridge:
+    """The uXRCE-DDS client and agent of one simulated PX4 (instance ``instance`` on
+    DDS ``domain``). :meth:`tick` runs after every physics tick of the vehicle."""
+
+    def __init__(
+        self, vehicle: SimVehicle, domain: int, instance: int, config: str | None = None
+    ) -> None:
+        px4_dds.check_domain(domain)
+        px4_dds.namespace(instance)
+        self.vehicle = vehicle
+        self.domain = domain
+        self.instance = instance
+        self.config = config
+        self._participant: Any = None
+        self._writers: dict[str, Any] = {}
+        self._readers: dict[str, Any] = {}
+        self._types: dict[str, type[Any]] = {}
+        self._next: dict[str, float] = {}
+        self._last_status_key: tuple[int, bool, bool] | None = None
+        self._last_status_t = -math.inf
+        self._last_landed: bool | None = None
+        self._ocm_t = -math.inf
+        """When the last offboard_control_mode (the offboard heartbeat) arrived."""
+        self.commands = 0
+        self.acks = 0
+        self.setpoints = 0
+        self.published = 0
+
+    # ------------------------------------------------------------ lifecycle
+    @property
+    def namespace(self) -> str:
+        return px4_dds.namespace(self.instance)
+
+    def start(self) -> None:
+        from cyclonedds.domain import DomainParticipant
+        from cyclonedds.pub import DataWriter
+        from cyclonedds.sub import DataReader
+        from cyclonedds.topic import Topic
+
+        from nectar_async.interfaces import px4_msgs
+
+        px4_dds.domain_for(self.domain, self.config)
+        dp = DomainParticipant(self.domain)
+        self._participant = dp
+        for name, tname in OUT_TYPES.items():
+            cls = px4_msgs.TYPES[tname]
+            topic = px4_dds.topic_name(self.instance, "out", name, px4_msgs.MESSAGE_VERSIONS[tname])
+            self._writers[name] = DataWriter(dp, Topic(dp, topic, cls), qos=px4_dds.writer_qos())
+            self._types[name] = cls
+        for name, tname in IN_TYPES.items():
+            cls = px4_msgs.TYPES[tname]
+            topic = px4_dds.topic_name(self.instance, "in", name, px4_msgs.MESSAGE_VERSIONS[tname])
+            qos = px4_dds.reader_qos(IN_DEPTH.get(name, 1))
+            self._readers[name] = DataReader(dp, Topic(dp, topic, cls), qos=qos)
+        log.info(
+            "vehicle %d: PX4 uXRCE-DDS personality on domain %d under %s",
+            self.vehicle.sysid,
+            self.domain,
+            self.namespace,
+        )
+
+    def stop(self) -> None:
+        self._writers.clear()
+        self._readers.clear()
+        self._types.clear()
+        self._participant = None  # deleting the participant deletes its entities
+
+    # ---------------------------------------------------------------- tick
+    def _offline(self, now: float) -> bool:
+        v = self.vehicle
+        return now < v.offline_until or v.link_faults.in_outage(now)
+
+    def tick(self, now: float) -> None:
+        if self._participant is None:
+            return
+        if self._offline(now):
+            for reader in self._readers.values():  # what arrives in an outage is lost
+                reader.take(N=64)
+            return
+        self._read_inputs(now)
+        self._publish_due(now)
+
+    # --------------------------------------------------------------- inputs
+    def _uplink_lost(self) -> bool:
+        v = self.vehicle
+        loss = v.link_faults.uplink_loss
+        return loss > 0 and v.rng.random() < loss
+
+    def _read_inputs(self, now: float) -> None:
+        ap = self.vehicle.ap
+        ap.now = now
+        for sample in px4_dds.take_all(self._readers["offboard_control_mode"]):
+            if not self._uplink_lost():
+                self._on_offboard_heartbeat(sample, now)
+        for sample in px4_dds.take_all(self._readers["trajectory_setpoint"]):
+            if not self._uplink_lost():
+                self._on_trajectory_setpoint(sample, now)
+        for sample in px4_dds.take_all(self._readers["vehicle_visual_odometry"]):
+            if not self._uplink_lost():
+                self._on_visual_odometry(sample)
+        for sample in px4_dds.take_all(self._readers["vehicle_command"]):
+            if not self._uplink_lost():
+                self._on_command(sample, now)
+
+    def _offboard_alive(self, now: float) -> bool:
+        return now - self._ocm_t <= self.vehicle.ap.p("COM_OF_LOSS_T", 1.0)
+
+    def _on_offboard_heartbeat(self, ocm: Any, now: float) -> None:
+        if not (ocm.position or ocm.velocity or ocm.acceleration or ocm.attitude):
+            return  # no control loop asked for: not an offboard signal
+        self._ocm_t = now
+        # the heartbeat keeps the setpoint stream alive, as offboard_control_mode does in PX4
+        self.vehicle.ap.last_setpoint_t = now
+
+    def _on_trajectory_setpoint(self, sp: Any, now: float) -> None:
+        if not self._offboard_alive(now):
+            return  # without its heartbeat PX4 ignores the setpoint
+        pos = [float(v) for v in sp.position]
+        vel = [float(v) for v in sp.velocity]
+        yaw, yaw_rate = float(sp.yaw), float(sp.yawspeed)
+        tm = TM_ACCEL
+        if not all(map(_finite, pos)):
+            tm |= TM_X | TM_Y | TM_Z
+            pos = [0.0, 0.0, 0.0]
+        if not all(map(_finite, vel)):
+            tm |= TM_VX | TM_VY | TM_VZ
+            vel = [0.0, 0.0, 0.0]
+        if not _finite(yaw):
+            tm |= TM_YAW
+            yaw = 0.0
+        if not _finite(yaw_rate):
+            tm |= TM_YAW_RATE
+            yaw_rate = 0.0
+        ap = self.vehicle.ap
+        msg = mav.MAVLink_set_position_target_local_ned_message(
+            ap.boot_ms(), ap.sysid, 1, FRAME_LOCAL_NED, tm, *pos, *vel, 0.0, 0.0, 0.0, yaw,
+            yaw_rate,
+        )  # fmt: skip
+        self.setpoints += 1
+        ap.handle(msg, now)
+
+    def _on_visual_odometry(self, odo: Any) -> None:
+        if odo.pose_frame not in (px4_dds.POSE_FRAME_NED, 2):
+            return
+        x, y, z = (float(v) for v in odo.position)
+        ap = self.vehicle.ap
+        msg = mav.MAVLink_vision_position_estimate_message(ap.boot_us(), x, y, z, 0.0, 0.0, 0.0)
+        ap.handle(msg, ap.now)
+
+    def _on_command(self, vc: Any, now: float) -> None:
+        ap = self.vehicle.ap
+        if vc.target_system not in (0, ap.sysid):
+            return
+        self.commands += 1
+        params = (
+            float(vc.param1), float(vc.param2), float(vc.param3), float(vc.param4),
+            float(vc.param5), float(vc.param6), float(vc.param7),
+        )  # fmt: skip
+        cmd = ApCommand(
+            int(vc.command),
+            params,
+            int(vc.source_system),
+            int(vc.source_component),
+            confirmation=int(vc.confirmation),
+        )
+        acks: list[Any] = []
+        emit = ap.emit
+
+        def capture(m: Any) -> None:
+            # the personality answers in MAVLink; on this link the answer is the ack topic
+            if m.get_msgId() == mav.MAVLINK_MSG_ID_COMMAND_ACK and m.command == cmd.command:
+                acks.append(m)
+            else:
+                emit(m)
+
+        ap.emit = capture
+        try:
+            ap._dispatch(cmd)
+        finally:
+            ap.emit = emit
+        for a in acks:
+            self._publish_ack(vc, a, now)
+
+    def _publish_ack(self, vc: Any, m: Any, now: float) -> None:
+        ack = self._types["vehicle_command_ack"](
+            timestamp=self.vehicle.ap.boot_us(),
+            command=int(m.command),
+            result=int(m.result),
+            result_param1=int(m.progress) & 0xFF,
+            result_param2=int(m.result_param2),
+            target_system=int(vc.source_system) & 0xFF,
+            target_component=int(vc.source_component) & 0xFFFF,
+            from_external=False,
+        )
+        self.acks += 1
+        self._write("vehicle_command_ack", ack)
+
+    # -------------------------------------------------------------- outputs
+    def _write(self, name: str, sample: Any) -> None:
+        v = self.vehicle
+        loss = v.link_faults.downlink_loss
+        if loss > 0 and v.rng.random() < loss:
+            return
+        self._writers[name].write(sample)
+        self.published += 1
+
+    def _due(self, name: str, now: float) -> bool:
+        nxt = self._next.get(name, -math.inf)
+        if now + 1e-6 < nxt:
+            return False
+        period = 1.0 / RATES[name]
+        self._next[name] = max(nxt + period, now - period) if math.isfinite(nxt) else now + period
+        return True
+
+    def _publish_due(self, now: float) -> None:
+        ap = self.vehicle.ap
+        builders: dict[str, Callable[[], Any]] = {
+            "vehicle_local_position": self._local_position,
+            "vehicle_attitude": self._attitude,
+            "vehicle_global_position": self._global_position,
+            "vehicle_odometry": self._odometry,
+            "vehicle_gps_position": self._gps,
+            "home_position": self._home,
+            "battery_status": self._battery,
+            "distance_sensor": self._distance_sensor,
+        }
+        key = (ap.mode, ap.armed, ap.failsafe)
+        changed = key != self._last_status_key and now - self._last_status_t >= STATUS_MIN_INTERVAL
+        if self._due("vehicle_status", now) or changed:
+            self._last_status_key, self._last_status_t = key, now
+            self._write("vehicle_status", self._status())
+        landed = ap.landed_state == 1
+        if self._due("vehicle_land_detected", now) or landed != self._last_landed:
+            self._last_landed = landed
+            self._write("vehicle_land_detected", self._land_detected())
+        for name, build in builders.items():
+            if self._due(name, now):
+                out = build()
+                if out is None:
+                    continue
+                for sample in out if isinstance(out, list) else [out]:
+                    self._write(name, sample)
+
+    # builders: from the personality's own state and MAVLink builders ---------
+    def _status(self) -> Any:
+        ap = self.vehicle.ap
+        main, sub = (ap.mode >> 16) & 0xFF, (ap.mode >> 24) & 0xFF
+        name = MODES.get((main, sub), "AUTO.LOITER")
+        nav = px4_dds.NAV_STATE_BY_MODE.get(name, 4)
+        return self._types["vehicle_status"](
+            timestamp=ap.boot_us(),
+            armed_time=int((ap.arm_t - ap.boot_t) * 1e6) if ap.armed else 0,
+            arming_state=px4_dds.ARMING_STATE_ARMED if ap.armed else px4_dds.ARMING_STATE_DISARMED,
+            nav_state=nav,
+            nav_state_user_intention=nav,
+            failsafe=bool(ap.failsafe),
+            vehicle_type=1,  # rotary wing
+            system_type=2,  # MAV_TYPE_QUADROTOR
+            system_id=ap.sysid,
+            component_id=1,
+            pre_flight_checks_pass=isinstance(ap, Px4) and ap.ready(),
+        )
+
+    def _land_detected(self) -> Any:
+        ap = self.vehicle.ap
+        landed = ap.landed_state == 1
+        return self._types["vehicle_land_detected"](
+            timestamp=ap.boot_us(),
+            landed=landed,
+            maybe_landed=landed,
+            ground_contact=landed,
+            in_descend=ap.landed_state == 4,
+            at_rest=landed,
+        )
+
+    def _local_position(self) -> Any:
+        ap = self.vehicle.ap
+        m = ap.msg_local_position_ned()
+        if m is None:
+            return None
+        b = ap.body
+        plane = ap.plane
+        glob = bool(ap.global_position_valid())
+        return self._types["vehicle_local_position"](
+            timestamp=ap.boot_us(),
+            timestamp_sample=ap.boot_us(),
+            xy_valid=True, z_valid=True, v_xy_valid=True, v_z_valid=True,
+            x=m.x, y=m.y, z=m.z, vx=m.vx, vy=m.vy, vz=m.vz, z_deriv=m.vz,
+            heading=b.psi,
+            heading_good_for_control=True,
+            xy_global=glob, z_global=glob,
+            ref_lat=plane.lat, ref_lon=plane.lon, ref_alt=plane.amsl,
+            dist_bottom_valid=True, dist_bottom=b.agl(),
+            eph=0.5, epv=0.8, evh=0.1, evv=0.1,
+            vxy_max=math.inf, vz_max=math.inf, hagl_min=math.inf, hagl_max_z=math.inf,
+            hagl_max_xy=math.inf,
+        )  # fmt: skip
+
+    def _attitude(self) -> Any:
+        ap = self.vehicle.ap
+        return self._types["vehicle_attitude"](
+            timestamp=ap.boot_us(), timestamp_sample=ap.boot_us(), q=list(ap.quaternion())
+        )
+
+    def _odometry(self) -> Any:
+        ap = self.vehicle.ap
+        m = ap.msg_local_position_ned()
+        if m is None:
+            return None
+        b = ap.body
+        return self._types["vehicle_odometry"](
+            timestamp=ap.boot_us(),
+            timestamp_sample=ap.boot_us(),
+            pose_frame=px4_dds.POSE_FRAME_NED,
+            position=[m.x, m.y, m.z],
+            q=list(ap.quaternion()),
+            velocity_frame=px4_dds.VELOCITY_FRAME_NED,
+            velocity=[m.vx, m.vy, m.vz],
+            angular_velocity=[0.0, 0.0, b.yaw_rate_now],
+            position_variance=[0.1, 0.1, 0.2],
+            orientation_variance=[0.01, 0.01, 0.01],
+            velocity_variance=[0.01, 0.01, 0.02],
+            quality=100,
+        )
+
+    def _global_position(self) -> Any:
+        ap = self.vehicle.ap
+        m = ap.msg_global_position_int()
+        if m is None:
+            return None
+        lat, lon = ap.lat_lon()
+        amsl = ap.amsl()
+        return self._types["vehicle_global_position"](
+            timestamp=ap.boot_us(),
+            timestamp_sample=ap.boot_us(),
+            lat=lat,
+            lon=lon,
+            alt=amsl,
+            alt_ellipsoid=ap.gps_alt_ellipsoid(lat, lon, amsl),
+            lat_lon_valid=True,
+            alt_valid=True,
+            eph=0.5,
+            epv=0.8,
+        )
+
+    def _gps(self) -> Any:
+        ap = self.vehicle.ap
+        m = ap.msg_gps_raw_int()
+        us = ap.boot_us()
+        if m.fix_type < 2 or (m.lat == 0 and m.lon == 0):
+            return self._types["vehicle_gps_position"](
+                timestamp=us, timestamp_sample=us, fix_type=int(m.fix_type), eph=99.0, epv=99.0
+            )
+        return self._types["vehicle_gps_position"](
+            timestamp=us,
+            timestamp_sample=us,
+            device_id=1,
+            latitude_deg=m.lat * 1e-7,
+            longitude_deg=m.lon * 1e-7,
+            altitude_msl_m=m.alt * 1e-3,
+            altitude_ellipsoid_m=m.alt_ellipsoid * 1e-3,
+            fix_type=int(m.fix_type),
+            eph=m.h_acc * 1e-3 if m.h_acc else m.eph * 1e-2,
+            epv=m.v_acc * 1e-3 if m.v_acc else m.epv * 1e-2,
+            hdop=m.eph * 1e-2,
+            vdop=m.epv * 1e-2,
+            vel_m_s=m.vel * 1e-2,
+            cog_rad=math.radians(m.cog * 1e-2),
+            satellites_used=int(m.satellites_visible),
+            heading=math.nan,
+            heading_offset=math.nan,
+        )
+
+    def _home(self) -> Any:
+        ap = self.vehicle.ap
+        m = ap.msg_home_position()
+        if m is None:
+            return None
+        lat, lon, alt = ap.home_geo
+        return self._types["home_position"](
+            timestamp=ap.boot_us(),
+            lat=lat,
+            lon=lon,
+            alt=alt,
+            x=m.x,
+            y=m.y,
+            z=m.z,
+            yaw=0.0,
+            valid_alt=True,
+            valid_hpos=True,
+            valid_lpos=True,
+            update_count=1,
+        )
+
+    def _battery(self) -> Any:
+        ap = self.vehicle.ap
+        return self._types["battery_status"](
+            timestamp=ap.boot_us(),
+            connected=True,
+            voltage_v=ap.battery_mv() * 1e-3,
+            current_a=ap.current_ca() * 1e-2,
+            remaining=ap.battery / 100.0,
+            cell_count=4,
+            id=1,
+        )
+
+    def _distance_sensor(self) -> list[Any] | None:
+        ap = self.vehicle.ap
+        msgs = ap.msg_distance_sensor()
+        if not msgs:
+            return None
+        cls = self._types["distance_sensor"]
+        return [
+            cls(
+                timestamp=ap.boot_us(),
+                device_id=int(m.id),
+                min_distance=m.min_distance * 0.01,
+                max_distance=m.max_distance * 0.01,
+                current_distance=m.current_distance * 0.01,
+                type=int(m.type),
+                orientation=int(m.orientation),
+            )
+            for m in msgs
+        ]

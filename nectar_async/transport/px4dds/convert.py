@@ -1,0 +1,174 @@
+"""PX4 uORB (NED/FRD) <-> nectar (ENU/FLU), in one place, for the uXRCE-DDS transport.
+
+Pure functions on the generated message types' fields and nectar types:
+
+* ``vehicle_local_position`` (x N, y E, z D, velocities the same, ``heading`` NED yaw)
+  -> ENU ``(y, x, -z)``, yaw ``pi/2 - heading``; roll and pitch come from the latest
+  ``vehicle_attitude``;
+* ``vehicle_attitude.q`` (FRD body -> NED, w first) -> roll, pitch negated (FLU), ENU yaw;
+* ``vehicle_global_position``: ``alt`` AMSL, ``alt_ellipsoid`` the WGS84 height;
+* ``home_position``: local NED -> ENU;
+* outbound, ``trajectory_setpoint`` is NED in the local frame only: an ENU velocity or
+  position goes ``(y, x, -z)``; a BODY (FLU, heading-relative) target is turned into the
+  local frame with the vehicle's current yaw; yaw ENU -> NED ``pi/2 - yaw``, a
+  counter-clockwise yaw rate -> clockwise. NaN means "not controlled", as PX4 reads it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from nectar_async.frames import body_to_world, enu_yaw_to_ned, ned_yaw_to_enu, wrap_pi
+from nectar_async.types import (
+    Attitude,
+    LandedState,
+    LocalPose,
+    LocalTarget,
+    SystemStatus,
+    TargetFrame,
+    Vec3,
+)
+
+__all__ = [
+    "Trajectory",
+    "attitude_from_q",
+    "euler_from_q",
+    "landed_state",
+    "local_pose",
+    "system_status",
+    "trajectory_for_position",
+    "trajectory_for_velocity",
+    "vision_odometry",
+]
+
+NAN = math.nan
+
+Trajectory = tuple[tuple[float, float, float], tuple[float, float, float], float, float]
+"""A ``trajectory_setpoint``'s (position NED, velocity NED, yaw NED, yawspeed NED)."""
+
+
+def euler_from_q(q: Sequence[float]) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of a FRD->NED quaternion (w, x, y, z), radians, NED/FRD."""
+    w, x, y, z = (float(v) for v in q[:4])
+    if not all(map(math.isfinite, (w, x, y, z))) or (w == x == y == z == 0.0):
+        return 0.0, 0.0, 0.0
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    sp = max(-1.0, min(1.0, 2.0 * (w * y - z * x)))
+    pitch = math.asin(sp)
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def attitude_from_q(
+    q: Sequence[float], rates_frd: Sequence[float], timestamp: float
+) -> tuple[Attitude, float]:
+    """``vehicle_attitude.q`` and the FRD body rates (rad/s) -> an FLU/ENU Attitude and the
+    compass heading (NED degrees)."""
+    roll, pitch, yaw_ned = euler_from_q(q)
+    p, qr, r = (float(v) if math.isfinite(float(v)) else 0.0 for v in rates_frd[:3])
+    att = Attitude(roll, -pitch, ned_yaw_to_enu(yaw_ned), p, -qr, -r, timestamp)
+    return att, math.degrees(yaw_ned) % 360.0
+
+
+def local_pose(
+    ned: Sequence[float],
+    vel_ned: Sequence[float],
+    heading_ned: float,
+    roll: float,
+    pitch: float,
+    timestamp: float,
+) -> LocalPose:
+    """``vehicle_local_position`` -> an ENU LocalPose."""
+    x, y, z = (float(v) for v in ned[:3])
+    vx, vy, vz = (float(v) for v in vel_ned[:3])
+    return LocalPose(
+        Vec3(y, x, -z), ned_yaw_to_enu(float(heading_ned)), Vec3(vy, vx, -vz), roll, pitch,
+        timestamp,
+    )  # fmt: skip
+
+
+def system_status(armed: bool, failsafe: bool, checks_pass: bool) -> SystemStatus:
+    """MAVLink's system status from ``vehicle_status`` (as PX4 derives its heartbeat's)."""
+    if failsafe:
+        return SystemStatus.CRITICAL
+    if armed:
+        return SystemStatus.ACTIVE
+    return SystemStatus.STANDBY if checks_pass else SystemStatus.UNINIT
+
+
+def landed_state(landed: bool, in_descend: bool, mode: str) -> LandedState:
+    """``vehicle_land_detected`` (and the mode) -> MAV_LANDED_STATE, as PX4's
+    EXTENDED_SYS_STATE derives it."""
+    if landed:
+        return LandedState.ON_GROUND
+    if mode == "AUTO.TAKEOFF":
+        return LandedState.TAKEOFF
+    if in_descend or mode == "AUTO.LAND":
+        return LandedState.LANDING
+    return LandedState.IN_AIR
+
+
+def trajectory_for_velocity(
+    velocity: Vec3,
+    frame: TargetFrame,
+    current_yaw: float,
+    yaw: float | None,
+    yaw_rate: float | None,
+) -> Trajectory:
+    """A velocity target (BODY FLU or LOCAL ENU; yaw ENU or heading-relative for BODY; yaw
+    rate counter-clockwise) -> a ``trajectory_setpoint`` with position NaN."""
+    if frame is TargetFrame.BODY:
+        world = body_to_world(velocity, current_yaw)
+        yaw_enu = None if yaw is None else wrap_pi(current_yaw + yaw)
+    elif frame is TargetFrame.LOCAL:
+        world = velocity
+        yaw_enu = yaw
+    else:
+        raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
+    return (
+        (NAN, NAN, NAN),
+        (world.y, world.x, -world.z),
+        NAN if yaw_enu is None else enu_yaw_to_ned(yaw_enu),
+        NAN if yaw_rate is None else -yaw_rate,
+    )
+
+
+def trajectory_for_position(
+    target: LocalTarget, current: Vec3 | None, current_yaw: float | None
+) -> Trajectory:
+    """A LocalTarget (LOCAL ENU, or BODY FLU offsets from the current pose) -> a
+    ``trajectory_setpoint`` with velocity NaN."""
+    if target.frame is TargetFrame.BODY:
+        if current is None or current_yaw is None:
+            raise ValueError("a BODY position target needs the vehicle's local pose first")
+        world = current + body_to_world(target.position, current_yaw)
+        yaw_enu = None if target.yaw is None else wrap_pi(current_yaw + target.yaw)
+    else:
+        world = target.position
+        yaw_enu = target.yaw
+    return (
+        (world.y, world.x, -world.z),
+        (NAN, NAN, NAN),
+        NAN if yaw_enu is None else enu_yaw_to_ned(yaw_enu),
+        NAN,
+    )
+
+
+def vision_odometry(
+    pose: LocalPose,
+) -> tuple[list[float], list[float], list[float]]:
+    """An ENU/FLU pose -> (position NED, q FRD->NED (w, x, y, z), velocity NED) for
+    ``vehicle_visual_odometry`` in the NED pose frame."""
+    p, v = pose.position, pose.velocity
+    roll, pitch, yaw = pose.roll, -pose.pitch, enu_yaw_to_ned(pose.yaw)
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    q = [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+    return [p.y, p.x, -p.z], q, [v.y, v.x, -v.z]

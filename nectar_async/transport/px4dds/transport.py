@@ -1,0 +1,971 @@
+"""Px4DdsTransport: the transport contract over PX4's uXRCE-DDS bridge, without ROS.
+
+::
+
+    async with Px4DdsTransport("px4dds://?domain=0&instance=0") as t:
+        await t.wait_heartbeat(10)
+        await t.arm()
+
+PX4's ``uxrce_dds_client`` and a Micro XRCE-DDS agent put uORB topics on a DDS domain
+(:mod:`nectar_async.interfaces.px4_dds`); this transport joins that domain with Cyclone DDS
+(the ``cyclonedds`` wheel, extra ``dds``) and the generated PX4 1.16 types
+(:mod:`nectar_async.interfaces.px4_msgs`). What goes where:
+
+* telemetry from ``fmu/out``: ``vehicle_status_v1`` (mode from ``nav_state``, arming,
+  failsafe, system id; it is the heartbeat), ``vehicle_local_position`` (the EKF pose and
+  the EKF origin), ``vehicle_attitude``, ``vehicle_odometry`` (body rates),
+  ``vehicle_global_position``, ``vehicle_gps_position``, ``vehicle_land_detected``,
+  ``home_position``, ``battery_status``, ``distance_sensor``, converted to ENU/FLU in
+  :mod:`.convert`;
+* commands through ``fmu/in/vehicle_command`` (``from_external``), each answered on
+  ``fmu/out/vehicle_command_ack``: discovery is asymmetric, so the first command waits
+  until the command writer and the ack reader have matched, and every command is sent
+  again until its ack arrives (``command_retries`` sends, ``command_timeout`` each);
+* setpoints: ``fmu/in/offboard_control_mode`` (the offboard heartbeat, sent with every
+  setpoint: the drone's pump sends at 20 Hz, PX4 wants >= 2 Hz) and
+  ``fmu/in/trajectory_setpoint`` (local NED only); vision through
+  ``fmu/in/vehicle_visual_odometry``.
+
+What the bridge cannot carry is declared in :attr:`Px4DdsTransport.capabilities` and
+raises ``CapabilityNotSupportedError`` before anything is sent: parameters (no parameter
+service on the bridge; set them over a MAVLink link alongside), stream rates (fixed by
+the firmware's dds_topics.yaml), global setpoints (POSITION_GLOBAL; the bridge has no
+global ``trajectory_setpoint``). No status texts either (not bridged).
+
+Needs the asyncio backend (Cyclone's listeners run on its own threads and hand over with
+``call_soon_threadsafe``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+from collections.abc import AsyncIterator, Callable, Mapping, Sequence
+from types import MappingProxyType
+from typing import Any
+from urllib.parse import parse_qsl, urlsplit
+
+from nectar_async.clock import Clock, system_clock
+from nectar_async.errors import (
+    CommandRejectedError,
+    CommandTimeoutError,
+    NotConnectedError,
+    TransportClosedError,
+)
+from nectar_async.frames import enu_yaw_to_ned
+from nectar_async.interfaces import px4_dds
+from nectar_async.transport.base import (
+    CommandResult,
+    Feature,
+    LinkStats,
+    ProgressCallback,
+    SpeedKind,
+    TransportCapabilities,
+    TransportTelemetry,
+    VehicleTransport,
+)
+from nectar_async.transport.common import StreamReader, stream_from
+from nectar_async.transport.mavlink.decode import geoid_height
+from nectar_async.transport.mavlink.modes import Px4Modes
+from nectar_async.transport.px4dds import convert
+from nectar_async.types import (
+    BatteryState,
+    DistanceReading,
+    Firmware,
+    GeoPoint,
+    GlobalTarget,
+    GpsFix,
+    GpsInfo,
+    HomePosition,
+    LocalPose,
+    LocalTarget,
+    NavigationMethod,
+    SensorOrientation,
+    TargetFrame,
+    Vec3,
+    VehicleState,
+    require_finite,
+)
+
+__all__ = ["DDS_PREFIX", "DdsAddress", "Px4DdsTransport", "parse_dds_url"]
+
+logger = logging.getLogger(__name__)
+
+DDS_PREFIX = "px4dds:"
+"""``px4dds://?domain=0&instance=0``: PX4 over its uXRCE-DDS bridge."""
+
+CMD_NAV_RETURN_TO_LAUNCH = 20
+CMD_NAV_LAND = 21
+CMD_NAV_TAKEOFF = 22
+CMD_DO_SET_MODE = 176
+CMD_DO_CHANGE_SPEED = 178
+CMD_DO_SET_ACTUATOR = 187
+CMD_DO_REPOSITION = 192
+CMD_DO_GRIPPER = 211
+CMD_COMPONENT_ARM_DISARM = 400
+CMD_SET_GPS_GLOBAL_ORIGIN = 100000
+"""PX4's internal VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (what its MAVLink receiver turns
+SET_GPS_GLOBAL_ORIGIN into); PX4 sends no ack for it, the EKF origin shows it."""
+_SPEED_TYPE = {"horizontal": 1.0, "up": 2.0, "down": 3.0}
+
+OUT_TOPICS: Mapping[str, str] = MappingProxyType(
+    {
+        "vehicle_status": "VehicleStatus",
+        "vehicle_local_position": "VehicleLocalPosition",
+        "vehicle_attitude": "VehicleAttitude",
+        "vehicle_odometry": "VehicleOdometry",
+        "vehicle_global_position": "VehicleGlobalPosition",
+        "vehicle_gps_position": "SensorGps",
+        "vehicle_land_detected": "VehicleLandDetected",
+        "home_position": "HomePosition",
+        "battery_status": "BatteryStatus",
+        "distance_sensor": "DistanceSensor",
+        "vehicle_command_ack": "VehicleCommandAck",
+    }
+)
+"""The ``fmu/out`` topics read, and their types."""
+IN_TOPICS: Mapping[str, str] = MappingProxyType(
+    {
+        "vehicle_command": "VehicleCommand",
+        "offboard_control_mode": "OffboardControlMode",
+        "trajectory_setpoint": "TrajectorySetpoint",
+        "vehicle_visual_odometry": "VehicleOdometry",
+    }
+)
+"""The ``fmu/in`` topics written."""
+
+UNSUPPORTED_NOTES: Mapping[Feature, str] = MappingProxyType(
+    {
+        Feature.PARAMETERS: (
+            "PX4's uXRCE-DDS bridge has no parameter interface; set parameters over a MAVLink "
+            "link alongside (QGroundControl, or PymavlinkTransport on the vehicle's MAVLink "
+            "port)"
+        ),
+        Feature.STREAM_RATES: (
+            "the bridge's topic rates are fixed by the firmware's dds_topics.yaml"
+        ),
+        Feature.GLOBAL_SETPOINT: (
+            "trajectory_setpoint is local NED only; use a local target (POSITION) or the "
+            "autopilot's own reposition"
+        ),
+    }
+)
+
+# ---------------------------------------------------------------------------- URLs
+
+_URL_HELP = (
+    "a PX4 uXRCE-DDS connection string looks like px4dds://, "
+    "px4dds://?domain=0&instance=1 (domain 0-232, instance >= 0: rt/px4_<instance>/fmu)"
+)
+
+
+class DdsAddress:
+    """Where a PX4 is on DDS: the domain and the bridge's instance (namespace)."""
+
+    __slots__ = ("domain", "instance")
+
+    def __init__(self, domain: int = px4_dds.DEFAULT_DOMAIN, instance: int = 0) -> None:
+        self.domain = px4_dds.check_domain(domain)
+        px4_dds.namespace(instance)
+        self.instance = instance
+
+    @property
+    def namespace(self) -> str:
+        return px4_dds.namespace(self.instance)
+
+    def __str__(self) -> str:
+        return f"px4dds://?domain={self.domain}&instance={self.instance}"
+
+    def __repr__(self) -> str:
+        return f"DdsAddress(domain={self.domain}, instance={self.instance})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, DdsAddress) and (self.domain, self.instance) == (
+            other.domain,
+            other.instance,
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.domain, self.instance))
+
+
+def _int_value(url: str, key: str, text: str, low: int, high: int | None) -> int:
+    if not text.isdigit():
+        raise ValueError(f"invalid connection string {url!r}: {key}={text!r} is not an integer; "
+                         f"{_URL_HELP}")  # fmt: skip
+    value = int(text)
+    if value < low or (high is not None and value > high):
+        span = f"{low}-{high}" if high is not None else f">= {low}"
+        raise ValueError(
+            f"invalid connection string {url!r}: {key}={value} is out of range {span}; {_URL_HELP}"
+        )
+    return value
+
+
+def parse_dds_url(url: str) -> DdsAddress:
+    """The domain and instance of ``px4dds://?domain=N&instance=I`` (both optional: domain
+    0, instance 0). Anything else raises ``ValueError`` naming the problem: another
+    scheme, a host or path (DDS has no address: participants discover each other), an
+    unknown, repeated or non-integer query key, an out-of-range value."""
+    if not isinstance(url, str):
+        raise ValueError(f"a connection string is text, got {type(url).__name__}; {_URL_HELP}")
+    if not url.startswith(DDS_PREFIX):
+        raise ValueError(f"invalid connection string {url!r}: it must start with "
+                         f"{DDS_PREFIX!r}; {_URL_HELP}")  # fmt: skip
+    parts = urlsplit(url)
+    rest = url[len(DDS_PREFIX) :]
+    if not rest.startswith("//"):
+        raise ValueError(f"invalid connection string {url!r}: write px4dds://...; {_URL_HELP}")
+    if parts.netloc or parts.path not in ("", "/") or parts.fragment:
+        raise ValueError(
+            f"invalid connection string {url!r}: DDS takes no host or path (participants "
+            f"discover each other on the domain); {_URL_HELP}"
+        )
+    values: dict[str, int] = {}
+    for key, text in parse_qsl(parts.query, keep_blank_values=True, strict_parsing=False):
+        if key not in ("domain", "instance"):
+            raise ValueError(f"invalid connection string {url!r}: unknown option {key!r}; "
+                             f"{_URL_HELP}")  # fmt: skip
+        if key in values:
+            raise ValueError(f"invalid connection string {url!r}: {key} given twice; {_URL_HELP}")
+        high = px4_dds.MAX_DOMAIN if key == "domain" else None
+        values[key] = _int_value(url, key, text, 0, high)
+    if parts.query and not values:
+        raise ValueError(f"invalid connection string {url!r}: cannot read the options; "
+                         f"{_URL_HELP}")  # fmt: skip
+    return DdsAddress(values.get("domain", px4_dds.DEFAULT_DOMAIN), values.get("instance", 0))
+
+
+# ---------------------------------------------------------------------------- transport
+
+
+class _Pending:
+    __slots__ = ("command", "future", "progress")
+
+    def __init__(self, command: int, future: asyncio.Future[CommandResult]) -> None:
+        self.command = command
+        self.future = future
+        self.progress: ProgressCallback | None = None
+
+
+class Px4DdsTransport(VehicleTransport):
+    """One PX4 over its uXRCE-DDS bridge (see the module docstring).
+
+    * ``url``: ``px4dds://?domain=N&instance=I`` (:func:`parse_dds_url`);
+    * ``config``: a Cyclone DDS configuration (XML text) replacing the loopback-only
+      default :data:`~nectar_async.interfaces.px4_dds.LOOPBACK_CONFIG` (to reach an agent
+      on another machine, name its interface);
+    * ``command_timeout`` / ``command_retries``: ack wait per send, sends per command;
+    * ``match_timeout``: how long the first command waits for DDS discovery;
+    * ``link_timeout``: silence of every ``fmu/out`` topic that counts as a lost link;
+    * ``source_system`` / ``source_component``: who the commands come from (the acks are
+      addressed to it).
+    """
+
+    def __init__(
+        self,
+        url: str = "px4dds://",
+        *,
+        clock: Clock = system_clock,
+        config: str | None = None,
+        command_timeout: float = 0.5,
+        command_retries: int = 5,
+        match_timeout: float = 5.0,
+        link_timeout: float = 3.0,
+        source_system: int = 255,
+        source_component: int = 190,
+        system_id: int | None = None,
+        firmware: Firmware | None = None,
+    ) -> None:
+        self._address = parse_dds_url(url)
+        self._url = str(url)
+        if firmware not in (None, Firmware.PX4):
+            raise ValueError("the uXRCE-DDS bridge is PX4's: firmware must be PX4 or None")
+        for name, value in (
+            ("command_timeout", command_timeout),
+            ("match_timeout", match_timeout),
+            ("link_timeout", link_timeout),
+        ):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be > 0 s, got {value!r}")
+        if isinstance(command_retries, bool) or command_retries < 1:
+            raise ValueError(f"command_retries must be >= 1, got {command_retries!r}")
+        for name, ident, top in (
+            ("source_system", source_system, 255),
+            ("source_component", source_component, 255),
+        ):
+            if isinstance(ident, bool) or not 1 <= ident <= top:
+                raise ValueError(f"{name} must be 1-{top}, got {ident!r}")
+        if config is not None and not config.lstrip().startswith("<"):
+            raise ValueError("config is Cyclone DDS XML text (it starts with '<')")
+        self._config = config
+        self.clock = clock
+        self.command_timeout = float(command_timeout)
+        self.command_retries = int(command_retries)
+        self.match_timeout = float(match_timeout)
+        self.link_timeout = float(link_timeout)
+        self.source_system = source_system
+        self.source_component = source_component
+        self._want_system = system_id
+        self.telemetry = TransportTelemetry(clock)
+        self._codec = Px4Modes()
+        self._running = False
+        self._closed = False
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._participant: Any = None
+        self._readers: dict[str, Any] = {}
+        self._writers: dict[str, Any] = {}
+        self._types: dict[str, type[Any]] = {}
+        self._wake = asyncio.Event()
+        self._tasks: list[asyncio.Task[None]] = []
+        self._sinks: list[StreamReader] = []
+        self._pending: dict[int, _Pending] = {}
+        self._system_id: int | None = None
+        self._last_rx = -math.inf
+        self._connected = False
+        self._received = 0
+        self._sent = 0
+        self._roll = 0.0
+        self._pitch = 0.0
+        self._rates = (0.0, 0.0, 0.0)
+        self._mode = "UNKNOWN"
+        self._landed: tuple[bool, bool] | None = None
+        self._home_amsl: float | None = None
+        self._origin_key: tuple[float, float, float] | None = None
+        self._sensors: dict[int, DistanceReading] = {}
+        self._last_state: VehicleState | None = None
+        self._t0 = clock.monotonic()
+        self._handlers: dict[str, Callable[[Any, float], None]] = {
+            "vehicle_status": self._on_status,
+            "vehicle_local_position": self._on_local_position,
+            "vehicle_attitude": self._on_attitude,
+            "vehicle_odometry": self._on_odometry,
+            "vehicle_global_position": self._on_global_position,
+            "vehicle_gps_position": self._on_gps,
+            "vehicle_land_detected": self._on_land_detected,
+            "home_position": self._on_home,
+            "battery_status": self._on_battery,
+            "distance_sensor": self._on_distance_sensor,
+            "vehicle_command_ack": self._on_ack,
+        }
+
+    # ------------------------------------------------------------- identity
+
+    @property
+    def url(self) -> str:
+        return self._url
+
+    @property
+    def address(self) -> DdsAddress:
+        return self._address
+
+    @property
+    def is_running(self) -> bool:
+        return self._running
+
+    @property
+    def is_connected(self) -> bool:
+        return self._running and self._connected
+
+    def silence(self) -> float:
+        if not self._running or not math.isfinite(self._last_rx):
+            return math.inf
+        return max(0.0, self.clock.monotonic() - self._last_rx)
+
+    @property
+    def firmware(self) -> Firmware | None:
+        return Firmware.PX4 if self._system_id is not None else None
+
+    @property
+    def system_id(self) -> int | None:
+        return self._system_id
+
+    @property
+    def capabilities(self) -> TransportCapabilities:
+        return TransportCapabilities(
+            "PX4 uXRCE-DDS",
+            frozenset(Feature) - frozenset(UNSUPPORTED_NOTES),
+            UNSUPPORTED_NOTES,
+            frozenset({NavigationMethod.POSITION_GLOBAL}),
+        )
+
+    def link_stats(self) -> LinkStats:
+        return LinkStats(received=self._received, sent=self._sent)
+
+    def stream(self) -> AsyncIterator[tuple[str, object]]:
+        return stream_from(self._sinks, 512, lambda: self._running)
+
+    # ------------------------------------------------------------- lifecycle
+
+    async def start(self) -> None:
+        if self._running:
+            return
+        if self._closed:
+            raise TransportClosedError("this transport was stopped; create a new one")
+        try:
+            from cyclonedds.core import Listener
+            from cyclonedds.domain import DomainParticipant
+            from cyclonedds.pub import DataWriter
+            from cyclonedds.sub import DataReader
+            from cyclonedds.topic import Topic
+
+            from nectar_async.interfaces import px4_msgs
+        except ImportError as exc:  # pragma: no cover - the extra is not installed
+            raise ImportError(
+                "the PX4 uXRCE-DDS transport needs cyclonedds: pip install 'nectar-async[dds]'"
+            ) from exc
+        self._loop = asyncio.get_running_loop()
+        self._wake = asyncio.Event()
+        domain = px4_dds.domain_for(self._address.domain, self._config)
+        dp = DomainParticipant(domain)
+        self._participant = dp
+        inst = self._address.instance
+        listener = Listener(on_data_available=self._on_data_available)  # type: ignore[no-untyped-call]
+        for name, tname in OUT_TOPICS.items():
+            cls = px4_msgs.TYPES[tname]
+            version = px4_msgs.MESSAGE_VERSIONS[tname]
+            topic = Topic(dp, px4_dds.topic_name(inst, "out", name, version), cls)
+            depth = 16 if name in ("vehicle_command_ack", "distance_sensor") else 1
+            self._readers[name] = DataReader(
+                dp, topic, qos=px4_dds.reader_qos(depth), listener=listener
+            )
+        for name, tname in IN_TOPICS.items():
+            cls = px4_msgs.TYPES[tname]
+            version = px4_msgs.MESSAGE_VERSIONS[tname]
+            topic = Topic(dp, px4_dds.topic_name(inst, "in", name, version), cls)
+            self._writers[name] = DataWriter(dp, topic, qos=px4_dds.writer_qos())
+            self._types[name] = cls
+        self._running = True
+        self._tasks = [
+            asyncio.create_task(self._rx_loop(), name="px4dds-rx"),
+            asyncio.create_task(self._supervise(), name="px4dds-link"),
+        ]
+        logger.info(
+            "PX4 uXRCE-DDS transport on domain %d under %s", domain, self._address.namespace
+        )
+
+    async def stop(self) -> None:
+        if self._closed and not self._running:
+            return
+        self._running = False
+        self._closed = True
+        tasks, self._tasks = self._tasks, []
+        for task in tasks:
+            task.cancel()
+        for task in tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        for p in self._pending.values():
+            if not p.future.done():
+                p.future.set_exception(TransportClosedError("the transport was stopped"))
+        self._pending.clear()
+        self._readers.clear()
+        self._writers.clear()
+        self._participant = None  # deleting the participant deletes its readers and writers
+        for sink in self._sinks:
+            sink.event.set()
+        self.telemetry.close()
+
+    def _on_data_available(self, _reader: Any) -> None:
+        # Cyclone's thread (or the writer's, in-process): hand over to the loop
+        loop = self._loop
+        if loop is None or not self._running:
+            return
+        with contextlib.suppress(RuntimeError):  # the loop is closing
+            loop.call_soon_threadsafe(self._wake.set)
+
+    async def _rx_loop(self) -> None:
+        from nectar_async.interfaces.px4_dds import take_all
+
+        while self._running:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._wake.wait(), 0.1)
+            self._wake.clear()
+            now = self.clock.monotonic()
+            for name, reader in self._readers.items():
+                samples = take_all(reader)
+                if not samples:
+                    continue
+                handler = self._handlers[name]
+                for sample in samples:
+                    self._received += 1
+                    try:
+                        handler(sample, now)
+                    except Exception:  # a bad sample must never stop the receive path
+                        logger.exception("%s: could not decode a sample", name)
+                if name != "vehicle_command_ack" or self._system_id is not None:
+                    self._heard(now)
+
+    def _heard(self, now: float) -> None:
+        self._last_rx = now
+        if not self._connected and self._system_id is not None:
+            self._connected = True
+            logger.info("PX4 system %s heard on DDS", self._system_id)
+
+    async def _supervise(self) -> None:
+        while self._running:
+            await self.clock.sleep(0.25)
+            if self._connected and self.clock.monotonic() - self._last_rx > self.link_timeout:
+                self._connected = False
+                logger.warning("nothing from PX4 on DDS for %.1f s: link lost", self.link_timeout)
+                last = self._last_state
+                if last is not None:
+                    self._publish_state(
+                        VehicleState(False, last.armed, last.mode, last.system_status,
+                                     Firmware.PX4, last.system_id, self.clock.monotonic())
+                    )  # fmt: skip
+
+    # ------------------------------------------------------------- telemetry
+
+    def _pub(self, topic: Any, value: object) -> None:
+        topic.publish(value)
+        if self._sinks:
+            for sink in self._sinks:
+                sink.push(topic.name, value)
+
+    def _publish_state(self, state: VehicleState) -> None:
+        self._last_state = state
+        self._pub(self.telemetry.state, state)
+
+    def _on_status(self, s: Any, now: float) -> None:
+        sysid = int(s.system_id)
+        if self._want_system is not None and sysid != self._want_system:
+            return
+        if self._system_id is None:
+            self._system_id = sysid
+        armed = int(s.arming_state) == px4_dds.ARMING_STATE_ARMED
+        nav = int(s.nav_state)
+        mode = px4_dds.NAV_STATE_MODES.get(nav, f"UNKNOWN({nav})")
+        self._mode = mode
+        status = convert.system_status(armed, bool(s.failsafe), bool(s.pre_flight_checks_pass))
+        self._heard(now)
+        self._publish_state(VehicleState(True, armed, mode, status, Firmware.PX4, sysid, now))
+        if self._landed is not None:
+            self._pub(self.telemetry.landed_state, convert.landed_state(*self._landed, mode))
+
+    def _on_local_position(self, m: Any, now: float) -> None:
+        if m.xy_valid and m.z_valid:
+            pose = convert.local_pose(
+                (m.x, m.y, m.z), (m.vx, m.vy, m.vz), m.heading, self._roll, self._pitch, now
+            )
+            self._pub(self.telemetry.local_pose, pose)
+        if m.xy_global and m.z_global:
+            key = (float(m.ref_lat), float(m.ref_lon), float(m.ref_alt))
+            if key != self._origin_key and all(map(math.isfinite, key)):
+                self._origin_key = key
+                lat, lon, amsl = key
+                self._pub(
+                    self.telemetry.origin,
+                    GeoPoint(lat, lon, amsl + geoid_height(lat, lon), amsl, None, now),
+                )
+
+    def _on_attitude(self, m: Any, now: float) -> None:
+        att, heading = convert.attitude_from_q(m.q, self._rates, now)
+        self._roll, self._pitch = att.roll, att.pitch
+        self._pub(self.telemetry.attitude, att)
+        self._pub(self.telemetry.heading, heading)
+
+    def _on_odometry(self, m: Any, now: float) -> None:
+        w = m.angular_velocity
+        self._rates = (float(w[0]), float(w[1]), float(w[2]))
+
+    def _on_global_position(self, m: Any, now: float) -> None:
+        if not (m.lat_lon_valid and m.alt_valid):
+            return
+        lat, lon, amsl = float(m.lat), float(m.lon), float(m.alt)
+        ell = float(m.alt_ellipsoid)
+        if not math.isfinite(ell) or ell == 0.0:
+            ell = amsl + geoid_height(lat, lon)
+        rel = amsl - self._home_amsl if self._home_amsl is not None else None
+        if rel is not None:
+            self._pub(self.telemetry.rel_alt, rel)
+        self._pub(self.telemetry.gps, GeoPoint(lat, lon, ell, amsl, rel, now))
+
+    def _on_gps(self, m: Any, now: float) -> None:
+        try:
+            fix = GpsFix(int(m.fix_type))
+        except ValueError:
+            fix = GpsFix.NO_FIX
+        eph = float(m.eph) if math.isfinite(m.eph) and m.eph > 0 else None
+        epv = float(m.epv) if math.isfinite(m.epv) and m.epv > 0 else None
+        self._pub(self.telemetry.gps_info, GpsInfo(fix, int(m.satellites_used), eph, epv, now))
+
+    def _on_land_detected(self, m: Any, now: float) -> None:
+        self._landed = (bool(m.landed), bool(m.in_descend))
+        self._pub(self.telemetry.landed_state, convert.landed_state(*self._landed, self._mode))
+
+    def _on_home(self, m: Any, now: float) -> None:
+        if not (m.valid_hpos and m.valid_alt):
+            return
+        lat, lon, amsl = float(m.lat), float(m.lon), float(m.alt)
+        self._home_amsl = amsl
+        point = GeoPoint(lat, lon, amsl + geoid_height(lat, lon), amsl, 0.0, now)
+        self._pub(self.telemetry.home, HomePosition(point, Vec3(m.y, m.x, -m.z), now))
+
+    def _on_battery(self, m: Any, now: float) -> None:
+        v = float(m.voltage_v)
+        a = float(m.current_a)
+        r = float(m.remaining)
+        self._pub(
+            self.telemetry.battery,
+            BatteryState(v if v > 0 else None, a if a >= 0 else None, r if r >= 0 else None, now),
+        )
+
+    def _on_distance_sensor(self, m: Any, now: float) -> None:
+        raw = int(m.orientation)
+        reading = DistanceReading(
+            float(m.current_distance), SensorOrientation.from_raw(raw), float(m.min_distance),
+            float(m.max_distance), int(m.device_id), int(m.type), None, raw, now,
+        )  # fmt: skip
+        self._sensors[reading.sensor_id] = reading
+        self._pub(self.telemetry.distance_sensors, MappingProxyType(dict(self._sensors)))
+        if reading.orientation is SensorOrientation.DOWN:
+            self._pub(self.telemetry.rangefinder, reading.distance)
+
+    def _on_ack(self, m: Any, now: float) -> None:
+        if int(m.target_system) not in (0, self.source_system):
+            return
+        p = self._pending.get(int(m.command))
+        if p is None or p.future.done():
+            return
+        result = int(m.result)
+        if result == px4_dds.VEHICLE_CMD_RESULT_IN_PROGRESS:
+            if p.progress is not None:
+                p.progress(float(m.result_param1))
+            return
+        p.future.set_result(
+            CommandResult(int(m.command), result, int(m.result_param1), int(m.result_param2))
+        )
+
+    # ------------------------------------------------------------- waiting
+
+    async def wait_heartbeat(self, timeout: float) -> VehicleState:
+        if not self._running:
+            raise TransportClosedError("the transport is not running")
+        try:
+            return await self.telemetry.state.wait_for(lambda s: s.connected, timeout)
+        except TimeoutError:
+            raise NotConnectedError(
+                f"no vehicle_status from PX4 on DDS domain {self._address.domain} under "
+                f"{self._address.namespace} within {timeout:.1f} s (is the agent running, "
+                "with the same domain and namespace?)"
+            ) from None
+
+    async def _wait_state(self, pred: Callable[[VehicleState], bool], timeout: float) -> bool:
+        try:
+            await self.telemetry.state.wait_for(pred, max(timeout, 0.0))
+        except TimeoutError:
+            return False
+        return True
+
+    def _require_bound(self) -> int:
+        if not self._running:
+            raise TransportClosedError("the transport is not running")
+        if self._system_id is None:
+            raise NotConnectedError("no PX4 heard on DDS yet (wait_heartbeat first)")
+        return self._system_id
+
+    async def _wait_matched(self) -> None:
+        """Until the command writer and the ack reader have found PX4 (DDS discovery runs
+        separately for each: one direction can be up before the other)."""
+        writer = self._writers["vehicle_command"]
+        reader = self._readers["vehicle_command_ack"]
+        deadline = self.clock.monotonic() + self.match_timeout
+        while not (writer.get_matched_subscriptions() and reader.get_matched_publications()):
+            if self.clock.monotonic() > deadline:
+                raise NotConnectedError(
+                    f"DDS discovery: fmu/in/vehicle_command and fmu/out/vehicle_command_ack "
+                    f"did not both match PX4 within {self.match_timeout:.1f} s"
+                )
+            await self.clock.sleep(0.02)
+
+    # ------------------------------------------------------------- commands
+
+    async def send_command(
+        self,
+        command: int,
+        params: Sequence[float] = (),
+        *,
+        progress: ProgressCallback | None = None,
+        expect_ack: bool = True,
+    ) -> CommandResult:
+        """Send a VEHICLE_CMD through ``fmu/in/vehicle_command`` and wait for its
+        ``vehicle_command_ack`` (re-sent until it arrives); the ACCEPTED result, or
+        ``CommandRejectedError`` / ``CommandTimeoutError``."""
+        if len(params) > 7:
+            raise ValueError(f"a vehicle command has 7 parameters, got {len(params)}")
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        sysid = self._require_bound()
+        await self._wait_matched()
+        msg = self._types["vehicle_command"](
+            timestamp=0,
+            param1=p[0], param2=p[1], param3=p[2], param4=p[3], param5=p[4], param6=p[5],
+            param7=p[6], command=int(command), target_system=sysid, target_component=1,
+            source_system=self.source_system, source_component=self.source_component,
+            confirmation=0, from_external=True,
+        )  # fmt: skip
+        writer = self._writers["vehicle_command"]
+        if not expect_ack:
+            writer.write(msg)
+            self._sent += 1
+            return CommandResult(int(command), px4_dds.VEHICLE_CMD_RESULT_ACCEPTED)
+        if command in self._pending:
+            raise RuntimeError(f"command {command} is already waiting for its ack")
+        loop = asyncio.get_running_loop()
+        pending = _Pending(int(command), loop.create_future())
+        pending.progress = progress
+        self._pending[int(command)] = pending
+        try:
+            for attempt in range(1, self.command_retries + 1):
+                msg.confirmation = attempt - 1
+                writer.write(msg)
+                self._sent += 1
+                try:
+                    result = await asyncio.wait_for(
+                        asyncio.shield(pending.future), self.command_timeout
+                    )
+                except TimeoutError:
+                    continue
+                if result.result != px4_dds.VEHICLE_CMD_RESULT_ACCEPTED:
+                    err = CommandRejectedError(int(command), result.result)
+                    err.attempts = attempt
+                    raise err
+                return CommandResult(
+                    result.command, result.result, result.progress, result.result_param2,
+                    attempt,
+                )  # fmt: skip
+            raise CommandTimeoutError(
+                int(command), self.command_timeout * self.command_retries, self.command_retries
+            )
+        finally:
+            self._pending.pop(int(command), None)
+
+    async def _arm_disarm(self, arm: bool, force: bool) -> None:
+        await self.send_command(
+            CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, 21196.0 if force else 0.0)
+        )
+        if not await self._wait_state(lambda s: s.armed is arm, 2.5):
+            logger.warning("%s accepted, but vehicle_status does not show it yet",
+                           "arm" if arm else "disarm")  # fmt: skip
+
+    async def arm(self, *, force: bool = False) -> None:
+        await self._arm_disarm(True, force)
+
+    async def disarm(self, *, force: bool = False) -> None:
+        await self._arm_disarm(False, force)
+
+    async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
+        name = self._codec.normalize(mode)
+        if name not in px4_dds.NAV_STATE_BY_MODE:
+            raise ValueError(f"mode {name!r} has no vehicle_status nav_state to confirm it by")
+        params = self._codec.set_mode_params(name)
+        deadline = self.clock.monotonic() + timeout
+        await self.send_command(CMD_DO_SET_MODE, params)
+        remaining = deadline - self.clock.monotonic()
+        if not await self._wait_state(lambda s: s.mode == name and s.connected, remaining):
+            current = self.telemetry.state.value
+            raise CommandTimeoutError(
+                f"DO_SET_MODE {name} (ack ACCEPTED, but vehicle_status still shows "
+                f"{current.mode if current else 'nothing'})",
+                timeout,
+            )
+
+    def _home_or_origin_amsl(self) -> float:
+        home = self.telemetry.home.value
+        if home is not None and home.point.amsl is not None:
+            return home.point.amsl
+        origin = self.telemetry.origin.value
+        if origin is not None and origin.amsl is not None:
+            return origin.amsl
+        raise NotConnectedError("no home position or EKF origin from PX4 yet")
+
+    async def command_takeoff(self, altitude: float) -> None:
+        alt = require_finite("altitude", altitude)
+        if alt <= 0:
+            raise ValueError(f"takeoff altitude must be > 0 m, got {alt}")
+        self._require_bound()
+        # PX4 reads param7 as AMSL (there is no MIS_TAKEOFF_ALT to set: no parameters here)
+        amsl = self._home_or_origin_amsl() + alt
+        nan = math.nan
+        await self.send_command(CMD_NAV_TAKEOFF, (nan, 0.0, 0.0, nan, nan, nan, amsl))
+
+    async def command_land(self) -> None:
+        nan = math.nan
+        await self.send_command(CMD_NAV_LAND, (0.0, 0.0, 0.0, nan, nan, nan, nan))
+
+    async def command_rtl(self) -> None:
+        await self.send_command(CMD_NAV_RETURN_TO_LAUNCH)
+
+    async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
+        """VEHICLE_CMD_DO_REPOSITION with the change-mode flag (PX4 goes to AUTO.LOITER);
+        latitude and longitude travel as float64 degrees (params 5/6 of vehicle_command)."""
+        if not isinstance(target, GlobalTarget):
+            raise ValueError(f"reposition needs a GlobalTarget, got {type(target).__name__}")
+        v = -1.0 if speed is None else require_finite("speed", speed)
+        if speed is not None and v <= 0.0:
+            raise ValueError(f"speed must be > 0 m/s, got {speed}")
+        heading = math.nan if target.yaw is None else math.degrees(enu_yaw_to_ned(target.yaw))
+        params = (v, 1.0, 0.0, heading, target.latitude, target.longitude, target.altitude_amsl)
+        await self.send_command(CMD_DO_REPOSITION, params)
+
+    async def set_actuator(self, index: int, value: float) -> None:
+        params = [math.nan] * 7
+        params[index - 1] = require_finite("value", value)
+        params[6] = 0.0
+        await self.send_command(CMD_DO_SET_ACTUATOR, params)
+
+    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
+        await self.send_command(CMD_DO_GRIPPER, (float(instance), 1.0 if grab else 0.0))
+
+    async def change_speed(self, speed: float, kind: SpeedKind) -> None:
+        if kind not in _SPEED_TYPE:
+            raise ValueError(f"speed kind is one of {sorted(_SPEED_TYPE)}, got {kind!r}")
+        await self.send_command(
+            CMD_DO_CHANGE_SPEED, (_SPEED_TYPE[kind], require_finite("speed", speed), -1.0, 0.0)
+        )
+
+    async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
+        self.capabilities.require(Feature.PARAMETERS)
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    async def get_param(self, name: str, *, timeout: float | None = None) -> float:
+        self.capabilities.require(Feature.PARAMETERS)
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    async def get_all_params(
+        self, *, timeout: float | None = None, progress: ProgressCallback | None = None
+    ) -> dict[str, float]:
+        self.capabilities.require(Feature.PARAMETERS)
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
+        self.capabilities.require(Feature.STREAM_RATES)
+
+    async def set_gps_global_origin(
+        self, latitude: float, longitude: float, altitude_amsl: float
+    ) -> None:
+        """VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (PX4 acks none): sent until the EKF origin in
+        ``vehicle_local_position`` shows it."""
+        lat = require_finite("latitude", latitude)
+        lon = require_finite("longitude", longitude)
+        alt = require_finite("altitude_amsl", altitude_amsl)
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            raise ValueError(f"({lat}, {lon}) is not a latitude/longitude in degrees")
+        nan = math.nan
+
+        def shows(o: GeoPoint) -> bool:
+            return abs(o.latitude - lat) < 1e-6 and abs(o.longitude - lon) < 1e-6
+
+        for _ in range(self.command_retries):
+            await self.send_command(
+                CMD_SET_GPS_GLOBAL_ORIGIN, (0.0, 0.0, 0.0, nan, lat, lon, alt), expect_ack=False
+            )
+            try:
+                await self.telemetry.origin.wait_for(shows, self.command_timeout * 2)
+                return
+            except TimeoutError:
+                continue
+        raise CommandTimeoutError(
+            "SET_GPS_GLOBAL_ORIGIN (the EKF origin did not change)",
+            self.command_timeout * 2 * self.command_retries,
+            self.command_retries,
+        )
+
+    # ------------------------------------------------------------- setpoints
+
+    def _current(self) -> LocalPose | None:
+        return self.telemetry.local_pose.value
+
+    def _send_trajectory(self, tr: convert.Trajectory, *, position: bool) -> None:
+        if not self._running:
+            raise TransportClosedError("the transport is not running")
+        self._require_bound()
+        ocm = self._types["offboard_control_mode"](
+            timestamp=0, position=position, velocity=not position
+        )
+        pos, vel, yaw, yawspeed = tr
+        nan = math.nan
+        sp = self._types["trajectory_setpoint"](
+            timestamp=0,
+            position=list(pos),
+            velocity=list(vel),
+            acceleration=[nan, nan, nan],
+            jerk=[nan, nan, nan],
+            yaw=yaw,
+            yawspeed=yawspeed,
+        )
+        self._writers["offboard_control_mode"].write(ocm)
+        self._writers["trajectory_setpoint"].write(sp)
+        self._sent += 2
+
+    async def send_velocity_target(
+        self,
+        velocity: Vec3,
+        frame: TargetFrame,
+        *,
+        yaw_rate: float | None = None,
+        yaw: float | None = None,
+    ) -> None:
+        velocity.checked("velocity")
+        if yaw is not None:
+            require_finite("yaw", yaw)
+        if yaw_rate is not None:
+            require_finite("yaw_rate", yaw_rate)
+        if frame is TargetFrame.GLOBAL:
+            raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
+        cur = self._current()
+        current_yaw = cur.yaw if cur is not None else 0.0
+        tr = convert.trajectory_for_velocity(velocity, frame, current_yaw, yaw, yaw_rate)
+        self._send_trajectory(tr, position=False)
+
+    async def send_local_target(self, target: LocalTarget) -> None:
+        if not isinstance(target, LocalTarget):
+            raise ValueError(f"send_local_target needs a LocalTarget, got {type(target).__name__}")
+        target.position.checked("target")
+        cur = self._current()
+        tr = convert.trajectory_for_position(
+            target,
+            cur.position if cur is not None else None,
+            cur.yaw if cur is not None else None,
+        )
+        self._send_trajectory(tr, position=True)
+
+    async def send_global_target(self, target: GlobalTarget) -> None:
+        self.capabilities.require(Feature.GLOBAL_SETPOINT)
+
+    async def send_vision_pose(self, pose: LocalPose) -> None:
+        if not isinstance(pose, LocalPose):
+            raise ValueError(f"send_vision_pose needs a LocalPose, got {type(pose).__name__}")
+        pose.position.checked("pose.position")
+        for name in ("yaw", "roll", "pitch"):
+            require_finite(f"pose.{name}", getattr(pose, name))
+        if not self._running:
+            raise TransportClosedError("the transport is not running")
+        pos, q, _vel = convert.vision_odometry(pose)
+        us = int((self.clock.monotonic() - self._t0) * 1e6)
+        nan = math.nan
+        msg = self._types["vehicle_visual_odometry"](
+            timestamp=0,
+            timestamp_sample=us,
+            pose_frame=px4_dds.POSE_FRAME_NED,
+            position=pos,
+            q=q,
+            velocity_frame=px4_dds.VELOCITY_FRAME_NED,
+            velocity=[nan, nan, nan],
+            angular_velocity=[nan, nan, nan],
+            position_variance=[0.01, 0.01, 0.01],
+            orientation_variance=[0.01, 0.01, 0.01],
+            velocity_variance=[nan, nan, nan],
+            quality=100,
+        )
+        self._writers["vehicle_visual_odometry"].write(msg)
+        self._sent += 1
+        stamped = pose if pose.timestamp else LocalPose(
+            pose.position, pose.yaw, pose.velocity, pose.roll, pose.pitch, self.clock.monotonic()
+        )  # fmt: skip
+        self._pub(self.telemetry.vision_pose, stamped)
+
+    def __repr__(self) -> str:
+        return f"Px4DdsTransport({self._url!r}, system_id={self._system_id})"
