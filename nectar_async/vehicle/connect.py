@@ -109,6 +109,23 @@ class Connection:
                 self.url, clock=clock, system_id=self._system_id, firmware=self._firmware
             )
             return transport
+        if self.url.startswith(PX4DDS_PREFIX):
+            if self._transport_kwargs:
+                raise ValueError(
+                    "signing_key / require_signing configure MAVLink links; PX4's uXRCE-DDS "
+                    "bridge has no MAVLink signing"
+                )
+            try:
+                from nectar_async.transport.px4dds import Px4DdsTransport
+            except ImportError as exc:  # pragma: no cover - the extra is not installed
+                raise ImportError(
+                    f"{self.url}: the PX4 uXRCE-DDS transport needs the cyclonedds package: "
+                    "pip install 'nectar-async[dds]'"
+                ) from exc
+            if self._firmware is Firmware.ARDUPILOT:
+                raise ValueError(f"{self.url}: the uXRCE-DDS bridge is PX4's, not ArduPilot's")
+            transport = Px4DdsTransport(self.url, clock=clock, system_id=self._system_id)
+            return transport
         from nectar_async.transport.mavlink import PymavlinkTransport
 
         transport = PymavlinkTransport(
@@ -191,6 +208,10 @@ MAVSDK_PREFIX = "mavsdk:"
 """A connection string starting with this (``mavsdk:udpin://0.0.0.0:14540``) flies through
 the MAVSDK transport (the ``mavsdk`` extra) instead of the built-in MAVLink one."""
 
+PX4DDS_PREFIX = "px4dds:"
+"""``px4dds://?domain=0&instance=0`` flies PX4 through its uXRCE-DDS bridge
+(``Px4DdsTransport``, the ``dds`` extra)."""
+
 
 def connect(
     url: str,
@@ -215,7 +236,8 @@ def connect(
     * ``url``: a MAVLink connection string (``tcp:127.0.0.1:5760``,
       ``udp://:14540``, ``serial:/dev/ttyACM0:921600``, ...) for the built-in MAVLink
       transport, or ``mavsdk:`` and a MAVSDK connection URL
-      (``mavsdk:udpin://0.0.0.0:14540``) for the MAVSDK transport.
+      (``mavsdk:udpin://0.0.0.0:14540``) for the MAVSDK transport, or
+      ``px4dds://?domain=0&instance=0`` for PX4's uXRCE-DDS bridge (``Px4DdsTransport``).
     * ``firmware``: ``"auto"`` (from the heartbeat), ``"ardupilot"`` or ``"px4"``.
     * ``timeout``: seconds to wait for a live heartbeat
       (:class:`~nectar_async.errors.NotConnectedError` after it).
@@ -288,6 +310,11 @@ async def connect_all(
         raise ValueError(
             f"{url}: connect_all shares one MAVLink link between drones; the MAVSDK transport "
             "connects one vehicle (use connect())"
+        )
+    if url.startswith(PX4DDS_PREFIX):
+        raise ValueError(
+            f"{url}: connect_all shares one MAVLink link between drones; on DDS each PX4 has "
+            "its own namespace: connect() once per instance (px4dds://?instance=1, ...)"
         )
     if isinstance(count, bool) or not isinstance(count, int) or count < 1:
         raise ValueError(f"count must be an integer >= 1, got {count!r}")

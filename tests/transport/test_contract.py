@@ -11,6 +11,7 @@ parameters, stream rates, and a clean stop. A new transport joins by adding itse
 from __future__ import annotations
 
 import math
+import os
 import socket
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
@@ -52,14 +53,39 @@ def _mavsdk(v: Any, fw: str) -> VehicleTransport:
     return transport
 
 
+def dds_domain() -> int:
+    """A DDS domain of this xdist worker (gw0 -> 200, ...): the workers never share one."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
+    return 200 + (int(worker) if worker.isdigit() else 0) % 32
+
+
+def _dds(v: Any, fw: str) -> VehicleTransport:
+    mod = pytest.importorskip("nectar_async.transport.px4dds")
+    transport: VehicleTransport = mod.Px4DdsTransport(
+        f"px4dds://?domain={dds_domain()}&instance={v.index}"
+    )
+    return transport
+
+
 TRANSPORTS: dict[str, Callable[[Any, str], VehicleTransport]] = {
     "mavlink": _mavlink,
     "mavsdk": _mavsdk,
+    "dds": _dds,
 }
-CASES = [(t, fw) for t in TRANSPORTS for fw in ("px4", "ardupilot")]
+PX4_ONLY = frozenset({"dds"})
+"""Transports of one firmware: PX4's uXRCE-DDS bridge has no ArduPilot counterpart."""
+CASES = [
+    (t, fw)
+    for t in TRANSPORTS
+    for fw in ("px4", "ardupilot")
+    if not (t in PX4_ONLY and fw != "px4")
+]
 
 
-def _sim_ports(fw: str) -> dict[str, Any]:
+def _sim_ports(fw: str, kind: str = "mavlink") -> dict[str, Any]:
+    if kind == "dds":
+        return {"udp_local_base_port": 0, "udp_remote_base_port": None, "dds": True,
+                "dds_domain": dds_domain()}  # fmt: skip
     if fw == "ardupilot":
         return {"tcp_base_port": 0}
     return {"udp_local_base_port": 0, "udp_remote_base_port": _free_udp_port()}
@@ -73,7 +99,7 @@ def _free_udp_port() -> int:
 
 @asynccontextmanager
 async def opened(kind: str, fw: str) -> AsyncIterator[tuple[Any, VehicleTransport]]:
-    async with Simulator(firmware=fw, **_sim_ports(fw), **SIM_FAST) as sim:
+    async with Simulator(firmware=fw, **_sim_ports(fw, kind), **SIM_FAST) as sim:
         v = sim.vehicles[0]
         transport = TRANSPORTS[kind](v, fw)
         async with transport:
