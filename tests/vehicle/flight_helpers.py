@@ -6,6 +6,7 @@ real PymavlinkTransport over real sockets: nothing is mocked.
 
 from __future__ import annotations
 
+import os
 import socket
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -21,8 +22,15 @@ Simulator = sim_mod.Simulator
 SIM_FAST: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
 SEQ_FAST = {"_SPIN_UP_DELAY": 0.3}
 FIRMWARES = ["ardupilot", "px4"]
-TRANSPORTS = ["mavlink", "mavsdk"]
-"""The transports the end-to-end suite flies with (``flight(..., transport=)``)."""
+TRANSPORTS = ["mavlink", "mavsdk", "dds"]
+"""The transports the end-to-end suite flies with (``flight(..., transport=)``); "dds"
+(PX4's uXRCE-DDS bridge) is PX4 only: its ArduPilot cases are skipped by ``flight``."""
+
+
+def dds_domain() -> int:
+    """A DDS domain of this xdist worker (gw0 -> 200, ...): the workers never share one."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
+    return 200 + (int(worker) if worker.isdigit() else 0) % 32
 
 
 def _free_udp_port() -> int:
@@ -34,6 +42,9 @@ def _free_udp_port() -> int:
 def sim_ports(firmware: str, transport: str = "mavlink") -> dict[str, Any]:
     if firmware == "ardupilot":
         return {"tcp_base_port": 0}
+    if transport == "dds":  # the DDS personality (the MAVLink side waits for a client)
+        return {"udp_local_base_port": 0, "udp_remote_base_port": None, "dds": True,
+                "dds_domain": dds_domain()}  # fmt: skip
     if transport == "mavsdk":  # MAVSDK listens (udpin) where PX4 sends, as with SITL
         return {"udp_local_base_port": 0, "udp_remote_base_port": _free_udp_port()}
     return {"udp_local_base_port": 0, "udp_remote_base_port": None}
@@ -62,9 +73,18 @@ async def flight(
     through ``transport`` ("mavlink": the built-in one; "mavsdk": MavsdkTransport)."""
     if transport == "mavsdk":
         pytest.importorskip("mavsdk")
+    if transport == "dds":
+        pytest.importorskip("cyclonedds")
+        if firmware != "px4":
+            pytest.skip("the uXRCE-DDS bridge is PX4's: no ArduPilot case")
     async with simulator(firmware, transport=transport, **(sim_kwargs or {})) as sim:
         v = sim.vehicles[0]
-        url = v.connection_string if transport == "mavlink" else "mavsdk:" + v.mavsdk_address
+        if transport == "dds":
+            url = f"px4dds://?domain={dds_domain()}&instance={v.index}"
+        elif transport == "mavsdk":
+            url = "mavsdk:" + v.mavsdk_address
+        else:
+            url = v.connection_string
         kwargs: dict[str, Any] = {"simulator": True, "timeout": 10.0}
         if fast:
             kwargs["sequencer_constants"] = SEQ_FAST

@@ -127,9 +127,13 @@ async def test_matrix_move_to_gps_pose_source(firmware: str, transport: str) -> 
             (GLOB, AltitudeSource.AUTO, BODY),
             (GLOB, AltitudeSource.AUTO, TAKEOFF),
         ]
+        excluded = drone.transport.excluded_methods  # uXRCE-DDS: no POSITION_GLOBAL
         for i, (method, alt, ref) in enumerate(rows):
             sign = 1.0 if i % 2 == 0 else -1.0
             precision = 0.5 if method is GLOB else 0.2
+            if method in excluded:
+                await raises_before_sending(drone, drone.move_to(x=sign, method=method), "except")
+                continue
             if ref is BODY:
                 ok = await drone.move_to(
                     x=sign * 1.0, z=0.3 * sign, method=method, altitude_source=alt,
@@ -167,16 +171,22 @@ async def test_move_to_gps_rows_and_rtl_navigate(firmware: str, transport: str) 
     async with flight(firmware, transport=transport) as (_sim, v, drone):
         assert await drone.takeoff(2.0)
         home_lat, home_lon, _home_amsl = v.home
+        excluded = drone.transport.excluded_methods  # uXRCE-DDS: no POSITION_GLOBAL
         for i, method in enumerate((PID, EKF, GLOB)):
             lat, lon = GPSUtils.destination(home_lat, home_lon, 4.0 * (i % 2 * 2 - 1), 3.0)
             alt = 3.0 + i
+            if method in excluded:
+                coro = drone.move_to_gps(lat, lon, alt, method=method)
+                await raises_before_sending(drone, coro, "except")
+                continue
             assert await drone.move_to_gps(lat, lon, alt, method=method, precision=0.6), method
             x, y, z = enu(v)
             assert math.hypot(x - 4.0 * (i % 2 * 2 - 1), y - 3.0) <= 0.8, method
             assert z == pytest.approx(alt, abs=0.6), method
         # POSITION_GLOBAL arrived at the AMSL-corrected altitude: truth AMSL = home + 5 m
-        amsl = v.geodetic[2]
-        assert amsl == pytest.approx(v.home[2] + 5.0, abs=0.6)
+        if GLOB not in excluded:
+            amsl = v.geodetic[2]
+            assert amsl == pytest.approx(v.home[2] + 5.0, abs=0.6)
         # RTL NAVIGATE (PID_EKF to the takeoff position, then land)
         assert await drone.rtl(altitude=3.0)
         x, y, _ = enu(v)
@@ -209,7 +219,10 @@ async def test_vision_pose_source_rows(firmware: str, transport: str) -> None:
         if not vio:
             tg.start_soon(_forward_truth_as_vision, v, drone)
         await drone.vision_pose.wait_value(5.0)
-        await raises_before_sending(drone, drone.move_to(x=1.0, method=GLOB), "needs GPS")
+        # (a transport without POSITION_GLOBAL, uXRCE-DDS, refuses it first, naming it)
+        await raises_before_sending(
+            drone, drone.move_to(x=1.0, method=GLOB), "needs GPS|except POSITION_GLOBAL"
+        )
         await raises_before_sending(drone, drone.move_to_gps(0.0, 0.0, 2.0), "needs GPS")
         assert await drone.takeoff(1.5)
         rows = [

@@ -37,6 +37,13 @@ async def test_actuator_gripper_and_speed_reach_the_autopilot(
         assert v.grippers.get(1) == 1
         await drone.set_gripper(False, instance=2)
         assert v.grippers.get(2) == 0
+        if firmware == "px4" and not drone.transport.capabilities.supports(Feature.PARAMETERS):
+            # PX4's speed is a parameter (MPC_XY_CRUISE); the uXRCE-DDS bridge has none
+            sent = drone.transport.link_stats().sent
+            with pytest.raises(CapabilityNotSupportedError, match="parameter"):
+                await drone.set_speed(3.0)
+            assert drone.transport.link_stats().sent == sent
+            return
         await drone.set_speed(3.0)
         if firmware == "px4":
             assert v.params["MPC_XY_CRUISE"] == pytest.approx(3.0)
