@@ -26,7 +26,8 @@ Rules, as recorded on PX4 1.16 SIH with agent v2.4.2 (see docs/transports.md):
   counts only while a heartbeat arrived within ``COM_OF_LOSS_T``; the heartbeat keeps the
   setpoint stream alive (PX4 wants it at >= 2 Hz); when it stops, the personality's
   offboard-loss failsafe fires exactly as on MAVLink;
-* ``fmu/in/vehicle_visual_odometry``: a NED pose is the vision position estimate.
+* ``fmu/in/vehicle_visual_odometry``: a NED pose is the vision position estimate;
+* VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (100000, PX4-internal) sets the EKF origin, unacked.
 
 Link faults apply: during an outage (``vehicle.outage``) or a reboot nothing is read
 or published; ``set_packet_loss`` drops samples in each direction.
@@ -55,6 +56,7 @@ __all__ = ["Px4DdsBridge"]
 log = logging.getLogger(__name__)
 
 TM_Z = 4
+CMD_SET_GPS_GLOBAL_ORIGIN = 100000
 TM_ACCEL = 64 | 128 | 256
 # name -> Hz; vehicle_status and vehicle_land_detected are also sent on change
 RATES: dict[str, float] = {
@@ -252,6 +254,16 @@ class Px4DdsBridge:
         if vc.target_system not in (0, ap.sysid):
             return
         self.commands += 1
+        if int(vc.command) == CMD_SET_GPS_GLOBAL_ORIGIN:
+            # PX4's internal command (its MAVLink receiver makes it of SET_GPS_GLOBAL_ORIGIN):
+            # the EKF takes it, nobody acks it
+            lat, lon, alt = float(vc.param5), float(vc.param6), float(vc.param7)
+            if all(map(_finite, (lat, lon, alt))):
+                origin = mav.MAVLink_set_gps_global_origin_message(
+                    ap.sysid, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3), ap.boot_us()
+                )
+                ap.handle(origin, now)
+            return
         params = (
             float(vc.param1), float(vc.param2), float(vc.param3), float(vc.param4),
             float(vc.param5), float(vc.param6), float(vc.param7),
@@ -374,18 +386,19 @@ class Px4DdsBridge:
         )
 
     def _local_position(self) -> Any:
+        # published whether or not the estimate is valid (the flags say), as PX4 does
         ap = self.vehicle.ap
-        m = ap.msg_local_position_ned()
-        if m is None:
-            return None
+        ok = bool(ap.local_position_valid())
+        x, y, z = ap.est_ned()
+        ve, vn, vu = ap.body.est_vel
         b = ap.body
         plane = ap.plane
         glob = bool(ap.global_position_valid())
         return self._types["vehicle_local_position"](
             timestamp=ap.boot_us(),
             timestamp_sample=ap.boot_us(),
-            xy_valid=True, z_valid=True, v_xy_valid=True, v_z_valid=True,
-            x=m.x, y=m.y, z=m.z, vx=m.vx, vy=m.vy, vz=m.vz, z_deriv=m.vz,
+            xy_valid=ok, z_valid=ok, v_xy_valid=ok, v_z_valid=ok,
+            x=x, y=y, z=z, vx=vn, vy=ve, vz=-vu, z_deriv=-vu,
             heading=b.psi,
             heading_good_for_control=True,
             xy_global=glob, z_global=glob,

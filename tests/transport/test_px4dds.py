@@ -1,0 +1,317 @@
+"""Px4DdsTransport pieces that need no flight: the connection string, the frame
+conversions, the generated PX4 types against their recorded sizes, the generator, and
+what the transport refuses before anything reaches the DDS domain."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("cyclonedds")
+
+from nectar_async.errors import CapabilityNotSupportedError
+from nectar_async.interfaces import px4_dds, px4_msgs
+from nectar_async.sim import Simulator
+from nectar_async.tools import gen_px4_dds_types as gen
+from nectar_async.transport.base import Feature
+from nectar_async.transport.px4dds import (
+    DdsAddress,
+    Px4DdsTransport,
+    convert,
+    parse_dds_url,
+)
+from nectar_async.types import (
+    GlobalTarget,
+    LandedState,
+    LocalPose,
+    LocalTarget,
+    NavigationMethod,
+    SystemStatus,
+    TargetFrame,
+    Vec3,
+)
+
+SIM_FAST = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
+
+
+def dds_domain() -> int:
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
+    return 200 + (int(worker) if worker.isdigit() else 0) % 32
+
+
+# ---------------------------------------------------------------- connection strings
+
+
+@pytest.mark.parametrize(
+    ("url", "domain", "instance"),
+    [
+        ("px4dds://", 0, 0),
+        ("px4dds:///", 0, 0),
+        ("px4dds://?domain=7", 7, 0),
+        ("px4dds://?instance=2", 0, 2),
+        ("px4dds://?domain=232&instance=1", 232, 1),
+        ("px4dds://?instance=1&domain=3", 3, 1),
+    ],
+)
+def test_connection_strings(url: str, domain: int, instance: int) -> None:
+    a = parse_dds_url(url)
+    assert (a.domain, a.instance) == (domain, instance)
+    assert parse_dds_url(str(a)) == a
+    assert a.namespace == ("rt/fmu" if instance == 0 else f"rt/px4_{instance}/fmu")
+
+
+@pytest.mark.parametrize(
+    ("url", "why"),
+    [
+        ("dds://?domain=0", "must start with"),
+        ("px4dds:?domain=0", "px4dds://"),
+        ("px4dds://127.0.0.1", "no host or path"),
+        ("px4dds://?domain=233", "out of range"),
+        ("px4dds://?domain=-1", "not an integer"),
+        ("px4dds://?domain=x", "not an integer"),
+        ("px4dds://?domain=", "not an integer"),
+        ("px4dds://?domain=1&domain=2", "twice"),
+        ("px4dds://?namespace=px4_1", "unknown option"),
+        ("px4dds://?instance=1.5", "not an integer"),
+        ("px4dds://#frag", "no host or path"),
+    ],
+)
+def test_bad_connection_strings_raise_before_anything_opens(url: str, why: str) -> None:
+    with pytest.raises(ValueError, match=why) as info:
+        Px4DdsTransport(url)
+    assert "px4dds://?domain=0&instance=1" in str(info.value)  # shows a valid example
+
+
+def test_topic_names_namespaces_and_versions() -> None:
+    assert px4_dds.topic_name(0, "out", "vehicle_status", 1) == "rt/fmu/out/vehicle_status_v1"
+    assert px4_dds.topic_name(1, "in", "vehicle_command") == "rt/px4_1/fmu/in/vehicle_command"
+    assert px4_msgs.MESSAGE_VERSIONS["VehicleStatus"] == 1
+    assert px4_msgs.TOPICS["vehicle_gps_position"] == ("out", "SensorGps")
+    with pytest.raises(ValueError):
+        px4_dds.topic_name(-1, "out", "vehicle_status")
+    with pytest.raises(ValueError):
+        px4_dds.topic_name(0, "sideways", "vehicle_status")
+    with pytest.raises(ValueError):
+        DdsAddress(domain=500)
+
+
+def test_one_configuration_per_domain_and_process() -> None:
+    d = dds_domain()
+    assert px4_dds.domain_for(d) == d  # the default (loopback) again: fine
+    with pytest.raises(ValueError, match="configured differently"):
+        px4_dds.domain_for(d, "<CycloneDDS/>")
+
+
+# ---------------------------------------------------------------- generated types
+
+
+def test_generated_types_serialize_to_the_recorded_sizes() -> None:
+    """A type whose size differs from the one recorded from PX4's .msg files would decode
+    garbage on the wire (nothing refuses a mismatched type): fail here instead."""
+    assert px4_msgs.PX4_VERSION == "v1.16.0"
+    assert set(px4_msgs.TYPES) == set(px4_msgs.SERIALIZED_SIZES)
+    for name, cls in px4_msgs.TYPES.items():
+        data = cls().serialize()
+        assert data[:2] == b"\x00\x01", name  # XCDR1 little endian, as the agent sends
+        assert len(data) - 4 == px4_msgs.SERIALIZED_SIZES[name], name
+        assert cls.__idl_typename__ == f"px4_msgs::msg::dds_::{name}_"
+        assert cls.deserialize(data) == cls()
+    # spot checks against PX4 1.16's ucdr_topic_size_*() values
+    assert px4_msgs.SERIALIZED_SIZES["VehicleCommand"] == 56
+    assert px4_msgs.SERIALIZED_SIZES["VehicleLocalPosition"] == 216
+    assert px4_msgs.SERIALIZED_SIZES["TrajectorySetpoint"] == 64
+
+
+def test_a_round_trip_keeps_float64_coordinates() -> None:
+    vc = px4_msgs.VehicleCommand(param5=47.397742123456, param6=8.545594987654, command=192)
+    back = px4_msgs.VehicleCommand.deserialize(vc.serialize())
+    assert back.param5 == 47.397742123456 and back.param6 == 8.545594987654
+
+
+MSG = """# a test message
+uint64 timestamp # time since system start (microseconds)
+uint8 FLAG_A = 1
+uint32 MESSAGE_VERSION = 2
+bool ok
+float32[3] position
+Inner inner
+float64 lat
+Inner[2] pair
+"""
+INNER = "uint8 a\nfloat32 b\n"
+
+
+def test_generator_parses_aligns_and_writes_a_module(tmp_path: Path) -> None:
+    msgs = {"Outer": gen.parse_msg("Outer", MSG), "Inner": gen.parse_msg("Inner", INNER)}
+    outer = msgs["Outer"]
+    assert [f.name for f in outer.fields] == ["timestamp", "ok", "position", "inner", "lat", "pair"]
+    assert outer.version == 2 and outer.constants["FLAG_A"] == "1"
+    # 8 + 1 + pad 3 + 12 + (1 + pad 3 + 4) + pad 0 + 8 + 2 * (1 + pad 3 + 4) = 56
+    assert gen.serialized_size("Outer", msgs) == 56
+    topics = gen.topics_for(
+        {"publications": [{"topic": "/fmu/out/outer", "type": "px4_msgs::msg::Outer"}]},
+        {"Outer"},
+    )
+    assert topics == {"outer": ("out", "Outer")}
+    text = gen.generate(msgs, ["Outer"], topics, "vTEST", "a test")
+    assert text.index("class Inner(") < text.index("class Outer(")  # dependencies first
+    path = tmp_path / "gen_test_msgs.py"
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location("gen_test_msgs", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["gen_test_msgs"] = module  # cyclonedds resolves the annotations by module
+    try:
+        spec.loader.exec_module(module)
+        assert len(module.Outer().serialize()) - 4 == module.SERIALIZED_SIZES["Outer"] == 56
+    finally:
+        del sys.modules["gen_test_msgs"]
+    with pytest.raises(ValueError, match="cannot parse"):
+        gen.parse_msg("Bad", "float32 x y z\n")
+
+
+# ---------------------------------------------------------------- conversions
+
+
+def test_conversions_ned_to_enu_and_back() -> None:
+    pose = convert.local_pose((1.0, 2.0, -3.0), (0.5, -0.5, 0.2), 0.0, 0.1, 0.2, 5.0)
+    assert pose.position == Vec3(2.0, 1.0, 3.0)  # north 1, east 2, 3 m up
+    assert pose.velocity == Vec3(-0.5, 0.5, -0.2)
+    assert pose.yaw == pytest.approx(math.pi / 2)  # heading north = ENU yaw 90°
+    # a quaternion of yaw 90° NED (facing east): ENU yaw 0, heading 90°
+    half = math.radians(90) / 2
+    att, heading = convert.attitude_from_q(
+        [math.cos(half), 0.0, 0.0, math.sin(half)], (0.1, 0.2, 0.3), 1.0
+    )
+    assert att.yaw == pytest.approx(0.0, abs=1e-9) and heading == pytest.approx(90.0)
+    assert (att.roll_rate, att.pitch_rate, att.yaw_rate) == (0.1, -0.2, -0.3)
+    # LOCAL ENU velocity east with a yaw east -> NED (0, 1, 0), yaw 90° NED
+    pos, vel, yaw, rate = convert.trajectory_for_velocity(
+        Vec3(1.0, 0.0, 0.5), TargetFrame.LOCAL, 0.0, 0.0, None
+    )
+    assert all(math.isnan(p) for p in pos) and math.isnan(rate)
+    assert vel == (0.0, 1.0, -0.5) and yaw == pytest.approx(math.pi / 2)
+    # BODY forward while facing north (ENU yaw 90°) -> north; ccw rate -> cw
+    _, vel, yaw, rate = convert.trajectory_for_velocity(
+        Vec3(1.0, 0.0, 0.0), TargetFrame.BODY, math.pi / 2, None, 0.3
+    )
+    assert vel[0] == pytest.approx(1.0) and vel[1] == pytest.approx(0.0, abs=1e-12)
+    assert math.isnan(yaw) and rate == -0.3
+    # a BODY position target 2 m forward of (1, 1, 2) facing east
+    pos, vel, yaw, _ = convert.trajectory_for_position(
+        LocalTarget(2.0, 0.0, 0.0, frame=TargetFrame.BODY), Vec3(1.0, 1.0, 2.0), 0.0
+    )
+    assert pos == pytest.approx((1.0, 3.0, -2.0)) and math.isnan(yaw)
+    assert all(math.isnan(v) for v in vel)
+    with pytest.raises(ValueError, match="local pose"):
+        convert.trajectory_for_position(LocalTarget(1.0, 0.0, 0.0, frame=TargetFrame.BODY),
+                                        None, None)  # fmt: skip
+    p, q, _ = convert.vision_odometry(LocalPose(Vec3(1.0, 2.0, 3.0), math.pi / 2))
+    assert p == [2.0, 1.0, -3.0] and q == pytest.approx([1.0, 0.0, 0.0, 0.0])
+    assert convert.system_status(False, True, True) is SystemStatus.CRITICAL
+    assert convert.system_status(True, False, True) is SystemStatus.ACTIVE
+    assert convert.system_status(False, False, False) is SystemStatus.UNINIT
+    assert convert.landed_state(True, False, "AUTO.LAND") is LandedState.ON_GROUND
+    assert convert.landed_state(False, False, "AUTO.TAKEOFF") is LandedState.TAKEOFF
+    assert convert.landed_state(False, True, "OFFBOARD") is LandedState.LANDING
+    assert convert.landed_state(False, False, "OFFBOARD") is LandedState.IN_AIR
+
+
+# ---------------------------------------------------------------- on the domain
+
+
+@pytest.mark.timeout(60)
+async def test_declared_gaps_raise_before_anything_is_sent() -> None:
+    d = dds_domain()
+    async with (
+        Simulator(firmware="px4", dds=True, dds_domain=d, udp_local_base_port=0,
+                  udp_remote_base_port=None, **SIM_FAST) as sim,
+        Px4DdsTransport(f"px4dds://?domain={d}") as t,
+    ):  # fmt: skip
+        await t.wait_heartbeat(10.0)
+        caps = t.capabilities
+        assert t.excluded_methods == frozenset({NavigationMethod.POSITION_GLOBAL})
+        missing = {Feature.PARAMETERS, Feature.STREAM_RATES, Feature.GLOBAL_SETPOINT}
+        assert caps.features == frozenset(Feature) - missing
+        bridge = sim.dds_bridges[0]
+        sent, commands, setpoints = t.link_stats().sent, bridge.commands, bridge.setpoints
+        with pytest.raises(CapabilityNotSupportedError, match="MAVLink link alongside"):
+            await t.set_param("MPC_XY_VEL_MAX", 5.0)
+        with pytest.raises(CapabilityNotSupportedError, match="parameter"):
+            await t.get_param("MPC_XY_VEL_MAX")
+        with pytest.raises(CapabilityNotSupportedError, match="parameter"):
+            await t.get_all_params()
+        with pytest.raises(CapabilityNotSupportedError, match=r"dds_topics\.yaml"):
+            await t.set_stream_rate("attitude", 10.0)
+        with pytest.raises(CapabilityNotSupportedError, match="local NED"):
+            await t.send_global_target(GlobalTarget(47.0, 8.0, 500.0))
+        with pytest.raises(ValueError):
+            await t.send_velocity_target(Vec3(0.0, math.inf, 0.0), TargetFrame.LOCAL)
+        with pytest.raises(ValueError):
+            await t.reposition(GlobalTarget(47.0, 8.0, 500.0), speed=0.0)
+        with pytest.raises(ValueError, match="mode"):
+            await t.set_mode("GUIDED")
+        assert (t.link_stats().sent, bridge.commands, bridge.setpoints) == (
+            sent, commands, setpoints,
+        )  # fmt: skip
+
+
+@pytest.mark.timeout(60)
+async def test_commands_acks_retries_and_refusals() -> None:
+    """A command is re-sent until its ack arrives (an ack lost on the way counts as no
+    answer); a refusal is the ack's result; the vehicle and the MAVLink side agree."""
+    from nectar_async.errors import CommandRejectedError, CommandTimeoutError
+
+    d = dds_domain()
+    async with (
+        Simulator(firmware="px4", dds=True, dds_domain=d, udp_local_base_port=0,
+                  udp_remote_base_port=None, **SIM_FAST) as sim,
+        Px4DdsTransport(f"px4dds://?domain={d}", command_timeout=0.3) as t,
+    ):  # fmt: skip
+        v = sim.vehicles[0]
+        await t.wait_heartbeat(10.0)
+        assert t.system_id == v.sysid and t.firmware is not None
+        v.refuse_next_command(result=1, command=176)
+        with pytest.raises(CommandRejectedError) as info:
+            await t.set_mode("POSCTL")
+        assert info.value.result == 1
+        await t.set_mode("POSCTL")
+        assert v.mode == "POSCTL" and t.telemetry.state.value.mode == "POSCTL"
+        # every ack lost: the command is sent command_retries times, then times out
+        bridge = sim.dds_bridges[0]
+        v.set_packet_loss(downlink=1.0)
+        before = bridge.commands
+        with pytest.raises(CommandTimeoutError):
+            await t.set_mode("AUTO.LOITER")
+        assert bridge.commands - before == t.command_retries
+        v.set_packet_loss()
+        await t.set_mode("AUTO.LOITER")
+        assert v.mode == "AUTO.LOITER"
+
+
+@pytest.mark.timeout(60)
+async def test_ekf_origin_indoors() -> None:
+    """Without GPS the EKF origin comes from the user (PX4 acks none of it): confirmed by
+    vehicle_local_position's reference, published before the estimate is valid."""
+    d = dds_domain()
+    async with (
+        Simulator(firmware="px4", dds=True, dds_domain=d, udp_local_base_port=0,
+                  udp_remote_base_port=None, gps=False, **SIM_FAST) as sim,
+        Px4DdsTransport(f"px4dds://?domain={d}") as t,
+    ):  # fmt: skip
+        v = sim.vehicles[0]
+        await t.wait_heartbeat(10.0)
+        assert t.telemetry.origin.value is None and not v.ap.origin_set
+        lat, lon, amsl = 47.0, 8.0, 400.0
+        await t.set_gps_global_origin(lat, lon, amsl)
+        origin = t.telemetry.origin.value
+        assert origin is not None and origin.latitude == pytest.approx(lat, abs=1e-7)
+        assert origin.amsl == pytest.approx(amsl, abs=0.01)
+        assert v.ap.origin_set and v.ap.plane.lat == pytest.approx(lat)
+        with pytest.raises(ValueError):
+            await t.set_gps_global_origin(91.0, lon, amsl)
