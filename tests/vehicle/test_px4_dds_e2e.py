@@ -1,0 +1,97 @@
+"""PX4 over its uXRCE-DDS bridge, end to end against the simulator's DDS personality:
+two vehicles on one domain (namespaces rt/fmu and rt/px4_1/fmu) flying at once from one
+event loop, the offboard heartbeat rule, and the offboard-loss failsafe."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import anyio
+import pytest
+
+from nectar_async.types import LocalTarget
+from nectar_async.vehicle import connect
+
+from .flight_helpers import SEQ_FAST, dds_domain, enu, flight, simulator
+
+pytest.importorskip("cyclonedds")
+
+pytestmark = [pytest.mark.flight, pytest.mark.timeout(120)]
+
+
+async def test_two_vehicles_on_one_domain_fly_concurrently() -> None:
+    d = dds_domain()
+    async with simulator("px4", count=2, spacing=5.0, transport="dds") as sim:
+        results: dict[int, tuple[float, float, float]] = {}
+
+        async def fly(i: int) -> None:
+            v = sim.vehicles[i]
+            url = f"px4dds://?domain={d}&instance={i}"
+            async with connect(url, simulator=True, timeout=10.0,
+                               sequencer_constants=SEQ_FAST) as drone:  # fmt: skip
+                assert drone.transport.system_id == v.sysid  # its own namespace, not the other
+                assert await drone.takeoff(1.5 + 0.7 * i)
+                assert await drone.move_to(x=1.0)
+                results[i] = enu(v)
+                assert await drone.land()
+
+        async with anyio.create_task_group() as tg:
+            for i in range(2):
+                tg.start_soon(fly, i)
+        assert sorted(results) == [0, 1]
+        for i, (_x, _y, z) in results.items():
+            assert z == pytest.approx(1.5 + 0.7 * i, abs=0.25)
+        # each drone flew its own vehicle (5 m apart): one took off lower than the other
+        assert abs(results[1][2] - results[0][2]) > 0.4
+        assert sim.dds_bridges[1].namespace == "rt/px4_1/fmu"
+
+
+async def test_offboard_heartbeat_and_loss_failsafe() -> None:
+    """A trajectory_setpoint without offboard_control_mode does not count (PX4 refuses
+    OFFBOARD armed without the heartbeat); the drone's pump sends both; when the drone's
+    context ends, the heartbeat stops and the offboard-loss failsafe fires."""
+    async with flight("px4", transport="dds") as (sim, v, drone):
+        t: Any = drone.transport
+        bridge = sim.dds_bridges[0]
+        assert await drone.takeoff(2.0, adjust_altitude=False)
+        await anyio.sleep(1.5)  # the pump runs: no failsafe
+        assert not v.failsafe and v.mode == "OFFBOARD"
+        await drone.__aexit__(None, None, None)
+        # setpoints alone, without their heartbeat: they do not keep OFFBOARD alive
+        pose = t.telemetry.local_pose.value
+        ts = t._types["trajectory_setpoint"]
+        nan = math.nan
+
+        def setpoint_only() -> None:
+            sp = ts(timestamp=0, position=[pose.y, pose.x, -pose.z], velocity=[nan] * 3,
+                    acceleration=[nan] * 3, jerk=[nan] * 3, yaw=nan, yawspeed=nan)  # fmt: skip
+            t._writers["trajectory_setpoint"].write(sp)
+
+        with anyio.fail_after(5.0):  # COM_OF_LOSS_T (1 s) after the last heartbeat
+            while not v.failsafe:
+                setpoint_only()
+                await anyio.sleep(0.05)
+        before = bridge.setpoints
+        for _ in range(10):
+            setpoint_only()
+            await anyio.sleep(0.05)
+        assert bridge.setpoints == before  # the heartbeat is stale: none is taken
+        assert v.mode != "OFFBOARD"
+        state = await t.telemetry.state.wait_for(lambda s: s.mode != "OFFBOARD", 3.0)
+        assert state.mode == v.mode
+        # the local setpoint intent sends both: the vehicle takes it again
+        await t.send_local_target(LocalTarget(pose.x, pose.y, pose.z))
+        await anyio.sleep(0.1)
+        assert bridge.setpoints == before + 1
+
+
+async def test_link_loss_is_seen_and_recovered() -> None:
+    async with flight("px4", transport="dds") as (_sim, v, drone):
+        t = drone.transport
+        assert t.is_connected
+        v.outage(4.5)
+        state = await t.telemetry.state.wait_for(lambda s: not s.connected, 6.0)
+        assert not state.connected and not t.is_connected and t.silence() > 2.5
+        await t.telemetry.state.wait_for(lambda s: s.connected, 6.0)
+        assert t.is_connected
