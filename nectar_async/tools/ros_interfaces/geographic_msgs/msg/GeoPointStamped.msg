@@ -1,0 +1,3 @@
+# A GeoPoint with a header.
+std_msgs/Header header
+geographic_msgs/GeoPoint position

@@ -1,0 +1,8 @@
+# HOME_POSITION (topic ~/home_position/home): geo in WGS84 (ellipsoid altitude),
+# position in the local ENU frame.
+std_msgs/Header header
+
+geographic_msgs/GeoPoint geo
+geometry_msgs/Point position
+geometry_msgs/Quaternion orientation
+geometry_msgs/Vector3 approach
