@@ -79,9 +79,19 @@ def _cpu() -> float:
 
 async def _measure(count: Any, warmup: float, seconds: float) -> dict[str, float]:
     await asyncio.sleep(warmup)
+    profile = os.environ.get("BENCH_PROFILE")  # a path: cProfile the window into it
+    prof = None
+    if profile:
+        import cProfile
+
+        prof = cProfile.Profile()
+        prof.enable()
     n0, c0, t0 = count(), _cpu(), time.monotonic()
     await asyncio.sleep(seconds)
     n1, c1, t1 = count(), _cpu(), time.monotonic()
+    if prof is not None and profile:
+        prof.disable()
+        prof.dump_stats(profile)
     return {"messages": n1 - n0, "cpu_s": c1 - c0, "wall_s": t1 - t0}
 
 
@@ -120,7 +130,9 @@ async def _client_transports(
         return await _measure(lambda: conn.stats().received, warmup, seconds)
 
 
-async def _client_drones(port: int, systems: int, warmup: float, seconds: float) -> dict[str, float]:
+async def _client_drones(
+    port: int, systems: int, warmup: float, seconds: float
+) -> dict[str, float]:
     from nectar_async import connect_all
 
     async with connect_all(
@@ -130,7 +142,9 @@ async def _client_drones(port: int, systems: int, warmup: float, seconds: float)
         return await _measure(lambda: conn.stats().received, warmup, seconds)
 
 
-async def _client_mavsdk(port: int, systems: int, warmup: float, seconds: float) -> dict[str, float]:
+async def _client_mavsdk(
+    port: int, systems: int, warmup: float, seconds: float
+) -> dict[str, float]:
     from mavsdk.asyncio import Mavsdk  # type: ignore[import-not-found]
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # type: ignore[import-not-found]
     from mavsdk.component_type import ComponentType  # type: ignore[import-not-found]
@@ -147,7 +161,7 @@ async def _client_mavsdk(port: int, systems: int, warmup: float, seconds: float)
     async with Mavsdk(config) as mav:
         await mav.add_any_connection(f"udpin://127.0.0.1:{port}")
         deadline = time.monotonic() + 30
-        while await mav.system_count() < systems and time.monotonic() < deadline:
+        while await mav.system_count() < systems and time.monotonic() < deadline:  # noqa: ASYNC110
             await asyncio.sleep(0.2)
         tasks = []
         for system in await mav.get_systems():

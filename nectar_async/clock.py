@@ -59,8 +59,8 @@ class SystemClock:
 
     __slots__ = ()
 
-    def monotonic(self) -> float:
-        return time.monotonic()
+    monotonic = staticmethod(time.monotonic)
+    """``time.monotonic`` itself (read on every telemetry message: no wrapper call)."""
 
     async def sleep(self, seconds: float) -> None:
         await anyio.sleep(max(0.0, seconds))

@@ -21,6 +21,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import anyio
+
 from nectar_async.clock import Clock
 from nectar_async.errors import TransportClosedError
 from nectar_async.frames import rotate_xy
@@ -105,9 +107,22 @@ class SetpointChannel:
         """A fresh EKF pose, or None."""
         self.tuning = tuning or HoldTuning()
         self.rate_hz = rate_hz
-        self.last: Setpoint | None = None
-        """What the pump re-sends (None: nothing)."""
+        self._last: Setpoint | None = None
+        self._wake: anyio.Event | None = None
         self._last_send = -math.inf
+
+    @property
+    def last(self) -> Setpoint | None:
+        """What the pump re-sends (None: nothing, and the pump sleeps until there is)."""
+        return self._last
+
+    @last.setter
+    def last(self, sp: Setpoint | None) -> None:
+        self._last = sp
+        wake = self._wake
+        if sp is not None and wake is not None:
+            self._wake = None
+            wake.set()
 
     # ------------------------------------------------------------------ sending
 
@@ -201,9 +216,14 @@ class SetpointChannel:
         next_tick = clock.monotonic()
         logger.debug("setpoint pump started at %.0f Hz", self.rate_hz)
         while True:
-            sp = self.last
+            sp = self._last
+            if sp is None:  # nothing to re-send: no ticks until a setpoint is in force
+                wake = self._wake = anyio.Event()
+                await wake.wait()
+                next_tick = clock.monotonic()
+                continue
             now = clock.monotonic()
-            if sp is not None and now - self._last_send >= 0.9 * period:
+            if now - self._last_send >= 0.9 * period:
                 try:
                     await self.send(sp)
                 except TransportClosedError:

@@ -201,3 +201,59 @@ async def test_tcp_client_send_nowait_keeps_order_and_close_ends_receive() -> No
         assert link.send_nowait(b"late") is False and link.send_dropped == 1
         tg.cancel_scope.cancel()
     await listener.aclose()
+
+
+async def test_udp_burst_is_drained_in_batches_in_order() -> None:
+    """A burst that waits in the socket comes out per wake-up, not one datagram each:
+    up to the batch cap at once, in order, each with its sender; the rest next."""
+    import socket
+
+    async with UdpListenLink(parse_connection_string("udpin://127.0.0.1:0")) as link:
+        addr = link.local_address
+        assert addr is not None
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as peer:
+            peer.bind(("127.0.0.1", 0))
+            for i in range(300):
+                peer.sendto(i.to_bytes(2, "big"), addr)
+            got: list[int] = []
+            sizes: list[int] = []
+            with anyio.move_on_after(1.0):  # until the burst is drained
+                while len(got) < 300:
+                    batch = await link.receive_batch()
+                    sizes.append(len(batch))
+                    for data, who in batch:
+                        assert who == peer.getsockname()
+                        got.append(int.from_bytes(data, "big"))
+        # a small kernel buffer may drop the tail of the burst; what came is in order
+        assert len(got) >= 150 and got == sorted(got) and got[:150] == list(range(150))
+        assert sizes[0] == min(256, len(got)) and max(sizes) <= 256
+
+
+async def test_udp_connected_burst_and_single_receive_share_the_queue() -> None:
+    async with await anyio.create_udp_socket(local_host="127.0.0.1") as peer:
+        port = peer.extra(anyio.abc.SocketAttribute.local_port)
+        async with UdpConnectedLink(parse_connection_string(f"udpout://127.0.0.1:{port}")) as link:
+            assert await link.send(b"hi")
+            with anyio.fail_after(5):
+                _, addr = await peer.receive()
+            for i in range(5):
+                await peer.sendto(bytes([i]), addr[0], addr[1])
+            with anyio.fail_after(5):
+                assert await link.receive() == (b"\x00", None)  # one, the rest queued
+                rest = await link.receive_batch()
+            assert [d for d, _ in rest] == [b"\x01", b"\x02", b"\x03", b"\x04"]
+
+
+async def test_udp_receive_ends_when_the_link_closes() -> None:
+    link = UdpListenLink(parse_connection_string("udpin://127.0.0.1:0"))
+    await link.open()
+
+    async def close_soon() -> None:
+        await anyio.sleep(0.1)
+        await link.aclose()
+
+    with anyio.fail_after(5):
+        async with anyio.create_task_group() as tg:
+            tg.start_soon(close_soon)
+            with pytest.raises(anyio.ClosedResourceError):
+                await link.receive_batch()

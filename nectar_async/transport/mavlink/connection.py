@@ -88,9 +88,48 @@ def _fast_packer(cls: type[Any]) -> _FastPacker | None:
         return None
 
 
-_FastDecoder = tuple[type[Any], Callable[[bytes], tuple[Any, ...]], int, tuple[int, ...], int]
+_Builder = Callable[[tuple[Any, ...], int, int, int, int, int, int, bytes, bytes, int], Message]
+_FastDecoder = tuple[Callable[[bytes, int], tuple[Any, ...]], int, bytes, _Builder]
 _FAST_DECODERS: dict[int, _FastDecoder | None] = {}
-_Header = mavlink.MAVLink_header
+
+_BUILDER_SOURCE = """
+def build(t, mid, compat, plen, seq, src, comp, msgbuf, payload, crc):
+    h = new(header_cls)
+    h.__dict__ = {{"mlen": plen, "seq": seq, "srcSystem": src, "srcComponent": comp,
+                  "msgId": mid, "incompat_flags": 0, "compat_flags": compat}}
+    m = new(cls)
+    m.__dict__ = {{"_header": h, "_payload": payload, "_msgbuf": msgbuf, "_crc": crc,
+                  "_fieldnames": fieldnames, "_type": msgname, "_signed": False,
+                  "_link_id": None, "_instances": None, "_instance_field": instance_field,
+                  "_instance_offset": instance_offset, {fields}}}
+    return m
+"""
+
+
+def _builder(cls: type[Any]) -> _Builder:
+    """A function that builds ``cls`` from its unpacked wire tuple, as pymavlink does.
+
+    The result has the class, attributes and values pymavlink's decoder gives it
+    (declaration-order fields from the wire-order tuple, the header, the frame), set
+    in one dict display instead of through the constructor chain: this is most of
+    the decoding cost of a small message.
+    """
+    names = [str(n) for n in cls.fieldnames]
+    if not all(n.isidentifier() for n in names):  # pragma: no cover - pymavlink's own names
+        raise ValueError(f"unexpected field names in {cls.__name__}")
+    fields = ", ".join(f"{n!r}: t[{int(k)}]" for n, k in zip(names, cls.orders, strict=True))
+    namespace: dict[str, Any] = {
+        "new": object.__new__,
+        "header_cls": mavlink.MAVLink_header,
+        "cls": cls,
+        "fieldnames": cls.fieldnames,
+        "msgname": cls.msgname,
+        "instance_field": cls.instance_field,
+        "instance_offset": cls.instance_offset,
+    }
+    exec(_BUILDER_SOURCE.format(fields=fields), namespace)
+    build: _Builder = namespace["build"]
+    return build
 
 
 def _fast_decoder(msg_id: int) -> _FastDecoder | None:
@@ -98,7 +137,7 @@ def _fast_decoder(msg_id: int) -> _FastDecoder | None:
     cls = mavlink.mavlink_map.get(msg_id)
     if cls is None or _fast_packer(cls) is None:
         return None
-    return (cls, cls.unpacker.unpack, cls.unpacker.size, tuple(cls.orders), cls.crc_extra)
+    return (cls.unpacker.unpack_from, cls.unpacker.size, bytes((cls.crc_extra,)), _builder(cls))
 
 
 def _decode_fast(data: bytes) -> tuple[list[Message], int]:
@@ -108,40 +147,35 @@ def _decode_fast(data: bytes) -> tuple[list[Message], int]:
     they used; it stops at the first byte it does not handle that way.
     """
     msgs: list[Message] = []
+    append = msgs.append
     i = 0
     n = len(data)
     crc16 = _mcrf4xx
     assert crc16 is not None
     decoders = _FAST_DECODERS
-    while n - i >= 12 and data[i] == 253 and data[i + 2] == 0:
-        plen = data[i + 1]
+    header = _HEADER.unpack_from
+    while n - i >= 12:
+        stx, plen, incompat, compat, seq, src, comp, mid_lo, mid_hi = header(data, i)
+        if stx != 253 or incompat:  # MAVLink 1, or signed: pymavlink's
+            break
         end = i + 12 + plen
         if end > n:
             break
-        mid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+        mid = mid_lo | (mid_hi << 16)
         dec = decoders.get(mid, _UNKNOWN)
         if dec is _UNKNOWN:
             dec = decoders[mid] = _fast_decoder(mid)
         if dec is None:
             break
-        cls, unpack, size, orders, crc_extra = dec
+        unpack_from, size, crc_extra, build = dec
         crc = data[end - 2] | (data[end - 1] << 8)
-        if crc16(bytes((crc_extra,)), crc16(data[i + 1 : end - 2], 0xFFFF)) != crc:
+        if crc16(crc_extra, crc16(data[i + 1 : end - 2], 0xFFFF)) != crc:
             break  # pymavlink reports it (BAD_DATA)
-        payload = data[i + 10 : end - 2]
-        if plen < size:
-            payload += bytes(size - plen)  # MAVLink 2 trims trailing zeros
-        elif plen > size:
-            payload = payload[:size]
-        t = unpack(payload)
-        m = cls(*[t[k] for k in orders])
-        m._signed = False
-        frame = bytearray(data[i:end])
-        m._msgbuf = frame
-        m._payload = frame[6:-2]
-        m._crc = crc
-        m._header = _Header(mid, 0, data[i + 3], plen, data[i + 4], data[i + 5], data[i + 6])
-        msgs.append(m)
+        if plen < size:  # MAVLink 2 trims trailing zeros
+            t = unpack_from(data[i + 10 : end - 2] + bytes(size - plen), 0)
+        else:
+            t = unpack_from(data, i + 10)
+        append(build(t, mid, compat, plen, seq, src, comp, data[i:end], data[i + 6 : end - 2], crc))
         i = end
     return msgs, i
 
@@ -405,14 +439,32 @@ class MavlinkConnection:
         link = self.link
         while True:
             try:
-                data, peer = await link.receive()
+                batch = await link.receive_batch()
             except (anyio.ClosedResourceError, anyio.EndOfStream):
                 logger.info("link %s closed", self.endpoint)
                 return
-            try:
-                self.feed(data, peer)
-            except Exception:  # a handler bug must not kill the link
-                logger.exception("error while handling received MAVLink data")
+            now = time.monotonic()
+            if len(batch) == 1:
+                self._feed_guarded(*batch[0], now)
+                continue
+            # one parse per run of chunks from the same peer: the decoder walks the
+            # frames of a whole burst in one call (MAVLink is a byte stream: chunk
+            # boundaries carry no meaning to the parser)
+            run: list[bytes] = []
+            run_peer = batch[0][1]
+            for data, peer in batch:
+                if peer != run_peer:
+                    self._feed_guarded(b"".join(run), run_peer, now)
+                    run.clear()
+                    run_peer = peer
+                run.append(data)
+            self._feed_guarded(b"".join(run), run_peer, now)
+
+    def _feed_guarded(self, data: bytes, peer: Peer, now: float) -> None:
+        try:
+            self.feed(data, peer, now)
+        except Exception:  # a handler bug must not kill the link
+            logger.exception("error while handling received MAVLink data")
 
     # ------------------------------------------------------------ TX
 

@@ -99,6 +99,21 @@ def _geoid_cached(lat_key: float, lon_key: float) -> float:
     return _GEOID(lat_key, lon_key)
 
 
+_E7_CACHE: dict[tuple[int, int], float] = {}
+
+
+def _geoid_height_e7(lat_e7: int, lon_e7: int) -> float:
+    """:func:`geoid_height` from MAVLink's 1e-7 degree integers (the telemetry path):
+    the same 0.001 degree lattice, keyed by integers (no float rounding per message)."""
+    key = ((lat_e7 + 5000) // 10000, (lon_e7 + 5000) // 10000)
+    h = _E7_CACHE.get(key)
+    if h is None:
+        if len(_E7_CACHE) >= 4096:
+            _E7_CACHE.clear()
+        h = _E7_CACHE[key] = _geoid_cached(key[0] / 1000, key[1] / 1000)
+    return h
+
+
 def geoid_height(latitude: float, longitude: float) -> float:
     """EGM96 geoid height (m) at a point: ellipsoid height = AMSL + geoid height.
 
@@ -259,9 +274,9 @@ class TelemetryDecoder:
     def _geo(
         self, lat_e7: int, lon_e7: int, amsl: float, rel: float | None, now: float
     ) -> GeoPoint:
-        lat = lat_e7 * 1e-7
-        lon = lon_e7 * 1e-7
-        return GeoPoint(lat, lon, amsl + geoid_height(lat, lon), amsl, rel, now)
+        return GeoPoint(
+            lat_e7 * 1e-7, lon_e7 * 1e-7, amsl + _geoid_height_e7(lat_e7, lon_e7), amsl, rel, now
+        )
 
     def global_position(self, m: Message, now: float) -> None:
         rel = m.relative_alt * 1e-3

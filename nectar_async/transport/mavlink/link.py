@@ -49,6 +49,7 @@ from typing import Literal, Self
 
 import anyio
 import anyio.abc
+import anyio.lowlevel
 from anyio.streams.memory import MemoryObjectReceiveStream, MemoryObjectSendStream
 
 __all__ = [
@@ -252,6 +253,14 @@ class ByteLink(ABC):
     async def receive(self) -> tuple[bytes, Peer]:
         """Wait for the next chunk of bytes and who sent it."""
 
+    async def receive_batch(self) -> list[tuple[bytes, Peer]]:
+        """Wait for bytes, then return every chunk already received, in order.
+
+        The receive loop's call: one wake-up per burst instead of one per chunk.
+        The default returns one chunk; the UDP links drain their socket.
+        """
+        return [await self.receive()]
+
     @abstractmethod
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
         """Send ``data`` to ``peer`` (None: every known peer). False if dropped."""
@@ -274,38 +283,91 @@ class ByteLink(ABC):
         return f"{type(self).__name__}({self.endpoint})"
 
 
-def _sending_socket(sock: anyio.abc.UDPSocket | anyio.abc.ConnectedUDPSocket) -> socket.socket:
-    """A duplicate of a UDP socket's descriptor, for synchronous non-blocking sends.
+_BATCH_MAX = 256
+"""Datagrams taken from a UDP socket per wake-up (then the loop gets a turn)."""
 
-    (The event loop's own socket object refuses direct sends; a dup shares the
-    socket and its non-blocking flag, and is closed with the link.)
-    """
-    raw = sock.extra(anyio.abc.SocketAttribute.raw_socket)
-    dup = socket.socket(raw.family, raw.type, raw.proto, fileno=os.dup(raw.fileno()))
-    dup.setblocking(False)
-    return dup
+
+async def _udp_socket(host: str, port: int, *, bind: bool) -> socket.socket:
+    """A non-blocking UDP socket bound to (``bind``) or connected to ``host:port``."""
+    infos = await anyio.getaddrinfo(host or "0.0.0.0", port, type=socket.SOCK_DGRAM)
+    if not infos:  # pragma: no cover - getaddrinfo raises instead
+        raise OSError(f"cannot resolve {host!r}")
+    family, kind, proto, _, addr = infos[0]
+    sock = socket.socket(family, kind, proto)
+    try:
+        sock.setblocking(False)
+        if bind:
+            sock.bind(addr)
+        else:
+            sock.connect(addr)
+    except BaseException:
+        sock.close()
+        raise
+    return sock
 
 
 class _UdpLink(ByteLink):
-    """What both UDP links share: an anyio socket plus its raw dup for direct sends."""
+    """What both UDP links share: a non-blocking socket drained per wake-up.
 
-    _sock: anyio.abc.UDPSocket | anyio.abc.ConnectedUDPSocket | None
-    _raw: socket.socket | None
+    :meth:`receive_batch` takes every datagram the socket holds (up to
+    ``_BATCH_MAX``) each time the event loop reports it readable, so a burst of
+    telemetry costs one wake-up, not one per datagram; sends go straight to the
+    socket (no task switch). Works on any anyio backend (``anyio.wait_readable``).
+    """
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        super().__init__(endpoint)
+        self._sock: socket.socket | None = None
+        self._pending: deque[tuple[bytes, Peer]] = deque()
+        self._yield_first = False
 
     async def aclose(self) -> None:
-        raw, self._raw = self._raw, None
-        if raw is not None:
-            raw.close()
-        if self._sock is not None:
-            sock, self._sock = self._sock, None
-            await sock.aclose()
+        sock, self._sock = self._sock, None
+        if sock is not None:
+            anyio.notify_closing(sock)
+            sock.close()
 
     @property
     def local_address(self) -> tuple[str, int] | None:
         if self._sock is None:
             return None
-        addr = self._sock.extra(anyio.abc.SocketAttribute.local_address)
+        addr = self._sock.getsockname()
         return (str(addr[0]), int(addr[1]))
+
+    @abstractmethod
+    def _drain(self, sock: socket.socket, batch: list[tuple[bytes, Peer]]) -> None:
+        """Append what the socket holds to ``batch`` (each link reads it its way)."""
+
+    async def receive_batch(self) -> list[tuple[bytes, Peer]]:
+        if self._pending:
+            queued = list(self._pending)
+            self._pending.clear()
+            return queued
+        if self._yield_first:  # the last batch was full: let the loop run first
+            self._yield_first = False
+            await anyio.lowlevel.checkpoint()
+        while True:
+            sock = self._sock
+            if sock is None:
+                raise anyio.ClosedResourceError
+            batch: list[tuple[bytes, Peer]] = []
+            self._drain(sock, batch)
+            if batch:
+                self._yield_first = len(batch) >= _BATCH_MAX
+                return batch
+            try:
+                await anyio.wait_readable(sock)
+            except (anyio.ClosedResourceError, OSError, ValueError):
+                raise anyio.ClosedResourceError from None
+
+    async def receive(self) -> tuple[bytes, Peer]:
+        if not self._pending:
+            self._pending.extend(await self.receive_batch())
+        return self._pending.popleft()
+
+    async def _wait_writable(self, sock: socket.socket) -> None:
+        with anyio.move_on_after(1.0):
+            await anyio.wait_writable(sock)
 
 
 class UdpListenLink(_UdpLink):
@@ -313,102 +375,103 @@ class UdpListenLink(_UdpLink):
 
     def __init__(self, endpoint: Endpoint) -> None:
         super().__init__(endpoint)
-        self._sock: anyio.abc.UDPSocket | None = None
-        self._raw: socket.socket | None = None
         self._peers: dict[tuple[str, int], None] = {}
 
+    RECEIVE_BUFFER = 1 << 20
+    """Socket receive buffer asked for (bytes; the kernel may cap it): many vehicles on
+    one port send their bursts at once."""
+
     async def open(self) -> None:
-        self._sock = await anyio.create_udp_socket(
-            local_host=self.endpoint.host, local_port=self.endpoint.port, reuse_port=False
-        )
-        self._raw = _sending_socket(self._sock)
+        sock = await _udp_socket(self.endpoint.host, self.endpoint.port, bind=True)
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.RECEIVE_BUFFER)
+        self._sock = sock
 
     @property
     def peers(self) -> tuple[tuple[str, int], ...]:
         return tuple(self._peers)
 
-    async def receive(self) -> tuple[bytes, Peer]:
-        if self._sock is None:
-            raise anyio.ClosedResourceError
-        while True:
+    def _drain(self, sock: socket.socket, batch: list[tuple[bytes, Peer]]) -> None:
+        recvfrom = sock.recvfrom
+        peers = self._peers
+        append = batch.append
+        for _ in range(_BATCH_MAX):
             try:
-                data, addr = await self._sock.receive()
+                data, addr = recvfrom(65535)
+            except BlockingIOError:
+                return
             except OSError as exc:  # ICMP errors surface here on some systems
                 logger.debug("UDP receive error ignored: %s", exc)
                 continue
-            peer = (str(addr[0]), int(addr[1]))
-            if peer not in self._peers:
+            peer = (addr[0], addr[1])
+            if peer not in peers:
                 logger.info("UDP %s: new peer %s:%d", self.endpoint, *peer)
-                self._peers[peer] = None
-            return data, peer
+                peers[peer] = None
+            append((data, peer))
 
     def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
-        if self._sock is None:
+        sock = self._sock
+        if sock is None:
             raise anyio.ClosedResourceError
         if isinstance(peer, tuple):
-            targets: list[tuple[str, int]] = [peer]
+            target: tuple[str, int] = peer
         else:
-            targets = list(self._peers)
-            if len(targets) != 1:
+            if len(self._peers) != 1:
                 return None  # none (dropped and counted by send()) or several
-        raw = self._raw
-        if raw is None:
-            return None
+            target = next(iter(self._peers))
         try:
-            raw.sendto(data, targets[0])
+            sock.sendto(data, target)
         except BlockingIOError:
             return None
         except OSError as exc:
-            logger.debug("UDP send to %s failed: %s", targets[0], exc)
+            logger.debug("UDP send to %s failed: %s", target, exc)
         return True
 
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
-        if self._sock is None:
+        sock = self._sock
+        if sock is None:
             raise anyio.ClosedResourceError
         targets = [peer] if isinstance(peer, tuple) else list(self._peers)
         if not targets:
             self.send_dropped += 1
             return False
         for target in targets:
-            try:
-                await self._sock.sendto(data, target[0], target[1])
-            except OSError as exc:
-                logger.debug("UDP send to %s failed: %s", target, exc)
+            for _attempt in range(2):
+                try:
+                    sock.sendto(data, target)
+                    break
+                except BlockingIOError:
+                    await self._wait_writable(sock)
+                except OSError as exc:
+                    logger.debug("UDP send to %s failed: %s", target, exc)
+                    break
         return True
 
 
 class UdpConnectedLink(_UdpLink):
     """UDP sending to one fixed remote address (``udpout``)."""
 
-    def __init__(self, endpoint: Endpoint) -> None:
-        super().__init__(endpoint)
-        self._sock: anyio.abc.ConnectedUDPSocket | None = None
-        self._raw: socket.socket | None = None
-
     async def open(self) -> None:
-        self._sock = await anyio.create_connected_udp_socket(
-            remote_host=self.endpoint.host, remote_port=self.endpoint.port
-        )
-        self._raw = _sending_socket(self._sock)
+        self._sock = await _udp_socket(self.endpoint.host, self.endpoint.port, bind=False)
 
-    async def receive(self) -> tuple[bytes, Peer]:
-        if self._sock is None:
-            raise anyio.ClosedResourceError
-        while True:
+    def _drain(self, sock: socket.socket, batch: list[tuple[bytes, Peer]]) -> None:
+        recv = sock.recv
+        append = batch.append
+        for _ in range(_BATCH_MAX):
             try:
-                return await self._sock.receive(), None
+                append((recv(65535), None))
+            except BlockingIOError:
+                return
             except OSError as exc:  # ECONNREFUSED after an ICMP port unreachable
                 logger.debug("UDP receive error ignored: %s", exc)
-                await anyio.sleep(0.05)
+                return
 
     def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
-        if self._sock is None:
+        sock = self._sock
+        if sock is None:
             raise anyio.ClosedResourceError
-        raw = self._raw
-        if raw is None:
-            return None
         try:
-            raw.send(data)
+            sock.send(data)
         except BlockingIOError:
             return None  # socket buffer full: let send() wait
         except OSError as exc:
@@ -418,15 +481,20 @@ class UdpConnectedLink(_UdpLink):
         return True
 
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
-        if self._sock is None:
+        sock = self._sock
+        if sock is None:
             raise anyio.ClosedResourceError
-        try:
-            await self._sock.send(data)
-        except OSError as exc:
-            logger.debug("UDP send failed: %s", exc)
-            self.send_dropped += 1
-            return False
-        return True
+        for _attempt in range(2):
+            try:
+                sock.send(data)
+                return True
+            except BlockingIOError:
+                await self._wait_writable(sock)
+            except OSError as exc:
+                logger.debug("UDP send failed: %s", exc)
+                break
+        self.send_dropped += 1
+        return False
 
 
 class _Backoff:
@@ -804,6 +872,16 @@ class TcpServerLink(ByteLink):
         except anyio.EndOfStream:
             raise anyio.ClosedResourceError from None
 
+    async def receive_batch(self) -> list[tuple[bytes, Peer]]:
+        batch = [await self.receive()]
+        rx = self._rx
+        while rx is not None and len(batch) < _BATCH_MAX:
+            try:
+                batch.append(rx.receive_nowait())
+            except (anyio.WouldBlock, anyio.EndOfStream, anyio.ClosedResourceError):
+                break
+        return batch
+
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
         if peer is not None and isinstance(peer, int):
             targets = [self._clients[peer]] if peer in self._clients else []
@@ -893,7 +971,7 @@ class SerialLink(ByteLink):
                 await self._reopen("device closed")
                 continue
             try:
-                data = os.read(fd, 4096)
+                data = os.read(fd, 65536)
             except BlockingIOError:
                 await anyio.wait_readable(fd)
                 continue
