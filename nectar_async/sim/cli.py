@@ -105,6 +105,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="TEXT",
         help="MAVLink 2 signing with the SHA-256 of TEXT: sign everything, accept only signed",
     )
+    p.add_argument(
+        "--dds",
+        action="store_true",
+        help="PX4: also serve the uXRCE-DDS bridge's topics (rt/fmu, rt/px4_<i>/fmu; needs the "
+        "dds extra), connect with px4dds://?domain=N&instance=I",
+    )
+    p.add_argument("--dds-domain", type=int, default=0, help="the DDS domain of --dds (0)")
     p.add_argument("--duration", type=float, default=None, help=argparse.SUPPRESS)
     return p
 
@@ -143,6 +150,8 @@ def make_simulator(args: argparse.Namespace) -> Simulator:
         udp_remote_base_port=args.udp_remote or None,
         spacing=args.spacing,
         shared_port=args.shared_port,
+        dds=args.dds,
+        dds_domain=args.dds_domain,
         legacy_wpnav=args.legacy_params,
         boot_time=args.boot_time,
         ekf_time=args.ekf_time,

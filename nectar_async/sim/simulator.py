@@ -285,4 +285,9 @@ class Simulator:
                     f"(pymavlink {v.connection_string})"
                 )
             out.append(line)
+        for b in self.dds_bridges:
+            out.append(
+                f"vehicle {b.vehicle.sysid}: PX4 uXRCE-DDS on domain {b.domain} under "
+                f"{b.namespace} -> connect with px4dds://?domain={b.domain}&instance={b.instance}"
+            )
         return out

@@ -315,3 +315,12 @@ async def test_ekf_origin_indoors() -> None:
         assert v.ap.origin_set and v.ap.plane.lat == pytest.approx(lat)
         with pytest.raises(ValueError):
             await t.set_gps_global_origin(91.0, lon, amsl)
+
+
+def test_the_sim_cli_serves_dds() -> None:
+    from nectar_async.sim.cli import main, make_simulator, parse_args
+
+    sim = make_simulator(parse_args(["--dds", "--dds-domain", "9", "--count", "2"]))
+    assert [(b.domain, b.instance) for b in sim.dds_bridges] == [(9, 0), (9, 1)]
+    assert "px4dds://?domain=9&instance=1" in sim.describe()[-1]
+    assert main(["--firmware", "ardupilot", "--dds"]) == 2  # PX4 only, refused up front
