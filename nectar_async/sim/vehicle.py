@@ -109,6 +109,7 @@ class SimVehicle:
         self._vio_next = 0.0
         self._vio_hb_next = 0.0
         self._vio_drift = [0.0, 0.0, 0.0]
+        self._listeners: list[Callable[[Any], None]] = []
         self.ap: Autopilot = self._make_autopilot(0.0)
 
     # ------------------------------------------------------------ lifecycle
@@ -231,6 +232,8 @@ class SimVehicle:
             return
         if lf.downlink_loss > 0 and self.rng.random() < lf.downlink_loss:
             return
+        for listener in self._listeners:
+            listener(msg)
         d = lf.delay(self.rng)
         if d > 0 and self._loop is not None:
             self._loop.call_later(d, self._write, buf)
@@ -249,7 +252,21 @@ class SimVehicle:
 
     _tcp_batch: list[bytes] | None = None
 
-    def _on_messages(self, msgs: list[Any], link: Link) -> None:
+    def add_listener(self, listener: Callable[[Any], None]) -> None:
+        """Also hand every message the vehicle sends (past the link faults, as packed) to
+        ``listener``, on the simulator's loop: an in-process peer such as the MAVROS
+        personality (:mod:`.mavros`) sees what a client on the link would."""
+        self._listeners = [*self._listeners, listener]
+
+    def remove_listener(self, listener: Callable[[Any], None]) -> None:
+        self._listeners = [x for x in self._listeners if x is not listener]
+
+    def deliver(self, msgs: list[Any]) -> None:
+        """Messages from an in-process peer, as if they had arrived on the link (link
+        faults apply); each must have been packed (it carries its source ids)."""
+        self._on_messages(msgs, None)
+
+    def _on_messages(self, msgs: list[Any], link: Link | None) -> None:
         now = self._now()
         if now < self.offline_until:
             return

@@ -1,0 +1,990 @@
+"""The MAVROS personality: a simulated vehicle as a running MAVROS node shows it (ROS 2).
+
+::
+
+    async with Simulator(firmware="px4") as sim, MavrosPersonality(sim.vehicles[0],
+                                                                   domain_id=120):
+        ...  # /mavros/state, /mavros/cmd/arming, /mavros/setpoint_raw/local, ...
+
+A thin ROS layer over the simulated autopilot, doing what MAVROS does between a
+MAVLink link and ROS: it hears every MAVLink message the vehicle sends (as a client on
+the link would, see :meth:`SimVehicle.add_listener`) and republishes it under MAVROS's
+topic names, types and QoS; its services and setpoint subscriptions become the MAVLink
+messages MAVROS would send, delivered to the vehicle as if they came over the link
+(:meth:`SimVehicle.deliver`). The autopilot's rules (what it accepts, modes, offboard
+and guided behaviour) are the personalities' own; nothing is decided here that MAVROS
+does not decide.
+
+MAVROS's semantics, as its plugins implement them (mavros 2.x):
+
+* ``sys``: ``state`` (State, latched QoS) from HEARTBEAT, with the mode named by
+  MAVROS's mode tables (PX4 ``AUTO.LOITER``, ``OFFBOARD``..., ArduCopter ``GUIDED``,
+  ``LAND``...); ``extended_state`` (EXTENDED_SYS_STATE, latched); ``battery``
+  (sensor_msgs/BatteryState, current negative while discharging); services
+  ``set_mode`` (SET_MODE with the custom mode; ``mode_sent`` only says it was sent) and
+  ``vehicle_info_get`` (what the heartbeat told);
+* ``local_position``: ``pose`` (PoseStamped) and ``velocity_local`` (TwistStamped) in ENU
+  from LOCAL_POSITION_NED, the orientation base_link (FLU) to ENU from the attitude;
+* ``imu``: ``data`` (Imu, orientation ENU/FLU, body rates FLU) from ATTITUDE_QUATERNION
+  (ATTITUDE when the autopilot sends no quaternion);
+* ``global_position``: ``global`` (NavSatFix, WGS84 *ellipsoid* altitude: AMSL plus the
+  geoid height), ``rel_alt`` and ``compass_hdg`` (Float64) from GLOBAL_POSITION_INT,
+  ``raw/fix`` and ``raw/satellites`` from GPS_RAW_INT, ``gp_origin`` (latched) from
+  GPS_GLOBAL_ORIGIN, subscription ``set_gp_origin`` (ellipsoid altitude in, AMSL out);
+* ``home_position/home`` (HomePosition, latched; geo altitude ellipsoid, position ENU);
+* ``distance_sensor/<name>`` (sensor_msgs/Range) for each configured sensor id, as
+  MAVROS's distance_sensor plugin is configured (default: ``rangefinder_pub``, id 0,
+  facing down);
+* ``cmd``: ``arming`` (CommandBool), ``takeoff`` / ``land`` (CommandTOL), ``command``
+  (CommandLong), ``command_int`` (CommandInt), each answered with the COMMAND_ACK's
+  result (``success`` = ACCEPTED), a missing ACK after :attr:`COMMAND_TIMEOUT` gives
+  ``success`` false;
+* ``param``: ``pull`` (the whole list into MAVROS's cache), ``set`` (ParamSetV2, the
+  echoed value), and the standard ``get_parameters`` / ``list_parameters`` services of
+  the ``param`` node, answered from the cache;
+* ``setpoint_raw/local`` (PositionTarget), ``setpoint_raw/global``
+  (GlobalPositionTarget), ``setpoint_velocity/cmd_vel`` (TwistStamped): ENU / FLU values
+  turned into SET_POSITION_TARGET_LOCAL_NED / GLOBAL_INT exactly as MAVROS's setpoint
+  plugins turn them (NED / FRD, yaw and yaw rate through the same frame changes);
+* ``vision_pose/pose`` (PoseStamped, ENU) -> VISION_POSITION_ESTIMATE (NED);
+* a HEARTBEAT of its own at 1 Hz (MAVROS's ``conn/heartbeat_rate``).
+
+Not carried (as in MAVROS unless configured): status texts, mission, fence, rally.
+Threading: the node spins a SingleThreadedExecutor on a daemon thread; service
+callbacks hop to the simulator's loop (``run_coroutine_threadsafe``) and block that
+thread until the autopilot answered; MAVLink -> ROS publishing happens on the loop.
+
+Needs rclpy and the ``mavros_msgs`` / ``geographic_msgs`` interfaces (the ``ros``
+extra and ``python -m nectar_async.tools.build_ros_interfaces``); the simulator itself
+never imports this module.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any, ClassVar, Self
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from . import ardupilot, px4
+from .geodesy import geoid_height
+from .vehicle import SimVehicle
+
+log = logging.getLogger(__name__)
+
+MAVROS_SYSID = 1
+MAVROS_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER, as MAVROS's default
+
+# MAV_MODE_FLAG
+_ARMED = 0x80
+_MANUAL = 0x40
+_GUIDED = 0x08
+_CUSTOM = 0x01
+
+_ACCEPTED = 0
+_AUTOPILOT_PX4 = 12
+_AUTOPILOT_ARDUPILOT = 3
+
+
+@dataclass(frozen=True)
+class DistanceSensorConfig:
+    """One entry of MAVROS's distance_sensor plugin configuration: the topic
+    ``distance_sensor/<name>`` carries DISTANCE_SENSOR of ``sensor_id`` (a message of
+    that id with another orientation is dropped, as MAVROS does)."""
+
+    sensor_id: int = 0
+    orientation: int = 25  # MAV_SENSOR_ROTATION_PITCH_270: facing down
+    field_of_view: float = 0.0
+
+
+DEFAULT_DISTANCE_SENSORS: Mapping[str, DistanceSensorConfig] = {
+    "rangefinder_pub": DistanceSensorConfig(0, 25)
+}
+"""MAVROS's example configuration (apm_config.yaml / px4_config.yaml)."""
+
+
+# ------------------------------------------------------------------ frame math
+# MAVROS's ftf conversions, on plain tuples (quaternions are (w, x, y, z)).
+
+
+def _q_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+_S = math.sqrt(0.5)
+_Q_NED_ENU = (0.0, _S, _S, 0.0)  # rotation between the NED and ENU world frames
+_Q_FRD_FLU = (0.0, 1.0, 0.0, 0.0)  # pi about x: aircraft (FRD) <-> base_link (FLU)
+
+
+def ned_frd_to_enu_flu(q_ned: tuple[float, float, float, float]) -> tuple[float, ...]:
+    """An attitude quaternion aircraft->NED as MAVROS publishes it: base_link->ENU."""
+    return _q_mul(_q_mul(_Q_NED_ENU, q_ned), _Q_FRD_FLU)
+
+
+def _yaw_of(q: tuple[float, ...]) -> float:
+    w, x, y, z = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _q_yaw(yaw: float) -> tuple[float, float, float, float]:
+    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+
+
+def enu_yaw_to_ned(yaw: float) -> float:
+    """setpoint_raw's yaw in a world frame: ENU (base_link) -> NED (aircraft)."""
+    return _yaw_of(_q_mul(_q_mul(_Q_NED_ENU, _q_yaw(yaw)), _Q_FRD_FLU))
+
+
+def flu_yaw_to_frd(yaw: float) -> float:
+    """setpoint_raw's yaw in a body frame: FLU -> FRD (a rotation by pi about x)."""
+    return _yaw_of(_q_mul(_q_mul(_Q_FRD_FLU, _q_yaw(yaw)), _Q_FRD_FLU))
+
+
+def _ros_time(stamp_s: float) -> tuple[int, int]:
+    sec = int(stamp_s)
+    return sec, int((stamp_s - sec) * 1e9)
+
+
+class _Ros:
+    """rclpy pieces, imported when the personality starts (never by the simulator)."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from geographic_msgs.msg import GeoPoint, GeoPointStamped
+        from geometry_msgs.msg import PoseStamped, TwistStamped
+        from mavros_msgs.msg import (
+            ExtendedState,
+            GlobalPositionTarget,
+            HomePosition,
+            PositionTarget,
+            State,
+            VehicleInfo,
+        )
+        from mavros_msgs.srv import (
+            CommandBool,
+            CommandInt,
+            CommandLong,
+            CommandTOL,
+            ParamPull,
+            ParamSetV2,
+            SetMode,
+            VehicleInfoGet,
+        )
+        from rcl_interfaces.msg import ListParametersResult, ParameterType, ParameterValue
+        from rcl_interfaces.srv import GetParameters, ListParameters
+        from rclpy.qos import (
+            DurabilityPolicy,
+            QoSProfile,
+            ReliabilityPolicy,
+            qos_profile_sensor_data,
+        )
+        from sensor_msgs.msg import BatteryState, Imu, NavSatFix, NavSatStatus, Range
+        from std_msgs.msg import Float64, UInt32
+
+        self.rclpy = rclpy
+        self.GeoPoint, self.GeoPointStamped = GeoPoint, GeoPointStamped
+        self.PoseStamped, self.TwistStamped = PoseStamped, TwistStamped
+        self.ExtendedState, self.GlobalPositionTarget = ExtendedState, GlobalPositionTarget
+        self.HomePosition, self.PositionTarget, self.State = HomePosition, PositionTarget, State
+        self.VehicleInfo = VehicleInfo
+        self.CommandBool, self.CommandInt, self.CommandLong = CommandBool, CommandInt, CommandLong
+        self.CommandTOL, self.ParamPull, self.ParamSetV2 = CommandTOL, ParamPull, ParamSetV2
+        self.SetMode, self.VehicleInfoGet = SetMode, VehicleInfoGet
+        self.ListParametersResult, self.ParameterType = ListParametersResult, ParameterType
+        self.ParameterValue = ParameterValue
+        self.GetParameters, self.ListParameters = GetParameters, ListParameters
+        self.BatteryState, self.Imu, self.NavSatFix = BatteryState, Imu, NavSatFix
+        self.NavSatStatus, self.Range = NavSatStatus, Range
+        self.Float64, self.UInt32 = Float64, UInt32
+        self.sensor_qos = qos_profile_sensor_data
+        self.latched_qos = QoSProfile(
+            depth=10,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+
+
+class MavrosPersonality:
+    """A MAVROS node's ROS face over one :class:`SimVehicle` (see the module docstring).
+
+    ``namespace`` is the MAVROS node's (``/mavros``; ``/uas1/mavros`` style for several
+    vehicles), ``domain_id`` the ROS domain. ``distance_sensors`` maps topic names under
+    ``distance_sensor/`` to the sensor ids they carry. Use as an async context manager
+    on the simulator's loop.
+    """
+
+    COMMAND_TIMEOUT: float = 5.0
+    """Seconds to wait for a COMMAND_ACK (MAVROS's ``command_ack_timeout`` is 5 s)."""
+    PARAM_TIMEOUT: float = 1.0
+    """Seconds per PARAM_SET / missing-index retry (MAVROS: 1 s, 3 retries)."""
+    PARAM_RETRIES: int = 3
+    LIST_TIMEOUT: float = 30.0
+    HEARTBEAT_PERIOD: float = 1.0
+    CALL_TIMEOUT: float = 40.0
+    """Outer bound of one service callback's wait for the simulator's loop."""
+
+    def __init__(
+        self,
+        vehicle: SimVehicle,
+        *,
+        namespace: str = "/mavros",
+        domain_id: int = 0,
+        distance_sensors: Mapping[str, DistanceSensorConfig] | None = None,
+    ) -> None:
+        ns = "/" + namespace.strip("/")
+        if ns == "/" or any(not part.isidentifier() for part in ns[1:].split("/")):
+            raise ValueError(f"namespace must look like /mavros or /uas1/mavros, got {namespace!r}")
+        if not (isinstance(domain_id, int) and 0 <= domain_id <= 232):
+            raise ValueError(f"domain_id must be an int in 0..232, got {domain_id!r}")
+        self.vehicle = vehicle
+        self.namespace = ns
+        self.domain_id = domain_id
+        self.distance_sensors = dict(DEFAULT_DISTANCE_SENSORS if distance_sensors is None
+                                     else distance_sensors)  # fmt: skip
+        self._enc = mav.MAVLink(None, srcSystem=MAVROS_SYSID, srcComponent=MAVROS_COMPID)
+        self._r: _Ros | None = None
+        self._ctx: Any = None
+        self._node: Any = None
+        self._executor: Any = None
+        self._thread: threading.Thread | None = None
+        self._spinning = False
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._hb_task: asyncio.Task[None] | None = None
+        self._pubs: dict[str, Any] = {}
+        self._keep: list[Any] = []
+        # MAVROS's view of the vehicle (loop thread)
+        self._heartbeat: Any = None
+        self._armed = False
+        self._att_q: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
+        self._rates_flu = (0.0, 0.0, 0.0)
+        self._have_quaternion = False
+        self._gps_fix: int = -1
+        self._cov: list[float] = [0.0] * 9
+        self._acks: dict[int, asyncio.Future[int]] = {}
+        self._params: dict[str, tuple[float, int]] = {}
+        self._param_count = -1
+        self._param_seen: set[int] = set()
+        self._param_list_done: asyncio.Event | None = None
+        self._param_waiters: dict[str, asyncio.Future[tuple[float, int]]] = {}
+        self._lock = asyncio.Lock()
+        self.setpoints_forwarded = 0
+        """SET_POSITION_TARGET_* messages sent to the vehicle (a test can count them)."""
+
+    # ------------------------------------------------------------- lifecycle
+    async def __aenter__(self) -> Self:
+        await self.start()
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.stop()
+
+    def _name(self, rel: str) -> str:
+        return f"{self.namespace}/{rel}"
+
+    async def start(self) -> None:
+        if self._node is not None:
+            return
+        self._loop = asyncio.get_running_loop()
+        r = self._r = _Ros()
+        rclpy = r.rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        ctx = rclpy.context.Context()
+        rclpy.init(context=ctx, domain_id=self.domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)  # fmt: skip
+        self._ctx = ctx
+        node_name = f"mavros_sim_{self.vehicle.sysid}_{id(self) & 0xFFFFFF:x}"
+        node = rclpy.create_node(
+            node_name, context=ctx, enable_rosout=False, start_parameter_services=False
+        )
+        self._node = node
+        sq, lq = r.sensor_qos, r.latched_qos
+        pubs = {
+            "state": (r.State, lq),
+            "extended_state": (r.ExtendedState, lq),
+            "battery": (r.BatteryState, sq),
+            "local_position/pose": (r.PoseStamped, sq),
+            "local_position/velocity_local": (r.TwistStamped, sq),
+            "imu/data": (r.Imu, sq),
+            "global_position/global": (r.NavSatFix, sq),
+            "global_position/raw/fix": (r.NavSatFix, sq),
+            "global_position/raw/satellites": (r.UInt32, sq),
+            "global_position/rel_alt": (r.Float64, sq),
+            "global_position/compass_hdg": (r.Float64, sq),
+            "global_position/gp_origin": (r.GeoPointStamped, lq),
+            "home_position/home": (r.HomePosition, lq),
+        }
+        for name in self.distance_sensors:
+            pubs[f"distance_sensor/{name}"] = (r.Range, sq)
+        for rel, (typ, qos) in pubs.items():
+            self._pubs[rel] = node.create_publisher(typ, self._name(rel), qos)
+        services: list[tuple[Any, str, Callable[[Any, Any], Any]]] = [
+            (r.SetMode, "set_mode", self._srv_set_mode),
+            (r.VehicleInfoGet, "vehicle_info_get", self._srv_vehicle_info),
+            (r.CommandBool, "cmd/arming", self._srv_arming),
+            (r.CommandTOL, "cmd/takeoff", self._srv_takeoff),
+            (r.CommandTOL, "cmd/land", self._srv_land),
+            (r.CommandLong, "cmd/command", self._srv_command_long),
+            (r.CommandInt, "cmd/command_int", self._srv_command_int),
+            (r.ParamPull, "param/pull", self._srv_param_pull),
+            (r.ParamSetV2, "param/set", self._srv_param_set),
+            (r.GetParameters, "param/get_parameters", self._srv_get_parameters),
+            (r.ListParameters, "param/list_parameters", self._srv_list_parameters),
+        ]
+        for typ, rel, cb in services:
+            self._keep.append(node.create_service(typ, self._name(rel), cb))
+        subs: list[tuple[Any, str, Callable[[Any], None]]] = [
+            (r.PositionTarget, "setpoint_raw/local", self._on_local_target),
+            (r.GlobalPositionTarget, "setpoint_raw/global", self._on_global_target),
+            (r.TwistStamped, "setpoint_velocity/cmd_vel", self._on_cmd_vel),
+            (r.PoseStamped, "vision_pose/pose", self._on_vision_pose),
+            (r.GeoPointStamped, "global_position/set_gp_origin", self._on_set_origin),
+        ]
+        for typ, rel, handler in subs:
+            self._keep.append(
+                node.create_subscription(typ, self._name(rel), self._to_loop(handler), sq)
+            )
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        self._executor = executor
+        self._spinning = True
+        self._thread = threading.Thread(target=self._spin, name=f"mavros-sim-{node_name}",
+                                        daemon=True)  # fmt: skip
+        self._thread.start()
+        self.vehicle.add_listener(self._on_mavlink)
+        self._hb_task = asyncio.create_task(self._heartbeat_task(), name="mavros-sim-heartbeat")
+        log.info("MAVROS personality of vehicle %d on %s (ROS domain %d)",
+                 self.vehicle.sysid, self.namespace, self.domain_id)  # fmt: skip
+
+    def _spin(self) -> None:
+        executor = self._executor
+        while self._spinning:
+            try:
+                executor.spin_once(timeout_sec=0.05)
+            except Exception as exc:  # context shut down under us, or a callback failed
+                if not self._spinning:
+                    return
+                log.warning("MAVROS personality executor: %r", exc)
+
+    async def stop(self) -> None:
+        if self._node is None:
+            return
+        self.vehicle.remove_listener(self._on_mavlink)
+        if self._hb_task is not None:
+            self._hb_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._hb_task
+            self._hb_task = None
+        for fut in self._acks.values():
+            if not fut.done():
+                fut.cancel()
+        self._spinning = False
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            await asyncio.to_thread(thread.join, 5.0)
+        node, self._node = self._node, None
+        with contextlib.suppress(Exception):
+            self._executor.shutdown(timeout_sec=1.0)
+        with contextlib.suppress(Exception):
+            node.destroy_node()
+        with contextlib.suppress(Exception):
+            self._ctx.try_shutdown()
+        self._pubs.clear()
+        self._keep.clear()
+
+    async def _heartbeat_task(self) -> None:
+        while True:
+            # MAV_TYPE_ONBOARD_CONTROLLER (18), MAV_AUTOPILOT_INVALID (8)
+            self._send(mav.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
+            await asyncio.sleep(self.HEARTBEAT_PERIOD)
+
+    # ------------------------------------------------------------- plumbing
+    def _send(self, msg: Any) -> None:
+        msg.pack(self._enc)
+        self._enc.seq = (self._enc.seq + 1) & 0xFF
+        self.vehicle.deliver([msg])
+
+    def _to_loop(self, handler: Callable[[Any], None]) -> Callable[[Any], None]:
+        loop = self._loop
+        assert loop is not None
+
+        def cb(msg: Any) -> None:
+            with contextlib.suppress(RuntimeError):  # the loop closed
+                loop.call_soon_threadsafe(self._guarded, handler, msg)
+
+        return cb
+
+    def _guarded(self, handler: Callable[[Any], None], msg: Any) -> None:
+        if self._node is None:
+            return
+        try:
+            handler(msg)
+        except Exception:
+            log.exception("MAVROS personality: %s failed", getattr(handler, "__name__", handler))
+
+    def _on_loop(self, coro_fn: Callable[[], Any], default: Any) -> Any:
+        """From the executor thread: run ``coro_fn()`` on the simulator's loop and wait."""
+        loop = self._loop
+        if loop is None or self._node is None:
+            return default
+        try:
+            fut = asyncio.run_coroutine_threadsafe(coro_fn(), loop)
+        except RuntimeError:
+            return default
+        try:
+            return fut.result(self.CALL_TIMEOUT)
+        except Exception as exc:
+            fut.cancel()
+            log.warning("MAVROS personality: a service call failed: %r", exc)
+            return default
+
+    def _header(self, msg: Any, frame_id: str = "map") -> None:
+        sec, nsec = _ros_time(time.time())
+        msg.header.stamp.sec = sec
+        msg.header.stamp.nanosec = nsec
+        msg.header.frame_id = frame_id
+
+    def _pub(self, rel: str, msg: Any) -> None:
+        pub = self._pubs.get(rel)
+        if pub is not None:
+            pub.publish(msg)
+
+    # ------------------------------------------------------- MAVLink -> ROS
+    def _on_mavlink(self, m: Any) -> None:
+        if self._node is None or self._r is None:
+            return
+        if m.get_srcSystem() != self.vehicle.sysid or m.get_srcComponent() != 1:
+            return  # MAVROS binds to the autopilot's component (the VIO's is another)
+        handler = self._handlers.get(m.get_msgId())
+        if handler is not None:
+            try:
+                handler(self, m)
+            except Exception:
+                log.exception("MAVROS personality: %s failed", m.get_type())
+
+    def _mode_name(self, base: int, custom: int) -> str:
+        if not base & _CUSTOM:
+            return "MANUAL"
+        if self.vehicle.firmware == "px4":
+            key = ((custom >> 16) & 0xFF, (custom >> 24) & 0xFF)
+            return px4.MODES.get(key, f"CMODE({custom})")
+        return ardupilot.MODES.get(custom, f"CMODE({custom})")
+
+    def _mode_number(self, name: str) -> int | None:
+        if self.vehicle.firmware == "px4":
+            pair = px4.MODE_BY_NAME.get(name)
+            return None if pair is None else (pair[0] << 16) | (pair[1] << 24)
+        return ardupilot.MODE_NUMBERS.get(name)
+
+    def _h_heartbeat(self, m: Any) -> None:
+        r = self._r
+        assert r is not None
+        self._heartbeat = m
+        self._armed = bool(m.base_mode & _ARMED)
+        st = r.State()
+        self._header(st, "")
+        st.connected = True
+        st.armed = self._armed
+        st.guided = bool(m.base_mode & _GUIDED)
+        st.manual_input = bool(m.base_mode & _MANUAL)
+        st.mode = self._mode_name(m.base_mode, m.custom_mode)
+        st.system_status = m.system_status
+        self._pub("state", st)
+
+    def _h_extended_sys_state(self, m: Any) -> None:
+        r = self._r
+        assert r is not None
+        es = r.ExtendedState()
+        self._header(es, "")
+        es.vtol_state = m.vtol_state
+        es.landed_state = m.landed_state
+        self._pub("extended_state", es)
+
+    def _h_sys_status(self, m: Any) -> None:
+        r = self._r
+        assert r is not None
+        if self.vehicle.firmware == "px4":
+            return  # PX4 sends BATTERY_STATUS; MAVROS then uses it
+        self._publish_battery(m.voltage_battery / 1000.0, m.current_battery, m.battery_remaining)
+
+    def _h_battery_status(self, m: Any) -> None:
+        cells = [v for v in m.voltages if v != 0xFFFF]
+        volts = sum(cells) / 1000.0 if cells else math.nan
+        self._publish_battery(volts, m.current_battery, m.battery_remaining)
+
+    def _publish_battery(self, volts: float, current_ca: int, remaining: int) -> None:
+        r = self._r
+        assert r is not None
+        b = r.BatteryState()
+        self._header(b, "")
+        b.voltage = float(volts)
+        b.current = -(current_ca / 100.0) if current_ca != -1 else math.nan
+        b.percentage = remaining / 100.0 if remaining != -1 else math.nan
+        b.present = True
+        self._pub("battery", b)
+
+    def _h_attitude_quaternion(self, m: Any) -> None:
+        self._have_quaternion = True
+        q = ned_frd_to_enu_flu((m.q1, m.q2, m.q3, m.q4))
+        self._attitude(q, m.rollspeed, m.pitchspeed, m.yawspeed)
+
+    def _h_attitude(self, m: Any) -> None:
+        if self._have_quaternion:
+            return
+        cr, sr = math.cos(m.roll / 2), math.sin(m.roll / 2)
+        cp, sp = math.cos(m.pitch / 2), math.sin(m.pitch / 2)
+        cy, sy = math.cos(m.yaw / 2), math.sin(m.yaw / 2)
+        q_ned = (
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        )
+        self._attitude(ned_frd_to_enu_flu(q_ned), m.rollspeed, m.pitchspeed, m.yawspeed)
+
+    def _attitude(self, q: tuple[float, ...], p: float, qr: float, rr: float) -> None:
+        r = self._r
+        assert r is not None
+        self._att_q = q
+        self._rates_flu = (p, -qr, -rr)
+        imu = r.Imu()
+        self._header(imu, "base_link")
+        imu.orientation.w, imu.orientation.x, imu.orientation.y, imu.orientation.z = q
+        (imu.angular_velocity.x, imu.angular_velocity.y,
+         imu.angular_velocity.z) = self._rates_flu  # fmt: skip
+        self._pub("imu/data", imu)
+
+    def _h_local_position_ned(self, m: Any) -> None:
+        r = self._r
+        assert r is not None
+        pose = r.PoseStamped()
+        self._header(pose, "map")
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = m.y, m.x, -m.z
+        o = pose.pose.orientation
+        o.w, o.x, o.y, o.z = self._att_q
+        self._pub("local_position/pose", pose)
+        tw = r.TwistStamped()
+        self._header(tw, "map")
+        tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = m.vy, m.vx, -m.vz
+        self._pub("local_position/velocity_local", tw)
+
+    def _navsat(self, lat_e7: int, lon_e7: int, alt_mm: int) -> Any:
+        r = self._r
+        assert r is not None
+        fix = r.NavSatFix()
+        self._header(fix, "base_link")
+        fix.latitude = lat_e7 / 1e7
+        fix.longitude = lon_e7 / 1e7
+        fix.altitude = alt_mm / 1e3 + geoid_height(fix.latitude, fix.longitude)
+        fix.status.service = r.NavSatStatus.SERVICE_GPS
+        fix.status.status = self._gps_fix
+        fix.position_covariance = self._cov
+        fix.position_covariance_type = r.NavSatFix.COVARIANCE_TYPE_APPROXIMATED
+        return fix
+
+    def _h_gps_raw_int(self, m: Any) -> None:
+        r = self._r
+        assert r is not None
+        ok = m.fix_type > 2
+        self._gps_fix = r.NavSatStatus.STATUS_FIX if ok else r.NavSatStatus.STATUS_NO_FIX
+        eph = m.eph / 100.0 if m.eph != 0xFFFF else 1.0
+        epv = m.epv / 100.0 if m.epv != 0xFFFF else 1.0
+        self._cov = [eph * eph, 0.0, 0.0, 0.0, eph * eph, 0.0, 0.0, 0.0, epv * epv]
+        self._pub("global_position/raw/fix", self._navsat(m.lat, m.lon, m.alt))
+        sats = r.UInt32()
+        sats.data = int(m.satellites_visible) if m.satellites_visible != 255 else 0
+        self._pub("global_position/raw/satellites", sats)
+
+    def _h_global_position_int(self, m: Any) -> None:
+        r = self._r
+        assert r is not None
+        self._pub("global_position/global", self._navsat(m.lat, m.lon, m.alt))
+        rel = r.Float64()
+        rel.data = m.relative_alt / 1e3
+        self._pub("global_position/rel_alt", rel)
+        hdg = r.Float64()
+        hdg.data = m.hdg / 100.0 if m.hdg != 0xFFFF else math.nan
+        self._pub("global_position/compass_hdg", hdg)
+
+    def _h_gps_global_origin(self, m: Any) -> None:
+        r = self._r
+        assert r is not None
+        g = r.GeoPointStamped()
+        self._header(g, "earth")
+        g.position.latitude = m.latitude / 1e7
+        g.position.longitude = m.longitude / 1e7
+        g.position.altitude = m.altitude / 1e3 + geoid_height(
+            g.position.latitude, g.position.longitude
+        )
+        self._pub("global_position/gp_origin", g)
+
+    def _h_home_position(self, m: Any) -> None:
+        r = self._r
+        assert r is not None
+        h = r.HomePosition()
+        self._header(h, "map")
+        h.geo.latitude = m.latitude / 1e7
+        h.geo.longitude = m.longitude / 1e7
+        h.geo.altitude = m.altitude / 1e3 + geoid_height(h.geo.latitude, h.geo.longitude)
+        h.position.x, h.position.y, h.position.z = m.y, m.x, -m.z
+        q = ned_frd_to_enu_flu(tuple(m.q))
+        h.orientation.w, h.orientation.x, h.orientation.y, h.orientation.z = q
+        h.approach.x, h.approach.y, h.approach.z = m.approach_y, m.approach_x, -m.approach_z
+        self._pub("home_position/home", h)
+
+    def _h_distance_sensor(self, m: Any) -> None:
+        r = self._r
+        assert r is not None
+        for name, cfg in self.distance_sensors.items():
+            if cfg.sensor_id != m.id:
+                continue
+            if cfg.orientation != m.orientation:
+                log.debug("distance_sensor %s: orientation %d does not match", name, m.orientation)
+                continue
+            rng = r.Range()
+            self._header(rng, name)
+            # MAVROS: ultrasound stays ultrasound, every other kind reads as infrared
+            rng.radiation_type = r.Range.ULTRASOUND if m.type == 1 else r.Range.INFRARED
+            rng.field_of_view = cfg.field_of_view
+            rng.min_range = m.min_distance / 100.0
+            rng.max_range = m.max_distance / 100.0
+            rng.range = m.current_distance / 100.0
+            self._pub(f"distance_sensor/{name}", rng)
+
+    def _h_command_ack(self, m: Any) -> None:
+        if m.target_system not in (0, MAVROS_SYSID):
+            return
+        fut = self._acks.get(m.command)
+        if fut is not None and not fut.done():
+            fut.set_result(int(m.result))
+
+    def _h_param_value(self, m: Any) -> None:
+        pid = m.param_id
+        name = (pid.decode(errors="replace") if isinstance(pid, bytes) else str(pid)).rstrip("\x00")
+        value = float(m.param_value)
+        self._params[name] = (value, int(m.param_type))
+        if m.param_count > 0:
+            self._param_count = int(m.param_count)
+        if 0 <= m.param_index < 0xFFFF:
+            self._param_seen.add(int(m.param_index))
+        ev = self._param_list_done
+        if ev is not None and self._param_count > 0 and len(self._param_seen) >= self._param_count:
+            ev.set()
+        fut = self._param_waiters.get(name)
+        if fut is not None and not fut.done():
+            fut.set_result((value, int(m.param_type)))
+
+    _handlers: ClassVar[dict[int, Callable[[MavrosPersonality, Any], None]]] = {
+        mav.MAVLINK_MSG_ID_HEARTBEAT: _h_heartbeat,
+        mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _h_extended_sys_state,
+        mav.MAVLINK_MSG_ID_SYS_STATUS: _h_sys_status,
+        mav.MAVLINK_MSG_ID_BATTERY_STATUS: _h_battery_status,
+        mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: _h_attitude_quaternion,
+        mav.MAVLINK_MSG_ID_ATTITUDE: _h_attitude,
+        mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _h_local_position_ned,
+        mav.MAVLINK_MSG_ID_GPS_RAW_INT: _h_gps_raw_int,
+        mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _h_global_position_int,
+        mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: _h_gps_global_origin,
+        mav.MAVLINK_MSG_ID_HOME_POSITION: _h_home_position,
+        mav.MAVLINK_MSG_ID_DISTANCE_SENSOR: _h_distance_sensor,
+        mav.MAVLINK_MSG_ID_COMMAND_ACK: _h_command_ack,
+        mav.MAVLINK_MSG_ID_PARAM_VALUE: _h_param_value,
+    }
+
+    # ------------------------------------------------------- ROS -> MAVLink
+    async def _command(self, command: int, params: tuple[float, ...], *, as_int: bool = False,
+                       frame: int = 0, confirmation: int = 0) -> int | None:  # fmt: skip
+        """Send one command and wait for its ACK (None: no ACK in COMMAND_TIMEOUT)."""
+        loop = asyncio.get_running_loop()
+        async with self._lock:  # MAVROS waits for one ACK per command id at a time
+            fut: asyncio.Future[int] = loop.create_future()
+            self._acks[command] = fut
+            sysid = self.vehicle.sysid
+            p = [float(x) for x in params] + [0.0] * (7 - len(params))
+            if as_int:
+                msg = mav.MAVLink_command_int_message(
+                    sysid, 1, frame, command, 0, 1, p[0], p[1], p[2], p[3],
+                    int(p[4]), int(p[5]), p[6],
+                )  # fmt: skip
+            else:
+                msg = mav.MAVLink_command_long_message(sysid, 1, command, confirmation, *p)
+            self._send(msg)
+            try:
+                return await asyncio.wait_for(fut, self.COMMAND_TIMEOUT)
+            except TimeoutError:
+                return None
+            finally:
+                self._acks.pop(command, None)
+
+    def _srv_command_result(self, response: Any, result: int | None, has_result: bool) -> Any:
+        response.success = result == _ACCEPTED
+        if has_result:
+            response.result = 0 if result is None else result
+        return response
+
+    def _srv_arming(self, request: Any, response: Any) -> Any:
+        arm = 1.0 if request.value else 0.0
+        result = self._on_loop(lambda: self._command(400, (arm,)), None)
+        return self._srv_command_result(response, result, True)
+
+    def _srv_takeoff(self, request: Any, response: Any) -> Any:
+        params = (request.min_pitch, 0.0, 0.0, request.yaw,
+                  request.latitude, request.longitude, request.altitude)  # fmt: skip
+        result = self._on_loop(lambda: self._command(22, params), None)
+        return self._srv_command_result(response, result, True)
+
+    def _srv_land(self, request: Any, response: Any) -> Any:
+        params = (0.0, 0.0, 0.0, request.yaw,
+                  request.latitude, request.longitude, request.altitude)  # fmt: skip
+        result = self._on_loop(lambda: self._command(21, params), None)
+        return self._srv_command_result(response, result, True)
+
+    def _srv_command_long(self, request: Any, response: Any) -> Any:
+        params = (request.param1, request.param2, request.param3, request.param4,
+                  request.param5, request.param6, request.param7)  # fmt: skip
+        result = self._on_loop(
+            lambda: self._command(request.command, params, confirmation=request.confirmation),
+            None,
+        )
+        return self._srv_command_result(response, result, True)
+
+    def _srv_command_int(self, request: Any, response: Any) -> Any:
+        params = (request.param1, request.param2, request.param3, request.param4,
+                  float(request.x), float(request.y), request.z)  # fmt: skip
+        result = self._on_loop(
+            lambda: self._command(request.command, params, as_int=True, frame=request.frame),
+            None,
+        )
+        return self._srv_command_result(response, result, False)
+
+    def _srv_set_mode(self, request: Any, response: Any) -> Any:
+        async def send() -> bool:
+            if request.custom_mode:
+                number = self._mode_number(request.custom_mode)
+                if number is None:
+                    log.error("SM: unknown mode %r", request.custom_mode)
+                    return False
+                base = _CUSTOM | (_ARMED if self._armed else 0)
+            else:
+                number, base = 0, int(request.base_mode)
+            self._send(mav.MAVLink_set_mode_message(self.vehicle.sysid, base, number))
+            return True
+
+        response.mode_sent = bool(self._on_loop(send, False))
+        return response
+
+    def _srv_vehicle_info(self, request: Any, response: Any) -> Any:
+        async def info() -> Any:
+            r = self._r
+            hb = self._heartbeat
+            if r is None or hb is None:
+                return None
+            v = r.VehicleInfo()
+            self._header(v, "")
+            v.available_info = r.VehicleInfo.HAVE_INFO_HEARTBEAT
+            v.sysid = self.vehicle.sysid
+            v.compid = 1
+            v.autopilot = hb.autopilot
+            v.type = hb.type
+            v.system_status = hb.system_status
+            v.base_mode = hb.base_mode
+            v.custom_mode = hb.custom_mode
+            v.mode = self._mode_name(hb.base_mode, hb.custom_mode)
+            v.mode_id = hb.custom_mode
+            return v
+
+        v = self._on_loop(info, None)
+        response.success = v is not None
+        if v is not None:
+            response.vehicles = [v]
+        return response
+
+    # parameters
+    async def _pull(self, force: bool) -> bool:
+        if not force and 0 < self._param_count <= len(self._param_seen):
+            return True  # the cache is complete (MAVROS answers a pull from it)
+        self._params.clear()
+        self._param_seen.clear()
+        self._param_count = -1
+        done = self._param_list_done = asyncio.Event()
+        sysid = self.vehicle.sysid
+        self._send(mav.MAVLink_param_request_list_message(sysid, 1))
+        deadline = time.monotonic() + self.LIST_TIMEOUT
+        retries = self.PARAM_RETRIES
+        try:
+            while True:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(done.wait(), self.PARAM_TIMEOUT)
+                    return True
+                if time.monotonic() > deadline:
+                    return False
+                if self._param_count < 0:
+                    if retries <= 0:
+                        return False
+                    retries -= 1
+                    self._send(mav.MAVLink_param_request_list_message(sysid, 1))
+                    continue
+                missing = [i for i in range(self._param_count) if i not in self._param_seen]
+                for idx in missing[:64]:
+                    self._send(mav.MAVLink_param_request_read_message(sysid, 1, b"", idx))
+        finally:
+            self._param_list_done = None
+
+    def _srv_param_pull(self, request: Any, response: Any) -> Any:
+        response.success = bool(self._on_loop(lambda: self._pull(request.force_pull), False))
+        response.param_received = len(self._params)
+        return response
+
+    def _to_value(self, value: float, mav_type: int) -> Any:
+        r = self._r
+        assert r is not None
+        pv = r.ParameterValue()
+        if mav_type in (9, 10):  # REAL32 / REAL64
+            pv.type = r.ParameterType.PARAMETER_DOUBLE
+            pv.double_value = float(value)
+        else:
+            pv.type = r.ParameterType.PARAMETER_INTEGER
+            pv.integer_value = int(value)
+        return pv
+
+    def _srv_param_set(self, request: Any, response: Any) -> Any:
+        r = self._r
+        assert r is not None
+        name = request.param_id
+        pv = request.value
+
+        async def set_param() -> tuple[float, int] | None:
+            known = self._params.get(name)
+            if known is None:
+                log.error("PR: Unknown parameter to set: %s", name)
+                return None
+            mav_type = known[1]
+            if pv.type == r.ParameterType.PARAMETER_DOUBLE:
+                value = float(pv.double_value)
+            elif pv.type == r.ParameterType.PARAMETER_INTEGER:
+                value = float(pv.integer_value)
+            elif pv.type == r.ParameterType.PARAMETER_BOOL:
+                value = 1.0 if pv.bool_value else 0.0
+            else:
+                return None
+            loop = asyncio.get_running_loop()
+            for _ in range(self.PARAM_RETRIES):
+                fut: asyncio.Future[tuple[float, int]] = loop.create_future()
+                self._param_waiters[name] = fut
+                self._send(mav.MAVLink_param_set_message(
+                    self.vehicle.sysid, 1, name.encode(), value, mav_type))  # fmt: skip
+                try:
+                    return await asyncio.wait_for(fut, self.PARAM_TIMEOUT)
+                except TimeoutError:
+                    continue
+                finally:
+                    self._param_waiters.pop(name, None)
+            return None
+
+        got = self._on_loop(set_param, None)
+        response.success = got is not None
+        if got is not None:
+            response.value = self._to_value(*got)
+        return response
+
+    def _srv_get_parameters(self, request: Any, response: Any) -> Any:
+        async def values() -> list[Any]:
+            r = self._r
+            assert r is not None
+            out = []
+            for name in request.names:
+                known = self._params.get(name)
+                out.append(r.ParameterValue() if known is None else self._to_value(*known))
+            return out
+
+        response.values = self._on_loop(values, [])
+        return response
+
+    def _srv_list_parameters(self, request: Any, response: Any) -> Any:
+        async def names() -> list[str]:
+            prefixes = list(request.prefixes)
+            return [n for n in sorted(self._params)
+                    if not prefixes or any(n.startswith(p) for p in prefixes)]  # fmt: skip
+
+        r = self._r
+        assert r is not None
+        result = r.ListParametersResult()
+        result.names = self._on_loop(names, [])
+        response.result = result
+        return response
+
+    # setpoints (loop thread, through _to_loop)
+    def _on_local_target(self, req: Any) -> None:
+        frame = int(req.coordinate_frame)
+        p, v, a = req.position, req.velocity, req.acceleration_or_force
+        if frame in (8, 9):  # FRAME_BODY_NED / FRAME_BODY_OFFSET_NED: FLU -> FRD
+            pos, vel, acc = (p.x, -p.y, -p.z), (v.x, -v.y, -v.z), (a.x, -a.y, -a.z)
+            yaw = flu_yaw_to_frd(req.yaw)
+        else:  # ENU -> NED
+            pos, vel, acc = (p.y, p.x, -p.z), (v.y, v.x, -v.z), (a.y, a.x, -a.z)
+            yaw = enu_yaw_to_ned(req.yaw)
+        self._send(mav.MAVLink_set_position_target_local_ned_message(
+            self.vehicle.ap.boot_ms(), self.vehicle.sysid, 1, frame, int(req.type_mask),
+            *pos, *vel, *acc, yaw, -req.yaw_rate,
+        ))  # fmt: skip
+        self.setpoints_forwarded += 1
+
+    def _on_global_target(self, req: Any) -> None:
+        v, a = req.velocity, req.acceleration_or_force
+        self._send(mav.MAVLink_set_position_target_global_int_message(
+            self.vehicle.ap.boot_ms(), self.vehicle.sysid, 1, int(req.coordinate_frame),
+            int(req.type_mask), int(req.latitude * 1e7), int(req.longitude * 1e7),
+            req.altitude, v.y, v.x, -v.z, a.y, a.x, -a.z,
+            enu_yaw_to_ned(req.yaw), -req.yaw_rate,
+        ))  # fmt: skip
+        self.setpoints_forwarded += 1
+
+    def _on_cmd_vel(self, req: Any) -> None:
+        # setpoint_velocity (mav_frame LOCAL_NED): velocity and yaw rate only
+        lin, ang = req.twist.linear, req.twist.angular
+        mask = 1 | 2 | 4 | 64 | 128 | 256 | 1024
+        self._send(mav.MAVLink_set_position_target_local_ned_message(
+            self.vehicle.ap.boot_ms(), self.vehicle.sysid, 1, 1, mask,
+            0.0, 0.0, 0.0, lin.y, lin.x, -lin.z, 0.0, 0.0, 0.0, 0.0, -ang.z,
+        ))  # fmt: skip
+        self.setpoints_forwarded += 1
+
+    def _on_vision_pose(self, req: Any) -> None:
+        p, o = req.pose.position, req.pose.orientation
+        q = (o.w, o.x, o.y, o.z)
+        # base_link->ENU back to aircraft->NED: the inverse of ned_frd_to_enu_flu
+        q_ned = _q_mul(_q_mul(_Q_NED_ENU, q), _Q_FRD_FLU)
+        w, x, y, z = q_ned
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        yaw = _yaw_of(q_ned)
+        self._send(mav.MAVLink_vision_position_estimate_message(
+            int(self.vehicle.ap.boot_us()), p.y, p.x, -p.z, roll, pitch, yaw))  # fmt: skip
+
+    def _on_set_origin(self, req: Any) -> None:
+        g = req.position
+        amsl = g.altitude - geoid_height(g.latitude, g.longitude)
+        self._send(mav.MAVLink_set_gps_global_origin_message(
+            self.vehicle.sysid, int(g.latitude * 1e7), int(g.longitude * 1e7),
+            int(amsl * 1e3), int(self.vehicle.ap.boot_us())))  # fmt: skip

@@ -1,0 +1,1233 @@
+"""MavrosTransport: the transport contract on a running MAVROS node (ROS 2, rclpy).
+
+::
+
+    async with MavrosTransport("mavros:///mavros?domain=0") as t:
+        await t.wait_heartbeat(10)
+        await t.arm()
+
+MAVROS owns the MAVLink link; this transport is a ROS 2 client of it. Its
+subscriptions become telemetry, its service clients commands, its publishers
+setpoints, all under MAVROS's own names (relative to the node's namespace, ``/mavros``
+by default), types and QoS:
+
+=============================================  ==========================================
+telemetry                                      MAVROS topic (type, QoS)
+=============================================  ==========================================
+``state`` (mode names from MAVROS)             ``state`` (mavros_msgs/State, latched)
+``landed_state``                               ``extended_state`` (ExtendedState, latched)
+``local_pose``                                 ``local_position/pose`` (PoseStamped) and
+                                               ``local_position/velocity_local`` (sensor)
+``attitude``                                   ``imu/data`` (sensor_msgs/Imu, sensor)
+``gps``, ``rel_alt``, ``heading``              ``global_position/global`` (NavSatFix),
+                                               ``global_position/rel_alt``,
+                                               ``global_position/compass_hdg`` (Float64)
+``gps_info``                                   ``global_position/raw/fix``,
+                                               ``global_position/raw/satellites``
+``home``                                       ``home_position/home`` (HomePosition, latched)
+``origin``                                     ``global_position/gp_origin`` (latched)
+``battery``                                    ``battery`` (sensor_msgs/BatteryState)
+``distance_sensors``, ``rangefinder``          ``distance_sensor/<name>`` (sensor_msgs/Range)
+=============================================  ==========================================
+
+Commands: ``cmd/arming`` (CommandBool; a forced arm/disarm is MAV_CMD_COMPONENT_ARM_DISARM
+with the magic 21196 through ``cmd/command``), ``set_mode`` (SetMode by name, then the
+mode is awaited on ``state``), ``cmd/takeoff`` and ``cmd/land`` (CommandTOL), ``cmd/command``
+(CommandLong: RTL, actuators, gripper, speed, message intervals), ``cmd/command_int``
+(CommandInt: DO_REPOSITION), ``param/pull`` / ``param/set`` (ParamSetV2) and the param
+node's ``get_parameters`` / ``list_parameters`` (rcl_interfaces), ``vehicle_info_get``
+(the firmware and system id, once on binding). Setpoints: ``setpoint_raw/local``
+(PositionTarget) and ``setpoint_raw/global`` (GlobalPositionTarget); the vision pose
+goes to ``vision_pose/pose``; the EKF origin to ``global_position/set_gp_origin``.
+
+Frames: MAVROS already speaks ENU / FLU (see :mod:`.convert`), so nothing is turned
+from NED here; MAVROS turns setpoints into NED / FRD itself. Altitudes: ``gps``,
+``home`` and ``origin`` are MAVROS's WGS84 ellipsoid heights (AMSL = ellipsoid - EGM96
+geoid height); global setpoints and ``reposition`` take AMSL, as MAVROS forwards them.
+
+The distance sensors MAVROS publishes are those its ``distance_sensor`` plugin was
+configured with: a ``Range`` carries no id or facing, so they are given here too (the
+``sensor`` query option, default ``rangefinder_pub`` id 0 facing down, as MAVROS's
+example configuration).
+
+Threading: a daemon thread spins the node (:mod:`.ros`); every callback is handed to
+the event loop, every service future bridged to it. Needs the asyncio backend.
+
+rclpy and MAVROS's ``mavros_msgs`` come from the user's ROS 2 install (or, without one,
+the ``ros`` extra plus ``python -m nectar_async.tools.build_ros_interfaces``); both are
+imported when the transport is created, with a clear error if absent.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import os
+import re
+from collections.abc import AsyncIterator, Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+from urllib.parse import parse_qsl, urlsplit
+
+import anyio
+import anyio.to_thread
+
+from nectar_async.clock import Clock, system_clock
+from nectar_async.errors import (
+    CapabilityNotSupportedError,
+    CommandRejectedError,
+    CommandTimeoutError,
+    NotConnectedError,
+    ParameterError,
+    TransportClosedError,
+)
+from nectar_async.frames import yaw_to_heading
+from nectar_async.telemetry import Topic
+from nectar_async.transport.base import (
+    ALL_FEATURES,
+    STREAM_TOPICS,
+    LinkStats,
+    ProgressCallback,
+    SpeedKind,
+    TransportCapabilities,
+    TransportTelemetry,
+    VehicleTransport,
+)
+from nectar_async.transport.common import StreamReader, stream_from
+from nectar_async.transport.mavlink.decode import geoid_height
+from nectar_async.transport.mavlink.modes import ModeCodec, codec_for_firmware
+from nectar_async.transport.mavros import convert
+from nectar_async.types import (
+    Attitude,
+    BatteryState,
+    DistanceReading,
+    Firmware,
+    GeoPoint,
+    GlobalTarget,
+    GpsInfo,
+    HomePosition,
+    LandedState,
+    LocalPose,
+    LocalTarget,
+    SensorOrientation,
+    SystemStatus,
+    TargetFrame,
+    Vec3,
+    VehicleState,
+    require_finite,
+)
+
+__all__ = ["DistanceSensorSpec", "MavrosTransport", "MavrosUrl", "parse_mavros_url"]
+
+logger = logging.getLogger(__name__)
+
+MAVROS_PREFIX = "mavros:"
+
+# MAV_CMD used through cmd/command and cmd/command_int
+_CMD_RTL = 20
+_CMD_DO_CHANGE_SPEED = 178
+_CMD_DO_SET_ACTUATOR = 187
+_CMD_DO_REPOSITION = 192
+_CMD_DO_GRIPPER = 211
+_CMD_ARM_DISARM = 400
+_CMD_SET_MESSAGE_INTERVAL = 511
+_FORCE_MAGIC = 21196.0
+
+# PositionTarget / GlobalPositionTarget
+_FRAME_LOCAL_NED = 1
+_FRAME_BODY_NED = 8
+_FRAME_BODY_OFFSET_NED = 9
+_FRAME_GLOBAL_INT = 5
+_IGNORE_POS = 1 | 2 | 4
+_IGNORE_VEL = 8 | 16 | 32
+_IGNORE_ACC = 64 | 128 | 256
+_IGNORE_YAW = 1024
+_IGNORE_YAW_RATE = 2048
+
+# MAV_AUTOPILOT
+_AUTOPILOT_FIRMWARE = {12: Firmware.PX4, 3: Firmware.ARDUPILOT}
+
+_TOPIC_MESSAGES: Mapping[str, tuple[int, ...]] = MappingProxyType(
+    {
+        "local_pose": (32,),  # LOCAL_POSITION_NED
+        "gps": (33,),  # GLOBAL_POSITION_INT
+        "gps_info": (24,),  # GPS_RAW_INT
+        "attitude": (30, 31),  # ATTITUDE, ATTITUDE_QUATERNION
+        "battery": (1, 147),  # SYS_STATUS, BATTERY_STATUS
+        "landed_state": (245,),  # EXTENDED_SYS_STATE
+        "home": (242,),  # HOME_POSITION
+        "distance_sensors": (132,),  # DISTANCE_SENSOR
+        "origin": (49,),  # GPS_GLOBAL_ORIGIN
+    }
+)
+"""The MAVLink messages behind each rate-settable topic (what MAVROS republishes them from)."""
+
+DEFAULT_STREAM_RATES: Mapping[str, float] = MappingProxyType(
+    {
+        "attitude": 30.0,
+        "local_pose": 30.0,
+        "gps": 10.0,
+        "gps_info": 5.0,
+        "battery": 2.0,
+        "landed_state": 5.0,
+        "home": 1.0,
+        "distance_sensors": 10.0,
+    }
+)
+"""Asked for on binding (MAVROS does not ask an ArduPilot for streams on its own)."""
+
+_SEGMENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_ORIENTATIONS = {o.name.lower(): o for o in SensorOrientation}
+
+
+@dataclass(frozen=True, slots=True)
+class DistanceSensorSpec:
+    """One ``distance_sensor/<name>`` topic: the id and facing MAVROS was configured with."""
+
+    name: str
+    sensor_id: int
+    orientation: SensorOrientation
+
+
+@dataclass(frozen=True, slots=True)
+class MavrosUrl:
+    """A parsed ``mavros:`` connection string."""
+
+    namespace: str = "/mavros"
+    domain: int = 0
+    firmware: Firmware | None = None
+    sensors: tuple[DistanceSensorSpec, ...] = field(
+        default=(DistanceSensorSpec("rangefinder_pub", 0, SensorOrientation.DOWN),)
+    )
+
+
+def _namespace(path: str, url: str) -> str:
+    if path in ("", "/"):
+        return "/mavros"
+    if path.endswith("/") or "//" in path:
+        raise ValueError(f"{url!r}: the namespace {path!r} has an empty segment")
+    parts = path.strip("/").split("/")
+    for part in parts:
+        if not _SEGMENT.fullmatch(part):
+            raise ValueError(
+                f"{url!r}: {part!r} is not a ROS name segment (letters, digits, '_', "
+                "not starting with a digit)"
+            )
+    return "/" + "/".join(parts)
+
+
+def _sensor(spec: str, url: str) -> DistanceSensorSpec:
+    parts = spec.split(":")
+    if len(parts) != 3:
+        raise ValueError(
+            f"{url!r}: sensor={spec!r} must be NAME:ID:FACING (rangefinder_pub:0:down)"
+        )
+    name, ident, facing = parts
+    if not _SEGMENT.fullmatch(name):
+        raise ValueError(f"{url!r}: sensor name {name!r} is not a ROS name segment")
+    if not ident.isdigit() or not 0 <= int(ident) <= 255:
+        raise ValueError(f"{url!r}: sensor id {ident!r} must be an integer 0..255")
+    orientation = _ORIENTATIONS.get(facing.lower())
+    if orientation is None:
+        raise ValueError(
+            f"{url!r}: sensor facing {facing!r} must be one of {sorted(_ORIENTATIONS)}"
+        )
+    return DistanceSensorSpec(name, int(ident), orientation)
+
+
+def parse_mavros_url(url: str) -> MavrosUrl:
+    """Parse ``mavros://[/NAMESPACE][?domain=N&firmware=px4|ardupilot&sensor=N:ID:FACING]``.
+
+    * the path is the MAVROS node's namespace (``/mavros`` when empty;
+      ``mavros:///uas1/mavros`` for a multi-vehicle launch);
+    * ``domain``: the ROS domain id, 0..232 (default: ``ROS_DOMAIN_ID`` or 0);
+    * ``firmware``: skip asking MAVROS (``vehicle_info_get``) which autopilot it talks to;
+    * ``sensor`` (repeatable): a ``distance_sensor/NAME`` topic with the sensor id and
+      facing MAVROS was configured with (default ``rangefinder_pub:0:down``).
+
+    Anything else (a host, a port, an unknown or repeated option) is a ``ValueError``.
+    """
+    if not isinstance(url, str) or not url.startswith(MAVROS_PREFIX):
+        raise ValueError(f"{url!r} is not a mavros: URL (mavros:///mavros?domain=0)")
+    rest = url[len(MAVROS_PREFIX) :]
+    if not rest.startswith("//"):
+        raise ValueError(f"{url!r}: write mavros:///NAMESPACE (three slashes, no host)")
+    parts = urlsplit("mavros:" + rest)
+    if parts.netloc:
+        raise ValueError(
+            f"{url!r}: MAVROS is found by ROS discovery, not by host; remove {parts.netloc!r}"
+        )
+    if parts.fragment:
+        raise ValueError(f"{url!r}: no '#' fragment is allowed")
+    namespace = _namespace(parts.path, url)
+    env_domain = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    domain = int(env_domain) if env_domain.isdigit() else 0
+    firmware: Firmware | None = None
+    sensors: list[DistanceSensorSpec] = []
+    seen: set[str] = set()
+    for key, value in parse_qsl(parts.query, keep_blank_values=True, strict_parsing=False):
+        if key in seen and key != "sensor":
+            raise ValueError(f"{url!r}: option {key!r} is given twice")
+        seen.add(key)
+        if key == "domain":
+            if not value.isdigit() or not 0 <= int(value) <= 232:
+                raise ValueError(f"{url!r}: domain must be an integer 0..232, got {value!r}")
+            domain = int(value)
+        elif key == "firmware":
+            try:
+                firmware = Firmware(value.lower())
+            except ValueError:
+                raise ValueError(
+                    f"{url!r}: firmware must be 'px4' or 'ardupilot', got {value!r}"
+                ) from None
+        elif key == "sensor":
+            sensors.append(_sensor(value, url))
+        else:
+            raise ValueError(
+                f"{url!r}: unknown option {key!r}; the options are domain, firmware, sensor"
+            )
+    if parts.query and not seen:
+        raise ValueError(f"{url!r}: cannot read the options {parts.query!r}")
+    names = [s.name for s in sensors]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{url!r}: a sensor topic is given twice")
+    if sensors:
+        return MavrosUrl(namespace, domain, firmware, tuple(sensors))
+    return MavrosUrl(namespace, domain, firmware)
+
+
+class _Interfaces:
+    """The ROS message and service types, imported when a transport is created."""
+
+    def __init__(self) -> None:
+        try:
+            from nectar_async.transport.mavros import ros
+        except ImportError as exc:
+            raise ImportError(
+                "MavrosTransport needs rclpy (a ROS 2 install, or the registry wheels: "
+                "pip install 'nectar-async[ros]')"
+            ) from exc
+        try:
+            from geographic_msgs.msg import GeoPointStamped
+            from mavros_msgs.msg import (
+                ExtendedState,
+                GlobalPositionTarget,
+                HomePosition,
+                PositionTarget,
+                State,
+            )
+            from mavros_msgs.srv import (
+                CommandBool,
+                CommandInt,
+                CommandLong,
+                CommandTOL,
+                ParamPull,
+                ParamSetV2,
+                SetMode,
+                VehicleInfoGet,
+            )
+        except ImportError as exc:
+            raise ImportError(
+                "MavrosTransport needs MAVROS's message types (mavros_msgs, geographic_msgs): "
+                "source your ROS 2 install that has MAVROS, or build the subset into this "
+                "environment with: python -m nectar_async.tools.build_ros_interfaces"
+            ) from exc
+        from geometry_msgs.msg import PoseStamped, TwistStamped
+        from rcl_interfaces.msg import ParameterType, ParameterValue
+        from rcl_interfaces.srv import GetParameters, ListParameters
+        from sensor_msgs.msg import BatteryState as RosBattery
+        from sensor_msgs.msg import Imu, NavSatFix, Range
+        from std_msgs.msg import Float64, UInt32
+
+        self.ros = ros
+        self.GeoPointStamped = GeoPointStamped
+        self.ExtendedState, self.GlobalPositionTarget = ExtendedState, GlobalPositionTarget
+        self.HomePosition, self.PositionTarget, self.State = HomePosition, PositionTarget, State
+        self.CommandBool, self.CommandInt, self.CommandLong = CommandBool, CommandInt, CommandLong
+        self.CommandTOL, self.ParamPull, self.ParamSetV2 = CommandTOL, ParamPull, ParamSetV2
+        self.SetMode, self.VehicleInfoGet = SetMode, VehicleInfoGet
+        self.PoseStamped, self.TwistStamped = PoseStamped, TwistStamped
+        self.ParameterType, self.ParameterValue = ParameterType, ParameterValue
+        self.GetParameters, self.ListParameters = GetParameters, ListParameters
+        self.RosBattery, self.Imu, self.NavSatFix, self.Range = RosBattery, Imu, NavSatFix, Range
+        self.Float64, self.UInt32 = Float64, UInt32
+
+
+class MavrosTransport(VehicleTransport):
+    """The transport contract over a running MAVROS node (see the module docstring).
+
+    ``url`` is a ``mavros:`` connection string (:func:`parse_mavros_url`). Options:
+
+    * ``call_timeout``: seconds one service call may take (MAVROS itself waits up to
+      5 s for a COMMAND_ACK);
+    * ``param_timeout``: seconds a parameter pull may take (the whole list);
+    * ``link_timeout``: seconds without any message before the link counts as lost;
+    * ``stream_rates``: topic -> Hz asked for on binding (merged over
+      :data:`DEFAULT_STREAM_RATES`; None removes one);
+    * ``arm_confirm_timeout``: how long ``arm`` / ``disarm`` wait for ``state`` to show it.
+    """
+
+    LINK_TIMEOUT: float = 3.0
+    STOP_GRACE: float = 5.0
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        clock: Clock = system_clock,
+        call_timeout: float = 10.0,
+        param_timeout: float = 60.0,
+        link_timeout: float | None = None,
+        stream_rates: Mapping[str, float | None] | None = None,
+        arm_confirm_timeout: float = 2.5,
+        stream_buffer: int = 1024,
+    ) -> None:
+        self._parsed = parse_mavros_url(url)
+        rates = dict(DEFAULT_STREAM_RATES)
+        for topic, rate in (stream_rates or {}).items():
+            if topic not in STREAM_TOPICS:
+                raise ValueError(
+                    f"stream_rates: unknown topic {topic!r}; one of {sorted(STREAM_TOPICS)}"
+                )
+            if rate is None:
+                rates.pop(topic, None)
+            else:
+                rates[topic] = require_finite(f"stream_rates[{topic!r}]", rate)
+        self._i = _Interfaces()
+        self._url = url
+        self._ns = self._parsed.namespace
+        self._clock = self.clock = clock
+        self._call_timeout = require_finite("call_timeout", call_timeout)
+        self._param_timeout = require_finite("param_timeout", param_timeout)
+        self._link_timeout = self.LINK_TIMEOUT if link_timeout is None else link_timeout
+        self._rates = rates
+        self._arm_confirm_timeout = arm_confirm_timeout
+        self._stream_buffer = stream_buffer
+        self._firmware: Firmware | None = self._parsed.firmware
+        self._codec: ModeCodec | None = (
+            codec_for_firmware(self._firmware) if self._firmware else None
+        )
+        self.telemetry = TransportTelemetry(clock)
+        self._sinks: list[StreamReader] = []
+        self._node: Any = None
+        self._clients: dict[str, Any] = {}
+        self._pubs: dict[str, Any] = {}
+        self._tg: Any = None
+        self._running = False
+        self._closed = False
+        self._sysid: int | None = None
+        self._bound = anyio.Event()
+        self._received = 0
+        self._sent = 0
+        self._rejected = 0
+        self._last_rx = -math.inf
+        self._state_seen = False
+        self._last_state: VehicleState | None = None
+        self._ros_state: Any = None
+        self._velocity = Vec3()
+        self._rel_alt: float | None = None
+        self._fix_status = -1
+        self._sats = 0
+        self._sensors: dict[int, DistanceReading] = {}
+        self._pulled = False
+
+    # ================================================================= plumbing
+
+    def _name(self, rel: str) -> str:
+        return f"{self._ns}/{rel}"
+
+    def _pub(self, topic: Topic[Any], value: object) -> None:
+        topic.publish(value)
+        if self._sinks:
+            for sink in self._sinks:
+                sink.push(topic.name, value)
+
+    def _handler(self, fn: Callable[[Any, float], None]) -> Callable[[Any], None]:
+        def handle(msg: Any) -> None:
+            if not self._running:
+                return
+            now = self._clock.monotonic()
+            self._received += 1
+            self._last_rx = now
+            try:
+                fn(msg, now)
+            except Exception as exc:  # an impossible value: drop it, keep receiving
+                self._rejected += 1
+                (logger.warning if self._rejected == 1 else logger.debug)(
+                    "MAVROS %s: dropped a message: %s", self._ns, exc
+                )
+
+        return handle
+
+    def _client(self, srv: Any, rel: str) -> Any:
+        client = self._clients.get(rel)
+        if client is None:
+            client = self._clients[rel] = self._node.client(srv, self._name(rel))
+        return client
+
+    async def _call(self, srv: Any, rel: str, request: Any, what: str,
+                    timeout: float | None = None) -> Any:  # fmt: skip
+        self._require_running()
+        limit = self._call_timeout if timeout is None else timeout
+        self._sent += 1
+        try:
+            return await self._node.call(self._client(srv, rel), request, limit)
+        except TimeoutError:
+            raise CommandTimeoutError(f"{what} ({self._name(rel)})", limit) from None
+
+    def _require_running(self) -> None:
+        if not self._running or self._node is None:
+            raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
+
+    def _require_bound(self) -> None:
+        self._require_running()
+        if self._sysid is None or self._firmware is None:
+            raise NotConnectedError(
+                f"MAVROS on {self._ns} has not told which vehicle it talks to yet; "
+                "await wait_heartbeat() first"
+            )
+
+    def _publish(self, rel: str, msg: Any) -> None:
+        self._require_running()
+        pub = self._pubs[rel]
+        self._sent += 1
+        pub.publish(msg)
+
+    def _stamp(self, msg: Any, frame_id: str = "map") -> None:
+        stamp = self._node.node.get_clock().now().to_msg()
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_id
+
+    # ================================================================= lifecycle
+
+    async def start(self) -> None:
+        if self._running:
+            return
+        if self._closed:
+            raise TransportClosedError("a stopped transport cannot be restarted; create a new one")
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:
+            raise RuntimeError("MavrosTransport needs the asyncio backend") from None
+        i = self._i
+        ros = i.ros
+        name = f"nectar_async_{os.getpid()}_{id(self) & 0xFFFFFF:x}"
+        self._node = await anyio.to_thread.run_sync(
+            lambda: ros.RosNode(name, self._parsed.domain, loop)
+        )
+        node = self._node
+        sq, lq = ros.SENSOR_QOS, ros.LATCHED_QOS
+        subs: list[tuple[Any, str, Any, Callable[[Any, float], None]]] = [
+            (i.State, "state", lq, self._on_state),
+            (i.ExtendedState, "extended_state", lq, self._on_extended_state),
+            (i.PoseStamped, "local_position/pose", sq, self._on_pose),
+            (i.TwistStamped, "local_position/velocity_local", sq, self._on_velocity),
+            (i.Imu, "imu/data", sq, self._on_imu),
+            (i.NavSatFix, "global_position/global", sq, self._on_global),
+            (i.Float64, "global_position/rel_alt", sq, self._on_rel_alt),
+            (i.Float64, "global_position/compass_hdg", sq, self._on_heading),
+            (i.NavSatFix, "global_position/raw/fix", sq, self._on_raw_fix),
+            (i.UInt32, "global_position/raw/satellites", sq, self._on_satellites),
+            (i.HomePosition, "home_position/home", lq, self._on_home),
+            (i.GeoPointStamped, "global_position/gp_origin", lq, self._on_origin),
+            (i.RosBattery, "battery", sq, self._on_battery),
+        ]
+        for spec in self._parsed.sensors:
+            subs.append((i.Range, f"distance_sensor/{spec.name}", sq, self._sensor_handler(spec)))
+        for typ, rel, qos, fn in subs:
+            node.subscribe(typ, self._name(rel), qos, self._handler(fn))
+        pubs = {
+            "setpoint_raw/local": i.PositionTarget,
+            "setpoint_raw/global": i.GlobalPositionTarget,
+            "vision_pose/pose": i.PoseStamped,
+            "global_position/set_gp_origin": i.GeoPointStamped,
+        }
+        for rel, typ in pubs.items():
+            self._pubs[rel] = node.publisher(typ, self._name(rel), sq)
+        self._running = True
+        tg = anyio.create_task_group()
+        await tg.__aenter__()
+        self._tg = tg
+        tg.start_soon(self._guarded, self._bind_task, "binding to the vehicle")
+        tg.start_soon(self._guarded, self._watchdog_task, "the link watchdog")
+        logger.info("MAVROS transport on %s (ROS domain %d)", self._ns, self._parsed.domain)
+
+    async def _guarded(self, task: Callable[[], Any], what: str) -> None:
+        try:
+            await task()
+        except Exception:
+            logger.exception("MAVROS transport %s: %s failed", self._ns, what)
+
+    async def stop(self) -> None:
+        if not self._running:
+            self._closed = True
+            return
+        self._running = False
+        self._closed = True
+        tg, self._tg = self._tg, None
+        if tg is not None:
+            tg.cancel_scope.cancel()
+            with contextlib.suppress(Exception):
+                await tg.__aexit__(None, None, None)
+        node, self._node = self._node, None
+        self._clients.clear()
+        self._pubs.clear()
+        if node is not None:
+            with anyio.CancelScope(shield=True):
+                await anyio.to_thread.run_sync(node.close)
+        for sink in self._sinks:
+            sink.event.set()
+        self.telemetry.close()
+
+    async def _bind_task(self) -> None:
+        """Ask MAVROS which vehicle it talks to (``vehicle_info_get``), then the streams."""
+        i = self._i
+        while self._sysid is None:
+            req = i.VehicleInfoGet.Request()
+            req.sysid, req.compid, req.get_all = 0, 0, False
+            try:
+                resp = await self._call(i.VehicleInfoGet, "vehicle_info_get", req,
+                                        "vehicle_info_get", timeout=2.0)  # fmt: skip
+            except CommandTimeoutError:
+                continue
+            if not resp.success or not resp.vehicles:
+                await self._clock.sleep(0.2)
+                continue
+            info = resp.vehicles[0]
+            if self._firmware is None:
+                fw = _AUTOPILOT_FIRMWARE.get(int(info.autopilot))
+                if fw is None:
+                    logger.warning("MAVROS reports autopilot type %d; pass firmware=",
+                                   int(info.autopilot))  # fmt: skip
+                    await self._clock.sleep(1.0)
+                    continue
+                self._firmware = fw
+                self._codec = codec_for_firmware(fw)
+            self._sysid = int(info.sysid)
+        self._bound.set()
+        if self._ros_state is not None:
+            self._publish_state(self._ros_state, self._clock.monotonic())
+        logger.info("MAVROS %s talks to system %d (%s)", self._ns, self._sysid,
+                    self._firmware.value if self._firmware else "?")  # fmt: skip
+        for topic, rate in self._rates.items():
+            with contextlib.suppress(Exception):
+                await self.set_stream_rate(topic, rate)
+
+    async def _watchdog_task(self) -> None:
+        while True:
+            await self._clock.sleep(0.5)
+            last = self._last_state
+            if last is not None and last.connected and self.silence() > self._link_timeout:
+                self._publish_disconnected(self._clock.monotonic())
+
+    # ================================================================= properties
+
+    @property
+    def url(self) -> str:
+        return self._url
+
+    @property
+    def namespace(self) -> str:
+        """The MAVROS node's namespace (``/mavros``)."""
+        return self._ns
+
+    @property
+    def domain_id(self) -> int:
+        return self._parsed.domain
+
+    @property
+    def is_running(self) -> bool:
+        return self._running
+
+    @property
+    def is_connected(self) -> bool:
+        last = self._last_state
+        return (
+            self._running
+            and last is not None
+            and last.connected
+            and self.silence() <= self._link_timeout
+        )
+
+    def silence(self) -> float:
+        return max(0.0, self._clock.monotonic() - self._last_rx)
+
+    @property
+    def firmware(self) -> Firmware | None:
+        return self._firmware
+
+    @property
+    def system_id(self) -> int | None:
+        return self._sysid
+
+    @property
+    def mode_codec(self) -> ModeCodec | None:
+        return self._codec
+
+    @property
+    def capabilities(self) -> TransportCapabilities:
+        """Everything: each intent has a MAVROS service or topic (the plain-MAVLink ones
+        through ``cmd/command``). ``set_stream_rate`` is MAV_CMD_SET_MESSAGE_INTERVAL."""
+        return TransportCapabilities("MAVROS", ALL_FEATURES)
+
+    async def wait_heartbeat(self, timeout: float) -> VehicleState:
+        self._require_running()
+        try:
+            with anyio.fail_after(timeout):
+                await self._bound.wait()
+                return await self.telemetry.state.wait_for(lambda s: s.connected, None)
+        except TimeoutError:
+            raise NotConnectedError(
+                f"no vehicle through MAVROS on {self._ns} (ROS domain {self._parsed.domain}) "
+                f"within {timeout:.1f} s; check that the mavros node runs in that namespace "
+                "and domain and that it is connected to the autopilot"
+            ) from None
+
+    def link_stats(self) -> LinkStats:
+        """ROS messages received (``received``), service calls and publishes made
+        (``sent``), messages refused as impossible (``malformed``). MAVROS hides the
+        MAVLink link, so there are no sequence gaps or byte counts."""
+        return LinkStats(received=self._received, sent=self._sent, malformed=self._rejected)
+
+    def stream(self) -> AsyncIterator[tuple[str, object]]:
+        return stream_from(self._sinks, self._stream_buffer, lambda: self._running)
+
+    # ================================================================= telemetry in
+
+    def _on_state(self, msg: Any, now: float) -> None:
+        self._ros_state = msg
+        if self._bound.is_set():
+            self._publish_state(msg, now)
+
+    def _publish_state(self, msg: Any, now: float) -> None:
+        try:
+            status = SystemStatus(int(msg.system_status))
+        except ValueError:
+            status = SystemStatus.UNINIT
+        mode = str(msg.mode) or "UNKNOWN"
+        state = VehicleState(
+            connected=bool(msg.connected),
+            armed=bool(msg.armed),
+            mode=mode,
+            system_status=status,
+            firmware=self._firmware,
+            system_id=self._sysid or 0,
+            timestamp=now,
+        )
+        self._last_state = state
+        self._pub(self.telemetry.state, state)
+
+    def _publish_disconnected(self, now: float) -> None:
+        last = self._last_state
+        if last is None:
+            return
+        state = VehicleState(False, last.armed, last.mode, last.system_status,
+                             self._firmware, self._sysid or 0, now)  # fmt: skip
+        self._last_state = state
+        self._pub(self.telemetry.state, state)
+
+    def _on_extended_state(self, msg: Any, now: float) -> None:
+        try:
+            ls = LandedState(int(msg.landed_state))
+        except ValueError:
+            ls = LandedState.UNDEFINED
+        self._pub(self.telemetry.landed_state, ls)
+
+    def _on_pose(self, msg: Any, now: float) -> None:
+        p, o = msg.pose.position, msg.pose.orientation
+        pos = Vec3(float(p.x), float(p.y), float(p.z)).checked("local_position/pose")
+        roll, pitch, yaw = convert.euler_from_quaternion(o.w, o.x, o.y, o.z)
+        self._pub(self.telemetry.local_pose,
+                  LocalPose(pos, yaw, self._velocity, roll, pitch, now))  # fmt: skip
+
+    def _on_velocity(self, msg: Any, now: float) -> None:
+        v = msg.twist.linear
+        vel = Vec3(float(v.x), float(v.y), float(v.z))
+        if all(map(math.isfinite, (vel.x, vel.y, vel.z))):
+            self._velocity = vel
+
+    def _on_imu(self, msg: Any, now: float) -> None:
+        o, w = msg.orientation, msg.angular_velocity
+        roll, pitch, yaw = convert.euler_from_quaternion(o.w, o.x, o.y, o.z)
+        rates = (float(w.x), float(w.y), float(w.z))
+        rates = tuple(r if math.isfinite(r) else 0.0 for r in rates)  # type: ignore[assignment]
+        self._pub(self.telemetry.attitude, Attitude(roll, pitch, yaw, *rates, now))
+
+    def _on_global(self, msg: Any, now: float) -> None:
+        lat, lon, alt = float(msg.latitude), float(msg.longitude), float(msg.altitude)
+        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
+            return
+        if lat == 0.0 and lon == 0.0:
+            return  # MAVROS republishes GLOBAL_POSITION_INT before the autopilot has a fix
+        amsl = alt - geoid_height(lat, lon)
+        self._pub(self.telemetry.gps, GeoPoint(lat, lon, alt, amsl, self._rel_alt, now))
+
+    def _on_rel_alt(self, msg: Any, now: float) -> None:
+        rel = float(msg.data)
+        if math.isfinite(rel):
+            self._rel_alt = rel
+            self._pub(self.telemetry.rel_alt, rel)
+
+    def _on_heading(self, msg: Any, now: float) -> None:
+        hdg = float(msg.data)
+        if math.isfinite(hdg):
+            self._pub(self.telemetry.heading, hdg % 360.0)
+
+    def _on_raw_fix(self, msg: Any, now: float) -> None:
+        self._fix_status = int(msg.status.status)
+        cov = list(msg.position_covariance)
+        eph = math.sqrt(cov[0]) if cov and cov[0] > 0 else None
+        epv = math.sqrt(cov[8]) if len(cov) > 8 and cov[8] > 0 else None
+        info = GpsInfo(convert.fix_from_navsat_status(self._fix_status), self._sats, eph, epv,
+                       timestamp=now)  # fmt: skip
+        self._pub(self.telemetry.gps_info, info)
+
+    def _on_satellites(self, msg: Any, now: float) -> None:
+        self._sats = int(msg.data)
+
+    def _geo(self, lat: float, lon: float, ellipsoid: float, now: float) -> GeoPoint:
+        return GeoPoint(lat, lon, ellipsoid, ellipsoid - geoid_height(lat, lon), None, now)
+
+    def _on_home(self, msg: Any, now: float) -> None:
+        g, p = msg.geo, msg.position
+        point = self._geo(float(g.latitude), float(g.longitude), float(g.altitude), now)
+        local = Vec3(float(p.x), float(p.y), float(p.z))
+        self._pub(self.telemetry.home, HomePosition(point, local, now))
+
+    def _on_origin(self, msg: Any, now: float) -> None:
+        g = msg.position
+        point = self._geo(float(g.latitude), float(g.longitude), float(g.altitude), now)
+        self._pub(self.telemetry.origin, point)
+
+    def _on_battery(self, msg: Any, now: float) -> None:
+        def opt(x: float) -> float | None:
+            return float(x) if math.isfinite(x) else None
+
+        current = opt(msg.current)
+        self._pub(self.telemetry.battery, BatteryState(
+            opt(msg.voltage), -current if current is not None else None,
+            opt(msg.percentage * 100.0) if math.isfinite(msg.percentage) else None,
+            timestamp=now,
+        ))  # fmt: skip
+
+    def _sensor_handler(self, spec: DistanceSensorSpec) -> Callable[[Any, float], None]:
+        def on_range(msg: Any, now: float) -> None:
+            dist = float(msg.range)
+            if not math.isfinite(dist):
+                return
+            reading = DistanceReading(
+                distance=dist,
+                orientation=spec.orientation,
+                min_distance=float(msg.min_range),
+                max_distance=float(msg.max_range),
+                sensor_id=spec.sensor_id,
+                sensor_type=convert.sensor_type_from_radiation(int(msg.radiation_type)),
+                raw_orientation=int(spec.orientation),
+                timestamp=now,
+            )
+            self._sensors[spec.sensor_id] = reading
+            self._pub(self.telemetry.distance_sensors, MappingProxyType(dict(self._sensors)))
+            if spec.orientation is SensorOrientation.DOWN:
+                self._pub(self.telemetry.rangefinder, dist)
+
+        return on_range
+
+    # ================================================================= commands
+
+    async def _command_long(self, command: int, params: tuple[float, ...], what: str) -> None:
+        self._require_bound()
+        i = self._i
+        req = i.CommandLong.Request()
+        req.broadcast = False
+        req.command = command
+        req.confirmation = 0
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        (req.param1, req.param2, req.param3, req.param4,
+         req.param5, req.param6, req.param7) = p  # fmt: skip
+        resp = await self._call(i.CommandLong, "cmd/command", req, what)
+        if not resp.success:
+            raise CommandRejectedError(what, int(resp.result), "through MAVROS cmd/command")
+
+    async def _arm_disarm(self, arm: bool, force: bool) -> None:
+        self._require_bound()
+        state = self.telemetry.state
+        seq = state.sequence
+        what = ("arm" if arm else "disarm") + (" (forced)" if force else "")
+        if force:
+            await self._command_long(_CMD_ARM_DISARM, (1.0 if arm else 0.0, _FORCE_MAGIC), what)
+        else:
+            i = self._i
+            req = i.CommandBool.Request()
+            req.value = arm
+            resp = await self._call(i.CommandBool, "cmd/arming", req, what)
+            if not resp.success:
+                raise CommandRejectedError(what, int(resp.result), "through MAVROS cmd/arming")
+        try:
+            await state.wait_for(lambda s: s.armed == arm and state.sequence > seq,
+                                 self._arm_confirm_timeout)  # fmt: skip
+        except TimeoutError:
+            logger.warning("%s accepted but MAVROS's state did not show it within %.1f s",
+                           what, self._arm_confirm_timeout)  # fmt: skip
+
+    async def arm(self, *, force: bool = False) -> None:
+        """``cmd/arming`` (``force``: COMPONENT_ARM_DISARM with 21196 via ``cmd/command``)."""
+        await self._arm_disarm(True, force)
+
+    async def disarm(self, *, force: bool = False) -> None:
+        await self._arm_disarm(False, force)
+
+    async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
+        """``set_mode`` with the mode's name (MAVROS sends SET_MODE); returns once ``state``
+        shows it, ``CommandTimeoutError`` otherwise, ``CommandRejectedError`` when MAVROS
+        did not know the name."""
+        self._require_bound()
+        codec = self._codec
+        if codec is None:
+            raise CapabilityNotSupportedError(f"set_mode({mode!r}): the firmware is not known")
+        name = codec.normalize(mode)
+        deadline = self._clock.monotonic() + timeout
+        i = self._i
+        req = i.SetMode.Request()
+        req.base_mode = 0
+        req.custom_mode = name
+        resp = await self._call(i.SetMode, "set_mode", req, f"mode {name}", timeout=timeout)
+        if not resp.mode_sent:
+            raise CommandRejectedError(f"mode {name}", 2, "MAVROS did not send it (mode_sent)")
+        remaining = max(0.0, deadline - self._clock.monotonic())
+        try:
+            await self.telemetry.state.wait_for(lambda s: s.mode == name and s.connected,
+                                                remaining)  # fmt: skip
+        except TimeoutError:
+            last = self._last_state
+            raise CommandTimeoutError(
+                f"mode {name} (sent, but MAVROS's state still shows "
+                f"{last.mode if last else 'nothing'})",
+                timeout,
+            ) from None
+
+    async def _tol(self, rel: str, what: str, values: tuple[float, float, float, float, float],
+                   ) -> None:  # fmt: skip
+        self._require_bound()
+        i = self._i
+        req = i.CommandTOL.Request()
+        req.min_pitch, req.yaw, req.latitude, req.longitude, req.altitude = values
+        resp = await self._call(i.CommandTOL, rel, req, what)
+        if not resp.success:
+            raise CommandRejectedError(what, int(resp.result), f"through MAVROS {rel}")
+
+    async def command_takeoff(self, altitude: float) -> None:
+        """``cmd/takeoff``. ArduPilot takes the altitude above home; PX4 reads it as AMSL, so
+        there the height goes to MIS_TAKEOFF_ALT and the fields are NaN (current position,
+        as the MAVLink transport does)."""
+        alt = require_finite("altitude", altitude)
+        if alt <= 0:
+            raise ValueError(f"takeoff altitude must be > 0 m, got {alt}")
+        self._require_bound()
+        nan = math.nan
+        if self._firmware is Firmware.PX4:
+            await self.set_param("MIS_TAKEOFF_ALT", alt)
+            await self._tol("cmd/takeoff", "takeoff", (nan, nan, nan, nan, nan))
+        else:
+            await self._tol("cmd/takeoff", "takeoff", (0.0, 0.0, 0.0, 0.0, alt))
+
+    async def command_land(self) -> None:
+        """``cmd/land`` at the current position (PX4: NaN fields; ArduPilot: zeros)."""
+        self._require_bound()
+        nan = math.nan
+        if self._firmware is Firmware.PX4:
+            await self._tol("cmd/land", "land", (0.0, nan, nan, nan, nan))
+        else:
+            await self._tol("cmd/land", "land", (0.0, 0.0, 0.0, 0.0, 0.0))
+
+    async def command_rtl(self) -> None:
+        await self._command_long(_CMD_RTL, (), "return to launch")
+
+    async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
+        """MAV_CMD_DO_REPOSITION through ``cmd/command_int`` (MAV_FRAME_GLOBAL, AMSL), with
+        the change-mode flag (ArduPilot switches to GUIDED, PX4 to AUTO.LOITER)."""
+        if not isinstance(target, GlobalTarget):
+            raise ValueError(f"reposition needs a GlobalTarget, got {type(target).__name__}")
+        v = -1.0 if speed is None else require_finite("speed", speed)
+        if speed is not None and v <= 0.0:
+            raise ValueError(f"speed must be > 0 m/s, got {speed}")
+        self._require_bound()
+        i = self._i
+        req = i.CommandInt.Request()
+        req.broadcast = False
+        req.frame = 0
+        req.command = _CMD_DO_REPOSITION
+        req.current, req.autocontinue = 0, 0
+        req.param1, req.param2, req.param3 = v, 1.0, 0.0
+        req.param4 = math.nan if target.yaw is None else yaw_to_heading(target.yaw)
+        req.x = round(target.latitude * 1e7)
+        req.y = round(target.longitude * 1e7)
+        req.z = float(target.altitude_amsl)
+        resp = await self._call(i.CommandInt, "cmd/command_int", req, "reposition")
+        if not resp.success:
+            raise CommandRejectedError("reposition", 4, "through MAVROS cmd/command_int")
+
+    async def set_actuator(self, index: int, value: float) -> None:
+        params = [math.nan] * 7
+        params[index - 1] = require_finite("value", value)
+        params[6] = 0.0
+        await self._command_long(_CMD_DO_SET_ACTUATOR, tuple(params), f"actuator {index}")
+
+    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
+        await self._command_long(_CMD_DO_GRIPPER, (float(instance), 1.0 if grab else 0.0),
+                                 "gripper")  # fmt: skip
+
+    async def change_speed(self, speed: float, kind: SpeedKind) -> None:
+        s = require_finite("speed", speed)
+        kinds = {"horizontal": 1.0, "up": 2.0, "down": 3.0}
+        if kind not in kinds:
+            raise ValueError(f"kind must be one of {sorted(kinds)}, got {kind!r}")
+        await self._command_long(_CMD_DO_CHANGE_SPEED, (kinds[kind], s, -1.0), "change speed")
+
+    async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL through ``cmd/command`` for the MAVLink messages
+        MAVROS republishes ``topic`` from."""
+        ids = _TOPIC_MESSAGES.get(topic)
+        if ids is None:
+            raise ValueError(
+                f"no stream rate for topic {topic!r}; one of {sorted(_TOPIC_MESSAGES)}"
+            )
+        rate = require_finite("rate_hz", rate_hz)
+        interval = 1e6 / rate if rate > 0 else (0.0 if rate == 0 else -1.0)
+        first: Exception | None = None
+        for mid in ids:
+            try:
+                await self._command_long(_CMD_SET_MESSAGE_INTERVAL, (float(mid), interval),
+                                         f"message interval {mid}")  # fmt: skip
+            except CommandRejectedError as exc:  # one of two alternatives may be unsupported
+                first = first or exc
+        if first is not None and len(ids) == 1:
+            raise first
+
+    async def set_gps_global_origin(
+        self, latitude: float, longitude: float, altitude_amsl: float
+    ) -> None:
+        """Publish ``global_position/set_gp_origin`` (ellipsoid height, which MAVROS turns
+        back into AMSL) and wait for ``gp_origin`` to show it."""
+        lat = require_finite("latitude", latitude)
+        lon = require_finite("longitude", longitude)
+        amsl = require_finite("altitude_amsl", altitude_amsl)
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            raise ValueError(f"origin ({lat}, {lon}) is not a WGS84 position")
+        self._require_bound()
+        i = self._i
+        msg = i.GeoPointStamped()
+        self._stamp(msg, "earth")
+        msg.position.latitude, msg.position.longitude = lat, lon
+        msg.position.altitude = amsl + geoid_height(lat, lon)
+        self._publish("global_position/set_gp_origin", msg)
+
+        def matches(p: GeoPoint) -> bool:
+            return abs(p.latitude - lat) < 1e-6 and abs(p.longitude - lon) < 1e-6
+
+        try:
+            await self.telemetry.origin.wait_for(matches, self._call_timeout)
+        except TimeoutError:
+            raise CommandTimeoutError("set EKF origin (gp_origin did not show it)",
+                                      self._call_timeout) from None  # fmt: skip
+
+    # ================================================================= parameters
+
+    async def _pull(self, timeout: float | None, force: bool = False) -> None:
+        if self._pulled and not force:
+            return
+        i = self._i
+        req = i.ParamPull.Request()
+        req.force_pull = force
+        limit = self._param_timeout if timeout is None else timeout
+        resp = await self._call(i.ParamPull, "param/pull", req, "parameter pull", timeout=limit)
+        if not resp.success:
+            raise ParameterError(
+                f"MAVROS on {self._ns} could not pull the parameter list "
+                f"({int(resp.param_received)} received)"
+            )
+        self._pulled = True
+
+    def _value(self, pv: Any, name: str) -> float:
+        t = self._i.ParameterType
+        if pv.type == t.PARAMETER_DOUBLE:
+            return float(pv.double_value)
+        if pv.type == t.PARAMETER_INTEGER:
+            return float(pv.integer_value)
+        if pv.type == t.PARAMETER_BOOL:
+            return 1.0 if pv.bool_value else 0.0
+        raise ParameterError(f"parameter {name!r} does not exist on the autopilot")
+
+    async def _get_values(self, names: list[str], timeout: float | None) -> list[Any]:
+        i = self._i
+        req = i.GetParameters.Request()
+        req.names = names
+        resp = await self._call(i.GetParameters, "param/get_parameters", req, "get parameters",
+                                timeout=timeout)  # fmt: skip
+        return list(resp.values)
+
+    async def get_param(self, name: str, *, timeout: float | None = None) -> float:
+        """From MAVROS's parameter cache (``param/pull`` first, once)."""
+        if not isinstance(name, str) or not name or len(name) > 16:
+            raise ValueError(f"parameter name must be 1..16 characters, got {name!r}")
+        self._require_bound()
+        await self._pull(timeout)
+        values = await self._get_values([name], timeout)
+        if not values:
+            raise ParameterError(f"parameter {name!r} does not exist on the autopilot")
+        return self._value(values[0], name)
+
+    async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
+        """``param/set`` (ParamSetV2) with the parameter's own type; returns the echo."""
+        if not isinstance(name, str) or not name or len(name) > 16:
+            raise ValueError(f"parameter name must be 1..16 characters, got {name!r}")
+        v = require_finite("value", value)
+        self._require_bound()
+        await self._pull(timeout)
+        i = self._i
+        t = i.ParameterType
+        current = await self._get_values([name], timeout)
+        if not current or current[0].type == t.PARAMETER_NOT_SET:
+            raise ParameterError(f"parameter {name!r} does not exist on the autopilot")
+        pv = i.ParameterValue()
+        if current[0].type == t.PARAMETER_INTEGER:
+            if v != round(v):
+                raise ValueError(f"parameter {name!r} is an integer; got {value!r}")
+            pv.type, pv.integer_value = t.PARAMETER_INTEGER, round(v)
+        else:
+            pv.type, pv.double_value = t.PARAMETER_DOUBLE, v
+        req = i.ParamSetV2.Request()
+        req.force_set = False
+        req.param_id = name
+        req.value = pv
+        resp = await self._call(i.ParamSetV2, "param/set", req, f"set {name}", timeout=timeout)
+        if not resp.success:
+            raise ParameterError(f"MAVROS could not set {name!r} to {value!r}")
+        return self._value(resp.value, name)
+
+    async def get_all_params(
+        self, *, timeout: float | None = None, progress: ProgressCallback | None = None
+    ) -> dict[str, float]:
+        """``param/pull`` (forced) then the cache through ``list_parameters`` and
+        ``get_parameters``."""
+        self._require_bound()
+        await self._pull(timeout, force=True)
+        if progress is not None:
+            progress(0.5)
+        i = self._i
+        req = i.ListParameters.Request()
+        req.prefixes = []
+        req.depth = 0
+        resp = await self._call(i.ListParameters, "param/list_parameters", req,
+                                "list parameters", timeout=timeout)  # fmt: skip
+        names = list(resp.result.names)
+        values = await self._get_values(names, timeout)
+        out: dict[str, float] = {}
+        for name, pv in zip(names, values, strict=False):
+            with contextlib.suppress(ParameterError):
+                out[name] = self._value(pv, name)
+        if progress is not None:
+            progress(1.0)
+        return out
+
+    # ================================================================= setpoints
+
+    def _position_target(self, frame: int, mask: int) -> Any:
+        msg = self._i.PositionTarget()
+        self._stamp(msg, "map" if frame == _FRAME_LOCAL_NED else "base_link")
+        msg.coordinate_frame = frame
+        msg.type_mask = mask
+        return msg
+
+    async def send_velocity_target(
+        self,
+        velocity: Vec3,
+        frame: TargetFrame,
+        *,
+        yaw_rate: float | None = None,
+        yaw: float | None = None,
+    ) -> None:
+        """``setpoint_raw/local``: LOCAL (ENU, FRAME_LOCAL_NED) or BODY (FLU,
+        FRAME_BODY_NED); MAVROS turns both into NED / FRD, yaw and yaw rate included."""
+        velocity.checked("velocity")
+        if yaw is not None:
+            require_finite("yaw", yaw)
+        if yaw_rate is not None:
+            require_finite("yaw_rate", yaw_rate)
+        if frame is TargetFrame.BODY:
+            mav_frame = _FRAME_BODY_NED
+        elif frame is TargetFrame.LOCAL:
+            mav_frame = _FRAME_LOCAL_NED
+        else:
+            raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
+        self._require_running()
+        mask = _IGNORE_POS | _IGNORE_ACC
+        if yaw is None:
+            mask |= _IGNORE_YAW
+        if yaw_rate is None:
+            mask |= _IGNORE_YAW_RATE
+        msg = self._position_target(mav_frame, mask)
+        msg.velocity.x, msg.velocity.y, msg.velocity.z = velocity.x, velocity.y, velocity.z
+        msg.yaw = float(yaw) if yaw is not None else 0.0
+        msg.yaw_rate = float(yaw_rate) if yaw_rate is not None else 0.0
+        self._publish("setpoint_raw/local", msg)
+
+    async def send_local_target(self, target: LocalTarget) -> None:
+        """``setpoint_raw/local`` position: LOCAL (ENU, FRAME_LOCAL_NED) or BODY offsets
+        (FLU, FRAME_BODY_OFFSET_NED)."""
+        if not isinstance(target, LocalTarget):
+            raise ValueError(f"send_local_target needs a LocalTarget, got {type(target).__name__}")
+        target.position.checked("target")
+        self._require_running()
+        frame = _FRAME_BODY_OFFSET_NED if target.frame is TargetFrame.BODY else _FRAME_LOCAL_NED
+        mask = _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW_RATE
+        if target.yaw is None:
+            mask |= _IGNORE_YAW
+        msg = self._position_target(frame, mask)
+        msg.position.x, msg.position.y, msg.position.z = target.x, target.y, target.z
+        msg.yaw = float(target.yaw) if target.yaw is not None else 0.0
+        self._publish("setpoint_raw/local", msg)
+
+    async def send_global_target(self, target: GlobalTarget) -> None:
+        """``setpoint_raw/global`` (FRAME_GLOBAL_INT: AMSL altitude, ENU yaw)."""
+        if not isinstance(target, GlobalTarget):
+            raise ValueError(
+                f"send_global_target needs a GlobalTarget, got {type(target).__name__}"
+            )
+        self._require_running()
+        mask = _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW_RATE
+        if target.yaw is None:
+            mask |= _IGNORE_YAW
+        msg = self._i.GlobalPositionTarget()
+        self._stamp(msg, "map")
+        msg.coordinate_frame = _FRAME_GLOBAL_INT
+        msg.type_mask = mask
+        msg.latitude, msg.longitude = target.latitude, target.longitude
+        msg.altitude = float(target.altitude_amsl)
+        msg.yaw = float(target.yaw) if target.yaw is not None else 0.0
+        self._publish("setpoint_raw/global", msg)
+
+    async def send_vision_pose(self, pose: LocalPose) -> None:
+        """``vision_pose/pose`` (PoseStamped, ENU position, base_link->ENU orientation)."""
+        if not isinstance(pose, LocalPose):
+            raise ValueError(f"send_vision_pose needs a LocalPose, got {type(pose).__name__}")
+        pose.position.checked("vision pose")
+        for name in ("yaw", "roll", "pitch"):
+            require_finite(name, getattr(pose, name))
+        self._require_running()
+        msg = self._i.PoseStamped()
+        self._stamp(msg, "map")
+        p = pose.position
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = p.x, p.y, p.z
+        w, x, y, z = convert.quaternion_from_euler(pose.roll, pose.pitch, pose.yaw)
+        o = msg.pose.orientation
+        o.w, o.x, o.y, o.z = w, x, y, z
+        self._publish("vision_pose/pose", msg)
+        now = self._clock.monotonic()
+        self._pub(self.telemetry.vision_pose,
+                  LocalPose(p, pose.yaw, pose.velocity, pose.roll, pose.pitch, now))  # fmt: skip
+
+    def __repr__(self) -> str:
+        return f"MavrosTransport({self._url!r})"
