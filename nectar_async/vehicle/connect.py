@@ -126,6 +126,22 @@ class Connection:
                 raise ValueError(f"{self.url}: the uXRCE-DDS bridge is PX4's, not ArduPilot's")
             transport = Px4DdsTransport(self.url, clock=clock, system_id=self._system_id)
             return transport
+        if self.url.startswith(MAVROS_PREFIX):
+            if self._transport_kwargs:
+                raise ValueError(
+                    "signing_key / require_signing configure MAVLink links; MAVROS owns its "
+                    "own link to the autopilot"
+                )
+            try:
+                from nectar_async.transport.mavros import MavrosTransport
+            except ImportError as exc:  # pragma: no cover - the extra is not installed
+                raise ImportError(
+                    f"{self.url}: the MAVROS transport needs rclpy: pip install 'nectar-async[ros]'"
+                ) from exc
+            transport = MavrosTransport(
+                self.url, clock=clock, system_id=self._system_id, firmware=self._firmware
+            )
+            return transport
         from nectar_async.transport.mavlink import PymavlinkTransport
 
         transport = PymavlinkTransport(
@@ -208,6 +224,10 @@ MAVSDK_PREFIX = "mavsdk:"
 """A connection string starting with this (``mavsdk:udpin://0.0.0.0:14540``) flies through
 the MAVSDK transport (the ``mavsdk`` extra) instead of the built-in MAVLink one."""
 
+MAVROS_PREFIX = "mavros:"
+"""``mavros:///mavros?domain=0`` flies through a running MAVROS node (ROS 2, ``MavrosTransport``,
+the ``ros`` extra): the path is the node's namespace."""
+
 PX4DDS_PREFIX = "px4dds:"
 """``px4dds://?domain=0&instance=0`` flies PX4 through its uXRCE-DDS bridge
 (``Px4DdsTransport``, the ``dds`` extra)."""
@@ -237,7 +257,8 @@ def connect(
       ``udp://:14540``, ``serial:/dev/ttyACM0:921600``, ...) for the built-in MAVLink
       transport, or ``mavsdk:`` and a MAVSDK connection URL
       (``mavsdk:udpin://0.0.0.0:14540``) for the MAVSDK transport, or
-      ``px4dds://?domain=0&instance=0`` for PX4's uXRCE-DDS bridge (``Px4DdsTransport``).
+      ``px4dds://?domain=0&instance=0`` for PX4's uXRCE-DDS bridge (``Px4DdsTransport``),
+      or ``mavros:///mavros?domain=0`` for a running MAVROS node (``MavrosTransport``).
     * ``firmware``: ``"auto"`` (from the heartbeat), ``"ardupilot"`` or ``"px4"``.
     * ``timeout``: seconds to wait for a live heartbeat
       (:class:`~nectar_async.errors.NotConnectedError` after it).
@@ -315,6 +336,11 @@ async def connect_all(
         raise ValueError(
             f"{url}: connect_all shares one MAVLink link between drones; on DDS each PX4 has "
             "its own namespace: connect() once per instance (px4dds://?instance=1, ...)"
+        )
+    if url.startswith(MAVROS_PREFIX):
+        raise ValueError(
+            f"{url}: connect_all shares one MAVLink link between drones; each MAVROS node "
+            "has its own namespace: connect() once per node (mavros:///uas1/mavros, ...)"
         )
     if isinstance(count, bool) or not isinstance(count, int) or count < 1:
         raise ValueError(f"count must be an integer >= 1, got {count!r}")

@@ -361,6 +361,8 @@ class MavrosTransport(VehicleTransport):
 
     ``url`` is a ``mavros:`` connection string (:func:`parse_mavros_url`). Options:
 
+    * ``system_id``: the vehicle to ask MAVROS about (default: MAVROS's target system);
+    * ``firmware``: skip asking which autopilot it is (as the URL's ``firmware``);
     * ``call_timeout``: seconds one service call may take (MAVROS itself waits up to
       5 s for a COMMAND_ACK);
     * ``param_timeout``: seconds a parameter pull may take (the whole list);
@@ -378,6 +380,8 @@ class MavrosTransport(VehicleTransport):
         url: str,
         *,
         clock: Clock = system_clock,
+        system_id: int | None = None,
+        firmware: Firmware | str | None = None,
         call_timeout: float = 10.0,
         param_timeout: float = 60.0,
         link_timeout: float | None = None,
@@ -406,7 +410,22 @@ class MavrosTransport(VehicleTransport):
         self._rates = rates
         self._arm_confirm_timeout = arm_confirm_timeout
         self._stream_buffer = stream_buffer
-        self._firmware: Firmware | None = self._parsed.firmware
+        if isinstance(firmware, str):
+            try:
+                firmware = Firmware(firmware.lower())
+            except ValueError:
+                raise ValueError(
+                    f"firmware must be 'ardupilot', 'px4' or None, got {firmware!r}"
+                ) from None
+        if firmware is not None and self._parsed.firmware not in (None, firmware):
+            raise ValueError(
+                f"{url!r} names firmware {self._parsed.firmware.value}, the argument "
+                f"{firmware.value}"
+            )
+        if system_id is not None and not (isinstance(system_id, int) and 1 <= system_id <= 255):
+            raise ValueError(f"system_id must be an int in 1..255, got {system_id!r}")
+        self._wanted_sysid = system_id
+        self._firmware: Firmware | None = self._parsed.firmware or firmware
         self._codec: ModeCodec | None = (
             codec_for_firmware(self._firmware) if self._firmware else None
         )
@@ -587,7 +606,7 @@ class MavrosTransport(VehicleTransport):
         i = self._i
         while self._sysid is None:
             req = i.VehicleInfoGet.Request()
-            req.sysid, req.compid, req.get_all = 0, 0, False
+            req.sysid, req.compid, req.get_all = self._wanted_sysid or 0, 0, False
             try:
                 resp = await self._call(i.VehicleInfoGet, "vehicle_info_get", req,
                                         "vehicle_info_get", timeout=2.0)  # fmt: skip
