@@ -67,9 +67,17 @@ def _dds(v: Any, fw: str) -> VehicleTransport:
     return transport
 
 
+def _mavros(v: Any, fw: str) -> VehicleTransport:
+    from mavros_support import transport_with_personality  # the simulator's MAVROS node
+
+    transport: VehicleTransport = transport_with_personality(v)
+    return transport
+
+
 TRANSPORTS: dict[str, Callable[[Any, str], VehicleTransport]] = {
     "mavlink": _mavlink,
     "mavsdk": _mavsdk,
+    "mavros": _mavros,
     "dds": _dds,
 }
 PX4_ONLY = frozenset({"dds"})

@@ -1,0 +1,100 @@
+"""Test support for the MAVROS transport: the interface build, a fresh ROS domain and
+namespace per test, and the simulator's MAVROS personality around a transport.
+
+Isolation between the parallel test workers: every test gets its own MAVROS namespace
+(``/t<pid>_<n>/mavros``) in a ROS domain drawn from 100..199 (the DDS transport's tests
+use Cyclone DDS domains outside that range), and discovery stays on this host
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, set before any rclpy context exists).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import itertools
+import os
+import random
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+import pytest
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+DOMAINS = range(100, 200)
+_counter = itertools.count(1)
+
+
+def ros_available() -> bool:
+    """True when rclpy is installed (the ``ros`` extra)."""
+    return importlib.util.find_spec("rclpy") is not None
+
+
+def require_mavros() -> None:
+    """Skip without rclpy; build the interface subset when it is missing (the build is
+    cached and locked, so parallel workers build once)."""
+    if not ros_available():
+        pytest.skip("rclpy is not installed (pip install -e '.[ros]')")
+    try:
+        importlib.import_module("mavros_msgs.srv")
+        importlib.import_module("geographic_msgs.msg")
+    except ImportError:
+        from nectar_async.tools.build_ros_interfaces import ensure_built
+
+        ensure_built()
+        importlib.invalidate_caches()
+        importlib.import_module("mavros_msgs.srv")
+
+
+def fresh_endpoint() -> tuple[str, int]:
+    """A namespace no other test uses and a domain in 100..199."""
+    n = next(_counter)
+    return f"/t{os.getpid()}_{n}/mavros", random.Random(os.getpid() * 7919 + n).choice(DOMAINS)
+
+
+def mavros_url(namespace: str, domain: int) -> str:
+    return f"mavros://{namespace}?domain={domain}"
+
+
+@asynccontextmanager
+async def personality(vehicle: Any) -> AsyncIterator[str]:
+    """The MAVROS personality of ``vehicle`` on a fresh endpoint; yields the URL."""
+    require_mavros()
+    from nectar_async.sim.mavros import MavrosPersonality
+
+    namespace, domain = fresh_endpoint()
+    async with MavrosPersonality(vehicle, namespace=namespace, domain_id=domain):
+        yield mavros_url(namespace, domain)
+
+
+def transport_with_personality(vehicle: Any) -> Any:
+    """A MavrosTransport whose start/stop also start/stop the vehicle's MAVROS
+    personality (for suites that build a transport from a simulator vehicle)."""
+    require_mavros()
+    from nectar_async.sim.mavros import MavrosPersonality
+    from nectar_async.transport.mavros import MavrosTransport
+
+    namespace, domain = fresh_endpoint()
+
+    class WithPersonality(MavrosTransport):
+        def __init__(self, url: str, companion: MavrosPersonality) -> None:
+            super().__init__(url)
+            self.personality = companion
+
+        async def start(self) -> None:
+            await self.personality.start()
+            try:
+                await super().start()
+            except BaseException:
+                await self.personality.stop()
+                raise
+
+        async def stop(self) -> None:
+            try:
+                await super().stop()
+            finally:
+                await self.personality.stop()
+
+    companion = MavrosPersonality(vehicle, namespace=namespace, domain_id=domain)
+    return WithPersonality(mavros_url(namespace, domain), companion)
