@@ -67,6 +67,11 @@ async def run(count: int, base: int, distance: float, sim_pid: int) -> dict[str,
     airborne = 0
     all_airborne = anyio.Event()
     window: dict[str, float] = {}
+    profile = None
+    if os.environ.get("BENCH_PROFILE"):  # a path: cProfile the all-flying window into it
+        import cProfile
+
+        profile = cProfile.Profile()
 
     async def fly(i: int) -> None:
         nonlocal overruns, airborne
@@ -77,6 +82,8 @@ async def run(count: int, base: int, distance: float, sim_pid: int) -> dict[str,
             # every vehicle starts its move together, so all of them fly at once
             airborne += 1
             if airborne == count:
+                if profile is not None:
+                    profile.enable()
                 window["t0"] = time.monotonic()
                 window["cpu0"] = time.process_time()
                 window["sim0"] = _cpu_seconds(sim_pid)
@@ -86,6 +93,9 @@ async def run(count: int, base: int, distance: float, sim_pid: int) -> dict[str,
             d.navigator.stats.periods.clear()
             await d.move_to(x=distance, precision=0.3, timeout=60)
             if "t1" not in window:  # the first arrival ends the all-flying window
+                if profile is not None:
+                    profile.disable()
+                    profile.dump_stats(os.environ["BENCH_PROFILE"])
                 window["t1"] = time.monotonic()
                 window["cpu1"] = time.process_time()
                 window["sim1"] = _cpu_seconds(sim_pid)

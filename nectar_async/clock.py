@@ -13,11 +13,12 @@ asks the clock it was given, so one clock drives a whole vehicle.
 
 from __future__ import annotations
 
+import asyncio
 import heapq
 import itertools
 import math
 import time
-from collections.abc import Callable, Generator
+from collections.abc import Awaitable, Callable, Generator
 from contextlib import AbstractContextManager, contextmanager
 from typing import Protocol, runtime_checkable
 
@@ -54,6 +55,14 @@ class Clock(Protocol):
         ...
 
 
+def _sleep(seconds: float) -> Awaitable[None]:
+    """``anyio.sleep``, straight to ``asyncio.sleep`` under asyncio (the 100 Hz loops of
+    many vehicles sleep here: no backend lookup per tick)."""
+    if asyncio._get_running_loop() is not None:
+        return asyncio.sleep(seconds)
+    return anyio.sleep(seconds)
+
+
 class SystemClock:
     """The real clock: ``time.monotonic``, ``anyio.sleep`` and anyio's cancel scopes."""
 
@@ -63,10 +72,11 @@ class SystemClock:
     """``time.monotonic`` itself (read on every telemetry message: no wrapper call)."""
 
     async def sleep(self, seconds: float) -> None:
-        await anyio.sleep(max(0.0, seconds))
+        await _sleep(seconds if seconds > 0.0 else 0.0)
 
     async def sleep_until(self, deadline: float) -> None:
-        await anyio.sleep(max(0.0, deadline - time.monotonic()))
+        delay = deadline - time.monotonic()
+        await _sleep(delay if delay > 0.0 else 0.0)
 
     def fail_after(self, seconds: float | None) -> AbstractContextManager[anyio.CancelScope]:
         return anyio.fail_after(seconds)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
+from math import isfinite
 from typing import Self
 
 __all__ = [
@@ -225,6 +226,11 @@ class Vec3:
 
     def checked(self, name: str) -> Self:
         """Return self, or raise ``ValueError`` naming ``name.x/y/z`` if non-finite."""
+        try:
+            if isfinite(self.x) and isfinite(self.y) and isfinite(self.z):
+                return self
+        except TypeError:
+            pass
         require_finite(f"{name}.x", self.x)
         require_finite(f"{name}.y", self.y)
         require_finite(f"{name}.z", self.z)

@@ -37,6 +37,37 @@ def _random_message(cls: Any, rng: random.Random, zeros: bool) -> Any:
     return cls(**kwargs)
 
 
+def _any_message(cls: Any, rng: random.Random, zeros: bool) -> Any:
+    """Random values for any message, arrays and strings included."""
+    kwargs: dict[str, Any] = {}
+    widths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))  # wire order
+    for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        n = widths[name]
+        if ftype == "char":
+            k = 0 if zeros else rng.randint(0, max(n, 1))
+            kwargs[name] = bytes(rng.choice(b"ABCxyz_019") for _ in range(k))
+            continue
+
+        def one(ftype: str = ftype) -> Any:
+            if ftype in ("float", "double"):
+                return 0.0 if zeros else rng.uniform(-1e4, 1e4)
+            lo, hi = _INT_RANGES[ftype]
+            return 0 if zeros else rng.randint(lo, hi)
+
+        kwargs[name] = [one() for _ in range(n)] if n else one()
+    return cls(**kwargs)
+
+
+def _all_classes() -> list[Any]:
+    return [
+        cls
+        for _, cls in inspect.getmembers(mavlink, inspect.isclass)
+        if issubclass(cls, mavlink.MAVLink_message)
+        and hasattr(cls, "unpacker")
+        and mavlink.mavlink_map.get(cls.id) is cls
+    ]
+
+
 def _scalar_classes() -> list[Any]:
     out = []
     for _, cls in inspect.getmembers(mavlink, inspect.isclass):
@@ -104,6 +135,64 @@ def test_fast_decoder_matches_pymavlink_for_every_scalar_message() -> None:
             assert used == len(frame) and len(msgs) == 1, cls.__name__
             (ref,) = mavlink.MAVLink(None).parse_buffer(frame) or []
             _same(msgs[0], ref)
+
+
+def test_fast_decoder_matches_pymavlink_for_every_message() -> None:
+    """Arrays and strings too: every message of the dialect decodes as pymavlink's."""
+    rng = random.Random(12)
+    enc = mavlink.MAVLink(None, 42, 1)
+    classes = _all_classes()
+    assert len(classes) > len(_scalar_classes()) + 50
+    for cls in classes:
+        for zeros in (False, True):
+            frame = bytes(_any_message(cls, rng, zeros).pack(enc))
+            enc.seq = (enc.seq + 1) % 256
+            msgs, used = _decode_fast(frame)
+            assert used == len(frame) and len(msgs) == 1, cls.__name__
+            (ref,) = mavlink.MAVLink(None).parse_buffer(frame) or []
+            _same(msgs[0], ref)
+
+
+def test_frames_cut_anywhere_decode_without_pymavlink() -> None:
+    """A TCP or serial stream splits frames at any byte: the partial frame waits for
+    the rest instead of sending the stream down pymavlink's byte-by-byte parser."""
+    rng = random.Random(5)
+    enc = mavlink.MAVLink(None, 3, 1)
+    kinds = [
+        mavlink.MAVLink_attitude_message,
+        mavlink.MAVLink_distance_sensor_message,  # float[4]
+        mavlink.MAVLink_statustext_message,  # char[50]
+        mavlink.MAVLink_battery_status_message,  # uint16[10]
+        mavlink.MAVLink_heartbeat_message,
+    ]
+    frames = []
+    for _ in range(400):
+        frames.append(bytes(_any_message(rng.choice(kinds), rng, False).pack(enc)))
+        enc.seq = (enc.seq + 1) % 256
+    stream = b"".join(frames)
+    expected = mavlink.MAVLink(None).parse_buffer(stream) or []
+    conn = MavlinkConnection("udpin://127.0.0.1:0")
+    slow_calls = 0
+    original = conn.mav.parse_buffer
+
+    def counting(data: bytes) -> Any:
+        nonlocal slow_calls
+        slow_calls += 1
+        return original(data)
+
+    conn.mav.parse_buffer = counting  # type: ignore[method-assign]
+    got: list[Any] = []
+    conn.add_wildcard(lambda m, _now: got.append(m))
+    pos = 0
+    while pos < len(stream):
+        step = rng.randint(1, 300)
+        conn.feed(stream[pos : pos + step], now=0.0)
+        pos += step
+    assert slow_calls == 0
+    assert len(got) == len(expected) == 400
+    for a, b in zip(got, expected, strict=True):
+        _same(a, b)
+    assert conn.stats().malformed == 0 and conn.mav.total_packets_received == 400
 
 
 def test_feed_splits_garbage_and_signed_or_text_frames_like_pymavlink() -> None:

@@ -89,6 +89,20 @@ def _fast_packer(cls: type[Any]) -> _FastPacker | None:
 
 
 _Builder = Callable[[tuple[Any, ...], int, int, int, int, int, int, bytes, bytes, int], Message]
+_FieldPacker = tuple[Callable[..., bytes], bytes, int, tuple[int, ...] | None]
+_FIELD_PACKERS: dict[type[Any], _FieldPacker | None] = {}
+
+
+def _field_packer(cls: type[Any]) -> _FieldPacker | None:
+    """How to pack a scalar message class from its constructor's arguments."""
+    if _fast_packer(cls) is None:
+        return None
+    names = list(cls.fieldnames)
+    wire = tuple(names.index(n) for n in cls.ordered_fieldnames)
+    identity = wire == tuple(range(len(wire)))
+    return (cls.unpacker.pack, bytes((cls.crc_extra,)), int(cls.id), None if identity else wire)
+
+
 _FastDecoder = tuple[Callable[[bytes, int], tuple[Any, ...]], int, bytes, _Builder]
 _FAST_DECODERS: dict[int, _FastDecoder | None] = {}
 
@@ -106,6 +120,24 @@ def build(t, mid, compat, plen, seq, src, comp, msgbuf, payload, crc):
 """
 
 
+def _field_expressions(cls: type[Any]) -> list[str]:
+    """Each declared field of ``cls`` as an expression over its unpacked wire tuple ``t``,
+    as pymavlink's decoder computes it: scalars as they are, numeric arrays as lists,
+    char arrays as bytes without their trailing NULs."""
+    lengths = [int(n) for n in cls.lengths]
+    out = []
+    for j, order in enumerate(int(k) for k in cls.orders):
+        tip = sum(lengths[:order])
+        width = lengths[order]
+        if cls.fieldtypes[j] == "char":
+            out.append(f"t[{tip}].rstrip(NUL)")
+        elif width == 1:
+            out.append(f"t[{tip}]")
+        else:
+            out.append(f"list(t[{tip}:{tip + width}])")
+    return out
+
+
 def _builder(cls: type[Any]) -> _Builder:
     """A function that builds ``cls`` from its unpacked wire tuple, as pymavlink does.
 
@@ -117,7 +149,8 @@ def _builder(cls: type[Any]) -> _Builder:
     names = [str(n) for n in cls.fieldnames]
     if not all(n.isidentifier() for n in names):  # pragma: no cover - pymavlink's own names
         raise ValueError(f"unexpected field names in {cls.__name__}")
-    fields = ", ".join(f"{n!r}: t[{int(k)}]" for n, k in zip(names, cls.orders, strict=True))
+    exprs = _field_expressions(cls)
+    fields = ", ".join(f"{n!r}: {e}" for n, e in zip(names, exprs, strict=True))
     namespace: dict[str, Any] = {
         "new": object.__new__,
         "header_cls": mavlink.MAVLink_header,
@@ -126,29 +159,31 @@ def _builder(cls: type[Any]) -> _Builder:
         "msgname": cls.msgname,
         "instance_field": cls.instance_field,
         "instance_offset": cls.instance_offset,
+        "NUL": b"\x00",
     }
-    exec(_BUILDER_SOURCE.format(fields=fields), namespace)
+    exec(_BUILDER_SOURCE.format(fields=fields), namespace)  # generated from pymavlink names
     build: _Builder = namespace["build"]
     return build
 
 
 def _fast_decoder(msg_id: int) -> _FastDecoder | None:
-    """How to decode a message id directly: a known message whose fields are all scalars."""
+    """How to decode a message id directly: any message of the dialect (None: unknown)."""
     cls = mavlink.mavlink_map.get(msg_id)
-    if cls is None or _fast_packer(cls) is None:
+    if cls is None or not hasattr(cls, "unpacker"):
         return None
     return (cls.unpacker.unpack_from, cls.unpacker.size, bytes((cls.crc_extra,)), _builder(cls))
 
 
-def _decode_fast(data: bytes) -> tuple[list[Message], int]:
-    """Decode the leading whole, unsigned MAVLink 2 frames of scalar-only messages.
+def _decode_fast(data: bytes, start: int = 0) -> tuple[list[Message], int]:
+    """Decode the whole, unsigned MAVLink 2 frames of known messages from ``start`` on.
 
-    Returns the messages (as pymavlink's decoder builds them) and how many bytes
-    they used; it stops at the first byte it does not handle that way.
+    Returns the messages (as pymavlink's decoder builds them) and where it stopped:
+    the end of the data, an incomplete frame, or the first byte it does not handle
+    that way (a signed, MAVLink 1, unknown or corrupt frame, or bytes between frames).
     """
     msgs: list[Message] = []
     append = msgs.append
-    i = 0
+    i = start
     n = len(data)
     crc16 = _mcrf4xx
     assert crc16 is not None
@@ -246,6 +281,8 @@ class MavlinkConnection:
         self._malformed = 0
         self._sig_rejected = 0
         self._bytes_rx = 0
+        self._rx_rest = b""
+        """The start of a frame cut off at the end of the last bytes received."""
         self._bytes_tx = 0
         self._sent = 0
         self._dropped_tx = 0
@@ -358,22 +395,11 @@ class MavlinkConnection:
         """Parse bytes and dispatch the messages (the RX loop's body; public for tests)."""
         self._bytes_rx += len(data)
         try:
-            mav = self.mav
-            if not self.signing and _mcrf4xx is not None and len(mav.buf) == mav.buf_index:
-                # whole unsigned frames decode directly; anything else (a partial
-                # frame, bad bytes, signed or unknown messages) goes to pymavlink
-                msgs, used = _decode_fast(data)
-                mav.total_bytes_received += used
-                mav.total_packets_received += len(msgs)
-                if used < len(data):
-                    more = mav.parse_buffer(data[used:] if used else data)
-                    if more:
-                        msgs.extend(more)
-            else:
-                msgs = mav.parse_buffer(data)
+            msgs = self._parse(data)
         except Exception as exc:  # pymavlink should not raise with robust parsing; be sure
             logger.debug("parser error: %s", exc)
             self._malformed += 1
+            self._rx_rest = b""
             self.mav.buf = bytearray()
             self.mav.buf_index = 0
             return
@@ -420,6 +446,48 @@ class MavlinkConnection:
             elif self._wildcards:
                 for wildcard in list(self._wildcards):
                     wildcard(m, now)
+
+    def _parse(self, data: bytes) -> list[Message]:
+        """Messages from the next bytes of the stream (frames may span calls).
+
+        Whole unsigned MAVLink 2 frames of known messages decode directly; a frame cut
+        at the end of ``data`` waits here for the rest; any other whole frame (signed,
+        unknown id, bad CRC) goes alone to pymavlink, and anything else (MAVLink 1,
+        bytes between frames) goes to pymavlink with the rest of the data, until its
+        parser has consumed everything it holds.
+        """
+        mav = self.mav
+        if self.signing or _mcrf4xx is None or len(mav.buf) != mav.buf_index:
+            return mav.parse_buffer(data) or []
+        buf = self._rx_rest + data if self._rx_rest else data
+        self._rx_rest = b""
+        n = len(buf)
+        out: list[Message] = []
+        pos = 0
+        while True:
+            msgs, end = _decode_fast(buf, pos)
+            if msgs:
+                out.extend(msgs)
+                mav.total_bytes_received += end - pos
+                mav.total_packets_received += len(msgs)
+            pos = end
+            if pos >= n:
+                return out
+            if buf[pos] != 253:  # MAVLink 1 or bytes between frames: pymavlink resyncs
+                out.extend(mav.parse_buffer(buf[pos:]) or ())
+                return out
+            if n - pos < 10:
+                self._rx_rest = buf[pos:]
+                return out
+            size = 12 + buf[pos + 1] + (13 if buf[pos + 2] & 1 else 0)
+            if n - pos < size:  # the rest of this frame comes with the next bytes
+                self._rx_rest = buf[pos:]
+                return out
+            out.extend(mav.parse_buffer(buf[pos : pos + size]) or ())
+            pos += size
+            if len(mav.buf) != mav.buf_index:  # pymavlink is resyncing: it takes the rest
+                out.extend(mav.parse_buffer(buf[pos:]) or ())
+                return out
 
     def _on_heartbeat(self, m: Message, peer: Peer) -> None:
         src = m._header.srcSystem
@@ -484,12 +552,15 @@ class MavlinkConnection:
         return data
 
     def _encode_fast(self, msg: Message, packer: _FastPacker) -> bytes:
-        # What pymavlink's MAVLink.send does for an unsigned MAVLink 2 message whose
-        # fields are all scalars, without its per-message header object and
-        # bytearray copies (the PID loop sends one setpoint per vehicle per 10 ms).
         getter, pack, crc_extra, mid = packer
         values = getter(msg)
         payload = pack(*values) if isinstance(values, tuple) else pack(values)
+        return self._frame(payload, crc_extra, mid)
+
+    def _frame(self, payload: bytes, crc_extra: bytes, mid: int) -> bytes:
+        # What pymavlink's MAVLink.send does for an unsigned MAVLink 2 message whose
+        # fields are all scalars, without its per-message header object and
+        # bytearray copies (the PID loop sends one setpoint per vehicle per 10 ms).
         plen = len(payload)
         while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 trims trailing zeros
             plen -= 1
@@ -511,19 +582,42 @@ class MavlinkConnection:
         """Encode and queue ``msg`` for the autopilot ``system_id`` (None: every peer)."""
         if not self._running or self._tx_send is None:
             raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed")
-        data = self.encode(msg)
+        self._send_bytes(self.encode(msg), system_id, msg.get_type)
+
+    def send_fields(self, cls: type[Any], fields: tuple[Any, ...], system_id: int | None) -> None:
+        """:meth:`send_nowait` of ``cls(*fields)`` without building the message object
+        where the fast packer applies (a scalar message, no signing): the setpoint path.
+
+        ``fields`` are in the class's declaration order, as its constructor takes them.
+        """
+        if not self._running or self._tx_send is None:
+            raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed")
+        if self.signing or _mcrf4xx is None:
+            self.send_nowait(cls(*fields), system_id)
+            return
+        plan = _FIELD_PACKERS.get(cls, _UNKNOWN)
+        if plan is _UNKNOWN:
+            plan = _FIELD_PACKERS[cls] = _field_packer(cls)
+        if plan is None:
+            self.send_nowait(cls(*fields), system_id)
+            return
+        pack, crc_extra, mid, wire_order = plan
+        payload = pack(*fields) if wire_order is None else pack(*[fields[k] for k in wire_order])
+        self._send_bytes(self._frame(payload, crc_extra, mid), system_id, lambda: cls.msgname)
+
+    def _send_bytes(self, data: bytes, system_id: int | None, name: Callable[[], str]) -> None:
         peer = self._peers.get(system_id) if system_id is not None else None
         # Fast path: nothing queued ahead of this message, and the link can write
         # without waiting (TCP into the event loop's buffer, UDP to the socket).
         sent = None if self._tx_queued else self._send_direct(data, peer)
         if sent is None:
+            tx = self._tx_send
+            assert tx is not None
             try:
-                self._tx_send.send_nowait((data, peer))
+                tx.send_nowait((data, peer))
             except anyio.WouldBlock:
                 self._dropped_tx += 1
-                logger.warning(
-                    "TX queue full on %s: message %s dropped", self.endpoint, msg.get_type()
-                )
+                logger.warning("TX queue full on %s: message %s dropped", self.endpoint, name())
                 return
             except (anyio.ClosedResourceError, anyio.BrokenResourceError):
                 raise TransportClosedError(

@@ -1028,8 +1028,9 @@ class PymavlinkTransport(VehicleTransport):
         if yaw_rate is None:
             mask |= _IGNORE_YAW_RATE
         sysid, comp = self._target_ids()
-        self._conn.send_nowait(
-            mavlink.MAVLink_set_position_target_local_ned_message(
+        self._conn.send_fields(
+            mavlink.MAVLink_set_position_target_local_ned_message,
+            (
                 self._time_boot_ms(),
                 sysid,
                 comp,
@@ -1066,8 +1067,9 @@ class PymavlinkTransport(VehicleTransport):
         if target.yaw is None:
             mask |= _IGNORE_YAW
         sysid, comp = self._target_ids()
-        self._conn.send_nowait(
-            mavlink.MAVLink_set_position_target_local_ned_message(
+        self._conn.send_fields(
+            mavlink.MAVLink_set_position_target_local_ned_message,
+            (
                 self._time_boot_ms(),
                 sysid,
                 comp,
@@ -1097,8 +1099,9 @@ class PymavlinkTransport(VehicleTransport):
         mask = TYPE_MASK_POSITION | (_IGNORE_YAW if target.yaw is None else 0)
         yaw_ned = enu_yaw_to_ned(target.yaw) if target.yaw is not None else 0.0
         sysid, comp = self._target_ids()
-        self._conn.send_nowait(
-            mavlink.MAVLink_set_position_target_global_int_message(
+        self._conn.send_fields(
+            mavlink.MAVLink_set_position_target_global_int_message,
+            (
                 self._time_boot_ms(),
                 sysid,
                 comp,
@@ -1128,10 +1131,9 @@ class PymavlinkTransport(VehicleTransport):
         sysid = self._require_bound()
         p = pose.position
         usec = int((self._clock.monotonic() - self._t0) * 1e6)
-        self._conn.send_nowait(
-            mavlink.MAVLink_vision_position_estimate_message(
-                usec, p.y, p.x, -p.z, pose.roll, -pose.pitch, enu_yaw_to_ned(pose.yaw)
-            ),
+        self._conn.send_fields(
+            mavlink.MAVLink_vision_position_estimate_message,
+            (usec, p.y, p.x, -p.z, pose.roll, -pose.pitch, enu_yaw_to_ned(pose.yaw)),
             sysid,
         )
         stamped = (
