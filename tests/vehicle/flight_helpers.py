@@ -6,6 +6,7 @@ real PymavlinkTransport over real sockets: nothing is mocked.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 from collections.abc import AsyncIterator
@@ -22,7 +23,7 @@ Simulator = sim_mod.Simulator
 SIM_FAST: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
 SEQ_FAST = {"_SPIN_UP_DELAY": 0.3}
 FIRMWARES = ["ardupilot", "px4"]
-TRANSPORTS = ["mavlink", "mavsdk", "dds"]
+TRANSPORTS = ["mavlink", "mavsdk", "dds", "mavros"]
 """The transports the end-to-end suite flies with (``flight(..., transport=)``); "dds"
 (PX4's uXRCE-DDS bridge) is PX4 only: its ArduPilot cases are skipped by ``flight``."""
 
@@ -89,7 +90,12 @@ async def flight(
         if fast:
             kwargs["sequencer_constants"] = SEQ_FAST
         kwargs.update(connect_kwargs)
-        async with connect(url, **kwargs) as drone:
+        async with contextlib.AsyncExitStack() as stack:
+            if transport == "mavros":  # the simulator's MAVROS node in front of the vehicle
+                from mavros_support import personality
+
+                url = await stack.enter_async_context(personality(v))
+            drone = await stack.enter_async_context(connect(url, **kwargs))
             yield sim, v, drone
 
 
