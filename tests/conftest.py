@@ -73,3 +73,28 @@ def sim_thread() -> Iterator[Callable[..., SimThread]]:
     yield start
     for st in started:
         st.stop()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Build the ROS interface subset the MAVROS tests use, once, before the test workers
+    start (cached in the venv by input hash; a no-op without rclpy). Building here keeps
+    the compile off the cores the timed flights run on."""
+    import importlib.util
+
+    if hasattr(config, "workerinput") or importlib.util.find_spec("rclpy") is None:
+        return
+    import logging
+    import time
+
+    from nectar_async.tools.build_ros_interfaces import BuildError, ensure_built
+
+    t0 = time.monotonic()
+    try:
+        built = ensure_built()
+    except BuildError as exc:  # the MAVROS tests try again and fail with this reason
+        logging.getLogger(__name__).error("the ROS interface build failed: %s", exc)
+        return
+    if built:
+        logging.getLogger(__name__).warning(
+            "built the ROS interfaces (mavros_msgs subset) in %.0f s", time.monotonic() - t0
+        )
