@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from nectar_async.mavcodec import pack_message
+
 from . import ardupilot, px4
 from .autopilot import Autopilot
 from .config import Obstacle, ProximitySensor, VehicleOptions
@@ -225,7 +227,11 @@ class SimVehicle:
         now = self._now()
         if now < self.offline_until:
             return
-        buf = msg.pack(enc)
+        buf = None
+        if not enc.signing.sign_outgoing:  # unsigned scalar messages: packed directly
+            buf = pack_message(msg, enc.seq, enc.srcSystem, enc.srcComponent)
+        if buf is None:
+            buf = msg.pack(enc)
         enc.seq = (enc.seq + 1) & 0xFF
         lf = self.link_faults
         if lf.in_outage(now):

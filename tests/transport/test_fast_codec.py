@@ -105,6 +105,19 @@ def test_fast_packer_matches_pymavlink_for_every_scalar_message() -> None:
     assert got.get_srcSystem() == 245 and got.get_srcComponent() == 191
 
 
+def test_simulator_packing_matches_pymavlink_for_every_scalar_message() -> None:
+    """The simulator's telemetry path (nectar_async.mavcodec.pack_message)."""
+    from nectar_async.mavcodec import pack_message
+
+    rng = random.Random(8)
+    for cls in _scalar_classes():
+        enc = mavlink.MAVLink(None, srcSystem=rng.randint(1, 255), srcComponent=1)
+        enc.seq = rng.randint(0, 255)
+        msg = _random_message(cls, rng, rng.random() < 0.3)
+        assert pack_message(msg, enc.seq, enc.srcSystem, 1) == bytes(msg.pack(enc)), cls.__name__
+    assert pack_message(mavlink.MAVLink_statustext_message(4, b"x"), 0, 1, 1) is None
+
+
 def test_char_and_array_messages_keep_pymavlink_packing() -> None:
     assert _fast_packer(mavlink.MAVLink_param_set_message) is None  # char[16] name
     assert _fast_packer(mavlink.MAVLink_statustext_message) is None

@@ -17,8 +17,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import logging
-import operator
-import struct
 import time
 from collections.abc import Callable
 from types import MappingProxyType, TracebackType
@@ -30,6 +28,7 @@ from anyio.streams.memory import MemoryObjectReceiveStream, MemoryObjectSendStre
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from nectar_async.errors import TransportClosedError
+from nectar_async.mavcodec import HEADER, FastPacker, fast_packer, frame, mcrf4xx, packer_for
 from nectar_async.transport.base import LinkStats
 from nectar_async.transport.mavlink.link import ByteLink, Endpoint, Peer, open_link
 from nectar_async.transport.mavlink.link import parse_connection_string as _parse
@@ -64,28 +63,11 @@ _BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
 _HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
 
-_HEADER = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
-_mcrf4xx: Callable[[bytes, int], int] | None = getattr(mavlink, "mcrf4xx", None)
-
-_FastPacker = tuple[Callable[[Message], Any], Callable[..., bytes], bytes, int]
+_HEADER = HEADER
+_mcrf4xx = mcrf4xx
 _UNKNOWN: Any = object()
-_FAST_PACKERS: dict[type[Any], _FastPacker | None] = {}
-
-
-def _fast_packer(cls: type[Any]) -> _FastPacker | None:
-    """How to pack a message class directly: only when every field is a scalar number."""
-    try:
-        if any(cls.array_lengths) or "char" in cls.fieldtypes or not cls.ordered_fieldnames:
-            return None
-        return (
-            operator.attrgetter(*cls.ordered_fieldnames),
-            cls.unpacker.pack,
-            bytes((cls.crc_extra,)),
-            int(cls.id),
-        )
-    except AttributeError:  # not a generated pymavlink message class
-        return None
+_FastPacker = FastPacker
+_fast_packer = fast_packer
 
 
 _Builder = Callable[[tuple[Any, ...], int, int, int, int, int, int, bytes, bytes, int], Message]
@@ -539,10 +521,7 @@ class MavlinkConnection:
     def encode(self, msg: Message) -> bytes:
         """Pack ``msg`` with our ids, the next sequence number and (if set) a signature."""
         if not self.signing and _mcrf4xx is not None:
-            cls = type(msg)  # (not msg.id: some messages have a field named "id")
-            packer = _FAST_PACKERS.get(cls, _UNKNOWN)
-            if packer is _UNKNOWN:
-                packer = _FAST_PACKERS[cls] = _fast_packer(cls)
+            packer = packer_for(type(msg))  # (not msg.id: a field may be named "id")
             if packer is not None:
                 return self._encode_fast(msg, packer)
         self.mav.send(msg)
@@ -561,18 +540,8 @@ class MavlinkConnection:
         # What pymavlink's MAVLink.send does for an unsigned MAVLink 2 message whose
         # fields are all scalars, without its per-message header object and
         # bytearray copies (the PID loop sends one setpoint per vehicle per 10 ms).
-        plen = len(payload)
-        while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 trims trailing zeros
-            plen -= 1
-        if plen != len(payload):
-            payload = payload[:plen]
         mav = self.mav
-        header = _HEADER.pack(
-            253, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, mid & 0xFFFF, mid >> 16
-        )
-        assert _mcrf4xx is not None
-        crc = _mcrf4xx(crc_extra, _mcrf4xx(payload, _mcrf4xx(header[1:], 0xFFFF)))
-        data = b"".join((header, payload, _CRC.pack(crc)))
+        data = frame(payload, crc_extra, mid, mav.seq, mav.srcSystem, mav.srcComponent)
         mav.seq = (mav.seq + 1) % 256
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(data)
