@@ -324,3 +324,23 @@ def test_the_sim_cli_serves_dds() -> None:
     assert [(b.domain, b.instance) for b in sim.dds_bridges] == [(9, 0), (9, 1)]
     assert "px4dds://?domain=9&instance=1" in sim.describe()[-1]
     assert main(["--firmware", "ardupilot", "--dds"]) == 2  # PX4 only, refused up front
+
+
+@pytest.mark.timeout(30)
+async def test_nobody_on_the_domain_is_a_clear_timeout() -> None:
+    from nectar_async import connect
+    from nectar_async.errors import NotConnectedError
+
+    d = dds_domain()
+    async with Px4DdsTransport(f"px4dds://?domain={d}&instance=7") as t:
+        with pytest.raises(NotConnectedError, match="rt/px4_7/fmu"):
+            await t.wait_heartbeat(0.5)
+        assert not t.is_connected and t.system_id is None and t.silence() == math.inf
+        with pytest.raises(NotConnectedError):  # nothing to address a command to
+            await t.arm()
+    with pytest.raises(NotConnectedError, match="no autopilot heartbeat"):
+        async with connect(f"px4dds://?domain={d}&instance=7", timeout=0.5):
+            pass
+    with pytest.raises(ValueError, match="PX4's"):
+        async with connect(f"px4dds://?domain={d}", firmware="ardupilot", timeout=0.5):
+            pass

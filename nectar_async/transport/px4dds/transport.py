@@ -322,6 +322,7 @@ class Px4DdsTransport(VehicleTransport):
         self._tasks: list[asyncio.Task[None]] = []
         self._sinks: list[StreamReader] = []
         self._pending: dict[int, _Pending] = {}
+        self._command_locks: dict[int, asyncio.Lock] = {}
         self._system_id: int | None = None
         self._last_rx = -math.inf
         self._connected = False
@@ -711,8 +712,15 @@ class Px4DdsTransport(VehicleTransport):
             writer.write(msg)
             self._sent += 1
             return CommandResult(int(command), px4_dds.VEHICLE_CMD_RESULT_ACCEPTED)
-        if command in self._pending:
-            raise RuntimeError(f"command {command} is already waiting for its ack")
+        # one command of a kind at a time: acks name the command only
+        lock = self._command_locks.setdefault(int(command), asyncio.Lock())
+        async with lock:
+            return await self._send_and_wait(int(command), msg, progress)
+
+    async def _send_and_wait(
+        self, command: int, msg: Any, progress: ProgressCallback | None
+    ) -> CommandResult:
+        writer = self._writers["vehicle_command"]
         loop = asyncio.get_running_loop()
         pending = _Pending(int(command), loop.create_future())
         pending.progress = progress
@@ -722,12 +730,11 @@ class Px4DdsTransport(VehicleTransport):
                 msg.confirmation = attempt - 1
                 writer.write(msg)
                 self._sent += 1
-                try:
-                    result = await asyncio.wait_for(
-                        asyncio.shield(pending.future), self.command_timeout
-                    )
-                except TimeoutError:
+                with self.clock.move_on_after(self.command_timeout):
+                    await asyncio.shield(pending.future)
+                if not pending.future.done():
                     continue
+                result = pending.future.result()
                 if result.result != px4_dds.VEHICLE_CMD_RESULT_ACCEPTED:
                     err = CommandRejectedError(int(command), result.result)
                     err.attempts = attempt
