@@ -95,3 +95,22 @@ async def test_link_loss_is_seen_and_recovered() -> None:
         assert not state.connected and not t.is_connected and t.silence() > 2.5
         await t.telemetry.state.wait_for(lambda s: s.connected, 6.0)
         assert t.is_connected
+
+
+async def test_another_process_on_the_loopback_domain() -> None:
+    """PX4 and its agent are another process: the in-process loopback-only configuration
+    discovers it over unicast on 127.0.0.1 (no multicast, no other interface)."""
+    from nectar_async.sim.process import SimProcess
+    from nectar_async.transport.px4dds import Px4DdsTransport
+
+    d = dds_domain()
+    extra = ["--dds", "--dds-domain", str(d), "--ekf-time", "1", "--boot-time", "0.3"]
+    with SimProcess("px4", extra=extra):
+        async with Px4DdsTransport(f"px4dds://?domain={d}") as t:
+            state = await t.wait_heartbeat(15.0)
+            assert state.system_id == 1 and state.mode == "AUTO.LOITER"
+            await t.set_mode("POSCTL")
+            assert t.telemetry.state.value is not None
+            assert t.telemetry.state.value.mode == "POSCTL"
+            pose = await t.telemetry.local_pose.wait_value(10.0)
+            assert abs(pose.z) < 1.0
