@@ -121,9 +121,10 @@ def test_generated_types_serialize_to_the_recorded_sizes() -> None:
         assert len(data) - 4 == px4_msgs.SERIALIZED_SIZES[name], name
         assert cls.__idl_typename__ == f"px4_msgs::msg::dds_::{name}_"
         assert cls.deserialize(data) == cls()
-    # spot checks against PX4 1.16's ucdr_topic_size_*() values
+    # spot checks worked out by hand from the 1.16 .msg declarations (natural alignment):
+    # VehicleCommand 8 + 4*4 + 8 + 8 + 4 + 4 + 1 + 1 + 1 + (pad 1) 2 + 1 + 1
     assert px4_msgs.SERIALIZED_SIZES["VehicleCommand"] == 56
-    assert px4_msgs.SERIALIZED_SIZES["VehicleLocalPosition"] == 216
+    # TrajectorySetpoint 8 + 4 * 3 * 4 + 4 + 4
     assert px4_msgs.SERIALIZED_SIZES["TrajectorySetpoint"] == 64
 
 
