@@ -471,10 +471,10 @@ class MavrosPersonality:
             pub.publish(msg)
 
     # ------------------------------------------------------- MAVLink -> ROS
-    def _on_mavlink(self, m: Any) -> None:
+    def _on_mavlink(self, m: Any, src_system: int, src_component: int) -> None:
         if self._node is None or self._r is None:
             return
-        if m.get_srcSystem() != self.vehicle.sysid or m.get_srcComponent() != 1:
+        if src_system != self.vehicle.sysid or src_component != 1:
             return  # MAVROS binds to the autopilot's component (the VIO's is another)
         handler = self._handlers.get(m.get_msgId())
         if handler is not None:

@@ -111,7 +111,7 @@ class SimVehicle:
         self._vio_next = 0.0
         self._vio_hb_next = 0.0
         self._vio_drift = [0.0, 0.0, 0.0]
-        self._listeners: list[Callable[[Any], None]] = []
+        self._listeners: list[Callable[[Any, int, int], None]] = []
         self.ap: Autopilot = self._make_autopilot(0.0)
 
     # ------------------------------------------------------------ lifecycle
@@ -239,7 +239,7 @@ class SimVehicle:
         if lf.downlink_loss > 0 and self.rng.random() < lf.downlink_loss:
             return
         for listener in self._listeners:
-            listener(msg)
+            listener(msg, enc.srcSystem, enc.srcComponent)
         d = lf.delay(self.rng)
         if d > 0 and self._loop is not None:
             self._loop.call_later(d, self._write, buf)
@@ -258,13 +258,15 @@ class SimVehicle:
 
     _tcp_batch: list[bytes] | None = None
 
-    def add_listener(self, listener: Callable[[Any], None]) -> None:
-        """Also hand every message the vehicle sends (past the link faults, as packed) to
-        ``listener``, on the simulator's loop: an in-process peer such as the MAVROS
-        personality (:mod:`.mavros`) sees what a client on the link would."""
+    def add_listener(self, listener: Callable[[Any, int, int], None]) -> None:
+        """Also hand every message the vehicle sends (past the link faults) to
+        ``listener(msg, source_system, source_component)``, on the simulator's loop: an
+        in-process peer such as the MAVROS personality (:mod:`.mavros`) sees what a
+        client on the link would. (The message object's own header is not filled in:
+        scalar messages are packed without it.)"""
         self._listeners = [*self._listeners, listener]
 
-    def remove_listener(self, listener: Callable[[Any], None]) -> None:
+    def remove_listener(self, listener: Callable[[Any, int, int], None]) -> None:
         self._listeners = [x for x in self._listeners if x is not listener]
 
     def deliver(self, msgs: list[Any]) -> None:
