@@ -54,9 +54,13 @@ def _mavsdk(v: Any, fw: str) -> VehicleTransport:
 
 
 def dds_domain() -> int:
-    """A DDS domain of this xdist worker (gw0 -> 200, ...): the workers never share one."""
+    """A DDS domain of this test run and xdist worker: distinct between the workers of a run
+    (and, by the run's process id, most likely from a concurrent run), in 1-96, where the
+    DDS ports (7400 + 250 * domain + ...) stay below the ephemeral port range."""
     worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
-    return 200 + (int(worker) if worker.isdigit() else 0) % 32
+    index = int(worker) if worker.isdigit() else 0
+    run = os.getppid() if os.environ.get("PYTEST_XDIST_WORKER") else os.getpid()
+    return 1 + (run * 8 + index) % 96
 
 
 def _dds(v: Any, fw: str) -> VehicleTransport:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -36,12 +35,9 @@ from nectar_async.types import (
     Vec3,
 )
 
+from .test_contract import dds_domain
+
 SIM_FAST = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
-
-
-def dds_domain() -> int:
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
-    return 200 + (int(worker) if worker.isdigit() else 0) % 32
 
 
 # ---------------------------------------------------------------- connection strings
