@@ -118,6 +118,7 @@ async def run(count: int, base: int, distance: float, sim_pid: int) -> dict[str,
         "max_ms": 1000 * periods[-1],
         "overruns": overruns,
         "cpu_pct": 100 * (window["cpu1"] - window["cpu0"]) / span,
+        "cpu_us_per_tick": 1e6 * (window["cpu1"] - window["cpu0"]) / max(len(periods), 1),
         "sim_cpu_pct": 100 * (window["sim1"] - window["sim0"]) / span,
     }
 

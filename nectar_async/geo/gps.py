@@ -38,6 +38,7 @@ __all__ = [
     "ellipsoid_to_amsl",
     "geoid_height",
     "local_offset",
+    "offset_of_points",
 ]
 
 WGS84_A = 6378137.0
@@ -169,10 +170,17 @@ def local_offset(
     the antimeridian. Good to well under 0.1 % over a few km; arrival is
     always decided by the geodesic distance of :func:`check_reached`.
     """
-    la1 = _lat("cur_lat", cur_lat)
-    lo1 = _lon("cur_lon", cur_lon)
-    la2 = _lat("tgt_lat", tgt_lat)
-    lo2 = _lon("tgt_lon", tgt_lon)
+    return offset_of_points(
+        _lat("cur_lat", cur_lat),
+        _lon("cur_lon", cur_lon),
+        _lat("tgt_lat", tgt_lat),
+        _lon("tgt_lon", tgt_lon),
+    )
+
+
+def offset_of_points(la1: float, lo1: float, la2: float, lo2: float) -> tuple[float, float]:
+    """:func:`local_offset` of coordinates already checked (two ``GeoPoint``'s, as the
+    100 Hz GPS pose of a PID move reads them): the same formula, no validation."""
     phi = math.radians(0.5 * (la1 + la2))
     s = math.sin(phi)
     w = math.sqrt(1.0 - _E2 * s * s)

@@ -47,7 +47,7 @@ from nectar_async.errors import (
 from nectar_async.events import EventStream, FlightEvent
 from nectar_async.frames import heading_to_yaw, rotate_xy
 from nectar_async.geo.geoid import checked_latitude, checked_longitude
-from nectar_async.geo.gps import GPSUtils
+from nectar_async.geo.gps import GPSUtils, offset_of_points
 from nectar_async.telemetry import Topic
 from nectar_async.transport.base import Feature, SpeedKind, TransportTelemetry, VehicleTransport
 from nectar_async.types import (
@@ -593,7 +593,8 @@ class VehicleDrone(ABC):
             yaw = self._current_yaw()
             if g is None or rel is None or yaw is None:
                 return None
-            e, n = GPSUtils.local_offset(ref.latitude, ref.longitude, g.latitude, g.longitude)
+            # both are GeoPoints (range-checked when built): no validation per tick
+            e, n = offset_of_points(ref.latitude, ref.longitude, g.latitude, g.longitude)
             return LocalPose(Vec3(e, n, rel), yaw, timestamp=g.timestamp)
 
         return read
