@@ -77,6 +77,7 @@ nav:
   - Simulator: simulator.md
   - PID tuning: pid-tuning.md
   - Multi-vehicle: multi-vehicle.md
+  - Performance: performance.md
   - Sync facade: sync.md
   - Coming from MAVSDK, DroneKit, pymavlink: coming-from.md
   - Recording & tools: tools.md
