@@ -112,6 +112,13 @@ def build_parser() -> argparse.ArgumentParser:
         "dds extra), connect with px4dds://?domain=N&instance=I",
     )
     p.add_argument("--dds-domain", type=int, default=0, help="the DDS domain of --dds (0)")
+    p.add_argument(
+        "--mavros",
+        action="store_true",
+        help="also be a MAVROS node (ROS 2; needs the ros extra and the built mavros_msgs): "
+        "/mavros, or /uas<sysid>/mavros with --count > 1; connect with mavros:///mavros?domain=N",
+    )
+    p.add_argument("--mavros-domain", type=int, default=0, help="the ROS domain of --mavros (0)")
     p.add_argument("--duration", type=float, default=None, help=argparse.SUPPRESS)
     return p
 
@@ -180,10 +187,20 @@ def make_simulator(args: argparse.Namespace) -> Simulator:
     return sim
 
 
-async def _serve(sim: Simulator, duration: float | None) -> None:
-    async with sim:
+async def _serve(sim: Simulator, duration: float | None, mavros_domain: int | None = None) -> None:
+    async with sim, contextlib.AsyncExitStack() as stack:
         for line in sim.describe():
             print(line, flush=True)
+        if mavros_domain is not None:
+            from .mavros import MavrosPersonality  # rclpy: imported only when asked for
+
+            for v in sim.vehicles:
+                ns = "/mavros" if len(sim.vehicles) == 1 else f"/uas{v.sysid}/mavros"
+                await stack.enter_async_context(
+                    MavrosPersonality(v, namespace=ns, domain_id=mavros_domain)
+                )
+                print(f"vehicle {v.sysid}: MAVROS node {ns} -> connect with "
+                      f"mavros://{ns}?domain={mavros_domain}", flush=True)  # fmt: skip
         print("simulator running; Ctrl-C to stop", flush=True)
         if duration is None:
             await sim.run_forever()
@@ -195,16 +212,21 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``nectar-async sim ...``; returns the process exit code."""
     args = parse_args(argv)
     try:
+        if args.mavros and not 0 <= args.mavros_domain <= 232:
+            raise ValueError(f"--mavros-domain must be 0..232, got {args.mavros_domain}")
         sim = make_simulator(args)
     except ValueError as exc:
         print(f"nectar-async sim: {exc}", file=sys.stderr)
         return 2
     try:
-        asyncio.run(_serve(sim, args.duration))
+        asyncio.run(_serve(sim, args.duration, args.mavros_domain if args.mavros else None))
     except KeyboardInterrupt:
         print("stopped", flush=True)
     except OSError as exc:
         print(f"nectar-async sim: cannot open sockets: {exc}", file=sys.stderr)
+        return 1
+    except ImportError as exc:  # --mavros without rclpy / mavros_msgs
+        print(f"nectar-async sim: --mavros: {exc}", file=sys.stderr)
         return 1
     return 0
 

@@ -8,6 +8,7 @@ The flights and the contract run in tests/transport/test_contract.py and tests/v
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import shutil
 import sys
@@ -357,3 +358,27 @@ async def test_personality_and_transport_speak_mavros_names() -> None:
         assert (m.vx, m.vy, m.vz) == pytest.approx((2.0, 1.0, -0.5))  # NED
         assert m.yaw == pytest.approx(math.pi / 2 - 0.3)
         assert m.get_srcComponent() == 191
+
+
+@pytest.mark.timeout(60)
+async def test_sim_cli_serves_a_mavros_node() -> None:
+    """``nectar-async sim --mavros``: the simulator answers as a MAVROS node."""
+    require_mavros()
+    from nectar_async.sim import cli
+
+    _, domain = fresh_endpoint()
+    assert cli.main(["--mavros", "--mavros-domain", "233"]) == 2
+    args = cli.parse_args(["--firmware", "px4", "--udp-local", "0", "--udp-remote", "0",
+                           "--mavros", "--mavros-domain", str(domain)])  # fmt: skip
+    sim = cli.make_simulator(args)
+    serve = asyncio.create_task(cli._serve(sim, 30.0, domain))
+    try:
+        from nectar_async.transport.mavros import MavrosTransport
+
+        async with MavrosTransport(f"mavros:///mavros?domain={domain}") as t:
+            state = await t.wait_heartbeat(15.0)
+        assert state.connected and state.firmware is Firmware.PX4
+    finally:
+        serve.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await serve
