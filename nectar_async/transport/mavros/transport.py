@@ -771,9 +771,8 @@ class MavrosTransport(VehicleTransport):
     def _on_imu(self, msg: Any, now: float) -> None:
         o, w = msg.orientation, msg.angular_velocity
         roll, pitch, yaw = convert.euler_from_quaternion(o.w, o.x, o.y, o.z)
-        rates = (float(w.x), float(w.y), float(w.z))
-        rates = tuple(r if math.isfinite(r) else 0.0 for r in rates)  # type: ignore[assignment]
-        self._pub(self.telemetry.attitude, Attitude(roll, pitch, yaw, *rates, now))
+        p, q, r = (float(x) if math.isfinite(x) else 0.0 for x in (w.x, w.y, w.z))
+        self._pub(self.telemetry.attitude, Attitude(roll, pitch, yaw, p, q, r, now))
 
     def _on_global(self, msg: Any, now: float) -> None:
         lat, lon, alt = float(msg.latitude), float(msg.longitude), float(msg.altitude)
@@ -1015,15 +1014,18 @@ class MavrosTransport(VehicleTransport):
             )
         rate = require_finite("rate_hz", rate_hz)
         interval = 1e6 / rate if rate > 0 else (0.0 if rate == 0 else -1.0)
-        first: Exception | None = None
+        refused: CommandRejectedError | None = None
+        accepted = 0
         for mid in ids:
             try:
-                await self._command_long(_CMD_SET_MESSAGE_INTERVAL, (float(mid), interval),
-                                         f"message interval {mid}")  # fmt: skip
+                await self._command_long(
+                    _CMD_SET_MESSAGE_INTERVAL, (float(mid), interval), f"message interval {mid}"
+                )
+                accepted += 1
             except CommandRejectedError as exc:  # one of two alternatives may be unsupported
-                first = first or exc
-        if first is not None and len(ids) == 1:
-            raise first
+                refused = refused or exc
+        if refused is not None and not accepted:
+            raise refused
 
     async def set_gps_global_origin(
         self, latitude: float, longitude: float, altitude_amsl: float
