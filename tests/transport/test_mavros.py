@@ -382,3 +382,30 @@ async def test_sim_cli_serves_a_mavros_node() -> None:
         serve.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await serve
+
+
+def test_a_cached_build_moves_to_another_prefix(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A finished build is kept per user and installs into a new venv: text files naming
+    the old prefix are rewritten, binaries are copied as they are."""
+    monkeypatch.setenv("NECTAR_ROS_INTERFACE_CACHE", str(tmp_path / "cache"))
+    old, new = tmp_path / "old-venv", tmp_path / "new-venv"
+    cfg = old / "share" / "mavros_msgs" / "cmake" / "x.cmake"
+    lib = old / "lib" / "libx.so"
+    for f in (cfg, lib):
+        f.parent.mkdir(parents=True)
+    cfg.write_text(f'set(_prefix "{old}/include")\n')
+    lib.write_bytes(b"\x7fELF\x00" + str(old).encode())
+    lib.chmod(0o755)
+    assert build.save_to_cache(old, [cfg, lib], "k1") is not None
+    assert not build.restore_from_cache(new, "k2")  # another key: nothing
+    assert build.restore_from_cache(new, "k1")
+    assert (
+        new / "share/mavros_msgs/cmake/x.cmake"
+    ).read_text() == f'set(_prefix "{new}/include")\n'
+    assert (new / "lib/libx.so").read_bytes() == lib.read_bytes()
+    assert (new / "lib/libx.so").stat().st_mode & 0o777 == 0o755
+    monkeypatch.setenv("NECTAR_ROS_INTERFACE_CACHE", "0")
+    assert build.cache_dir() is None and not build.restore_from_cache(new, "k1")
+    assert build.cache_key("a") != build.cache_key("b")
