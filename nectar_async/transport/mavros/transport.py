@@ -299,6 +299,12 @@ def parse_mavros_url(url: str) -> MavrosUrl:
     return MavrosUrl(namespace, domain, firmware)
 
 
+def _retrieve(task: asyncio.Task[None]) -> None:
+    """A background parameter pull's failure is the next reader's to report."""
+    if not task.cancelled() and task.exception() is not None:
+        logger.debug("background parameter pull failed: %r", task.exception())
+
+
 class _Interfaces:
     """The ROS message and service types, imported when a transport is created."""
 
@@ -452,6 +458,7 @@ class MavrosTransport(VehicleTransport):
         self._sats = 0
         self._sensors: dict[int, DistanceReading] = {}
         self._pulled = False
+        self._pull_task: asyncio.Task[None] | None = None
 
     # ================================================================= plumbing
 
@@ -591,6 +598,11 @@ class MavrosTransport(VehicleTransport):
             tg.cancel_scope.cancel()
             with contextlib.suppress(Exception):
                 await tg.__aexit__(None, None, None)
+        task, self._pull_task = self._pull_task, None
+        if task is not None and not task.done():
+            task.cancel()
+            with contextlib.suppress(BaseException):
+                await task
         node, self._node = self._node, None
         self._clients.clear()
         self._pubs.clear()
@@ -634,6 +646,7 @@ class MavrosTransport(VehicleTransport):
         for topic, rate in self._rates.items():
             with contextlib.suppress(Exception):
                 await self.set_stream_rate(topic, rate)
+        self._start_pull()
 
     async def _watchdog_task(self) -> None:
         while True:
@@ -1056,20 +1069,35 @@ class MavrosTransport(VehicleTransport):
 
     # ================================================================= parameters
 
-    async def _pull(self, timeout: float | None, force: bool = False) -> None:
-        if self._pulled and not force:
-            return
+    async def _do_pull(self, force: bool) -> None:
         i = self._i
         req = i.ParamPull.Request()
         req.force_pull = force
-        limit = self._param_timeout if timeout is None else timeout
-        resp = await self._call(i.ParamPull, "param/pull", req, "parameter pull", timeout=limit)
+        resp = await self._call(
+            i.ParamPull, "param/pull", req, "parameter pull", timeout=self._param_timeout
+        )
         if not resp.success:
             raise ParameterError(
                 f"MAVROS on {self._ns} could not pull the parameter list "
                 f"({int(resp.param_received)} received)"
             )
         self._pulled = True
+
+    def _start_pull(self) -> asyncio.Task[None]:
+        task = self._pull_task
+        if task is None or (task.done() and (task.cancelled() or task.exception() is not None)):
+            task = self._pull_task = asyncio.get_running_loop().create_task(self._do_pull(False))
+            task.add_done_callback(_retrieve)
+        return task
+
+    async def _pull(self, force: bool = False) -> None:
+        """MAVROS answers parameter reads from its cache, filled by ``param/pull``: the
+        list is pulled once (started on binding, as MAVROS does after connecting), bounded
+        by ``param_timeout`` rather than by one read's timeout."""
+        if force:
+            await self._do_pull(True)
+        elif not self._pulled:
+            await asyncio.shield(self._start_pull())
 
     def _value(self, pv: Any, name: str) -> float:
         t = self._i.ParameterType
@@ -1094,7 +1122,7 @@ class MavrosTransport(VehicleTransport):
         if not isinstance(name, str) or not name or len(name) > 16:
             raise ValueError(f"parameter name must be 1..16 characters, got {name!r}")
         self._require_bound()
-        await self._pull(timeout)
+        await self._pull()
         values = await self._get_values([name], timeout)
         if not values:
             raise ParameterError(f"parameter {name!r} does not exist on the autopilot")
@@ -1106,7 +1134,7 @@ class MavrosTransport(VehicleTransport):
             raise ValueError(f"parameter name must be 1..16 characters, got {name!r}")
         v = require_finite("value", value)
         self._require_bound()
-        await self._pull(timeout)
+        await self._pull()
         i = self._i
         t = i.ParameterType
         current = await self._get_values([name], timeout)
@@ -1134,7 +1162,7 @@ class MavrosTransport(VehicleTransport):
         """``param/pull`` (forced) then the cache through ``list_parameters`` and
         ``get_parameters``."""
         self._require_bound()
-        await self._pull(timeout, force=True)
+        await self._pull(force=True)
         if progress is not None:
             progress(0.5)
         i = self._i
