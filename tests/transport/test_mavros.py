@@ -409,3 +409,48 @@ def test_a_cached_build_moves_to_another_prefix(
     monkeypatch.setenv("NECTAR_ROS_INTERFACE_CACHE", "0")
     assert build.cache_dir() is None and not build.restore_from_cache(new, "k1")
     assert build.cache_key("a") != build.cache_key("b")
+
+
+def test_telemetry_semantics_of_mavros_messages() -> None:
+    """What each MAVROS message means, as the transport reads it: ENU as given, the
+    ellipsoid altitude turned into AMSL with the geoid, MAVROS's negative discharge
+    current, the configured facing of a Range."""
+    require_mavros()
+    from types import SimpleNamespace as NS
+
+    from nectar_async.transport.mavlink.decode import geoid_height
+    from nectar_async.transport.mavros import MavrosTransport
+
+    t = MavrosTransport("mavros:///m?domain=150&sensor=down:0:down&sensor=front:7:forward")
+    tel = t.telemetry
+    q = quaternion_from_euler(0.0, 0.0, 0.5)
+    t._on_velocity(NS(twist=NS(linear=NS(x=1.0, y=2.0, z=-0.5))), 1.0)
+    t._on_pose(NS(pose=NS(position=NS(x=3.0, y=4.0, z=5.0),
+                          orientation=NS(w=q[0], x=q[1], y=q[2], z=q[3]))), 1.0)  # fmt: skip
+    pose = tel.local_pose.value
+    assert pose is not None
+    assert (pose.position.x, pose.position.y, pose.position.z) == (3.0, 4.0, 5.0)
+    assert pose.yaw == pytest.approx(0.5) and pose.velocity == Vec3(1.0, 2.0, -0.5)
+    t._on_rel_alt(NS(data=2.5), 1.0)
+    lat, lon, ellipsoid = 47.4, 8.5, 540.0
+    t._on_global(NS(latitude=lat, longitude=lon, altitude=ellipsoid), 1.0)
+    gps = tel.gps.value
+    assert gps is not None and gps.altitude == ellipsoid and gps.relative_altitude == 2.5
+    assert gps.amsl == pytest.approx(ellipsoid - geoid_height(lat, lon))
+    t._on_global(NS(latitude=0.0, longitude=0.0, altitude=0.0), 2.0)  # no fix yet: ignored
+    assert tel.gps.value is gps
+    t._on_battery(NS(voltage=12.1, current=-3.5, percentage=0.8), 1.0)
+    bat = tel.battery.value
+    assert bat is not None and bat.current == 3.5 and bat.remaining == pytest.approx(80.0)
+    t._on_heading(NS(data=370.0), 1.0)
+    assert tel.heading.value == pytest.approx(10.0)
+    t._on_extended_state(NS(landed_state=2), 1.0)
+    assert tel.landed_state.value is not None and tel.landed_state.value.name == "IN_AIR"
+    front, down = t._parsed.sensors[1], t._parsed.sensors[0]
+    t._sensor_handler(front)(NS(range=4.0, min_range=0.2, max_range=10.0, radiation_type=1), 1.0)
+    assert tel.rangefinder.value is None  # a forward sensor is not the rangefinder
+    t._sensor_handler(down)(NS(range=1.2, min_range=0.1, max_range=8.0, radiation_type=0), 1.0)
+    sensors = tel.distance_sensors.value
+    assert sensors is not None and sorted(sensors) == [0, 7]
+    assert sensors[7].orientation is SensorOrientation.FORWARD and sensors[7].sensor_type == 0
+    assert sensors[0].sensor_type == 1 and tel.rangefinder.value == 1.2
