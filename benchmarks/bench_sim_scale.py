@@ -22,7 +22,10 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from nectar_async.sim import Simulator
+from nectar_async.transport.mavlink.transport import DEFAULT_STREAM_RATES
 
 
 async def run(firmware: str, count: int, seconds: float, scale: float) -> dict[str, float]:
@@ -35,9 +38,9 @@ async def run(firmware: str, count: int, seconds: float, scale: float) -> dict[s
         await asyncio.sleep(1.0)
         for v in sim.vehicles:
             if firmware == "ardupilot":
-                # streams like a GCS would request them (ArduPilot sends none by default)
-                for mid, hz in ((30, 10), (33, 10), (32, 10), (24, 5), (1, 2), (245, 5), (74, 4)):
-                    v.ap.set_message_interval(mid, 1e6 / hz)
+                # the streams nectar's drones ask for (ArduPilot sends none by default)
+                for name, hz in DEFAULT_STREAM_RATES.items():
+                    v.ap.set_message_interval(getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), 1e6 / hz)
         for v in sim.vehicles[::2]:
             ap = v.ap
             if firmware == "ardupilot":

@@ -1,4 +1,4 @@
-"""Direct MAVLink 2 packing of scalar messages, shared by the transport and the simulator.
+"""Direct MAVLink 2 packing and decoding, shared by the transport and the simulator.
 
 pymavlink's ``MAVLink.send`` / ``message.pack`` build a header object and several
 bytearray copies per message; for an unsigned MAVLink 2 frame of a message whose fields
@@ -7,6 +7,11 @@ are all scalar numbers (setpoints, most telemetry) the same bytes come from one
 setpoints, the simulator for its telemetry (it sends thousands of messages a second
 with many vehicles). Signed frames and messages with arrays or strings stay with
 pymavlink (``pack_message`` returns None for them).
+
+Decoding is the mirror image (:class:`StreamDecoder`): every whole, unsigned MAVLink 2
+frame of a message of the dialect becomes the object pymavlink's parser would build, in
+one ``struct`` unpack, without pymavlink's byte-by-byte state machine; everything else
+goes to pymavlink.
 """
 
 from __future__ import annotations
@@ -18,7 +23,15 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-__all__ = ["FastPacker", "fast_packer", "frame", "pack_message", "packer_for"]
+__all__ = [
+    "FastPacker",
+    "StreamDecoder",
+    "decode_frames",
+    "fast_packer",
+    "frame",
+    "pack_message",
+    "packer_for",
+]
 
 HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
@@ -79,3 +92,178 @@ def pack_message(msg: Any, seq: int, src: int, comp: int) -> bytes | None:
     values = getter(msg)
     payload = pack(*values) if isinstance(values, tuple) else pack(values)
     return frame(payload, crc_extra, mid, seq, src, comp)
+
+
+# ------------------------------------------------------------------ decoding
+
+_Builder = Callable[[tuple[Any, ...], int, int, int, int, int, int, bytes, bytes, int], Any]
+_FastDecoder = tuple[Callable[[bytes, int], tuple[Any, ...]], int, bytes, _Builder]
+_UNKNOWN: Any = object()
+_FAST_DECODERS: dict[int, _FastDecoder | None] = {}
+
+_BUILDER_SOURCE = """
+def build(t, mid, compat, plen, seq, src, comp, msgbuf, payload, crc):
+    h = new(header_cls)
+    h.__dict__ = {{"mlen": plen, "seq": seq, "srcSystem": src, "srcComponent": comp,
+                  "msgId": mid, "incompat_flags": 0, "compat_flags": compat}}
+    m = new(cls)
+    m.__dict__ = {{"_header": h, "_payload": payload, "_msgbuf": msgbuf, "_crc": crc,
+                  "_fieldnames": fieldnames, "_type": msgname, "_signed": False,
+                  "_link_id": None, "_instances": None, "_instance_field": instance_field,
+                  "_instance_offset": instance_offset, {fields}}}
+    return m
+"""
+
+
+def _field_expressions(cls: type[Any]) -> list[str]:
+    """Each declared field of ``cls`` as an expression over its unpacked wire tuple ``t``,
+    as pymavlink's decoder computes it: scalars as they are, numeric arrays as lists,
+    char arrays as bytes without their trailing NULs."""
+    lengths = [int(n) for n in cls.lengths]
+    out = []
+    for j, order in enumerate(int(k) for k in cls.orders):
+        tip = sum(lengths[:order])
+        width = lengths[order]
+        if cls.fieldtypes[j] == "char":
+            out.append(f"t[{tip}].rstrip(NUL)")
+        elif width == 1:
+            out.append(f"t[{tip}]")
+        else:
+            out.append(f"list(t[{tip}:{tip + width}])")
+    return out
+
+
+def _builder(cls: type[Any]) -> _Builder:
+    """A function that builds ``cls`` from its unpacked wire tuple, as pymavlink does.
+
+    The result has the class, attributes and values pymavlink's decoder gives it
+    (declaration-order fields from the wire-order tuple, the header, the frame), set
+    in one dict display instead of through the constructor chain: this is most of
+    the decoding cost of a small message.
+    """
+    names = [str(n) for n in cls.fieldnames]
+    if not all(n.isidentifier() for n in names):  # pragma: no cover - pymavlink's own names
+        raise ValueError(f"unexpected field names in {cls.__name__}")
+    exprs = _field_expressions(cls)
+    fields = ", ".join(f"{n!r}: {e}" for n, e in zip(names, exprs, strict=True))
+    namespace: dict[str, Any] = {
+        "new": object.__new__,
+        "header_cls": mavlink.MAVLink_header,
+        "cls": cls,
+        "fieldnames": cls.fieldnames,
+        "msgname": cls.msgname,
+        "instance_field": cls.instance_field,
+        "instance_offset": cls.instance_offset,
+        "NUL": b"\x00",
+    }
+    exec(_BUILDER_SOURCE.format(fields=fields), namespace)  # generated from pymavlink names
+    build: _Builder = namespace["build"]
+    return build
+
+
+def _fast_decoder(msg_id: int) -> _FastDecoder | None:
+    """How to decode a message id directly: any message of the dialect (None: unknown)."""
+    cls = mavlink.mavlink_map.get(msg_id)
+    if cls is None or not hasattr(cls, "unpacker"):
+        return None
+    return (cls.unpacker.unpack_from, cls.unpacker.size, bytes((cls.crc_extra,)), _builder(cls))
+
+
+def decode_frames(data: bytes, start: int = 0) -> tuple[list[Any], int]:
+    """Decode the whole, unsigned MAVLink 2 frames of known messages from ``start`` on.
+
+    Returns the messages (as pymavlink's decoder builds them) and where it stopped:
+    the end of the data, an incomplete frame, or the first byte it does not handle
+    that way (a signed, MAVLink 1, unknown or corrupt frame, or bytes between frames).
+    """
+    msgs: list[Any] = []
+    append = msgs.append
+    i = start
+    n = len(data)
+    crc16 = mcrf4xx
+    assert crc16 is not None
+    decoders = _FAST_DECODERS
+    header = HEADER.unpack_from
+    while n - i >= 12:
+        stx, plen, incompat, compat, seq, src, comp, mid_lo, mid_hi = header(data, i)
+        if stx != 253 or incompat:  # MAVLink 1, or signed: pymavlink's
+            break
+        end = i + 12 + plen
+        if end > n:
+            break
+        mid = mid_lo | (mid_hi << 16)
+        dec = decoders.get(mid, _UNKNOWN)
+        if dec is _UNKNOWN:
+            dec = decoders[mid] = _fast_decoder(mid)
+        if dec is None:
+            break
+        unpack_from, size, crc_extra, build = dec
+        crc = data[end - 2] | (data[end - 1] << 8)
+        if crc16(crc_extra, crc16(data[i + 1 : end - 2], 0xFFFF)) != crc:
+            break  # pymavlink reports it (BAD_DATA)
+        if plen < size:  # MAVLink 2 trims trailing zeros
+            t = unpack_from(data[i + 10 : end - 2] + bytes(size - plen), 0)
+        else:
+            t = unpack_from(data, i + 10)
+        append(build(t, mid, compat, plen, seq, src, comp, data[i:end], data[i + 6 : end - 2], crc))
+        i = end
+    return msgs, i
+
+
+class StreamDecoder:
+    """Messages from a MAVLink byte stream, frames possibly split across chunks.
+
+    Whole unsigned MAVLink 2 frames of known messages decode directly
+    (:func:`decode_frames`); a frame cut at the end of a chunk waits here for the rest;
+    any other whole frame (signed, unknown id, bad CRC) goes alone to ``mav``'s pymavlink
+    parser, and anything else (MAVLink 1, bytes between frames) goes to it with the rest
+    of the chunk, until its parser has consumed everything it holds. The messages, their
+    order and pymavlink's BAD_DATA reports are what ``mav.parse_buffer`` alone would give.
+    """
+
+    __slots__ = ("mav", "rest")
+
+    def __init__(self, mav: Any) -> None:
+        self.mav = mav
+        self.rest = b""
+        """The start of a frame cut off at the end of the last chunk."""
+
+    def reset(self) -> None:
+        """Forget any partial frame (after a parser error)."""
+        self.rest = b""
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+
+    def decode(self, data: bytes) -> list[Any]:
+        mav = self.mav
+        if mcrf4xx is None or len(mav.buf) != mav.buf_index:
+            return mav.parse_buffer(data) or []
+        buf = self.rest + data if self.rest else data
+        self.rest = b""
+        n = len(buf)
+        out: list[Any] = []
+        pos = 0
+        while True:
+            msgs, end = decode_frames(buf, pos)
+            if msgs:
+                out.extend(msgs)
+                mav.total_bytes_received += end - pos
+                mav.total_packets_received += len(msgs)
+            pos = end
+            if pos >= n:
+                return out
+            if buf[pos] != 253:  # MAVLink 1 or bytes between frames: pymavlink resyncs
+                out.extend(mav.parse_buffer(buf[pos:]) or ())
+                return out
+            if n - pos < 10:
+                self.rest = buf[pos:]
+                return out
+            size = 12 + buf[pos + 1] + (13 if buf[pos + 2] & 1 else 0)
+            if n - pos < size:  # the rest of this frame comes with the next chunk
+                self.rest = buf[pos:]
+                return out
+            out.extend(mav.parse_buffer(buf[pos : pos + size]) or ())
+            pos += size
+            if len(mav.buf) != mav.buf_index:  # pymavlink is resyncing: it takes the rest
+                out.extend(mav.parse_buffer(buf[pos:]) or ())
+                return out

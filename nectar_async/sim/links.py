@@ -15,10 +15,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from nectar_async.mavcodec import StreamDecoder
 
 log = logging.getLogger(__name__)
 
@@ -49,18 +52,27 @@ def make_parser(key: bytes | None = None) -> Any:
     return p
 
 
-class Link:
+class Link(ABC):
     """One peer connection; ``write`` sends one packed MAVLink packet."""
 
     def __init__(self, on_messages: OnMessages, signing: Signing | None = None) -> None:
         self.on_messages = on_messages
         self.signing = signing
         self._key = signing.key if signing is not None else None
-        self.parser = make_parser(self._key)
+        self._new_parser()
         self.closed = False
 
+    def _new_parser(self) -> None:
+        self.parser = make_parser(self._key)
+        # unsigned links decode whole frames directly (thousands of setpoints a second
+        # with many vehicles); a signing key needs pymavlink's signature checks
+        self._decode = (
+            StreamDecoder(self.parser).decode if self._key is None else self.parser.parse_buffer
+        )
+
+    @abstractmethod
     def write(self, data: bytes) -> None:
-        raise NotImplementedError
+        """Send one packed packet (each endpoint's link writes its own way)."""
 
     def close(self) -> None:
         self.closed = True
@@ -70,12 +82,12 @@ class Link:
         sig = self.signing
         if sig is not None and sig.key != self._key:  # SETUP_SIGNING changed the key
             self._key = sig.key
-            self.parser = make_parser(self._key)
+            self._new_parser()
         try:
-            msgs = self.parser.parse_buffer(data)
+            msgs = self._decode(data)
         except Exception:  # a corrupt packet must never kill the vehicle
             log.debug("parse error", exc_info=True)
-            self.parser = make_parser(self._key)
+            self._new_parser()
             return 0
         if not msgs:
             return 0

@@ -1,4 +1,4 @@
-"""MavlinkConnection's direct packer and decoder match pymavlink exactly."""
+"""The direct packer and decoder (nectar_async.mavcodec) match pymavlink exactly."""
 
 from __future__ import annotations
 
@@ -8,11 +8,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from nectar_async.transport.mavlink.connection import (
-    MavlinkConnection,
-    _decode_fast,
-    _fast_packer,
-)
+from nectar_async.mavcodec import decode_frames as _decode_fast
+from nectar_async.mavcodec import fast_packer as _fast_packer
+from nectar_async.transport.mavlink.connection import MavlinkConnection
 
 _INT_RANGES = {
     "uint8_t": (0, 255),

@@ -28,7 +28,14 @@ from anyio.streams.memory import MemoryObjectReceiveStream, MemoryObjectSendStre
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from nectar_async.errors import TransportClosedError
-from nectar_async.mavcodec import HEADER, FastPacker, fast_packer, frame, mcrf4xx, packer_for
+from nectar_async.mavcodec import (
+    FastPacker,
+    StreamDecoder,
+    fast_packer,
+    frame,
+    mcrf4xx,
+    packer_for,
+)
 from nectar_async.transport.base import LinkStats
 from nectar_async.transport.mavlink.link import ByteLink, Endpoint, Peer, open_link
 from nectar_async.transport.mavlink.link import parse_connection_string as _parse
@@ -63,14 +70,12 @@ _BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
 _HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
 
-_HEADER = HEADER
 _mcrf4xx = mcrf4xx
 _UNKNOWN: Any = object()
 _FastPacker = FastPacker
 _fast_packer = fast_packer
 
 
-_Builder = Callable[[tuple[Any, ...], int, int, int, int, int, int, bytes, bytes, int], Message]
 _FieldPacker = tuple[Callable[..., bytes], bytes, int, tuple[int, ...] | None]
 _FIELD_PACKERS: dict[type[Any], _FieldPacker | None] = {}
 
@@ -83,118 +88,6 @@ def _field_packer(cls: type[Any]) -> _FieldPacker | None:
     wire = tuple(names.index(n) for n in cls.ordered_fieldnames)
     identity = wire == tuple(range(len(wire)))
     return (cls.unpacker.pack, bytes((cls.crc_extra,)), int(cls.id), None if identity else wire)
-
-
-_FastDecoder = tuple[Callable[[bytes, int], tuple[Any, ...]], int, bytes, _Builder]
-_FAST_DECODERS: dict[int, _FastDecoder | None] = {}
-
-_BUILDER_SOURCE = """
-def build(t, mid, compat, plen, seq, src, comp, msgbuf, payload, crc):
-    h = new(header_cls)
-    h.__dict__ = {{"mlen": plen, "seq": seq, "srcSystem": src, "srcComponent": comp,
-                  "msgId": mid, "incompat_flags": 0, "compat_flags": compat}}
-    m = new(cls)
-    m.__dict__ = {{"_header": h, "_payload": payload, "_msgbuf": msgbuf, "_crc": crc,
-                  "_fieldnames": fieldnames, "_type": msgname, "_signed": False,
-                  "_link_id": None, "_instances": None, "_instance_field": instance_field,
-                  "_instance_offset": instance_offset, {fields}}}
-    return m
-"""
-
-
-def _field_expressions(cls: type[Any]) -> list[str]:
-    """Each declared field of ``cls`` as an expression over its unpacked wire tuple ``t``,
-    as pymavlink's decoder computes it: scalars as they are, numeric arrays as lists,
-    char arrays as bytes without their trailing NULs."""
-    lengths = [int(n) for n in cls.lengths]
-    out = []
-    for j, order in enumerate(int(k) for k in cls.orders):
-        tip = sum(lengths[:order])
-        width = lengths[order]
-        if cls.fieldtypes[j] == "char":
-            out.append(f"t[{tip}].rstrip(NUL)")
-        elif width == 1:
-            out.append(f"t[{tip}]")
-        else:
-            out.append(f"list(t[{tip}:{tip + width}])")
-    return out
-
-
-def _builder(cls: type[Any]) -> _Builder:
-    """A function that builds ``cls`` from its unpacked wire tuple, as pymavlink does.
-
-    The result has the class, attributes and values pymavlink's decoder gives it
-    (declaration-order fields from the wire-order tuple, the header, the frame), set
-    in one dict display instead of through the constructor chain: this is most of
-    the decoding cost of a small message.
-    """
-    names = [str(n) for n in cls.fieldnames]
-    if not all(n.isidentifier() for n in names):  # pragma: no cover - pymavlink's own names
-        raise ValueError(f"unexpected field names in {cls.__name__}")
-    exprs = _field_expressions(cls)
-    fields = ", ".join(f"{n!r}: {e}" for n, e in zip(names, exprs, strict=True))
-    namespace: dict[str, Any] = {
-        "new": object.__new__,
-        "header_cls": mavlink.MAVLink_header,
-        "cls": cls,
-        "fieldnames": cls.fieldnames,
-        "msgname": cls.msgname,
-        "instance_field": cls.instance_field,
-        "instance_offset": cls.instance_offset,
-        "NUL": b"\x00",
-    }
-    exec(_BUILDER_SOURCE.format(fields=fields), namespace)  # generated from pymavlink names
-    build: _Builder = namespace["build"]
-    return build
-
-
-def _fast_decoder(msg_id: int) -> _FastDecoder | None:
-    """How to decode a message id directly: any message of the dialect (None: unknown)."""
-    cls = mavlink.mavlink_map.get(msg_id)
-    if cls is None or not hasattr(cls, "unpacker"):
-        return None
-    return (cls.unpacker.unpack_from, cls.unpacker.size, bytes((cls.crc_extra,)), _builder(cls))
-
-
-def _decode_fast(data: bytes, start: int = 0) -> tuple[list[Message], int]:
-    """Decode the whole, unsigned MAVLink 2 frames of known messages from ``start`` on.
-
-    Returns the messages (as pymavlink's decoder builds them) and where it stopped:
-    the end of the data, an incomplete frame, or the first byte it does not handle
-    that way (a signed, MAVLink 1, unknown or corrupt frame, or bytes between frames).
-    """
-    msgs: list[Message] = []
-    append = msgs.append
-    i = start
-    n = len(data)
-    crc16 = _mcrf4xx
-    assert crc16 is not None
-    decoders = _FAST_DECODERS
-    header = _HEADER.unpack_from
-    while n - i >= 12:
-        stx, plen, incompat, compat, seq, src, comp, mid_lo, mid_hi = header(data, i)
-        if stx != 253 or incompat:  # MAVLink 1, or signed: pymavlink's
-            break
-        end = i + 12 + plen
-        if end > n:
-            break
-        mid = mid_lo | (mid_hi << 16)
-        dec = decoders.get(mid, _UNKNOWN)
-        if dec is _UNKNOWN:
-            dec = decoders[mid] = _fast_decoder(mid)
-        if dec is None:
-            break
-        unpack_from, size, crc_extra, build = dec
-        crc = data[end - 2] | (data[end - 1] << 8)
-        if crc16(crc_extra, crc16(data[i + 1 : end - 2], 0xFFFF)) != crc:
-            break  # pymavlink reports it (BAD_DATA)
-        if plen < size:  # MAVLink 2 trims trailing zeros
-            t = unpack_from(data[i + 10 : end - 2] + bytes(size - plen), 0)
-        else:
-            t = unpack_from(data, i + 10)
-        append(build(t, mid, compat, plen, seq, src, comp, data[i:end], data[i + 6 : end - 2], crc))
-        i = end
-    return msgs, i
 
 
 class _SendBuffer:
@@ -263,8 +156,7 @@ class MavlinkConnection:
         self._malformed = 0
         self._sig_rejected = 0
         self._bytes_rx = 0
-        self._rx_rest = b""
-        """The start of a frame cut off at the end of the last bytes received."""
+        self._decoder = StreamDecoder(self.mav)
         self._bytes_tx = 0
         self._sent = 0
         self._dropped_tx = 0
@@ -381,9 +273,7 @@ class MavlinkConnection:
         except Exception as exc:  # pymavlink should not raise with robust parsing; be sure
             logger.debug("parser error: %s", exc)
             self._malformed += 1
-            self._rx_rest = b""
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
+            self._decoder.reset()
             return
         if not msgs:
             return
@@ -430,46 +320,10 @@ class MavlinkConnection:
                     wildcard(m, now)
 
     def _parse(self, data: bytes) -> list[Message]:
-        """Messages from the next bytes of the stream (frames may span calls).
-
-        Whole unsigned MAVLink 2 frames of known messages decode directly; a frame cut
-        at the end of ``data`` waits here for the rest; any other whole frame (signed,
-        unknown id, bad CRC) goes alone to pymavlink, and anything else (MAVLink 1,
-        bytes between frames) goes to pymavlink with the rest of the data, until its
-        parser has consumed everything it holds.
-        """
-        mav = self.mav
-        if self.signing or _mcrf4xx is None or len(mav.buf) != mav.buf_index:
-            return mav.parse_buffer(data) or []
-        buf = self._rx_rest + data if self._rx_rest else data
-        self._rx_rest = b""
-        n = len(buf)
-        out: list[Message] = []
-        pos = 0
-        while True:
-            msgs, end = _decode_fast(buf, pos)
-            if msgs:
-                out.extend(msgs)
-                mav.total_bytes_received += end - pos
-                mav.total_packets_received += len(msgs)
-            pos = end
-            if pos >= n:
-                return out
-            if buf[pos] != 253:  # MAVLink 1 or bytes between frames: pymavlink resyncs
-                out.extend(mav.parse_buffer(buf[pos:]) or ())
-                return out
-            if n - pos < 10:
-                self._rx_rest = buf[pos:]
-                return out
-            size = 12 + buf[pos + 1] + (13 if buf[pos + 2] & 1 else 0)
-            if n - pos < size:  # the rest of this frame comes with the next bytes
-                self._rx_rest = buf[pos:]
-                return out
-            out.extend(mav.parse_buffer(buf[pos : pos + size]) or ())
-            pos += size
-            if len(mav.buf) != mav.buf_index:  # pymavlink is resyncing: it takes the rest
-                out.extend(mav.parse_buffer(buf[pos:]) or ())
-                return out
+        """Messages from the next bytes of the stream (frames may span calls)."""
+        if self.signing:
+            return self.mav.parse_buffer(data) or []
+        return self._decoder.decode(data)
 
     def _on_heartbeat(self, m: Message, peer: Peer) -> None:
         src = m._header.srcSystem
