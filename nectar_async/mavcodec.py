@@ -45,16 +45,23 @@ _PACKERS: dict[type[Any], FastPacker | None] = {}
 
 
 def fast_packer(cls: type[Any]) -> FastPacker | None:
-    """How to pack a message class directly: only when every field is a scalar number."""
+    """How to pack a message class directly: when no field is a string (numeric arrays are
+    read element by element, as pymavlink's own pack does)."""
     try:
-        if any(cls.array_lengths) or "char" in cls.fieldtypes or not cls.ordered_fieldnames:
+        if "char" in cls.fieldtypes or not cls.ordered_fieldnames:
             return None
-        return (
-            operator.attrgetter(*cls.ordered_fieldnames),
-            cls.unpacker.pack,
-            bytes((cls.crc_extra,)),
-            int(cls.id),
-        )
+        widths = [int(n) for n in cls.array_lengths]  # wire order
+        names = [str(n) for n in cls.ordered_fieldnames]
+        if any(widths):
+            if not all(n.isidentifier() for n in names):  # pragma: no cover
+                return None
+            items = []
+            for name, width in zip(names, widths, strict=True):
+                items += [f"m.{name}[{k}]" for k in range(width)] if width else [f"m.{name}"]
+            getter = eval(f"lambda m: ({', '.join(items)},)", {})  # pymavlink's field names
+        else:
+            getter = operator.attrgetter(*names)
+        return (getter, cls.unpacker.pack, bytes((cls.crc_extra,)), int(cls.id))
     except AttributeError:  # not a generated pymavlink message class
         return None
 

@@ -73,6 +73,7 @@ def _scalar_classes() -> list[Any]:
             issubclass(cls, mavlink.MAVLink_message)
             and hasattr(cls, "unpacker")
             and _fast_packer(cls) is not None
+            and not any(cls.array_lengths)
         ):
             out.append(cls)
     return out
@@ -116,10 +117,19 @@ def test_simulator_packing_matches_pymavlink_for_every_scalar_message() -> None:
     assert pack_message(mavlink.MAVLink_statustext_message(4, b"x"), 0, 1, 1) is None
 
 
-def test_char_and_array_messages_keep_pymavlink_packing() -> None:
+def test_array_messages_pack_directly_and_strings_keep_pymavlink_packing() -> None:
+    from nectar_async.mavcodec import pack_message
+
     assert _fast_packer(mavlink.MAVLink_param_set_message) is None  # char[16] name
     assert _fast_packer(mavlink.MAVLink_statustext_message) is None
-    assert _fast_packer(mavlink.MAVLink_gps_inject_data_message) is None  # uint8[110]
+    rng = random.Random(9)
+    arrays = [c for c in _all_classes() if any(c.array_lengths) and "char" not in c.fieldtypes]
+    assert mavlink.MAVLink_distance_sensor_message in arrays and len(arrays) > 20
+    for cls in arrays:
+        enc = mavlink.MAVLink(None, srcSystem=9, srcComponent=1)
+        enc.seq = rng.randint(0, 255)
+        msg = _any_message(cls, rng, rng.random() < 0.3)
+        assert pack_message(msg, enc.seq, 9, 1) == bytes(msg.pack(enc)), cls.__name__
     conn = MavlinkConnection("udpin://127.0.0.1:0")
     data = conn.encode(mavlink.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", 500.0, 9))
     (got,) = mavlink.MAVLink(None).parse_buffer(data) or []

@@ -82,7 +82,7 @@ _FIELD_PACKERS: dict[type[Any], _FieldPacker | None] = {}
 
 def _field_packer(cls: type[Any]) -> _FieldPacker | None:
     """How to pack a scalar message class from its constructor's arguments."""
-    if _fast_packer(cls) is None:
+    if _fast_packer(cls) is None or any(cls.array_lengths):
         return None
     names = list(cls.fieldnames)
     wire = tuple(names.index(n) for n in cls.ordered_fieldnames)
