@@ -2,8 +2,10 @@
 namespace per test, and the simulator's MAVROS personality around a transport.
 
 Isolation between the parallel test workers: every test gets its own MAVROS namespace
-(``/t<pid>_<n>/mavros``) in a ROS domain drawn from 100..199 (the DDS transport's tests
-use Cyclone DDS domains outside that range), and discovery stays on this host
+(``/t<pid>_<n>/mavros``: unique across workers and concurrent runs), each xdist worker its
+own ROS domain in 98..101 (the DDS transport's tests use Cyclone DDS domains 1..97; these
+domains' RTPS ports, 7400 + 250 * domain + ..., stay below the kernel's ephemeral port range,
+so no ephemeral socket of another test can take one), and discovery stays on this host
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, set before any rclpy context exists).
 """
 
@@ -13,7 +15,6 @@ import importlib
 import importlib.util
 import itertools
 import os
-import random
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -22,7 +23,7 @@ import pytest
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-DOMAINS = range(100, 200)
+DOMAINS = range(98, 102)
 _counter = itertools.count(1)
 
 
@@ -47,10 +48,15 @@ def require_mavros() -> None:
         importlib.import_module("mavros_msgs.srv")
 
 
+def worker_domain() -> int:
+    """This xdist worker's ROS domain (gw0 -> 98, ..., gw3 -> 101)."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
+    return DOMAINS[(int(worker) if worker.isdigit() else 0) % len(DOMAINS)]
+
+
 def fresh_endpoint() -> tuple[str, int]:
-    """A namespace no other test uses and a domain in 100..199."""
-    n = next(_counter)
-    return f"/t{os.getpid()}_{n}/mavros", random.Random(os.getpid() * 7919 + n).choice(DOMAINS)
+    """A namespace no other test uses, in this worker's domain."""
+    return f"/t{os.getpid()}_{next(_counter)}/mavros", worker_domain()
 
 
 def mavros_url(namespace: str, domain: int) -> str:
