@@ -29,6 +29,7 @@ __all__ = [
     "LOOPBACK_CONFIG",
     "NAV_STATE_BY_MODE",
     "NAV_STATE_MODES",
+    "PROCESS_LOCAL_CONFIG",
     "check_domain",
     "domain_for",
     "namespace",
@@ -58,6 +59,21 @@ LOOPBACK_CONFIG = """<?xml version="1.0" encoding="UTF-8" ?>
 """
 """Cyclone DDS configuration of the default: loopback only, unicast discovery of the
 participants on this machine (a SITL and its agent), nothing on any other interface."""
+
+PROCESS_LOCAL_CONFIG = """<?xml version="1.0" encoding="UTF-8" ?>
+<CycloneDDS xmlns="https://cdds.io/config">
+  <Domain Id="any">
+    <General>
+      <Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>
+      <AllowMulticast>false</AllowMulticast>
+    </General>
+    <Discovery><ParticipantIndex>none</ParticipantIndex></Discovery>
+  </Domain>
+</CycloneDDS>
+"""
+"""A configuration that looks for no other process: participants of this process (a
+simulator and the transports flying it, as in tests) still meet, two processes configured
+so never do (parallel test runs on the same domain id stay apart)."""
 
 MAX_DOMAIN = 232
 """The largest domain id whose ports fit the RTPS port mapping (DDS: 0-232)."""
@@ -95,8 +111,9 @@ _lock = threading.Lock()
 
 
 def domain_for(domain_id: int, config: str | None = None) -> int:
-    """Make sure this process has DDS domain ``domain_id`` configured with ``config``
-    (default :data:`LOOPBACK_CONFIG`), passed in-process: no file, no environment variable.
+    """Make sure this process has DDS domain ``domain_id`` configured with ``config``,
+    passed in-process: no file, no environment variable. ``None`` takes the configuration
+    the process already gave the domain, and :data:`LOOPBACK_CONFIG` for a new one.
 
     A process has one configuration per domain (Cyclone's rule): every participant of the
     domain in this process (the simulator's and the transport's alike) shares it, and a
@@ -106,9 +123,9 @@ def domain_for(domain_id: int, config: str | None = None) -> int:
     from cyclonedds.domain import Domain
 
     check_domain(domain_id)
-    cfg = LOOPBACK_CONFIG if config is None else config
     with _lock:
         known = _domains.get(domain_id)
+        cfg = config if config is not None else known[0] if known else LOOPBACK_CONFIG
         if known is not None:
             if known[0] != cfg:
                 raise ValueError(

@@ -97,10 +97,11 @@ def test_topic_names_namespaces_and_versions() -> None:
 
 
 def test_one_configuration_per_domain_and_process() -> None:
-    d = dds_domain()
-    assert px4_dds.domain_for(d) == d  # the default (loopback) again: fine
+    d = dds_domain()  # configured process-local
+    assert px4_dds.domain_for(d) == d  # None: whatever the process configured
+    assert px4_dds.domain_for(d, px4_dds.PROCESS_LOCAL_CONFIG) == d
     with pytest.raises(ValueError, match="configured differently"):
-        px4_dds.domain_for(d, "<CycloneDDS/>")
+        px4_dds.domain_for(d, px4_dds.LOOPBACK_CONFIG)
 
 
 # ---------------------------------------------------------------- generated types

@@ -29,13 +29,17 @@ TRANSPORTS = ["mavlink", "mavsdk", "dds", "mavros"]
 
 
 def dds_domain() -> int:
-    """A DDS domain of this test run and xdist worker: distinct between the workers of a run
-    (and, by the run's process id, most likely from a concurrent run), in 1-96, where the
-    DDS ports (7400 + 250 * domain + ...) stay below the ephemeral port range."""
+    """The DDS domain of this xdist worker, configured to look for no other process
+    (``PROCESS_LOCAL_CONFIG``: the simulator and the transport share the process), so that
+    workers and concurrent test runs never meet; distinct between the workers of a run, in
+    1-96 (the ports of these domains stay below the ephemeral range)."""
+    from nectar_async.interfaces import px4_dds
+
     worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
     index = int(worker) if worker.isdigit() else 0
     run = os.getppid() if os.environ.get("PYTEST_XDIST_WORKER") else os.getpid()
-    return 1 + (run * 8 + index) % 96
+    domain = 1 + ((run * 2654435761 >> 8) + index) % 96
+    return px4_dds.domain_for(domain, px4_dds.PROCESS_LOCAL_CONFIG)
 
 
 def _free_udp_port() -> int:

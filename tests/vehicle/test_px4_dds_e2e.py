@@ -100,10 +100,12 @@ async def test_link_loss_is_seen_and_recovered() -> None:
 async def test_another_process_on_the_loopback_domain() -> None:
     """PX4 and its agent are another process: the in-process loopback-only configuration
     discovers it over unicast on 127.0.0.1 (no multicast, no other interface)."""
+    from nectar_async.interfaces import px4_dds
     from nectar_async.sim.process import SimProcess
     from nectar_async.transport.px4dds import Px4DdsTransport
 
-    d = dds_domain()
+    # its own domain, configured loopback (the workers' domains look for no other process)
+    d = px4_dds.domain_for(98, px4_dds.LOOPBACK_CONFIG)
     extra = ["--dds", "--dds-domain", str(d), "--ekf-time", "1", "--boot-time", "0.3"]
     with SimProcess("px4", extra=extra):
         async with Px4DdsTransport(f"px4dds://?domain={d}") as t:
