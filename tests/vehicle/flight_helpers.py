@@ -32,13 +32,14 @@ def dds_domain() -> int:
     """The DDS domain of this xdist worker, configured to look for no other process
     (``PROCESS_LOCAL_CONFIG``: the simulator and the transport share the process), so that
     workers and concurrent test runs never meet; distinct between the workers of a run, in
-    1-96 (the ports of these domains stay below the ephemeral range)."""
+    1-95 (96: the cross-process test, 97: the docs, 98-101: the ROS tests; the ports of
+    these domains stay below the ephemeral range)."""
     from nectar_async.interfaces import px4_dds
 
     worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
     index = int(worker) if worker.isdigit() else 0
     run = os.getppid() if os.environ.get("PYTEST_XDIST_WORKER") else os.getpid()
-    domain = 1 + ((run * 2654435761 >> 8) + index) % 96
+    domain = 1 + ((run * 2654435761 >> 8) + index) % 95
     return px4_dds.domain_for(domain, px4_dds.PROCESS_LOCAL_CONFIG)
 
 

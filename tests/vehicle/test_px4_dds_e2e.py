@@ -105,7 +105,7 @@ async def test_another_process_on_the_loopback_domain() -> None:
     from nectar_async.transport.px4dds import Px4DdsTransport
 
     # its own domain, configured loopback (the workers' domains look for no other process)
-    d = px4_dds.domain_for(98, px4_dds.LOOPBACK_CONFIG)
+    d = px4_dds.domain_for(96, px4_dds.LOOPBACK_CONFIG)
     extra = ["--dds", "--dds-domain", str(d), "--ekf-time", "1", "--boot-time", "0.3"]
     with SimProcess("px4", extra=extra):
         async with Px4DdsTransport(f"px4dds://?domain={d}") as t:
