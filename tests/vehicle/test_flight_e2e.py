@@ -190,7 +190,10 @@ async def test_move_to_gps_rows_and_rtl_navigate(firmware: str, transport: str) 
         # RTL NAVIGATE (PID_EKF to the takeoff position, then land)
         assert await drone.rtl(altitude=3.0)
         x, y, _ = enu(v)
-        assert math.hypot(x, y) < 0.5
+        # PID_EKF flies to the takeoff point as the estimate sees it, then lands: PX4's
+        # walking estimate (the recording) adds its error and the landing's drift to the
+        # arrival precision; ArduPilot's estimate holds
+        assert math.hypot(x, y) < (0.8 if firmware == "px4" else 0.5)
         assert not drone.is_airborne
 
 
