@@ -102,7 +102,8 @@ def _finite(v: float) -> bool:
 
 class Px4DdsBridge:
     """The uXRCE-DDS client and agent of one simulated PX4 (instance ``instance`` on
-    DDS ``domain``). :meth:`tick` runs after every physics tick of the vehicle."""
+    DDS ``domain``). :meth:`take_inputs` runs before every physics tick of the vehicle,
+    :meth:`publish` after it."""
 
     def __init__(
         self, vehicle: SimVehicle, domain: int, instance: int, config: str | None = None
@@ -172,7 +173,9 @@ class Px4DdsBridge:
         v = self.vehicle
         return now < v.offline_until or v.link_faults.in_outage(now)
 
-    def tick(self, now: float) -> None:
+    def take_inputs(self, now: float) -> None:
+        """What arrived since the last tick, handled before the physics step (as the
+        MAVLink side handles a message on arrival)."""
         if self._participant is None:
             return
         if self._offline(now):
@@ -180,7 +183,17 @@ class Px4DdsBridge:
                 reader.take(N=64)
             return
         self._read_inputs(now)
+
+    def publish(self, now: float) -> None:
+        """The topics due after the physics step."""
+        if self._participant is None or self._offline(now):
+            return
         self._publish_due(now)
+
+    def tick(self, now: float) -> None:
+        """Both halves, for a caller that steps the vehicle itself."""
+        self.take_inputs(now)
+        self.publish(now)
 
     # --------------------------------------------------------------- inputs
     def _uplink_lost(self) -> bool:

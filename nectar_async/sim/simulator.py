@@ -249,6 +249,11 @@ class Simulator:
                 st.skipped += skipped
                 next_t += skipped * dt
             t0 = time.perf_counter()
+            for bridge in self.dds_bridges:
+                try:
+                    bridge.take_inputs(now)
+                except Exception:
+                    log.exception("vehicle %d DDS input failed", bridge.vehicle.sysid)
             for v in self.vehicles:
                 try:
                     v.tick(now, dt)
@@ -256,7 +261,7 @@ class Simulator:
                     log.exception("vehicle %d tick failed", v.sysid)
             for bridge in self.dds_bridges:
                 try:
-                    bridge.tick(now)
+                    bridge.publish(now)
                 except Exception:
                     log.exception("vehicle %d DDS tick failed", bridge.vehicle.sysid)
             st.busy += time.perf_counter() - t0
