@@ -190,7 +190,10 @@ def _run(kind: str, count: int, args: argparse.Namespace) -> dict[str, float]:
     return result
 
 
-def _plot(rows: list[dict[str, Any]], path: str) -> None:
+def _plot(
+    rows: list[dict[str, Any]], path: str, baseline: list[dict[str, Any]] | None = None
+) -> None:
+    """CPU and p99 against vehicles; ``baseline``: an older version's rows, drawn grey."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -204,6 +207,12 @@ def _plot(rows: list[dict[str, Any]], path: str) -> None:
         ("raw_cpu", "raw pymavlink telemetry reader", "^:"),
     ):
         ax1.plot(counts, [r.get(key, float("nan")) for r in rows], style, label=label)
+    if baseline:
+        bc = [r["vehicles"] for r in baseline]
+        ax1.plot(bc, [r.get("ours_cpu", float("nan")) for r in baseline], "o-", color="grey",
+                 alpha=0.6, label="nectar drones, baseline version")  # fmt: skip
+        ax2.plot(bc, [r.get("ours_p99", float("nan")) for r in baseline], "o-", color="grey",
+                 alpha=0.6, label="ours p99, baseline")  # fmt: skip
     ax1.axhline(100, color="grey", lw=0.8)
     ax1.set_xlabel("vehicles")
     ax1.set_ylabel("client CPU, % of one core")
