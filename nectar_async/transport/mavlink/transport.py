@@ -68,6 +68,29 @@ from nectar_async.transport.base import (
     VehicleTransport,
 )
 from nectar_async.transport.common import StreamReader, stream_from
+from nectar_async.transport.mavids import (
+    ARM_FORCE_MAGIC,
+    IGNORE_YAW,
+    IGNORE_YAW_RATE,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_DO_GRIPPER,
+    MAV_CMD_DO_REPOSITION,
+    MAV_CMD_DO_SET_ACTUATOR,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_FRAME_BODY_NED,
+    MAV_FRAME_BODY_OFFSET_NED,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_LOCAL_NED,
+    SPEED_TYPE,
+    TYPE_MASK_POSITION,
+    TYPE_MASK_VELOCITY,
+)
 from nectar_async.transport.mavlink.connection import (
     MavlinkConnection,
     RawListener,
@@ -122,36 +145,7 @@ DEFAULT_STREAM_RATES: Mapping[str, float] = {
 }
 """Streams requested on connect (Hz). The 100 Hz PID loop benefits from a fast pose."""
 
-# MAV_CMD values
-MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
-ARM_FORCE_MAGIC = 21196.0
 
-MAV_FRAME_GLOBAL_INT = 5
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_BODY_NED = 8
-MAV_FRAME_BODY_OFFSET_NED = 9
-
-# SET_POSITION_TARGET type_mask bits (POSITION_TARGET_TYPEMASK)
-_IGNORE_POS = 0x1 | 0x2 | 0x4
-_IGNORE_VEL = 0x8 | 0x10 | 0x20
-_IGNORE_ACC = 0x40 | 0x80 | 0x100
-_IGNORE_YAW = 0x400
-_IGNORE_YAW_RATE = 0x800
-TYPE_MASK_VELOCITY = _IGNORE_POS | _IGNORE_ACC  # + yaw bits as given
-TYPE_MASK_POSITION = _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW_RATE  # + yaw bit as given
-
-
-MAV_CMD_DO_CHANGE_SPEED = 178
-MAV_CMD_DO_SET_ACTUATOR = 187
-MAV_CMD_DO_GRIPPER = 211
-MAV_CMD_DO_REPOSITION = 192
-_SPEED_TYPE = {"horizontal": 1.0, "up": 2.0, "down": 3.0}
 _PUMP_AFTER = frozenset({0, 22, 77, 148})
 """Messages after which the protocol may have produced events or replies."""
 
@@ -849,7 +843,7 @@ class PymavlinkTransport(VehicleTransport):
         # DO_CHANGE_SPEED param1: 1 ground speed, 2 climb, 3 descent; param3 -1 = no throttle
         await self.send_command(
             MAV_CMD_DO_CHANGE_SPEED,
-            (_SPEED_TYPE[kind], require_finite("speed", speed), -1.0, 0.0),
+            (SPEED_TYPE[kind], require_finite("speed", speed), -1.0, 0.0),
         )
 
     async def setup_signing(self, key: bytes | None) -> None:
@@ -1024,9 +1018,9 @@ class PymavlinkTransport(VehicleTransport):
             raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
         mask = TYPE_MASK_VELOCITY
         if yaw is None:
-            mask |= _IGNORE_YAW
+            mask |= IGNORE_YAW
         if yaw_rate is None:
-            mask |= _IGNORE_YAW_RATE
+            mask |= IGNORE_YAW_RATE
         sysid, comp = self._target_ids()
         self._conn.send_fields(
             mavlink.MAVLink_set_position_target_local_ned_message,
@@ -1065,7 +1059,7 @@ class PymavlinkTransport(VehicleTransport):
             x, y, z = target.y, target.x, -target.z
             yaw_ned = enu_yaw_to_ned(target.yaw) if target.yaw is not None else 0.0
         if target.yaw is None:
-            mask |= _IGNORE_YAW
+            mask |= IGNORE_YAW
         sysid, comp = self._target_ids()
         self._conn.send_fields(
             mavlink.MAVLink_set_position_target_local_ned_message,
@@ -1096,7 +1090,7 @@ class PymavlinkTransport(VehicleTransport):
                 f"send_global_target needs a GlobalTarget, got {type(target).__name__}"
             )
         require_finite("altitude_amsl", target.altitude_amsl)
-        mask = TYPE_MASK_POSITION | (_IGNORE_YAW if target.yaw is None else 0)
+        mask = TYPE_MASK_POSITION | (IGNORE_YAW if target.yaw is None else 0)
         yaw_ned = enu_yaw_to_ned(target.yaw) if target.yaw is not None else 0.0
         sysid, comp = self._target_ids()
         self._conn.send_fields(

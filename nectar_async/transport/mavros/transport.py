@@ -97,6 +97,25 @@ from nectar_async.transport.base import (
     VehicleTransport,
 )
 from nectar_async.transport.common import StreamReader, stream_from
+from nectar_async.transport.mavids import (
+    ARM_FORCE_MAGIC,
+    IGNORE_ACC,
+    IGNORE_POS,
+    IGNORE_VEL,
+    IGNORE_YAW,
+    IGNORE_YAW_RATE,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_DO_GRIPPER,
+    MAV_CMD_DO_REPOSITION,
+    MAV_CMD_DO_SET_ACTUATOR,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_FRAME_BODY_NED,
+    MAV_FRAME_BODY_OFFSET_NED,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_LOCAL_NED,
+)
 from nectar_async.transport.mavlink.decode import geoid_height
 from nectar_async.transport.mavlink.modes import ModeCodec, codec_for_firmware
 from nectar_async.transport.mavros import convert
@@ -126,26 +145,6 @@ logger = logging.getLogger(__name__)
 
 MAVROS_PREFIX = "mavros:"
 
-# MAV_CMD used through cmd/command and cmd/command_int
-_CMD_RTL = 20
-_CMD_DO_CHANGE_SPEED = 178
-_CMD_DO_SET_ACTUATOR = 187
-_CMD_DO_REPOSITION = 192
-_CMD_DO_GRIPPER = 211
-_CMD_ARM_DISARM = 400
-_CMD_SET_MESSAGE_INTERVAL = 511
-_FORCE_MAGIC = 21196.0
-
-# PositionTarget / GlobalPositionTarget
-_FRAME_LOCAL_NED = 1
-_FRAME_BODY_NED = 8
-_FRAME_BODY_OFFSET_NED = 9
-_FRAME_GLOBAL_INT = 5
-_IGNORE_POS = 1 | 2 | 4
-_IGNORE_VEL = 8 | 16 | 32
-_IGNORE_ACC = 64 | 128 | 256
-_IGNORE_YAW = 1024
-_IGNORE_YAW_RATE = 2048
 
 # MAV_AUTOPILOT
 _AUTOPILOT_FIRMWARE = {12: Firmware.PX4, 3: Firmware.ARDUPILOT}
@@ -888,7 +887,9 @@ class MavrosTransport(VehicleTransport):
         seq = state.sequence
         what = ("arm" if arm else "disarm") + (" (forced)" if force else "")
         if force:
-            await self._command_long(_CMD_ARM_DISARM, (1.0 if arm else 0.0, _FORCE_MAGIC), what)
+            await self._command_long(
+                MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, ARM_FORCE_MAGIC), what
+            )
         else:
             i = self._i
             req = i.CommandBool.Request()
@@ -974,7 +975,7 @@ class MavrosTransport(VehicleTransport):
             await self._tol("cmd/land", "land", (0.0, 0.0, 0.0, 0.0, 0.0))
 
     async def command_rtl(self) -> None:
-        await self._command_long(_CMD_RTL, (), "return to launch")
+        await self._command_long(MAV_CMD_NAV_RETURN_TO_LAUNCH, (), "return to launch")
 
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """MAV_CMD_DO_REPOSITION through ``cmd/command_int`` (MAV_FRAME_GLOBAL, AMSL), with
@@ -989,7 +990,7 @@ class MavrosTransport(VehicleTransport):
         req = i.CommandInt.Request()
         req.broadcast = False
         req.frame = 0
-        req.command = _CMD_DO_REPOSITION
+        req.command = MAV_CMD_DO_REPOSITION
         req.current, req.autocontinue = 0, 0
         req.param1, req.param2, req.param3 = v, 1.0, 0.0
         req.param4 = math.nan if target.yaw is None else yaw_to_heading(target.yaw)
@@ -1004,10 +1005,10 @@ class MavrosTransport(VehicleTransport):
         params = [math.nan] * 7
         params[index - 1] = require_finite("value", value)
         params[6] = 0.0
-        await self._command_long(_CMD_DO_SET_ACTUATOR, tuple(params), f"actuator {index}")
+        await self._command_long(MAV_CMD_DO_SET_ACTUATOR, tuple(params), f"actuator {index}")
 
     async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
-        await self._command_long(_CMD_DO_GRIPPER, (float(instance), 1.0 if grab else 0.0),
+        await self._command_long(MAV_CMD_DO_GRIPPER, (float(instance), 1.0 if grab else 0.0),
                                  "gripper")  # fmt: skip
 
     async def change_speed(self, speed: float, kind: SpeedKind) -> None:
@@ -1015,7 +1016,7 @@ class MavrosTransport(VehicleTransport):
         kinds = {"horizontal": 1.0, "up": 2.0, "down": 3.0}
         if kind not in kinds:
             raise ValueError(f"kind must be one of {sorted(kinds)}, got {kind!r}")
-        await self._command_long(_CMD_DO_CHANGE_SPEED, (kinds[kind], s, -1.0), "change speed")
+        await self._command_long(MAV_CMD_DO_CHANGE_SPEED, (kinds[kind], s, -1.0), "change speed")
 
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL through ``cmd/command`` for the MAVLink messages
@@ -1032,7 +1033,7 @@ class MavrosTransport(VehicleTransport):
         for mid in ids:
             try:
                 await self._command_long(
-                    _CMD_SET_MESSAGE_INTERVAL, (float(mid), interval), f"message interval {mid}"
+                    MAV_CMD_SET_MESSAGE_INTERVAL, (float(mid), interval), f"message interval {mid}"
                 )
                 accepted += 1
             except CommandRejectedError as exc:  # one of two alternatives may be unsupported
@@ -1185,7 +1186,7 @@ class MavrosTransport(VehicleTransport):
 
     def _position_target(self, frame: int, mask: int) -> Any:
         msg = self._i.PositionTarget()
-        self._stamp(msg, "map" if frame == _FRAME_LOCAL_NED else "base_link")
+        self._stamp(msg, "map" if frame == MAV_FRAME_LOCAL_NED else "base_link")
         msg.coordinate_frame = frame
         msg.type_mask = mask
         return msg
@@ -1206,17 +1207,17 @@ class MavrosTransport(VehicleTransport):
         if yaw_rate is not None:
             require_finite("yaw_rate", yaw_rate)
         if frame is TargetFrame.BODY:
-            mav_frame = _FRAME_BODY_NED
+            mav_frame = MAV_FRAME_BODY_NED
         elif frame is TargetFrame.LOCAL:
-            mav_frame = _FRAME_LOCAL_NED
+            mav_frame = MAV_FRAME_LOCAL_NED
         else:
             raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
         self._require_running()
-        mask = _IGNORE_POS | _IGNORE_ACC
+        mask = IGNORE_POS | IGNORE_ACC
         if yaw is None:
-            mask |= _IGNORE_YAW
+            mask |= IGNORE_YAW
         if yaw_rate is None:
-            mask |= _IGNORE_YAW_RATE
+            mask |= IGNORE_YAW_RATE
         msg = self._position_target(mav_frame, mask)
         msg.velocity.x, msg.velocity.y, msg.velocity.z = velocity.x, velocity.y, velocity.z
         msg.yaw = float(yaw) if yaw is not None else 0.0
@@ -1230,10 +1231,12 @@ class MavrosTransport(VehicleTransport):
             raise ValueError(f"send_local_target needs a LocalTarget, got {type(target).__name__}")
         target.position.checked("target")
         self._require_running()
-        frame = _FRAME_BODY_OFFSET_NED if target.frame is TargetFrame.BODY else _FRAME_LOCAL_NED
-        mask = _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW_RATE
+        frame = (
+            MAV_FRAME_BODY_OFFSET_NED if target.frame is TargetFrame.BODY else MAV_FRAME_LOCAL_NED
+        )
+        mask = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW_RATE
         if target.yaw is None:
-            mask |= _IGNORE_YAW
+            mask |= IGNORE_YAW
         msg = self._position_target(frame, mask)
         msg.position.x, msg.position.y, msg.position.z = target.x, target.y, target.z
         msg.yaw = float(target.yaw) if target.yaw is not None else 0.0
@@ -1246,12 +1249,12 @@ class MavrosTransport(VehicleTransport):
                 f"send_global_target needs a GlobalTarget, got {type(target).__name__}"
             )
         self._require_running()
-        mask = _IGNORE_VEL | _IGNORE_ACC | _IGNORE_YAW_RATE
+        mask = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW_RATE
         if target.yaw is None:
-            mask |= _IGNORE_YAW
+            mask |= IGNORE_YAW
         msg = self._i.GlobalPositionTarget()
         self._stamp(msg, "map")
-        msg.coordinate_frame = _FRAME_GLOBAL_INT
+        msg.coordinate_frame = MAV_FRAME_GLOBAL_INT
         msg.type_mask = mask
         msg.latitude, msg.longitude = target.latitude, target.longitude
         msg.altitude = float(target.altitude_amsl)

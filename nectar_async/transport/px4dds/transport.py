@@ -67,6 +67,18 @@ from nectar_async.transport.base import (
     VehicleTransport,
 )
 from nectar_async.transport.common import StreamReader, stream_from
+from nectar_async.transport.mavids import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_DO_GRIPPER,
+    MAV_CMD_DO_REPOSITION,
+    MAV_CMD_DO_SET_ACTUATOR,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    SPEED_TYPE,
+)
 from nectar_async.transport.mavlink.decode import geoid_height
 from nectar_async.transport.mavlink.modes import Px4Modes
 from nectar_async.transport.px4dds import convert
@@ -96,19 +108,9 @@ logger = logging.getLogger(__name__)
 DDS_PREFIX = "px4dds:"
 """``px4dds://?domain=0&instance=0``: PX4 over its uXRCE-DDS bridge."""
 
-CMD_NAV_RETURN_TO_LAUNCH = 20
-CMD_NAV_LAND = 21
-CMD_NAV_TAKEOFF = 22
-CMD_DO_SET_MODE = 176
-CMD_DO_CHANGE_SPEED = 178
-CMD_DO_SET_ACTUATOR = 187
-CMD_DO_REPOSITION = 192
-CMD_DO_GRIPPER = 211
-CMD_COMPONENT_ARM_DISARM = 400
 CMD_SET_GPS_GLOBAL_ORIGIN = 100000
 """PX4's internal VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (what its MAVLink receiver turns
 SET_GPS_GLOBAL_ORIGIN into); PX4 sends no ack for it, the EKF origin shows it."""
-_SPEED_TYPE = {"horizontal": 1.0, "up": 2.0, "down": 3.0}
 
 OUT_TOPICS: Mapping[str, str] = MappingProxyType(
     {
@@ -751,7 +753,7 @@ class Px4DdsTransport(VehicleTransport):
 
     async def _arm_disarm(self, arm: bool, force: bool) -> None:
         await self.send_command(
-            CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, 21196.0 if force else 0.0)
+            MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, 21196.0 if force else 0.0)
         )
         if not await self._wait_state(lambda s: s.armed is arm, 2.5):
             logger.warning("%s accepted, but vehicle_status does not show it yet",
@@ -769,7 +771,7 @@ class Px4DdsTransport(VehicleTransport):
             raise ValueError(f"mode {name!r} has no vehicle_status nav_state to confirm it by")
         params = self._codec.set_mode_params(name)
         deadline = self.clock.monotonic() + timeout
-        await self.send_command(CMD_DO_SET_MODE, params)
+        await self.send_command(MAV_CMD_DO_SET_MODE, params)
         remaining = deadline - self.clock.monotonic()
         if not await self._wait_state(lambda s: s.mode == name and s.connected, remaining):
             current = self.telemetry.state.value
@@ -796,14 +798,14 @@ class Px4DdsTransport(VehicleTransport):
         # PX4 reads param7 as AMSL (there is no MIS_TAKEOFF_ALT to set: no parameters here)
         amsl = self._home_or_origin_amsl() + alt
         nan = math.nan
-        await self.send_command(CMD_NAV_TAKEOFF, (nan, 0.0, 0.0, nan, nan, nan, amsl))
+        await self.send_command(MAV_CMD_NAV_TAKEOFF, (nan, 0.0, 0.0, nan, nan, nan, amsl))
 
     async def command_land(self) -> None:
         nan = math.nan
-        await self.send_command(CMD_NAV_LAND, (0.0, 0.0, 0.0, nan, nan, nan, nan))
+        await self.send_command(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, nan, nan, nan, nan))
 
     async def command_rtl(self) -> None:
-        await self.send_command(CMD_NAV_RETURN_TO_LAUNCH)
+        await self.send_command(MAV_CMD_NAV_RETURN_TO_LAUNCH)
 
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """VEHICLE_CMD_DO_REPOSITION with the change-mode flag (PX4 goes to AUTO.LOITER);
@@ -815,22 +817,22 @@ class Px4DdsTransport(VehicleTransport):
             raise ValueError(f"speed must be > 0 m/s, got {speed}")
         heading = math.nan if target.yaw is None else math.degrees(enu_yaw_to_ned(target.yaw))
         params = (v, 1.0, 0.0, heading, target.latitude, target.longitude, target.altitude_amsl)
-        await self.send_command(CMD_DO_REPOSITION, params)
+        await self.send_command(MAV_CMD_DO_REPOSITION, params)
 
     async def set_actuator(self, index: int, value: float) -> None:
         params = [math.nan] * 7
         params[index - 1] = require_finite("value", value)
         params[6] = 0.0
-        await self.send_command(CMD_DO_SET_ACTUATOR, params)
+        await self.send_command(MAV_CMD_DO_SET_ACTUATOR, params)
 
     async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
-        await self.send_command(CMD_DO_GRIPPER, (float(instance), 1.0 if grab else 0.0))
+        await self.send_command(MAV_CMD_DO_GRIPPER, (float(instance), 1.0 if grab else 0.0))
 
     async def change_speed(self, speed: float, kind: SpeedKind) -> None:
-        if kind not in _SPEED_TYPE:
-            raise ValueError(f"speed kind is one of {sorted(_SPEED_TYPE)}, got {kind!r}")
+        if kind not in SPEED_TYPE:
+            raise ValueError(f"speed kind is one of {sorted(SPEED_TYPE)}, got {kind!r}")
         await self.send_command(
-            CMD_DO_CHANGE_SPEED, (_SPEED_TYPE[kind], require_finite("speed", speed), -1.0, 0.0)
+            MAV_CMD_DO_CHANGE_SPEED, (SPEED_TYPE[kind], require_finite("speed", speed), -1.0, 0.0)
         )
 
     async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:

@@ -1,0 +1,47 @@
+"""MAVLink protocol numbers the transports share: commands, frames, type-mask bits.
+
+The MAVLink transport sends them in COMMAND_LONG / SET_POSITION_TARGET_*, the MAVROS
+transport through ``cmd/command`` and ``setpoint_raw/*`` (PositionTarget uses MAVLink's
+frame numbers and type mask), and the PX4 uXRCE-DDS transport in ``vehicle_command``
+(PX4's VEHICLE_CMD_* are MAVLink's MAV_CMD_* numbers). One definition for all of them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from types import MappingProxyType
+
+# MAV_CMD
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_DO_SET_ACTUATOR = 187
+MAV_CMD_DO_REPOSITION = 192
+MAV_CMD_DO_GRIPPER = 211
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+ARM_FORCE_MAGIC = 21196.0
+"""param2 of COMPONENT_ARM_DISARM that forces arming/disarming."""
+
+SPEED_TYPE: Mapping[str, float] = MappingProxyType({"horizontal": 1.0, "up": 2.0, "down": 3.0})
+"""param1 of DO_CHANGE_SPEED by speed kind."""
+
+# MAV_FRAME
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_BODY_NED = 8
+MAV_FRAME_BODY_OFFSET_NED = 9
+
+# POSITION_TARGET_TYPEMASK (SET_POSITION_TARGET_*, MAVROS PositionTarget)
+IGNORE_POS = 0x1 | 0x2 | 0x4
+IGNORE_VEL = 0x8 | 0x10 | 0x20
+IGNORE_ACC = 0x40 | 0x80 | 0x100
+IGNORE_YAW = 0x400
+IGNORE_YAW_RATE = 0x800
+TYPE_MASK_VELOCITY = IGNORE_POS | IGNORE_ACC
+"""A velocity target (add the yaw bits as given)."""
+TYPE_MASK_POSITION = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW_RATE
+"""A position target (add the yaw bit as given)."""
