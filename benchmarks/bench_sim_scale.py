@@ -1,10 +1,14 @@
 """50 simulated vehicles in one process, real time, one core: tick rate and lag.
 
 Run:  python benchmarks/bench_sim_scale.py [--count 50] [--seconds 20] [--firmware px4]
+          [--link tcp|udp]
 
 Every vehicle streams its firmware's default telemetry to a UDP/TCP socket
 (PX4: the full recorded default set, ~390 msgs/s per vehicle, sent to a local
-port nobody reads, which costs the same sendto()), and half of them fly
+port nobody reads, which costs the same sendto()); ArduPilot vehicles stream what
+nectar's drones ask for (``DEFAULT_STREAM_RATES``) to a TCP client per vehicle in
+another process that reads and discards (``--link tcp``, as in ``bench_scaling.py``)
+or by UDP to a port nobody reads (``--link udp``). Half of them fly
 (armed, taking off, holding) so physics and mode logic run too. Prints the
 achieved tick rate, the tick lag, the CPU share of the tick loop and the
 message rate. Pin it to one core with ``taskset -c 0`` for the strict figure.
@@ -27,14 +31,57 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from nectar_async.sim import Simulator
 from nectar_async.transport.mavlink.transport import DEFAULT_STREAM_RATES
 
+_SINK = """
+import selectors, socket, sys
+base, count = int(sys.argv[1]), int(sys.argv[2])
+sel = selectors.DefaultSelector()
+for i in range(count):
+    s = socket.create_connection(("127.0.0.1", base + 10 * i))
+    s.setblocking(False)
+    sel.register(s, selectors.EVENT_READ)
+print("connected", flush=True)
+while True:
+    for key, _ in sel.select():
+        if not key.fileobj.recv(1 << 16):
+            sys.exit(0)
+"""
 
-async def run(firmware: str, count: int, seconds: float, scale: float) -> dict[str, float]:
+
+def _free_tcp_base(count: int) -> int:
+    import socket
+
+    for base in range(41000, 60000, 1000):
+        try:
+            for i in range(count):
+                with socket.socket() as s:
+                    s.bind(("127.0.0.1", base + 10 * i))
+        except OSError:
+            continue
+        return base
+    raise RuntimeError("no free port range")
+
+
+async def run(
+    firmware: str, count: int, seconds: float, scale: float, link: str = "tcp"
+) -> dict[str, float]:
     kwargs: dict[str, object] = {"boot_time": 0.2, "ekf_time": 0.5, "takeoff_spool_delay": 0.2}
+    base = 0
     if firmware == "px4":
         kwargs.update(udp_local_base_port=0, udp_remote_base_port=39000, telemetry_scale=scale)
+    elif link == "tcp":
+        base = _free_tcp_base(count)
+        kwargs.update(tcp_base_port=base)
     else:
         kwargs.update(tcp_base_port=0, udp_out_base_port=39000)
     async with Simulator(firmware=firmware, count=count, **kwargs) as sim:  # type: ignore[arg-type]
+        sink = None
+        if base:
+            sink = await asyncio.create_subprocess_exec(
+                sys.executable, "-c", _SINK, str(base), str(count),
+                stdout=asyncio.subprocess.PIPE,
+            )  # fmt: skip
+            assert sink.stdout is not None
+            await asyncio.wait_for(sink.stdout.readline(), 60.0)
         await asyncio.sleep(1.0)
         for v in sim.vehicles:
             if firmware == "ardupilot":
@@ -65,6 +112,9 @@ async def run(firmware: str, count: int, seconds: float, scale: float) -> dict[s
         wall = time.perf_counter() - t0
         cpu1 = resource.getrusage(resource.RUSAGE_SELF)
         flying = sum(1 for v in sim.vehicles if not v.landed)
+        if sink is not None:
+            sink.kill()
+            await sink.wait()
         cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
         return {
             "vehicles": count,
@@ -78,6 +128,7 @@ async def run(firmware: str, count: int, seconds: float, scale: float) -> dict[s
             "tick_cpu_share": (st.busy - busy0) / wall,
             "process_cpu_share": cpu / wall,
             "msgs_per_s": (sum(v.sent_packets for v in sim.vehicles) - sent0) / wall,
+            "cpu_us_per_vehicle_tick": 1e6 * cpu / max(1, (st.ticks - ticks0) * count),
         }
 
 
@@ -87,11 +138,12 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--firmware", choices=["px4", "ardupilot", "both"], default="both")
     ap.add_argument("--telemetry-scale", type=float, default=1.0)
+    ap.add_argument("--link", choices=["tcp", "udp"], default="tcp", help="ArduPilot's link")
     a = ap.parse_args()
     fws = ["px4", "ardupilot"] if a.firmware == "both" else [a.firmware]
     ok = True
     for fw in fws:
-        r = asyncio.run(run(fw, a.count, a.seconds, a.telemetry_scale))
+        r = asyncio.run(run(fw, a.count, a.seconds, a.telemetry_scale, a.link))
         print(f"--- {fw}: {r['vehicles']} vehicles ({r['flying']} flying), {r['wall_s']:.1f} s")
         print(f"tick rate        {r['tick_rate_hz']:.2f} Hz (target {r['target_hz']:.0f} Hz)")
         print(f"max tick lag     {r['max_tick_lag_ms']:.1f} ms, overruns {r['overruns']}")
@@ -99,6 +151,7 @@ def main() -> int:
         print(f"tick CPU share   {100 * r['tick_cpu_share']:.1f} % of one core")
         print(f"process CPU      {100 * r['process_cpu_share']:.1f} % of one core")
         print(f"messages sent    {r['msgs_per_s']:.0f} /s")
+        print(f"CPU per vehicle  {r['cpu_us_per_vehicle_tick']:.0f} µs per tick")
         real_time = r["tick_rate_hz"] >= 0.98 * r["target_hz"]
         print(f"real time        {'yes' if real_time else 'NO'}")
         ok = ok and real_time

@@ -24,8 +24,10 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 __all__ = [
+    "ArgsPacker",
     "FastPacker",
     "StreamDecoder",
+    "args_packer",
     "decode_frames",
     "fast_packer",
     "frame",
@@ -34,6 +36,7 @@ __all__ = [
 ]
 
 HEADER = struct.Struct("<BBBBBBBHB")
+_HEADER_TAIL = struct.Struct("<BBBBBBHB")  # the header after its magic byte (the CRC's start)
 _CRC = struct.Struct("<H")
 mcrf4xx: Callable[[bytes, int], int] | None = getattr(mavlink, "mcrf4xx", None)
 """pymavlink's C CRC (fastcrc); None when it is missing (then nothing packs directly)."""
@@ -74,18 +77,47 @@ def packer_for(cls: type[Any]) -> FastPacker | None:
     return packer
 
 
+ArgsPacker = tuple[Callable[[tuple[Any, ...]], bytes], bytes, int]
+"""(payload from the constructor's arguments, CRC extra byte, message id)."""
+
+_ARGS_PACKERS: dict[type[Any], ArgsPacker | None] = {}
+
+
+def args_packer(cls: type[Any]) -> ArgsPacker | None:
+    """How to pack a message of ``cls`` straight from the arguments its constructor
+    takes (every field, in declaration order; numeric arrays as sequences of their full
+    length), without building the message object: the wire reordering is generated
+    once per class. None for classes with string fields (pymavlink packs those)."""
+    if cls in _ARGS_PACKERS:
+        return _ARGS_PACKERS[cls]
+    out: ArgsPacker | None = None
+    try:
+        if "char" not in cls.fieldtypes and cls.ordered_fieldnames:
+            declared = [str(n) for n in cls.fieldnames]
+            width = dict(zip(cls.ordered_fieldnames, map(int, cls.array_lengths), strict=True))
+            items = []
+            for name in cls.ordered_fieldnames:
+                k = declared.index(name)
+                n = width[name]
+                items += [f"a[{k}][{j}]" for j in range(n)] if n else [f"a[{k}]"]
+            src = f"lambda a: pack({', '.join(items)})"
+            fn = eval(src, {"pack": cls.unpacker.pack})  # pymavlink's own field names
+            out = (fn, bytes((cls.crc_extra,)), int(cls.id))
+    except AttributeError:  # not a generated pymavlink message class
+        out = None
+    _ARGS_PACKERS[cls] = out
+    return out
+
+
 def frame(payload: bytes, crc_extra: bytes, mid: int, seq: int, src: int, comp: int) -> bytes:
     """An unsigned MAVLink 2 frame around a packed payload (trailing zeros trimmed)."""
-    plen = len(payload)
-    while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 trims trailing zeros
-        plen -= 1
-    if plen != len(payload):
-        payload = payload[:plen]
-    header = HEADER.pack(253, plen, 0, 0, seq, src, comp, mid & 0xFFFF, mid >> 16)
+    if payload[-1] == 0:  # MAVLink 2 trims trailing zeros (keeping one byte)
+        payload = payload.rstrip(b"\0") or b"\0"
+    header = _HEADER_TAIL.pack(len(payload), 0, 0, seq, src, comp, mid & 0xFFFF, mid >> 16)
     crc16 = mcrf4xx
     assert crc16 is not None
-    crc = crc16(crc_extra, crc16(payload, crc16(header[1:], 0xFFFF)))
-    return b"".join((header, payload, _CRC.pack(crc)))
+    crc = crc16(crc_extra, crc16(payload, crc16(header, 0xFFFF)))
+    return b"\xfd" + header + payload + _CRC.pack(crc)
 
 
 def pack_message(msg: Any, seq: int, src: int, comp: int) -> bytes | None:

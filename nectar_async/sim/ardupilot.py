@@ -214,7 +214,7 @@ class ArduCopter(Autopilot):
     def wp_speed(self) -> float:
         return self.params.first(("WP_SPD", 1.0), ("WPNAV_SPEED", 0.01), default=10.0)
 
-    def limits(self) -> Limits:
+    def compute_limits(self) -> Limits:
         pf = self.params.first
         sh = self.speed_override or pf(("WP_SPD", 1.0), ("WPNAV_SPEED", 0.01), default=10.0)
         up = self.climb_override or pf(("WP_SPD_UP", 1.0), ("WPNAV_SPEED_UP", 0.01), default=2.5)

@@ -38,6 +38,9 @@ log = logging.getLogger(__name__)
 
 Msg = Any  # a pymavlink MAVLink_message
 Emit = Callable[[Msg], None]
+Fields = tuple[Any, ...]  # a message's constructor arguments, in declaration order
+EmitFields = Callable[[type[Msg], Fields], None]
+_NO_REPR = (0.0, 0.0, 0.0, 0.0)  # ATTITUDE_QUATERNION.repr_offset_q: none
 
 # MAV_RESULT
 ACCEPTED = 0
@@ -260,6 +263,10 @@ class Autopilot:
         self.battery = 100.0
         self.streams: dict[int, Stream] = {}
         self.builders: dict[int, Callable[[], Msg | list[Msg] | None]] = self._builders()
+        self.field_builders = self._field_builders()
+        self.emit_fields: EmitFields | None = None
+        """Set by the vehicle: sends a message given as its class and constructor
+        arguments (streams in :meth:`_field_builders` go this way when set)."""
         self._param_queue: list[int] = []
         self._param_hash_pending = False
         self._statustext_id = 0
@@ -745,7 +752,31 @@ class Autopilot:
 
     # -------------------------------------------------------------- per tick
     def limits(self) -> Limits:
+        """The controller limits now: :meth:`compute_limits`, recomputed only when a
+        parameter, a speed override or :meth:`limits_key` changed (it is asked for every
+        tick and reads half a dozen parameters)."""
+        key = (
+            self.params.version,
+            self.speed_override,
+            self.climb_override,
+            self.descent_override,
+            self.limits_key(),
+        )
+        cached = self._limits_cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        lim = self.compute_limits()
+        self._limits_cache = (key, lim)
+        return lim
+
+    _limits_cache: tuple[tuple[object, ...], Limits] | None = None
+
+    def compute_limits(self) -> Limits:
         return Limits()
+
+    def limits_key(self) -> object:
+        """Whatever else (besides parameters and overrides) the limits depend on."""
+        return None
 
     def update_mode(self, dt: float) -> None:
         raise NotImplementedError
@@ -830,6 +861,14 @@ class Autopilot:
                 st.next_due = now + st.interval
 
     def _send_built(self, mid: int) -> None:
+        ef = self.emit_fields
+        if ef is not None:
+            fb = self.field_builders.get(mid)
+            if fb is not None:
+                args = fb[1]()
+                if args is not None:
+                    ef(fb[0], args)
+                return
         b = self.builders.get(mid)
         if b is None:
             return
@@ -844,6 +883,19 @@ class Autopilot:
 
     def send_message_now(self, mid: int) -> None:
         self._send_built(mid)
+
+    def _field_builders(self) -> dict[int, tuple[type[Msg], Callable[[], Fields | None]]]:
+        """The busiest streams, as the constructor arguments of their message (sent
+        through :attr:`emit_fields` without a message object; :meth:`_builders` has the
+        same messages as objects, built from these)."""
+        return {
+            30: (mav.MAVLink_attitude_message, self.fields_attitude),
+            31: (mav.MAVLink_attitude_quaternion_message, self.fields_attitude_quaternion),
+            32: (mav.MAVLink_local_position_ned_message, self.fields_local_position_ned),
+            33: (mav.MAVLink_global_position_int_message, self.fields_global_position_int),
+            74: (mav.MAVLink_vfr_hud_message, self.fields_vfr_hud),
+            245: (mav.MAVLink_extended_sys_state_message, self.fields_extended_sys_state),
+        }
 
     def _builders(self) -> dict[int, Callable[[], Msg | list[Msg] | None]]:
         return {
@@ -925,11 +977,12 @@ class Autopilot:
             0, 0, 0, 32767, volts, self.current_ca(), used, used // 2, int(self.battery), 0, 1
         )
 
-    def msg_attitude(self) -> Msg:
+    def fields_attitude(self) -> Fields:
         b = self.body
-        return mav.MAVLink_attitude_message(
-            self.boot_ms(), b.roll, b.pitch, b.psi, 0.0, 0.0, b.yaw_rate_now
-        )
+        return self.boot_ms(), b.roll, b.pitch, b.psi, 0.0, 0.0, b.yaw_rate_now
+
+    def msg_attitude(self) -> Msg:
+        return mav.MAVLink_attitude_message(*self.fields_attitude())
 
     def quaternion(self) -> tuple[float, float, float, float]:
         b = self.body
@@ -943,33 +996,38 @@ class Autopilot:
             cr * cp * sy - sr * sp * cy,
         )
 
-    def msg_attitude_quaternion(self) -> Msg:
+    def fields_attitude_quaternion(self) -> Fields:
         q = self.quaternion()
-        return mav.MAVLink_attitude_quaternion_message(
-            self.boot_ms(), q[0], q[1], q[2], q[3], 0.0, 0.0, self.body.yaw_rate_now
-        )
+        return self.boot_ms(), q[0], q[1], q[2], q[3], 0.0, 0.0, self.body.yaw_rate_now, _NO_REPR
+
+    def msg_attitude_quaternion(self) -> Msg:
+        return mav.MAVLink_attitude_quaternion_message(*self.fields_attitude_quaternion())
 
     def local_position_valid(self) -> bool:
         return self.ekf_ready()
 
-    def msg_local_position_ned(self) -> Msg | None:
+    def fields_local_position_ned(self) -> Fields | None:
         if not self.local_position_valid():
             return None
         x, y, z = self.est_ned()
         ve, vn, vu = self.body.est_vel
-        return mav.MAVLink_local_position_ned_message(self.boot_ms(), x, y, z, vn, ve, -vu)
+        return self.boot_ms(), x, y, z, vn, ve, -vu
+
+    def msg_local_position_ned(self) -> Msg | None:
+        f = self.fields_local_position_ned()
+        return None if f is None else mav.MAVLink_local_position_ned_message(*f)
 
     def global_position_valid(self) -> bool:
         return self.opts.gps or self.origin_set
 
-    def msg_global_position_int(self) -> Msg | None:
+    def fields_global_position_int(self) -> Fields | None:
         if not self.global_position_valid():
             return None
         lat, lon = self.lat_lon()
         b = self.body
         ve, vn, vu = b.est_vel
         hdg = int(math.degrees(b.psi) % 360.0 * 100) % 36000
-        return mav.MAVLink_global_position_int_message(
+        return (
             self.boot_ms(),
             round(lat * 1e7),
             round(lon * 1e7),
@@ -980,6 +1038,10 @@ class Autopilot:
             round(-vu * 100),
             hdg,
         )
+
+    def msg_global_position_int(self) -> Msg | None:
+        f = self.fields_global_position_int()
+        return None if f is None else mav.MAVLink_global_position_int_message(*f)
 
     def gps_fix_type(self) -> int:
         return 3
@@ -1060,9 +1122,9 @@ class Autopilot:
             return 0
         return 0 if self.body.on_ground else 50
 
-    def msg_vfr_hud(self) -> Msg:
+    def fields_vfr_hud(self) -> Fields:
         b = self.body
-        return mav.MAVLink_vfr_hud_message(
+        return (
             self.airspeed(),
             math.hypot(b.vx, b.vy),
             int(math.degrees(b.psi) % 360.0),
@@ -1071,6 +1133,9 @@ class Autopilot:
             b.vz,
         )
 
+    def msg_vfr_hud(self) -> Msg:
+        return mav.MAVLink_vfr_hud_message(*self.fields_vfr_hud())
+
     def airspeed(self) -> float:
         b = self.body
         return math.hypot(b.vx - b.wind[0], b.vy - b.wind[1])
@@ -1078,8 +1143,11 @@ class Autopilot:
     def vtol_state(self) -> int:
         return 0
 
+    def fields_extended_sys_state(self) -> Fields:
+        return self.vtol_state(), self.landed_state
+
     def msg_extended_sys_state(self) -> Msg:
-        return mav.MAVLink_extended_sys_state_message(self.vtol_state(), self.landed_state)
+        return mav.MAVLink_extended_sys_state_message(*self.fields_extended_sys_state())
 
     def rangefinder_enabled(self) -> bool:
         return self.opts.rangefinder

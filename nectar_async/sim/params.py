@@ -113,11 +113,15 @@ class ParamStore:
         self.encoding = encoding
         self._list: list[Param] = []
         self._by_name: dict[str, int] = {}
+        self.version = 0
+        """Bumped by every change made through the store (values derived from parameters
+        each tick are cached against it)."""
         for name, ptype, value in table:
             self.add(name, ptype, value)
 
     # --- container -----------------------------------------------------
     def add(self, name: str, ptype: int, value: float | int) -> None:
+        self.version += 1
         if name in self._by_name:
             self._list[self._by_name[name]].value = coerce(ptype, value)
             return
@@ -126,6 +130,7 @@ class ParamStore:
 
     def rename(self, old: str, new: str, scale: float = 1.0, ptype: int | None = None) -> None:
         """Rename in place (same index), rescaling the value."""
+        self.version += 1
         idx = self._by_name.pop(old)
         p = self._list[idx]
         p.name = new
@@ -158,6 +163,7 @@ class ParamStore:
     def set(self, name: str, value: float | int) -> Param:
         p = self._list[self._by_name[name]]
         p.value = coerce(p.ptype, value)
+        self.version += 1
         return p
 
     def index_of(self, name: str) -> int:

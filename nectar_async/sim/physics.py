@@ -31,9 +31,10 @@ def _flat(_x: float, _y: float) -> float:
     return 0.0
 
 
-@dataclass
+@dataclass(frozen=True, slots=True)
 class Limits:
-    """Controller limits in SI units (set from the firmware's parameters)."""
+    """Controller limits in SI units (set from the firmware's parameters; shared, so
+    immutable)."""
 
     speed_h: float = 5.0
     speed_up: float = 2.5

@@ -184,7 +184,10 @@ class Px4(Autopilot):
         super().statustext(severity, text + "\t")
 
     # ----------------------------------------------------------- params view
-    def limits(self) -> Limits:
+    def limits_key(self) -> object:
+        return self.main
+
+    def compute_limits(self) -> Limits:
         sh = self.p("MPC_XY_CRUISE", 5.0)
         if self.speed_override and self.main == MAIN_AUTO:
             sh = self.speed_override

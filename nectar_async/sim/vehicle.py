@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from nectar_async.mavcodec import pack_message
+from nectar_async.mavcodec import args_packer, frame, pack_message
 
 from . import ardupilot, px4
 from .autopilot import Autopilot
@@ -126,6 +126,7 @@ class SimVehicle:
             self.sensor_faults,
             self.command_faults,
         )
+        ap.emit_fields = self._emit_fields
         return ap
 
     async def start(self, now: float) -> None:
@@ -224,27 +225,52 @@ class SimVehicle:
         self._send(msg, self._mav)
 
     def _send(self, msg: Any, enc: Any) -> None:
-        now = self._now()
+        loop = self._loop
+        now = loop.time() if loop is not None else 0.0
         if now < self.offline_until:
             return
         buf = None
-        if not enc.signing.sign_outgoing:  # unsigned scalar messages: packed directly
+        if not enc.signing.sign_outgoing:  # unsigned messages: packed directly
             buf = pack_message(msg, enc.seq, enc.srcSystem, enc.srcComponent)
         if buf is None:
             buf = msg.pack(enc)
         enc.seq = (enc.seq + 1) & 0xFF
+        self._out(buf, now, msg, enc)
+
+    def _emit_fields(self, cls: type[Any], args: tuple[Any, ...]) -> None:
+        """A message given as its class and constructor arguments (the busiest streams):
+        packed from the arguments; the object is built only for a signed link or an
+        in-process listener."""
+        enc = self._mav
+        packer = args_packer(cls)
+        if packer is None or self._listeners or enc.signing.sign_outgoing:
+            self._send(cls(*args), enc)
+            return
+        loop = self._loop
+        now = loop.time() if loop is not None else 0.0
+        if now < self.offline_until:
+            return
+        pack, crc_extra, mid = packer
+        buf = frame(pack(args), crc_extra, mid, enc.seq, enc.srcSystem, enc.srcComponent)
+        enc.seq = (enc.seq + 1) & 0xFF
+        self._out(buf, now, None, enc)
+
+    def _out(self, buf: bytes, now: float, msg: Any, enc: Any) -> None:
+        """A packed message past the link faults to the listeners and the link."""
         lf = self.link_faults
-        if lf.in_outage(now):
+        if now < lf.outage_until:
             return
         if lf.downlink_loss > 0 and self.rng.random() < lf.downlink_loss:
             return
         for listener in self._listeners:
             listener(msg, enc.srcSystem, enc.srcComponent)
-        d = lf.delay(self.rng)
-        if d > 0 and self._loop is not None:
-            self._loop.call_later(d, self._write, buf)
-        else:
-            self._write(buf)
+        if lf.latency > 0.0 or lf.jitter > 0.0:
+            d = lf.delay(self.rng)
+            loop = self._loop
+            if d > 0 and loop is not None:
+                loop.call_later(d, self._write, buf)
+                return
+        self._write(buf)
 
     def _write(self, buf: bytes) -> None:
         self.sent_packets += 1

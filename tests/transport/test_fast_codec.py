@@ -257,3 +257,28 @@ def test_feed_splits_garbage_and_signed_or_text_frames_like_pymavlink() -> None:
         for a, b in zip(got, expected, strict=True):
             _same(a, b)
         assert conn.stats().malformed > 0
+
+
+def test_args_packer_matches_pymavlink_for_every_numeric_message() -> None:
+    """The simulator's busiest streams are packed from constructor arguments (no message
+    object): the same frame as pymavlink's, for every message without strings."""
+    from nectar_async.mavcodec import args_packer, frame
+
+    rng = random.Random(9)
+    checked = 0
+    for cls in _all_classes():
+        packer = args_packer(cls)
+        if "char" in cls.fieldtypes:
+            assert packer is None, cls.__name__
+            continue
+        assert packer is not None, cls.__name__
+        pack, crc_extra, mid = packer
+        for zeros in (False, True):
+            msg = _any_message(cls, rng, zeros)
+            args = tuple(getattr(msg, name) for name in cls.fieldnames)  # declaration order
+            enc = mavlink.MAVLink(None, srcSystem=rng.randint(1, 255), srcComponent=1)
+            enc.seq = rng.randint(0, 255)
+            got = frame(pack(args), crc_extra, mid, enc.seq, enc.srcSystem, 1)
+            assert got == bytes(msg.pack(enc)), cls.__name__
+        checked += 1
+    assert checked > 150

@@ -1,0 +1,47 @@
+"""The simulator's busiest streams leave as constructor arguments (no message object);
+what goes on the wire is what the message builders make, packed as pymavlink packs it."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
+from simharness import Harness
+
+
+@pytest.mark.parametrize("firmware", ["ardupilot", "px4"])
+def test_field_streams_send_what_the_builders_make(firmware: str) -> None:
+    h = Harness(firmware)
+    h.run(2.0)  # booted, EKF ready: position streams valid
+    ap = h.ap
+    ap.body.vx, ap.body.vy, ap.body.psi = 1.25, -0.5, 0.7  # non-trivial values
+    assert ap.emit_fields is not None
+    assert set(ap.field_builders) >= {30, 32, 33}  # ATTITUDE, LOCAL/GLOBAL position
+    enc = mav.MAVLink(None, srcSystem=ap.sysid, srcComponent=1)
+    for mid, (cls, fields) in ap.field_builders.items():
+        args = fields()
+        assert args is not None, cls.__name__
+        assert len(args) == len(cls.fieldnames), cls.__name__  # every field, in order
+        n = len(h.out)
+        built: list[bytes] = []
+        h.v._write = built.append  # type: ignore[method-assign]
+        ap.send_message_now(mid)
+        h.v._write = h._capture  # type: ignore[method-assign]
+        (buf,) = built
+        want = cls(*args)  # the object builder's message from the same state
+        enc.seq = buf[4]
+        assert buf == bytes(want.pack(enc)), cls.__name__
+        assert type(ap.builders[mid]()) is cls
+        assert len(h.out) == n
+
+
+def test_listeners_still_get_message_objects() -> None:
+    h = Harness("ardupilot")
+    h.run(2.0)
+    seen: list[Any] = []
+    h.v.add_listener(lambda m, src, comp: seen.append(m))
+    n = len(h.out)
+    h.ap.send_message_now(30)
+    assert [m.get_type() for m in seen] == ["ATTITUDE"]
+    assert [m.get_type() for m in h.out[n:]] == ["ATTITUDE"]  # and it went on the wire
