@@ -157,12 +157,18 @@ class Connection:
             try:
                 state = await transport.wait_heartbeat(self._timeout)
             except (TimeoutError, NotConnectedError) as exc:
+                from nectar_async.transport.mavlink import PymavlinkTransport
+
                 stats = transport.link_stats()
-                heard = (
-                    f"received {stats.received} MAVLink message(s) but no autopilot heartbeat"
-                    if stats.received
-                    else "heard nothing at all"
-                )
+                if isinstance(transport, PymavlinkTransport):
+                    heard = (
+                        f"received {stats.received} MAVLink message(s) but no autopilot heartbeat"
+                        if stats.received
+                        else "heard nothing at all"
+                    )
+                else:  # DDS / ROS: topics, and the transport says which one it waited for
+                    got = f"received {stats.received} message(s)" if stats.received else ""
+                    heard = f"{got or 'heard nothing'}: {exc}"
                 raise NotConnectedError(
                     f"no autopilot heartbeat from {self.url} within {self._timeout:.1f} s "
                     f"({heard}); check the URL, that the vehicle or simulator is running, "

@@ -342,3 +342,18 @@ async def test_nobody_on_the_domain_is_a_clear_timeout() -> None:
     with pytest.raises(ValueError, match="PX4's"):
         async with connect(f"px4dds://?domain={d}", firmware="ardupilot", timeout=0.5):
             pass
+
+
+@pytest.mark.timeout(60)
+async def test_connect_timeout_names_what_dds_waited_for() -> None:
+    """Nothing on the domain: connect() says which topic it waited for (not MAVLink)."""
+    from nectar_async.errors import NotConnectedError
+    from nectar_async.vehicle import connect
+
+    d = dds_domain()
+    with pytest.raises(NotConnectedError) as info:
+        async with connect(f"px4dds://?domain={d}&instance=7", timeout=1.0):
+            pass
+    text = str(info.value)
+    assert "vehicle_status" in text and "heard nothing" in text, text
+    assert "MAVLink" not in text, text
