@@ -229,7 +229,14 @@ class ArduCopter(Autopilot):
         return self.p("RNGFND1_TYPE") != 0
 
     def rangefinder_limits_cm(self) -> tuple[int, int, int]:
-        return int(self.p("RNGFND1_MIN", 0.2) * 100), int(self.p("RNGFND1_MAX", 10.0) * 100), 4
+        version = self.params.version
+        hit = self._rangefinder_limits
+        if hit is None or hit[0] != version:
+            mn, mx = int(self.p("RNGFND1_MIN", 0.2) * 100), int(self.p("RNGFND1_MAX", 10.0) * 100)
+            hit = self._rangefinder_limits = (version, (mn, mx, 4))
+        return hit[1]
+
+    _rangefinder_limits: tuple[int, tuple[int, int, int]] | None = None
 
     def on_param_changed(self, name: str) -> None:
         if name == "RNGFND1_TYPE" and self.p("RNGFND1_TYPE") != 0:

@@ -40,7 +40,7 @@ Msg = Any  # a pymavlink MAVLink_message
 Emit = Callable[[Msg], None]
 Fields = tuple[Any, ...]  # a message's constructor arguments, in declaration order
 EmitFields = Callable[[type[Msg], Fields], None]
-_NO_REPR = (0.0, 0.0, 0.0, 0.0)  # ATTITUDE_QUATERNION.repr_offset_q: none
+_ZERO_Q = (0.0, 0.0, 0.0, 0.0)  # an unset quaternion field (repr_offset_q, a sensor's)
 
 # MAV_RESULT
 ACCEPTED = 0
@@ -866,7 +866,10 @@ class Autopilot:
             fb = self.field_builders.get(mid)
             if fb is not None:
                 args = fb[1]()
-                if args is not None:
+                if isinstance(args, list):  # several messages (one per sensor)
+                    for a in args:
+                        ef(fb[0], a)
+                elif args is not None:
                     ef(fb[0], args)
                 return
         b = self.builders.get(mid)
@@ -884,7 +887,9 @@ class Autopilot:
     def send_message_now(self, mid: int) -> None:
         self._send_built(mid)
 
-    def _field_builders(self) -> dict[int, tuple[type[Msg], Callable[[], Fields | None]]]:
+    def _field_builders(
+        self,
+    ) -> dict[int, tuple[type[Msg], Callable[[], Fields | list[Fields] | None]]]:
         """The busiest streams, as the constructor arguments of their message (sent
         through :attr:`emit_fields` without a message object; :meth:`_builders` has the
         same messages as objects, built from these)."""
@@ -894,6 +899,7 @@ class Autopilot:
             32: (mav.MAVLink_local_position_ned_message, self.fields_local_position_ned),
             33: (mav.MAVLink_global_position_int_message, self.fields_global_position_int),
             74: (mav.MAVLink_vfr_hud_message, self.fields_vfr_hud),
+            132: (mav.MAVLink_distance_sensor_message, self.fields_distance_sensor),
             245: (mav.MAVLink_extended_sys_state_message, self.fields_extended_sys_state),
         }
 
@@ -998,7 +1004,7 @@ class Autopilot:
 
     def fields_attitude_quaternion(self) -> Fields:
         q = self.quaternion()
-        return self.boot_ms(), q[0], q[1], q[2], q[3], 0.0, 0.0, self.body.yaw_rate_now, _NO_REPR
+        return self.boot_ms(), q[0], q[1], q[2], q[3], 0.0, 0.0, self.body.yaw_rate_now, _ZERO_Q
 
     def msg_attitude_quaternion(self) -> Msg:
         return mav.MAVLink_attitude_quaternion_message(*self.fields_attitude_quaternion())
@@ -1156,8 +1162,8 @@ class Autopilot:
         """(min_cm, max_cm, type)."""
         return 0, 10000, 0
 
-    def msg_distance_sensor(self) -> list[Msg] | None:
-        out: list[Msg] = []
+    def fields_distance_sensor(self) -> list[Fields] | None:
+        out: list[Fields] = []
         ms = self.boot_ms()
         if self.opts.rangefinder and self.rangefinder_enabled():
             mn, mx, typ = self.rangefinder_limits_cm()
@@ -1171,30 +1177,19 @@ class Autopilot:
                 d += self.rng.choice((-1.0, 1.0)) * self.rng.uniform(lo, hi)
             cm = round(d * 100)
             cm = 0 if cm < mn else min(cm, mx + 1)
-            out.append(
-                mav.MAVLink_distance_sensor_message(ms, mn, mx, cm, typ, 0, 25, 0, 0, 0, [0] * 4, 0)
-            )
+            out.append((ms, mn, mx, cm, typ, 0, 25, 0, 0, 0, _ZERO_Q, 0))
         for ps in self.opts.proximity:
             rng = self.proximity_range(ps.orientation, ps.max_range)
             mn, mx = int(ps.min_range * 100), int(ps.max_range * 100)
             cm = mx + 1 if rng is None else max(mn, round(rng * 100))
             out.append(
-                mav.MAVLink_distance_sensor_message(
-                    ms,
-                    mn,
-                    mx,
-                    cm,
-                    ps.sensor_type,
-                    ps.sensor_id,
-                    ps.orientation,
-                    0,
-                    0,
-                    0,
-                    [0] * 4,
-                    0,
-                )
+                (ms, mn, mx, cm, ps.sensor_type, ps.sensor_id, ps.orientation, 0, 0, 0, _ZERO_Q, 0)
             )
         return out or None
+
+    def msg_distance_sensor(self) -> list[Msg] | None:
+        f = self.fields_distance_sensor()
+        return None if f is None else [mav.MAVLink_distance_sensor_message(*a) for a in f]
 
     def proximity_range(self, orientation: int, max_range: float) -> float | None:
         b = self.body

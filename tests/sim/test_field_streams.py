@@ -12,7 +12,7 @@ from simharness import Harness
 
 @pytest.mark.parametrize("firmware", ["ardupilot", "px4"])
 def test_field_streams_send_what_the_builders_make(firmware: str) -> None:
-    h = Harness(firmware)
+    h = Harness(firmware, rangefinder=True)
     h.run(2.0)  # booted, EKF ready: position streams valid
     ap = h.ap
     ap.body.vx, ap.body.vy, ap.body.psi = 1.25, -0.5, 0.7  # non-trivial values
@@ -20,19 +20,23 @@ def test_field_streams_send_what_the_builders_make(firmware: str) -> None:
     assert set(ap.field_builders) >= {30, 32, 33}  # ATTITUDE, LOCAL/GLOBAL position
     enc = mav.MAVLink(None, srcSystem=ap.sysid, srcComponent=1)
     for mid, (cls, fields) in ap.field_builders.items():
-        args = fields()
-        assert args is not None, cls.__name__
-        assert len(args) == len(cls.fieldnames), cls.__name__  # every field, in order
+        got = fields()
+        assert got is not None, cls.__name__
+        many = got if isinstance(got, list) else [got]  # DISTANCE_SENSOR: one per sensor
+        for args in many:
+            assert len(args) == len(cls.fieldnames), cls.__name__  # every field, in order
         n = len(h.out)
         built: list[bytes] = []
         h.v._write = built.append  # type: ignore[method-assign]
         ap.send_message_now(mid)
         h.v._write = h._capture  # type: ignore[method-assign]
-        (buf,) = built
-        want = cls(*args)  # the object builder's message from the same state
-        enc.seq = buf[4]
-        assert buf == bytes(want.pack(enc)), cls.__name__
-        assert type(ap.builders[mid]()) is cls
+        assert len(built) == len(many), cls.__name__
+        for buf, args in zip(built, many, strict=True):
+            want = cls(*args)  # the object builder's message from the same state
+            enc.seq = buf[4]
+            assert buf == bytes(want.pack(enc)), cls.__name__
+        objects = ap.builders[mid]()
+        assert all(type(m) is cls for m in (objects if isinstance(objects, list) else [objects]))
         assert len(h.out) == n
 
 
