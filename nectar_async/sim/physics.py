@@ -67,7 +67,7 @@ class Guidance:
     z_rate: float | None = None
 
 
-@dataclass
+@dataclass(slots=True)
 class Body:
     x: float = 0.0
     y: float = 0.0

@@ -253,7 +253,11 @@ class SimVehicle:
         pack, crc_extra, mid = packer
         buf = frame(pack(args), crc_extra, mid, enc.seq, enc.srcSystem, enc.srcComponent)
         enc.seq = (enc.seq + 1) & 0xFF
-        self._out(buf, now, None, enc)
+        lf = self.link_faults
+        if lf.downlink_loss > 0.0 or lf.latency > 0.0 or lf.jitter > 0.0 or now < lf.outage_until:
+            self._out(buf, now, None, enc)
+        else:  # a clean link (the default): straight out
+            self._write(buf)
 
     def _out(self, buf: bytes, now: float, msg: Any, enc: Any) -> None:
         """A packed message past the link faults to the listeners and the link."""
