@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import math
 import os
 import resource
@@ -83,6 +84,7 @@ async def run(
             assert sink.stdout is not None
             await asyncio.wait_for(sink.stdout.readline(), 60.0)
         await asyncio.sleep(1.0)
+        gc.freeze()  # as the simulator's command line does once it runs
         for v in sim.vehicles:
             if firmware == "ardupilot":
                 # the streams nectar's drones ask for (ArduPilot sends none by default)
