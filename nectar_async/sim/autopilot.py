@@ -40,6 +40,7 @@ Msg = Any  # a pymavlink MAVLink_message
 Emit = Callable[[Msg], None]
 Fields = tuple[Any, ...]  # a message's constructor arguments, in declaration order
 EmitFields = Callable[[type[Msg], Fields], None]
+_NO_COVARIANCE = (math.nan,) + (0.0,) * 20  # a covariance whose first element says "unknown"
 _ZERO_Q = (0.0, 0.0, 0.0, 0.0)  # an unset quaternion field (repr_offset_q, a sensor's)
 
 # MAV_RESULT
@@ -899,6 +900,8 @@ class Autopilot:
             32: (mav.MAVLink_local_position_ned_message, self.fields_local_position_ned),
             33: (mav.MAVLink_global_position_int_message, self.fields_global_position_int),
             74: (mav.MAVLink_vfr_hud_message, self.fields_vfr_hud),
+            105: (mav.MAVLink_highres_imu_message, self.fields_highres_imu),
+            331: (mav.MAVLink_odometry_message, self.fields_odometry),
             132: (mav.MAVLink_distance_sensor_message, self.fields_distance_sensor),
             245: (mav.MAVLink_extended_sys_state_message, self.fields_extended_sys_state),
         }
@@ -1254,12 +1257,15 @@ class Autopilot:
             self.body.agl(),
         )
 
-    def msg_highres_imu(self) -> Msg:
+    def fields_highres_imu(self) -> Fields:
         b = self.body
-        return mav.MAVLink_highres_imu_message(
+        return (
             self.boot_us(), 0.0, 0.0, -9.81, 0.0, 0.0, b.yaw_rate_now, 0.2, 0.0, 0.4,
-            1013.0, 0.0, self.amsl(), 25.0, 0x1FFF,
+            1013.0, 0.0, self.amsl(), 25.0, 0x1FFF, 0,
         )  # fmt: skip
+
+    def msg_highres_imu(self) -> Msg:
+        return mav.MAVLink_highres_imu_message(*self.fields_highres_imu())
 
     def msg_estimator_status(self) -> Msg:
         flags = 0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20 if self.ekf_ready() else 0x1
@@ -1270,7 +1276,7 @@ class Autopilot:
     def msg_system_time(self) -> Msg:
         return mav.MAVLink_system_time_message(int(time.time() * 1e6), self.boot_ms())
 
-    def msg_odometry(self) -> Msg | None:
+    def fields_odometry(self) -> Fields | None:
         if not self.local_position_valid():
             return None
         x, y, z = self.est_ned()
@@ -1280,10 +1286,14 @@ class Autopilot:
         ve, vn, vu = b.est_vel
         fwd = vn * c + ve * s
         right = -vn * s + ve * c
-        return mav.MAVLink_odometry_message(
-            self.boot_us(), 1, 12, x, y, z, list(q), fwd, right, -vu, 0.0, 0.0,
-            b.yaw_rate_now, [math.nan] + [0.0] * 20, [math.nan] + [0.0] * 20, 0, 1, 100,
+        return (
+            self.boot_us(), 1, 12, x, y, z, q, fwd, right, -vu, 0.0, 0.0,
+            b.yaw_rate_now, _NO_COVARIANCE, _NO_COVARIANCE, 0, 1, 100,
         )  # fmt: skip
+
+    def msg_odometry(self) -> Msg | None:
+        f = self.fields_odometry()
+        return None if f is None else mav.MAVLink_odometry_message(*f)
 
     def msg_servo_output_raw(self) -> Msg:
         pwm = 1500 if self.armed and not self.body.on_ground else (1100 if self.armed else 1000)
