@@ -284,10 +284,14 @@ class Simulator:
                 if v.udp_remote_port:
                     line += f" (+ UDP out to 127.0.0.1:{v.udp_remote_port})"
             else:
+                to = (
+                    f"to 127.0.0.1:{v.udp_remote_port}"
+                    if v.udp_remote_port
+                    else "to whoever sends to it first"
+                )
                 line = (
-                    f"vehicle {v.sysid}: PX4 sending from udp 127.0.0.1:{v.udp_port} to "
-                    f"127.0.0.1:{v.udp_remote_port} -> connect with {v.mavsdk_address} "
-                    f"(pymavlink {v.connection_string})"
+                    f"vehicle {v.sysid}: PX4 sending from udp 127.0.0.1:{v.udp_port} {to} "
+                    f"-> connect with {v.mavsdk_address} (pymavlink {v.connection_string})"
                 )
             out.append(line)
         for b in self.dds_bridges:

@@ -306,3 +306,13 @@ def test_a_takeoff_before_the_auto_disarm_cancels_it() -> None:
     assert h.cmd(22, *([float("nan")] * 7)) == 0  # take off again at once
     h.run(6.0)
     assert h.v.armed and not h.v.landed
+
+
+def test_describe_says_where_each_vehicle_sends() -> None:
+    """A PX4 with no remote port answers whoever talks first: the line says so (it
+    printed "127.0.0.1:None")."""
+    waits = Simulator(firmware="px4", udp_local_base_port=0, udp_remote_base_port=None)
+    (line,) = waits.describe()
+    assert "None" not in line and "whoever sends to it first" in line
+    remote = Simulator(firmware="px4", udp_local_base_port=0, udp_remote_base_port=14999)
+    assert "to 127.0.0.1:14999" in remote.describe()[0]
