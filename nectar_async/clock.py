@@ -5,7 +5,10 @@ calls ``time.monotonic``, ``anyio.sleep`` or ``anyio.fail_after`` directly: each
 asks the clock it was given, so one clock drives a whole vehicle.
 
 * :data:`system_clock` (:class:`SystemClock`) is the real one, the default
-  everywhere;
+  everywhere. Under asyncio, tasks sleeping until the *same* deadline share one timer
+  and wake in one turn of the event loop: the 100 Hz loops of many vehicles keep their
+  deadlines on a shared grid (:func:`grid_tick`), so N vehicles cost one wake-up per
+  period, not N;
 * :class:`ManualClock` is time that only moves when told to (or, with
   ``autojump``, when something sleeps): the sequencer and navigator are tested on
   it without real time passing.
@@ -18,6 +21,7 @@ import heapq
 import itertools
 import math
 import time
+import weakref
 from collections.abc import Awaitable, Callable, Generator
 from contextlib import AbstractContextManager, contextmanager
 from typing import Protocol, runtime_checkable
@@ -25,7 +29,7 @@ from typing import Protocol, runtime_checkable
 import anyio
 import anyio.lowlevel
 
-__all__ = ["Clock", "ManualClock", "SystemClock", "system_clock"]
+__all__ = ["Clock", "ManualClock", "SystemClock", "grid_tick", "system_clock"]
 
 
 @runtime_checkable
@@ -63,8 +67,52 @@ def _sleep(seconds: float) -> Awaitable[None]:
     return anyio.sleep(seconds)
 
 
+def grid_tick(now: float, period: float) -> int:
+    """The index of the first deadline strictly after ``now`` on the grid of ``period``
+    (deadline ``k`` is at ``k * period`` on the clock).
+
+    Loops of the same period that schedule their deadlines as ``k * period`` (``k``
+    counting up from here) share them exactly, whenever each one started.
+    """
+    return math.floor(now / period) + 1
+
+
+_Waiters = dict[float, list["asyncio.Future[None]"]]
+_shared_deadlines: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, _Waiters] = (
+    weakref.WeakKeyDictionary()
+)
+"""Per event loop: the futures of the tasks sleeping until each deadline (one timer each)."""
+
+
+def _wake(waiters: _Waiters, deadline: float) -> None:
+    for fut in waiters.pop(deadline, ()):
+        if not fut.done():  # a cancelled sleeper
+            fut.set_result(None)
+
+
+async def _sleep_until_shared(loop: asyncio.AbstractEventLoop, deadline: float) -> None:
+    """Sleep until ``time.monotonic() >= deadline`` on the timer shared by every task
+    sleeping until the same deadline on this loop."""
+    waiters = _shared_deadlines.get(loop)
+    if waiters is None:
+        waiters = _shared_deadlines[loop] = {}
+    fut = loop.create_future()
+    group = waiters.get(deadline)
+    if group is None:
+        waiters[deadline] = [fut]
+        # the loop's time base may differ from time.monotonic (an alternative loop)
+        loop.call_at(loop.time() + (deadline - time.monotonic()), _wake, waiters, deadline)
+    else:
+        group.append(fut)
+    await fut
+
+
 class SystemClock:
-    """The real clock: ``time.monotonic``, ``anyio.sleep`` and anyio's cancel scopes."""
+    """The real clock: ``time.monotonic``, ``anyio.sleep`` and anyio's cancel scopes.
+
+    Under asyncio, :meth:`sleep_until` shares one event-loop timer between every task
+    sleeping until the same deadline (they all wake in one turn of the loop).
+    """
 
     __slots__ = ()
 
@@ -76,7 +124,14 @@ class SystemClock:
 
     async def sleep_until(self, deadline: float) -> None:
         delay = deadline - time.monotonic()
-        await _sleep(delay if delay > 0.0 else 0.0)
+        if delay > 0.0:
+            loop = asyncio._get_running_loop()
+            if loop is not None:
+                await _sleep_until_shared(loop, deadline)
+                return
+            await anyio.sleep(delay)
+            return
+        await _sleep(0.0)
 
     def fail_after(self, seconds: float | None) -> AbstractContextManager[anyio.CancelScope]:
         return anyio.fail_after(seconds)

@@ -1,7 +1,12 @@
 """Navigation loops (docs/behaviour.md#navigation): the 100 Hz PID loop and setpoint navigation.
 
 :meth:`VehicleNavigator.navigate_pid` runs a deadline-scheduled loop
-(``next = previous + period``, never ``sleep(period)`` after the work): each
+(``next = previous + period``, never ``sleep(period)`` after the work) whose
+deadlines are the multiples of the period on the clock (``k * period``, the
+first one right after the start; a loop more than a period late resynchronises
+to the next multiple): every loop of the same rate sleeps until the same
+deadlines, which :class:`~nectar_async.clock.SystemClock` serves with one timer
+for all of them (one wake-up of the event loop per period for N vehicles). Each
 tick it reads the pose, computes position and yaw errors in the body frame,
 updates one PID per axis and publishes a BODY velocity through the port's
 setpoint channel, until every active axis is within ``precision`` and
@@ -37,9 +42,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from nectar_async.clock import grid_tick
 from nectar_async.control.pid import PID, PositionPIDConfig
 from nectar_async.errors import NotArmedError
-from nectar_async.frames import rotate_xy, wrap_pi
+from nectar_async.frames import wrap_pi
 from nectar_async.types import (
     AltitudeSource,
     GlobalTarget,
@@ -57,6 +63,8 @@ if TYPE_CHECKING:
 __all__ = ["LoopStats", "NavigationResult", "VehicleNavigator"]
 
 logger = logging.getLogger(__name__)
+
+_TWO_PI = 2.0 * math.pi
 
 PoseReader = Callable[[], LocalPose | None]
 ReadingFn = Callable[[], float | None]
@@ -125,30 +133,53 @@ class VehicleNavigator:
         """
         port = self._port
         clock = port.clock
-        pids = {
-            axis: PID(pid_config.axis(axis), name=axis, clock=clock)
-            for axis in ("x", "y", "z", "yaw")
-        }
+        monotonic = clock.monotonic
+        sleep_until = clock.sleep_until
+        pid_x = PID(pid_config.axis("x"), name="x", clock=clock)
+        pid_y = PID(pid_config.axis("y"), name="y", clock=clock)
+        pid_z = PID(pid_config.axis("z"), name="z", clock=clock)
+        pid_yaw = PID(pid_config.axis("yaw"), name="yaw", clock=clock)
+        pids = (pid_x, pid_y, pid_z, pid_yaw)
         ax, ay, az = target.active
         yaw_target = target.yaw
         yaw_first = yaw_target is not None and (ax or ay)
         alt_target = target.altitude.altitude_target
         if alt_target is not None and altitude_reading is None:
             raise ValueError("navigate_pid: an altitude target needs an altitude reading")
+        # per move, not per tick: the target, the arrival frame's rotation, the bounds
+        tx, ty, tz = target.position.x, target.position.y, target.position.z
+        frame_cos, frame_sin = math.cos(-target.frame_yaw), math.sin(-target.frame_yaw)
+        alt_reading = altitude_reading if az and alt_target is not None else None
+        alt_goal = 0.0 if alt_target is None else alt_target
+        horizontal_fn = distance_fn if distance_fn is not None and (ax or ay) else None
+        dead = precision / 2.0
+        yaw_dead = YAW_THRESHOLD / 2.0
+        h_cap = max_horizontal_speed
+        v_cap = max_vertical_speed
+        stats = self.stats
+        record_period = stats.periods.append
+        events = port.events
+        setpoints = port.setpoints
+        body = TargetFrame.BODY
         period = 1.0 / self.PID_RATE_HZ
-        start = clock.monotonic()
+        decimation = self.EVENT_DECIMATION
+        start = monotonic()
         deadline = start + timeout
-        next_tick = start
+        # Deadlines on the clock's grid of the period (k * period): every loop of the same
+        # rate shares them, so N vehicles wake the event loop once per period.
+        k = grid_tick(start, period)  # the index of the next deadline
         last_tick: float | None = None
         next_log = start
         no_pose_since: float | None = None
         holding = False
         link = LinkWatch(port, "move_to")
+        steady = link.steady
         phase = 1 if yaw_first else 2
-        hold_point: Vec3 | None = None  # call-time position, held during phase 1
+        hold_x = hold_y = hold_z = 0.0  # call-time position, held during phase 1
+        hold_set = False
         distance = math.inf
         dyaw: float | None = None
-        if port.events.wanted:
+        if events.wanted:
             self._emit_pid_target(target, pose())
         logger.debug(
             "navigate_pid: target %s active %s yaw %s alt %s",
@@ -158,12 +189,12 @@ class VehicleNavigator:
             target.altitude,
         )
         while True:
-            now = clock.monotonic()
+            now = monotonic()
             if last_tick is not None:
-                self.stats.periods.append(now - last_tick)
+                record_period(now - last_tick)
             last_tick = now
-            self.stats.ticks += 1
-            link_up = link.steady() or await link.ok()
+            stats.ticks += 1
+            link_up = steady() or await link.ok()
             if link_up and not port.armed:
                 raise NotArmedError(
                     f"move_to: the vehicle at {port.link.url} disarmed during the move "
@@ -182,41 +213,45 @@ class VehicleNavigator:
                 if not holding:
                     # a position hold (PX4: at the last known pose), not a zero velocity
                     holding = True
-                    await port.setpoints.hold()
-                    for pid in pids.values():
+                    await setpoints.hold()
+                    for pid in pids:
                         pid.reset()
             else:
                 no_pose_since = None
                 holding = False
-                if hold_point is None:
-                    hold_point = p.position
+                position = p.position
+                px, py, pz = position.x, position.y, position.z
+                if not hold_set:
+                    hold_x, hold_y, hold_z, hold_set = px, py, pz, True
                 # ---- world errors; inactive axes of the target hold their call-time value
-                ex_w = target.position.x - p.position.x
-                ey_w = target.position.y - p.position.y
-                ez = target.position.z - p.position.z
-                if az and alt_target is not None and altitude_reading is not None:
-                    reading = altitude_reading()
-                    ez = 0.0 if reading is None else alt_target - reading
+                ex_w = tx - px
+                ey_w = ty - py
+                ez = tz - pz
+                if alt_reading is not None:
+                    reading = alt_reading()
+                    ez = 0.0 if reading is None else alt_goal - reading
                 # ---- arrival: active axes only, masked in the reference frame
-                rx, ry = rotate_xy(ex_w, ey_w, -target.frame_yaw)
-                rx = rx if ax else 0.0
-                ry = ry if ay else 0.0
-                dyaw = None if yaw_target is None else wrap_pi(yaw_target - p.yaw)
-                # ---- arrival
-                if distance_fn is not None and (ax or ay):
-                    horiz = distance_fn(p)
+                if horizontal_fn is not None:
+                    horiz = horizontal_fn(p)
                 else:
+                    rx = frame_cos * ex_w - frame_sin * ey_w if ax else 0.0
+                    ry = frame_sin * ex_w + frame_cos * ey_w if ay else 0.0
                     horiz = math.hypot(rx, ry)
-                distance = math.hypot(horiz, ez if az else 0.0)
-                yaw_ok = dyaw is None or abs(dyaw) <= YAW_THRESHOLD
+                distance = math.hypot(horiz, ez) if az else horiz
+                if yaw_target is None:
+                    dyaw = None
+                    yaw_ok = True
+                else:
+                    dyaw = (yaw_target - p.yaw + math.pi) % _TWO_PI - math.pi  # wrap_pi
+                    yaw_ok = abs(dyaw) <= YAW_THRESHOLD
                 if phase == 1 and yaw_ok:
                     logger.info("yaw aligned (%.1f°); translating", math.degrees(dyaw or 0.0))
                     phase = 2
-                    for pid in pids.values():
+                    for pid in pids:
                         pid.reset()
                     continue
                 if phase == 2 and distance <= precision and yaw_ok:
-                    await port.setpoints.velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
+                    await setpoints.velocity(Vec3(), body, yaw_rate=0.0)
                     self.last_result = NavigationResult(True, distance, dyaw, now - start)
                     logger.info(
                         "target reached: distance %.3f m%s in %.1f s",
@@ -227,31 +262,33 @@ class VehicleNavigator:
                     return True
                 # ---- control: world -> current body frame (phase 1 holds the start point)
                 if phase == 1:
-                    ex_w = hold_point.x - p.position.x
-                    ey_w = hold_point.y - p.position.y
-                    ez = hold_point.z - p.position.z
-                bx, by = rotate_xy(ex_w, ey_w, -p.yaw)
-                dead = precision / 2.0
-                vx = pids["x"].update(bx, now=now) if abs(bx) >= dead else 0.0
-                vy = pids["y"].update(by, now=now) if abs(by) >= dead else 0.0
-                vz = pids["z"].update(ez, now=now) if abs(ez) >= dead else 0.0
-                if dyaw is not None and abs(dyaw) >= YAW_THRESHOLD / 2.0:
-                    wz = pids["yaw"].update(dyaw, now=now)
+                    ex_w = hold_x - px
+                    ey_w = hold_y - py
+                    ez = hold_z - pz
+                c = math.cos(-p.yaw)
+                s = math.sin(-p.yaw)
+                bx = c * ex_w - s * ey_w
+                by = s * ex_w + c * ey_w
+                vx = pid_x.update(bx, now=now) if abs(bx) >= dead else 0.0
+                vy = pid_y.update(by, now=now) if abs(by) >= dead else 0.0
+                vz = pid_z.update(ez, now=now) if abs(ez) >= dead else 0.0
+                if dyaw is not None and abs(dyaw) >= yaw_dead:
+                    wz = pid_yaw.update(dyaw, now=now)
                 else:
                     wz = 0.0
-                if max_horizontal_speed is not None:
+                if h_cap is not None:
                     h = math.hypot(vx, vy)
-                    if h > max_horizontal_speed > 0.0:
-                        vx, vy = vx * max_horizontal_speed / h, vy * max_horizontal_speed / h
-                if max_vertical_speed is not None:
-                    vz = max(-max_vertical_speed, min(max_vertical_speed, vz))
-                await port.setpoints.velocity(Vec3(vx, vy, vz), TargetFrame.BODY, yaw_rate=wz)
-                if port.events.wanted and self.stats.ticks % self.EVENT_DECIMATION == 0:
-                    port.events.emit(
+                    if h > h_cap > 0.0:
+                        vx, vy = vx * h_cap / h, vy * h_cap / h
+                if v_cap is not None:
+                    vz = max(-v_cap, min(v_cap, vz))
+                await setpoints.velocity(Vec3(vx, vy, vz), body, yaw_rate=wz)
+                if stats.ticks % decimation == 0 and events.wanted:
+                    events.emit(
                         "pid", vx=vx, vy=vy, vz=vz, yaw_rate=wz, ex=bx, ey=by, ez=ez, eyaw=dyaw
                     )
                 if now >= next_log:
-                    port.events.emit("progress", task="navigate", distance=distance)
+                    events.emit("progress", task="navigate", distance=distance)
                     logger.info(
                         "distance to go %.2f m%s",
                         distance,
@@ -259,18 +296,18 @@ class VehicleNavigator:
                     )
                     next_log = now + self.PROGRESS_LOG_INTERVAL
             if now >= deadline:
-                await port.setpoints.velocity(Vec3(), TargetFrame.BODY, yaw_rate=0.0)
+                await setpoints.velocity(Vec3(), body, yaw_rate=0.0)
                 self.last_result = NavigationResult(False, distance, dyaw, now - start)
                 logger.warning(
                     "navigate_pid: timeout after %.1f s, %.2f m to go; holding", timeout, distance
                 )
                 return False
-            next_tick += period
-            if next_tick < now - period:
+            if k * period < now - period:
                 # Fell behind by more than one period: resynchronise instead of bursting.
-                self.stats.overruns += 1
-                next_tick = now + period
-            await clock.sleep_until(next_tick)
+                stats.overruns += 1
+                k = grid_tick(now, period)
+            await sleep_until(k * period)
+            k += 1
 
     def _emit_pid_target(self, target: PidTarget, p: LocalPose | None) -> None:
         """Publish a PID target as a ``target`` event in the EKF local frame.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import time
 
 import anyio
@@ -113,3 +114,47 @@ def test_manual_clock_listeners_see_every_step_and_refuse_going_back() -> None:
         clock.advance(-1.0)
     with pytest.raises(ValueError):
         clock.advance(float("nan"))
+
+
+async def test_sleepers_until_one_deadline_share_one_timer() -> None:
+    """Under asyncio, tasks sleeping until the same deadline are woken by one event-loop
+    timer, and none before the deadline."""
+    loop = asyncio.get_running_loop()
+    deadline = system_clock.monotonic() + 0.05
+    woke: list[float] = []
+
+    async def sleeper() -> None:
+        await system_clock.sleep_until(deadline)
+        woke.append(system_clock.monotonic())
+
+    def timers() -> int:
+        scheduled = loop._scheduled  # type: ignore[attr-defined]
+        return sum(1 for h in scheduled if not h.cancelled())
+
+    before = timers()
+    async with anyio.create_task_group() as tg:
+        for _ in range(5):
+            tg.start_soon(sleeper)
+        await asyncio.sleep(0)
+        await asyncio.sleep(0)
+        assert timers() == before + 1
+    assert len(woke) == 5 and min(woke) >= deadline
+
+
+async def test_a_cancelled_sleeper_leaves_the_others_sleeping() -> None:
+    deadline = system_clock.monotonic() + 0.03
+    woke: list[int] = []
+
+    async def sleeper(i: int) -> None:
+        await system_clock.sleep_until(deadline)
+        woke.append(i)
+
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(sleeper, 0)
+        async with anyio.create_task_group() as inner:
+            inner.start_soon(sleeper, 1)
+            await asyncio.sleep(0)
+            inner.cancel_scope.cancel()
+        tg.start_soon(sleeper, 2)
+    assert sorted(woke) == [0, 2]
+    assert system_clock.monotonic() >= deadline

@@ -14,6 +14,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import anyio
+import anyio.lowlevel
 import pytest
 
 from nectar_async.clock import ManualClock
@@ -472,3 +474,59 @@ async def test_navigator_holds_while_the_link_is_lost_then_resumes() -> None:
     assert "hold" in kinds and kinds[-1] == "resume"
     hold_t = next(c.t for c in v.commands if c.kind == "hold")
     assert 1.0 <= hold_t < 1.1
+
+
+class _DeadlineClock(ManualClock):
+    """A ManualClock (no autojump) recording the deadline each task sleeps until."""
+
+    def __init__(self) -> None:
+        super().__init__(autojump=False)
+        self.deadlines: dict[int, list[float]] = {}
+
+    async def sleep_until(self, deadline: float) -> None:
+        self.deadlines.setdefault(anyio.get_current_task().id, []).append(deadline)
+        await super().sleep_until(deadline)
+
+
+async def test_pid_loops_started_apart_share_their_deadlines() -> None:
+    """Two 100 Hz loops started 6.8 ms apart (neither on a tick) sleep until the same
+    deadlines: the clock's grid of the period, so the event loop wakes once for both."""
+    clock = _DeadlineClock()
+    ports = []
+    for y in (0.0, 10.0):
+        v = ModelVehicle(clock)  # type: ignore[arg-type]
+        v.armed, v.landed, v.position = True, LandedState.IN_AIR, Vec3(0.0, y, 2.0)
+        ports.append(ModelPort(v))
+    tasks: list[int] = []
+
+    async def fly(port: ModelPort, y: float) -> None:
+        tasks.append(anyio.get_current_task().id)
+        nav = VehicleNavigator(port)
+        reached = await nav.navigate_pid(
+            _target(50.0, y, 2.0),
+            pose=lambda: port.telemetry.local_pose.value,
+            precision=0.1,
+            timeout=0.3,
+            pid_config=PID_CFG,
+        )
+        assert not reached
+
+    async def run_until(t: float) -> None:
+        while clock.monotonic() < t:
+            clock.advance(0.0005)
+            for _ in range(10):
+                await anyio.lowlevel.checkpoint()
+
+    async with anyio.create_task_group() as tg:
+        await run_until(0.1003)
+        tg.start_soon(fly, ports[0], 0.0)
+        await run_until(0.1071)
+        tg.start_soon(fly, ports[1], 10.0)
+        await run_until(0.5)
+    first, second = (clock.deadlines[t] for t in tasks)
+    period = 1.0 / VehicleNavigator.PID_RATE_HZ
+    # every deadline is a tick of the grid, and both loops' deadlines are the same numbers
+    assert all(d == round(d / period) * period for d in first + second)
+    overlap = [d for d in first if second[0] <= d <= second[-1]]
+    assert len(overlap) >= 20
+    assert overlap == second[: len(overlap)]
