@@ -29,9 +29,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from math import isfinite
 from pathlib import Path
 from typing import Any, Literal, Self, cast
 
@@ -385,6 +385,7 @@ class PID:
     """
 
     __slots__ = (
+        "_bounds",
         "_clock",
         "_config",
         "_d_filtered",
@@ -405,6 +406,7 @@ class PID:
         self._clock = clock
         self.name = name
         self._config = config or PIDConfig()
+        self._bounds = self._config.integral_bounds
         self._integral = 0.0
         self._last_error: float | None = None
         self._last_measurement: float | None = None
@@ -431,7 +433,7 @@ class PID:
     def config(self, config: PIDConfig) -> None:
         """Swap gains live; the integral is re-clamped to the new limits."""
         self._config = config
-        lo, hi = config.integral_bounds
+        self._bounds = lo, hi = config.integral_bounds
         self._integral = min(hi, max(lo, self._integral))
 
     @property
@@ -478,18 +480,19 @@ class PID:
         ``derivative_on="measurement"``.
         """
         cfg = self._config
-        if isinstance(error, bool) or not math.isfinite(error):
+        if isinstance(error, bool) or not isfinite(error):
             raise ValueError(f"PID {self.name or ''} error must be a finite number, got {error!r}")
-        if measurement is not None and not math.isfinite(measurement):
+        if measurement is not None and not isfinite(measurement):
             raise ValueError(f"PID {self.name or ''} measurement must be finite, got {measurement}")
+        last_now = self._last_now
         if dt is None:
             t = self._clock.monotonic() if now is None else float(now)
-            if not math.isfinite(t):
+            if not isfinite(t):
                 raise ValueError(f"PID {self.name or ''} now must be finite, got {now!r}")
-            step = None if self._last_now is None else t - self._last_now
+            step = None if last_now is None else t - last_now
             self._last_now = t
         else:
-            if not math.isfinite(dt):
+            if not isfinite(dt):
                 raise ValueError(f"PID {self.name or ''} dt must be finite, got {dt!r}")
             step = float(dt)
             if now is not None:
@@ -498,51 +501,60 @@ class PID:
         p = cfg.kp * error
 
         # ---------------------------------------------------------------- derivative
-        use_measurement = cfg.derivative_on == "measurement" and measurement is not None
-        d = 0.0 if self._d_filtered is None else self._d_filtered
+        d_filtered = self._d_filtered
+        d = 0.0 if d_filtered is None else d_filtered
         usable = step is not None and step >= cfg.min_dt
-        if usable and step is not None and step > cfg.max_dt:
-            # A gap: do not differentiate across it, restart the history.
-            _log.debug("PID %s: dt %.3f s > max_dt, derivative restarted", self.name, step)
-            self._d_filtered = None
-            d = 0.0
-        elif usable and step is not None:
-            raw: float | None = None
-            if use_measurement and self._last_measurement is not None and measurement is not None:
-                raw = -(measurement - self._last_measurement) / step
-            elif not use_measurement and self._last_error is not None:
-                raw = (error - self._last_error) / step
-            if raw is not None:
-                if self._d_filtered is None or cfg.derivative_filter_tau <= 0.0:
-                    self._d_filtered = raw
-                else:
-                    alpha = step / (cfg.derivative_filter_tau + step)
-                    self._d_filtered += alpha * (raw - self._d_filtered)
-                d = self._d_filtered
+        if usable:
+            assert step is not None
+            if step > cfg.max_dt:
+                # A gap: do not differentiate across it, restart the history.
+                _log.debug("PID %s: dt %.3f s > max_dt, derivative restarted", self.name, step)
+                self._d_filtered = None
+                d = 0.0
+            else:
+                raw: float | None = None
+                if cfg.derivative_on == "measurement" and measurement is not None:
+                    last_m = self._last_measurement
+                    if last_m is not None:
+                        raw = -(measurement - last_m) / step
+                elif self._last_error is not None:
+                    raw = (error - self._last_error) / step
+                if raw is not None:
+                    tau = cfg.derivative_filter_tau
+                    if d_filtered is None or tau <= 0.0:
+                        d_filtered = raw
+                    else:
+                        d_filtered += step / (tau + step) * (raw - d_filtered)
+                    self._d_filtered = d = d_filtered
         if usable or step is None:
             self._last_error = error
             self._last_measurement = measurement
         d_term = cfg.kd * d
 
         # ---------------------------------------------------------------- integral
-        lo, hi = cfg.integral_bounds
-        if usable and step is not None and cfg.ki > 0.0:
-            h = min(step, cfg.max_dt)
-            candidate = self._integral + cfg.ki * error * h
-            if cfg.conditional_integration:
-                unsat = p + self._integral + d_term
-                pushing_up = unsat >= cfg.output_max and error > 0.0
-                pushing_down = unsat <= cfg.output_min and error < 0.0
-                if not (pushing_up or pushing_down):
-                    self._integral = candidate
-            else:
-                self._integral = candidate
-            self._integral = min(hi, max(lo, self._integral))
-        elif cfg.ki == 0.0:
-            self._integral = 0.0
+        ki = cfg.ki
+        integral = self._integral
+        if ki > 0.0:
+            if usable:
+                assert step is not None
+                h = step if step < cfg.max_dt else cfg.max_dt
+                candidate = integral + ki * error * h
+                if cfg.conditional_integration:
+                    unsat = p + integral + d_term
+                    pushing_up = unsat >= cfg.output_max and error > 0.0
+                    pushing_down = unsat <= cfg.output_min and error < 0.0
+                    if not (pushing_up or pushing_down):
+                        integral = candidate
+                else:
+                    integral = candidate
+                lo, hi = self._bounds
+                integral = self._integral = min(hi, max(lo, integral))
+        elif ki == 0.0:
+            integral = self._integral = 0.0
 
-        out = p + self._integral + d_term
-        out = min(cfg.output_max, max(cfg.output_min, out))
-        self._last_p, self._last_i, self._last_d = p, self._integral, d_term
+        out = p + integral + d_term
+        out_max, out_min = cfg.output_max, cfg.output_min
+        out = out_max if out > out_max else (out_min if out < out_min else out)
+        self._last_p, self._last_i, self._last_d = p, integral, d_term
         self._last_output = out
         return out
