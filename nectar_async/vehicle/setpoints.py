@@ -170,10 +170,15 @@ class SetpointChannel:
         yaw: float | None = None,
     ) -> None:
         """A velocity setpoint of the navigator (kept where the firmware needs it)."""
-        sp = VelocitySetpoint(velocity, frame, yaw_rate, yaw)
         if self.keeps_last:
+            sp = VelocitySetpoint(velocity, frame, yaw_rate, yaw)
             self.last = sp
-        await self.send(sp)
+            await self.send(sp)
+            return
+        # nothing kept and nothing held (a navigator velocity carries no AxisHold): what
+        # send() does for it, without building the setpoint (the 100 Hz PID loop's path)
+        await self._transport.send_velocity_target(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
+        self._last_send = self._clock.monotonic()
 
     async def position(self, target: LocalTarget | GlobalTarget) -> None:
         """A position setpoint (kept where the firmware needs it)."""

@@ -31,6 +31,7 @@ from nectar_async.errors import TransportClosedError
 from nectar_async.mavcodec import (
     FastPacker,
     StreamDecoder,
+    args_packer,
     fast_packer,
     frame,
     mcrf4xx,
@@ -76,18 +77,22 @@ _FastPacker = FastPacker
 _fast_packer = fast_packer
 
 
-_FieldPacker = tuple[Callable[..., bytes], bytes, int, tuple[int, ...] | None]
+_FieldPacker = tuple[Callable[[tuple[Any, ...]], bytes], bytes, int, Callable[[], str]]
+"""(payload from the constructor's arguments, CRC extra byte, message id, its name)."""
 _FIELD_PACKERS: dict[type[Any], _FieldPacker | None] = {}
 
 
 def _field_packer(cls: type[Any]) -> _FieldPacker | None:
-    """How to pack a scalar message class from its constructor's arguments."""
+    """How to pack a scalar message class from its constructor's arguments (the wire
+    reordering generated once per class, :func:`~nectar_async.mavcodec.args_packer`)."""
     if _fast_packer(cls) is None or any(cls.array_lengths):
         return None
-    names = list(cls.fieldnames)
-    wire = tuple(names.index(n) for n in cls.ordered_fieldnames)
-    identity = wire == tuple(range(len(wire)))
-    return (cls.unpacker.pack, bytes((cls.crc_extra,)), int(cls.id), None if identity else wire)
+    plan = args_packer(cls)
+    if plan is None:
+        return None
+    pack, crc_extra, mid = plan
+    name = str(cls.msgname)
+    return (pack, crc_extra, mid, lambda: name)
 
 
 class _SendBuffer:
@@ -424,9 +429,8 @@ class MavlinkConnection:
         if plan is None:
             self.send_nowait(cls(*fields), system_id)
             return
-        pack, crc_extra, mid, wire_order = plan
-        payload = pack(*fields) if wire_order is None else pack(*[fields[k] for k in wire_order])
-        self._send_bytes(self._frame(payload, crc_extra, mid), system_id, lambda: cls.msgname)
+        pack, crc_extra, mid, name = plan
+        self._send_bytes(self._frame(pack(fields), crc_extra, mid), system_id, name)
 
     def _send_bytes(self, data: bytes, system_id: int | None, name: Callable[[], str]) -> None:
         peer = self._peers.get(system_id) if system_id is not None else None

@@ -131,6 +131,8 @@ logger = logging.getLogger(__name__)
 
 Message = Any
 
+_SET_POSITION_TARGET_LOCAL_NED = mavlink.MAVLink_set_position_target_local_ned_message
+
 DEFAULT_STREAM_RATES: Mapping[str, float] = {
     "ATTITUDE": 30.0,
     "LOCAL_POSITION_NED": 30.0,
@@ -989,9 +991,12 @@ class PymavlinkTransport(VehicleTransport):
     # ------------------------------------------------------------ setpoints
 
     def _target_ids(self) -> tuple[int, int]:
-        sysid = self._require_bound()
-        comp = self._proto.component_id
-        return sysid, comp if comp is not None else 1
+        peer = self._proto._peer  # (a setpoint per vehicle per 10 ms asks for these)
+        sysid, comp = peer.system_id, peer.component_id
+        if not self._running or sysid is None or comp is None:
+            self._require_bound()  # raises the reason
+        assert sysid is not None and comp is not None
+        return sysid, comp
 
     async def send_velocity_target(
         self,
@@ -1023,9 +1028,9 @@ class PymavlinkTransport(VehicleTransport):
             mask |= IGNORE_YAW_RATE
         sysid, comp = self._target_ids()
         self._conn.send_fields(
-            mavlink.MAVLink_set_position_target_local_ned_message,
+            _SET_POSITION_TARGET_LOCAL_NED,
             (
-                self._time_boot_ms(),
+                int((self._clock.monotonic() - self._t0) * 1000) & 0xFFFFFFFF,  # time_boot_ms
                 sysid,
                 comp,
                 mav_frame,
