@@ -27,7 +27,7 @@ import inspect
 import logging
 import math
 from abc import ABC, abstractmethod
-from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
+from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine, Mapping
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,6 +100,9 @@ from nectar_async.vehicle.targets import (
 __all__ = ["PidSource", "SpeedAxis", "TakeoffPose", "VehicleDrone"]
 
 logger = logging.getLogger(__name__)
+
+_ZERO = Vec3()
+"""A zero vector (immutable: shared by the poses that carry no velocity)."""
 
 SpeedAxis = SpeedKind
 PidSource = str | Path | Mapping[str, Any] | PositionPIDConfig | object
@@ -587,15 +590,31 @@ class VehicleDrone(ABC):
         return _Frame("gps", self._gps_reader(ref), self._gps_takeoff(ref))
 
     def _gps_reader(self, ref: GeoPoint) -> Callable[[], LocalPose | None]:
+        # read at 100 Hz by a PID move: the topics and constants are looked up once
+        t = self.telemetry
+        gps, rel_alt, local_pose = t.gps, t.rel_alt, t.local_pose
+        max_age = self.POSE_MAX_AGE
+        lat0, lon0 = ref.latitude, ref.longitude
+        current_yaw = self._current_yaw
+
         def read() -> LocalPose | None:
-            g: GeoPoint | None = self._fresh(self.telemetry.gps, self.POSE_MAX_AGE)
-            rel = self.telemetry.rel_alt.value
-            yaw = self._current_yaw()
-            if g is None or rel is None or yaw is None:
+            g = gps.value
+            if g is None or gps.age() > max_age:
                 return None
+            rel = rel_alt.value
+            if rel is None:
+                return None
+            ekf = local_pose.value  # _current_yaw()'s first choice, without the call
+            if ekf is not None and local_pose.age() <= max_age:
+                yaw = ekf.yaw
+            else:
+                other = current_yaw()
+                if other is None:
+                    return None
+                yaw = other
             # both are GeoPoints (range-checked when built): no validation per tick
-            e, n = offset_of_points(ref.latitude, ref.longitude, g.latitude, g.longitude)
-            return LocalPose(Vec3(e, n, rel), yaw, timestamp=g.timestamp)
+            e, n = offset_of_points(lat0, lon0, g.latitude, g.longitude)
+            return LocalPose(Vec3(e, n, rel), yaw, _ZERO, timestamp=g.timestamp)
 
         return read
 
@@ -1329,15 +1348,16 @@ class _DronePort:
         await self._drone._command_land()
 
     # SetpointChannel ----------------------------------------------------------
-    async def velocity(
+    def velocity(
         self,
         velocity: Vec3,
         frame: TargetFrame,
         *,
         yaw_rate: float | None = None,
         yaw: float | None = None,
-    ) -> None:
-        await self._drone._setpoints.velocity(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
+    ) -> Coroutine[Any, Any, None]:
+        # the channel's coroutine itself (no wrapper coroutine per PID tick)
+        return self._drone._setpoints.velocity(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
 
     async def position(self, target: LocalTarget | GlobalTarget) -> None:
         await self._drone._setpoints.position(target)
@@ -1363,11 +1383,11 @@ class _DronePort:
 
     @property
     def connected(self) -> bool:
-        return self._drone.is_fcu_connected
+        return self._drone._transport.is_connected  # is_fcu_connected (read every tick)
 
     @property
     def reboots(self) -> int:
-        return self._drone.transport.reboots
+        return self._drone._transport.reboots
 
     @property
     def grace(self) -> float:
