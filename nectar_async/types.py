@@ -13,11 +13,12 @@ No MAVLink, ROS or transport type appears in this module.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
 from math import isfinite
-from typing import Self
+from typing import Any, Self
 
 __all__ = [
     "AltitudeSource",
@@ -198,6 +199,54 @@ class GpsFix(IntEnum):
 # --------------------------------------------------------------------------- values
 
 
+class _Factory:
+    def __repr__(self) -> str:
+        return "<factory>"  # as the dataclass signature shows it
+
+
+_FACTORY: Any = _Factory()
+
+
+def _slot_init[T](cls: type[T]) -> type[T]:
+    """Give a frozen, slotted dataclass an ``__init__`` that stores each field through its
+    slot's descriptor.
+
+    The generated ``__init__`` of a frozen dataclass goes through
+    ``object.__setattr__`` for every field (around its frozen guard), about twice the
+    time; the values with the most instances (a pose per telemetry message and per PID
+    tick) use this one. Same parameters, order, defaults and default factories; the
+    class stays frozen (``__setattr__`` still raises). Only for classes without
+    ``__post_init__`` or keyword-only fields.
+    """
+    assert "__post_init__" not in cls.__dict__, cls
+    ns: dict[str, Any] = {"_FACTORY": _FACTORY}
+    params: list[str] = []
+    body: list[str] = []
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        assert f.init and not f.kw_only, (cls, f.name)
+        ns[f"_set_{f.name}"] = cls.__dict__[f.name].__set__
+        if f.default is not dataclasses.MISSING:
+            ns[f"_default_{f.name}"] = f.default
+            params.append(f"{f.name}=_default_{f.name}")
+        elif f.default_factory is not dataclasses.MISSING:
+            ns[f"_factory_{f.name}"] = f.default_factory
+            params.append(f"{f.name}=_FACTORY")
+            body.append(f"    if {f.name} is _FACTORY:\n        {f.name} = _factory_{f.name}()")
+        else:
+            params.append(f.name)
+        body.append(f"    _set_{f.name}(self, {f.name})")
+    src = f"def __init__(self, {', '.join(params)}):\n" + "\n".join(body) + "\n"
+    exec(src, ns)  # the fields' own names, from the dataclass definition
+    init = ns["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__doc__ = cls.__init__.__doc__
+    init.__annotations__ = {f.name: f.type for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    init.__annotations__["return"] = None
+    cls.__init__ = init  # type: ignore[method-assign]
+    return cls
+
+
+@_slot_init
 @dataclass(frozen=True, slots=True)
 class Vec3:
     """A 3-vector in metres (or m/s); frame given by context (ENU or FLU)."""
@@ -237,6 +286,7 @@ class Vec3:
         return self
 
 
+@_slot_init
 @dataclass(frozen=True, slots=True)
 class Attitude:
     """Roll, pitch (FLU, radians) and yaw (ENU, radians) with body rates (rad/s)."""
@@ -250,6 +300,7 @@ class Attitude:
     timestamp: float = 0.0
 
 
+@_slot_init
 @dataclass(frozen=True, slots=True)
 class LocalPose:
     """A pose in the world ENU frame (EKF local, or an external vision pose)."""

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 
 import pytest
 
 from nectar_async.types import (
+    Attitude,
     DistanceReading,
     GeoPoint,
     GlobalTarget,
@@ -139,3 +141,27 @@ def test_distance_reading_in_range() -> None:
     r = DistanceReading(5.0, SensorOrientation.FORWARD, 0.2, 4.0, 1)
     assert not r.in_range
     assert DistanceReading(1.0, SensorOrientation.FORWARD, 0.2, 4.0, 1).in_range
+
+
+def test_slot_stored_values_construct_as_dataclasses() -> None:
+    """Vec3, Attitude and LocalPose store their fields through the slots (a faster
+    ``__init__``): positional and keyword arguments, defaults and default factories
+    behave as the dataclass's own constructor would."""
+    assert Vec3() == Vec3(0.0, 0.0, 0.0) and Vec3(1, z=3) == Vec3(1, 0.0, 3)
+    with pytest.raises(TypeError):
+        Vec3(1, 2, 3, 4)  # type: ignore[call-arg]
+    with pytest.raises(TypeError):
+        Vec3(w=1)  # type: ignore[call-arg]
+    p = LocalPose()
+    assert p.position == Vec3() and p.velocity == Vec3() and p.position is not p.velocity
+    q = LocalPose(Vec3(1, 2, 3), 0.5, timestamp=7.0)
+    assert (q.x, q.yaw, q.velocity, q.roll, q.timestamp) == (1, 0.5, Vec3(), 0.0, 7.0)
+    assert dataclasses.replace(q, yaw=1.0) == LocalPose(Vec3(1, 2, 3), 1.0, timestamp=7.0)
+    assert hash(q) == hash(LocalPose(Vec3(1, 2, 3), 0.5, Vec3(), 0.0, 0.0, 7.0))
+    a = Attitude(0.1, 0.2, 0.3, timestamp=4.0)
+    assert (a.roll, a.pitch, a.yaw, a.yaw_rate, a.timestamp) == (0.1, 0.2, 0.3, 0.0, 4.0)
+    assert repr(Vec3(1, 2, 3)) == "Vec3(x=1, y=2, z=3)"
+    assert (
+        str(inspect.signature(Vec3))
+        == "(x: 'float' = 0.0, y: 'float' = 0.0, z: 'float' = 0.0) -> None"
+    )
