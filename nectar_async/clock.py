@@ -90,12 +90,20 @@ def _wake(waiters: _Waiters, deadline: float) -> None:
             fut.set_result(None)
 
 
+_last_loop: list[tuple[weakref.ref[asyncio.AbstractEventLoop], _Waiters]] = []
+"""The loop seen last and its waiters (a program runs one loop: no dictionary lookup)."""
+
+
 async def _sleep_until_shared(loop: asyncio.AbstractEventLoop, deadline: float) -> None:
     """Sleep until ``time.monotonic() >= deadline`` on the timer shared by every task
     sleeping until the same deadline on this loop."""
-    waiters = _shared_deadlines.get(loop)
-    if waiters is None:
-        waiters = _shared_deadlines[loop] = {}
+    last = _last_loop[0] if _last_loop else None
+    if last is not None and last[0]() is loop:
+        waiters = last[1]
+    else:
+        found = _shared_deadlines.get(loop)
+        waiters = _shared_deadlines[loop] = {} if found is None else found
+        _last_loop[:] = [(weakref.ref(loop), waiters)]
     fut = loop.create_future()
     group = waiters.get(deadline)
     if group is None:

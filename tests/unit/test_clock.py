@@ -158,3 +158,15 @@ async def test_a_cancelled_sleeper_leaves_the_others_sleeping() -> None:
         tg.start_soon(sleeper, 2)
     assert sorted(woke) == [0, 2]
     assert system_clock.monotonic() >= deadline
+
+
+def test_sleep_until_on_successive_event_loops() -> None:
+    """The shared timers belong to their loop: a new loop (another asyncio.run) sleeps too."""
+
+    async def nap() -> float:
+        deadline = time.monotonic() + 0.01
+        await system_clock.sleep_until(deadline)
+        return time.monotonic() - deadline
+
+    for _ in range(3):
+        assert asyncio.run(nap()) >= 0.0
