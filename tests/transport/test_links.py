@@ -203,6 +203,52 @@ async def test_tcp_client_send_nowait_keeps_order_and_close_ends_receive() -> No
     await listener.aclose()
 
 
+async def test_tcp_client_hands_bytes_to_its_receiver_in_order() -> None:
+    """With a receiver set (as the MAVLink connection sets one on asyncio), received bytes
+    go to it from the event loop's read callback: what was queued before first, then each
+    chunk as it arrives, in order, with no receive() call; without one they queue again."""
+    send: list[anyio.abc.SocketStream] = []
+    ready = anyio.Event()
+
+    async def serve(stream: anyio.abc.SocketStream) -> None:
+        send.append(stream)
+        ready.set()
+        await anyio.sleep(10)
+
+    listener = await anyio.create_tcp_listener(local_host="127.0.0.1", local_port=0)
+    port = listener.extra(anyio.abc.SocketAttribute.local_port)
+    got: list[bytes] = []
+    expected = b"queued-" + b"".join(b"%02d" % i for i in range(20))
+    complete = anyio.Event()
+
+    def receiver(data: bytes, peer: object) -> None:
+        got.append(data)
+        if b"".join(got) == expected:
+            complete.set()
+
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(listener.serve, serve)
+        link = TcpClientLink(parse_connection_string(f"tcp://127.0.0.1:{port}"))
+        async with link:
+            with anyio.fail_after(5):
+                await ready.wait()
+            await send[0].send(b"queued-")
+            await anyio.sleep(0.1)
+            assert link.set_receiver(receiver) is True
+            assert b"".join(got) == b"queued-"  # handed over at once
+            for i in range(20):
+                await send[0].send(b"%02d" % i)
+            with anyio.fail_after(5):
+                await complete.wait()
+            assert link.set_receiver(None) is True
+            await send[0].send(b"later")
+            with anyio.fail_after(5):
+                data, _peer = await link.receive()
+            assert data == b"later" and got[-1] != b"later"
+        tg.cancel_scope.cancel()
+    await listener.aclose()
+
+
 async def test_udp_burst_is_drained_in_batches_in_order() -> None:
     """A burst that waits in the socket comes out per wake-up, not one datagram each:
     up to the batch cap at once, in order, each with its sender; the rest next."""

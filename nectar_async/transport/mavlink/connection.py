@@ -346,28 +346,40 @@ class MavlinkConnection:
 
     async def _rx_loop(self) -> None:
         link = self.link
-        while True:
-            try:
-                batch = await link.receive_batch()
-            except (anyio.ClosedResourceError, anyio.EndOfStream):
-                logger.info("link %s closed", self.endpoint)
-                return
-            now = time.monotonic()
-            if len(batch) == 1:
-                self._feed_guarded(*batch[0], now)
-                continue
-            # one parse per run of chunks from the same peer: the decoder walks the
-            # frames of a whole burst in one call (MAVLink is a byte stream: chunk
-            # boundaries carry no meaning to the parser)
-            run: list[bytes] = []
-            run_peer = batch[0][1]
-            for data, peer in batch:
-                if peer != run_peer:
-                    self._feed_guarded(b"".join(run), run_peer, now)
-                    run.clear()
-                    run_peer = peer
-                run.append(data)
-            self._feed_guarded(b"".join(run), run_peer, now)
+        # Links that can (TCP on asyncio) hand their bytes over from the event loop's read
+        # callback: parsed there, without a task switch per chunk. receive_batch() then
+        # only returns what was queued before, and ends the loop when the link closes.
+        direct = link.set_receiver(self._on_bytes)
+        try:
+            while True:
+                try:
+                    batch = await link.receive_batch()
+                except (anyio.ClosedResourceError, anyio.EndOfStream):
+                    logger.info("link %s closed", self.endpoint)
+                    return
+                now = time.monotonic()
+                if len(batch) == 1:
+                    self._feed_guarded(*batch[0], now)
+                    continue
+                # one parse per run of chunks from the same peer: the decoder walks the
+                # frames of a whole burst in one call (MAVLink is a byte stream: chunk
+                # boundaries carry no meaning to the parser)
+                run: list[bytes] = []
+                run_peer = batch[0][1]
+                for data, peer in batch:
+                    if peer != run_peer:
+                        self._feed_guarded(b"".join(run), run_peer, now)
+                        run.clear()
+                        run_peer = peer
+                    run.append(data)
+                self._feed_guarded(b"".join(run), run_peer, now)
+        finally:
+            if direct:
+                link.set_receiver(None)
+
+    def _on_bytes(self, data: bytes, peer: Peer) -> None:
+        """Bytes handed over by the link as they arrived (see :meth:`_rx_loop`)."""
+        self._feed_guarded(data, peer, time.monotonic())
 
     def _feed_guarded(self, data: bytes, peer: Peer, now: float) -> None:
         try:

@@ -42,7 +42,7 @@ import socket
 import sys
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Literal, Self
@@ -68,6 +68,8 @@ logger = logging.getLogger(__name__)
 
 LinkKind = Literal["udpin", "udpout", "tcpin", "tcpout", "serial"]
 Peer = Hashable
+Receiver = Callable[[bytes, Peer], None]
+"""Where a link hands received bytes as they arrive (:meth:`ByteLink.set_receiver`)."""
 
 DEFAULT_SERIAL_BAUD = 57600
 """Baud rate when a serial connection string gives none (MAVSDK's default)."""
@@ -264,6 +266,17 @@ class ByteLink(ABC):
     @abstractmethod
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
         """Send ``data`` to ``peer`` (None: every known peer). False if dropped."""
+
+    def set_receiver(self, receiver: Receiver | None) -> bool:
+        """Hand received bytes to ``receiver(data, peer)`` as they arrive, from the event
+        loop's read callback, instead of queueing them for :meth:`receive` (None: queue
+        again). Bytes already queued go to ``receiver`` first, so the order holds.
+
+        True when this link delivers that way; :meth:`receive` then only returns what
+        arrived before, and still raises when the link is closed. ``receiver`` must not
+        raise. The default cannot (False): keep calling :meth:`receive_batch`.
+        """
+        return False
 
     def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
         """Send ``data`` without waiting, if this link can right now.
@@ -553,6 +566,8 @@ class _TcpPipe:
 class _TcpProtocol(asyncio.Protocol):
     def __init__(self) -> None:
         self.transport: asyncio.Transport | None = None
+        self.receiver: Receiver | None = None
+        """Where received bytes go at once (None: queued for :meth:`receive`)."""
         self.chunks: deque[bytes] = deque()
         self.buffered = 0
         self.lost = False
@@ -566,6 +581,10 @@ class _TcpProtocol(asyncio.Protocol):
         self.transport = transport
 
     def data_received(self, data: bytes) -> None:
+        receiver = self.receiver
+        if receiver is not None:
+            receiver(data, None)
+            return
         self.chunks.append(data)
         self.buffered += len(data)
         if self.buffered > _TcpPipe.MAX_READ_BUFFER and self.transport is not None:
@@ -592,6 +611,18 @@ class _TcpProtocol(asyncio.Protocol):
         for fut in drainers:
             if not fut.done():
                 fut.set_result(None)
+
+    def set_receiver(self, receiver: Receiver | None) -> None:
+        """Deliver received bytes to ``receiver`` from now on, what is queued first."""
+        self.receiver = receiver
+        if receiver is not None and self.chunks:
+            data = b"".join(self.chunks)
+            self.chunks.clear()
+            paused = self.buffered > _TcpPipe.MAX_READ_BUFFER
+            if paused and self.transport is not None and not self.lost:
+                self.transport.resume_reading()
+            self.buffered = 0
+            receiver(data, None)
 
     def _wake(self) -> None:
         fut = self._reader
@@ -677,9 +708,19 @@ class TcpClientLink(ByteLink):
         self.connect_timeout = connect_timeout
         self._backoff = _Backoff(backoff_initial, backoff_max)
         self._pipe: _TcpPipe | _StreamPipe | None = None
+        self._receiver: Receiver | None = None
         self._closed = False
         self._connected_once = False
         self.connected_event = anyio.Event()
+
+    def set_receiver(self, receiver: Receiver | None) -> bool:
+        """On asyncio, every connection (this one and each reconnection) hands its bytes
+        to ``receiver`` from its protocol's read callback: no task switch per chunk."""
+        self._receiver = receiver
+        pipe = self._pipe
+        if isinstance(pipe, _TcpPipe):
+            pipe.protocol.set_receiver(receiver)
+        return _asyncio_loop() is not None
 
     @property
     def is_connected(self) -> bool:
@@ -705,6 +746,8 @@ class TcpClientLink(ByteLink):
                     _TcpProtocol, self.endpoint.host, self.endpoint.port
                 )
                 pipe = _TcpPipe(transport, protocol)
+                if self._receiver is not None:
+                    protocol.set_receiver(self._receiver)
             else:
                 pipe = _StreamPipe(await anyio.connect_tcp(self.endpoint.host, self.endpoint.port))
         self._pipe = pipe
