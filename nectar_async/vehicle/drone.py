@@ -596,6 +596,9 @@ class VehicleDrone(ABC):
         max_age = self.POSE_MAX_AGE
         lat0, lon0 = ref.latitude, ref.longitude
         current_yaw = self._current_yaw
+        # The GPS fix comes at 10 Hz and the EKF yaw at 30: most 100 Hz reads find the same
+        # messages as the one before, and get the same pose object back.
+        last: list[Any] = [None, None, None, None]  # gps value, rel_alt, ekf value, pose
 
         def read() -> LocalPose | None:
             g = gps.value
@@ -606,15 +609,21 @@ class VehicleDrone(ABC):
                 return None
             ekf = local_pose.value  # _current_yaw()'s first choice, without the call
             if ekf is not None and local_pose.age() <= max_age:
+                if g is last[0] and ekf is last[2] and rel == last[1]:
+                    pose: LocalPose = last[3]
+                    return pose
                 yaw = ekf.yaw
             else:
                 other = current_yaw()
                 if other is None:
                     return None
                 yaw = other
+                ekf = None
             # both are GeoPoints (range-checked when built): no validation per tick
             e, n = offset_of_points(lat0, lon0, g.latitude, g.longitude)
-            return LocalPose(Vec3(e, n, rel), yaw, _ZERO, timestamp=g.timestamp)
+            pose = LocalPose(Vec3(e, n, rel), yaw, _ZERO, timestamp=g.timestamp)
+            last[:] = g, rel, ekf, pose
+            return pose
 
         return read
 
