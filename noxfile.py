@@ -45,5 +45,7 @@ def bench(session: nox.Session) -> None:
     session.install("-e", ".[dev]")
     import glob
 
+    # the scaling run also draws its plot (cost against vehicles: ours, floor, raw)
+    extra = {"benchmarks/bench_scaling.py": ["--plot", "benchmarks/scaling.png"]}
     for path in sorted(glob.glob("benchmarks/bench_*.py")):
-        session.run("python", path, *session.posargs)
+        session.run("python", path, *extra.get(path, []), *session.posargs)
