@@ -541,11 +541,14 @@ class ArduCopter(Autopilot):
         lm = lim or self.limits()
         dt = self.tick_dt
         vt = self._vel_target
-        if vt is None or self.now - self._vel_target_t > 2.5 * dt:
+        # re-seeded from the estimate when velocity was not flown on the last two ticks
+        # (counted in ticks: after a stalled loop the missed ticks run back to back with
+        # bunched timestamps, and a gap in ``now`` there is no gap in the flight)
+        if vt is None or self.ticks - self._vel_target_tick > 2:
             e, n, u = self.body.est
             ve, vn, vu = self.body.est_vel
             vt = self._vel_target = [e, n, u, ve, vn, vu]
-        self._vel_target_t = self.now
+        self._vel_target_tick = self.ticks
         # shape the velocity: acceleration-limited towards the request
         dvx, dvy, dvz = vel[0] - vt[3], vel[1] - vt[4], vel[2] - vt[5]
         dh = math.hypot(dvx, dvy)
@@ -563,7 +566,7 @@ class ArduCopter(Autopilot):
         self.goto((vt[0], vt[1], vt[2]), yaw_kind, yaw, yaw_rate, lm, (vt[3], vt[4], vt[5]))
 
     _vel_target: list[float] | None = None
-    _vel_target_t = -1e9
+    _vel_target_tick = -(10**9)
 
     def land_rate(self, lim: Limits) -> float:
         high = self.p("LAND_SPEED_HIGH", 0.0) / 100.0 or lim.speed_dn

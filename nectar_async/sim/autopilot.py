@@ -791,6 +791,7 @@ class Autopilot:
     def tick(self, now: float, dt: float) -> None:
         self.now = now
         self.tick_dt = dt
+        self.ticks += 1
         self.update_mode(dt)
         b = self.body
         was_ground = b.on_ground
@@ -810,6 +811,10 @@ class Autopilot:
 
     params_per_tick = 40
     tick_dt = 0.02
+    ticks = 0
+    """Ticks run so far: the physics clock (``ticks * dt``). ``now`` is the loop's clock,
+    which a stalled loop makes jump while the simulator runs the missed ticks back to back;
+    a rule about "the previous tick" counts ticks, not seconds."""
 
     def post_physics(self, dt: float) -> None:
         pass

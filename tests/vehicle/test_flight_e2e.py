@@ -46,6 +46,33 @@ def heading_yaw(v: Any) -> float:
     return float(v.yaw)
 
 
+async def at_rest(v: Any, speed: float = 0.1, timeout: float = 10.0) -> None:
+    """Wait until the vehicle's true horizontal speed is below ``speed`` m/s."""
+    with anyio.fail_after(timeout):
+        while math.hypot(*v.velocity[:2]) >= speed:  # noqa: ASYNC110 - simulator truth
+            await anyio.sleep(0.05)
+
+
+async def velocity_flight(
+    sim: Any, v: Any, drone: VehicleDrone, reference: MoveReference, duration: float = 1.5
+) -> tuple[tuple[float, float], float]:
+    """``move_velocity(vx=0.8)`` for ``duration`` s from rest: the true horizontal
+    displacement and the share of ``duration`` the simulator flew.
+
+    From rest: a ``move_to`` returns within its precision while still flying towards its
+    target (0.5 m/s against BODY's forward after the GLOB rows), which would take half the
+    distance away. The share: the simulator runs on the test's event loop and skips,
+    rather than replays, the ticks of a loop stalled more than 0.25 s (a loaded machine),
+    so a wall-clock ``duration`` can hold less flight than it says."""
+    await at_rest(v)
+    x0, y0 = horizontal(v)
+    ticks0 = sim.stats.ticks
+    await drone.move_velocity(vx=0.8, reference=reference, duration=duration)
+    x1, y1 = horizontal(v)
+    flown = (sim.stats.ticks - ticks0) * sim.dt
+    return (x1 - x0, y1 - y0), min(1.0, flown / duration)
+
+
 async def raises_before_sending(drone: VehicleDrone, coro: Any, match: str) -> None:
     before = drone.transport.link_stats().sent
     with pytest.raises(CapabilityNotSupportedError, match=match):
@@ -101,7 +128,7 @@ async def test_default_constants_flight(firmware: str) -> None:
 async def test_matrix_move_to_gps_pose_source(firmware: str, transport: str) -> None:
     """Every supported move_to / move_velocity row with the GPS pose source, plus the
     unsupported rows, which raise before anything is sent; over every transport."""
-    async with flight(firmware, transport=transport) as (_sim, v, drone):
+    async with flight(firmware, transport=transport) as (sim, v, drone):
         assert drone.pose_source is PoseSource.GPS
         await raises_before_sending(drone, drone.move_to(x=1.0, reference=WORLD), "WORLD")
         assert await drone.takeoff(2.0)
@@ -152,16 +179,13 @@ async def test_matrix_move_to_gps_pose_source(firmware: str, transport: str) -> 
             if ref is TAKEOFF:
                 # arrival is judged on the sensor (LIDAR/REL_ALT/EKF); truth may differ by its noise
                 assert enu(v)[2] == pytest.approx(2.0, abs=precision + 0.3), (method, alt)
-        # move_velocity: BODY, WORLD, TAKEOFF, each for a duration then holding
+        # move_velocity: BODY, WORLD, TAKEOFF, each for a duration then holding; judged on
+        # the flight the simulator ran (see velocity_flight)
         for ref in (BODY, WORLD, TAKEOFF):
-            x0, y0 = horizontal(v)
-            await drone.move_velocity(vx=0.8, reference=ref, duration=1.5)
-            x1, y1 = horizontal(v)
-            assert math.hypot(x1 - x0, y1 - y0) > 0.4, ref
-        x0, y0 = horizontal(v)
-        await drone.move_velocity(vx=0.8, reference=WORLD, duration=1.5)
-        x1, _ = horizontal(v)
-        assert x1 - x0 > 0.4  # WORLD vx is east
+            (dx, dy), expected = await velocity_flight(sim, v, drone, ref)
+            assert math.hypot(dx, dy) > 0.4 * expected, ref
+        (dx, _), expected = await velocity_flight(sim, v, drone, WORLD)
+        assert dx > 0.4 * expected  # WORLD vx is east
         assert await drone.land()
 
 
