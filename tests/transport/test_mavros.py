@@ -337,10 +337,17 @@ async def test_personality_and_transport_speak_mavros_names() -> None:
                     await t.wait_heartbeat(15.0)
                     with pytest.raises(ValueError):
                         await t.send_velocity_target(Vec3(math.inf, 0, 0), TargetFrame.LOCAL)
-                    for _ in range(50):  # until the probe's subscription is matched
+
+                    def forwarded() -> bool:
+                        return any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+                                   for m in delivered)  # fmt: skip
+
+                    # until both subscriptions are matched: the probe's and the personality's
+                    # (discovery matches them one at a time; the first sample may reach one)
+                    for _ in range(50):
                         await t.send_velocity_target(Vec3(1.0, 2.0, 0.5), TargetFrame.LOCAL,
                                                      yaw=0.3)  # fmt: skip
-                        if not seen.empty():
+                        if not seen.empty() and forwarded():
                             break
                         await asyncio.sleep(0.1)
                     msg = await asyncio.wait_for(seen.get(), 5.0)
