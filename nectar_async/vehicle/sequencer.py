@@ -224,6 +224,9 @@ class FlightSequencer:
                 last_reason = f"arming failed: {exc}"
                 logger.warning("takeoff attempt %d: %s", attempt, last_reason)
                 continue
+            # The heartbeats since the arm was accepted: over a lossy link none may have
+            # arrived yet, and the last one still says "disarmed" (from before the arm).
+            armed_seq = port.telemetry.state.sequence
             port.events.emit("phase", name="spin_up")
             await clock.sleep(self._SPIN_UP_DELAY)
             if attempt == 1 or not port.has_takeoff_pose:
@@ -243,7 +246,9 @@ class FlightSequencer:
                 await self._safe_disarm()
                 continue
             port.events.emit("phase", name="climb", start_alt=start_alt, altitude=altitude)
-            outcome = await self.wait_takeoff_settle(altitude, start_alt, read_alt, deadline)
+            outcome = await self.wait_takeoff_settle(
+                altitude, start_alt, read_alt, deadline, armed_seq=armed_seq
+            )
             if outcome == "settled":
                 if adjust_altitude:
                     await port.climb_to(altitude, precision)
@@ -311,9 +316,15 @@ class FlightSequencer:
         start_alt: float,
         read_alt: Callable[[], float | None],
         deadline: float,
+        *,
+        armed_seq: int | None = None,
     ) -> str:
         """Poll until the climb settles. Returns "settled", "lifted" (timeout after
-        liftoff), "no_liftoff" or "disarmed"."""
+        liftoff), "no_liftoff" or "disarmed".
+
+        ``armed_seq``: the state topic's sequence when the arm was accepted; only a state
+        published after it can say the vehicle disarmed (the one before the arm always
+        does, and on a lossy link it can be the latest for seconds)."""
         port = self._port
         clock = port.clock
         window = _Window(self._SETTLE_WINDOW)
@@ -327,8 +338,13 @@ class FlightSequencer:
                 next_poll += self._SETTLE_POLL
                 await clock.sleep_until(next_poll)
                 continue
-            state = port.telemetry.state.value
-            if state is not None and not state.armed:
+            topic = port.telemetry.state
+            state = topic.value
+            if (
+                state is not None
+                and not state.armed
+                and (armed_seq is None or topic.sequence > armed_seq)
+            ):
                 return "disarmed"
             alt = read_alt()
             if alt is not None:

@@ -64,6 +64,7 @@ class FakeTransport(VehicleTransport):
         rangefinder_spikes: float = 0.0,
         fail_liftoffs: int = 0,
         terrain: float = 0.0,
+        state_lag_after_arm: float = 0.0,
     ) -> None:
         self.telemetry = TransportTelemetry()
         self._fw = firmware
@@ -82,6 +83,10 @@ class FakeTransport(VehicleTransport):
         self.spikes = rangefinder_spikes
         self.fail_liftoffs = fail_liftoffs
         self.terrain = terrain
+        # heartbeats lost for this long after an arm (a lossy link): the state topic keeps
+        # the one from before the arm
+        self.state_lag_after_arm = state_lag_after_arm
+        self._state_held_until = 0.0
         self.sent: list[Sent] = []
         self.params: dict[str, float] = {"WP_SPD": 5.0, "WP_RADIUS_M": 2.0, "RTL_ALT": 1500}
         self.rng = random.Random(1)
@@ -205,7 +210,8 @@ class FakeTransport(VehicleTransport):
         now = time.monotonic()
         airborne = self.landed is not LandedState.ON_GROUND
         status = SystemStatus.ACTIVE if (self.armed and airborne) else SystemStatus.STANDBY
-        t.state.publish(VehicleState(True, self.armed, self.mode, status, self._fw, 1, now))
+        if now >= self._state_held_until:
+            t.state.publish(VehicleState(True, self.armed, self.mode, status, self._fw, 1, now))
         t.local_pose.publish(LocalPose(self.pos, self.yaw, self.vel, timestamp=now))
         t.attitude.publish(Attitude(yaw=self.yaw, yaw_rate=self.yaw_rate, timestamp=now))
         t.rel_alt.publish(self.pos.z)
@@ -228,6 +234,7 @@ class FakeTransport(VehicleTransport):
     async def arm(self, *, force: bool = False) -> None:
         self.sent.append(Sent("arm", None))
         self.armed = True
+        self._state_held_until = time.monotonic() + self.state_lag_after_arm
         self.cmd = ("none", None)
         if self.fail_liftoffs > 0:
             self.fail_liftoffs -= 1

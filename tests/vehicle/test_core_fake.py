@@ -187,6 +187,17 @@ async def test_takeoff_retries_after_failed_liftoff() -> None:
         assert t.kinds().count("arm") == 2 and "disarm" in t.kinds()
 
 
+async def test_takeoff_climbs_while_no_heartbeat_since_the_arm() -> None:
+    """Over a lossy link the heartbeats after an accepted arm can be lost for seconds: the
+    latest state is still the disarmed one from before the arm. The climb goes on; it is
+    not taken for a disarm (which retried a takeoff on a flying vehicle: refused)."""
+    async with flying(state_lag_after_arm=1.5) as (drone, t):
+        assert await drone.takeoff(1.0, timeout=10.0, adjust_altitude=False)
+        assert t.kinds().count("arm") == 1
+        assert "disarm" not in t.kinds()
+        assert t.pos.z == pytest.approx(1.0, abs=0.2)
+
+
 async def test_takeoff_gives_up() -> None:
     async with flying(fail_liftoffs=5) as (drone, _t):
         with pytest.raises(TakeoffError, match="2 attempt"):
