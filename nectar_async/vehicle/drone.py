@@ -598,9 +598,13 @@ class VehicleDrone(ABC):
         current_yaw = self._current_yaw
         # The GPS fix comes at 10 Hz and the EKF yaw at 30: most 100 Hz reads find the same
         # messages as the one before, and get the same pose object back.
-        last: list[Any] = [None, None, None, None]  # gps value, rel_alt, ekf value, pose
+        last_g: GeoPoint | None = None
+        last_rel: float | None = None
+        last_ekf: LocalPose | None = None
+        last_pose: LocalPose | None = None
 
         def read() -> LocalPose | None:
+            nonlocal last_g, last_rel, last_ekf, last_pose
             g = gps.value
             if g is None or gps.age() > max_age:
                 return None
@@ -609,9 +613,8 @@ class VehicleDrone(ABC):
                 return None
             ekf = local_pose.value  # _current_yaw()'s first choice, without the call
             if ekf is not None and local_pose.age() <= max_age:
-                if g is last[0] and ekf is last[2] and rel == last[1]:
-                    pose: LocalPose = last[3]
-                    return pose
+                if last_pose is not None and g is last_g and ekf is last_ekf and rel == last_rel:
+                    return last_pose
                 yaw = ekf.yaw
             else:
                 other = current_yaw()
@@ -622,7 +625,7 @@ class VehicleDrone(ABC):
             # both are GeoPoints (range-checked when built): no validation per tick
             e, n = offset_of_points(lat0, lon0, g.latitude, g.longitude)
             pose = LocalPose(Vec3(e, n, rel), yaw, _ZERO, timestamp=g.timestamp)
-            last[:] = g, rel, ekf, pose
+            last_g, last_rel, last_ekf, last_pose = g, rel, ekf, pose
             return pose
 
         return read
