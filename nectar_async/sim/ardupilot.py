@@ -532,6 +532,7 @@ class ArduCopter(Autopilot):
         yaw: float = 0.0,
         yaw_rate: float = 0.0,
         lim: Limits | None = None,
+        z_pos: float | None = None,  # mixed masks are a PX4 feature: never set here
     ) -> None:
         """GUIDED velocity control: ArduPilot shapes the requested velocity with its
         acceleration limits and integrates it into a position target that the

@@ -41,6 +41,7 @@ Emit = Callable[[Msg], None]
 Fields = tuple[Any, ...]  # a message's constructor arguments, in declaration order
 EmitFields = Callable[[type[Msg], Fields], None]
 _NO_COVARIANCE = (math.nan,) + (0.0,) * 20  # a covariance whose first element says "unknown"
+_ZERO_V = (0.0, 0.0, 0.0)
 _ZERO_Q = (0.0, 0.0, 0.0, 0.0)  # an unset quaternion field (repr_offset_q, a sensor's)
 
 # MAV_RESULT
@@ -152,6 +153,7 @@ class Setpoint:
     type_mask: int
     t: float
     global_target: tuple[float, float, float] | None = None  # lat, lon, alt as sent
+    z_pos: float | None = None  # mixed mask: height as a position (ENU up), ``vel`` horizontal
 
 
 class Stream:
@@ -577,8 +579,15 @@ class Autopilot:
         pos: tuple[float, float, float] | None = None
         vel: tuple[float, float, float] | None = None
         ex, ey, ez = self.body.est
-        if not tm & (TM_X | TM_Y | TM_Z):
-            x, y, z = m.x, m.y, m.z
+        z_pos: float | None = None
+        mixed = (
+            self.accepts_mixed_z_position
+            and tm & TM_X
+            and tm & TM_Y
+            and not tm & (TM_Z | TM_VX | TM_VY)
+        )
+        if mixed or not tm & (TM_X | TM_Y | TM_Z):
+            x, y, z = (0.0, 0.0, m.z) if mixed else (m.x, m.y, m.z)
             if frame == FRAME_LOCAL_NED:
                 pos = (y, x, -z)
             elif frame == FRAME_LOCAL_OFFSET_NED:
@@ -593,8 +602,10 @@ class Autopilot:
                 pos = (y, x, -z)
             else:
                 return
-        if not tm & (TM_VX | TM_VY | TM_VZ):
-            vx, vy, vz = m.vx, m.vy, m.vz
+            if mixed:
+                z_pos, pos = pos[2], None
+        if mixed or not tm & (TM_VX | TM_VY | TM_VZ):
+            vx, vy, vz = m.vx, m.vy, (0.0 if tm & TM_VZ else m.vz)
             if frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED):
                 n = vx * c - vy * s
                 e = vx * s + vy * c
@@ -607,7 +618,12 @@ class Autopilot:
         if yaw is not None and frame == FRAME_BODY_OFFSET_NED and self.body_offsets_yaw_relative():
             yaw = wrap_pi(psi + yaw)
         yaw_rate = None if tm & TM_YAW_RATE else float(m.yaw_rate)
-        self._accept_setpoint(Setpoint(pos, vel, yaw, yaw_rate, frame, tm, self.now))
+        sp = Setpoint(pos, vel, yaw, yaw_rate, frame, tm, self.now, z_pos=z_pos)
+        self._accept_setpoint(sp)
+
+    accepts_mixed_z_position = False
+    """A SET_POSITION_TARGET_LOCAL_NED with the height as a position and north/east as
+    velocities (x, y and vz ignored; PX4 flies it, altitude-in-flight.md runs 3-4)."""
 
     def body_ned_position_is_offset(self) -> bool:
         return True
@@ -823,12 +839,22 @@ class Autopilot:
         b = self.body
         ee = self.est_err
         b.nx, b.ny, b.nz = ee.offset
-        bias = ee.bias
-        b.vbias = (bias[0], bias[1], bias[2])
+        b.vbias = ee.vel_offset
+
+    def open_loop_velocity(self) -> tuple[float, float, float]:
+        """The velocity (ENU) the flight controller flies without a position target this
+        tick: a velocity setpoint's axes (sim/estimator.py: ``vel_sp_overread``)."""
+        g = self.guid
+        if g.kind != "vel":
+            return _ZERO_V
+        ve, vn, vu = g.vel
+        if g.z_rate is not None or g.z_pos is not None:
+            vu = 0.0
+        return ve, vn, vu
 
     def update_estimate(self, dt: float) -> None:
         b = self.body
-        self.est_err.step(dt, b.on_ground)
+        self.est_err.step(dt, b.on_ground, self.open_loop_velocity())
         self._sync_estimate()
         dx, dy, dz = self.sf.ekf_drift
         if self.sf.gps_lost and not self.vision_ok():
@@ -1223,6 +1249,8 @@ class Autopilot:
         g = self.guid
         x, y, z = g.pos[1], g.pos[0], -g.pos[2]
         tm = 0 if g.kind == "pos" else (TM_X | TM_Y | TM_Z)
+        if g.kind == "vel" and g.z_pos is not None:  # mixed: the height is a position
+            z, tm = -g.z_pos, TM_X | TM_Y
         yaw = g.yaw if g.yaw_kind == "angle" else self.body.psi
         return mav.MAVLink_position_target_local_ned_message(
             self.boot_ms(), 1, tm, x, y, z, g.vel[1], g.vel[0], -g.vel[2], 0, 0, 0, yaw, g.yaw_rate
@@ -1398,6 +1426,7 @@ class Autopilot:
         yaw: float = 0.0,
         yaw_rate: float = 0.0,
         lim: Limits | None = None,
+        z_pos: float | None = None,
     ) -> None:
         g = self.guid
         g.kind = "vel"
@@ -1405,6 +1434,7 @@ class Autopilot:
         e, n, u = self.body.est
         g.pos = (e, n, u)
         g.z_rate = None
+        g.z_pos = z_pos
         self._apply_yaw_cmd(g, yaw_kind, yaw)
         g.yaw_rate = yaw_rate
         g.limits = lim or self.limits()
@@ -1432,7 +1462,7 @@ class Autopilot:
         if sp.pos is not None:
             self.goto(sp.pos, yk, yaw, rate, lim, sp.vel or (0.0, 0.0, 0.0))
         elif sp.vel is not None:
-            self.fly_velocity(sp.vel, yk, yaw, rate, lim)
+            self.fly_velocity(sp.vel, yk, yaw, rate, lim, sp.z_pos)
         else:
             self.hold(lim)
             self.guid.yaw_kind = yk

@@ -20,21 +20,55 @@ The model, per ENU axis, advanced every tick:
   position fusion with time constant ``fuse_tau_*``
   (``dp/dt = b - p / tau``): a position hold holds the estimate, and the truth
   sits ``-p`` from it (a few decimetres, slowly varying).
+* in flight only (PX4), a second, larger position-estimate error ``q``: per
+  axis a noise-driven damped oscillator (1-sigma ``air_pos_error_h`` /
+  ``air_pos_error_v``, natural frequency ``air_pos_omega_*``, damping
+  ``air_pos_damping``), so it wanders over tens of seconds and swings through
+  zero rather than jittering. PX4 SIH in flight
+  (``data/px4-sih-1.16/altitude-in-flight.md``, 10 Hz truth against the EKF):
+  truth minus estimate -0.87 .. +0.42 m vertically (1-sigma 0.2-0.4 m, its
+  autocorrelation 0.85 at 3 s, zero at about 10 s, -0.4 at 15 s: a swing of
+  about 30 s), horizontally median 0.38 m and max 0.79 m from the truth (a
+  0.3 m offset already present on the ground plus 0.1-0.2 m per axis of
+  wander, zero correlation at about 5 s). A position hold holds the estimate,
+  so the truth is off the setpoint by this error.
+* in flight only (PX4), an extra velocity-estimate error ``c``: an
+  Ornstein-Uhlenbeck process (1-sigma ``air_vel_error_h`` / ``air_vel_error_v``,
+  correlation time ``air_vel_error_tau``) that the velocity loop sees but the
+  position estimate does not integrate (the recorded EKF velocity disagrees
+  with the EKF position's own rate by tenths of m/s). A position hold then
+  holds the *estimate* about ``error / gain`` off its setpoint (recorded: the
+  height within about ±0.25-0.4 m, the horizontal within about ±0.6 m), and a
+  velocity setpoint drifts 0.65-2.0 m sideways in 10 s (runs 3-4).
+* PX4's velocity estimate over-reads an open-loop velocity setpoint by the
+  fraction ``vel_sp_overread`` (low-passed, ``vel_sp_overread_tau``): the
+  velocity loop thinks it flies the commanded speed while the truth (and the
+  position estimate, which follows the truth) covers only part of it.
+  Recorded: 1 m/s for 3 s moved 0.82 m while LOCAL_POSITION_NED's velocity
+  read 0.63-0.84 m/s (``offboard-flight.tlog``); 10 s at 0.5 m/s moved
+  0.36-3.66 m along the command (runs 3-4: 7-73 %, mean 33 %). A position
+  setpoint is closed on the position estimate, so it is not affected.
+* both in-flight terms fade in over ``air_ramp`` seconds after liftoff and out
+  as fast after touchdown (on the ground the recorded estimate sits still).
 * after a landing (PX4) the EKF altitude settles ``landed_z_offset`` metres off
   (recorded -0.4 to -1.1 m), fading once airborne (``landed_z_fade`` s).
 * GPS_RAW_INT noise, white per sample, separate from the EKF output
   (PX4 SIH: altitude 1-sigma 0.51 m, horizontal about 0.2 m per axis, measured
   on the ground in ``offboard-flight.tlog``); GLOBAL_POSITION_INT is the EKF.
 
-Every draw comes from the vehicle's seeded RNG, so runs are reproducible;
-``VehicleOptions(ideal=True)`` turns everything off.
+Every draw comes from the vehicle's seeded RNG (the in-flight terms from a
+generator seeded from it once, so a model without them draws exactly as before),
+so runs are reproducible; ``VehicleOptions(ideal=True)`` turns everything off.
+:meth:`EstimatorModel.without_inflight_error` gives a personality's model with
+the in-flight terms at their size before issue #22 (zero), for tests that must
+fail without them.
 """
 
 from __future__ import annotations
 
 import math
 import random
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 __all__ = ["ARDUPILOT_SITL", "IDEAL", "PX4_SIH", "EstimatorError", "EstimatorModel"]
 
@@ -53,6 +87,27 @@ class EstimatorModel:
     landed_z_fade: float = 120.0
     gps_noise_h: float = 0.0
     gps_noise_v: float = 0.0
+    air_pos_error_h: float = 0.0
+    air_pos_error_v: float = 0.0
+    air_pos_omega_h: float = 0.35
+    air_pos_omega_v: float = 0.2
+    air_pos_damping: float = 0.3
+    air_vel_error_h: float = 0.0
+    air_vel_error_v: float = 0.0
+    air_vel_error_tau: float = 3.0
+    vel_sp_overread: float = 0.0
+    vel_sp_overread_tau: float = 1.0
+    air_ramp: float = 3.0
+
+    @property
+    def has_inflight_error(self) -> bool:
+        return bool(
+            self.air_pos_error_h
+            or self.air_pos_error_v
+            or self.air_vel_error_h
+            or self.air_vel_error_v
+            or self.vel_sp_overread
+        )
 
     @property
     def is_ideal(self) -> bool:
@@ -62,6 +117,18 @@ class EstimatorModel:
             and self.landed_z_offset == (0.0, 0.0)
             and self.gps_noise_h == 0.0
             and self.gps_noise_v == 0.0
+            and not self.has_inflight_error
+        )
+
+    def without_inflight_error(self) -> EstimatorModel:
+        """This model with the in-flight terms off (their size before issue #22)."""
+        return replace(
+            self,
+            air_pos_error_h=0.0,
+            air_pos_error_v=0.0,
+            air_vel_error_h=0.0,
+            air_vel_error_v=0.0,
+            vel_sp_overread=0.0,
         )
 
 
@@ -74,10 +141,19 @@ PX4_SIH = EstimatorModel(
     landed_z_offset=(-1.1, -0.4),
     gps_noise_h=0.2,
     gps_noise_v=0.5,
+    air_pos_error_h=0.2,
+    air_pos_error_v=0.33,
+    air_vel_error_h=0.18,
+    air_vel_error_v=0.12,
+    vel_sp_overread=0.6,
 )
 """PX4 1.16 SIH as recorded: walking velocity estimate (about ±0.15 m/s), EKF
-position within a few decimetres of the truth (altitude 1-sigma about 0.12 m,
-0.13 m measured on the ground), EKF z -0.4..-1.1 m after landing, noisy GNSS."""
+position within a few decimetres of the truth on the ground (altitude 1-sigma
+about 0.12 m, 0.13 m measured), EKF z -0.4..-1.1 m after landing, noisy GNSS;
+in flight the estimate wanders further (truth minus estimate -0.9 .. +0.4 m
+vertically, horizontal median 0.38 m, max 0.79 m), the velocity estimate by
+about 0.25 m/s more, and a velocity setpoint covers about a third of its
+distance (``altitude-in-flight.md``)."""
 
 ARDUPILOT_SITL = EstimatorModel(vel_error_h=0.02, vel_error_v=0.01)
 """ArduPilot 4.7 SITL as recorded: an estimate within a few centimetres of the
@@ -88,13 +164,19 @@ class EstimatorError:
     """The current estimator error of one vehicle (see the module docstring)."""
 
     __slots__ = (
+        "_air_rng",
         "_land_target",
         "_landed",
         "_rng",
+        "air",
+        "air_pos",
+        "air_pos_rate",
+        "air_vel",
         "bias",
         "fixed_bias",
         "land_z",
         "model",
+        "overread",
         "pos",
     )
 
@@ -107,6 +189,14 @@ class EstimatorError:
         self._land_target = 0.0
         self._landed = False
         self.fixed_bias: tuple[float, float, float] | None = None
+        # in-flight terms: position error q and its rate, velocity error c, the over-read
+        # of an open-loop velocity setpoint, and the airborne weight (0 on the ground)
+        self.air_pos = [0.0, 0.0, 0.0]
+        self.air_pos_rate = [0.0, 0.0, 0.0]
+        self.air_vel = [0.0, 0.0, 0.0]
+        self.overread = [0.0, 0.0, 0.0]
+        self.air = 0.0
+        self._air_rng: random.Random | None = None
         # start from a draw of the stationary distribution, as a vehicle that has been up a while
         m = model
         sig = (m.vel_error_h, m.vel_error_h, m.vel_error_v)
@@ -115,8 +205,28 @@ class EstimatorError:
             if sig[i] > 0.0:
                 self.bias[i] = rng.gauss(0.0, sig[i])
                 self.pos[i] = self.bias[i] * taus[i]
+        if m.has_inflight_error:
+            # a generator of their own, so that the other draws stay as without them
+            air = random.Random(rng.getrandbits(64))
+            self._air_rng = air
+            psig = (m.air_pos_error_h, m.air_pos_error_h, m.air_pos_error_v)
+            omega = (m.air_pos_omega_h, m.air_pos_omega_h, m.air_pos_omega_v)
+            vsig = (m.air_vel_error_h, m.air_vel_error_h, m.air_vel_error_v)
+            for i in range(3):
+                if psig[i] > 0.0:
+                    self.air_pos[i] = air.gauss(0.0, psig[i])
+                    self.air_pos_rate[i] = air.gauss(0.0, psig[i] * omega[i])
+                if vsig[i] > 0.0:
+                    self.air_vel[i] = air.gauss(0.0, vsig[i])
 
-    def step(self, dt: float, on_ground: bool) -> None:
+    def step(
+        self,
+        dt: float,
+        on_ground: bool,
+        open_vel: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        """Advance by ``dt``; ``open_vel`` is the velocity (ENU) the flight controller
+        flies open loop this tick (a velocity setpoint's axes), zero otherwise."""
         m = self.model
         b, p = self.bias, self.pos
         fixed = self.fixed_bias
@@ -132,6 +242,8 @@ class EstimatorError:
                 b[i] += -b[i] * a + sig[i] * diffusion * gauss(0.0, 1.0)
             if b[i] or p[i]:
                 p[i] += (b[i] - p[i] / taus[i]) * dt
+        if self._air_rng is not None:
+            self._step_air(dt, on_ground, open_vel)
         lo, hi = m.landed_z_offset
         if lo or hi:
             if on_ground and not self._landed:
@@ -144,6 +256,45 @@ class EstimatorError:
             elif self.land_z:
                 self.land_z -= self.land_z * min(1.0, dt / m.landed_z_fade)
 
+    def _step_air(self, dt: float, on_ground: bool, open_vel: tuple[float, float, float]) -> None:
+        m = self.model
+        rng = self._air_rng
+        assert rng is not None
+        gauss = rng.gauss
+        ramp = dt / max(m.air_ramp, 1e-3)
+        self.air = max(0.0, self.air - ramp) if on_ground else min(1.0, self.air + ramp)
+        q, qd, c, o = self.air_pos, self.air_pos_rate, self.air_vel, self.overread
+        psig = (m.air_pos_error_h, m.air_pos_error_h, m.air_pos_error_v)
+        omega = (m.air_pos_omega_h, m.air_pos_omega_h, m.air_pos_omega_v)
+        vsig = (m.air_vel_error_h, m.air_vel_error_h, m.air_vel_error_v)
+        zeta = m.air_pos_damping
+        a = min(1.0, dt / m.air_vel_error_tau)
+        diffusion = math.sqrt(2.0 * a)
+        k = m.vel_sp_overread
+        ko = min(1.0, dt / max(m.vel_sp_overread_tau, 1e-3))
+        for i in range(3):
+            s = psig[i]
+            if s > 0.0:
+                # q'' = -2 zeta w q' - w^2 q + noise, stationary variance s^2
+                w = omega[i]
+                kick = math.sqrt(4.0 * zeta * w * w * w * dt) * s
+                qd[i] += (-2.0 * zeta * w * qd[i] - w * w * q[i]) * dt + kick * gauss(0.0, 1.0)
+                q[i] += qd[i] * dt
+            if vsig[i] > 0.0:
+                c[i] += -c[i] * a + vsig[i] * diffusion * gauss(0.0, 1.0)
+            if k:
+                o[i] += (k * open_vel[i] - o[i]) * ko
+
+    @property
+    def vel_offset(self) -> tuple[float, float, float]:
+        """Estimated minus true velocity (ENU m/s): what the velocity loop is off by."""
+        b = self.bias
+        if self._air_rng is None or self.fixed_bias is not None:
+            return b[0], b[1], b[2]
+        w = self.air
+        c, o = self.air_vel, self.overread
+        return b[0] + w * c[0] + o[0], b[1] + w * c[1] + o[1], b[2] + w * c[2] + o[2]
+
     def mark_boot_ground(self) -> None:
         """At boot the vehicle is on the ground but has not landed: no landing offset yet."""
         self._landed = True
@@ -153,7 +304,11 @@ class EstimatorError:
     def offset(self) -> tuple[float, float, float]:
         """Estimate minus truth (ENU m)."""
         p = self.pos
-        return p[0], p[1], p[2] + self.land_z
+        if self._air_rng is None:
+            return p[0], p[1], p[2] + self.land_z
+        w = self.air
+        q = self.air_pos
+        return p[0] + w * q[0], p[1] + w * q[1], p[2] + w * q[2] + self.land_z
 
     def gps_noise(self) -> tuple[float, float, float]:
         """One GNSS sample's error (ENU m)."""

@@ -65,6 +65,15 @@ class Guidance:
     limits: Limits = field(default_factory=Limits)
     # vertical-only descent/climb rate override (m/s, ENU sign) with horizontal position hold
     z_rate: float | None = None
+    # ``"vel"`` only: hold this height (ENU, estimate frame) while the horizontal axes fly
+    # ``vel`` (a setpoint with the height as a position and north/east as velocities)
+    z_pos: float | None = None
+
+
+def _height_demand(dz: float, lim: Limits) -> float:
+    """The vertical speed a height error ``dz`` (m, up) asks for."""
+    lim_z = math.sqrt(2.0 * lim.accel_z * 0.7 * abs(dz))
+    return max(-lim.speed_dn, -lim_z, min(lim.speed_up, lim_z, 1.2 * dz))
 
 
 @dataclass(slots=True)
@@ -140,16 +149,13 @@ class Body:
                 vdx = vdy = 0.0
             vdx += g.vel[0]
             vdy += g.vel[1]
-            if g.z_rate is not None:
-                vdz = g.z_rate
-            else:
-                vdz = 1.2 * dz
-                lim_z = math.sqrt(2.0 * lim.accel_z * 0.7 * abs(dz))
-                vdz = max(-lim.speed_dn, -lim_z, min(lim.speed_up, lim_z, vdz)) + g.vel[2]
+            vdz = g.z_rate if g.z_rate is not None else _height_demand(dz, lim) + g.vel[2]
         elif g.kind == "vel":
             vdx, vdy, vdz = g.vel
             if g.z_rate is not None:
                 vdz = g.z_rate
+            elif g.z_pos is not None:
+                vdz = _height_demand(g.z_pos - ez, lim)
         else:
             vdx = vdy = vdz = 0.0
         # speed limits

@@ -133,6 +133,13 @@ def make_params(sysid: int) -> ParamStore:
     return store
 
 
+def _height_of(sp: Setpoint) -> float:
+    """The height a setpoint asks for (a position's or a mixed mask's), -inf if none."""
+    if sp.pos is not None:
+        return sp.pos[2]
+    return sp.z_pos if sp.z_pos is not None else -math.inf
+
+
 def encode_mode(main: int, sub: int) -> int:
     return (main << 16) | (sub << 24)
 
@@ -145,6 +152,7 @@ class Px4(Autopilot):
     param_index_on_named_reply = True
     default_land_detect_delay = 1.0
     params_per_tick = 20  # ~1000 PARAM_VALUE/s (911 in 0.9 s measured)
+    accepts_mixed_z_position = True
 
     def __init__(self, *a: object, **k: object) -> None:
         super().__init__(*a, **k)  # type: ignore[arg-type]
@@ -521,7 +529,7 @@ class Px4(Autopilot):
             sp = self.setpoint
             if sp is None:
                 self.hold(lim)
-            elif b.on_ground and sp.pos is not None and sp.pos[2] <= b.est[2] + 0.05:
+            elif b.on_ground and _height_of(sp) <= b.est[2] + 0.05:
                 self.idle()
             else:
                 self.track_setpoint(sp, self.offboard_limits(), travel_yaw=False)

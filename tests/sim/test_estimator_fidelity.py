@@ -32,19 +32,25 @@ VEL_ZERO = 0x0DC7  # velocity used, position/accel/yaw-rate ignored (the probe's
 POS_ONLY = 0x0DF8  # position used (yaw ignored)
 
 
-def _stream(h: Harness, seconds: float, send: object, rate: float = 25.0) -> list[tuple]:
+def _stream(
+    h: Harness, seconds: float, send: object, rate: float = 25.0, est: list | None = None
+) -> list[tuple]:
     """Send a setpoint at ``rate`` (a whole number of 20 ms ticks) for ``seconds``; the
-    true positions, one per send."""
+    true positions, one per send (and the estimated ones into ``est``)."""
     truth: list[tuple[float, float, float]] = []
     n = round(seconds * rate)
     for _ in range(n):
         send()  # type: ignore[operator]
         h.run(1.0 / rate)
         truth.append(h.v.position)
+        if est is not None:
+            est.append(h.v.estimate)
     return truth
 
 
-def _px4_hover_then_hold(seed: int, **opts: object) -> tuple[list[tuple], list[tuple]]:
+def _px4_hover_then_hold(
+    seed: int, est_hold: list | None = None, **opts: object
+) -> tuple[list[tuple], list[tuple]]:
     h = Harness("px4", seed=seed, **opts)
     h.run(1.5)
 
@@ -60,7 +66,7 @@ def _px4_hover_then_hold(seed: int, **opts: object) -> tuple[list[tuple], list[t
     _stream(h, 6.0, climb)
     hover = _stream(h, 40.0, zero_vel)
     _stream(h, 10.0, climb)  # fly back to the hold point
-    hold = _stream(h, 15.0, climb)
+    hold = _stream(h, 15.0, climb, est=est_hold)
     return hover, hold
 
 
@@ -86,13 +92,18 @@ def test_the_recording_itself_wanders_with_zero_velocity() -> None:
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
 def test_px4_zero_velocity_hover_wanders_and_position_hold_holds(seed: int) -> None:
-    hover, hold = _px4_hover_then_hold(seed)
+    est: list[tuple] = []
+    hover, hold = _px4_hover_then_hold(seed, est)
     # 40 s of velocity (0, 0, 0): metres of wander (recorded 1.6 m to the ground, 4 m sideways)
     assert _max_wander(hover) > 1.0
-    # 15 s of a position setpoint: held within 0.5 m (recorded ±0.3 m)
-    assert _max_wander(hold) < 0.5
+    # 15 s of a position setpoint: PX4 holds its *estimate* at the target (recorded within
+    # about ±0.25-0.4 m vertically and ±0.6 m horizontally, altitude-in-flight.md run 1)
     target = (0.0, 0.0, 2.0)
-    assert all(math.dist(p, target) < 1.0 for p in hold)  # the truth sits near the EKF target
+    assert all(math.dist(p, target) < 0.7 for p in est)
+    # the truth is off the estimate by the in-flight estimate error (recorded up to 0.9 m
+    # vertically, 0.8 m horizontally; no client can hold the truth tighter), so it is
+    # judged within that, not within the 0.5 m this test allowed before issue #22
+    assert all(math.dist(p, target) < 1.5 for p in hold)
 
 
 def test_ideal_px4_zero_velocity_hover_holds_exactly() -> None:
