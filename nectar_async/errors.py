@@ -10,12 +10,17 @@ __all__ = [
     "ConfigError",
     "ConnectionLostError",
     "ControlLostError",
+    "DeviceNotFoundError",
     "GeoidUnavailableError",
+    "LinkOpenError",
+    "LinkRefusedError",
     "NectarError",
     "NotArmedError",
     "NotConnectedError",
     "ParameterError",
+    "PortInUseError",
     "TakeoffError",
+    "TelemetryNotReadyError",
     "TransportClosedError",
 ]
 
@@ -138,3 +143,45 @@ class MotionTimeoutError(MotionError, TimeoutError):
 
 class NotArmedError(MotionError):
     """A motion was asked of a vehicle whose motors are not armed: take off first."""
+
+
+class TelemetryNotReadyError(NectarError, LookupError):
+    """The link is up, but a telemetry stream a call needs has not arrived (or has gone
+    stale) within the call's timeout: no GPS fix yet, no EKF pose, no home position.
+
+    ``streams`` names the missing topics (``"gps"``, ``"rel_alt"``, ``"local_pose"``,
+    ``"home"``, ...). Not a :class:`NotConnectedError`: the autopilot is being heard; wait
+    for its estimator (GPS lock, EKF origin) or check that the autopilot sends the stream.
+    A ``LookupError``, like ``Topic.get()`` on a topic without a value."""
+
+    def __init__(self, message: str, streams: tuple[str, ...] = ()) -> None:
+        self.streams = streams
+        super().__init__(message)
+
+
+class LinkOpenError(NotConnectedError):
+    """The link could not be opened: the socket or device refused (docs/transports.md#errors).
+
+    ``cause`` names it in a few words (``"port in use"``, ``"no such device"``,
+    ``"connection refused"``, ``"permission denied"``, ...); the message adds what usually
+    causes it and what to do. The original ``OSError`` is the ``__cause__``; ``errno`` is
+    copied from it. Being a :class:`NotConnectedError` (and so an ``OSError``), it is caught
+    by the handlers written for either."""
+
+    def __init__(self, message: str, cause: str, errno: int | None = None) -> None:
+        super().__init__(message)
+        self.cause = cause
+        self.errno = errno
+
+
+class PortInUseError(LinkOpenError):
+    """A listening UDP or TCP port is held by another program (a ground station, another
+    script, the simulator)."""
+
+
+class DeviceNotFoundError(LinkOpenError):
+    """The serial device does not exist (unplugged, another name, no permission to see it)."""
+
+
+class LinkRefusedError(LinkOpenError):
+    """Nothing accepted the TCP connection within the timeout (every attempt was refused)."""

@@ -120,6 +120,8 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
 
     LINK_GRACE: float
 
+    MAX_ALTITUDE: float
+
     POSE_MAX_AGE: float
 
     PUMP_RATE_HZ: float

@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
 from math import isfinite
+from numbers import Real
 from typing import Any, Self
 
 __all__ = [
@@ -51,11 +52,17 @@ __all__ = [
 def require_finite(name: str, value: float) -> float:
     """Return ``value`` as a float, or raise ``ValueError`` naming the field.
 
-    Used by every target constructor so that NaN/inf never reaches the wire.
+    Used by every target constructor and motion call so that NaN/inf never reaches the
+    wire. Only real numbers are accepted (``int``, ``float``, numpy scalars, ...): a string
+    (``"3"``) or a bool (``True`` is not 1 m) is refused rather than converted.
     """
+    if type(value) is not float and (
+        isinstance(value, (str, bytes, bool)) or not isinstance(value, Real)
+    ):
+        raise ValueError(f"{name} must be a finite number, got {type(value).__name__} {value!r}")
     try:
         v = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{name} must be a finite number, got {value!r}") from None
     if not math.isfinite(v):
         raise ValueError(f"{name} must be a finite number, got {value!r}")

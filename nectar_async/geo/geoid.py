@@ -74,13 +74,18 @@ def checked_latitude(name: str, value: float) -> float:
 
 
 def checked_longitude(name: str, value: float) -> float:
-    """``value`` as a longitude in degrees, wrapped into [-180, 180) (any finite value is a
-    meridian: data sets in 0..360, NGA's EGM96 check points among them, are common);
-    NaN/inf raise ValueError naming ``name``."""
+    """``value`` as a longitude in degrees within [-180, 180): values in [180, 360) are
+    wrapped (data sets in 0..360, NGA's EGM96 check points among them, are common);
+    anything outside [-180, 360), NaN/inf or a non-number raise ValueError naming
+    ``name`` (400 is a typo, not a meridian: wrapped, it was a point 9 000 km away)."""
     v = require_finite(name, value)
     if -180.0 <= v < 180.0:
         return v
-    return (v + 180.0) % 360.0 - 180.0
+    if not -180.0 <= v < 360.0:
+        raise ValueError(
+            f"{name} must be within [-180, 360) degrees (0..360 values are wrapped), got {v}"
+        )
+    return v - 360.0
 
 
 def _validate_lat_lon(latitude: float, longitude: float) -> tuple[float, float]:

@@ -28,7 +28,9 @@ from nectar_async.transport.base import VehicleTransport
 from nectar_async.types import Firmware, PoseSource
 from nectar_async.vehicle.ardupilot import ArduPilotDrone
 from nectar_async.vehicle.drone import PidSource, VehicleDrone
+from nectar_async.vehicle.limits import DEFAULT_MAX_ALTITUDE, check_max_altitude
 from nectar_async.vehicle.px4 import Px4Drone
+from nectar_async.vehicle.readiness import await_connect_telemetry
 from nectar_async.vehicle.setpoint_config import SetpointConfig
 
 __all__ = ["Connection", "FirmwareChoice", "connect", "connect_all", "drone_class"]
@@ -69,6 +71,7 @@ class Connection:
         transport_factory: Callable[[str], VehicleTransport] | None,
         drone_kwargs: dict[str, Any],
         transport_kwargs: dict[str, Any] | None = None,
+        max_altitude: float = DEFAULT_MAX_ALTITUDE,
     ) -> None:
         self.url = url
         self._firmware = _firmware_choice(firmware)
@@ -86,6 +89,7 @@ class Connection:
             )
         self._transport: VehicleTransport | None = None
         self._drone: VehicleDrone | None = None
+        self._max_altitude = check_max_altitude(max_altitude)
 
     def _make_transport(self) -> VehicleTransport:
         if self._factory is not None:
@@ -159,6 +163,10 @@ class Connection:
             except (TimeoutError, NotConnectedError) as exc:
                 from nectar_async.transport.mavlink import PymavlinkTransport
 
+                if isinstance(transport, PymavlinkTransport):  # refused, unreachable: say so
+                    failure = transport.connection.open_failure()
+                    if failure is not None:
+                        raise failure from exc
                 stats = transport.link_stats()
                 if isinstance(transport, PymavlinkTransport):
                     heard = (
@@ -188,6 +196,7 @@ class Connection:
                 )
             cls = drone_class(fw)
             drone = cls(transport, **self._drone_kwargs)
+            drone.MAX_ALTITUDE = self._max_altitude
             logger.info(
                 "connected to %s: %s system %s, mode %s",
                 self.url,
@@ -197,6 +206,12 @@ class Connection:
             )
             await drone.__aenter__()
             self._drone = drone
+            try:  # the streams the default motions need (docs/behaviour.md#connection)
+                await await_connect_telemetry(drone, self._timeout)
+            except BaseException as exc:
+                self._drone = None
+                await drone.__aexit__(type(exc), exc, exc.__traceback__)
+                raise
             return drone
         except BaseException:
             await transport.stop()
@@ -256,6 +271,7 @@ def connect(
     transport_factory: Callable[[str], VehicleTransport] | None = None,
     signing_key: bytes | None = None,
     require_signing: bool = False,
+    max_altitude: float = DEFAULT_MAX_ALTITUDE,
 ) -> Connection:
     """Connect to one vehicle: ``async with connect(url) as drone: ...``.
 
@@ -277,6 +293,10 @@ def connect(
     * ``signing_key``: MAVLink 2 signing (32 bytes, e.g.
       ``signing_key_from_passphrase("...")``); ``require_signing`` drops unsigned and
       wrongly signed packets from the vehicle side too.
+    * ``max_altitude``: the altitude ceiling, metres above home / the takeoff point
+      (120 m, the limit of most drone regulations): a ``takeoff``, ``move_to``,
+      ``move_to_gps`` or ``rtl`` above it raises ``ValueError`` before anything is sent
+      (docs/behaviour.md#input-checks).
     """
     kwargs: dict[str, Any] = dict(
         is_indoor=is_indoor,
@@ -297,6 +317,7 @@ def connect(
         transport_factory=transport_factory,
         drone_kwargs=kwargs,
         transport_kwargs=signing,
+        max_altitude=check_max_altitude(max_altitude),
     )
 
 
@@ -317,6 +338,7 @@ async def connect_all(
     clock: Clock = system_clock,
     signing_key: bytes | None = None,
     require_signing: bool = False,
+    max_altitude: float = DEFAULT_MAX_ALTITUDE,
 ) -> AsyncIterator[list[VehicleDrone]]:
     """Connect to ``count`` vehicles sharing one link (a MAVLink router's port, a mesh
     radio, a simulator with ``shared_port=True``)::
@@ -352,6 +374,7 @@ async def connect_all(
         raise ValueError(f"count must be an integer >= 1, got {count!r}")
     if not timeout > 0:
         raise ValueError(f"timeout must be > 0 s, got {timeout}")
+    ceiling = check_max_altitude(max_altitude)
     choice = _firmware_choice(firmware)
     drone_kwargs: dict[str, Any] = dict(
         is_indoor=is_indoor,
@@ -381,8 +404,11 @@ async def connect_all(
                     "pass firmware='ardupilot' or 'px4'"
                 )
             drone = drone_class(fw)(transport, **drone_kwargs)
+            drone.MAX_ALTITUDE = ceiling
             await stack.enter_async_context(drone)
             drones.append(drone)
+        for drone in drones:  # the streams the default motions need, as connect() waits
+            await await_connect_telemetry(drone, timeout)
         logger.info(
             "connected to %d vehicles on %s: systems %s",
             len(drones),

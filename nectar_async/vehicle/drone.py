@@ -43,6 +43,7 @@ from nectar_async.errors import (
     MotionTimeoutError,
     NotArmedError,
     NotConnectedError,
+    TelemetryNotReadyError,
 )
 from nectar_async.events import EventStream, FlightEvent
 from nectar_async.frames import heading_to_yaw, rotate_xy
@@ -75,8 +76,15 @@ from nectar_async.types import (
     require_finite,
 )
 from nectar_async.vehicle.capabilities import Capabilities
+from nectar_async.vehicle.limits import (
+    DEFAULT_MAX_ALTITUDE,
+    check_ceiling,
+    check_move_height,
+    check_retries,
+)
 from nectar_async.vehicle.navigator import VehicleNavigator, altitude_source_reading
 from nectar_async.vehicle.params import VehicleParams
+from nectar_async.vehicle.readiness import await_motion_telemetry
 from nectar_async.vehicle.sequencer import FlightSequencer
 from nectar_async.vehicle.setpoint_config import SetpointConfig
 from nectar_async.vehicle.setpoints import (
@@ -174,6 +182,9 @@ class VehicleDrone(ABC):
     """A pose older than this (s) is not used for navigation."""
     RANGEFINDER_MAX_AGE: float = 0.6
     DEFAULT_MOVE_TIMEOUT: float = 60.0
+    MAX_ALTITUDE: float = DEFAULT_MAX_ALTITUDE
+    """Altitude ceiling (m above home / the takeoff point) of takeoff, move_to, move_to_gps
+    and rtl; ``connect(url, max_altitude=...)`` sets it (docs/behaviour.md#input-checks)."""
     _setpoint_channel: type[SetpointChannel] = GuidedChannel
     """How this firmware holds setpoints (PX4: :class:`OffboardChannel`, which keeps and
     streams the last one and holds with positions; see :mod:`nectar_async.vehicle.setpoints`)."""
@@ -583,9 +594,10 @@ class VehicleDrone(ABC):
             return _Frame("vision", self._vision_pose, takeoff)
         ref = self.telemetry.gps.value
         if ref is None:
-            raise NotConnectedError(
+            raise TelemetryNotReadyError(
                 f"{method.name} with pose source GPS needs a GPS position; none has arrived "
-                f"from {self.url} yet"
+                f"from {self.url} yet",
+                ("gps",),
             )
         return _Frame("gps", self._gps_reader(ref), self._gps_takeoff(ref))
 
@@ -650,8 +662,9 @@ class VehicleDrone(ABC):
     def _current_in(self, frame: _Frame) -> ReferencePose:
         p = frame.read()
         if p is None:
-            raise NotConnectedError(
-                f"no fresh {frame.name} pose from {self.url}: cannot compute a target"
+            raise TelemetryNotReadyError(
+                f"no fresh {frame.name} pose from {self.url}: cannot compute a target",
+                ({"ekf": "local_pose", "vision": "vision_pose"}.get(frame.name, frame.name),),
             )
         return ReferencePose(p.position, p.yaw)
 
@@ -802,6 +815,9 @@ class VehicleDrone(ABC):
     ) -> bool:
         """Arm and take off to ``altitude`` m. True when done; ``TakeoffError`` when every
         attempt failed (docs/behaviour.md#takeoff)."""
+        check_ceiling("takeoff", "altitude", _positive("altitude", altitude), self.MAX_ALTITUDE)
+        check_retries("max_retries", max_retries)
+        _positive("precision", precision), _positive("timeout", timeout)
         async with self._motion("takeoff"):
             return await self.sequencer.takeoff(
                 altitude=altitude,
@@ -818,6 +834,7 @@ class VehicleDrone(ABC):
 
         May return True while still armed (disarm delay); see :attr:`is_armed`.
         """
+        _positive("timeout", timeout)
         async with self._motion("land"):
             return await self.sequencer.land(timeout=timeout)
 
@@ -842,6 +859,7 @@ class VehicleDrone(ABC):
         altitude sources.
         """
         axes = validate_axes(x, y, z, yaw)
+        check_move_height(axes.z, reference, self.telemetry.rel_alt.value, self.MAX_ALTITUDE)
         self.capabilities.check(
             "move_to",
             pose_source=self.pose_source,
@@ -860,6 +878,7 @@ class VehicleDrone(ABC):
             raise ValueError(
                 "reference=TAKEOFF needs a takeoff pose: call takeoff() or set_takeoff_position()"
             )
+        await await_motion_telemetry(self, "move_to", method, timeout)
         async with self._motion("move_to"):
             await self._ensure_offboard_ready()
             self._setpoints.prepare_hold(self.telemetry.local_pose.value)
@@ -946,7 +965,9 @@ class VehicleDrone(ABC):
     ) -> bool:
         ref = self.telemetry.gps.value
         if ref is None:
-            raise NotConnectedError(f"POSITION_GLOBAL needs a GPS position from {self.url}")
+            raise TelemetryNotReadyError(
+                f"POSITION_GLOBAL needs a GPS position from {self.url}", ("gps",)
+            )
         frame = _Frame("gps", self._gps_reader(ref), self._gps_takeoff(ref))
         current = self._current_in(frame)
         hag = self._height_above_ground(AltitudeSource.AUTO, frame, current)
@@ -971,8 +992,9 @@ class VehicleDrone(ABC):
         """AMSL-corrected global target ``rel_alt`` m above home."""
         home = self.telemetry.home.value
         if home is None:
-            raise NotConnectedError(
-                f"a global setpoint needs the home position; none has arrived from {self.url}"
+            raise TelemetryNotReadyError(
+                f"a global setpoint needs the home position; none has arrived from {self.url}",
+                ("home",),
             )
         from nectar_async.frames import yaw_to_heading
 
@@ -996,8 +1018,9 @@ class VehicleDrone(ABC):
         in degrees (None: not controlled). True when reached; ``MotionTimeoutError`` on
         timeout (the vehicle then holds)."""
         lat = checked_latitude("latitude", latitude)
-        lon = checked_longitude("longitude", longitude)  # any finite value, wrapped
-        alt = require_finite("altitude", altitude)
+        lon = checked_longitude("longitude", longitude)  # [-180, 360), 180.. wrapped
+        alt = check_ceiling("move_to_gps", "altitude", require_finite("altitude", altitude),
+                            self.MAX_ALTITUDE)  # fmt: skip
         heading = None if yaw is None else require_finite("yaw", yaw)
         self.capabilities.check(
             "move_to_gps",
@@ -1013,6 +1036,7 @@ class VehicleDrone(ABC):
             )
         self._require_ready("move_to_gps")
         self._require_armed("move_to_gps")
+        await await_motion_telemetry(self, "move_to_gps", method, timeout)
         async with self._motion("move_to_gps"):
             await self._ensure_offboard_ready()
             if method is NavigationMethod.POSITION_GLOBAL:
@@ -1052,7 +1076,9 @@ class VehicleDrone(ABC):
 
         g = self.telemetry.gps.value
         if g is None:
-            raise NotConnectedError(f"move_to_gps needs a GPS position from {self.url}")
+            raise TelemetryNotReadyError(
+                f"move_to_gps needs a GPS position from {self.url}", ("gps",)
+            )
         frame = (
             _Frame("ekf", self._ekf_pose, None)
             if method is NavigationMethod.PID_EKF
@@ -1188,6 +1214,7 @@ class VehicleDrone(ABC):
             altitude = require_finite("altitude", altitude)
             if altitude <= 0.0:
                 raise ValueError(f"rtl altitude must be > 0 m, got {altitude}")
+            check_ceiling("rtl", "altitude", altitude, self.MAX_ALTITUDE)
         timeout = _positive("timeout", timeout)
         self._require_ready("rtl")
         if method is RTLMethod.NATIVE:

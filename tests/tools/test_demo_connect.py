@@ -105,7 +105,9 @@ def test_a_malformed_url_is_a_usage_error() -> None:
 def test_no_vehicle_at_the_url_is_one_clear_line() -> None:
     res = _demo("--connect", f"tcp:127.0.0.1:{_closed_port()}", "--yes", "--timeout", "1")
     assert res.returncode == 1
-    assert "NotConnectedError: no autopilot heartbeat" in res.stderr
+    # a NotConnectedError that says why (issue #24: not "heard nothing at all")
+    assert "LinkRefusedError: cannot connect to" in res.stderr
+    assert "connection refused" in res.stderr
     assert "Traceback" not in res.stderr
 
 

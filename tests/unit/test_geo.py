@@ -219,12 +219,16 @@ def test_geoid_height_rejects_bad_positions(lat: float, lon: float) -> None:
         GeoidModel(source="package").height(lat, lon)
 
 
-def test_any_finite_longitude_is_wrapped() -> None:
-    """NGA's check point is given at 269.7791550 E, i.e. -90.220845."""
+def test_longitudes_in_0_to_360_are_wrapped_and_beyond_refused() -> None:
+    """NGA's check point is given at 269.7791550 E, i.e. -90.220845; a longitude outside
+    [-180, 360) is a mistake, not a meridian (issue #24: 400 flew towards 40)."""
     lat = 38.6281550
     assert GPSUtils.geoid_height(lat, 269.7791550) == geoid_height(lat, -90.220845)
     assert GPSUtils.geoid_height(lat, 269.7791550) == pytest.approx(-31.628, abs=TOL_5MIN)
-    assert geoid_height(lat, 269.7791550 + 720.0) == pytest.approx(geoid_height(lat, -90.220845))
+    with pytest.raises(ValueError, match=r"\[-180, 360\)"):
+        geoid_height(lat, 269.7791550 + 720.0)
+    with pytest.raises(ValueError):
+        geoid_height(lat, -180.5)
     assert geoid_height(0.0, 180.0) == pytest.approx(geoid_height(0.0, -180.0))
     t = create_global_target(lat, 269.7791550, 10.0, None, 100.0)
     assert t.longitude == pytest.approx(-90.220845)

@@ -27,7 +27,7 @@ import anyio.abc
 from anyio.streams.memory import MemoryObjectReceiveStream, MemoryObjectSendStream
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from nectar_async.errors import TransportClosedError
+from nectar_async.errors import LinkOpenError, TransportClosedError
 from nectar_async.mavcodec import (
     FastPacker,
     StreamDecoder,
@@ -38,7 +38,14 @@ from nectar_async.mavcodec import (
     packer_for,
 )
 from nectar_async.transport.base import LinkStats
-from nectar_async.transport.mavlink.link import ByteLink, Endpoint, Peer, open_link
+from nectar_async.transport.mavlink.link import (
+    ByteLink,
+    Endpoint,
+    Peer,
+    TcpClientLink,
+    link_open_error,
+    open_link,
+)
 from nectar_async.transport.mavlink.link import parse_connection_string as _parse
 from nectar_async.transport.mavlink.protocol import is_autopilot_heartbeat
 
@@ -195,7 +202,12 @@ class MavlinkConnection:
         """Open the link and start the RX/TX tasks (enter and leave in the same task)."""
         if self._running:
             return
-        await self.link.open()
+        try:
+            await self.link.open()
+        except LinkOpenError:
+            raise
+        except OSError as exc:  # port in use, no such device, ...: say which, and why
+            raise link_open_error(self.endpoint, exc) from exc
         self._tx_send, self._tx_recv = anyio.create_memory_object_stream[tuple[bytes, Peer | None]](
             1024
         )
@@ -222,6 +234,16 @@ class MavlinkConnection:
         with contextlib.suppress(Exception):
             await self.link.aclose()
         logger.info("MAVLink connection on %s closed", self.endpoint)
+
+    def open_failure(self) -> LinkOpenError | None:
+        """Why nothing can be heard although the link is open: a TCP client that never
+        connected (every attempt refused, or unanswered) gives its reason; None otherwise
+        (the link works, or it cannot tell)."""
+        link = self.link
+        error = link.last_error if isinstance(link, TcpClientLink) else None
+        if isinstance(link, TcpClientLink) and not link.connected_once and error is not None:
+            return link_open_error(self.endpoint, error, attempts=link.attempts)
+        return None
 
     # ------------------------------------------------------------ routing
 
@@ -261,10 +283,16 @@ class MavlinkConnection:
                 ev = self._autopilot_event
                 await ev.wait()
         if len(self.autopilots) < count:
+            failure = self.open_failure()
+            if failure is not None:
+                raise failure
             found = sorted(self.autopilots)
             raise TimeoutError(
                 f"found {len(found)} autopilot(s) {found} on {self.endpoint} within "
-                f"{timeout:.1f} s, expected {count}"
+                f"{timeout:.1f} s, expected {count}. Vehicles with a port each (SITL "
+                "instances, `nectar-async sim --count N`) need one connect() per port; to "
+                "serve them all on one port start the simulator with --shared-port "
+                "(Simulator(shared_port=True)), or merge them with a MAVLink router"
             )
         return sorted(self.autopilots)[:count] if count else sorted(self.autopilots)
 

@@ -52,6 +52,13 @@ import anyio.abc
 import anyio.lowlevel
 from anyio.streams.memory import MemoryObjectReceiveStream, MemoryObjectSendStream
 
+from nectar_async.errors import (
+    DeviceNotFoundError,
+    LinkOpenError,
+    LinkRefusedError,
+    PortInUseError,
+)
+
 __all__ = [
     "ByteLink",
     "Endpoint",
@@ -60,6 +67,7 @@ __all__ = [
     "TcpServerLink",
     "UdpConnectedLink",
     "UdpListenLink",
+    "link_open_error",
     "open_link",
     "parse_connection_string",
 ]
@@ -712,6 +720,10 @@ class TcpClientLink(ByteLink):
         self._closed = False
         self._connected_once = False
         self.connected_event = anyio.Event()
+        self.attempts = 0
+        """Failed connection attempts (refused, unreachable, timed out)."""
+        self.last_error: OSError | None = None
+        """Why the last attempt failed (None before any failure)."""
 
     def set_receiver(self, receiver: Receiver | None) -> bool:
         """On asyncio, every connection (this one and each reconnection) hands its bytes
@@ -726,6 +738,11 @@ class TcpClientLink(ByteLink):
     def is_connected(self) -> bool:
         return self._pipe is not None
 
+    @property
+    def connected_once(self) -> bool:
+        """A connection was made at least once (since the link was created)."""
+        return self._connected_once
+
     async def open(self) -> None:
         self._closed = False
         try:
@@ -738,6 +755,20 @@ class TcpClientLink(ByteLink):
             )
 
     async def _connect_once(self) -> None:
+        try:
+            await self._connect_attempt()
+        except OSError as exc:  # TimeoutError included
+            self.attempts += 1
+            self.last_error = exc
+            if not self._connected_once:  # nothing there yet: try again soon
+                self._backoff.delay = min(self._backoff.delay, self.FIRST_CONNECT_RETRY)
+            raise
+
+    FIRST_CONNECT_RETRY = 0.5
+    """Longest pause (s) between attempts until the first connection was made: a refused
+    port fails at once, and a simulator that is starting is found within a second."""
+
+    async def _connect_attempt(self) -> None:
         loop = _asyncio_loop()
         pipe: _TcpPipe | _StreamPipe
         with anyio.fail_after(self.connect_timeout):
@@ -1063,3 +1094,109 @@ def open_link(endpoint: Endpoint | str) -> ByteLink:
     if ep.kind == "serial":
         return SerialLink(ep)
     raise ValueError(f"unsupported link kind {ep.kind!r}")  # pragma: no cover
+
+
+# --------------------------------------------------------------------------- errors
+
+WELL_KNOWN_PORTS: dict[int, str] = {
+    14540: "PX4 SITL and the built-in simulator send there, so another nectar-async, "
+    "MAVSDK or MAVROS script listening for PX4 usually holds it",
+    14550: "the ground-station port: QGroundControl, MAVProxy or Mission Planner usually holds it",
+    14580: "PX4 SITL's own port: PX4 (or `nectar-async sim --firmware px4`) holds it",
+    5760: "ArduPilot SITL's port: sim_vehicle.py or `nectar-async sim --firmware ardupilot` "
+    "holds it",
+}
+"""Who usually holds the ports a MAVLink user meets first (for the port-in-use hint)."""
+
+_SERIAL_GLOBS = ("/dev/ttyACM*", "/dev/ttyUSB*", "/dev/serial/by-id/*", "/dev/tty.usb*")
+
+
+def _serial_candidates() -> list[str]:
+    import glob
+
+    found: list[str] = []
+    for pattern in _SERIAL_GLOBS:
+        found += sorted(glob.glob(pattern))
+    return found[:8]
+
+
+def link_open_error(endpoint: Endpoint, exc: OSError, *, attempts: int = 1) -> LinkOpenError:
+    """The typed error (a ``NotConnectedError``) for a link that could not be opened:
+    the cause in words and what usually causes it (docs/transports.md#errors)."""
+    code = exc.errno
+    where = str(endpoint)
+    if isinstance(exc, socket.gaierror):
+        return LinkOpenError(
+            f"cannot open {where}: cannot resolve host {endpoint.host!r} ({exc.strerror}); "
+            "check the host name, or use an IP address",
+            "unknown host",
+            code,
+        )
+    if endpoint.kind == "serial":
+        dev = endpoint.device
+        if code in (errno.ENOENT, errno.ENODEV, errno.ENXIO):
+            seen = _serial_candidates()
+            there = f"serial devices present: {', '.join(seen)}" if seen else "none is present"
+            return DeviceNotFoundError(
+                f"cannot open {where}: no such serial device {dev!r} ({there}); is the flight "
+                "controller or radio plugged in and powered, and is it the right name?",
+                "no such device",
+                code,
+            )
+        if code in (errno.EACCES, errno.EPERM):
+            return LinkOpenError(
+                f"cannot open {where}: permission denied on {dev!r}; on Linux add yourself to "
+                "the group that owns it (`sudo usermod -aG dialout $USER`, then log in again)",
+                "permission denied",
+                code,
+            )
+        if code == errno.EBUSY:
+            return LinkOpenError(
+                f"cannot open {where}: {dev!r} is busy: another program (a ground station, "
+                "MAVProxy, ModemManager) has it open; close it first",
+                "device busy",
+                code,
+            )
+    elif code == errno.EADDRINUSE:
+        proto = "UDP" if endpoint.kind.startswith("udp") else "TCP"
+        usual = WELL_KNOWN_PORTS.get(endpoint.port)
+        who = f"; {usual}" if usual else ""
+        return PortInUseError(
+            f"cannot open {where}: {proto} port {endpoint.port} is already in use by another "
+            f"program{who}. Stop it (on Linux `ss -{proto[0].lower()}lnp | grep "
+            f":{endpoint.port}` shows which), pick another port, or let both share the "
+            "vehicle through a MAVLink router (mavlink-routerd, MAVProxy --out)",
+            "port in use",
+            code,
+        )
+    elif code == errno.EADDRNOTAVAIL:
+        return LinkOpenError(
+            f"cannot open {where}: {endpoint.host!r} is not an address of this machine; "
+            "listen on 0.0.0.0 (every interface) or 127.0.0.1",
+            "address not available",
+            code,
+        )
+    elif code in (errno.EACCES, errno.EPERM):
+        return LinkOpenError(
+            f"cannot open {where}: permission denied (ports below 1024 need privileges); "
+            "use a port above 1023",
+            "permission denied",
+            code,
+        )
+    elif code == errno.ECONNREFUSED:
+        return LinkRefusedError(
+            f"cannot connect to {where}: connection refused ({attempts} attempt(s)); nothing "
+            "listens on that port: is the autopilot, SITL or `nectar-async sim` running, and "
+            "is the port right (ArduPilot SITL: 5760 + 10 per instance)?",
+            "connection refused",
+            code,
+        )
+    elif isinstance(exc, TimeoutError):
+        return LinkOpenError(
+            f"cannot connect to {where}: no answer to {attempts} connection attempt(s) "
+            "(a firewall, or a host that is down or unreachable)",
+            "connection timed out",
+            code,
+        )
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return LinkOpenError(f"cannot open {where}: {reason}", reason, code)
