@@ -12,6 +12,11 @@ is printed), then ``--get``, then ``--list``. The full download shows a
 progress bar on a terminal (plain lines on a pipe) on stderr; values go to
 stdout as ``NAME<TAB>VALUE`` lines, so the output pipes cleanly into other
 tools. Exit status: 0 success, 1 a vehicle/parameter error, 2 bad arguments.
+
+Each read and write uses the transport's own parameter timeout, the one
+``drone.params.get`` / ``set`` use (``param_timeout`` 0.5 s per request,
+``param_retries`` 5): an unknown name gets the same answer ("no such parameter")
+as fast as from the API. ``--timeout`` bounds the heartbeat wait and the download.
 """
 
 from __future__ import annotations
@@ -36,6 +41,10 @@ _F32 = struct.Struct("<f")
 
 PARAM_ID_MAX = 16
 """MAVLink parameter names are at most 16 characters."""
+
+PARAM_OPERATION_BOUND = 30.0
+"""Outer bound (s) of one --get / --set; the transport's own timeout (2.5 s, plus up to
+13 s riding out a lost link) ends it first."""
 
 
 def parse_assignment(text: str) -> tuple[str, float]:
@@ -119,7 +128,8 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         default=30.0,
         metavar="S",
-        help="seconds for the heartbeat and for each operation (default 30)",
+        help="seconds for the heartbeat and for the --list download (default 30); each "
+        "--get / --set uses the API's parameter timeout (5 requests of 0.5 s)",
     )
     return p
 
@@ -146,21 +156,22 @@ async def run(
             stderr.write(f"nectar-async params: no heartbeat from {url} within {timeout:g} s\n")
             return 1
         status = 0
+        bound = max(timeout, PARAM_OPERATION_BOUND)
         for name, value in sets:
             try:
-                with anyio.fail_after(timeout):
-                    echoed = await transport.set_param(name, value, timeout=timeout)
+                with anyio.fail_after(bound):  # a safety net
+                    echoed = await transport.set_param(name, value)  # the API's timeout
             except (ParameterError, NectarError, TimeoutError) as exc:
-                stderr.write(f"nectar-async params: cannot set {name}: {_why(exc, timeout)}\n")
+                stderr.write(f"nectar-async params: cannot set {name}: {_why(exc, bound)}\n")
                 status = 1
                 continue
             stdout.write(f"{name}\t{format_value(echoed)}\n")
         for name in gets:
             try:
-                with anyio.fail_after(timeout):
-                    value = await transport.get_param(name, timeout=timeout)
+                with anyio.fail_after(bound):  # a safety net
+                    value = await transport.get_param(name)  # the API's timeout
             except (ParameterError, NectarError, TimeoutError) as exc:
-                stderr.write(f"nectar-async params: cannot read {name}: {_why(exc, timeout)}\n")
+                stderr.write(f"nectar-async params: cannot read {name}: {_why(exc, bound)}\n")
                 status = 1
                 continue
             stdout.write(f"{name}\t{format_value(value)}\n")

@@ -149,6 +149,7 @@ HASH_CHECK_PARAM = "_HASH_CHECK"
 _NON_AUTOPILOT_TYPES = frozenset({5, 6, 18, 26, 27, 30, 31, 32, 36, 37, 38, 39, 40, 41, 42, 43, 44})
 
 HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+_IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 COMMAND_ACK = mavlink.MAVLINK_MSG_ID_COMMAND_ACK
 PARAM_VALUE = mavlink.MAVLINK_MSG_ID_PARAM_VALUE
 AUTOPILOT_VERSION = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
@@ -501,6 +502,9 @@ class MavlinkEndpoint:
         self.heartbeat_interval = heartbeat_interval
         self.forced_encoding = param_encoding
         self._peer = _Peer(system_id=system_id)
+        self.peer_signs = False
+        """The bound autopilot signs what it sends (MAVLink 2 signing): then it may also
+        require signed requests, and an unsigned one is dropped without an answer."""
         self._outbox: list[Message] = []
         self._events: list[EndpointEvent] = []
         self._commands: dict[int, CommandOperation] = {}
@@ -660,9 +664,9 @@ class MavlinkEndpoint:
                         rop._finish(
                             None,
                             ParameterError(
-                                f"parameter {name!r}: no reply after {rop.attempts} request(s) "
-                                f"of {rop.timeout:.1f} s; the autopilot has no such parameter "
-                                "or the link is down"
+                                f"parameter {name!r}: no such parameter (no reply after "
+                                f"{rop.attempts} request(s) of {rop.timeout:.1f} s; or the "
+                                f"link is down){self._signing_hint()}"
                             ),
                         )
                     else:
@@ -677,7 +681,7 @@ class MavlinkEndpoint:
                 elif sop.attempts >= sop.attempts_max:
                     del self._sets[name]
                     if sop.last_echo is None:
-                        detail = "no PARAM_VALUE echo"
+                        detail = f"no PARAM_VALUE echo{self._signing_hint()}"
                     else:
                         detail = f"the autopilot kept {sop.last_echo!r}"
                     sop._finish(
@@ -692,6 +696,16 @@ class MavlinkEndpoint:
         lop = self._list
         if lop is not None and (now >= lop.deadline or now >= lop.overall_deadline):
             self._list_timeout(lop, now)
+
+    def _signing_hint(self) -> str:
+        """What to add to an unanswered request's error when the autopilot signs."""
+        if not self.peer_signs:
+            return ""
+        return (
+            "; the autopilot signs its packets (MAVLink 2 signing), so it may require signing "
+            "and drop unsigned requests: connect with signing_key=... (the autopilot's key, "
+            "e.g. signing_key_from_passphrase('...'); docs/transports.md#mavlink-2-signing)"
+        )
 
     # ------------------------------------------------------------ commands
 
@@ -1031,6 +1045,8 @@ class MavlinkEndpoint:
     def _on_heartbeat(self, msg: Message, now: float) -> None:
         hdr = msg._header
         peer = self._peer
+        if hdr.incompat_flags & _IFLAG_SIGNED and hdr.srcSystem == peer.system_id:
+            self.peer_signs = True
         if peer.component_id is None:
             if not is_autopilot_heartbeat(msg):
                 return
