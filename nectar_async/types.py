@@ -482,3 +482,43 @@ class DistanceReading:
     def in_range(self) -> bool:
         """True when the distance lies within the sensor's own min/max."""
         return self.min_distance <= self.distance <= self.max_distance
+
+
+# --------------------------------------------------------------------------- repr
+
+REPR_DECIMALS = 3
+"""Decimals a value shows in ``repr`` (a millimetre, a milliradian): telemetry prints as
+``Vec3(x=1.235, y=0.0, z=-3.0)``, not with 16 digits of float noise. Only the text is
+rounded: fields and equality keep the exact values."""
+
+_REPR_DECIMALS_BY_FIELD = {"latitude": 7, "longitude": 7}
+"""Degrees of latitude and longitude keep 7 decimals (about 1 cm), as MAVLink's 1e-7."""
+
+
+def _rounded_repr(self: Any) -> str:
+    parts = []
+    for f in dataclasses.fields(self):
+        if not f.repr:
+            continue
+        v = getattr(self, f.name)
+        if type(v) is float and math.isfinite(v):
+            v = round(v, _REPR_DECIMALS_BY_FIELD.get(f.name, REPR_DECIMALS)) + 0.0  # no -0.0
+        parts.append(f"{f.name}={v!r}")
+    return f"{type(self).__name__}({', '.join(parts)})"
+
+
+for _cls in (
+    Vec3,
+    Attitude,
+    LocalPose,
+    GeoPoint,
+    GpsInfo,
+    HomePosition,
+    BatteryState,
+    StatusText,
+    VehicleState,
+    LocalTarget,
+    GlobalTarget,
+    DistanceReading,
+):
+    _cls.__repr__ = _rounded_repr  # type: ignore[method-assign]

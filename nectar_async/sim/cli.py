@@ -39,7 +39,12 @@ def build_parser() -> argparse.ArgumentParser:
         prog="nectar-async sim",
         description="MAVLink multirotor simulator (ArduCopter / PX4 personalities).",
     )
-    p.add_argument("--firmware", choices=["ardupilot", "px4"], default="px4")
+    p.add_argument(
+        "--firmware",
+        choices=["ardupilot", "px4"],
+        default="px4",
+        help="the personality: ArduPilot Copter 4.7 SITL (TCP) or PX4 1.16 SIH (UDP) (px4)",
+    )
     p.add_argument("--count", type=int, default=1, help="number of vehicles (sysid 1..N)")
     p.add_argument("--home", type=_home, default=None, help="LAT,LON,ALT_AMSL")
     p.add_argument("--spacing", type=float, default=0.0, help="metres east between vehicles")
@@ -49,7 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="every vehicle on one port (ArduPilot: --tcp-port; PX4: --udp-local/--udp-remote), "
         "as behind a MAVLink router",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of every random process (noise, faults) (0)"
+    )
     p.add_argument("--bind", default="127.0.0.1", help="address to bind (default loopback)")
     p.add_argument("--tcp-port", type=int, default=5760, help="ArduPilot TCP base port (+10*i)")
     p.add_argument(
@@ -64,10 +71,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--legacy-params", action="store_true", help="ArduPilot: WPNAV_* cm names, not WP_*"
     )
-    p.add_argument("--boot-time", type=float, default=1.0)
+    p.add_argument(
+        "--boot-time", type=float, default=1.0, help="seconds in BOOT before STANDBY (1.0)"
+    )
     p.add_argument("--ekf-time", type=float, default=2.5, help="seconds until arming is possible")
     p.add_argument("--spool-delay", type=float, default=1.0, help="ArduPilot takeoff spool-up")
-    p.add_argument("--no-rangefinder", action="store_true")
+    p.add_argument("--no-rangefinder", action="store_true", help="no down distance sensor")
     p.add_argument("--indoor", action="store_true", help="no GPS; vision + EKF origin needed")
     p.add_argument("--vio", action="store_true", help="add a VIO component (compid 197)")
     p.add_argument(
@@ -96,7 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     faults.add_argument("--loss-up", type=float, default=0.0, help="client->vehicle loss 0..1")
     faults.add_argument("--loss-down", type=float, default=0.0, help="vehicle->client loss 0..1")
     faults.add_argument("--latency", type=float, default=0.0, help="seconds each way")
-    faults.add_argument("--jitter", type=float, default=0.0)
+    faults.add_argument(
+        "--jitter", type=float, default=0.0, help="seconds of random variation (±) around --latency"
+    )
     faults.add_argument("--gps-noise", type=float, default=0.0, help="extra GPS_RAW_INT sigma (m)")
     faults.add_argument("--wind", type=_wind, default=None, help="EAST,NORTH m/s")
     faults.add_argument("--rangefinder-spikes", type=float, default=0.0, help="probability")

@@ -41,7 +41,7 @@ class Simulator:
 
         async with Simulator(firmware="px4", count=3) as sim:
             v = sim.vehicles[0]
-            print(v.connection_string)   # udpin:127.0.0.1:14540
+            print(v.connection_string)   # udpin:127.0.0.1:14540 (pymavlink style)
 
     Endpoints (vehicle ``i``, system id ``i + 1``, component 1):
 
@@ -291,7 +291,7 @@ class Simulator:
                 )
                 line = (
                     f"vehicle {v.sysid}: PX4 sending from udp 127.0.0.1:{v.udp_port} {to} "
-                    f"-> connect with {v.mavsdk_address} (pymavlink {v.connection_string})"
+                    f"-> connect with {v.mavsdk_address}"
                 )
             out.append(line)
         for b in self.dds_bridges:

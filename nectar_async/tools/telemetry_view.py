@@ -4,7 +4,7 @@
 
     nectar-async telemetry tcp://127.0.0.1:5760                # one vehicle, live
     nectar-async telemetry tcp://127.0.0.1:5760 --count 3      # 5760, 5770, 5780
-    nectar-async telemetry udp://:14540 udp://:14541 --once    # one snapshot, then exit
+    nectar-async telemetry udpin://0.0.0.0:14540 udpin://0.0.0.0:14541 --once  # one snapshot
 
 Per vehicle: link state, mode, armed, system and landed state; ENU position,
 velocity and yaw; GPS fix and position; the four altitude kinds (relative to
@@ -169,8 +169,11 @@ def render_vehicle(
     return lines
 
 
-def _render_all(transports: Sequence[VehicleTransport]) -> list[str]:
-    lines = [f"nectar-async telemetry   {time.strftime('%H:%M:%S')}   (Ctrl-C to quit)", ""]
+def _render_all(transports: Sequence[VehicleTransport], *, live: bool = True) -> list[str]:
+    """Every panel under a header; ``live`` (a view redrawn until Ctrl-C) says how to quit,
+    a ``--once`` snapshot does not."""
+    quit_hint = "   (Ctrl-C to quit)" if live else ""
+    lines = [f"nectar-async telemetry   {time.strftime('%H:%M:%S')}{quit_hint}", ""]
     for t in transports:
         lines += render_vehicle(t.url, t.telemetry, t.link_stats())
         lines.append("")
@@ -224,7 +227,7 @@ async def run(
         if once:
             # Give the streams a moment so every panel has its first values.
             await anyio.sleep(settle)
-            _draw(stream, _render_all(transports), tty=False, first=True)
+            _draw(stream, _render_all(transports, live=False), tty=False, first=True)
             return 0
         deadline = None if duration is None else anyio.current_time() + duration
         next_draw = anyio.current_time()

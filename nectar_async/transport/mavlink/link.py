@@ -6,7 +6,7 @@ Connection strings, in both dialects users already type:
 MAVSDK style               pymavlink style                       link
 =========================  ====================================  ==============
 ``udpin://0.0.0.0:14540``  ``udpin:0.0.0.0:14540``               UDP, listen
-``udp://:14540``           ``udp:0.0.0.0:14540``                 UDP, listen
+``udp://:14540``           ``udp:0.0.0.0:14540``, ``udp:14540``  UDP, listen
 ``udpout://host:14580``    ``udpout:host:14580``                 UDP, connected
 ``tcpin://:5760``          ``tcpin:0.0.0.0:5760``                TCP server
 ``tcpout://host:5760``     ``tcp:host:5760``                     TCP client
@@ -15,7 +15,10 @@ MAVSDK style               pymavlink style                       link
 =========================  ====================================  ==============
 
 :func:`parse_connection_string` turns one into an :class:`Endpoint` and
-raises ``ValueError`` naming the wrong part with a valid example.
+raises ``ValueError`` naming the wrong part with a valid example. A listening
+string may give the port alone (``udp:14540``, ``tcpin:5760``: every interface).
+The docs write PX4's link as ``udpin://0.0.0.0:14540`` (MAVSDK and QGroundControl
+read it too).
 
 A *byte link* moves raw bytes; it knows nothing of MAVLink. Links are async
 context managers. ``receive()`` returns ``(data, peer)`` where ``peer``
@@ -145,6 +148,10 @@ def _parse_port(url: str, text: str, kind: LinkKind) -> int:
 
 
 def _parse_host_port(url: str, rest: str, kind: LinkKind) -> Endpoint:
+    if rest.rstrip("/").isdigit():  # a bare port: "udp:14540", "tcpin://5760"
+        if kind not in ("udpin", "tcpin"):
+            raise _bad(url, f"{rest!r} is a port without the remote host", kind)
+        rest = ":" + rest  # listening on PORT, every interface
     if rest.startswith("["):  # [ipv6]:port
         close = rest.find("]")
         if close < 0:
