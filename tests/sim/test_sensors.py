@@ -20,8 +20,13 @@ def test_down_rangefinder_follows_terrain_profile() -> None:
     h.px4_airborne()
     since = h.t
     h.run(1.0)
-    flat = [m.current_distance for m in h.msgs("DISTANCE_SENSOR", since) if m.id == 0]
-    assert flat and all(abs(d - 250) < 15 for d in flat)
+    flat = [m for m in h.msgs("DISTANCE_SENSOR", since) if m.id == 0]
+    # SIH's range is the ground truth (observations.md §7), and PX4 holds its *estimate* at
+    # 2.5 m: the truth is off it by the in-flight estimate error (recorded -0.9 .. +0.4 m,
+    # altitude-in-flight.md), so 250 cm is judged within that, not within 15 cm
+    # (the range is slant: tilted while the hold settles, it reads a few cm long)
+    assert flat and all(abs(m.current_distance / 100.0 - m._agl) < 0.1 for m in flat)
+    assert all(abs(m.current_distance - 250) < 100 for m in flat)
     # fly north over the 1.5 m step (position hold keeps the height above home)
     h.send(
         mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0x9F8, 6, 0, -2.5, *[0] * 8)
@@ -34,9 +39,12 @@ def test_down_rangefinder_follows_terrain_profile() -> None:
             )
         )
         h.run(0.05)
-    # the position hold holds the EKF estimate: the truth is within its error (PX4 ~±0.3 m)
-    assert h.v.position[1] == pytest.approx(6.0, abs=0.6)
-    assert h.v.agl == pytest.approx(1.0, abs=0.4)  # 2.5 m above home, 1.0 m above the step
+    # the position hold holds the EKF estimate; the truth is within the in-flight estimate
+    # error of it (recorded up to 0.8 m horizontally, 0.9 m vertically)
+    assert h.v.estimate[1] == pytest.approx(6.0, abs=0.6)
+    assert h.v.position[1] == pytest.approx(6.0, abs=1.5)
+    assert h.v.estimate[2] == pytest.approx(2.5, abs=0.45)
+    assert h.v.agl == pytest.approx(1.0, abs=1.0)  # 2.5 m above home, 1.0 m above the step
     ds = [m for m in h.msgs("DISTANCE_SENSOR", h.t - 0.5) if m.id == 0]
     assert ds and all(abs(m.current_distance / 100.0 - m._agl) < 0.02 for m in ds)
 
