@@ -71,6 +71,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Concepts: concepts.md
+  - Yaw and heading: yaw.md
   - Firmware notes: firmware.md
   - Behaviour reference: behaviour.md
   - Transports & connection strings: transports.md

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging as _logging
 
+from nectar_async.console import log_to_console, run
 from nectar_async.errors import (
     AutopilotRebootedError,
     CapabilityNotSupportedError,
@@ -111,4 +112,6 @@ __all__ = [
     "__version__",
     "connect",
     "connect_all",
+    "log_to_console",
+    "run",
 ]

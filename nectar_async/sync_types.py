@@ -112,6 +112,8 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
 
     DEFAULT_MOVE_TIMEOUT: float
 
+    EXIT_TIMEOUT: float
+
     HOLD_BRAKE_DECEL: float
 
     HOLD_GAIN: float
@@ -196,7 +198,7 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
         """Connected and the transport is running: the gate of arming and commanding."""
 
     def land(self, timeout: float = ...) -> Literal[True]:
-        """Land and wait for touchdown and FCU confirmation. True when landed;"""
+        """Land and wait for touchdown, FCU confirmation and the disarm. True when on the"""
 
     @property
     def landed_state(self) -> SyncTopicView[LandedState]:
@@ -223,7 +225,7 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
         precision: float = ...,
         timeout: float | None = ...,
     ) -> Literal[True]:
-        """Move by offsets (m) and yaw (degrees, CCW positive) from ``reference``."""
+        """Move by offsets (m) and a relative yaw (degrees, CCW) from ``reference``."""
 
     def move_to_gps(
         self,
@@ -237,7 +239,7 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
         precision: float = ...,
         timeout: float | None = ...,
     ) -> Literal[True]:
-        """Fly to a GPS waypoint, ``altitude`` m above home, ``yaw`` a compass heading"""
+        """Fly to a GPS waypoint ``altitude`` m above home, ``yaw`` an absolute heading."""
 
     def move_velocity(
         self,
@@ -249,7 +251,7 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
         reference: MoveReference = ...,
         duration: float | None = ...,
     ) -> Literal[True]:
-        """Velocity command (m/s, ``yaw_rate`` rad/s CCW positive). True once sent (with"""
+        """Velocity command (m/s; ``yaw_rate`` a turn rate in rad/s, counter-clockwise"""
 
     @property
     def pid_config(self) -> PositionPIDConfig:

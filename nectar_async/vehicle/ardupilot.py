@@ -15,7 +15,7 @@ import math
 
 from nectar_async.errors import CommandTimeoutError, ParameterError
 from nectar_async.transport.base import Feature
-from nectar_async.types import Firmware
+from nectar_async.types import Firmware, SystemStatus
 from nectar_async.vehicle.capabilities import Capabilities
 from nectar_async.vehicle.drone import SpeedAxis, VehicleDrone
 
@@ -71,9 +71,25 @@ class ArduPilotDrone(VehicleDrone):
 
     async def arm(self) -> None:
         self._require_ready("arm")
+        await self._disarm_if_landed_armed()
         if self.mode != self.GUIDED_MODE:
             await self._transport.set_mode(self.GUIDED_MODE)
         await self._transport.arm()
+
+    RETAKE_MODES = frozenset({"LAND", "RTL"})
+    """Modes a motion call takes the vehicle out of, back into GUIDED (a landing or return
+    the SDK or an earlier script commanded); not while a failsafe (status CRITICAL) holds."""
+
+    async def _ensure_offboard_ready(self) -> None:
+        s = self.telemetry.state.value
+        if (
+            s is not None
+            and s.armed
+            and s.mode in self.RETAKE_MODES
+            and s.system_status is not SystemStatus.CRITICAL
+        ):
+            logger.info("back to GUIDED for this motion (was %s)", s.mode)
+            await self._transport.set_mode(self.GUIDED_MODE)
 
     async def _retake_control(self) -> None:
         if self.mode != self.GUIDED_MODE:

@@ -27,7 +27,7 @@ from nectar_async.errors import NotConnectedError
 from nectar_async.transport.base import VehicleTransport
 from nectar_async.types import Firmware, PoseSource
 from nectar_async.vehicle.ardupilot import ArduPilotDrone
-from nectar_async.vehicle.drone import PidSource, VehicleDrone
+from nectar_async.vehicle.drone import ExitAction, PidSource, VehicleDrone, exit_action
 from nectar_async.vehicle.limits import DEFAULT_MAX_ALTITUDE, check_max_altitude
 from nectar_async.vehicle.px4 import Px4Drone
 from nectar_async.vehicle.readiness import await_connect_telemetry
@@ -263,6 +263,7 @@ def connect(
     is_indoor: bool = False,
     pose_source: PoseSource | None = None,
     pid_config_file: str | Path | None = None,
+    on_exit: ExitAction | None = None,
     pid_config: PidSource | None = None,
     simulator: bool = False,
     setpoint_config: SetpointConfig | Mapping[str, Any] | str | Path | None = None,
@@ -297,7 +298,13 @@ def connect(
       (120 m, the limit of most drone regulations): a ``takeoff``, ``move_to``,
       ``move_to_gps`` or ``rtl`` above it raises ``ValueError`` before anything is sent
       (docs/behaviour.md#input-checks).
+    * ``on_exit``: what leaving the block does with a vehicle still armed, however it is
+      left (the end, an error, a cancellation, Ctrl-C): ``"land"`` (land and disarm),
+      ``"hold"`` (hold in the air: GUIDED / PX4 Hold) or ``"rtl"`` (the autopilot's own
+      return and landing); None (default) leaves it to the autopilot
+      (docs/behaviour.md#on-exit).
     """
+    exit_action(on_exit)  # a bad value is refused before any I/O
     kwargs: dict[str, Any] = dict(
         is_indoor=is_indoor,
         pose_source=pose_source,
@@ -307,6 +314,7 @@ def connect(
         setpoint_config=setpoint_config,
         clock=clock,
         sequencer_constants=sequencer_constants,
+        on_exit=on_exit,
     )
     signing = _signing_options(signing_key, require_signing)
     return Connection(

@@ -35,8 +35,8 @@ from types import TracebackType
 from typing import Any, Concatenate, Literal, Self
 
 import anyio
-from anyio.abc import TaskGroup
 
+from nectar_async._tasks import BackgroundTaskGroup
 from nectar_async.clock import Clock, system_clock
 from nectar_async.control.pid import PositionPIDConfig
 from nectar_async.errors import (
@@ -105,7 +105,7 @@ from nectar_async.vehicle.targets import (
     validate_axes,
 )
 
-__all__ = ["PidSource", "SpeedAxis", "TakeoffPose", "VehicleDrone"]
+__all__ = ["EXIT_ACTIONS", "ExitAction", "PidSource", "SpeedAxis", "TakeoffPose", "VehicleDrone"]
 
 logger = logging.getLogger(__name__)
 
@@ -113,6 +113,10 @@ _ZERO = Vec3()
 """A zero vector (immutable: shared by the poses that carry no velocity)."""
 
 SpeedAxis = SpeedKind
+ExitAction = Literal["land", "hold", "rtl"]
+"""What ``connect(url, on_exit=...)`` does with an armed vehicle when the block is left
+(docs/behaviour.md#on-exit)."""
+EXIT_ACTIONS: tuple[str, ...] = ("land", "hold", "rtl")
 PidSource = str | Path | Mapping[str, Any] | PositionPIDConfig | object
 
 
@@ -210,7 +214,11 @@ class VehicleDrone(ABC):
         setpoint_config: SetpointConfig | Mapping[str, Any] | str | Path | None = None,
         clock: Clock = system_clock,
         sequencer_constants: Mapping[str, float] | None = None,
+        on_exit: ExitAction | None = None,
     ) -> None:
+        self.on_exit: ExitAction | None = exit_action(on_exit)
+        """What leaving the drone's context does with an armed vehicle: ``"land"``,
+        ``"hold"``, ``"rtl"`` or None (nothing; docs/behaviour.md#on-exit)."""
         self._transport = transport
         self.clock = clock
         self.is_indoor = is_indoor
@@ -224,7 +232,7 @@ class VehicleDrone(ABC):
         self.sequencer = FlightSequencer(self._port, **dict(sequencer_constants or {}))
         self.navigator = VehicleNavigator(self._port)
         self._takeoff: TakeoffPose | None = None
-        self._tg: TaskGroup | None = None
+        self._tg: BackgroundTaskGroup | None = None
         self._setpoints = self._setpoint_channel(
             transport,
             clock,
@@ -267,13 +275,13 @@ class VehicleDrone(ABC):
     async def __aenter__(self) -> Self:
         if self._closed:
             raise RuntimeError("this drone was closed; connect again")
-        tg = anyio.create_task_group()
+        tg = BackgroundTaskGroup()  # the pump outlives a cancellation around the block
         await tg.__aenter__()
         self._tg = tg
         try:
             await self._load_firmware_config()
         except BaseException as exc:
-            tg.cancel_scope.cancel()
+            tg.cancel()
             await tg.__aexit__(type(exc), exc, exc.__traceback__)
             self._tg = None
             raise
@@ -285,6 +293,8 @@ class VehicleDrone(ABC):
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> bool | None:
+        if self._tg is not None and self.on_exit is not None:
+            await self._leave_safe(self.on_exit, exc)  # while the pump still runs
         tg = self._tg
         self._tg = None
         self._closed = True
@@ -292,10 +302,51 @@ class VehicleDrone(ABC):
         self.events.close()
         if tg is None:
             return None
-        tg.cancel_scope.cancel()
+        tg.cancel()
         # The body's own exception keeps propagating unchanged (not wrapped in a group).
         await tg.__aexit__(None, None, None)
         return None
+
+    EXIT_TIMEOUT: float = 90.0
+    """Upper bound (s) of the ``on_exit`` action when the block is left (a landing from
+    altitude included); the autopilot carries on with a landing or return after it."""
+
+    async def _leave_safe(self, action: ExitAction, exc: BaseException | None) -> None:
+        """The ``on_exit`` action, shielded from the cancellation that may be ending the
+        block, bounded by :attr:`EXIT_TIMEOUT`. Never raises: the block's own exception
+        matters more, and a clean exit is not turned into an error (it is logged)."""
+        why = "the block ended" if exc is None else f"the block ended with {type(exc).__name__}"
+        with anyio.CancelScope(shield=True), anyio.move_on_after(self.EXIT_TIMEOUT) as scope:
+            try:
+                if not (self.is_ready and self.is_armed):
+                    logger.debug("on_exit=%s: not armed (or not heard): nothing to do", action)
+                    return
+                logger.warning(
+                    "on_exit=%s: %s, the vehicle armed (mode %s)", action, why, self.mode
+                )
+                if action == "land":
+                    await self.land()
+                elif action == "rtl":
+                    await self.rtl(method=RTLMethod.NATIVE, land=True)
+                else:
+                    await self._exit_hold()
+                logger.info(
+                    "on_exit=%s done: mode %s, armed %s, airborne %s",
+                    action, self.mode, self.is_armed, self.is_airborne,
+                )  # fmt: skip
+            except Exception as err:  # logged: it never masks the block's own error
+                logger.error("on_exit=%s failed: %r (mode %s)", action, err, self.mode)
+        if scope.cancelled_caught:
+            logger.error(
+                "on_exit=%s: not done within %.0f s (mode %s); the autopilot carries on",
+                action, self.EXIT_TIMEOUT, self.mode,
+            )  # fmt: skip
+
+    async def _exit_hold(self) -> None:
+        """``on_exit="hold"``: a hold that outlives the script (ArduPilot: GUIDED keeps its
+        hold target; PX4 overrides this with its Hold mode, AUTO.LOITER)."""
+        await self._retake_control()
+        await self._hold()
 
     def _emit_event(self, kind: str, **data: float | str | None) -> None:
         """Publish a flight event; free when nobody listens (no reader, no object)."""
@@ -762,6 +813,21 @@ class VehicleDrone(ABC):
         """Make sure setpoints will be obeyed (no-op by default)."""
         return
 
+    async def _disarm_if_landed_armed(self) -> None:
+        """The arming precondition: a vehicle armed on the ground (a landing that has just
+        ended, e.g. left in LAND or RTL by an earlier script) is disarmed first, so the
+        takeoff arms afresh. Otherwise the arm is a no-op and the autopilot's auto-disarm
+        (ArduPilot: LAND, DISARM_DELAY; PX4: COM_DISARM_LAND) can fire between it and the
+        takeoff command (ArduPilot then refuses NAV_TAKEOFF with FAILED)."""
+        if not (self.is_armed and self.sequencer.is_fcu_landed()):
+            return
+        logger.info(
+            "armed on the ground in %s (a landing that has just ended): disarming first, "
+            "then arming afresh",
+            self.mode,
+        )
+        await self._transport.disarm()
+
     async def _retake_control(self) -> None:
         """Back into the SDK's control mode after a cancelled call (GUIDED / OFFBOARD)."""
         await self._ensure_offboard_ready()
@@ -829,10 +895,10 @@ class VehicleDrone(ABC):
 
     @_done_or_raise("land")
     async def land(self, timeout: float = 60.0) -> bool:
-        """Land and wait for touchdown and FCU confirmation. True when landed;
-        ``MotionTimeoutError`` when not within ``timeout``.
-
-        May return True while still armed (disarm delay); see :attr:`is_armed`.
+        """Land and wait for touchdown, FCU confirmation and the disarm. True when on the
+        ground and disarmed; ``MotionTimeoutError`` when not landed within ``timeout``;
+        ``MotionError`` when landed but the autopilot refused to disarm
+        (docs/behaviour.md#landing).
         """
         _positive("timeout", timeout)
         async with self._motion("land"):
@@ -852,7 +918,12 @@ class VehicleDrone(ABC):
         precision: float = 0.15,
         timeout: float | None = None,
     ) -> bool:
-        """Move by offsets (m) and yaw (degrees, CCW positive) from ``reference``.
+        """Move by offsets (m) and a relative yaw (degrees, CCW) from ``reference``.
+
+        ``yaw`` is *relative*, in degrees, counter-clockwise (left) positive, from the
+        reference heading (BODY: the heading at call time). Given with ``x`` / ``y`` the
+        vehicle turns first, then flies the offsets along the heading it had *before* the
+        turn (docs/yaw.md).
 
         True when reached; ``MotionTimeoutError`` on timeout (the vehicle then holds). See
         docs/behaviour.md#navigation for None semantics, the ground-collision guard and the
@@ -1014,9 +1085,11 @@ class VehicleDrone(ABC):
         precision: float = 1.0,
         timeout: float | None = None,
     ) -> bool:
-        """Fly to a GPS waypoint, ``altitude`` m above home, ``yaw`` a compass heading
-        in degrees (None: not controlled). True when reached; ``MotionTimeoutError`` on
-        timeout (the vehicle then holds)."""
+        """Fly to a GPS waypoint ``altitude`` m above home, ``yaw`` an absolute heading.
+
+        ``yaw`` is an *absolute* compass heading in degrees, clockwise from North (90:
+        East; None: not controlled; docs/yaw.md). True when reached; ``MotionTimeoutError``
+        on timeout (the vehicle then holds)."""
         lat = checked_latitude("latitude", latitude)
         lon = checked_longitude("longitude", longitude)  # [-180, 360), 180.. wrapped
         alt = check_ceiling("move_to_gps", "altitude", require_finite("altitude", altitude),
@@ -1130,7 +1203,8 @@ class VehicleDrone(ABC):
         reference: MoveReference = MoveReference.BODY,
         duration: float | None = None,
     ) -> Literal[True]:
-        """Velocity command (m/s, ``yaw_rate`` rad/s CCW positive). True once sent (with
+        """Velocity command (m/s; ``yaw_rate`` a turn rate in rad/s, counter-clockwise
+        (left) positive; docs/yaw.md). True once sent (with
         ``duration``: once done and holding).
 
         BODY: forward/left/up; WORLD: east/north/up; TAKEOFF: along the takeoff
@@ -1299,6 +1373,16 @@ class VehicleDrone(ABC):
     def configure_sequencer(self, **constants: float) -> None:
         """Override sequencer constants for this drone (``_SPIN_UP_DELAY=1.0``, ...)."""
         self.sequencer.configure(**constants)
+
+
+def exit_action(value: object) -> ExitAction | None:
+    """``on_exit`` checked: None, "land", "hold" or "rtl" (ValueError otherwise)."""
+    if value is None:
+        return None
+    if not isinstance(value, str) or value.lower() not in EXIT_ACTIONS:
+        raise ValueError(f"on_exit must be None, 'land', 'hold' or 'rtl', got {value!r}")
+    action: ExitAction = value.lower()  # type: ignore[assignment]
+    return action
 
 
 def _positive(name: str, value: float) -> float:

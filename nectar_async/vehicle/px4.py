@@ -70,6 +70,7 @@ class Px4Drone(VehicleDrone):
 
     async def arm(self) -> None:
         self._require_ready("arm")
+        await self._disarm_if_landed_armed()
         self._last_setpoint = self._hold_setpoint()
         if self.mode != self.OFFBOARD_MODE:
             await self._enter_offboard()
@@ -101,6 +102,14 @@ class Px4Drone(VehicleDrone):
         await t.set_param("RTL_LAND_DELAY", 0.0 if land else -1.0)
         self._last_setpoint = self._hold_setpoint()
         await t.set_mode("AUTO.RTL")
+
+    HOLD_MODE = "AUTO.LOITER"
+    """PX4's Hold mode: what ``on_exit="hold"`` leaves the vehicle in (it outlives the
+    script, unlike an OFFBOARD hold, which the offboard-loss failsafe ends)."""
+
+    async def _exit_hold(self) -> None:
+        logger.info("switching to %s (PX4 Hold) before the setpoint pump stops", self.HOLD_MODE)
+        await self._transport.set_mode(self.HOLD_MODE)
 
     async def _ensure_offboard_ready(self) -> None:
         if self.mode != self.OFFBOARD_MODE:

@@ -398,6 +398,40 @@ class FlightSequencer:
         port.events.emit("phase", name="landing", start_alt=start_alt)
         return await self.wait_landed(start_alt, read_alt, clock.monotonic() + timeout)
 
+    LAND_DISARM_WAIT: float = 6.0
+    """After the landing is confirmed, how long (s) the landing waits for the autopilot's
+    own disarm before it disarms the vehicle itself (recorded: ArduPilot disarms about
+    0.4 s after reporting ON_GROUND in LAND; PX4 COM_DISARM_LAND, 2 s after its landing
+    detection, shown by the next 1 Hz heartbeat up to 1 s later)."""
+
+    async def _wait_disarmed(self) -> None:
+        """Until the vehicle is disarmed: the autopilot's auto-disarm, else (after
+        :attr:`LAND_DISARM_WAIT`) a disarm command. Raises :class:`MotionError` when the
+        vehicle stays armed (the autopilot refused the disarm)."""
+        from nectar_async.errors import MotionError
+
+        port = self._port
+        clock = port.clock
+        start = clock.monotonic()
+        end = start + self.LAND_DISARM_WAIT
+        while port.armed and clock.monotonic() < end:
+            await clock.sleep(self._SETTLE_POLL)
+        if not port.armed:
+            logger.info("disarmed %.1f s after the landing", clock.monotonic() - start)
+            return
+        logger.info("still armed %.0f s after the landing: disarming", self.LAND_DISARM_WAIT)
+        try:
+            await port.commands.disarm()
+        except (CommandRejectedError, CommandTimeoutError) as exc:
+            raise MotionError(
+                f"landed (the autopilot says so) but still armed: the disarm was refused ({exc})"
+            ) from exc
+        end = clock.monotonic() + 2.0  # a heartbeat confirming it (lost ones included)
+        while port.armed and clock.monotonic() < end:
+            await clock.sleep(self._SETTLE_POLL)
+        if port.armed:
+            raise MotionError("landed (the autopilot says so) but still armed after the disarm")
+
     async def wait_landed(
         self, start_alt: float | None, read_alt: Callable[[], float | None], deadline: float
     ) -> bool:
@@ -454,6 +488,7 @@ class FlightSequencer:
                 if self.is_fcu_landed() or no_flight_state:
                     logger.info("landed (FCU confirmed; armed=%s)", port.armed)
                     port.events.emit("phase", name="landed")
+                    await self._wait_disarmed()
                     return True
             if now >= deadline:
                 logger.warning(

@@ -27,6 +27,7 @@ import anyio.abc
 from anyio.streams.memory import MemoryObjectReceiveStream, MemoryObjectSendStream
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from nectar_async._tasks import BackgroundTaskGroup
 from nectar_async.errors import LinkOpenError, TransportClosedError
 from nectar_async.mavcodec import (
     FastPacker,
@@ -174,7 +175,7 @@ class MavlinkConnection:
         self._dropped_tx = 0
         self._tx_queued = 0
         """Messages queued for (or being sent by) the TX task; direct sends wait for zero."""
-        self._tg: anyio.abc.TaskGroup | None = None
+        self._tg: BackgroundTaskGroup | None = None
         self._tx_send: MemoryObjectSendStream[tuple[bytes, Peer | None]] | None = None
         self._tx_recv: MemoryObjectReceiveStream[tuple[bytes, Peer | None]] | None = None
         self._running = False
@@ -211,7 +212,7 @@ class MavlinkConnection:
         self._tx_send, self._tx_recv = anyio.create_memory_object_stream[tuple[bytes, Peer | None]](
             1024
         )
-        tg = anyio.create_task_group()
+        tg = BackgroundTaskGroup()  # outlives a cancellation around it: only aclose() ends it
         await tg.__aenter__()
         self._tg = tg
         self._running = True
@@ -227,12 +228,14 @@ class MavlinkConnection:
         tg, self._tg = self._tg, None
         if self._tx_send is not None:
             self._tx_send.close()
-        if tg is not None:
-            tg.cancel_scope.cancel()
-            with contextlib.suppress(Exception):
-                await tg.__aexit__(None, None, None)
-        with contextlib.suppress(Exception):
-            await self.link.aclose()
+        try:  # inside a cancelled scope the task group's exit raises the cancellation
+            if tg is not None:
+                tg.cancel()
+                with contextlib.suppress(Exception):
+                    await tg.__aexit__(None, None, None)
+        finally:
+            with anyio.CancelScope(shield=True), contextlib.suppress(Exception):
+                await self.link.aclose()
         logger.info("MAVLink connection on %s closed", self.endpoint)
 
     def open_failure(self) -> LinkOpenError | None:

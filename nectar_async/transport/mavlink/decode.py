@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 from collections.abc import Callable, Mapping
 from functools import lru_cache
 from types import MappingProxyType
@@ -58,7 +59,13 @@ from nectar_async.types import (
 if TYPE_CHECKING:
     from nectar_async.transport.mavlink.modes import ModeCodec
 
-__all__ = ["StreamSink", "TelemetryDecoder", "geoid_height", "quaternion_to_euler"]
+__all__ = [
+    "StreamSink",
+    "TelemetryDecoder",
+    "geoid_height",
+    "preload_geoid",
+    "quaternion_to_euler",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -89,13 +96,25 @@ def _load_geoid() -> Callable[[float, float], float]:
 
 
 _GEOID: Callable[[float, float], float] | None = None
+_GEOID_LOCK = threading.Lock()
+
+
+def preload_geoid() -> None:
+    """Load the geoid model now. Loading takes about half a second (seconds on a cold
+    disk or a busy machine): :class:`PymavlinkTransport` does it in a worker thread when it
+    starts, so the first GPS message does not stall the event loop (a stall of 3 s made
+    the link look lost while connecting). Errors are left to the first real use."""
+    global _GEOID
+    with _GEOID_LOCK:
+        if _GEOID is None:
+            _GEOID = _load_geoid()
 
 
 @lru_cache(maxsize=4096)
 def _geoid_cached(lat_key: float, lon_key: float) -> float:
-    global _GEOID
     if _GEOID is None:
-        _GEOID = _load_geoid()
+        preload_geoid()
+    assert _GEOID is not None
     return _GEOID(lat_key, lon_key)
 
 

@@ -49,6 +49,7 @@ import anyio
 import anyio.abc
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from nectar_async._tasks import BackgroundTaskGroup
 from nectar_async.clock import Clock, system_clock
 from nectar_async.errors import (
     CapabilityNotSupportedError,
@@ -175,6 +176,19 @@ def _message_id(name_or_id: str | int) -> int:
     return int(msg_id)
 
 
+async def _preload_geoid_off_loop() -> None:
+    """The geoid model, loaded in a worker thread before the first GPS message needs it
+    (see :func:`~nectar_async.transport.mavlink.decode.preload_geoid`)."""
+    from nectar_async.transport.mavlink import decode
+
+    if decode._GEOID is not None:
+        return
+    try:
+        await anyio.to_thread.run_sync(decode.preload_geoid)
+    except Exception as exc:  # no geoid data: the first GPS message says so, as before
+        logger.debug("geoid preload failed: %s", exc)
+
+
 class PymavlinkTransport(VehicleTransport):
     """The direct MAVLink transport (see the module docstring)."""
 
@@ -255,7 +269,7 @@ class PymavlinkTransport(VehicleTransport):
         self._decoder.codec = mode_codec
         self._handlers: dict[int, Any] = {}
         self._build_handlers()
-        self._tg: anyio.abc.TaskGroup | None = None
+        self._tg: BackgroundTaskGroup | None = None
         self._wake = anyio.Event()
         self._running = False
         self._closed = False
@@ -477,11 +491,12 @@ class PymavlinkTransport(VehicleTransport):
             return
         if self._closed:
             raise TransportClosedError("a stopped transport cannot be restarted; create a new one")
+        await _preload_geoid_off_loop()
         if self._owns_connection:
             await self._conn.open()
         elif not self._conn.is_running:
             raise TransportClosedError("the shared MAVLink connection is not open")
-        tg = anyio.create_task_group()
+        tg = BackgroundTaskGroup()  # outlives a cancellation around it: only stop() ends it
         await tg.__aenter__()
         self._tg = tg
         self._running = True
@@ -529,12 +544,14 @@ class PymavlinkTransport(VehicleTransport):
             self._conn.unroute(self._bound_route, self._on_message)
             self._conn.unroute(self._bound_route, self._on_wildcard_until_bound)
         tg, self._tg = self._tg, None
-        if tg is not None:
-            tg.cancel_scope.cancel()
-            with contextlib.suppress(Exception):
-                await tg.__aexit__(None, None, None)
-        if self._owns_connection:
-            await self._conn.aclose()
+        try:  # inside a cancelled scope the task group's exit raises the cancellation
+            if tg is not None:
+                tg.cancel()
+                with contextlib.suppress(Exception):
+                    await tg.__aexit__(None, None, None)
+        finally:
+            if self._owns_connection:
+                await self._conn.aclose()
         for sink in self._sinks:
             sink.event.set()
         self.telemetry.close()
