@@ -15,7 +15,7 @@ import nectar_async
 from nectar_async import NavigationMethod
 from nectar_async.geo.gps import GPSUtils
 
-DEFAULT_URL = "udpin:127.0.0.1:14540"
+DEFAULT_URL = "udpin://0.0.0.0:14540"
 
 
 async def main(url: str = DEFAULT_URL) -> None:

@@ -17,7 +17,7 @@ import anyio
 import nectar_async
 from nectar_async import AltitudeSource, MoveReference, NavigationMethod
 
-DEFAULT_URL = "udpin:127.0.0.1:14540"
+DEFAULT_URL = "udpin://0.0.0.0:14540"
 
 
 async def main(url: str = DEFAULT_URL) -> None:

@@ -13,7 +13,7 @@ import anyio
 
 import nectar_async
 
-DEFAULT_URLS = [f"udpin:127.0.0.1:{14540 + i}" for i in range(3)]
+DEFAULT_URLS = [f"udpin://0.0.0.0:{14540 + i}" for i in range(3)]
 
 
 async def fly(url: str, altitude: float) -> None:

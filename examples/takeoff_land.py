@@ -13,7 +13,7 @@ import anyio
 
 import nectar_async
 
-DEFAULT_URL = "udpin:127.0.0.1:14540"  # what `nectar-async sim` serves by default
+DEFAULT_URL = "udpin://0.0.0.0:14540"  # what `nectar-async sim` serves by default
 
 
 async def main(url: str = DEFAULT_URL) -> None:

@@ -14,7 +14,7 @@ import anyio
 import nectar_async
 from nectar_async import MoveReference
 
-DEFAULT_URL = "udpin:127.0.0.1:14540"
+DEFAULT_URL = "udpin://0.0.0.0:14540"
 
 
 async def main(url: str = DEFAULT_URL) -> None:

@@ -84,7 +84,7 @@ def _parser() -> argparse.ArgumentParser:
         type=_connection_string,
         default=None,
         help="fly on this vehicle or SITL instead of the built-in simulator (a connection "
-        "string: tcp:127.0.0.1:5760, udp://:14540, serial:///dev/ttyACM0:57600, ...; "
+        "string: tcp:127.0.0.1:5760, udpin://0.0.0.0:14540, serial:///dev/ttyACM0:57600, ...; "
         "mavsdk:<url> flies through MAVSDK)",
     )
     p.add_argument(

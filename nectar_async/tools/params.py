@@ -114,7 +114,9 @@ def _parser() -> argparse.ArgumentParser:
         prog="nectar-async params",
         description="Read, list or set autopilot parameters over MAVLink.",
     )
-    p.add_argument("url", help="connection string, e.g. tcp://127.0.0.1:5760 or udp://:14540")
+    p.add_argument(
+        "url", help="connection string, e.g. tcp://127.0.0.1:5760 or udpin://0.0.0.0:14540"
+    )
     p.add_argument("--get", action="append", default=[], metavar="NAME", help="read one parameter")
     p.add_argument(
         "--set", action="append", default=[], metavar="NAME=VALUE", help="set one parameter"

@@ -277,14 +277,17 @@ def connect(
     """Connect to one vehicle: ``async with connect(url) as drone: ...``.
 
     * ``url``: a MAVLink connection string (``tcp:127.0.0.1:5760``,
-      ``udp://:14540``, ``serial:/dev/ttyACM0:921600``, ...) for the built-in MAVLink
+      ``udpin://0.0.0.0:14540``, ``serial:/dev/ttyACM0:921600``, ...) for the built-in MAVLink
       transport, or ``mavsdk:`` and a MAVSDK connection URL
       (``mavsdk:udpin://0.0.0.0:14540``) for the MAVSDK transport, or
       ``px4dds://?domain=0&instance=0`` for PX4's uXRCE-DDS bridge (``Px4DdsTransport``),
       or ``mavros:///mavros?domain=0`` for a running MAVROS node (``MavrosTransport``).
     * ``firmware``: ``"auto"`` (from the heartbeat), ``"ardupilot"`` or ``"px4"``.
     * ``timeout``: seconds to wait for a live heartbeat
-      (:class:`~nectar_async.errors.NotConnectedError` after it).
+      (:class:`~nectar_async.errors.NotConnectedError` after it; a link that cannot be
+      opened raises a ``LinkOpenError``: port in use, no such device, connection refused).
+      Then up to 3 s of it for the telemetry the default motions need (EKF pose, GPS,
+      rel_alt, home; docs/behaviour.md#connection).
     * ``is_indoor``: vision pose source and the indoor PID preset; ``simulator``
       picks the ``position_sim_*`` presets; ``pid_config_file`` replaces the
       preset, ``pid_config`` (dict/path/object) is merged over it.

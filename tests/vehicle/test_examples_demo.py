@@ -37,7 +37,7 @@ def load(name: str) -> ModuleType:
 )
 async def test_example(name: str, firmware: str, capsys: pytest.CaptureFixture[str]) -> None:
     mod = load(name)
-    assert mod.DEFAULT_URL == "udpin:127.0.0.1:14540"  # what `nectar-async sim` serves
+    assert mod.DEFAULT_URL == "udpin://0.0.0.0:14540"  # what `nectar-async sim` prints
     async with simulator(firmware) as sim:
         v = sim.vehicles[0]
         await mod.main(v.connection_string)
@@ -57,7 +57,7 @@ async def test_indoor_vision_example() -> None:
 
 async def test_multi_vehicle_example() -> None:
     mod = load("multi_vehicle")
-    assert mod.DEFAULT_URLS[2] == "udpin:127.0.0.1:14542"
+    assert mod.DEFAULT_URLS[2] == "udpin://0.0.0.0:14542"
     async with simulator("px4", count=3, spacing=5.0) as sim:
         await mod.main([v.connection_string for v in sim.vehicles])
         assert all(v.landed for v in sim.vehicles)
