@@ -14,6 +14,7 @@ __all__ = [
     "GeoidUnavailableError",
     "LinkOpenError",
     "LinkRefusedError",
+    "MessageSetError",
     "NectarError",
     "NotArmedError",
     "NotConnectedError",
@@ -185,3 +186,20 @@ class DeviceNotFoundError(LinkOpenError):
 
 class LinkRefusedError(LinkOpenError):
     """Nothing accepted the TCP connection within the timeout (every attempt was refused)."""
+
+
+class MessageSetError(NotConnectedError):
+    """The vehicle is heard, but a topic the SDK needs comes only in message versions it has
+    no types for (PX4 over DDS: a PX4 release other than those supported)."""
+
+    def __init__(
+        self,
+        message: str,
+        published: dict[str, tuple[int, ...]] | None = None,
+        supported: dict[str, tuple[int, ...]] | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.published = dict(published or {})
+        """Topic -> the versions the vehicle publishes (or reads, for an input topic)."""
+        self.supported = dict(supported or {})
+        """Topic -> the versions this SDK has types for."""
