@@ -23,7 +23,7 @@ from types import TracebackType
 from typing import Any, Literal
 
 from nectar_async.clock import Clock, system_clock
-from nectar_async.errors import NotConnectedError
+from nectar_async.errors import MessageSetError, NotConnectedError
 from nectar_async.transport.base import VehicleTransport
 from nectar_async.types import Firmware, PoseSource
 from nectar_async.vehicle.ardupilot import ArduPilotDrone
@@ -160,6 +160,8 @@ class Connection:
         try:
             try:
                 state = await transport.wait_heartbeat(self._timeout)
+            except MessageSetError:
+                raise  # heard, but in message versions without types here: it says which
             except (TimeoutError, NotConnectedError) as exc:
                 from nectar_async.transport.mavlink import PymavlinkTransport
 
