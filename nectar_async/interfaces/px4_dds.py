@@ -8,16 +8,23 @@ PX4 (``uxrce_dds_client``) and a Micro XRCE-DDS agent put uORB topics on a DDS d
 * a message with ``MESSAGE_VERSION`` > 0 carries a ``_v<N>`` suffix
   (``rt/fmu/out/vehicle_status_v1``);
 * best-effort, volatile, keep-last QoS (depth 1 for PX4's writers), XCDR1 data, DDS type
-  ``px4_msgs::msg::dds_::<Name>_`` (:mod:`nectar_async.interfaces.px4_msgs`, generated
-  and pinned to one PX4 release: no type information travels on the wire).
+  ``px4_msgs::msg::dds_::<Name>_``; no type information travels on the wire, so the layout
+  of each type comes from the PX4 release's ``msg/`` folder: one generated module per
+  supported release (:data:`MESSAGE_SETS`), and the topic names (their ``_v<N>`` suffixes)
+  tell the releases apart.
 
 This module imports cyclonedds lazily (the ``dds`` extra): importing it is free.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib
 import re
 import threading
+import typing
+from collections.abc import Mapping
+from types import MappingProxyType, ModuleType
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -27,13 +34,19 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "DEFAULT_DOMAIN",
     "LOOPBACK_CONFIG",
+    "MESSAGE_SETS",
     "NAV_STATE_BY_MODE",
     "NAV_STATE_MODES",
     "PROCESS_LOCAL_CONFIG",
     "check_domain",
     "domain_for",
+    "layout",
+    "layout_fingerprint",
+    "message_set",
+    "message_set_name",
     "namespace",
     "reader_qos",
+    "split_version",
     "take_all",
     "topic_name",
     "writer_qos",
@@ -98,6 +111,80 @@ def topic_name(instance: int, direction: str, topic: str, version: int = 0) -> s
         raise ValueError(f"not a uORB topic name: {topic!r}")
     suffix = f"_v{version}" if version > 0 else ""
     return f"{namespace(instance)}/{direction}/{topic}{suffix}"
+
+
+_VERSION_RE = re.compile(r"^(?P<topic>[a-z][a-z0-9_]*?)_v(?P<v>[0-9]+)$")
+
+
+def split_version(name: str) -> tuple[str, int]:
+    """``("home_position", 1)`` of ``home_position_v1``; ``(name, 0)`` without a suffix."""
+    m = _VERSION_RE.match(name)
+    return (m["topic"], int(m["v"])) if m else (name, 0)
+
+
+MESSAGE_SETS: Mapping[str, str] = MappingProxyType(
+    {
+        "1.15": "px4_msgs_v1_15",
+        "1.16": "px4_msgs_v1_16",
+        "main": "px4_msgs_main",
+    }
+)
+"""The PX4 message sets this SDK has types for, oldest first -> their generated module
+(``nectar_async.interfaces.<module>``; each records its PX4 release and source commit):
+``1.15`` (PX4 v1.15.0-v1.15.4: no message versions, no topic suffix), ``1.16`` (v1.16.0-
+v1.16.2: ``vehicle_status_v1``), ``main`` (PX4 main of July 2025: ``home_position_v1``,
+``battery_status_v1`` with new layouts)."""
+
+_SET_ALIASES: Mapping[str, str] = MappingProxyType(
+    {
+        **{a: "1.15" for a in ("v1.15", *(f"{p}1.15.{i}" for p in ("", "v") for i in range(5)))},
+        **{a: "1.16" for a in ("v1.16", *(f"{p}1.16.{i}" for p in ("", "v") for i in range(3)))},
+        "main-2025-07": "main",
+    }
+)
+
+
+def message_set_name(text: str) -> str:
+    """The message set ``text`` names (``1.15``, ``v1.16.0``, ``main`` ...); anything else
+    raises ``ValueError`` listing the supported sets."""
+    name = str(text).strip().lower()
+    name = _SET_ALIASES.get(name, name)
+    if name not in MESSAGE_SETS:
+        raise ValueError(
+            f"unknown PX4 message set {text!r}: this SDK has types for "
+            f"{', '.join(MESSAGE_SETS)} (e.g. px4=1.15, px4=v1.16.0, px4=main)"
+        )
+    return name
+
+
+def message_set(name: str) -> ModuleType:
+    """The generated module of a message set (imports cyclonedds)."""
+    return importlib.import_module(
+        f"nectar_async.interfaces.{MESSAGE_SETS[message_set_name(name)]}"
+    )
+
+
+def layout(cls: type[Any]) -> str:
+    """A generated type's fields in wire order, ``"uint64 timestamp; float32[3] position;
+    ..."`` (nested types inline): what must match the firmware byte for byte."""
+    parts: list[str] = []
+    for name, ann in typing.get_type_hints(cls, include_extras=True).items():
+        if typing.get_origin(ann) is typing.Annotated:
+            token = str(typing.get_args(ann)[1])
+            token = re.sub(r"^array\[(\w+), (\d+)\]$", r"\1[\2]", token)
+        elif ann is bool:
+            token = "bool"
+        elif isinstance(ann, type):
+            token = f"{ann.__name__}{{{layout(ann)}}}"
+        else:  # pragma: no cover - the generator writes none other
+            token = repr(ann)
+        parts.append(f"{token} {name}")
+    return "; ".join(parts)
+
+
+def layout_fingerprint(cls: type[Any]) -> str:
+    """12 hex digits of :func:`layout`'s SHA-256: checked in per type and message set."""
+    return hashlib.sha256(layout(cls).encode()).hexdigest()[:12]
 
 
 def check_domain(domain: int) -> int:

@@ -10,7 +10,20 @@ the outputs are read from the personality's own MAVLink builders (mode, arming, 
 estimate, GNSS with its noise, home, landed state, battery, distance sensors), so both
 links always tell the same story.
 
-Rules, as recorded on PX4 1.16 SIH with agent v2.4.2 (see docs/transports.md):
+Message sets: ``px4_version`` picks the PX4 line whose topic names, ``_v<N>`` versions
+and type layouts the bridge uses (:data:`~nectar_async.interfaces.px4_dds.MESSAGE_SETS`:
+``1.15``, ``1.16``, ``main``; default ``main``, the PX4 main of July 2025 recorded in
+shared/data/px4-sih-1.16: ``home_position_v1``, ``battery_status_v1``,
+``vehicle_status_v1``). ``topic_versions`` overrides single topics, e.g.
+``{"home_position": 9}`` publishes a future version no client has a type for (the layout
+stays the set's).
+
+``fmu/out/log_message`` carries the personality's status texts (PX4_INFO/WARN/ERR level
+as severity). Stock PX4 does not bridge it (it is not in dds_topics.yaml); a PX4 built
+with it added publishes the same (``log_messages=False`` leaves it out, as stock PX4).
+
+Rules, as recorded on PX4 SIH (main of July 2025, v1.16.0-rc1-502) with agent v2.4.2
+(see docs/transports.md):
 
 * rates: ``vehicle_status`` 2 Hz and at once on a change of mode, arming or failsafe
   (at most 5 Hz, the bridge's rate limit); ``vehicle_local_position``,
@@ -37,7 +50,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -71,6 +84,10 @@ RATES: dict[str, float] = {
     "battery_status": 1.0,
     "distance_sensor": 10.0,
 }
+DEFAULT_PX4_VERSION = "main"
+"""The message set of the recorded PX4 (main of July 2025)."""
+LOG_QUEUE = 16
+"""Status texts kept for log_message between two ticks (PX4's ORB queue is 4 deep)."""
 STATUS_MIN_INTERVAL = 0.2
 """The bridge's rate limit of vehicle_status (5 Hz): the quickest a change shows."""
 
@@ -86,6 +103,7 @@ OUT_TYPES = {
     "battery_status": "BatteryStatus",
     "distance_sensor": "DistanceSensor",
     "vehicle_command_ack": "VehicleCommandAck",
+    "log_message": "LogMessage",
 }
 IN_TYPES = {
     "vehicle_command": "VehicleCommand",
@@ -106,10 +124,28 @@ class Px4DdsBridge:
     :meth:`publish` after it."""
 
     def __init__(
-        self, vehicle: SimVehicle, domain: int, instance: int, config: str | None = None
+        self,
+        vehicle: SimVehicle,
+        domain: int,
+        instance: int,
+        config: str | None = None,
+        *,
+        px4_version: str = DEFAULT_PX4_VERSION,
+        topic_versions: Mapping[str, int] | None = None,
+        log_messages: bool = True,
     ) -> None:
         px4_dds.check_domain(domain)
         px4_dds.namespace(instance)
+        self.px4_version = px4_dds.message_set_name(px4_version)
+        self.topic_versions: dict[str, int] = dict(topic_versions or {})
+        """Per-topic version overrides (a fake future version: ``{"home_position": 9}``)."""
+        for name, version in self.topic_versions.items():
+            if name not in OUT_TYPES and name not in IN_TYPES:
+                raise ValueError(f"topic_versions: {name!r} is not a topic of the personality")
+            if isinstance(version, bool) or not isinstance(version, int) or version < 0:
+                raise ValueError(f"topic_versions: a version is an integer >= 0, got {version!r}")
+        self.log_messages = bool(log_messages)
+        self._log: list[tuple[int, str]] = []
         self.vehicle = vehicle
         self.domain = domain
         self.instance = instance
@@ -140,27 +176,46 @@ class Px4DdsBridge:
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
 
-        from nectar_async.interfaces import px4_msgs
-
+        msgs = px4_dds.message_set(self.px4_version)
         px4_dds.domain_for(self.domain, self.config)
         dp = DomainParticipant(self.domain)
         self._participant = dp
         for name, tname in OUT_TYPES.items():
-            cls = px4_msgs.TYPES[tname]
-            topic = px4_dds.topic_name(self.instance, "out", name, px4_msgs.MESSAGE_VERSIONS[tname])
+            if name == "log_message" and not self.log_messages:
+                continue
+            cls = msgs.TYPES[tname]
+            topic = px4_dds.topic_name(self.instance, "out", name, self.version_of(name))
             self._writers[name] = DataWriter(dp, Topic(dp, topic, cls), qos=px4_dds.writer_qos())
             self._types[name] = cls
         for name, tname in IN_TYPES.items():
-            cls = px4_msgs.TYPES[tname]
-            topic = px4_dds.topic_name(self.instance, "in", name, px4_msgs.MESSAGE_VERSIONS[tname])
+            cls = msgs.TYPES[tname]
+            topic = px4_dds.topic_name(self.instance, "in", name, self.version_of(name))
             qos = px4_dds.reader_qos(IN_DEPTH.get(name, 1))
             self._readers[name] = DataReader(dp, Topic(dp, topic, cls), qos=qos)
+        ap = self.vehicle.ap
+        if self.log_messages and "statustext" not in vars(ap):
+            text_out = ap.statustext  # the personality's own (PX4's adds its tab on MAVLink)
+
+            def statustext(severity: int, text: str) -> None:
+                text_out(severity, text)
+                if self._participant is not None:
+                    self._log = [*self._log[-(LOG_QUEUE - 1) :], (int(severity), str(text))]
+
+            ap.statustext = statustext  # type: ignore[method-assign]
         log.info(
-            "vehicle %d: PX4 uXRCE-DDS personality on domain %d under %s",
+            "vehicle %d: PX4 uXRCE-DDS personality (PX4 %s message set) on domain %d under %s",
             self.vehicle.sysid,
+            self.px4_version,
             self.domain,
             self.namespace,
         )
+
+    def version_of(self, name: str) -> int:
+        """The ``_v<N>`` version the personality uses for a topic (0: no suffix)."""
+        if name in self.topic_versions:
+            return self.topic_versions[name]
+        tname = OUT_TYPES.get(name) or IN_TYPES[name]
+        return int(px4_dds.message_set(self.px4_version).MESSAGE_VERSIONS[tname])
 
     def stop(self) -> None:
         self._writers.clear()
@@ -307,7 +362,8 @@ class Px4DdsBridge:
             self._publish_ack(vc, a, now)
 
     def _publish_ack(self, vc: Any, m: Any, now: float) -> None:
-        ack = self._types["vehicle_command_ack"](
+        ack = self._make(
+            "vehicle_command_ack",
             timestamp=self.vehicle.ap.boot_us(),
             command=int(m.command),
             result=int(m.result),
@@ -354,6 +410,11 @@ class Px4DdsBridge:
         if self._due("vehicle_status", now) or changed:
             self._last_status_key, self._last_status_t = key, now
             self._write("vehicle_status", self._status())
+        if self._log:
+            texts, self._log = self._log, []
+            if "log_message" in self._writers:
+                for severity, text in texts:
+                    self._write("log_message", self._log_message(severity, text))
         landed = ap.landed_state == 1
         if self._due("vehicle_land_detected", now) or landed != self._last_landed:
             self._last_landed = landed
@@ -372,7 +433,8 @@ class Px4DdsBridge:
         main, sub = (ap.mode >> 16) & 0xFF, (ap.mode >> 24) & 0xFF
         name = MODES.get((main, sub), "AUTO.LOITER")
         nav = px4_dds.NAV_STATE_BY_MODE.get(name, 4)
-        return self._types["vehicle_status"](
+        return self._make(
+            "vehicle_status",
             timestamp=ap.boot_us(),
             armed_time=int((ap.arm_t - ap.boot_t) * 1e6) if ap.armed else 0,
             arming_state=px4_dds.ARMING_STATE_ARMED if ap.armed else px4_dds.ARMING_STATE_DISARMED,
@@ -386,10 +448,27 @@ class Px4DdsBridge:
             pre_flight_checks_pass=isinstance(ap, Px4) and ap.ready(),
         )
 
+    def _make(self, name: str, **fields: Any) -> Any:
+        """A sample of topic ``name`` in the set's layout: the fields its type lacks are
+        left out (1.15 has no ``lat_lon_valid``, main's home has ``roll``, ...)."""
+        cls = self._types[name]
+        known = cls.__dataclass_fields__
+        return cls(**{k: v for k, v in fields.items() if k in known})
+
+    def _log_message(self, severity: int, text: str) -> Any:
+        data = list(text.encode("utf-8", "replace")[:126])
+        return self._make(
+            "log_message",
+            timestamp=self.vehicle.ap.boot_us(),
+            severity=severity,
+            text=data + [0] * (127 - len(data)),
+        )
+
     def _land_detected(self) -> Any:
         ap = self.vehicle.ap
         landed = ap.landed_state == 1
-        return self._types["vehicle_land_detected"](
+        return self._make(
+            "vehicle_land_detected",
             timestamp=ap.boot_us(),
             landed=landed,
             maybe_landed=landed,
@@ -407,7 +486,8 @@ class Px4DdsBridge:
         b = ap.body
         plane = ap.plane
         glob = bool(ap.global_position_valid())
-        return self._types["vehicle_local_position"](
+        return self._make(
+            "vehicle_local_position",
             timestamp=ap.boot_us(),
             timestamp_sample=ap.boot_us(),
             xy_valid=ok, z_valid=ok, v_xy_valid=ok, v_z_valid=ok,
@@ -419,13 +499,16 @@ class Px4DdsBridge:
             dist_bottom_valid=True, dist_bottom=b.agl(),
             eph=0.5, epv=0.8, evh=0.1, evv=0.1,
             vxy_max=math.inf, vz_max=math.inf, hagl_min=math.inf, hagl_max_z=math.inf,
-            hagl_max_xy=math.inf,
+            hagl_max_xy=math.inf, hagl_max=math.inf,
         )  # fmt: skip
 
     def _attitude(self) -> Any:
         ap = self.vehicle.ap
-        return self._types["vehicle_attitude"](
-            timestamp=ap.boot_us(), timestamp_sample=ap.boot_us(), q=list(ap.quaternion())
+        return self._make(
+            "vehicle_attitude",
+            timestamp=ap.boot_us(),
+            timestamp_sample=ap.boot_us(),
+            q=list(ap.quaternion()),
         )
 
     def _odometry(self) -> Any:
@@ -434,7 +517,8 @@ class Px4DdsBridge:
         if m is None:
             return None
         b = ap.body
-        return self._types["vehicle_odometry"](
+        return self._make(
+            "vehicle_odometry",
             timestamp=ap.boot_us(),
             timestamp_sample=ap.boot_us(),
             pose_frame=px4_dds.POSE_FRAME_NED,
@@ -456,7 +540,8 @@ class Px4DdsBridge:
             return None
         lat, lon = ap.lat_lon()
         amsl = ap.amsl()
-        return self._types["vehicle_global_position"](
+        return self._make(
+            "vehicle_global_position",
             timestamp=ap.boot_us(),
             timestamp_sample=ap.boot_us(),
             lat=lat,
@@ -474,10 +559,16 @@ class Px4DdsBridge:
         m = ap.msg_gps_raw_int()
         us = ap.boot_us()
         if m.fix_type < 2 or (m.lat == 0 and m.lon == 0):
-            return self._types["vehicle_gps_position"](
-                timestamp=us, timestamp_sample=us, fix_type=int(m.fix_type), eph=99.0, epv=99.0
+            return self._make(
+                "vehicle_gps_position",
+                timestamp=us,
+                timestamp_sample=us,
+                fix_type=int(m.fix_type),
+                eph=99.0,
+                epv=99.0,
             )
-        return self._types["vehicle_gps_position"](
+        return self._make(
+            "vehicle_gps_position",
             timestamp=us,
             timestamp_sample=us,
             device_id=1,
@@ -503,7 +594,10 @@ class Px4DdsBridge:
         if m is None:
             return None
         lat, lon, alt = ap.home_geo
-        return self._types["home_position"](
+        return self._make(
+            "home_position",
+            roll=0.0,
+            pitch=0.0,
             timestamp=ap.boot_us(),
             lat=lat,
             lon=lon,
@@ -520,7 +614,8 @@ class Px4DdsBridge:
 
     def _battery(self) -> Any:
         ap = self.vehicle.ap
-        return self._types["battery_status"](
+        return self._make(
+            "battery_status",
             timestamp=ap.boot_us(),
             connected=True,
             voltage_v=ap.battery_mv() * 1e-3,
@@ -535,9 +630,9 @@ class Px4DdsBridge:
         msgs = ap.msg_distance_sensor()
         if not msgs:
             return None
-        cls = self._types["distance_sensor"]
         return [
-            cls(
+            self._make(
+                "distance_sensor",
                 timestamp=ap.boot_us(),
                 device_id=int(m.id),
                 min_distance=m.min_distance * 0.01,

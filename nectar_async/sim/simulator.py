@@ -72,7 +72,8 @@ class Simulator:
     ``i`` also publishes PX4's ``fmu/out`` topics and obeys ``fmu/in`` on DDS domain
     ``dds_domain`` under ``rt/fmu`` (i = 0) or ``rt/px4_<i>/fmu``, as PX4 with its agent
     does (:mod:`nectar_async.sim.px4_dds`); ``dds_config`` replaces the loopback-only
-    Cyclone DDS configuration.
+    Cyclone DDS configuration; ``px4_version`` (``1.15``, ``1.16``, ``main``) picks the PX4
+    message set it publishes (topic names, versions, layouts).
     """
 
     def __init__(
@@ -94,6 +95,7 @@ class Simulator:
         dds: bool = False,
         dds_domain: int = 0,
         dds_config: str | None = None,
+        px4_version: str = "main",
         **option_overrides: Any,
     ) -> None:
         if firmware not in FIRMWARES:
@@ -151,7 +153,8 @@ class Simulator:
             from .px4_dds import Px4DdsBridge
 
             self.dds_bridges = [
-                Px4DdsBridge(v, dds_domain, i, dds_config) for i, v in enumerate(self.vehicles)
+                Px4DdsBridge(v, dds_domain, i, dds_config, px4_version=px4_version)
+                for i, v in enumerate(self.vehicles)
             ]
 
     def _share_one_endpoint(self, tcp_port: int, udp_local: int, udp_remote: int | None) -> None:

@@ -5,21 +5,26 @@
     python -m nectar_async.tools.gen_px4_dds_types \\
         --msg-dir PX4-Autopilot/msg \\
         --dds-topics PX4-Autopilot/src/modules/uxrce_dds_client/dds_topics.yaml \\
-        --px4-version v1.16.0 --out nectar_async/interfaces/px4_msgs.py \\
-        VehicleStatus VehicleCommand ...
+        --px4-version v1.16.0 --source "px4_msgs tag v1.16.0 (commit 392e831c...)" \\
+        --extra-topic out:log_message:LogMessage \\
+        --out nectar_async/interfaces/px4_msgs_v1_16.py VehicleStatus VehicleCommand ...
 
 PX4's ``msg/*.msg`` files are the schema: the agent puts each uORB message on the wire as
 XCDR1 (plain CDR, little endian, natural alignment) in declaration order, with no type
 information, under the DDS type name ``px4_msgs::msg::dds_::<Name>_``. A type that does not
 match the firmware's byte for byte is not refused: it silently decodes garbage. So the
-generated module is pinned to one PX4 release, records the release and every type's
-serialized size (computed here from the .msg declarations, independently of cyclonedds),
-and a test compares those sizes with what cyclonedds serializes.
+generated module is pinned to one PX4 release (one module per supported release: see
+``nectar_async.interfaces.px4_dds.MESSAGE_SETS``), records the release, the commit its
+.msg files came from (``SOURCE``) and every type's serialized size (computed here from
+the .msg declarations, independently of cyclonedds); tests compare those sizes with what
+cyclonedds serializes and each type's field layout with a checked-in fingerprint.
 
 Only the named messages (and the messages they nest) are generated. ``--dds-topics`` (PX4's
 ``src/modules/uxrce_dds_client/dds_topics.yaml``) supplies the topic -> type mapping of the
-bridge for those messages (``vehicle_gps_position`` is a ``SensorGps``); a message with
-``MESSAGE_VERSION`` > 0 gets the ``_v<N>`` topic suffix, as PX4 1.16 names them.
+bridge for those messages (``vehicle_gps_position`` is a ``SensorGps``); ``--extra-topic
+out:log_message:LogMessage`` adds a topic a stock dds_topics.yaml does not bridge (users add
+it to their build). A message with ``MESSAGE_VERSION`` > 0 gets the ``_v<N>`` topic suffix,
+as PX4 >= 1.16 names them (PX4 1.15 has no message versions: no suffix).
 """
 
 from __future__ import annotations
@@ -157,6 +162,8 @@ def _annotation(f: Field) -> str:
 def _default(f: Field) -> str:
     scalar = _DEFAULTS.get(f.type, "0") if f.type in PRIMITIVES else f"{f.type}()"
     if f.length:
+        if f.type in ("uint8", "char", "byte"):  # cyclonedds reads these arrays as bytes
+            return f"field(default_factory=lambda: bytes({f.length}))"
         if f.type in PRIMITIVES:
             return f"field(default_factory=lambda: [{scalar}] * {f.length})"
         return f"field(default_factory=lambda: [{scalar} for _ in range({f.length})])"
@@ -211,6 +218,9 @@ def generate(
         "",
         f'PX4_VERSION = "{px4_version}"',
         '"""The PX4 release these types were generated from."""',
+        "",
+        f"SOURCE = {source!r}",
+        '"""Where the .msg files came from (repository and commit)."""',
         "",
     ]
     for n in order:
@@ -268,6 +278,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dds-topics", type=Path, required=True, help="PX4's dds_topics.yaml")
     ap.add_argument("--px4-version", required=True, help="the release, e.g. v1.16.0")
     ap.add_argument("--source", default="", help="where the .msg files came from (recorded)")
+    ap.add_argument(
+        "--extra-topic",
+        action="append",
+        default=[],
+        metavar="DIR:TOPIC:TYPE",
+        help="a bridge topic not in dds_topics.yaml, e.g. out:log_message:LogMessage",
+    )
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("names", nargs="+", help="message names to generate (nested ones follow)")
     args = ap.parse_args(argv)
@@ -275,6 +292,12 @@ def main(argv: list[str] | None = None) -> int:
     messages = load_messages(args.msg_dir)
     dds = yaml.safe_load(args.dds_topics.read_text(encoding="utf-8")) or {}
     topics = topics_for(dds, set(args.names))
+    for extra in args.extra_topic:
+        direction, _, rest = str(extra).partition(":")
+        topic, _, tname = rest.partition(":")
+        if direction not in ("in", "out") or not topic or tname not in args.names:
+            raise SystemExit(f"--extra-topic {extra!r}: write in|out:topic:Type (a named type)")
+        topics[topic] = (direction, tname)
     text = generate(messages, list(args.names), topics, args.px4_version, args.source or "PX4")
     args.out.write_text(text, encoding="utf-8")
     logger.info("wrote %s: %d types, %d topics", args.out, len(args.names), len(topics))

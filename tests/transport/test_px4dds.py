@@ -1,20 +1,25 @@
 """Px4DdsTransport pieces that need no flight: the connection string, the frame
-conversions, the generated PX4 types against their recorded sizes, the generator, and
-what the transport refuses before anything reaches the DDS domain."""
+conversions, the generated PX4 types of each message set against their recorded sizes and
+checked-in layouts, the generator, the message set discovered from the vehicle's topics
+(and the error when it is one without types here), and what the transport refuses before
+anything reaches the DDS domain."""
 
 from __future__ import annotations
 
 import importlib.util
+import logging
 import math
 import sys
+import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 pytest.importorskip("cyclonedds")
 
-from nectar_async.errors import CapabilityNotSupportedError
-from nectar_async.interfaces import px4_dds, px4_msgs
+from nectar_async.errors import CapabilityNotSupportedError, MessageSetError
+from nectar_async.interfaces import px4_dds
 from nectar_async.sim import Simulator
 from nectar_async.tools import gen_px4_dds_types as gen
 from nectar_async.transport.base import Feature
@@ -83,11 +88,29 @@ def test_bad_connection_strings_raise_before_anything_opens(url: str, why: str) 
     assert "px4dds://?domain=0&instance=1" in str(info.value)  # shows a valid example
 
 
+def test_message_set_option() -> None:
+    assert parse_dds_url("px4dds://").message_set is None  # discovered
+    for text, name in (("1.15", "1.15"), ("v1.15.4", "1.15"), ("1.16", "1.16"),
+                       ("v1.16.0", "1.16"), ("main", "main"), ("MAIN", "main")):  # fmt: skip
+        a = parse_dds_url(f"px4dds://?domain=3&px4={text}")
+        assert (a.domain, a.message_set) == (3, name)
+        assert parse_dds_url(str(a)) == a and f"px4={name}" in str(a)
+    for bad in ("1.14", "2.0", "", "v1.17"):
+        with pytest.raises(ValueError, match=r"unknown PX4 message set.*1\.15, 1\.16, main"):
+            Px4DdsTransport(f"px4dds://?px4={bad}")
+    with pytest.raises(ValueError, match="twice"):
+        parse_dds_url("px4dds://?px4=1.15&px4=main")
+
+
 def test_topic_names_namespaces_and_versions() -> None:
     assert px4_dds.topic_name(0, "out", "vehicle_status", 1) == "rt/fmu/out/vehicle_status_v1"
     assert px4_dds.topic_name(1, "in", "vehicle_command") == "rt/px4_1/fmu/in/vehicle_command"
-    assert px4_msgs.MESSAGE_VERSIONS["VehicleStatus"] == 1
-    assert px4_msgs.TOPICS["vehicle_gps_position"] == ("out", "SensorGps")
+    assert px4_dds.split_version("home_position_v1") == ("home_position", 1)
+    assert px4_dds.split_version("vehicle_status") == ("vehicle_status", 0)
+    assert px4_dds.split_version("battery_status_v12") == ("battery_status", 12)
+    main = px4_dds.message_set("main")
+    assert main.MESSAGE_VERSIONS["VehicleStatus"] == 1
+    assert main.TOPICS["vehicle_gps_position"] == ("out", "SensorGps")
     with pytest.raises(ValueError):
         px4_dds.topic_name(-1, "out", "vehicle_status")
     with pytest.raises(ValueError):
@@ -107,27 +130,95 @@ def test_one_configuration_per_domain_and_process() -> None:
 # ---------------------------------------------------------------- generated types
 
 
-def test_generated_types_serialize_to_the_recorded_sizes() -> None:
+@pytest.mark.parametrize("set_name", list(px4_dds.MESSAGE_SETS))
+def test_generated_types_serialize_to_the_recorded_sizes(set_name: str) -> None:
     """A type whose size differs from the one recorded from PX4's .msg files would decode
     garbage on the wire (nothing refuses a mismatched type): fail here instead."""
-    assert px4_msgs.PX4_VERSION == "v1.16.0"
-    assert set(px4_msgs.TYPES) == set(px4_msgs.SERIALIZED_SIZES)
-    for name, cls in px4_msgs.TYPES.items():
+    msgs = px4_dds.message_set(set_name)
+    assert set(msgs.TYPES) == set(msgs.SERIALIZED_SIZES) == set(msgs.MESSAGE_VERSIONS)
+    assert "px4_msgs" in msgs.SOURCE and "commit" in msgs.SOURCE  # where it came from
+    for name, cls in msgs.TYPES.items():
         data = cls().serialize()
         assert data[:2] == b"\x00\x01", name  # XCDR1 little endian, as the agent sends
-        assert len(data) - 4 == px4_msgs.SERIALIZED_SIZES[name], name
+        assert len(data) - 4 == msgs.SERIALIZED_SIZES[name], name
         assert cls.__idl_typename__ == f"px4_msgs::msg::dds_::{name}_"
         assert cls.deserialize(data) == cls()
-    # spot checks worked out by hand from the 1.16 .msg declarations (natural alignment):
+    # spot checks worked out by hand from the .msg declarations (natural alignment):
     # VehicleCommand 8 + 4*4 + 8 + 8 + 4 + 4 + 1 + 1 + 1 + (pad 1) 2 + 1 + 1
-    assert px4_msgs.SERIALIZED_SIZES["VehicleCommand"] == 56
+    assert msgs.SERIALIZED_SIZES["VehicleCommand"] == 56
     # TrajectorySetpoint 8 + 4 * 3 * 4 + 4 + 4
-    assert px4_msgs.SERIALIZED_SIZES["TrajectorySetpoint"] == 64
+    assert msgs.SERIALIZED_SIZES["TrajectorySetpoint"] == 64
+
+
+LAYOUTS: dict[str, dict[str, tuple[int, str]]] = {
+    # set -> type -> (MESSAGE_VERSION, px4_dds.layout_fingerprint): checked in from the
+    # generated modules; a regenerated type whose fields, order or element types changed
+    # fails here (and must then get its own set, or a version the vehicle names).
+    "1.15": {
+        "VehicleStatus": (0, "0d976ad373d7"), "VehicleCommand": (0, "51d6616ff9f4"),
+        "VehicleCommandAck": (0, "446841c564c8"), "VehicleLocalPosition": (0, "eec802ad94dd"),
+        "VehicleGlobalPosition": (0, "e8fa54b0840f"), "VehicleOdometry": (0, "91bb40429100"),
+        "VehicleAttitude": (0, "b784dcdf04b0"), "SensorGps": (0, "91b31f49d889"),
+        "VehicleLandDetected": (0, "c321ab41eb19"), "HomePosition": (0, "525495fb2c67"),
+        "DistanceSensor": (0, "95dc7cf3fbb8"), "BatteryStatus": (0, "199b95c2f702"),
+        "OffboardControlMode": (0, "e973216b932b"), "TrajectorySetpoint": (0, "c8f13b0cfe9b"),
+        "LogMessage": (0, "879a005ec893"),
+    },
+    "1.16": {
+        "VehicleStatus": (1, "841c705e2b76"), "VehicleCommand": (0, "51d6616ff9f4"),
+        "VehicleCommandAck": (0, "446841c564c8"), "VehicleLocalPosition": (0, "15c6d75f97d7"),
+        "VehicleGlobalPosition": (0, "eb9c5e3a0ea1"), "VehicleOdometry": (0, "91bb40429100"),
+        "VehicleAttitude": (0, "b784dcdf04b0"), "SensorGps": (0, "91b31f49d889"),
+        "VehicleLandDetected": (0, "c321ab41eb19"), "HomePosition": (0, "525495fb2c67"),
+        "DistanceSensor": (0, "f96ea6999082"), "BatteryStatus": (0, "b69b86603979"),
+        "OffboardControlMode": (0, "e973216b932b"), "TrajectorySetpoint": (0, "c8f13b0cfe9b"),
+        "LogMessage": (0, "879a005ec893"),
+    },
+    "main": {
+        "VehicleStatus": (1, "841c705e2b76"), "VehicleCommand": (0, "51d6616ff9f4"),
+        "VehicleCommandAck": (0, "446841c564c8"), "VehicleLocalPosition": (0, "15c6d75f97d7"),
+        "VehicleGlobalPosition": (0, "eb9c5e3a0ea1"), "VehicleOdometry": (0, "91bb40429100"),
+        "VehicleAttitude": (0, "b784dcdf04b0"), "SensorGps": (0, "91b31f49d889"),
+        "VehicleLandDetected": (0, "c321ab41eb19"), "HomePosition": (1, "7c85c4df3afd"),
+        "DistanceSensor": (0, "f96ea6999082"), "BatteryStatus": (1, "b3ed42f9318b"),
+        "OffboardControlMode": (0, "e973216b932b"), "TrajectorySetpoint": (0, "c8f13b0cfe9b"),
+        "LogMessage": (0, "879a005ec893"),
+    },
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("set_name", list(px4_dds.MESSAGE_SETS))
+def test_generated_layouts_are_the_checked_in_ones(set_name: str) -> None:
+    msgs = px4_dds.message_set(set_name)
+    got = {n: (msgs.MESSAGE_VERSIONS[n], px4_dds.layout_fingerprint(c))
+           for n, c in msgs.TYPES.items()}  # fmt: skip
+    assert got == LAYOUTS[set_name]
+    # one version number, one layout: a version the vehicle names reads the same everywhere
+    # (1.15 predates versions: its version-0 types differ from 1.16's, told apart by the set)
+    by_version: dict[tuple[str, int], set[str]] = {}
+    for name in ("1.16", "main"):
+        for tname, (version, fp) in LAYOUTS[name].items():
+            by_version.setdefault((tname, version), set()).add(fp)
+    assert all(len(fps) == 1 for fps in by_version.values()), by_version
+    # what the issue recorded on PX4 main (July 2025): three types at version 1
+    main = px4_dds.message_set("main")
+    assert {n for n, v in main.MESSAGE_VERSIONS.items() if v} == {
+        "VehicleStatus", "HomePosition", "BatteryStatus",
+    }  # fmt: skip
+    assert "roll" in px4_dds.layout(main.HomePosition)  # main's home has its attitude
+
+
+def test_message_set_names() -> None:
+    assert list(px4_dds.MESSAGE_SETS) == ["1.15", "1.16", "main"]
+    assert px4_dds.message_set_name("v1.16.2") == "1.16"
+    with pytest.raises(ValueError, match="unknown PX4 message set"):
+        px4_dds.message_set_name("1.17")
 
 
 def test_a_round_trip_keeps_float64_coordinates() -> None:
-    vc = px4_msgs.VehicleCommand(param5=47.397742123456, param6=8.545594987654, command=192)
-    back = px4_msgs.VehicleCommand.deserialize(vc.serialize())
+    msgs = px4_dds.message_set("1.16")
+    vc = msgs.VehicleCommand(param5=47.397742123456, param6=8.545594987654, command=192)
+    back = msgs.VehicleCommand.deserialize(vc.serialize())
     assert back.param5 == 47.397742123456 and back.param6 == 8.545594987654
 
 
@@ -357,3 +448,156 @@ async def test_connect_timeout_names_what_dds_waited_for() -> None:
     text = str(info.value)
     assert "vehicle_status" in text and "heard nothing" in text, text
     assert "MAVLink" not in text, text
+
+
+# ---------------------------------------------------------------- message sets on the domain
+
+
+def _dds_sim(d: int, **kwargs: Any) -> Simulator:
+    return Simulator(firmware="px4", dds=True, dds_domain=d, udp_local_base_port=0,
+                     udp_remote_base_port=None, **SIM_FAST, **kwargs)  # fmt: skip
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("px4_version", ["1.15", "1.16", "main"])
+async def test_the_message_set_is_discovered_from_the_vehicle_topics(px4_version: str) -> None:
+    """The personality publishes one PX4 line's topic names and layouts; the transport
+    reads the builtin topics, picks that set and gets every telemetry topic, including
+    home and battery (version 1 on main, 0 before) and log_message as status texts."""
+    d = dds_domain()
+    async with (
+        _dds_sim(d, px4_version=px4_version) as sim,
+        Px4DdsTransport(f"px4dds://?domain={d}") as t,
+    ):
+        await t.wait_heartbeat(10.0)
+        assert t.message_set == px4_version
+        suffix = {"1.15": "", "1.16": "_v1", "main": "_v1"}[px4_version]
+        one = 1 if px4_version == "main" else 0
+        assert t.vehicle_topics("out")["vehicle_status"] == {1 if suffix else 0}
+        assert t.vehicle_topics("out")["home_position"] == {one}
+        assert t.vehicle_topics("in")["vehicle_command"] == {0}
+        assert t.topic_versions["out/home_position"] == one
+        assert t.topic_versions["out/battery_status"] == one
+        home = await t.telemetry.home.wait_value(5.0)
+        assert home.point.latitude == pytest.approx(sim.vehicles[0].ap.home_geo[0], abs=1e-6)
+        assert (await t.telemetry.battery.wait_value(5.0)).voltage is not None
+        gps = await t.telemetry.gps.wait_for(lambda g: g.relative_altitude is not None, 5.0)
+        assert gps.relative_altitude == pytest.approx(0.0, abs=1.0)  # needs the home
+        await t.arm()
+        text = await t.telemetry.status_text.wait_for(lambda s: "Armed" in s.text, 3.0)
+        assert text.text == "Armed by external command" and text.severity == 6
+        await t.disarm()
+        assert t.silent_topics() == []
+
+
+@pytest.mark.timeout(60)
+async def test_an_unsupported_message_set_fails_connect_naming_the_topic() -> None:
+    """A vehicle publishing home_position in a version without a type here (a future
+    PX4: _v9): connect() fails within its timeout, naming the topic, what the vehicle
+    publishes and what this SDK supports (not a missing GPS pose later)."""
+    from nectar_async.vehicle import connect
+
+    d = dds_domain()
+    sim = _dds_sim(d)
+    sim.dds_bridges[0].topic_versions["home_position"] = 9
+    async with sim:
+        t0 = time.monotonic()
+        with pytest.raises(MessageSetError) as info:
+            async with connect(f"px4dds://?domain={d}", timeout=3.0):
+                pass
+        assert time.monotonic() - t0 < 3.0 + 1.5
+    text = str(info.value)
+    assert "fmu/out/home_position" in text and "home_position_v9" in text, text
+    assert "v0, v1" in text and "1.15, 1.16, main" in text, text
+    assert "gps" not in text.lower() and "no autopilot heartbeat" not in text, text
+    assert info.value.published == {"home_position": (9,)}
+    assert info.value.supported == {"home_position": (0, 1)}
+
+
+@pytest.mark.timeout(60)
+async def test_a_command_topic_in_an_unknown_version_fails_too() -> None:
+    d = dds_domain()
+    sim = _dds_sim(d)
+    sim.dds_bridges[0].topic_versions["vehicle_command"] = 3
+    async with sim, Px4DdsTransport(f"px4dds://?domain={d}") as t:
+        with pytest.raises(MessageSetError, match=r"fmu/in/vehicle_command: the vehicle reads "
+                                                  r"vehicle_command_v3"):  # fmt: skip
+            await t.wait_heartbeat(2.0)
+
+
+@pytest.mark.timeout(60)
+async def test_a_pinned_set_is_used_as_is_and_a_mismatch_is_named() -> None:
+    d = dds_domain()
+    async with _dds_sim(d, px4_version="main"):
+        async with Px4DdsTransport(f"px4dds://?domain={d}&px4=main") as t:
+            assert t.message_set == "main"  # before anything is discovered
+            await t.wait_heartbeat(10.0)
+            assert (await t.telemetry.home.wait_value(5.0)) is not None
+        async with Px4DdsTransport(f"px4dds://?domain={d}&px4=1.16") as t:
+            with pytest.raises(MessageSetError) as info:
+                await t.wait_heartbeat(2.0)
+        text = str(info.value)
+        assert "pinned" in text and "home_position_v1" in text, text
+
+
+@pytest.mark.timeout(60)
+async def test_a_topic_that_never_arrives_is_named(
+    caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """battery_status in a version without a type here: connect works (not core), and a
+    warning names the topic and the versions instead of an empty battery forever."""
+    from nectar_async.transport.px4dds import transport as mod
+
+    monkeypatch.setattr(mod, "SILENT_TOPIC_WARNING", 0.5)
+    d = dds_domain()
+    sim = _dds_sim(d)
+    sim.dds_bridges[0].topic_versions["battery_status"] = 9
+    caplog.set_level(logging.WARNING, logger=mod.__name__)
+    async with sim, Px4DdsTransport(f"px4dds://?domain={d}") as t:
+        await t.wait_heartbeat(10.0)
+        deadline = time.monotonic() + 5.0
+        while "battery_status_v9" not in caplog.text and time.monotonic() < deadline:
+            await t.clock.sleep(0.1)
+        assert t.silent_topics() == ["battery_status"]
+        assert "no battery_status from PX4" in caplog.text
+        assert "battery_status_v9" in caplog.text and "v0, v1" in caplog.text
+
+
+@pytest.mark.timeout(60)
+async def test_arm_is_confirmed_by_a_status_newer_than_the_command(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """The latest vehicle_status may predate the command (it said "armed" from before):
+    arm() waits for one that came after it, as the MAVLink transport does with heartbeats
+    (before the fix it returned at once on the stale one, and warned of nothing)."""
+    from nectar_async.transport.px4dds import transport as mod
+    from nectar_async.types import VehicleState
+
+    d = dds_domain()
+    caplog.set_level(logging.WARNING, logger=mod.__name__)
+    # the 1.16 set: this test runs unchanged against the transport before the fix
+    sim = _dds_sim(d, px4_version="1.16")
+    async with sim, Px4DdsTransport(f"px4dds://?domain={d}") as t:
+        await t.wait_heartbeat(10.0)
+        await t.telemetry.home.wait_value(10.0)  # the EKF is ready: arming is accepted
+        last = t.telemetry.state.value
+        assert last is not None
+        bridge = sim.dds_bridges[0]
+        write = bridge._write
+
+        def no_status(name: str, sample: Any) -> None:
+            if name != "vehicle_status":
+                write(name, sample)
+
+        bridge._write = no_status  # type: ignore[method-assign]
+        stale = VehicleState(True, True, last.mode, last.system_status, last.firmware,
+                             last.system_id, t.clock.monotonic())  # fmt: skip
+        t._publish_state(stale)  # an "armed" from before the command
+        t0 = time.monotonic()
+        await t.arm()
+        assert time.monotonic() - t0 > 2.0  # it waited for a newer status: none came
+        assert "no vehicle_status since the command shows it" in caplog.text
+        bridge._write = write  # type: ignore[method-assign]
+        caplog.clear()
+        await t.disarm()
+        assert "shows it" not in caplog.text  # a fresh status confirmed it

@@ -1,6 +1,8 @@
-"""PX4 over its uXRCE-DDS bridge, end to end against the simulator's DDS personality:
-two vehicles on one domain (namespaces rt/fmu and rt/px4_1/fmu) flying at once from one
-event loop, the offboard heartbeat rule, and the offboard-loss failsafe."""
+"""PX4 over its uXRCE-DDS bridge, end to end against the simulator's DDS personality: a
+mission through each PX4 message set the personality speaks (1.16 and main: topic names,
+versions and layouts differ), two vehicles on one domain (namespaces rt/fmu and
+rt/px4_1/fmu) flying at once from one event loop, the offboard heartbeat rule, and the
+offboard-loss failsafe."""
 
 from __future__ import annotations
 
@@ -18,6 +20,38 @@ from .flight_helpers import SEQ_FAST, dds_domain, enu, flight, simulator
 pytest.importorskip("cyclonedds")
 
 pytestmark = [pytest.mark.flight, pytest.mark.timeout(120)]
+
+
+@pytest.mark.parametrize("px4_version", ["1.16", "main"])
+async def test_mission_through_each_message_set(px4_version: str) -> None:
+    """takeoff, three move_to, move_velocity, land through px4dds:// against the message
+    set of one PX4 line. Against main (home_position_v1, battery_status_v1), a transport
+    built for 1.16 alone subscribed to home_position and never had a home: the first
+    move_to failed with "no fresh gps pose" (issue 23)."""
+    async with flight("px4", transport="dds", sim_kwargs={"px4_version": px4_version}) as (
+        _sim, v, drone,
+    ):  # fmt: skip
+        t: Any = drone.transport
+        assert t.message_set == px4_version
+        home_v = 1 if px4_version == "main" else 0
+        assert t.topic_versions["out/home_position"] == home_v
+        assert t.topic_versions["out/battery_status"] == home_v
+        assert await drone.takeoff(2.0)
+        assert t.telemetry.home.value is not None and t.telemetry.rel_alt.value is not None
+        assert t.telemetry.battery.value is not None
+        start = enu(v)
+        assert await drone.move_to(x=2.0)
+        assert await drone.move_to(y=1.5)
+        assert await drone.move_to(x=-1.0, z=0.5)
+        x, y, z = enu(v)
+        assert math.hypot(x - start[0], y - start[1]) > 1.5
+        assert z == pytest.approx(start[2] + 0.5, abs=0.35)
+        assert await drone.move_velocity(vx=0.6, duration=1.5)
+        moved = enu(v)
+        assert math.hypot(moved[0] - x, moved[1] - y) > 0.5
+        assert await drone.land()
+        assert not v.armed or v.position[2] < 0.3
+        assert t.silent_topics() == []
 
 
 async def test_two_vehicles_on_one_domain_fly_concurrently() -> None:

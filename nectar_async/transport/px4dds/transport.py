@@ -8,15 +8,27 @@
 
 PX4's ``uxrce_dds_client`` and a Micro XRCE-DDS agent put uORB topics on a DDS domain
 (:mod:`nectar_async.interfaces.px4_dds`); this transport joins that domain with Cyclone DDS
-(the ``cyclonedds`` wheel, extra ``dds``) and the generated PX4 1.16 types
-(:mod:`nectar_async.interfaces.px4_msgs`). What goes where:
+(the ``cyclonedds`` wheel, extra ``dds``) and the generated types of the PX4 release the
+vehicle runs. No type information travels on the wire, and the releases differ in topic
+names (``home_position`` in 1.16, ``home_position_v1`` on main) and in layouts, so on start
+the transport reads the DDS builtin topics: which ``fmu/out`` topics (and ``_v<N>``
+versions) the vehicle publishes and which ``fmu/in`` ones it reads. It picks the message
+set (:data:`~nectar_async.interfaces.px4_dds.MESSAGE_SETS`: 1.15, 1.16, main) those names
+agree with and reads/writes each topic in the matching version; ``px4dds://?px4=1.15``
+pins a set instead. A topic the core needs (``vehicle_status``, ``vehicle_local_position``,
+``home_position``, ``vehicle_global_position``, ``vehicle_command_ack``) that the vehicle
+publishes only in versions this SDK has no type for fails :meth:`wait_heartbeat` (so
+``connect()``) with :class:`~nectar_async.errors.MessageSetError`, naming the topic, the
+versions published and the ones supported; a telemetry topic that never delivers a sample
+is named in a warning. What goes where:
 
 * telemetry from ``fmu/out``: ``vehicle_status_v1`` (mode from ``nav_state``, arming,
   failsafe, system id; it is the heartbeat), ``vehicle_local_position`` (the EKF pose and
   the EKF origin), ``vehicle_attitude``, ``vehicle_odometry`` (body rates),
   ``vehicle_global_position``, ``vehicle_gps_position``, ``vehicle_land_detected``,
   ``home_position``, ``battery_status``, ``distance_sensor``, converted to ENU/FLU in
-  :mod:`.convert`;
+  :mod:`.convert`; ``log_message`` (PX4_INFO/WARN/ERR lines, when the firmware's
+  dds_topics.yaml bridges it: stock PX4 does not) as status texts;
 * commands through ``fmu/in/vehicle_command`` (``from_external``), each answered on
   ``fmu/out/vehicle_command_ack``: discovery is asymmetric, so the first command waits
   until the command writer and the ack reader have matched, and every command is sent
@@ -30,7 +42,8 @@ What the bridge cannot carry is declared in :attr:`Px4DdsTransport.capabilities`
 raises ``CapabilityNotSupportedError`` before anything is sent: parameters (no parameter
 service on the bridge; set them over a MAVLink link alongside), stream rates (fixed by
 the firmware's dds_topics.yaml), global setpoints (POSITION_GLOBAL; the bridge has no
-global ``trajectory_setpoint``). No status texts either (not bridged).
+global ``trajectory_setpoint``). Status texts only through ``log_message`` (PX4's ``event``
+topic carries binary event ids and arguments that need the firmware's event metadata).
 
 Needs the asyncio backend (Cyclone's listeners run on its own threads and hand over with
 ``call_soon_threadsafe``).
@@ -51,6 +64,7 @@ from nectar_async.clock import Clock, system_clock
 from nectar_async.errors import (
     CommandRejectedError,
     CommandTimeoutError,
+    MessageSetError,
     NotConnectedError,
     TransportClosedError,
 )
@@ -95,6 +109,7 @@ from nectar_async.types import (
     LocalTarget,
     NavigationMethod,
     SensorOrientation,
+    StatusText,
     TargetFrame,
     Vec3,
     VehicleState,
@@ -125,9 +140,34 @@ OUT_TOPICS: Mapping[str, str] = MappingProxyType(
         "battery_status": "BatteryStatus",
         "distance_sensor": "DistanceSensor",
         "vehicle_command_ack": "VehicleCommandAck",
+        "log_message": "LogMessage",
     }
 )
 """The ``fmu/out`` topics read, and their types."""
+CORE_TOPICS: tuple[str, ...] = (
+    "vehicle_status",
+    "vehicle_local_position",
+    "home_position",
+    "vehicle_global_position",
+    "vehicle_command_ack",
+)
+"""``fmu/out`` topics the core cannot fly without: published only in versions the SDK has no
+type for, they fail the connection (:class:`MessageSetError`)."""
+EXPECTED_TOPICS: tuple[str, ...] = (
+    "vehicle_attitude",
+    "vehicle_odometry",
+    "vehicle_gps_position",
+    "vehicle_land_detected",
+    "home_position",
+    "vehicle_global_position",
+    "battery_status",
+)
+"""Telemetry a stock PX4 publishes: one that delivers no sample is named in a warning
+(``distance_sensor`` and ``log_message`` are optional: PX4 bridges neither by default)."""
+SILENT_TOPIC_WARNING = 6.0
+"""Seconds after the first heartbeat before an expected topic without a sample is named."""
+DISCOVERY_SETTLE = 0.3
+"""Seconds without a new endpoint before the discovered topics are taken as complete."""
 IN_TOPICS: Mapping[str, str] = MappingProxyType(
     {
         "vehicle_command": "VehicleCommand",
@@ -159,38 +199,48 @@ UNSUPPORTED_NOTES: Mapping[Feature, str] = MappingProxyType(
 
 _URL_HELP = (
     "a PX4 uXRCE-DDS connection string looks like px4dds://, "
-    "px4dds://?domain=0&instance=1 (domain 0-232, instance >= 0: rt/px4_<instance>/fmu)"
+    "px4dds://?domain=0&instance=1 (domain 0-232, instance >= 0: rt/px4_<instance>/fmu; "
+    "px4=1.15|1.16|main pins PX4's message set instead of discovering it)"
 )
 
 
 class DdsAddress:
-    """Where a PX4 is on DDS: the domain and the bridge's instance (namespace)."""
+    """Where a PX4 is on DDS: the domain and the bridge's instance (namespace), and the
+    message set when pinned (``None``: discovered)."""
 
-    __slots__ = ("domain", "instance")
+    __slots__ = ("domain", "instance", "message_set")
 
-    def __init__(self, domain: int = px4_dds.DEFAULT_DOMAIN, instance: int = 0) -> None:
+    def __init__(
+        self,
+        domain: int = px4_dds.DEFAULT_DOMAIN,
+        instance: int = 0,
+        message_set: str | None = None,
+    ) -> None:
         self.domain = px4_dds.check_domain(domain)
         px4_dds.namespace(instance)
         self.instance = instance
+        self.message_set = None if message_set is None else px4_dds.message_set_name(message_set)
 
     @property
     def namespace(self) -> str:
         return px4_dds.namespace(self.instance)
 
     def __str__(self) -> str:
-        return f"px4dds://?domain={self.domain}&instance={self.instance}"
+        pin = f"&px4={self.message_set}" if self.message_set else ""
+        return f"px4dds://?domain={self.domain}&instance={self.instance}{pin}"
 
     def __repr__(self) -> str:
-        return f"DdsAddress(domain={self.domain}, instance={self.instance})"
+        return (f"DdsAddress(domain={self.domain}, instance={self.instance}, "
+                f"message_set={self.message_set!r})")  # fmt: skip
+
+    def _key(self) -> tuple[int, int, str | None]:
+        return (self.domain, self.instance, self.message_set)
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, DdsAddress) and (self.domain, self.instance) == (
-            other.domain,
-            other.instance,
-        )
+        return isinstance(other, DdsAddress) and self._key() == other._key()
 
     def __hash__(self) -> int:
-        return hash((self.domain, self.instance))
+        return hash(self._key())
 
 
 def _int_value(url: str, key: str, text: str, low: int, high: int | None) -> int:
@@ -208,9 +258,10 @@ def _int_value(url: str, key: str, text: str, low: int, high: int | None) -> int
 
 def parse_dds_url(url: str) -> DdsAddress:
     """The domain and instance of ``px4dds://?domain=N&instance=I`` (both optional: domain
-    0, instance 0). Anything else raises ``ValueError`` naming the problem: another
-    scheme, a host or path (DDS has no address: participants discover each other), an
-    unknown, repeated or non-integer query key, an out-of-range value."""
+    0, instance 0), and ``px4=1.15|1.16|main`` (optional: a pinned message set). Anything
+    else raises ``ValueError`` naming the problem: another scheme, a host or path (DDS has
+    no address: participants discover each other), an unknown or repeated query key, a
+    non-integer or out-of-range value, a message set this SDK has no types for."""
     if not isinstance(url, str):
         raise ValueError(f"a connection string is text, got {type(url).__name__}; {_URL_HELP}")
     if not url.startswith(DDS_PREFIX):
@@ -226,18 +277,29 @@ def parse_dds_url(url: str) -> DdsAddress:
             f"discover each other on the domain); {_URL_HELP}"
         )
     values: dict[str, int] = {}
+    pinned: str | None = None
+    seen: set[str] = set()
     for key, text in parse_qsl(parts.query, keep_blank_values=True, strict_parsing=False):
-        if key not in ("domain", "instance"):
+        if key not in ("domain", "instance", "px4"):
             raise ValueError(f"invalid connection string {url!r}: unknown option {key!r}; "
                              f"{_URL_HELP}")  # fmt: skip
-        if key in values:
+        if key in seen:
             raise ValueError(f"invalid connection string {url!r}: {key} given twice; {_URL_HELP}")
+        seen.add(key)
+        if key == "px4":
+            try:
+                pinned = px4_dds.message_set_name(text)
+            except ValueError as exc:
+                raise ValueError(f"invalid connection string {url!r}: {exc}") from None
+            continue
         high = px4_dds.MAX_DOMAIN if key == "domain" else None
         values[key] = _int_value(url, key, text, 0, high)
-    if parts.query and not values:
+    if parts.query and not seen:
         raise ValueError(f"invalid connection string {url!r}: cannot read the options; "
                          f"{_URL_HELP}")  # fmt: skip
-    return DdsAddress(values.get("domain", px4_dds.DEFAULT_DOMAIN), values.get("instance", 0))
+    return DdsAddress(
+        values.get("domain", px4_dds.DEFAULT_DOMAIN), values.get("instance", 0), pinned
+    )
 
 
 # ---------------------------------------------------------------------------- transport
@@ -320,6 +382,21 @@ class Px4DdsTransport(VehicleTransport):
         self._readers: dict[str, Any] = {}
         self._writers: dict[str, Any] = {}
         self._types: dict[str, type[Any]] = {}
+        self._builtin: list[Any] = []
+        self._listener: Any = None
+        self._seen: dict[str, dict[str, set[int]]] = {"out": {}, "in": {}}
+        """What the vehicle's participant(s) publish ("out") and read ("in") under the
+        namespace: topic -> versions, from the DDS builtin topics."""
+        self._seen_change = -math.inf
+        self._message_set: str | None = None
+        self._versions: dict[tuple[str, str], tuple[str, int]] = {}
+        """(direction, topic) -> (message set whose type is used, version) once resolved."""
+        self._unsupported: dict[str, set[int]] = {}
+        """Topics the vehicle publishes or reads only in versions without a type here."""
+        self._resolved = asyncio.Event()
+        self._samples: dict[str, int] = {}
+        self._warned_silent = False
+        self._first_heard = math.inf
         self._wake = asyncio.Event()
         self._tasks: list[asyncio.Task[None]] = []
         self._sinks: list[StreamReader] = []
@@ -352,6 +429,7 @@ class Px4DdsTransport(VehicleTransport):
             "battery_status": self._on_battery,
             "distance_sensor": self._on_distance_sensor,
             "vehicle_command_ack": self._on_ack,
+            "log_message": self._on_log_message,
         }
 
     # ------------------------------------------------------------- identity
@@ -363,6 +441,23 @@ class Px4DdsTransport(VehicleTransport):
     @property
     def address(self) -> DdsAddress:
         return self._address
+
+    @property
+    def message_set(self) -> str | None:
+        """The PX4 message set in use (``1.15``, ``1.16``, ``main``): pinned by the URL, or
+        discovered on start (``None`` until then)."""
+        return self._message_set
+
+    @property
+    def topic_versions(self) -> Mapping[str, int]:
+        """``{"out/home_position": 1, "in/vehicle_command": 0, ...}``: the version of every
+        topic read or written (empty until the message set is known)."""
+        return MappingProxyType({f"{d}/{t}": v for (d, t), (_s, v) in self._versions.items()})
+
+    def vehicle_topics(self, direction: str = "out") -> Mapping[str, frozenset[int]]:
+        """What the vehicle publishes (``"out"``) or reads (``"in"``) under this namespace,
+        from DDS discovery: ``{"home_position": frozenset({1}), ...}``."""
+        return MappingProxyType({t: frozenset(v) for t, v in self._seen[direction].items()})
 
     @property
     def is_running(self) -> bool:
@@ -408,45 +503,207 @@ class Px4DdsTransport(VehicleTransport):
         if self._closed:
             raise TransportClosedError("this transport was stopped; create a new one")
         try:
+            from cyclonedds.builtin import (
+                BuiltinDataReader,
+                BuiltinTopicDcpsPublication,
+                BuiltinTopicDcpsSubscription,
+            )
             from cyclonedds.core import Listener
             from cyclonedds.domain import DomainParticipant
-            from cyclonedds.pub import DataWriter
-            from cyclonedds.sub import DataReader
-            from cyclonedds.topic import Topic
 
-            from nectar_async.interfaces import px4_msgs
+            for name in px4_dds.MESSAGE_SETS:
+                px4_dds.message_set(name)  # the generated types (they import cyclonedds)
         except ImportError as exc:  # pragma: no cover - the extra is not installed
             raise ImportError(
                 "the PX4 uXRCE-DDS transport needs cyclonedds: pip install 'nectar-async[dds]'"
             ) from exc
         self._loop = asyncio.get_running_loop()
         self._wake = asyncio.Event()
+        self._resolved = asyncio.Event()
         domain = px4_dds.domain_for(self._address.domain, self._config)
         dp = DomainParticipant(domain)
         self._participant = dp
-        inst = self._address.instance
-        listener = Listener(on_data_available=self._on_data_available)  # type: ignore[no-untyped-call]
-        for name, tname in OUT_TOPICS.items():
-            cls = px4_msgs.TYPES[tname]
-            version = px4_msgs.MESSAGE_VERSIONS[tname]
-            topic = Topic(dp, px4_dds.topic_name(inst, "out", name, version), cls)
-            depth = 16 if name in ("vehicle_command_ack", "distance_sensor") else 1
-            self._readers[name] = DataReader(
-                dp, topic, qos=px4_dds.reader_qos(depth), listener=listener
-            )
-        for name, tname in IN_TOPICS.items():
-            cls = px4_msgs.TYPES[tname]
-            version = px4_msgs.MESSAGE_VERSIONS[tname]
-            topic = Topic(dp, px4_dds.topic_name(inst, "in", name, version), cls)
-            self._writers[name] = DataWriter(dp, topic, qos=px4_dds.writer_qos())
-            self._types[name] = cls
+        self._listener = Listener(on_data_available=self._on_data_available)  # type: ignore[no-untyped-call]
+        self._builtin = [
+            BuiltinDataReader(dp, BuiltinTopicDcpsPublication),
+            BuiltinDataReader(dp, BuiltinTopicDcpsSubscription),
+        ]
         self._running = True
+        if self._address.message_set is not None:
+            self._resolve(self._address.message_set)
         self._tasks = [
             asyncio.create_task(self._rx_loop(), name="px4dds-rx"),
             asyncio.create_task(self._supervise(), name="px4dds-link"),
+            asyncio.create_task(self._discover(), name="px4dds-discovery"),
         ]
         logger.info(
-            "PX4 uXRCE-DDS transport on domain %d under %s", domain, self._address.namespace
+            "PX4 uXRCE-DDS transport on domain %d under %s (%s)", domain,
+            self._address.namespace,
+            f"message set {self._message_set} pinned" if self._message_set else
+            "discovering the message set",
+        )  # fmt: skip
+
+    # ------------------------------------------------------------- discovery
+
+    def _poll_builtin(self) -> bool:
+        """Fold newly discovered endpoints of other participants under the namespace into
+        :attr:`_seen`; True when something new appeared."""
+        if not self._builtin:
+            return False
+        own = self._participant.guid
+        prefix = self._address.namespace + "/"
+        changed = False
+        for reader, direction in zip(self._builtin, ("out", "in"), strict=True):
+            for ep in reader.take(N=256):
+                if ep is None or ep.participant_key == own:
+                    continue
+                name = str(ep.topic_name)
+                if not name.startswith(prefix + direction + "/"):
+                    continue
+                base = name[len(prefix) + len(direction) + 1 :]
+                if "/" in base:
+                    continue
+                topic, version = px4_dds.split_version(base)
+                versions = self._seen[direction].setdefault(topic, set())
+                if version not in versions:
+                    versions.add(version)
+                    changed = True
+        if changed:
+            self._seen_change = self.clock.monotonic()
+        return changed
+
+    def _choose_set(self) -> str:
+        """The newest message set whose topic versions agree with every discovered topic it
+        knows (the most agreeing, then the fewest disagreeing, when none agrees with all)."""
+        best: tuple[int, int, int] | None = None
+        chosen = next(reversed(list(px4_dds.MESSAGE_SETS)))
+        for rank, name in enumerate(px4_dds.MESSAGE_SETS):
+            module = px4_dds.message_set(name)
+            agree = disagree = 0
+            for direction, topics in (("out", OUT_TOPICS), ("in", IN_TOPICS)):
+                for topic, tname in topics.items():
+                    seen = self._seen[direction].get(topic)
+                    if not seen:
+                        continue
+                    if module.MESSAGE_VERSIONS[tname] in seen:
+                        agree += 1
+                    else:
+                        disagree += 1
+            score = (-disagree, agree, rank)
+            if best is None or score > best:
+                best, chosen = score, name
+        return chosen
+
+    def _pick(self, direction: str, topic: str, tname: str, primary: str) -> tuple[str, int] | None:
+        """(message set, version) to use for one topic: the primary set's, when the vehicle
+        uses that version (or the topic is not discovered: it may appear later), else
+        another set's version that the vehicle uses; None: no version here."""
+        seen = self._seen[direction].get(topic)
+        version = px4_dds.message_set(primary).MESSAGE_VERSIONS[tname]
+        if not seen or version in seen or self._address.message_set is not None:
+            return primary, version
+        for name in reversed(list(px4_dds.MESSAGE_SETS)):
+            v = px4_dds.message_set(name).MESSAGE_VERSIONS[tname]
+            if v in seen:
+                return name, v
+        return None
+
+    def supported_versions(self, topic: str) -> tuple[int, ...]:
+        """The versions of an ``fmu/out`` or ``fmu/in`` topic this SDK has types for."""
+        tname = OUT_TOPICS.get(topic) or IN_TOPICS[topic]
+        return tuple(sorted({px4_dds.message_set(n).MESSAGE_VERSIONS[tname]
+                             for n in px4_dds.MESSAGE_SETS}))  # fmt: skip
+
+    def _resolve(self, primary: str) -> None:
+        """Create the readers and writers, each topic in the version :meth:`_pick` gives."""
+        from cyclonedds.pub import DataWriter
+        from cyclonedds.sub import DataReader
+        from cyclonedds.topic import Topic
+
+        dp = self._participant
+        inst = self._address.instance
+        self._message_set = primary
+        for direction, topics in (("out", OUT_TOPICS), ("in", IN_TOPICS)):
+            for name, tname in topics.items():
+                pick = self._pick(direction, name, tname, primary)
+                if pick is None:
+                    self._unsupported[name] = set(self._seen[direction].get(name, ()))
+                    continue
+                set_name, version = pick
+                self._versions[(direction, name)] = pick
+                cls = px4_dds.message_set(set_name).TYPES[tname]
+                topic = Topic(dp, px4_dds.topic_name(inst, direction, name, version), cls)
+                if direction == "out":
+                    depth = 16 if name in ("vehicle_command_ack", "distance_sensor",
+                                           "log_message") else 1  # fmt: skip
+                    self._readers[name] = DataReader(
+                        dp, topic, qos=px4_dds.reader_qos(depth), listener=self._listener
+                    )
+                else:
+                    self._writers[name] = DataWriter(dp, topic, qos=px4_dds.writer_qos())
+                    self._types[name] = cls
+        mixed = sorted(f"{d}/{t}_v{v} ({s})" for (d, t), (s, v) in self._versions.items()
+                       if s != primary)  # fmt: skip
+        logger.info(
+            "PX4 message set %s%s%s", primary,
+            f"; from other sets: {', '.join(mixed)}" if mixed else "",
+            f"; no type here for {', '.join(sorted(self._unsupported))}"
+            if self._unsupported else "",
+        )  # fmt: skip
+        self._resolved.set()
+        self._wake.set()
+
+    async def _discover(self) -> None:
+        """Read the builtin topics until the vehicle's endpoints are known (vehicle_status
+        seen and no new endpoint for :data:`DISCOVERY_SETTLE` s), resolve, keep reading
+        (for the diagnostics of a topic that does not arrive)."""
+        while self._running:
+            self._poll_builtin()
+            now = self.clock.monotonic()
+            if (
+                not self._resolved.is_set()
+                and self._seen["out"].get("vehicle_status")
+                and now - self._seen_change >= DISCOVERY_SETTLE
+            ):
+                self._resolve(self._choose_set())
+            await self.clock.sleep(0.05 if not self._resolved.is_set() else 0.25)
+
+    def _describe(self, topic: str) -> str:
+        direction = "out" if topic in OUT_TOPICS else "in"
+        seen = sorted(self._seen[direction].get(topic, ()))
+        published = (", ".join(f"{topic}_v{v}" if v else topic for v in seen)
+                     if seen else "nothing")  # fmt: skip
+        verb = "publishes" if direction == "out" else "reads"
+        supported = ", ".join(f"v{v}" for v in self.supported_versions(topic))
+        return (f"fmu/{direction}/{topic}: the vehicle {verb} {published}; this SDK has "
+                f"{supported} (message sets {', '.join(px4_dds.MESSAGE_SETS)})")  # fmt: skip
+
+    def _core_problems(self) -> dict[str, set[int]]:
+        """Core topics the vehicle publishes, or its command topic it reads, only in
+        versions without a type here (with the pinned set: in versions other than the
+        set's)."""
+        out: dict[str, set[int]] = {}
+        for topic in (*CORE_TOPICS, "vehicle_command"):
+            direction = "out" if topic in OUT_TOPICS else "in"
+            seen = self._seen[direction].get(topic)
+            used = self._versions.get((direction, topic))
+            if topic in self._unsupported or (seen and (used is None or used[1] not in seen)):
+                out[topic] = set(seen or ())
+        return out
+
+    def _message_set_error(
+        self, problems: Mapping[str, set[int]], timeout: float
+    ) -> MessageSetError:
+        pin = (f" (message set {self._message_set} pinned by the URL)"
+               if self._address.message_set else "")  # fmt: skip
+        lines = "; ".join(self._describe(t) for t in problems)
+        return MessageSetError(
+            f"PX4 on DDS domain {self._address.domain} under {self._address.namespace} speaks "
+            f"a message set this SDK cannot read{pin}: {lines}. Within {timeout:.1f} s no "
+            "supported version of these topics arrived; use a PX4 release with a supported "
+            "set (docs/transports.md), or pin one with px4=...",
+            {t: tuple(sorted(v)) for t, v in problems.items()},
+            {t: self.supported_versions(t) for t in problems},
         )
 
     async def stop(self) -> None:
@@ -466,6 +723,7 @@ class Px4DdsTransport(VehicleTransport):
         self._pending.clear()
         self._readers.clear()
         self._writers.clear()
+        self._builtin.clear()
         self._participant = None  # deleting the participant deletes its readers and writers
         for sink in self._sinks:
             sink.event.set()
@@ -492,6 +750,7 @@ class Px4DdsTransport(VehicleTransport):
                 if not samples:
                     continue
                 handler = self._handlers[name]
+                self._samples[name] = self._samples.get(name, 0) + len(samples)
                 for sample in samples:
                     self._received += 1
                     try:
@@ -505,11 +764,26 @@ class Px4DdsTransport(VehicleTransport):
         self._last_rx = now
         if not self._connected and self._system_id is not None:
             self._connected = True
+            self._first_heard = min(self._first_heard, now)
             logger.info("PX4 system %s heard on DDS", self._system_id)
+
+    def silent_topics(self) -> list[str]:
+        """Expected telemetry topics (:data:`EXPECTED_TOPICS`) without a sample so far."""
+        return [t for t in EXPECTED_TOPICS if not self._samples.get(t)]
+
+    def _warn_silent(self, now: float) -> None:
+        if self._warned_silent or now - self._first_heard < SILENT_TOPIC_WARNING:
+            return
+        self._warned_silent = True
+        for topic in self.silent_topics():
+            logger.warning("no %s from PX4 in %.0f s after its first vehicle_status (%s): the "
+                           "telemetry it carries stays empty", topic, SILENT_TOPIC_WARNING,
+                           self._describe(topic))  # fmt: skip
 
     async def _supervise(self) -> None:
         while self._running:
             await self.clock.sleep(0.25)
+            self._warn_silent(self.clock.monotonic())
             if self._connected and self.clock.monotonic() - self._last_rx > self.link_timeout:
                 self._connected = False
                 logger.warning("nothing from PX4 on DDS for %.1f s: link lost", self.link_timeout)
@@ -575,7 +849,8 @@ class Px4DdsTransport(VehicleTransport):
         self._rates = (float(w[0]), float(w[1]), float(w[2]))
 
     def _on_global_position(self, m: Any, now: float) -> None:
-        if not (m.lat_lon_valid and m.alt_valid):
+        # PX4 1.15 has no validity flags: it publishes a global position only when valid
+        if not (getattr(m, "lat_lon_valid", True) and getattr(m, "alt_valid", True)):
             return
         lat, lon, amsl = float(m.lat), float(m.lon), float(m.alt)
         ell = float(m.alt_ellipsoid)
@@ -627,6 +902,14 @@ class Px4DdsTransport(VehicleTransport):
         if reading.orientation is SensorOrientation.DOWN:
             self._pub(self.telemetry.rangefinder, reading.distance)
 
+    def _on_log_message(self, m: Any, now: float) -> None:
+        raw = bytes(int(c) & 0xFF for c in m.text)
+        text = raw.split(b"\0", 1)[0].decode("utf-8", "replace").strip()
+        if text:
+            # PX4's log levels are the Linux kernel's, as MAV_SEVERITY (0 emergency - 7 debug)
+            severity = min(max(int(m.severity), 0), 7)
+            self._pub(self.telemetry.status_text, StatusText(text, severity, now))
+
     def _on_ack(self, m: Any, now: float) -> None:
         if int(m.target_system) not in (0, self.source_system):
             return
@@ -645,16 +928,44 @@ class Px4DdsTransport(VehicleTransport):
     # ------------------------------------------------------------- waiting
 
     async def wait_heartbeat(self, timeout: float) -> VehicleState:
+        """The first ``vehicle_status`` (the heartbeat), once the topics the core needs are
+        known to be in versions this SDK reads: :class:`MessageSetError` when one is
+        published only in other versions, ``NotConnectedError`` when nothing arrives."""
         if not self._running:
             raise TransportClosedError("the transport is not running")
+        deadline = self.clock.monotonic() + timeout
         try:
-            return await self.telemetry.state.wait_for(lambda s: s.connected, timeout)
+            state = await self.telemetry.state.wait_for(lambda s: s.connected, timeout)
         except TimeoutError:
+            self._poll_builtin()
+            problems = self._core_problems()
+            if not self._resolved.is_set() and self._seen["out"].get("vehicle_status"):
+                problems.setdefault("vehicle_status", set(self._seen["out"]["vehicle_status"]))
+            if problems:
+                raise self._message_set_error(problems, timeout) from None
+            heard = sorted(f"{d}/{t}" for d in ("out", "in") for t in self._seen[d])
+            seen = (f"; discovered under it: {', '.join(heard[:8])}"
+                    f"{' ...' if len(heard) > 8 else ''}") if heard else ""  # fmt: skip
             raise NotConnectedError(
                 f"no vehicle_status from PX4 on DDS domain {self._address.domain} under "
                 f"{self._address.namespace} within {timeout:.1f} s (is the agent running, "
-                "with the same domain and namespace?)"
+                f"with the same domain and namespace?){seen}"
             ) from None
+        # the core topics: discovered with the vehicle_status (one participant's endpoints
+        # come together); vehicle_local_position must be there, the others must not be in
+        # an unsupported version only (PX4 creates a writer with its first sample: home and
+        # global position may come later, or never indoors)
+        while True:
+            self._poll_builtin()
+            problems = self._core_problems()
+            if not self._seen["out"].get("vehicle_local_position"):
+                problems.setdefault("vehicle_local_position", set())
+            if not problems or self.clock.monotonic() >= deadline:
+                break
+            await self.clock.sleep(0.05)
+        if problems:
+            raise self._message_set_error(problems, timeout)
+        return state
 
     async def _wait_state(self, pred: Callable[[VehicleState], bool], timeout: float) -> bool:
         try:
@@ -673,16 +984,34 @@ class Px4DdsTransport(VehicleTransport):
     async def _wait_matched(self) -> None:
         """Until the command writer and the ack reader have found PX4 (DDS discovery runs
         separately for each: one direction can be up before the other)."""
-        writer = self._writers["vehicle_command"]
-        reader = self._readers["vehicle_command_ack"]
+        writer = self._writer("vehicle_command")
+        reader = self._readers.get("vehicle_command_ack")
+        if reader is None:
+            raise self._message_set_error(
+                {"vehicle_command_ack": self._unsupported.get("vehicle_command_ack", set())},
+                self.match_timeout,
+            )
         deadline = self.clock.monotonic() + self.match_timeout
         while not (writer.get_matched_subscriptions() and reader.get_matched_publications()):
             if self.clock.monotonic() > deadline:
                 raise NotConnectedError(
                     f"DDS discovery: fmu/in/vehicle_command and fmu/out/vehicle_command_ack "
-                    f"did not both match PX4 within {self.match_timeout:.1f} s"
+                    f"did not both match PX4 within {self.match_timeout:.1f} s ("
+                    f"{self._describe('vehicle_command')}; "
+                    f"{self._describe('vehicle_command_ack')})"
                 )
             await self.clock.sleep(0.02)
+
+    def _writer(self, name: str) -> Any:
+        writer = self._writers.get(name)
+        if writer is None:
+            if name in self._unsupported:
+                raise self._message_set_error({name: self._unsupported[name]}, 0.0)
+            raise NotConnectedError(
+                f"fmu/in/{name}: PX4's message set is not known yet (no vehicle_status "
+                "discovered; wait_heartbeat first)"
+            )
+        return writer
 
     # ------------------------------------------------------------- commands
 
@@ -709,7 +1038,7 @@ class Px4DdsTransport(VehicleTransport):
             source_system=self.source_system, source_component=self.source_component,
             confirmation=0, from_external=True,
         )  # fmt: skip
-        writer = self._writers["vehicle_command"]
+        writer = self._writer("vehicle_command")
         if not expect_ack:
             writer.write(msg)
             self._sent += 1
@@ -722,7 +1051,7 @@ class Px4DdsTransport(VehicleTransport):
     async def _send_and_wait(
         self, command: int, msg: Any, progress: ProgressCallback | None
     ) -> CommandResult:
-        writer = self._writers["vehicle_command"]
+        writer = self._writer("vehicle_command")
         loop = asyncio.get_running_loop()
         pending = _Pending(int(command), loop.create_future())
         pending.progress = progress
@@ -752,11 +1081,20 @@ class Px4DdsTransport(VehicleTransport):
             self._pending.pop(int(command), None)
 
     async def _arm_disarm(self, arm: bool, force: bool) -> None:
+        # confirmed by a vehicle_status that arrived after the command went out, as the
+        # MAVLink transport does with heartbeats: the latest one may predate the command
+        # (a disarm right after an arm still sees "disarmed" from before the arm)
+        state = self.telemetry.state
+        seq = state.sequence
+
+        def shows(s: VehicleState) -> bool:
+            return s.armed is arm and state.sequence > seq
+
         await self.send_command(
             MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, 21196.0 if force else 0.0)
         )
-        if not await self._wait_state(lambda s: s.armed is arm, 2.5):
-            logger.warning("%s accepted, but vehicle_status does not show it yet",
+        if not await self._wait_state(shows, 2.5):
+            logger.warning("%s accepted, but no vehicle_status since the command shows it",
                            "arm" if arm else "disarm")  # fmt: skip
 
     async def arm(self, *, force: bool = False) -> None:
@@ -891,6 +1229,7 @@ class Px4DdsTransport(VehicleTransport):
         if not self._running:
             raise TransportClosedError("the transport is not running")
         self._require_bound()
+        self._writer("trajectory_setpoint")
         ocm = self._types["offboard_control_mode"](
             timestamp=0, position=position, velocity=not position
         )
@@ -905,8 +1244,8 @@ class Px4DdsTransport(VehicleTransport):
             yaw=yaw,
             yawspeed=yawspeed,
         )
-        self._writers["offboard_control_mode"].write(ocm)
-        self._writers["trajectory_setpoint"].write(sp)
+        self._writer("offboard_control_mode").write(ocm)
+        self._writer("trajectory_setpoint").write(sp)
         self._sent += 2
 
     async def send_velocity_target(
@@ -952,6 +1291,7 @@ class Px4DdsTransport(VehicleTransport):
             require_finite(f"pose.{name}", getattr(pose, name))
         if not self._running:
             raise TransportClosedError("the transport is not running")
+        self._writer("vehicle_visual_odometry")
         pos, q, _vel = convert.vision_odometry(pose)
         us = int((self.clock.monotonic() - self._t0) * 1e6)
         nan = math.nan
@@ -969,7 +1309,7 @@ class Px4DdsTransport(VehicleTransport):
             velocity_variance=[nan, nan, nan],
             quality=100,
         )
-        self._writers["vehicle_visual_odometry"].write(msg)
+        self._writer("vehicle_visual_odometry").write(msg)
         self._sent += 1
         stamped = pose if pose.timestamp else LocalPose(
             pose.position, pose.yaw, pose.velocity, pose.roll, pose.pitch, self.clock.monotonic()
