@@ -7,7 +7,7 @@ from __future__ import annotations
 import anyio
 import pytest
 
-from nectar_async.types import LocalPose, MoveReference, Vec3
+from nectar_async.types import GpsFix, LocalPose, MoveReference, Vec3
 
 from .flight_helpers import flight
 
@@ -17,7 +17,10 @@ FEED_HZ = 30.0
 @pytest.mark.parametrize("firmware", ["ardupilot", "px4"])
 async def test_gpsless_indoor_flight_on_bridged_vision(firmware: str) -> None:
     async with flight(firmware, sim_kwargs={"gps": False}, is_indoor=True) as (_sim, v, drone):
-        assert drone.telemetry.gps.value is None  # truly no GPS
+        # truly no GPS receiver (connect() waited for the EKF pose, so on ArduPilot the EKF
+        # origin is set by then, and the EKF reports its global position from it)
+        info = drone.telemetry.gps_info.value
+        assert info is None or info.fix is GpsFix.NO_GPS
 
         async def feed_vision() -> None:
             period = 1.0 / FEED_HZ
