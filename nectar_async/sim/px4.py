@@ -7,7 +7,7 @@ Rules reproduced from the recording (px4-sih-1.16/observations.md):
   DISTANCE_SENSOR 10 Hz, HOME_POSITION 0.5 Hz, ...). POSITION_TARGET_* only
   while the controllers run.
 * custom_mode = (main << 16) | (sub << 24); boot mode AUTO.LOITER. base_mode
-  0x1d in AUTO modes, 0x11 in OFFBOARD with a setpoint stream (0x01 without),
+  0x1d in AUTO modes, 0x11 in OFFBOARD once a setpoint came (0x01 before any),
   0x51 in POSCTL/ALTCTL/MANUAL; +0x80 armed. system_status UNINIT while
   pre-flight checks fail or the mode cannot arm, STANDBY armable, ACTIVE armed,
   CRITICAL during a failsafe.
@@ -251,7 +251,10 @@ class Px4(Autopilot):
         if self.main == MAIN_AUTO:
             bm |= 0x1C
         elif self.main == MAIN_OFFBOARD:
-            if self.offboard_alive():
+            # the control mode of the last offboard stream stays: 0x11 from the first
+            # setpoint on, also once the stream stopped (recorded after the disarm of a
+            # landing: 0x11, OFFBOARD, UNINIT); 0x01 only before any setpoint
+            if self.last_setpoint_t > -1e8:
                 bm |= 0x10
         elif self.main == MAIN_ACRO:
             bm |= 0x40
