@@ -12,6 +12,7 @@ __all__ = [
     "ControlLostError",
     "DeviceNotFoundError",
     "GeoidUnavailableError",
+    "GroundGuardError",
     "LinkOpenError",
     "LinkRefusedError",
     "MessageSetError",
@@ -186,6 +187,11 @@ class DeviceNotFoundError(LinkOpenError):
 
 class LinkRefusedError(LinkOpenError):
     """Nothing accepted the TCP connection within the timeout (every attempt was refused)."""
+
+
+class GroundGuardError(MotionError, ValueError):
+    """A motion the ground-collision guard reduced to nothing: its only axis, ``z``, would
+    have put the target at or below the ground (docs/behaviour.md#ground-guard)."""
 
 
 class MessageSetError(NotConnectedError):

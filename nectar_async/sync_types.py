@@ -112,13 +112,11 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
 
     DEFAULT_MOVE_TIMEOUT: float
 
+    DEFAULT_SETTLE_SPEED: float
+
     EXIT_TIMEOUT: float
 
     HOLD_BRAKE_DECEL: float
-
-    HOLD_GAIN: float
-
-    HOLD_MAX_SPEED: float
 
     LINK_GRACE: float
 
@@ -171,7 +169,7 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
         """Compass heading, NED degrees in [0, 360)."""
 
     def hold(self) -> None:
-        """Stop any motion and hold the current position."""
+        """Stop any motion and hold where the vehicle was last told to be."""
 
     @property
     def home(self) -> SyncTopicView[HomePosition]:
@@ -224,6 +222,7 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
         altitude_source: AltitudeSource = ...,
         precision: float = ...,
         timeout: float | None = ...,
+        settle_speed: float | None = ...,
     ) -> Literal[True]:
         """Move by offsets (m) and a relative yaw (degrees, CCW) from ``reference``."""
 
@@ -238,6 +237,7 @@ class SyncDroneAPI(SyncDroneBase, Protocol):
         altitude_source: AltitudeSource = ...,
         precision: float = ...,
         timeout: float | None = ...,
+        settle_speed: float | None = ...,
     ) -> Literal[True]:
         """Fly to a GPS waypoint ``altitude`` m above home, ``yaw`` an absolute heading."""
 

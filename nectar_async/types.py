@@ -416,8 +416,11 @@ class VehicleState:
 class LocalTarget:
     """A local position target in world ENU (m) with yaw (ENU rad).
 
-    ``None`` for yaw means "do not control yaw". Constructing a target with a
-    non-finite value raises ``ValueError`` naming the field.
+    ``None`` for yaw means "do not control yaw". ``velocity`` (ENU m/s, LOCAL frame
+    only) is a feed-forward: a target that moves at that velocity (how the SDK flies a
+    velocity on PX4, where velocity setpoints are tracked only loosely; see
+    docs/behaviour.md#holding). Constructing a target with a non-finite value raises
+    ``ValueError`` naming the field.
     """
 
     x: float
@@ -425,6 +428,7 @@ class LocalTarget:
     z: float
     yaw: float | None = None
     frame: TargetFrame = TargetFrame.LOCAL
+    velocity: Vec3 | None = None
 
     def __post_init__(self) -> None:
         for name in ("x", "y", "z"):
@@ -432,6 +436,10 @@ class LocalTarget:
         object.__setattr__(self, "yaw", _optional_finite("yaw", self.yaw))
         if self.frame is TargetFrame.GLOBAL:
             raise ValueError("LocalTarget.frame cannot be GLOBAL; use GlobalTarget")
+        if self.velocity is not None:
+            if self.frame is not TargetFrame.LOCAL:
+                raise ValueError("LocalTarget.velocity (feed-forward) needs the LOCAL frame")
+            self.velocity.checked("velocity")
 
     @property
     def position(self) -> Vec3:

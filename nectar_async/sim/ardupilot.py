@@ -450,6 +450,12 @@ class ArduCopter(Autopilot):
         self.guided_sp = sp
         self.cmd_yaw = None
         self.clear_hold()
+        if sp.pos is not None and sp.vel is None:
+            # on receipt, as ArduPilot's set_destination: a position target replaces the
+            # target integrated from earlier velocities, and a velocity that follows (even
+            # in the same tick) continues from it
+            self._vel_target = [*sp.pos, 0.0, 0.0, 0.0]
+            self._vel_target_tick = self.ticks
         if self.takeoff is not None and self.takeoff.get("lifting") and not self.body.on_ground:
             self.takeoff = None
             self.landed_state = LANDED_IN_AIR

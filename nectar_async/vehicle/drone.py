@@ -32,7 +32,7 @@ from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Concatenate, Literal, Self
+from typing import Any, Concatenate, Literal, NoReturn, Self
 
 import anyio
 
@@ -40,9 +40,11 @@ from nectar_async._tasks import BackgroundTaskGroup
 from nectar_async.clock import Clock, system_clock
 from nectar_async.control.pid import PositionPIDConfig
 from nectar_async.errors import (
+    GroundGuardError,
     MotionTimeoutError,
     NotArmedError,
     NotConnectedError,
+    TakeoffError,
     TelemetryNotReadyError,
 )
 from nectar_async.events import EventStream, FlightEvent
@@ -76,6 +78,7 @@ from nectar_async.types import (
     require_finite,
 )
 from nectar_async.vehicle.capabilities import Capabilities
+from nectar_async.vehicle.commanded import CommandedPose, FrameOffset
 from nectar_async.vehicle.limits import (
     DEFAULT_MAX_ALTITUDE,
     check_ceiling,
@@ -88,7 +91,6 @@ from nectar_async.vehicle.readiness import await_motion_telemetry
 from nectar_async.vehicle.sequencer import FlightSequencer
 from nectar_async.vehicle.setpoint_config import SetpointConfig
 from nectar_async.vehicle.setpoints import (
-    AxisHold,
     GuidedChannel,
     HoldTuning,
     Setpoint,
@@ -189,13 +191,12 @@ class VehicleDrone(ABC):
     MAX_ALTITUDE: float = DEFAULT_MAX_ALTITUDE
     """Altitude ceiling (m above home / the takeoff point) of takeoff, move_to, move_to_gps
     and rtl; ``connect(url, max_altitude=...)`` sets it (docs/behaviour.md#input-checks)."""
+    DEFAULT_SETTLE_SPEED: float = 0.2
+    """A motion has arrived when within its precision *and* slower than this (m/s), so the
+    next one starts from rest (docs/behaviour.md#arrival); ``settle_speed=`` per call."""
     _setpoint_channel: type[SetpointChannel] = GuidedChannel
     """How this firmware holds setpoints (PX4: :class:`OffboardChannel`, which keeps and
     streams the last one and holds with positions; see :mod:`nectar_async.vehicle.setpoints`)."""
-    HOLD_GAIN: float = 1.0
-    """Proportional gain (1/s) of the SDK's hold of an axis a velocity command does not move."""
-    HOLD_MAX_SPEED: float = 1.0
-    """Largest correction (m/s) that hold adds to a velocity command."""
     HOLD_BRAKE_DECEL: float = 2.0
     """Deceleration (m/s²) assumed to place a hold point ahead of a moving vehicle."""
     LINK_GRACE: float = 10.0
@@ -232,12 +233,14 @@ class VehicleDrone(ABC):
         self.sequencer = FlightSequencer(self._port, **dict(sequencer_constants or {}))
         self.navigator = VehicleNavigator(self._port)
         self._takeoff: TakeoffPose | None = None
+        self._commanded = CommandedPose()
+        """Where the mission last told the vehicle to be (docs/behaviour.md#holding)."""
         self._tg: BackgroundTaskGroup | None = None
         self._setpoints = self._setpoint_channel(
             transport,
             clock,
             self._ekf_pose,
-            tuning=HoldTuning(self.HOLD_GAIN, self.HOLD_MAX_SPEED, self.HOLD_BRAKE_DECEL),
+            tuning=HoldTuning(self.HOLD_BRAKE_DECEL),
             rate_hz=self.PUMP_RATE_HZ,
         )
         self._speed_caps: dict[str, float] = {}
@@ -602,6 +605,21 @@ class VehicleDrone(ABC):
             math.degrees(p.yaw),
         )
 
+    def _takeoff_pose_below(self) -> None:
+        """A takeoff pose for a vehicle found in the air: right below it, at home's height
+        (``rel_alt`` 0), so that ``takeoff(h)`` goes to ``h`` above home."""
+        p, rel = self._ekf_pose(), self.telemetry.rel_alt.value
+        if p is None or rel is None:
+            missing = "EKF pose" if p is None else "height above home (rel_alt)"
+            raise TakeoffError(
+                "takeoff on a vehicle already in the air needs its EKF pose and its height "
+                f"above home; {self.url} has sent no {missing}"
+            )
+        below = LocalPose(Vec3(p.x, p.y, p.z - rel), p.yaw)
+        self._takeoff = TakeoffPose(local=below, vision=None, gps=self.telemetry.gps.value,
+                                    rel_alt=0.0)  # fmt: skip
+        logger.info("takeoff pose: %.2f m below the vehicle (home's height)", rel)
+
     def set_takeoff_position(
         self, position: Vec3 | None = None, yaw: float | None = None
     ) -> TakeoffPose:
@@ -748,6 +766,7 @@ class VehicleDrone(ABC):
             yield
         except BaseException as exc:
             cancelled = isinstance(exc, anyio.get_cancelled_exc_class() | KeyboardInterrupt)
+            self._commanded.forget()  # interrupted: hold where the vehicle is
             with anyio.CancelScope(shield=True):
                 try:
                     with anyio.fail_after(3.0 if not cancelled else 6.0):
@@ -773,17 +792,27 @@ class VehicleDrone(ABC):
         await self._setpoints.send(sp)
 
     def _hold_setpoint(self) -> Setpoint:
-        """What "hold" means: a position target where the vehicle can stop (the last pose
-        known when the link is quiet), or zero velocity when no pose ever arrived."""
-        return self._setpoints.hold_point(self.telemetry.local_pose.value)
+        """What "hold" means: where the mission last told the vehicle to be, and on what
+        it did not say, a position target where the vehicle can stop (the last pose known
+        when the link is quiet), or zero velocity when nothing is known."""
+        hp = self._setpoints.hold_point(self.telemetry.local_pose.value)
+        t = self._commanded.hold_target(hp if isinstance(hp, LocalTarget) else None)
+        return hp if t is None else t
 
     async def _hold(self) -> None:
-        """Stop and hold, the firmware's way (GUIDED: zero velocity; OFFBOARD: a position
-        setpoint kept by the pump)."""
-        await self._setpoints.hold(self.telemetry.local_pose.value)
+        """Stop and hold, the firmware's way: at the commanded pose where the mission has
+        one (a position target), else GUIDED: zero velocity, OFFBOARD: a position setpoint
+        where the vehicle can stop, kept by the pump."""
+        if self._setpoints.keeps_last:
+            await self._setpoints.hold(self._hold_setpoint())
+        else:
+            await self._setpoints.hold(self._commanded.hold_target(None))
 
     async def hold(self) -> None:
-        """Stop any motion and hold the current position."""
+        """Stop any motion and hold where the vehicle was last told to be.
+
+        That is where the last motion arrived; after a velocity command without an end,
+        where the vehicle can stop (its commanded height kept)."""
         self._require_ready("hold")
         await self._hold()
 
@@ -802,6 +831,7 @@ class VehicleDrone(ABC):
         await self._transport.command_takeoff(altitude)
 
     async def _command_land(self) -> None:
+        self._commanded.forget()
         self._last_setpoint = None
         await self._transport.command_land()
 
@@ -880,18 +910,26 @@ class VehicleDrone(ABC):
         timeout: float = 25.0,
     ) -> bool:
         """Arm and take off to ``altitude`` m. True when done; ``TakeoffError`` when every
-        attempt failed (docs/behaviour.md#takeoff)."""
+        attempt failed (docs/behaviour.md#takeoff). On a vehicle already in the air it
+        goes to ``altitude`` (above the takeoff point, or above home without one)."""
         check_ceiling("takeoff", "altitude", _positive("altitude", altitude), self.MAX_ALTITUDE)
         check_retries("max_retries", max_retries)
         _positive("precision", precision), _positive("timeout", timeout)
         async with self._motion("takeoff"):
-            return await self.sequencer.takeoff(
+            if not self.sequencer.is_airborne():
+                self._commanded.forget()
+            ok = await self.sequencer.takeoff(
                 altitude=altitude,
                 max_retries=max_retries,
                 adjust_altitude=adjust_altitude,
                 precision=precision,
                 timeout=timeout,
             )
+            tk = self._takeoff
+            if ok and tk is not None and self._commanded.value.z is None:
+                # the takeoff target is the first commanded height (adjust_altitude=False)
+                self._commanded.set(z=tk.local.z + altitude)
+            return ok
 
     @_done_or_raise("land")
     async def land(self, timeout: float = 60.0) -> bool:
@@ -900,6 +938,7 @@ class VehicleDrone(ABC):
         ``MotionError`` when landed but the autopilot refused to disarm
         (docs/behaviour.md#landing).
         """
+        self._commanded.forget()
         _positive("timeout", timeout)
         async with self._motion("land"):
             return await self.sequencer.land(timeout=timeout)
@@ -917,6 +956,7 @@ class VehicleDrone(ABC):
         altitude_source: AltitudeSource = AltitudeSource.AUTO,
         precision: float = 0.15,
         timeout: float | None = None,
+        settle_speed: float | None = None,
     ) -> bool:
         """Move by offsets (m) and a relative yaw (degrees, CCW) from ``reference``.
 
@@ -925,9 +965,11 @@ class VehicleDrone(ABC):
         vehicle turns first, then flies the offsets along the heading it had *before* the
         turn (docs/yaw.md).
 
-        True when reached; ``MotionTimeoutError`` on timeout (the vehicle then holds). See
-        docs/behaviour.md#navigation for None semantics, the ground-collision guard and the
-        altitude sources.
+        True when reached: within ``precision`` (m) and slower than ``settle_speed`` (m/s,
+        default :attr:`DEFAULT_SETTLE_SPEED`); ``MotionTimeoutError`` on timeout (the
+        vehicle then holds). A ``None`` axis holds where the last motion told the vehicle
+        to be. See docs/behaviour.md#navigation for None semantics, the ground-collision
+        guard and the altitude sources.
         """
         axes = validate_axes(x, y, z, yaw)
         check_move_height(axes.z, reference, self.telemetry.rel_alt.value, self.MAX_ALTITUDE)
@@ -940,6 +982,7 @@ class VehicleDrone(ABC):
         )
         precision = _positive("precision", precision)
         timeout = _positive("timeout", self.DEFAULT_MOVE_TIMEOUT if timeout is None else timeout)
+        settle = self._settle_speed(settle_speed)
         if axes.is_empty:
             logger.info("move_to: no axis given, nothing to do")
             return True
@@ -952,16 +995,41 @@ class VehicleDrone(ABC):
         await await_motion_telemetry(self, "move_to", method, timeout)
         async with self._motion("move_to"):
             await self._ensure_offboard_ready()
-            self._setpoints.prepare_hold(self.telemetry.local_pose.value)
+            self._setpoints.prepare_hold(self._hold_setpoint())
             if method in (NavigationMethod.PID, NavigationMethod.PID_EKF):
                 ok = await self._move_pid(axes, reference, method, altitude_source, precision,
-                                          timeout)  # fmt: skip
-                if self._setpoints.keeps_last:
-                    await self._hold()
-                return ok
-            if method is NavigationMethod.POSITION:
-                return await self._move_position(axes, reference, precision, timeout)
-            return await self._move_global(axes, reference, precision, timeout)
+                                          timeout, settle)  # fmt: skip
+            elif method is NavigationMethod.POSITION:
+                ok = await self._move_position(axes, reference, precision, timeout, settle)
+            else:
+                ok = await self._move_global(axes, reference, precision, timeout, settle)
+            if not ok:
+                self._commanded.forget()  # timed out: hold where the vehicle is
+            if ok or self._setpoints.keeps_last:
+                await self._hold()
+            return ok
+
+    def _refuse_grounded(self, axes: AxisValues, height: float | None) -> NoReturn:
+        raise GroundGuardError(
+            f"move_to(z={axes.z}): the target would be at or below the ground (height above "
+            f"ground now {'unknown' if height is None else f'{height:.2f} m'}); nothing was "
+            "moved: use land() to go down"
+        )
+
+    def _settle_speed(self, settle_speed: float | None) -> float:
+        if settle_speed is None:
+            return self.DEFAULT_SETTLE_SPEED
+        return _positive("settle_speed", settle_speed)
+
+    def _reference_in(self, frame: _Frame) -> tuple[ReferencePose, FrameOffset | None]:
+        """The move's reference in ``frame`` (the commanded pose where there is one) and
+        the frame's offset from the EKF."""
+        return self._commanded.reference(self._current_in(frame), self._ekf_pose())
+
+    def _commit_reached(
+        self, position: Vec3, yaw: float | None, ref: ReferencePose, off: FrameOffset | None
+    ) -> None:
+        self._commanded.commit(position, ref.yaw if yaw is None else yaw, off)
 
     async def _move_pid(
         self,
@@ -971,9 +1039,10 @@ class VehicleDrone(ABC):
         altitude_source: AltitudeSource,
         precision: float,
         timeout: float,
+        settle: float,
     ) -> bool:
         frame = self._frame(method)
-        current = self._current_in(frame)
+        current, off = self._reference_in(frame)
         hag = self._height_above_ground(altitude_source, frame, current)
         z = ground_guard(axes.z, reference, hag)
         axes = AxisValues(axes.x, axes.y, z, axes.yaw_deg)
@@ -987,8 +1056,7 @@ class VehicleDrone(ABC):
             rel_alt=self.telemetry.rel_alt.value,
         )
         if not target.any_active:
-            logger.info("move_to: every axis disabled (ground guard); nothing to do")
-            return True
+            self._refuse_grounded(axes, hag)
         logger.info(
             "move_to %s/%s: target (%.2f, %.2f, %.2f) active %s%s",
             method.name,
@@ -999,28 +1067,48 @@ class VehicleDrone(ABC):
             target.active,
             "" if target.yaw is None else f" yaw {math.degrees(target.yaw):.1f}°",
         )
-        return await self.navigator.navigate_pid(
+        reading = altitude_source_reading(self._port, target.altitude.source)
+        ok = await self.navigator.navigate_pid(
             target,
             pose=frame.read,
             precision=precision,
             timeout=timeout,
             pid_config=self._pid_config,
-            altitude_reading=altitude_source_reading(self._port, target.altitude.source),
+            altitude_reading=reading,
             max_horizontal_speed=self._speed_caps.get("horizontal"),
             max_vertical_speed=self._vertical_cap(),
+            settle_speed=settle,
         )
+        if ok:
+            position = target.position
+            goal = target.altitude.altitude_target
+            if goal is not None and reading is not None and target.active[2]:
+                # a LIDAR / REL_ALT height: where the reading says it is, in the pose frame
+                now, r = frame.read(), reading()
+                if now is not None and r is not None:
+                    position = Vec3(position.x, position.y, now.z + goal - r)
+            self._commit_reached(position, target.yaw, current, off)
+        return ok
 
     def _vertical_cap(self) -> float | None:
         caps = [self._speed_caps[k] for k in ("up", "down") if k in self._speed_caps]
         return min(caps) if caps else None
 
     async def _move_position(
-        self, axes: AxisValues, reference: MoveReference, precision: float, timeout: float
+        self,
+        axes: AxisValues,
+        reference: MoveReference,
+        precision: float,
+        timeout: float,
+        settle: float,
     ) -> bool:
         frame = self._frame(NavigationMethod.POSITION)
-        current = self._current_in(frame)
+        current, off = self._reference_in(frame)
         hag = self._height_above_ground(AltitudeSource.AUTO, frame, current)
+        given = axes
         axes = AxisValues(axes.x, axes.y, ground_guard(axes.z, reference, hag), axes.yaw_deg)
+        if axes.is_empty:
+            self._refuse_grounded(given, hag)
         target = compute_position_target(axes, reference, current, frame.takeoff)
         logger.info(
             "move_to POSITION: local target (%.2f, %.2f, %.2f) yaw %.1f°",
@@ -1029,10 +1117,20 @@ class VehicleDrone(ABC):
             target.z,
             math.degrees(target.yaw or 0.0),
         )
-        return await self.navigator.navigate_setpoint(target, precision=precision, timeout=timeout)
+        ok = await self.navigator.navigate_setpoint(
+            target, precision=precision, timeout=timeout, settle_speed=settle,
+        )  # fmt: skip
+        if ok:
+            self._commit_reached(target.position, target.yaw, current, off)
+        return ok
 
     async def _move_global(
-        self, axes: AxisValues, reference: MoveReference, precision: float, timeout: float
+        self,
+        axes: AxisValues,
+        reference: MoveReference,
+        precision: float,
+        timeout: float,
+        settle: float,
     ) -> bool:
         ref = self.telemetry.gps.value
         if ref is None:
@@ -1040,9 +1138,12 @@ class VehicleDrone(ABC):
                 f"POSITION_GLOBAL needs a GPS position from {self.url}", ("gps",)
             )
         frame = _Frame("gps", self._gps_reader(ref), self._gps_takeoff(ref))
-        current = self._current_in(frame)
+        current, off = self._reference_in(frame)
         hag = self._height_above_ground(AltitudeSource.AUTO, frame, current)
+        given = axes
         axes = AxisValues(axes.x, axes.y, ground_guard(axes.z, reference, hag), axes.yaw_deg)
+        if axes.is_empty:
+            self._refuse_grounded(given, hag)
         local = compute_position_target(axes, reference, current, frame.takeoff)
         lat, lon = GPSUtils.destination(ref.latitude, ref.longitude, local.x, local.y)
         target = self._global_target(lat, lon, local.z, local.yaw)
@@ -1053,9 +1154,13 @@ class VehicleDrone(ABC):
             local.z,
             target.altitude_amsl,
         )
-        return await self.navigator.navigate_setpoint(
-            target, precision=precision, timeout=timeout, target_rel_alt=local.z
-        )
+        ok = await self.navigator.navigate_setpoint(
+            target, precision=precision, timeout=timeout, target_rel_alt=local.z,
+            settle_speed=settle,
+        )  # fmt: skip
+        if ok:
+            self._commit_reached(local.position, local.yaw, current, off)
+        return ok
 
     def _global_target(
         self, lat: float, lon: float, rel_alt: float, yaw: float | None
@@ -1084,12 +1189,14 @@ class VehicleDrone(ABC):
         altitude_source: AltitudeSource = AltitudeSource.AUTO,
         precision: float = 1.0,
         timeout: float | None = None,
+        settle_speed: float | None = None,
     ) -> bool:
         """Fly to a GPS waypoint ``altitude`` m above home, ``yaw`` an absolute heading.
 
         ``yaw`` is an *absolute* compass heading in degrees, clockwise from North (90:
-        East; None: not controlled; docs/yaw.md). True when reached; ``MotionTimeoutError``
-        on timeout (the vehicle then holds)."""
+        East; None: not controlled; docs/yaw.md). True when reached (within ``precision`` m and
+        slower than ``settle_speed`` m/s); ``MotionTimeoutError`` on timeout (the vehicle
+        then holds)."""
         lat = checked_latitude("latitude", latitude)
         lon = checked_longitude("longitude", longitude)  # [-180, 360), 180.. wrapped
         alt = check_ceiling("move_to_gps", "altitude", require_finite("altitude", altitude),
@@ -1103,6 +1210,7 @@ class VehicleDrone(ABC):
         )
         precision = _positive("precision", precision)
         timeout = _positive("timeout", self.DEFAULT_MOVE_TIMEOUT if timeout is None else timeout)
+        settle = self._settle_speed(settle_speed)
         if alt <= 0.0:
             raise ValueError(
                 f"move_to_gps altitude must be above home (> 0 m), got {alt}: use land() to go down"
@@ -1126,11 +1234,16 @@ class VehicleDrone(ABC):
                     alt,
                     target.altitude_amsl,
                 )
+                self._commanded.forget()  # the autopilot holds the global target itself
                 return await self.navigator.navigate_setpoint(
-                    target, precision=precision, timeout=timeout, target_rel_alt=alt
-                )
-            ok = await self._move_gps_pid(lat, lon, alt, heading, method, precision, timeout)
-            if self._setpoints.keeps_last:
+                    target, precision=precision, timeout=timeout, target_rel_alt=alt,
+                    settle_speed=settle,
+                )  # fmt: skip
+            ok = await self._move_gps_pid(lat, lon, alt, heading, method, precision, timeout,
+                                          settle)  # fmt: skip
+            if not ok:
+                self._commanded.forget()
+            if ok or self._setpoints.keeps_last:
                 await self._hold()
             return ok
 
@@ -1143,6 +1256,7 @@ class VehicleDrone(ABC):
         method: NavigationMethod,
         precision: float,
         timeout: float,
+        settle: float,
     ) -> bool:
         from nectar_async.types import AltitudeSource as _A
         from nectar_async.vehicle.targets import AltitudeResolution, PidTarget
@@ -1158,6 +1272,8 @@ class VehicleDrone(ABC):
             else _Frame("gps", self._gps_reader(g), None)
         )
         current = self._current_in(frame)
+        ekf_start = self._ekf_pose()
+        off = None if ekf_start is None else FrameOffset.between(current, ekf_start)
         e, n = GPSUtils.local_offset(g.latitude, g.longitude, lat, lon)
         target = PidTarget(
             position=Vec3(current.position.x + e, current.position.y + n, current.position.z),
@@ -1181,7 +1297,7 @@ class VehicleDrone(ABC):
             alt,
             math.hypot(e, n),
         )
-        return await self.navigator.navigate_pid(
+        ok = await self.navigator.navigate_pid(
             target,
             pose=frame.read,
             precision=precision,
@@ -1191,7 +1307,14 @@ class VehicleDrone(ABC):
             distance_fn=geodesic,
             max_horizontal_speed=self._speed_caps.get("horizontal"),
             max_vertical_speed=self._vertical_cap(),
+            settle_speed=settle,
         )
+        now, rel = frame.read(), self.telemetry.rel_alt.value
+        if ok and now is not None and rel is not None:
+            z = now.z + alt - rel  # the commanded height above home, in the pose frame
+            yaw = current.yaw if target.yaw is None else target.yaw
+            self._commanded.commit(Vec3(target.position.x, target.position.y, z), yaw, off)
+        return ok
 
     async def move_velocity(
         self,
@@ -1213,10 +1336,10 @@ class VehicleDrone(ABC):
         motion command, :meth:`hold` or the end of the drone's context.
 
         What the command does not move is held: ``vz == 0`` is level flight at the
-        starting altitude, and a zero horizontal component keeps the cross-track
-        (BODY without a yaw rate, WORLD, TAKEOFF). ArduPilot does this natively
-        (GUIDED integrates velocity into a position target); on PX4 the SDK adds
-        the correction, because a zero velocity is not a hold there.
+        commanded height, and a zero horizontal component keeps the cross-track.
+        ArduPilot does this natively (GUIDED integrates velocity into a position target);
+        on PX4, which tracks a velocity only loosely, the SDK flies a moving position
+        target with the velocity as feed-forward (docs/behaviour.md#move-velocity).
         """
         v = Vec3(require_finite("vx", vx), require_finite("vy", vy), require_finite("vz", vz))
         wz = require_finite("yaw_rate", yaw_rate)
@@ -1230,48 +1353,40 @@ class VehicleDrone(ABC):
         self._require_ready("move_velocity")
         self._require_armed("move_velocity")
         sp = self._velocity_setpoint(v, wz, reference)
+        moves_xy = v.x != 0.0 or v.y != 0.0
         async with self._motion("move_velocity"):
             await self._ensure_offboard_ready()
             self._last_setpoint = sp
             await self._send(sp)
+            # what the velocity moves is no longer where the vehicle was told to be
+            self._commanded.forget(horizontal=moves_xy, vertical=v.z != 0.0, yaw=wz != 0.0)
             if duration is None:
                 logger.info("move_velocity %s %s: in force until the next command", reference.name,
                             v)  # fmt: skip
                 return True
             logger.info("move_velocity %s %s for %.1f s", reference.name, v, duration)
             await self.clock.sleep(duration)
+            end = self._setpoints.moving_target()
+            if end is not None:
+                # PX4: the moving target's end is where the velocity told the vehicle to be
+                c = self._commanded
+                c.set(xy=(end.x, end.y), z=end.z, yaw=end.yaw)
             await self._hold()  # a position hold (PX4: the pump streams the hold point)
         return True
 
     def _velocity_setpoint(self, v: Vec3, wz: float, reference: MoveReference) -> VelocitySetpoint:
-        """The setpoint of ``move_velocity``; where the firmware needs it, with the axes the
-        command does not move held at their current EKF position (``vz == 0`` is level
-        flight; a zero horizontal component holds the cross-track when the axes are fixed in
-        the world: WORLD, TAKEOFF, or BODY without a yaw rate)."""
-        p = self._ekf_pose() if self._setpoints.holds_axes else None
+        """The setpoint of ``move_velocity``: BODY as it is (FLU, turned with the vehicle),
+        WORLD and TAKEOFF in the local ENU frame. What the velocity does not move is held by
+        the firmware's channel (GUIDED natively; PX4: the moving target's other axes stay)."""
+        if reference is MoveReference.BODY:
+            return VelocitySetpoint(v, TargetFrame.BODY, wz, None)
         if reference is MoveReference.TAKEOFF:
             assert self._takeoff is not None
             frame_yaw = self._takeoff.yaw
-        elif reference is MoveReference.WORLD:
-            frame_yaw = 0.0
         else:
-            frame_yaw = p.yaw if p is not None else 0.0
-        fixed = reference is not MoveReference.BODY or wz == 0.0
-        if reference is MoveReference.BODY and not (p is not None and fixed):
-            return VelocitySetpoint(v, TargetFrame.BODY, wz, None, self._z_hold(p, v))
+            frame_yaw = 0.0
         ex, ey = rotate_xy(v.x, v.y, frame_yaw)
-        world = Vec3(ex, ey, v.z)
-        if p is None:
-            return VelocitySetpoint(world, TargetFrame.LOCAL, wz, None)
-        axes = (fixed and v.x == 0.0, fixed and v.y == 0.0, v.z == 0.0)
-        hold = AxisHold(p.position, frame_yaw, axes) if any(axes) else None
-        return VelocitySetpoint(world, TargetFrame.LOCAL, wz, None, hold)
-
-    @staticmethod
-    def _z_hold(p: LocalPose | None, v: Vec3) -> AxisHold | None:
-        if p is None or v.z != 0.0:
-            return None
-        return AxisHold(p.position, 0.0, (False, False, True))
+        return VelocitySetpoint(Vec3(ex, ey, v.z), TargetFrame.LOCAL, wz, None)
 
     @_done_or_raise("rtl")
     async def rtl(
@@ -1292,6 +1407,7 @@ class VehicleDrone(ABC):
         timeout = _positive("timeout", timeout)
         self._require_ready("rtl")
         if method is RTLMethod.NATIVE:
+            self._commanded.forget()
             logger.info("rtl NATIVE (altitude %s, land %s)", altitude, land)
             self._last_setpoint = None
             await self._rtl_native(altitude, land)
@@ -1455,7 +1571,10 @@ class _DronePort:
         return self._drone._sequencer_altitude_reader(target)
 
     async def climb_to(self, altitude: float, precision: float) -> None:
-        await self._drone.move_to(z=altitude, reference=MoveReference.TAKEOFF, precision=precision)
+        d = self._drone
+        if d._takeoff is None:  # airborne without a takeoff of ours: the ground is home's
+            d._takeoff_pose_below()
+        await d.move_to(z=altitude, reference=MoveReference.TAKEOFF, precision=precision)
 
     # CommandSink --------------------------------------------------------------
     async def arm(self) -> None:

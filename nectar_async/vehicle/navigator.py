@@ -71,6 +71,35 @@ ReadingFn = Callable[[], float | None]
 DistanceFn = Callable[[LocalPose], float]
 
 
+class _RestWindow:
+    """Positions of the last ``span`` seconds: how fast the pose moved over them."""
+
+    __slots__ = ("_d", "span")
+
+    def __init__(self, span: float) -> None:
+        self.span = span
+        self._d: deque[tuple[float, float, float, float]] = deque()
+
+    def add(self, t: float, x: float, y: float, z: float) -> None:
+        d = self._d
+        if d and d[-1][1:] == (x, y, z):
+            return  # the same pose again (a 10 Hz GPS fix read at 100 Hz)
+        d.append((t, x, y, z))
+        while len(d) > 2 and d[1][0] <= t - self.span:
+            d.popleft()
+
+    def speed(self) -> float | None:
+        """Mean speed (m/s) over the window; None until it spans 80 % of ``span``."""
+        d = self._d
+        if len(d) < 2:
+            return None
+        t0, x0, y0, z0 = d[0]
+        t1, x1, y1, z1 = d[-1]
+        if t1 - t0 < 0.8 * self.span:
+            return None
+        return math.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2 + (z1 - z0) ** 2) / (t1 - t0)
+
+
 @dataclass
 class LoopStats:
     """Timing of the PID loop: periods (s) of recent ticks, overruns."""
@@ -104,6 +133,11 @@ class VehicleNavigator:
     POSE_LOSS_WARN: float = 1.0
     EVENT_DECIMATION: int = 5
     """Publish one ``pid`` flight event every this many ticks (20 Hz at 100 Hz)."""
+    SETTLE_WINDOW: float = 0.5
+    """Arrival at rest is judged on the pose's displacement over this many seconds (not on
+    the reported velocity: real PX4 SIH hovering reports a vertical velocity up to 0.42 m/s,
+    1-sigma 0.21 m/s, while its position estimate moves at most 0.17 m/s; recorded in
+    ``px4-sih-1.16/altitude-px4-position-hold.tsv``)."""
 
     def __init__(self, port: FlightPort) -> None:
         self._port = port
@@ -124,12 +158,15 @@ class VehicleNavigator:
         distance_fn: DistanceFn | None = None,
         max_horizontal_speed: float | None = None,
         max_vertical_speed: float | None = None,
+        settle_speed: float | None = None,
     ) -> bool:
         """Fly to ``target`` with the velocity PID. True when reached, False on timeout.
 
         ``altitude_reading`` returns the LIDAR/REL_ALT reading when
         ``target.altitude.altitude_target`` is set. ``distance_fn`` replaces the
         horizontal part of the arrival distance (geodesic for GPS waypoints).
+        Arrival at rest: with ``settle_speed`` the target is reached only once the pose has
+        moved no faster than that (m/s) over the last :attr:`SETTLE_WINDOW` seconds.
         """
         port = self._port
         clock = port.clock
@@ -175,8 +212,13 @@ class VehicleNavigator:
         link = LinkWatch(port, "move_to")
         steady = link.steady
         phase = 1 if yaw_first else 2
-        hold_x = hold_y = hold_z = 0.0  # call-time position, held during phase 1
-        hold_set = False
+        # held during phase 1: the move's reference (where the vehicle was told to be), or
+        # the first pose
+        hold = target.hold
+        hold_x, hold_y, hold_z = (hold.x, hold.y, hold.z) if hold is not None else (0.0, 0.0, 0.0)
+        hold_set = hold is not None
+        rest = _RestWindow(self.SETTLE_WINDOW) if settle_speed is not None else None
+        settling = False
         distance = math.inf
         dyaw: float | None = None
         if events.wanted:
@@ -223,6 +265,8 @@ class VehicleNavigator:
                 px, py, pz = position.x, position.y, position.z
                 if not hold_set:
                     hold_x, hold_y, hold_z, hold_set = px, py, pz, True
+                if rest is not None:
+                    rest.add(now, px, py, pz)
                 # ---- world errors; inactive axes of the target hold their call-time value
                 ex_w = tx - px
                 ey_w = ty - py
@@ -250,7 +294,14 @@ class VehicleNavigator:
                     for pid in pids:
                         pid.reset()
                     continue
-                if phase == 2 and distance <= precision and yaw_ok:
+                at_rest = True
+                if rest is not None and phase == 2 and distance <= precision and yaw_ok:
+                    v_now = rest.speed()
+                    at_rest = v_now is not None and v_now <= (settle_speed or 0.0)
+                    if not at_rest and not settling:
+                        settling = True
+                        logger.debug("within %.2f m; settling (%s m/s)", distance, v_now)
+                if phase == 2 and distance <= precision and yaw_ok and at_rest:
                     await setpoints.velocity(Vec3(), body, yaw_rate=0.0)
                     self.last_result = NavigationResult(True, distance, dyaw, now - start)
                     logger.info(
@@ -377,8 +428,10 @@ class VehicleNavigator:
         timeout: float,
         target_rel_alt: float | None = None,
         alt_threshold: float | None = None,
+        settle_speed: float | None = None,
     ) -> bool:
-        """Publish a full target and wait for arrival (plus yaw within 3°).
+        """Publish a full target and wait for arrival (plus yaw within 3°, and with
+        ``settle_speed`` the EKF pose at rest, as in :meth:`navigate_pid`).
 
         Local: Euclidean distance on the EKF local pose. Global: geodesic
         distance on GPS and ``|rel_alt - target_rel_alt|`` (``target_rel_alt``
@@ -399,6 +452,7 @@ class VehicleNavigator:
         distance = math.inf
         dyaw: float | None = None
         alt_tol = precision if alt_threshold is None else alt_threshold
+        rest = _RestWindow(self.SETTLE_WINDOW) if settle_speed is not None else None
         if port.events.wanted:
             self._emit_setpoint_target(target, target_rel_alt)
         link = LinkWatch(port, "move_to")
@@ -439,6 +493,13 @@ class VehicleNavigator:
                     distance = math.hypot(horiz, alt_diff)
                     reached = bool(ok)
             yaw_ok = target.yaw is None or (dyaw is not None and abs(dyaw) <= YAW_THRESHOLD)
+            if rest is not None:
+                ekf = port.telemetry.local_pose.value
+                if ekf is not None:
+                    rest.add(now, ekf.x, ekf.y, ekf.z)
+                if reached and yaw_ok:
+                    v_now = rest.speed()
+                    reached = v_now is not None and v_now <= (settle_speed or 0.0)
             if reached and yaw_ok:
                 self.last_result = NavigationResult(True, distance, dyaw, now - start)
                 logger.info("setpoint reached: %.2f m in %.1f s", distance, now - start)

@@ -9,14 +9,15 @@ idle).
 Holding on PX4 is always a *position* setpoint, never a zero velocity: PX4's
 velocity loop tracks the estimated velocity, whose error walks by about
 ±0.15 m/s, so a zero-velocity setpoint lets the vehicle wander by metres,
-down to the ground (recorded on PX4 1.16 SIH, ``velocity-hold.md``). So the
-pump's idle hold is a position setpoint of the hold point, PID moves hold
-their ``None`` axes in the SDK's loop, and ``move_velocity`` holds the axes
-it does not move (``vz == 0`` keeps the altitude; a zero horizontal
-component keeps the cross-track) with a P correction recomputed on every
-send of the pump. When the drone's context exits, or the program dies, the pump stops
-with it and PX4's own offboard-loss failsafe (COM_OF_LOSS_T) takes over,
-unlike a pump that outlives the script.
+down to the ground (recorded on PX4 1.16 SIH, ``velocity-hold.md``), and a
+velocity setpoint is tracked only loosely (``altitude-in-flight.md`` runs 3-4).
+So the pump's idle hold is a position setpoint (the commanded pose), PID moves
+hold their ``None`` axes in the SDK's loop, and every velocity (``move_velocity``
+and the PID's ticks) goes out as a moving position target with the velocity as
+feed-forward (:class:`~nectar_async.vehicle.setpoints.MovingTarget`): the axes
+it does not move stay where they were. When the drone's context exits, or the
+program dies, the pump stops with it and PX4's own offboard-loss failsafe
+(COM_OF_LOSS_T) takes over, unlike a pump that outlives the script.
 """
 
 from __future__ import annotations

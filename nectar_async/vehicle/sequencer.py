@@ -205,15 +205,19 @@ class FlightSequencer:
         if self.is_airborne():
             tel = port.telemetry
             logger.info(
-                "takeoff: already airborne (state %s, landed %s, rangefinder %s), nothing to do",
+                "takeoff: already airborne (state %s, landed %s, rangefinder %s); going to %.2f m",
                 tel.state.value,
                 tel.landed_state.value,
                 port.rangefinder(),
+                altitude,
             )
+            await port.climb_to(altitude, precision)
+            port.events.emit("phase", name="takeoff_complete")
             return True
         clock = port.clock
         attempts = max_retries + 1
         last_reason = ""
+        ground: float | None = None  # the altitude reading on the ground (first attempt)
         for attempt in range(1, attempts + 1):
             logger.info("takeoff attempt %d/%d to %.2f m", attempt, attempts, altitude)
             port.events.emit("phase", name="arming", attempt=attempt, altitude=altitude)
@@ -233,6 +237,8 @@ class FlightSequencer:
                 port.capture_takeoff_pose()
             read_alt = port.altitude_reader(altitude)
             start_alt = read_alt()
+            if ground is None:
+                ground = start_alt
             if start_alt is None:
                 last_reason = "no altitude reading (no rangefinder, local pose or rel_alt)"
                 logger.warning("takeoff attempt %d: %s", attempt, last_reason)
@@ -246,8 +252,16 @@ class FlightSequencer:
                 await self._safe_disarm()
                 continue
             port.events.emit("phase", name="climb", start_alt=start_alt, altitude=altitude)
+            # liftoff is awaited for ``timeout`` from the command, the settle for ``timeout``
+            # from liftoff: an arming wait does not eat into the climb
             outcome = await self.wait_takeoff_settle(
-                altitude, start_alt, read_alt, deadline, armed_seq=armed_seq
+                altitude,
+                start_alt,
+                read_alt,
+                clock.monotonic() + timeout,
+                armed_seq=armed_seq,
+                ground=ground,
+                settle_timeout=timeout,
             )
             if outcome == "settled":
                 if adjust_altitude:
@@ -318,13 +332,21 @@ class FlightSequencer:
         deadline: float,
         *,
         armed_seq: int | None = None,
+        ground: float | None = None,
+        settle_timeout: float | None = None,
     ) -> str:
         """Poll until the climb settles. Returns "settled", "lifted" (timeout after
         liftoff), "no_liftoff" or "disarmed".
 
+        ``target`` is a height above ``ground`` (the reading on the ground; default
+        ``start_alt``). ``deadline``: for the liftoff; once lifted off, with
+        ``settle_timeout`` the climb has that long from the liftoff to settle.
         ``armed_seq``: the state topic's sequence when the arm was accepted; only a state
         published after it can say the vehicle disarmed (the one before the arm always
-        does, and on a lossy link it can be the latest for seconds)."""
+        does, and on a lossy link it can be the latest for seconds). A vehicle found
+        already at its target height (a previous attempt's climb went through without an
+        acknowledgement) counts as settled."""
+        base = start_alt if ground is None else ground
         port = self._port
         clock = port.clock
         window = _Window(self._SETTLE_WINDOW)
@@ -351,8 +373,10 @@ class FlightSequencer:
                 window.add(now, alt)
             med = window.median()
             climb = (med if med is not None else start_alt) - start_alt
-            if climb >= self._LIFTOFF_DELTA:
+            if climb >= self._LIFTOFF_DELTA and not lifted:
                 lifted = True
+                if settle_timeout is not None:
+                    deadline = max(deadline, now + settle_timeout)
             vz = window.speed()
             if now >= next_log:
                 port.events.emit("progress", task="climb", climb=climb, goal=target - start_alt)
@@ -367,13 +391,17 @@ class FlightSequencer:
             if med is not None and vz is not None and window.full():
                 band = min(self._SETTLE_ALT_TOLERANCE, self._SETTLE_ALT_FRACTION * max(climb, 0.0))
                 slow = abs(vz) < self._SETTLE_VELOCITY
-                if slow and lifted and med >= target - band:
-                    logger.info("climb settled at %.2f m (vz %+.2f m/s)", med, vz)
+                height = med - base
+                if slow and lifted and height >= target - band:
+                    logger.info("climb settled at %.2f m (vz %+.2f m/s)", height, vz)
                     port.events.emit("phase", name="settled", altitude=med)
                     return "settled"
-                if slow and not lifted and self.is_airborne() and med >= target - band:
-                    # Height gain below the liftoff delta, but the vehicle is in the air.
-                    logger.info("settled with a small height gain while airborne")
+                found = min(self._SETTLE_ALT_TOLERANCE, self._SETTLE_ALT_FRACTION * target)
+                if slow and not lifted and height >= target - found:
+                    # Already at the target height: the climb went through before (its
+                    # acknowledgement lost), or the vehicle was in the air.
+                    logger.info("already at %.2f m of %.2f m: settled", height, target)
+                    port.events.emit("phase", name="settled", altitude=med)
                     return "settled"
             if now >= deadline:
                 return "lifted" if lifted else "no_liftoff"

@@ -9,9 +9,13 @@ the *last* setpoint and the pump that re-sends it, and says what "hold" means:
   which GUIDED turns into a position hold (it integrates velocity into a target);
 * :class:`OffboardChannel` (PX4 OFFBOARD): PX4 needs a setpoint stream (>= 2 Hz, or it
   leaves OFFBOARD), so the last setpoint is kept and pumped; a zero velocity is *not* a
-  hold there (the velocity loop tracks a wandering estimate), so a hold is a position
-  setpoint where the vehicle can stop, and a velocity command holds the axes it does
-  not move with a P correction re-computed on every send.
+  hold there (the velocity loop tracks a wandering estimate) and a velocity is tracked
+  only loosely (0.2-0.4 m/s off for tens of seconds, ``px4-sih-1.16/altitude-in-flight.md``
+  runs 3-4), so PX4 is never sent a bare velocity: every velocity becomes a *moving
+  position target* (:class:`MovingTarget`), a point that moves at the commanded velocity
+  from where the vehicle was last told to be, sent with the velocity as feed-forward. That
+  is what ArduPilot's GUIDED does with a velocity natively; the axes a velocity does not
+  move stay where they were, and a hold is a position.
 """
 
 from __future__ import annotations
@@ -25,14 +29,14 @@ import anyio
 
 from nectar_async.clock import Clock
 from nectar_async.errors import TransportClosedError
-from nectar_async.frames import rotate_xy
+from nectar_async.frames import rotate_xy, wrap_pi
 from nectar_async.transport.base import VehicleTransport
 from nectar_async.types import GlobalTarget, LocalPose, LocalTarget, TargetFrame, Vec3
 
 __all__ = [
-    "AxisHold",
     "GuidedChannel",
     "HoldTuning",
+    "MovingTarget",
     "OffboardChannel",
     "Setpoint",
     "SetpointChannel",
@@ -43,26 +47,11 @@ logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
-class AxisHold:
-    """Axes a velocity command does not move, held at their call-time EKF position.
-
-    ``axes`` is the (x, y, z) mask in a world-fixed frame whose ENU yaw is
-    ``frame_yaw`` (x/y are only held when that frame does not turn with the
-    vehicle, i.e. not for a BODY velocity with a yaw rate).
-    """
-
-    point: Vec3
-    frame_yaw: float
-    axes: tuple[bool, bool, bool]
-
-
-@dataclass(frozen=True, slots=True)
 class VelocitySetpoint:
     velocity: Vec3
     frame: TargetFrame
     yaw_rate: float | None
     yaw: float | None
-    hold: AxisHold | None = None
 
 
 Setpoint = VelocitySetpoint | LocalTarget | GlobalTarget
@@ -75,10 +64,6 @@ STOP = VelocitySetpoint(Vec3(), TargetFrame.LOCAL, 0.0, None)
 class HoldTuning:
     """How a channel holds (the drone's class constants feed it)."""
 
-    gain: float = 1.0
-    """Proportional gain (1/s) of the hold of an axis a velocity command does not move."""
-    max_speed: float = 1.0
-    """Largest correction (m/s) that hold adds to a velocity command."""
     brake_decel: float = 2.0
     """Deceleration (m/s²) assumed to place a hold point ahead of a moving vehicle."""
 
@@ -89,8 +74,6 @@ class SetpointChannel:
 
     keeps_last: bool = False
     """The last setpoint is kept and re-sent by the pump (PX4 OFFBOARD)."""
-    holds_axes: bool = False
-    """Velocity commands hold the axes they do not move in the SDK (PX4)."""
 
     def __init__(
         self,
@@ -126,30 +109,11 @@ class SetpointChannel:
 
     # ------------------------------------------------------------------ sending
 
-    def corrected(self, sp: VelocitySetpoint) -> Vec3:
-        """The commanded velocity plus a P correction towards the hold point on held axes."""
-        hold = sp.hold
-        v = sp.velocity
-        p = self._pose() if hold is not None else None
-        if hold is None or p is None:
-            return v
-        k, cap = self.tuning.gain, self.tuning.max_speed
-        hx, hy, hz = hold.axes
-        cz = max(-cap, min(cap, k * (hold.point.z - p.z))) if hz else 0.0
-        if not (hx or hy):
-            return Vec3(v.x, v.y, v.z + cz)
-        rx, ry = rotate_xy(hold.point.x - p.x, hold.point.y - p.y, -hold.frame_yaw)
-        cx = max(-cap, min(cap, k * rx)) if hx else 0.0
-        cy = max(-cap, min(cap, k * ry)) if hy else 0.0
-        wx, wy = rotate_xy(cx, cy, hold.frame_yaw)
-        return Vec3(v.x + wx, v.y + wy, v.z + cz)
-
     async def send(self, sp: Setpoint) -> None:
         """Send one setpoint now (through the transport's setpoint intents)."""
         t = self._transport
         if isinstance(sp, VelocitySetpoint):
-            v = self.corrected(sp)
-            await t.send_velocity_target(v, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw)
+            await t.send_velocity_target(sp.velocity, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw)
         elif isinstance(sp, LocalTarget):
             await t.send_local_target(sp)
         else:
@@ -175,8 +139,8 @@ class SetpointChannel:
             self.last = sp
             await self.send(sp)
             return
-        # nothing kept and nothing held (a navigator velocity carries no AxisHold): what
-        # send() does for it, without building the setpoint (the 100 Hz PID loop's path)
+        # nothing kept: what send() does for it, without building the setpoint (the
+        # 100 Hz PID loop's path)
         await self._transport.send_velocity_target(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
         self._last_send = self._clock.monotonic()
 
@@ -203,14 +167,23 @@ class SetpointChannel:
             x, y = x + vx / speed * d, y + vy / speed * d
         return LocalTarget(x, y, p.z, yaw=p.yaw)
 
-    def prepare_hold(self, last_known: LocalPose | None = None) -> None:
-        """Put the hold in force without sending (before a mode change, a land command)."""
-        self.last = self.hold_point(last_known) if self.keeps_last else None
+    def prepare_hold(self, target: Setpoint | None = None) -> None:
+        """Put the hold in force without sending (before a mode change, a land command):
+        ``target``, or the hold point."""
+        if not self.keeps_last:
+            self.last = None
+            return
+        self.last = target if target is not None else self.hold_point()
 
-    async def hold(self, last_known: LocalPose | None = None) -> None:
-        """Stop and hold where the vehicle is."""
+    async def hold(self, target: Setpoint | None = None) -> None:
+        """Stop and hold: at ``target`` (where the mission told the vehicle to be) where the
+        firmware holds positions, else where the vehicle stops."""
         self.last = None
         await self.send(STOP)
+
+    def moving_target(self) -> LocalTarget | None:
+        """Where the moving target of the velocity in force is now (PX4), else None."""
+        return None
 
     # ------------------------------------------------------------------ pump
 
@@ -243,14 +216,147 @@ class SetpointChannel:
 
 
 class GuidedChannel(SetpointChannel):
-    """ArduPilot GUIDED: the autopilot keeps its target; a zero velocity holds."""
+    """ArduPilot GUIDED: the autopilot keeps its target; a zero velocity holds (where
+    GUIDED's own target is: velocity commands are integrated into it, so after a PID move
+    it can lie a few decimetres off the vehicle), a position target holds there."""
+
+    async def hold(self, target: Setpoint | None = None) -> None:
+        self.last = None
+        await self.send(target if isinstance(target, LocalTarget) else STOP)
+
+
+class MovingTarget:
+    """A position target that moves at the commanded velocity (PX4's velocity commands).
+
+    It starts where the vehicle was last told to be (the position target in force, when
+    it is recent) or, without one, at the vehicle's pose; every send advances it by the
+    velocity times the time since the last send. ``leash_h`` / ``leash_v`` (m) bound how
+    far it may run ahead of the vehicle (a vehicle held back by a speed limit or wind does
+    not accumulate a target far away), ``leash_yaw`` (rad) the heading likewise.
+    """
+
+    STALE: float = 0.5
+    """A target older than this (s) is not continued: the next velocity starts afresh."""
+    MAX_STEP: float = 0.2
+    """Largest time step (s) one send advances the target by (a stalled loop)."""
+
+    def __init__(self, leash_h: float = 1.0, leash_v: float = 0.6, leash_yaw: float = 0.6):
+        self.leash_h = leash_h
+        self.leash_v = leash_v
+        self.leash_yaw = leash_yaw
+        self._pos: Vec3 | None = None
+        self._yaw: float | None = None
+        self._t = -math.inf
+
+    def anchor(self, target: LocalTarget | None, yaw: float | None, now: float) -> None:
+        """A position target was sent: a following velocity continues from it (None:
+        forget, e.g. a global target)."""
+        if target is None or target.frame is not TargetFrame.LOCAL:
+            self._pos = None
+            return
+        self._pos = target.position
+        self._yaw = target.yaw if target.yaw is not None else yaw
+        self._t = now
+
+    @property
+    def current(self) -> LocalTarget | None:
+        if self._pos is None:
+            return None
+        p = self._pos
+        return LocalTarget(p.x, p.y, p.z, yaw=self._yaw)
+
+    def advance(self, sp: VelocitySetpoint, pose: LocalPose, now: float) -> LocalTarget:
+        """The target for ``sp`` now (ENU), the world velocity as its feed-forward."""
+        v = sp.velocity
+        if sp.frame is TargetFrame.BODY:
+            wx, wy = rotate_xy(v.x, v.y, pose.yaw)
+            world = Vec3(wx, wy, v.z)
+        else:
+            world = v
+        pos, yaw = self._pos, self._yaw
+        if pos is None or now - self._t > self.STALE:
+            pos, yaw, dt = pose.position, pose.yaw, 0.0
+        else:
+            dt = min(max(now - self._t, 0.0), self.MAX_STEP)
+        if yaw is None:
+            yaw = pose.yaw
+        x, y, z = pos.x + world.x * dt, pos.y + world.y * dt, pos.z + world.z * dt
+        # the leash: never further than this ahead of the vehicle
+        p = pose.position
+        dx, dy = x - p.x, y - p.y
+        dh = math.hypot(dx, dy)
+        if dh > self.leash_h:
+            x, y = p.x + dx * self.leash_h / dh, p.y + dy * self.leash_h / dh
+        z = min(p.z + self.leash_v, max(p.z - self.leash_v, z))
+        if sp.yaw is not None:
+            yaw = wrap_pi(pose.yaw + sp.yaw) if sp.frame is TargetFrame.BODY else sp.yaw
+        elif sp.yaw_rate:
+            yaw = yaw + sp.yaw_rate * dt
+            off = wrap_pi(yaw - pose.yaw)
+            if abs(off) > self.leash_yaw:
+                off = math.copysign(self.leash_yaw, off)
+            yaw = wrap_pi(pose.yaw + off)
+        self._pos, self._yaw, self._t = Vec3(x, y, z), yaw, now
+        return LocalTarget(x, y, z, yaw=yaw, velocity=world)
 
 
 class OffboardChannel(SetpointChannel):
-    """PX4 OFFBOARD: the last setpoint is kept and streamed; a hold is a position."""
+    """PX4 OFFBOARD: the last setpoint is kept and streamed; a hold is a position and a
+    velocity a :class:`MovingTarget`."""
 
     keeps_last = True
-    holds_axes = True
 
-    async def hold(self, last_known: LocalPose | None = None) -> None:
-        await self.keep(self.hold_point(last_known))
+    def __init__(
+        self,
+        transport: VehicleTransport,
+        clock: Clock,
+        pose: Callable[[], LocalPose | None],
+        *,
+        tuning: HoldTuning | None = None,
+        rate_hz: float = 20.0,
+    ) -> None:
+        super().__init__(transport, clock, pose, tuning=tuning, rate_hz=rate_hz)
+        self._moving = MovingTarget()
+
+    async def send(self, sp: Setpoint) -> None:
+        t = self._transport
+        now = self._clock.monotonic()
+        if isinstance(sp, VelocitySetpoint):
+            p = self._pose()
+            if p is None:  # no pose to move a target from: the velocity as it is
+                await t.send_velocity_target(
+                    sp.velocity, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw
+                )
+            else:
+                await t.send_local_target(self._moving.advance(sp, p, now))
+        elif isinstance(sp, LocalTarget):
+            if sp.frame is TargetFrame.LOCAL:
+                p = self._pose()
+                self._moving.anchor(sp, None if p is None else p.yaw, now)
+            else:
+                self._moving.anchor(None, None, now)
+            await t.send_local_target(sp)
+        else:
+            self._moving.anchor(None, None, now)
+            await t.send_global_target(sp)
+        self._last_send = now
+
+    async def velocity(
+        self,
+        velocity: Vec3,
+        frame: TargetFrame,
+        *,
+        yaw_rate: float | None = None,
+        yaw: float | None = None,
+    ) -> None:
+        sp = VelocitySetpoint(velocity, frame, yaw_rate, yaw)
+        self.last = sp
+        await self.send(sp)
+
+    async def hold(self, target: Setpoint | None = None) -> None:
+        await self.keep(target if target is not None else self.hold_point())
+
+    def moving_target(self) -> LocalTarget | None:
+        if isinstance(self._last, VelocitySetpoint):
+            return self._moving.current
+        return None

@@ -128,8 +128,10 @@ class PidTarget:
     """The world target of a PID move.
 
     ``position`` holds a world ENU target for every axis (inactive axes hold
-    the current value at call time). ``active`` is the (x, y, z) mask; x and y
-    are axes of the reference frame whose ENU yaw is ``frame_yaw``.
+    the move's reference: where the mission last told the vehicle to be, else the
+    current value at call time). ``active`` is the (x, y, z) mask; x and y
+    are axes of the reference frame whose ENU yaw is ``frame_yaw``. ``hold`` is the
+    point held while a yaw-first move turns in place (None: the first pose).
     """
 
     position: Vec3
@@ -137,6 +139,7 @@ class PidTarget:
     frame_yaw: float
     yaw: float | None
     altitude: AltitudeResolution
+    hold: Vec3 | None = None
 
     @property
     def any_active(self) -> bool:
@@ -312,6 +315,7 @@ def compute_pid_target(
         frame_yaw=ref.yaw,
         yaw=resolve_yaw(axes.yaw_deg, ref.yaw),
         altitude=alt,
+        hold=current.position,
     )
 
 

@@ -195,9 +195,14 @@ def test_ctrl_c_during_motion_leaves_the_vehicle_holding(sim_thread: StartSim) -
         interrupted_after = time.monotonic() - started
         assert interrupted_after < 10.0  # cancelled, not run to its 20 s end
         # The cancelled motion sent its hold: the vehicle stops and stays put.
-        time.sleep(2.0)
+        time.sleep(1.5)
+        # judged on the estimated position, not the reported velocity (PX4's in-flight
+        # velocity estimate is off by tenths of m/s while hovering: altitude-in-flight.md)
+        before = drone.local_pose.get().position
+        time.sleep(0.5)
         pose = drone.local_pose.get()
-        speed = Vec3(pose.velocity.x, pose.velocity.y, 0.0).norm()
+        moved = pose.position - before
+        speed = Vec3(moved.x, moved.y, 0.0).norm() / 0.5
         assert speed < 0.3, f"still moving at {speed:.2f} m/s after Ctrl-C"
         here = pose.position
         time.sleep(1.0)

@@ -308,7 +308,8 @@ async def test_takeoff_retries_after_no_liftoff_then_settles() -> None:
     # attempt 1: armed, commanded, never lifted -> disarmed at its deadline; attempt 2 flew
     assert _kinds(v) == ["arm", "takeoff", "disarm", "arm", "takeoff"]
     disarm = next(c for c in v.commands if c.kind == "disarm")
-    assert disarm.t == pytest.approx(20.0, abs=0.15)  # the attempt's full timeout
+    # the attempt's full timeout, counted from the takeoff command (after the spin-up)
+    assert disarm.t == pytest.approx(seq._SPIN_UP_DELAY + 20.0, abs=0.15)
     assert v.position.z == pytest.approx(2.0, abs=0.1)
     phases = [d["name"] for k, d in port.events_seen if k == "phase"]
     assert phases.count("arming") == 2 and "retry" in phases and phases[-1] == "takeoff_complete"

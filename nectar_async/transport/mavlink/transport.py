@@ -71,6 +71,7 @@ from nectar_async.transport.base import (
 from nectar_async.transport.common import StreamReader, stream_from
 from nectar_async.transport.mavids import (
     ARM_FORCE_MAGIC,
+    IGNORE_VEL,
     IGNORE_YAW,
     IGNORE_YAW_RATE,
     MAV_CMD_COMPONENT_ARM_DISARM,
@@ -1082,6 +1083,11 @@ class PymavlinkTransport(VehicleTransport):
             yaw_ned = enu_yaw_to_ned(target.yaw) if target.yaw is not None else 0.0
         if target.yaw is None:
             mask |= IGNORE_YAW
+        vn = ve = vd = 0.0
+        ff = target.velocity
+        if ff is not None:  # a moving target: position and its velocity (feed-forward)
+            mask &= ~IGNORE_VEL
+            vn, ve, vd = ff.y, ff.x, -ff.z
         sysid, comp = self._target_ids()
         self._conn.send_fields(
             mavlink.MAVLink_set_position_target_local_ned_message,
@@ -1094,9 +1100,9 @@ class PymavlinkTransport(VehicleTransport):
                 x,
                 y,
                 z,
-                0.0,
-                0.0,
-                0.0,
+                vn,
+                ve,
+                vd,
                 0.0,
                 0.0,
                 0.0,

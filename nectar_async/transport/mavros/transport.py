@@ -1234,11 +1234,14 @@ class MavrosTransport(VehicleTransport):
         frame = (
             MAV_FRAME_BODY_OFFSET_NED if target.frame is TargetFrame.BODY else MAV_FRAME_LOCAL_NED
         )
-        mask = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW_RATE
+        ff = target.velocity  # a moving target: its velocity as feed-forward
+        mask = (0 if ff is not None else IGNORE_VEL) | IGNORE_ACC | IGNORE_YAW_RATE
         if target.yaw is None:
             mask |= IGNORE_YAW
         msg = self._position_target(frame, mask)
         msg.position.x, msg.position.y, msg.position.z = target.x, target.y, target.z
+        if ff is not None:
+            msg.velocity.x, msg.velocity.y, msg.velocity.z = ff.x, ff.y, ff.z
         msg.yaw = float(target.yaw) if target.yaw is not None else 0.0
         self._publish("setpoint_raw/local", msg)
 

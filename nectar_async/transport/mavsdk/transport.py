@@ -1576,10 +1576,16 @@ class MavsdkTransport(VehicleTransport):
             )
         else:
             pos, yaw = target.position, target.yaw if target.yaw is not None else current
+        ned = _PositionNedYaw(*convert.position_setpoint(pos, yaw))
+        ff = target.velocity
+        if ff is None:
+            self._offboard_call("set_position_ned", self._offboard.set_position_ned, ned)
+            return
+        # a moving target: the position and its velocity as feed-forward
+        vel = _VelocityNedYaw(ff.y, ff.x, -ff.z, ned.yaw_deg)
+        off = self._offboard
         self._offboard_call(
-            "set_position_ned",
-            self._offboard.set_position_ned,
-            _PositionNedYaw(*convert.position_setpoint(pos, yaw)),
+            "set_position_velocity_ned", lambda v: off.set_position_velocity_ned(ned, v), vel
         )
 
     async def send_global_target(self, target: GlobalTarget) -> None:

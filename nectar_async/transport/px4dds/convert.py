@@ -138,7 +138,7 @@ def trajectory_for_position(
     target: LocalTarget, current: Vec3 | None, current_yaw: float | None
 ) -> Trajectory:
     """A LocalTarget (LOCAL ENU, or BODY FLU offsets from the current pose) -> a
-    ``trajectory_setpoint`` with velocity NaN."""
+    ``trajectory_setpoint`` with velocity NaN (or the target's feed-forward)."""
     if target.frame is TargetFrame.BODY:
         if current is None or current_yaw is None:
             raise ValueError("a BODY position target needs the vehicle's local pose first")
@@ -147,9 +147,10 @@ def trajectory_for_position(
     else:
         world = target.position
         yaw_enu = target.yaw
+    ff = target.velocity  # a moving target: its velocity as feed-forward
     return (
         (world.y, world.x, -world.z),
-        (NAN, NAN, NAN),
+        (NAN, NAN, NAN) if ff is None else (ff.y, ff.x, -ff.z),
         NAN if yaw_enu is None else enu_yaw_to_ned(yaw_enu),
         NAN,
     )
