@@ -88,6 +88,7 @@ FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 FRAME_LOCAL_OFFSET_NED = 7
 FRAME_BODY_NED = 8
 FRAME_BODY_OFFSET_NED = 9
+_BODY_FRAMES = (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED)
 FRAME_GLOBAL_TERRAIN_ALT = 10
 FRAME_GLOBAL_TERRAIN_ALT_INT = 11
 
@@ -843,9 +844,11 @@ class Autopilot:
 
     def open_loop_velocity(self) -> tuple[float, float, float]:
         """The velocity (ENU) the flight controller flies without a position target this
-        tick: a velocity setpoint's axes (sim/estimator.py: ``vel_sp_overread``)."""
+        tick: a velocity setpoint's axes given in a local (world) frame, the ones the PX4
+        recordings show over-read (sim/estimator.py: ``vel_sp_overread``)."""
         g = self.guid
-        if g.kind != "vel":
+        sp = self.setpoint
+        if g.kind != "vel" or (sp is not None and sp.frame in _BODY_FRAMES):
             return _ZERO_V
         ve, vn, vu = g.vel
         if g.z_rate is not None or g.z_pos is not None:

@@ -38,16 +38,22 @@ The model, per ENU axis, advanced every tick:
   position estimate does not integrate (the recorded EKF velocity disagrees
   with the EKF position's own rate by tenths of m/s). A position hold then
   holds the *estimate* about ``error / gain`` off its setpoint (recorded: the
-  height within about ±0.25-0.4 m, the horizontal within about ±0.6 m), and a
-  velocity setpoint drifts 0.65-2.0 m sideways in 10 s (runs 3-4).
-* PX4's velocity estimate over-reads an open-loop velocity setpoint by the
-  fraction ``vel_sp_overread`` (low-passed, ``vel_sp_overread_tau``): the
-  velocity loop thinks it flies the commanded speed while the truth (and the
-  position estimate, which follows the truth) covers only part of it.
-  Recorded: 1 m/s for 3 s moved 0.82 m while LOCAL_POSITION_NED's velocity
-  read 0.63-0.84 m/s (``offboard-flight.tlog``); 10 s at 0.5 m/s moved
-  0.36-3.66 m along the command (runs 3-4: 7-73 %, mean 33 %). A position
-  setpoint is closed on the position estimate, so it is not affected.
+  height within about ±0.25-0.4 m, the horizontal within about ±0.6-0.8 m), and
+  a velocity setpoint drifts 0.65-2.0 m sideways in 10 s and 1-3 m in 20 s at
+  zero velocity (runs 3-4).
+* PX4's velocity estimate over-reads a velocity setpoint given in a local
+  (world) frame by the fraction ``vel_sp_overread`` (low-passed,
+  ``vel_sp_overread_tau``): the velocity loop thinks it flies the commanded
+  speed while the truth (and the position estimate, which follows the truth)
+  covers only part of it. Recorded in LOCAL_NED: 1 m/s for 3 s moved 0.57-0.82 m
+  while LOCAL_POSITION_NED's velocity read 0.63-0.84 m/s
+  (``offboard-flight.tlog``); 10 s at 0.5 m/s moved 0.36-3.66 m along the
+  command (runs 3-4: 7-73 %, mean 33 %). Body-frame velocities are not
+  over-read: in BODY_NED 1 m/s for 3 s moved 1.86 m (the same tlog), and the
+  SDK's velocity PID (BODY_NED, at most 1 m/s) moved 3 m in 3 s
+  (``altitude-sdk-mission.tsv``). Why PX4 differs by frame is not known; the
+  model reproduces what was recorded. A position setpoint is closed on the
+  position estimate, so it is not affected.
 * both in-flight terms fade in over ``air_ramp`` seconds after liftoff and out
   as fast after touchdown (on the ground the recorded estimate sits still).
 * after a landing (PX4) the EKF altitude settles ``landed_z_offset`` metres off
@@ -96,7 +102,7 @@ class EstimatorModel:
     air_vel_error_v: float = 0.0
     air_vel_error_tau: float = 3.0
     vel_sp_overread: float = 0.0
-    vel_sp_overread_tau: float = 1.0
+    vel_sp_overread_tau: float = 0.3
     air_ramp: float = 3.0
 
     @property
@@ -143,9 +149,9 @@ PX4_SIH = EstimatorModel(
     gps_noise_v=0.5,
     air_pos_error_h=0.2,
     air_pos_error_v=0.33,
-    air_vel_error_h=0.18,
+    air_vel_error_h=0.12,
     air_vel_error_v=0.12,
-    vel_sp_overread=0.6,
+    vel_sp_overread=0.7,
 )
 """PX4 1.16 SIH as recorded: walking velocity estimate (about ±0.15 m/s), EKF
 position within a few decimetres of the truth on the ground (altitude 1-sigma

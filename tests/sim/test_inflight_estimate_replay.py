@@ -28,6 +28,7 @@ import csv
 import math
 import statistics
 from collections.abc import Callable, Iterable
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -382,3 +383,20 @@ def test_velocity_replay_fails_with_todays_inflight_error(tracking_recorded: dic
     bad = mismatches(sim, tracking_recorded, ("along", "cross", "zero", "height"))
     failed = {b.split(":")[0] for b in bad}
     assert "along" in failed, bad  # today a velocity setpoint is flown almost exactly
+
+
+def test_only_local_frame_velocities_are_over_read() -> None:
+    """Recorded 1 m/s for 3 s: LOCAL_NED moved 0.57-0.82 m, BODY_NED 1.86 m
+    (observations.md §4), and the SDK's BODY_NED velocity PID moved 3 m in 3 s (run 2)."""
+    model = replace(TODAY, vel_sp_overread=PX4_SIH.vel_sp_overread)
+    moved = {}
+    for frame in (1, 8):  # LOCAL_NED, BODY_NED (heading north: forward is north)
+        f = Flight(0, model)
+        f.arm_offboard()
+        f.stream("climb_hold_2m", 12.0, f.pos(0.0, 0.0))
+        n0 = f.h.v.estimate[1]
+        h = f.h
+        f.stream("north", 3.0, lambda h=h, fr=frame: h.local(0x0DC7, frame=fr, vx=1.0))
+        moved[frame] = f.h.v.estimate[1] - n0
+    assert 0.6 < moved[1] < 1.6, moved
+    assert moved[8] > 2.2, moved
