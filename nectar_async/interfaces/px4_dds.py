@@ -248,8 +248,11 @@ def reader_qos(depth: int = 1) -> Qos:
 
 
 def take_all(reader: Any, limit: int = 64) -> list[Any]:
-    """Every sample waiting in ``reader`` (oldest first), without blocking."""
-    return [s for s in reader.take(N=limit) if s is not None]
+    """Every sample waiting in ``reader`` (oldest first), without blocking; the invalid
+    samples Cyclone hands over when a writer goes away (an instance disposed or
+    unregistered: no data) are left out."""
+    return [s for s in reader.take(N=limit)
+            if s is not None and type(s).__name__ != "InvalidSample"]  # fmt: skip
 
 
 NAV_STATE_MODES: dict[int, str] = {

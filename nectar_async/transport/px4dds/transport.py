@@ -554,8 +554,8 @@ class Px4DdsTransport(VehicleTransport):
         prefix = self._address.namespace + "/"
         changed = False
         for reader, direction in zip(self._builtin, ("out", "in"), strict=True):
-            for ep in reader.take(N=256):
-                if ep is None or ep.participant_key == own:
+            for ep in px4_dds.take_all(reader, 256):  # a gone endpoint is an invalid sample
+                if ep.participant_key == own:
                     continue
                 name = str(ep.topic_name)
                 if not name.startswith(prefix + direction + "/"):
