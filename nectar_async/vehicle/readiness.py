@@ -14,15 +14,28 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from nectar_async.clock import Clock
 from nectar_async.errors import TelemetryNotReadyError
 from nectar_async.transport.base import TransportTelemetry
 from nectar_async.types import NavigationMethod, PoseSource
 
-if TYPE_CHECKING:
-    from nectar_async.vehicle.drone import VehicleDrone
+
+class VehicleDrone(Protocol):
+    """What the readiness waits read of a drone (:class:`~nectar_async.vehicle.VehicleDrone`
+    has it; a protocol, so this module does not import the drone that imports it)."""
+
+    pose_source: PoseSource
+    clock: Clock
+    POSE_MAX_AGE: float
+
+    @property
+    def telemetry(self) -> TransportTelemetry: ...
+
+    @property
+    def url(self) -> str: ...
+
 
 __all__ = [
     "CONNECT_READY_WAIT",
