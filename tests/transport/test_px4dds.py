@@ -537,7 +537,8 @@ async def test_a_pinned_set_is_used_as_is_and_a_mismatch_is_named() -> None:
             with pytest.raises(MessageSetError) as info:
                 await t.wait_heartbeat(2.0)
         text = str(info.value)
-        assert "pinned" in text and "home_position_v1" in text, text
+        assert "publishes home_position_v1" in text, text
+        assert "the pinned set 1.16 uses home_position." in text and "drop px4=" in text, text
 
 
 @pytest.mark.timeout(60)

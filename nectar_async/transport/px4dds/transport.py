@@ -670,13 +670,22 @@ class Px4DdsTransport(VehicleTransport):
 
     def _describe(self, topic: str) -> str:
         direction = "out" if topic in OUT_TOPICS else "in"
+
+        def named(v: int) -> str:
+            return f"{topic}_v{v}" if v else topic
+
         seen = sorted(self._seen[direction].get(topic, ()))
-        published = (", ".join(f"{topic}_v{v}" if v else topic for v in seen)
-                     if seen else "nothing")  # fmt: skip
+        published = ", ".join(map(named, seen)) if seen else "nothing"
         verb = "publishes" if direction == "out" else "reads"
         supported = ", ".join(f"v{v}" for v in self.supported_versions(topic))
-        return (f"fmu/{direction}/{topic}: the vehicle {verb} {published}; this SDK has "
-                f"{supported} (message sets {', '.join(px4_dds.MESSAGE_SETS)})")  # fmt: skip
+        text = (
+            f"fmu/{direction}/{topic}: the vehicle {verb} {published}; this SDK has "
+            f"{supported} (message sets {', '.join(px4_dds.MESSAGE_SETS)})"
+        )
+        used = self._versions.get((direction, topic))
+        if self._address.message_set is not None and used is not None:
+            text += f"; the pinned set {self._address.message_set} uses {named(used[1])}"
+        return text
 
     def _core_problems(self) -> dict[str, set[int]]:
         """Core topics the vehicle publishes, or its command topic it reads, only in
@@ -694,14 +703,19 @@ class Px4DdsTransport(VehicleTransport):
     def _message_set_error(
         self, problems: Mapping[str, set[int]], timeout: float
     ) -> MessageSetError:
-        pin = (f" (message set {self._message_set} pinned by the URL)"
-               if self._address.message_set else "")  # fmt: skip
+        pinned = self._address.message_set is not None
+        pin = f" (message set {self._message_set} pinned by the URL)" if pinned else ""
+        advice = (
+            "drop px4= from the URL to read the versions the vehicle publishes, or pin its set"
+            if pinned
+            else "fly a PX4 release with a supported message set "
+            "(docs/transports.md#px4-releases-message-sets)"
+        )
         lines = "; ".join(self._describe(t) for t in problems)
         return MessageSetError(
             f"PX4 on DDS domain {self._address.domain} under {self._address.namespace} speaks "
             f"a message set this SDK cannot read{pin}: {lines}. Within {timeout:.1f} s no "
-            "supported version of these topics arrived; use a PX4 release with a supported "
-            "set (docs/transports.md), or pin one with px4=...",
+            f"supported version of these topics arrived; {advice}",
             {t: tuple(sorted(v)) for t, v in problems.items()},
             {t: self.supported_versions(t) for t in problems},
         )
