@@ -252,7 +252,9 @@ async def test_px4_udp_telemetry_commands_and_offboard() -> None:
                 await t.telemetry.local_pose.wait_for(lambda p: p.x > hold.x + 1.5, 20)
                 e, n, _u = v.position
                 now = t.telemetry.local_pose.get()
-                assert (now.x, now.y) == pytest.approx((e, n), abs=0.5)
+                # the EKF's position against the truth: PX4 SIH's in flight is off by up to
+                # 0.8 m horizontally (altitude-in-flight.md), which the simulator reproduces
+                assert (now.x, now.y) == pytest.approx((e, n), abs=0.9)
                 await t.command_land()
                 tg.cancel_scope.cancel()
             await t.telemetry.state.wait_for(lambda s: s.mode == "AUTO.LAND", 3)

@@ -37,9 +37,17 @@ PID, EKF = NavigationMethod.PID, NavigationMethod.PID_EKF
 POS, GLOB = NavigationMethod.POSITION, NavigationMethod.POSITION_GLOBAL
 
 
+# PX4 SIH's estimate is off the truth by up to 0.8 m horizontally and 0.9 m vertically in
+# flight, wandering over tens of seconds (data/px4-sih-1.16/altitude-in-flight.md; the
+# simulator reproduces it), and PX4 holds its estimate, not the truth. Arrivals are judged
+# on the estimate, as a real user can; the truth within the tolerance plus that error.
+EST_ERR = {"px4": (0.8, 0.9), "ardupilot": (0.0, 0.0)}  # (horizontal, vertical) m
+
+
 def horizontal(v: Any) -> tuple[float, float]:
-    x, y, _ = enu(v)
-    return x, y
+    """Where the autopilot believes the vehicle is (ENU): what the arrivals are judged on."""
+    x, y, _ = v.estimate
+    return float(x), float(y)
 
 
 def heading_yaw(v: Any) -> float:
@@ -65,10 +73,10 @@ async def velocity_flight(
     rather than replays, the ticks of a loop stalled more than 0.25 s (a loaded machine),
     so a wall-clock ``duration`` can hold less flight than it says."""
     await at_rest(v)
-    x0, y0 = horizontal(v)
+    x0, y0, _ = enu(v)
     ticks0 = sim.stats.ticks
     await drone.move_velocity(vx=0.8, reference=reference, duration=duration)
-    x1, y1 = horizontal(v)
+    x1, y1, _ = enu(v)
     flown = (sim.stats.ticks - ticks0) * sim.dt
     return (x1 - x0, y1 - y0), min(1.0, flown / duration)
 
@@ -86,7 +94,8 @@ async def test_default_constants_flight(firmware: str) -> None:
     async with flight(firmware, fast=False) as (_sim, v, drone):
         assert drone.sequencer.constants()["_SPIN_UP_DELAY"] == 2.7
         assert await drone.takeoff(1.5)
-        assert enu(v)[2] == pytest.approx(1.5, abs=0.2)
+        assert v.estimate[2] == pytest.approx(1.5, abs=0.2)
+        assert enu(v)[2] == pytest.approx(1.5, abs=0.2 + EST_ERR[firmware][1])
         assert drone.is_airborne and drone.is_armed
         assert await drone.takeoff(1.5)  # already airborne: returns at once
         yaw0 = heading_yaw(v)
@@ -178,7 +187,9 @@ async def test_matrix_move_to_gps_pose_source(firmware: str, transport: str) -> 
             assert r is not None and r.reached and r.distance <= limit, (method, alt, ref)
             if ref is TAKEOFF:
                 # arrival is judged on the sensor (LIDAR/REL_ALT/EKF); truth may differ by its noise
-                assert enu(v)[2] == pytest.approx(2.0, abs=precision + 0.3), (method, alt)
+                assert enu(v)[2] == pytest.approx(
+                    2.0, abs=precision + 0.3 + EST_ERR[firmware][1]
+                ), (method, alt)
         # move_velocity: BODY, WORLD, TAKEOFF, each for a duration then holding; judged on
         # the flight the simulator ran (see velocity_flight)
         for ref in (BODY, WORLD, TAKEOFF):
@@ -204,9 +215,13 @@ async def test_move_to_gps_rows_and_rtl_navigate(firmware: str, transport: str) 
                 await raises_before_sending(drone, coro, "except")
                 continue
             assert await drone.move_to_gps(lat, lon, alt, method=method, precision=0.6), method
-            x, y, z = enu(v)
+            x, y, z = v.estimate
             assert math.hypot(x - 4.0 * (i % 2 * 2 - 1), y - 3.0) <= 0.8, method
             assert z == pytest.approx(alt, abs=0.6), method
+            err_h, err_v = EST_ERR[firmware]
+            x, y, z = enu(v)
+            assert math.hypot(x - 4.0 * (i % 2 * 2 - 1), y - 3.0) <= 0.8 + err_h, method
+            assert z == pytest.approx(alt, abs=0.6 + err_v), method
         # POSITION_GLOBAL arrived at the AMSL-corrected altitude: truth AMSL = home + 5 m
         if GLOB not in excluded:
             amsl = v.geodetic[2]
@@ -215,9 +230,9 @@ async def test_move_to_gps_rows_and_rtl_navigate(firmware: str, transport: str) 
         assert await drone.rtl(altitude=3.0)
         x, y, _ = enu(v)
         # PID_EKF flies to the takeoff point as the estimate sees it, then lands: PX4's
-        # walking estimate (the recording) adds its error and the landing's drift to the
-        # arrival precision; ArduPilot's estimate holds
-        assert math.hypot(x, y) < (0.8 if firmware == "px4" else 0.5)
+        # walking estimate (the recording) adds its in-flight error and the landing's drift
+        # to the arrival precision; ArduPilot's estimate holds
+        assert math.hypot(x, y) < 0.5 + EST_ERR[firmware][0]
         assert not drone.is_airborne
 
 
@@ -287,7 +302,7 @@ async def test_takeoff_faults_terrain_and_native_rtl(
             # ArduPilot takeoff uses (PX4 climbs with an offboard setpoint)
             assert "no liftoff detected; disarming and retrying" in caplog.text
             assert "takeoff attempt 2/3" in caplog.text
-        assert enu(v)[2] == pytest.approx(1.5, abs=0.3)
+        assert v.estimate[2] == pytest.approx(1.5, abs=0.3)
         v.rangefinder_spikes(probability=0.0)
         # a 1 m high plateau 2-6 m east of home: hold 1.5 m above the ground
         v.set_terrain(lambda x, _y: 1.0 if 2.0 <= x <= 6.0 else 0.0)
