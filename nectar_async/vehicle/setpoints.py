@@ -34,6 +34,7 @@ from nectar_async.transport.base import VehicleTransport
 from nectar_async.types import GlobalTarget, LocalPose, LocalTarget, TargetFrame, Vec3
 
 __all__ = [
+    "EstimateTrim",
     "GuidedChannel",
     "HoldTuning",
     "MovingTarget",
@@ -300,9 +301,62 @@ class MovingTarget:
         return LocalTarget(x, y, z, yaw=yaw, velocity=world)
 
 
+class EstimateTrim:
+    """A slow integral that makes PX4 hold its *estimate* on the position it was told.
+
+    PX4's own position hold leaves its estimate off the setpoint by a slowly varying amount
+    (recorded on PX4 SIH, ``altitude-px4-position-hold.tsv``: east -0.71..+0.49 m, north
+    -0.66..-0.03 m, up -0.40..+0.40 m around one setpoint, after 10 s of hold): the velocity
+    loop works on a velocity estimate that disagrees with the position estimate by tenths of
+    m/s. The trim adds ``gain`` × ∫(intended - estimate) to every local position target sent,
+    per axis, bounded by ``max_h`` / ``max_v``; it integrates only while the estimate is
+    within ``near`` of the intended position (not during a climb or a far move, no windup)
+    and is forgotten after ``stale`` seconds without a position target. The truth stays off
+    the estimate by the estimator's own error: that no client can remove.
+    """
+
+    def __init__(
+        self,
+        gain: float = 0.4,
+        max_h: float = 0.6,
+        max_v: float = 0.4,
+        near: float = 0.8,
+        stale: float = 1.0,
+    ) -> None:
+        self.gain, self.max_h, self.max_v, self.near, self.stale = gain, max_h, max_v, near, stale
+        self.x = self.y = self.z = 0.0
+        self._t = -math.inf
+
+    def apply(self, target: LocalTarget, pose: LocalPose | None, now: float) -> LocalTarget:
+        """``target`` trimmed (an intended position in, the position to send out)."""
+        dt = now - self._t
+        self._t = now
+        if dt > self.stale:
+            self.x = self.y = self.z = 0.0
+            dt = 0.0
+        if pose is not None:
+            ex, ey, ez = target.x - pose.x, target.y - pose.y, target.z - pose.z
+            if math.sqrt(ex * ex + ey * ey + ez * ez) <= self.near:
+                k = self.gain * min(dt, 0.2)
+                h, v = self.max_h, self.max_v
+                self.x = max(-h, min(h, self.x + k * ex))
+                self.y = max(-h, min(h, self.y + k * ey))
+                self.z = max(-v, min(v, self.z + k * ez))
+        if self.x == self.y == self.z == 0.0:
+            return target
+        return LocalTarget(
+            target.x + self.x,
+            target.y + self.y,
+            target.z + self.z,
+            yaw=target.yaw,
+            velocity=target.velocity,
+        )
+
+
 class OffboardChannel(SetpointChannel):
     """PX4 OFFBOARD: the last setpoint is kept and streamed; a hold is a position and a
-    velocity a :class:`MovingTarget`."""
+    velocity a :class:`MovingTarget`; local position targets carry the
+    :class:`EstimateTrim`."""
 
     keeps_last = True
 
@@ -317,6 +371,7 @@ class OffboardChannel(SetpointChannel):
     ) -> None:
         super().__init__(transport, clock, pose, tuning=tuning, rate_hz=rate_hz)
         self._moving = MovingTarget()
+        self.trim = EstimateTrim()
 
     async def send(self, sp: Setpoint) -> None:
         t = self._transport
@@ -328,14 +383,16 @@ class OffboardChannel(SetpointChannel):
                     sp.velocity, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw
                 )
             else:
-                await t.send_local_target(self._moving.advance(sp, p, now))
+                moving = self._moving.advance(sp, p, now)
+                await t.send_local_target(self.trim.apply(moving, p, now))
         elif isinstance(sp, LocalTarget):
             if sp.frame is TargetFrame.LOCAL:
                 p = self._pose()
                 self._moving.anchor(sp, None if p is None else p.yaw, now)
+                await t.send_local_target(self.trim.apply(sp, p, now))
             else:
                 self._moving.anchor(None, None, now)
-            await t.send_local_target(sp)
+                await t.send_local_target(sp)
         else:
             self._moving.anchor(None, None, now)
             await t.send_global_target(sp)

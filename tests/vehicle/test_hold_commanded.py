@@ -109,15 +109,29 @@ LENGTH_TOL = 0.2
 """Its length against the commanded one."""
 VELOCITY_SETTLE_S = 3.0
 """After the velocity's end: the hold catches up with the end of the moving target."""
+PX4_WANDER_5S = 0.4
+"""How far PX4's horizontal estimate error moves within 5 s (the leg and its settle), p90 of
+both in-flight recordings (0.39 and 0.43 m; median 0.21-0.23 m): no client can hold the truth
+tighter over that window, so on PX4 the truth gets this on top of the issue's tolerances
+(the recording wins), and the issue's own tolerances judge the estimate, as a user sees it."""
 
 
-async def _velocity_leg(v: Any, drone: VehicleDrone) -> tuple[float, float]:
-    """``move_velocity(vx=0.5, WORLD, 2 s)`` at once: (along, cross) on the truth (m)."""
-    x0, y0, _ = enu(v)
+def _xy(p: Any) -> tuple[float, float]:
+    return float(p.x), float(p.y)
+
+
+async def _velocity_leg(v: Any, drone: VehicleDrone) -> dict[str, tuple[float, float]]:
+    """``move_velocity(vx=0.5, WORLD, 2 s)`` at once: (east, north) moved, truth and estimate."""
+    t0, e0 = enu(v)[:2], drone.local_pose.value
+    assert e0 is not None
     await drone.move_velocity(vx=0.5, reference=MoveReference.WORLD, duration=2.0)
     await anyio.sleep(VELOCITY_SETTLE_S)
-    x1, y1, _ = enu(v)
-    return x1 - x0, y1 - y0
+    t1, e1 = enu(v)[:2], drone.local_pose.value
+    assert e1 is not None
+    return {
+        "truth": (t1[0] - t0[0], t1[1] - t0[1]),
+        "estimate": (e1.x - e0.x, e1.y - e0.y),
+    }
 
 
 @pytest.mark.parametrize("transport", TRANSPORTS)
@@ -125,7 +139,7 @@ async def _velocity_leg(v: Any, drone: VehicleDrone) -> tuple[float, float]:
 async def test_move_velocity_after_move_to_flies_its_line(firmware: str, transport: str) -> None:
     """Real ArduPilot SITL: a ``move_to`` returned at 0.78 m/s and the 2 s east velocity after
     it drifted 0.47 m sideways; real PX4 moved 0.13 m *west* and 0.90 m south. Here the two
-    sequences of the issue, judged on the simulator's truth."""
+    sequences of the issue: 1.0 m east within 0.2 m, within 0.15 m of the line."""
     async with flight(firmware, transport=transport, sim_kwargs={"seed": 7}) as (_s, v, drone):
         assert await drone.takeoff(2.0)
         legs = []
@@ -134,9 +148,16 @@ async def test_move_velocity_after_move_to_flies_its_line(firmware: str, transpo
         await drone.move_to(x=0.0, y=0.0, reference=MoveReference.TAKEOFF)
         legs.append(await _velocity_leg(v, drone))
         assert await drone.land()
-    report = "; ".join(f"east {a:+.2f} m, north {c:+.2f} m" for a, c in legs)
+    report = "; ".join(
+        ", ".join(f"{k} east {a:+.2f} north {c:+.2f}" for k, (a, c) in leg.items()) for leg in legs
+    )
     print(f"{firmware}/{transport}: {report}")  # the figures, for -s
-    for along, cross in legs:
+    truth_extra = PX4_WANDER_5S if firmware == "px4" else 0.0
+    for leg in legs:
+        along, cross = leg["truth"]
+        assert abs(cross) <= LINE_TOL + truth_extra, report
+        assert abs(along - 1.0) <= LENGTH_TOL + truth_extra, report
+        along, cross = leg["estimate"]
         assert abs(cross) <= LINE_TOL, report
         assert abs(along - 1.0) <= LENGTH_TOL, report
 
