@@ -46,6 +46,7 @@ MIXED = 0x0DE3  # z as a position, north/east as velocities (the recorder's px4m
 TODAY = PX4_SIH.without_inflight_error()  # the in-flight error's size before issue #22
 FACTOR = 2.0
 SEEDS = (0, 1, 2)
+SDK_SEEDS = (3, 4, 5)  # other draws than run 1's: the error processes do not depend on the path
 TODAY_SEEDS = (0, 1)  # the negative replays miss by a factor of 3-5: fewer flights suffice
 Row = dict[str, float | str]
 
@@ -333,7 +334,9 @@ def sdk_recorded() -> dict[str, float]:
     return error_stats(in_flight(load(SDK), SDK_JUDGED))
 
 
-def _sdk_stats(model: EstimatorModel | None, seeds: tuple[int, ...] = SEEDS) -> dict[str, float]:
+def _sdk_stats(
+    model: EstimatorModel | None, seeds: tuple[int, ...] = SDK_SEEDS
+) -> dict[str, float]:
     return pooled([error_stats(in_flight(fly_sdk_profile(s, model), SDK_JUDGED)) for s in seeds])
 
 
@@ -351,7 +354,7 @@ def test_sdk_mission_estimate_error_replays(sdk_recorded: dict) -> None:
 
 
 def test_sdk_mission_replay_fails_with_todays_inflight_error(sdk_recorded: dict) -> None:
-    bad = mismatches(_sdk_stats(TODAY, TODAY_SEEDS), sdk_recorded, ERROR_KEYS)
+    bad = mismatches(_sdk_stats(TODAY, SDK_SEEDS[:2]), sdk_recorded, ERROR_KEYS)
     failed = {b.split(":")[0] for b in bad}
     assert {"v_spread", "v_sd", "h_max"} <= failed, bad
 
