@@ -22,7 +22,7 @@ from typing import Self
 
 __all__ = ["SimProcess"]
 
-_ENDPOINT = re.compile(r"(tcp:127\.0\.0\.1:\d+)|pymavlink (udpout:127\.0\.0\.1:\d+)")
+_ENDPOINT = re.compile(r"(tcp:127\.0\.0\.1:\d+)|connect with udpout://(127\.0\.0\.1:\d+)")
 
 
 class SimProcess:
@@ -63,7 +63,7 @@ class SimProcess:
             seen.append(line.rstrip())
             m = _ENDPOINT.search(line)
             if m:
-                self.urls.append(m.group(1) or m.group(2))
+                self.urls.append(m.group(1) or f"udpout:{m.group(2)}")
         if len(self.urls) < self.count:
             self.stop()
             raise RuntimeError(

@@ -69,7 +69,11 @@ async def test_two_vehicles_on_one_domain_fly_concurrently() -> None:
                 assert drone.transport.system_id == v.sysid  # its own namespace, not the other
                 assert await drone.takeoff(1.5 + 0.7 * i)
                 assert await drone.move_to(x=1.0)
-                results[i] = enu(v)
+                # judged by the estimate: in flight PX4's is off the truth by up to 0.9 m
+                # vertically (px4-sih-1.16/altitude-in-flight.md)
+                p, tk = drone.local_pose.value, drone.takeoff_pose
+                assert p is not None and tk is not None
+                results[i] = (p.x, p.y, p.z - tk.local.z)
                 assert await drone.land()
 
         async with anyio.create_task_group() as tg:
