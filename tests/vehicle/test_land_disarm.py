@@ -54,14 +54,14 @@ async def test_takeoff_after_a_script_left_the_vehicle_in_land() -> None:
 async def test_takeoff_rearms_a_vehicle_armed_on_the_ground(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    # DISARM_DELAY 3 s, a 2 s spin-up: the auto-disarm of an arm 1.5 s old would fire
-    # between the (no-op) arm and NAV_TAKEOFF
+    # DISARM_DELAY 5 s, a 2 s spin-up: the auto-disarm of an arm 3.5 s old would fire
+    # between the (no-op) arm and NAV_TAKEOFF; a fresh arm leaves 3 s to spare
     async with flight("ardupilot", sequencer_constants={"_SPIN_UP_DELAY": 2.0}) as (
         _sim,
         v,
         drone,
     ):
-        await drone.params.set("DISARM_DELAY", 3)
+        await drone.params.set("DISARM_DELAY", 5)
         with anyio.fail_after(20):
             while True:  # armable once the EKF has a position
                 try:
@@ -70,7 +70,8 @@ async def test_takeoff_rearms_a_vehicle_armed_on_the_ground(
                 except Exception:
                     await anyio.sleep(0.5)
         assert v.armed and v.landed
-        await anyio.sleep(1.5)
+        await anyio.sleep(3.5)
+        assert drone.is_armed and v.armed
         with caplog.at_level(logging.INFO, logger="nectar_async"):
             assert await drone.takeoff(1.5, max_retries=0)
         assert "disarming first" in caplog.text
