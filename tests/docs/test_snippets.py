@@ -203,7 +203,20 @@ async def run_snippet(snippet: Snippet, docs_dir: Path = DOCS) -> dict[str, Any]
 _ALL = collect_snippets(DOCS) if DOCS.is_dir() else []
 
 
-@pytest.mark.parametrize("snippet", [s for s in _ALL if not s.skip], ids=lambda s: s.id)
+def _opens_sockets(s: Snippet) -> bool:
+    """A snippet that starts a simulator or opens a link (real sockets, real time)."""
+    return s.uses_simulator() or any(w in s.code for w in ("Simulator(", "connect(", "socket"))
+
+
+@pytest.mark.parametrize(
+    "snippet",
+    [
+        pytest.param(s, marks=[pytest.mark.flight] if _opens_sockets(s) else [])
+        for s in _ALL
+        if not s.skip
+    ],
+    ids=lambda s: s.id,
+)
 async def test_docs_snippet(snippet: Snippet) -> None:
     await run_snippet(snippet)
 

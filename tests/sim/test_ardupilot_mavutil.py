@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import math
 
+import pytest
 from simhelpers import FAST, Client, run_client
 
 from nectar_async.sim import Simulator
+
+pytestmark = [pytest.mark.flight]
 
 
 def _mavutil_flight(url: str) -> dict[str, object]:

@@ -8,9 +8,12 @@ from __future__ import annotations
 import math
 import time
 
+import pytest
 from simhelpers import FAST, Client, ap_takeoff, run_client
 
 from nectar_async.sim import Simulator
+
+pytestmark = [pytest.mark.flight]
 
 # fast landing for tests: LAND_SPEED 50 cm/s is the recorded default
 FAST_LAND = {"LAND_SPEED": 150}

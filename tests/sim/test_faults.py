@@ -63,6 +63,7 @@ def _link_faults(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped-d
     return r
 
 
+@pytest.mark.flight
 async def test_link_faults_loss_latency_outage_refusal() -> None:
     async with Simulator(firmware="ardupilot", tcp_base_port=0, seed=3, **FAST) as sim:
         v = sim.vehicles[0]
@@ -115,6 +116,7 @@ def _reboot(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped-def]
     return r
 
 
+@pytest.mark.flight
 async def test_reboot_drops_tcp_and_keeps_params() -> None:
     async with Simulator(firmware="ardupilot", tcp_base_port=0, boot_time=1.5, ekf_time=2) as sim:
         v = sim.vehicles[0]

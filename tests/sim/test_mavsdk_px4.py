@@ -21,6 +21,8 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 
+pytestmark = [pytest.mark.flight]
+
 
 async def _until(coro_fn, pred, timeout: float, poll: float = 0.1):  # type: ignore[no-untyped-def]
     async with asyncio.timeout(timeout):

@@ -9,6 +9,7 @@ import math
 import threading
 import time
 
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 from simharness import Harness
 from simhelpers import FAST, Client, free_udp_port, run_client
@@ -95,6 +96,7 @@ def _defaults_and_refusals(url: str) -> dict[str, object]:
     return r
 
 
+@pytest.mark.flight
 async def test_default_streams_and_refusals() -> None:
     sim, url = px4_sim(ekf_time=2.5)
     async with sim:
@@ -163,6 +165,7 @@ def _offboard_loss(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped
     return r
 
 
+@pytest.mark.flight
 async def test_offboard_loss_failsafe_lands() -> None:
     sim, url = px4_sim()
     async with sim:
@@ -216,6 +219,7 @@ def _takeoff_land_offboard_in_air(url: str, v) -> dict[str, object]:  # type: ig
     return r
 
 
+@pytest.mark.flight
 async def test_takeoff_land_and_offboard_switch_in_air() -> None:
     sim, url = px4_sim()
     async with sim:
@@ -261,6 +265,7 @@ def _rtl(url: str, v) -> dict[str, object]:  # type: ignore[no-untyped-def]
     return r
 
 
+@pytest.mark.flight
 async def test_rtl_return_alt_and_land() -> None:
     sim, url = px4_sim(param_overrides={"MPC_LAND_SPEED": 1.5})
     async with sim:

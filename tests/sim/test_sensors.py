@@ -122,6 +122,7 @@ def test_cli_parser_and_simulator_config() -> None:
     assert ideal.vehicles[0].opts.ideal and ideal.vehicles[0].ap.est_err.model.is_ideal
 
 
+@pytest.mark.flight
 async def test_cli_main_runs_and_prints_endpoints(capsys: pytest.CaptureFixture[str]) -> None:
     port = free_udp_port()
     argv = ["--firmware", "px4", "--udp-local", "0", "--udp-remote", str(port), "--duration", "0.3"]

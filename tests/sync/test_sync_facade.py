@@ -85,6 +85,7 @@ def test_connect_takes_the_async_arguments() -> None:
         sync.connect("tcp:127.0.0.1:5760", no_such_option=1)
 
 
+@pytest.mark.flight
 def test_connect_failure_raises_and_releases_the_thread() -> None:
     runtime = sync.SyncRuntime()
     with (
@@ -237,6 +238,7 @@ def test_two_sync_drones_share_one_thread(sim_thread: StartSim) -> None:
         assert not shared.running and _loop_threads() == []  # the thread went away
 
 
+@pytest.mark.flight
 def test_connect_all_gives_sync_drones_on_one_link(sim_thread: StartSim) -> None:
     st = sim_thread("ardupilot", count=2, shared_port=True)
     (url,) = set(st.urls)  # one port for both vehicles

@@ -55,6 +55,7 @@ def _mypy(tmp_path: Path, source: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(600)
 def test_mypy_reports_a_wrong_argument_type_to_a_sync_drone_method(tmp_path: Path) -> None:
     bad = _mypy(

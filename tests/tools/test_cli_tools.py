@@ -36,6 +36,7 @@ StartSim = Callable[..., Any]  # conftest.SimThread factory
 # --------------------------------------------------------------------------- params
 
 
+@pytest.mark.flight
 def test_params_list_get_set(sim_thread: StartSim, capsys: pytest.CaptureFixture[str]) -> None:
     (url,) = sim_thread("ardupilot").urls
     assert params.main([url, "--list", "--match", "disarm*", "--timeout", "10"]) == 0
@@ -50,6 +51,7 @@ def test_params_list_get_set(sim_thread: StartSim, capsys: pytest.CaptureFixture
     assert out.splitlines() == ["RTL_ALT\t2000", "RTL_ALT\t2000"]
 
 
+@pytest.mark.flight
 def test_params_unknown_name_fails_clearly(
     sim_thread: StartSim, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -58,6 +60,7 @@ def test_params_unknown_name_fails_clearly(
     assert "cannot read NO_SUCH_PARAM" in capsys.readouterr().err
 
 
+@pytest.mark.flight
 def test_params_px4_get(sim_thread: StartSim, capsys: pytest.CaptureFixture[str]) -> None:
     (url,) = sim_thread("px4").urls
     assert params.main([url, "--get", "MPC_XY_CRUISE"]) == 0
@@ -65,6 +68,7 @@ def test_params_px4_get(sim_thread: StartSim, capsys: pytest.CaptureFixture[str]
     assert name == "MPC_XY_CRUISE" and float(value) > 0
 
 
+@pytest.mark.flight
 def test_params_no_heartbeat(capsys: pytest.CaptureFixture[str]) -> None:
     # a UDP port nobody sends to: nothing answers
     assert params.main(["udpin://127.0.0.1:0", "--get", "X", "--timeout", "0.5"]) == 1
@@ -106,6 +110,7 @@ def test_format_value() -> None:
 # --------------------------------------------------------------------------- telemetry
 
 
+@pytest.mark.flight
 def test_telemetry_once_two_vehicles(
     sim_thread: StartSim, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -123,6 +128,7 @@ def test_telemetry_once_two_vehicles(
     assert "link stats    rx " in out
 
 
+@pytest.mark.flight
 def test_telemetry_live_refresh_for_a_duration(sim_thread: StartSim) -> None:
     (url,) = sim_thread("px4").urls
 
@@ -144,6 +150,7 @@ def test_telemetry_live_refresh_for_a_duration(sim_thread: StartSim) -> None:
     assert "PX4" in text
 
 
+@pytest.mark.flight
 def test_telemetry_no_heartbeat(capsys: pytest.CaptureFixture[str]) -> None:
     assert telemetry_view.main(["udpin://127.0.0.1:0", "--once", "--timeout", "0.5"]) == 1
     assert "no heartbeat" in capsys.readouterr().err

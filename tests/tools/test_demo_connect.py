@@ -61,6 +61,7 @@ def test_demo_flies_the_vehicle_at_the_url(tmp_path: Path) -> None:
     assert "Traceback" not in res.stderr
 
 
+@pytest.mark.flight
 def test_refuses_to_arm_without_yes_when_stdin_is_not_a_terminal() -> None:
     res = _demo("--connect", f"tcp:127.0.0.1:{_closed_port()}")
     assert res.returncode == 1
@@ -69,6 +70,7 @@ def test_refuses_to_arm_without_yes_when_stdin_is_not_a_terminal() -> None:
     assert "Traceback" not in res.stderr
 
 
+@pytest.mark.flight
 @pytest.mark.skipif(sys.platform == "win32", reason="needs a POSIX pseudo-terminal")
 def test_on_a_real_terminal_an_answer_other_than_yes_arms_nothing() -> None:
     import os
@@ -93,6 +95,7 @@ def test_on_a_real_terminal_an_answer_other_than_yes_arms_nothing() -> None:
     assert "not confirmed, nothing was armed" in err
 
 
+@pytest.mark.flight
 def test_a_malformed_url_is_a_usage_error() -> None:
     res = _demo("--connect", "tcp://127.0.0.1", "--yes")
     assert res.returncode == 2
@@ -102,6 +105,7 @@ def test_a_malformed_url_is_a_usage_error() -> None:
     assert not res.stdout
 
 
+@pytest.mark.flight
 def test_no_vehicle_at_the_url_is_one_clear_line() -> None:
     res = _demo("--connect", f"tcp:127.0.0.1:{_closed_port()}", "--yes", "--timeout", "1")
     assert res.returncode == 1

@@ -15,6 +15,8 @@ from nectar_async import connect
 from nectar_async.errors import ParameterError
 from nectar_async.tools import params
 
+pytestmark = [pytest.mark.flight]
+
 StartSim = Callable[..., Any]  # conftest.SimThread factory
 
 

@@ -36,6 +36,7 @@ def test_the_simulator_prints_the_canonical_px4_string() -> None:
     assert not any("pymavlink" in line or "udpin:127.0.0.1" in line for line in lines), lines
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 async def test_connect_all_names_the_shared_port_option() -> None:
     async with Simulator(firmware="ardupilot", count=2, tcp_base_port=0, boot_time=0.2) as sim:

@@ -40,6 +40,8 @@ from nectar_async.types import (
     Vec3,
 )
 
+pytestmark = [pytest.mark.flight]
+
 SIM_FAST: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
 
 

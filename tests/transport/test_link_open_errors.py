@@ -30,6 +30,7 @@ def _closed_tcp_port() -> int:
         return int(s.getsockname()[1])  # closed again when the block ends: refused
 
 
+@pytest.mark.flight
 async def test_a_udp_port_in_use_names_the_port_and_who_holds_it() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
         holder.bind(("127.0.0.1", 0))
@@ -62,6 +63,7 @@ async def test_a_missing_serial_device_is_device_not_found() -> None:
     assert "plugged in" in str(info.value)
 
 
+@pytest.mark.flight
 async def test_a_refused_tcp_port_says_connection_refused_and_keeps_trying() -> None:
     port = _closed_tcp_port()
     started = time.monotonic()
@@ -76,6 +78,7 @@ async def test_a_refused_tcp_port_says_connection_refused_and_keeps_trying() -> 
     assert int(str(err).split("(")[1].split()[0]) >= 3  # several fast attempts
 
 
+@pytest.mark.flight
 async def test_a_tcp_vehicle_that_starts_late_is_still_found() -> None:
     """Retrying inside the timeout: a simulator started a second after connect() is found."""
     from nectar_async.sim import Simulator
@@ -96,6 +99,7 @@ async def test_a_tcp_vehicle_that_starts_late_is_still_found() -> None:
         done.set()
 
 
+@pytest.mark.flight
 async def test_connect_all_refused_and_every_link_error_is_a_not_connected_error() -> None:
     port = _closed_tcp_port()
     with pytest.raises(LinkRefusedError):

@@ -19,6 +19,8 @@ from nectar_async.transport.mavlink.link import (
 
 from .mavwire import Wire, heartbeat
 
+pytestmark = [pytest.mark.flight]
+
 HB = Wire(1, 1).pack(heartbeat())
 
 

@@ -234,6 +234,7 @@ def test_clear_error_without_mavros_msgs(monkeypatch: pytest.MonkeyPatch) -> Non
         MavrosTransport("mavros:///mavros?domain=150")
 
 
+@pytest.mark.flight
 def test_the_package_imports_no_ros_module() -> None:
     import subprocess
 
@@ -261,6 +262,7 @@ async def _names(node: Any, want_topics: set[str], want_srvs: set[str]) -> tuple
         await asyncio.sleep(0.1)
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(90)
 async def test_personality_and_transport_speak_mavros_names() -> None:
     """A plain rclpy node sees MAVROS's topic and service names and types; what the
@@ -367,6 +369,7 @@ async def test_personality_and_transport_speak_mavros_names() -> None:
         assert m.get_srcComponent() == 191
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 async def test_sim_cli_serves_a_mavros_node() -> None:
     """``nectar-async sim --mavros``: the simulator answers as a MAVROS node."""

@@ -314,6 +314,7 @@ def test_conversions_ned_to_enu_and_back() -> None:
 # ---------------------------------------------------------------- on the domain
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 async def test_declared_gaps_raise_before_anything_is_sent() -> None:
     d = dds_domain()
@@ -350,6 +351,7 @@ async def test_declared_gaps_raise_before_anything_is_sent() -> None:
         )  # fmt: skip
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 async def test_commands_acks_retries_and_refusals() -> None:
     """A command is re-sent until its ack arrives (an ack lost on the way counts as no
@@ -383,6 +385,7 @@ async def test_commands_acks_retries_and_refusals() -> None:
         assert v.mode == "AUTO.LOITER"
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 async def test_ekf_origin_indoors() -> None:
     """Without GPS the EKF origin comes from the user (PX4 acks none of it): confirmed by
@@ -415,6 +418,7 @@ def test_the_sim_cli_serves_dds() -> None:
     assert main(["--firmware", "ardupilot", "--dds"]) == 2  # PX4 only, refused up front
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(30)
 async def test_nobody_on_the_domain_is_a_clear_timeout() -> None:
     from nectar_async import connect
@@ -435,6 +439,7 @@ async def test_nobody_on_the_domain_is_a_clear_timeout() -> None:
             pass
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 async def test_connect_timeout_names_what_dds_waited_for() -> None:
     """Nothing on the domain: connect() says which topic it waited for (not MAVLink)."""
@@ -458,6 +463,7 @@ def _dds_sim(d: int, **kwargs: Any) -> Simulator:
                      udp_remote_base_port=None, **SIM_FAST, **kwargs)  # fmt: skip
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("px4_version", ["1.15", "1.16", "main"])
 async def test_the_message_set_is_discovered_from_the_vehicle_topics(px4_version: str) -> None:
@@ -490,6 +496,7 @@ async def test_the_message_set_is_discovered_from_the_vehicle_topics(px4_version
         assert t.silent_topics() == []
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 async def test_an_unsupported_message_set_fails_connect_naming_the_topic() -> None:
     """A vehicle publishing home_position in a version without a type here (a future
@@ -514,6 +521,7 @@ async def test_an_unsupported_message_set_fails_connect_naming_the_topic() -> No
     assert info.value.supported == {"home_position": (0, 1)}
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 async def test_a_command_topic_in_an_unknown_version_fails_too() -> None:
     d = dds_domain()
@@ -525,6 +533,7 @@ async def test_a_command_topic_in_an_unknown_version_fails_too() -> None:
             await t.wait_heartbeat(2.0)
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 async def test_a_pinned_set_is_used_as_is_and_a_mismatch_is_named() -> None:
     d = dds_domain()
@@ -541,6 +550,7 @@ async def test_a_pinned_set_is_used_as_is_and_a_mismatch_is_named() -> None:
         assert "the pinned set 1.16 uses home_position." in text and "drop px4=" in text, text
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 async def test_a_topic_that_never_arrives_is_named(
     caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
@@ -564,6 +574,7 @@ async def test_a_topic_that_never_arrives_is_named(
         assert "battery_status_v9" in caplog.text and "v0, v1" in caplog.text
 
 
+@pytest.mark.flight
 @pytest.mark.timeout(60)
 async def test_arm_is_confirmed_by_a_status_newer_than_the_command(
     caplog: pytest.LogCaptureFixture,

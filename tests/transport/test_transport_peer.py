@@ -21,6 +21,8 @@ from nectar_async.types import GlobalTarget, LocalPose, LocalTarget, TargetFrame
 
 from .mavwire import UdpAutopilot
 
+pytestmark = [pytest.mark.flight]
+
 KEY = hashlib.sha256(b"nectar test key").digest()
 QUIET = {name: None for name in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
          "GPS_RAW_INT", "SYS_STATUS", "EXTENDED_SYS_STATE", "HOME_POSITION",

@@ -14,12 +14,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import nectar_async
 from nectar_async import log_to_console
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.flight
 def test_importing_the_library_installs_no_handler() -> None:
     code = (
         "import logging, nectar_async\n"

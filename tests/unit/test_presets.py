@@ -186,6 +186,7 @@ def test_sim_presets_converge_without_oscillation(fw: str, name: str) -> None:
 # ----------------------------------------------------------------------------- wheel
 
 
+@pytest.mark.flight
 def test_wheel_ships_presets(tmp_path: Path) -> None:
     hatch_wheel = pytest.importorskip("hatchling.builders.wheel")
     src = tmp_path / "src"

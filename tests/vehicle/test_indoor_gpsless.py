@@ -11,6 +11,8 @@ from nectar_async.types import GpsFix, LocalPose, MoveReference, Vec3
 
 from .flight_helpers import flight
 
+pytestmark = [pytest.mark.flight]
+
 FEED_HZ = 30.0
 
 

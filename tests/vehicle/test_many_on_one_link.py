@@ -87,6 +87,7 @@ async def test_three_vehicles_one_port_three_drones(fw: str) -> None:
             assert all(v.position[2] < 0.3 for v in sim.vehicles)
 
 
+@pytest.mark.flight
 async def test_connect_all_names_what_it_found_when_vehicles_are_missing() -> None:
     async with _shared("px4", 2) as sim:
         url = sim.vehicles[0].connection_string

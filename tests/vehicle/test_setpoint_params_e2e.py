@@ -6,6 +6,8 @@ import pytest
 
 from .flight_helpers import flight
 
+pytestmark = [pytest.mark.flight]
+
 
 @pytest.mark.parametrize("legacy", [False, True], ids=["WP_SI", "WPNAV_cm"])
 async def test_ardupilot_setpoint_config_uses_the_reported_names(legacy: bool) -> None:

@@ -12,6 +12,8 @@ from nectar_async.transport.mavlink import signing_key_from_passphrase
 
 from .flight_helpers import FIRMWARES, simulator
 
+pytestmark = [pytest.mark.flight]
+
 KEY = signing_key_from_passphrase("nectar test passphrase")
 
 
