@@ -220,6 +220,7 @@ def test_feed_splits_garbage_and_signed_or_text_frames_like_pymavlink() -> None:
     rng = random.Random(3)
     enc = mavlink.MAVLink(None, 7, 1)
     frames = []
+    scalar = _scalar_classes()  # once: each call compiles a packer per class
     for k in range(300):
         kind = k % 6
         if kind == 0:
@@ -234,7 +235,7 @@ def test_feed_splits_garbage_and_signed_or_text_frames_like_pymavlink() -> None:
             enc.seq = (enc.seq + 1) % 256
             continue
         else:
-            msg = _random_message(rng.choice(_scalar_classes()), rng, False)
+            msg = _random_message(rng.choice(scalar), rng, False)
         frames.append(bytes(msg.pack(enc)))
         enc.seq = (enc.seq + 1) % 256
     stream = b"".join(frames)
