@@ -38,6 +38,7 @@ from nectar_async.vehicle.sequencer import AltitudeSample, mean_vertical_speed
 from .fake_transport import FakeTransport
 
 FAST = {"_SPIN_UP_DELAY": 0.1, "_SETTLE_WINDOW": 0.5, "_LAND_SETTLE_WINDOW": 0.5}
+# FakeTransport runs on the wall clock: the tests that fly it for seconds are marked flight
 
 
 @asynccontextmanager
@@ -120,6 +121,7 @@ def test_is_airborne_decision_tree(
     assert d.is_airborne is expected
 
 
+@pytest.mark.flight
 async def test_takeoff_move_land_ardupilot() -> None:
     async with flying() as (drone, t):
         assert await drone.takeoff(1.5)
@@ -139,6 +141,7 @@ async def test_takeoff_move_land_ardupilot() -> None:
         assert not drone.is_airborne
 
 
+@pytest.mark.flight
 async def test_yaw_first_then_translate() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -155,6 +158,7 @@ async def test_yaw_first_then_translate() -> None:
         assert any((v[2] or 0.0) > 0.0 for v in first)  # type: ignore[index]
 
 
+@pytest.mark.flight
 async def test_ground_guard_disables_z_but_moves_xy(caplog: pytest.LogCaptureFixture) -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -165,6 +169,7 @@ async def test_ground_guard_disables_z_but_moves_xy(caplog: pytest.LogCaptureFix
         assert t.pos.x == pytest.approx(1.0, abs=0.2)
 
 
+@pytest.mark.flight
 async def test_lidar_terrain_following() -> None:
     async with flying(terrain=0.6) as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -175,18 +180,21 @@ async def test_lidar_terrain_following() -> None:
         assert t.pos.z - 0.6 == pytest.approx(1.5, abs=0.2)
 
 
+@pytest.mark.flight
 async def test_takeoff_survives_rangefinder_spikes() -> None:
     async with flying(rangefinder_spikes=0.3) as (drone, t):
         assert await drone.takeoff(1.5, adjust_altitude=False)
         assert abs(t.pos.z - 1.5) < 0.5
 
 
+@pytest.mark.flight
 async def test_takeoff_retries_after_failed_liftoff() -> None:
     async with flying(fail_liftoffs=1) as (drone, t):
         assert await drone.takeoff(1.0, timeout=3.0, adjust_altitude=False)
         assert t.kinds().count("arm") == 2 and "disarm" in t.kinds()
 
 
+@pytest.mark.flight
 async def test_takeoff_climbs_while_no_heartbeat_since_the_arm() -> None:
     """Over a lossy link the heartbeats after an accepted arm can be lost for seconds: the
     latest state is still the disarmed one from before the arm. The climb goes on; it is
@@ -198,12 +206,14 @@ async def test_takeoff_climbs_while_no_heartbeat_since_the_arm() -> None:
         assert t.pos.z == pytest.approx(1.0, abs=0.2)
 
 
+@pytest.mark.flight
 async def test_takeoff_gives_up() -> None:
     async with flying(fail_liftoffs=5) as (drone, _t):
         with pytest.raises(TakeoffError, match="2 attempt"):
             await drone.takeoff(1.0, timeout=1.5, max_retries=1)
 
 
+@pytest.mark.flight
 async def test_cancel_move_holds_and_later_call_works() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -215,6 +225,7 @@ async def test_cancel_move_holds_and_later_call_works() -> None:
         assert await drone.move_to(x=-1.0)
 
 
+@pytest.mark.flight
 async def test_move_velocity_duration_then_hold() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -226,6 +237,7 @@ async def test_move_velocity_duration_then_hold() -> None:
         await drone.hold()
 
 
+@pytest.mark.flight
 async def test_position_methods_and_global() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(2.0, adjust_altitude=False)
@@ -245,6 +257,7 @@ async def test_position_methods_and_global() -> None:
         assert t.pos.x == pytest.approx(0.0, abs=0.35)
 
 
+@pytest.mark.flight
 async def test_unsupported_rows_raise_before_sending() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -268,6 +281,7 @@ async def test_not_armed_raises() -> None:
             await drone.move_to(x=1.0)
 
 
+@pytest.mark.flight
 async def test_rtl_navigate_and_native() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -282,6 +296,7 @@ async def test_rtl_navigate_and_native() -> None:
         assert ("mode", "RTL") in [(s.kind, s.value) for s in t.sent]
 
 
+@pytest.mark.flight
 async def test_px4_pump_streams_and_stops_with_context() -> None:
     t = FakeTransport(Firmware.PX4)
     async with t:
@@ -337,6 +352,7 @@ class _NoGlobalSetpoints(FakeTransport):
         )
 
 
+@pytest.mark.flight
 @pytest.mark.parametrize("fw", [Firmware.ARDUPILOT, Firmware.PX4])
 async def test_the_capability_matrix_reads_the_transport_declaration(fw: Firmware) -> None:
     t = _NoGlobalSetpoints(fw)
@@ -359,6 +375,7 @@ async def test_the_capability_matrix_reads_the_transport_declaration(fw: Firmwar
             assert not [s for s in t.sent[n:] if s.kind == "param"]
 
 
+@pytest.mark.flight
 async def test_motion_calls_return_true_or_raise_never_false() -> None:
     async with flying() as (drone, _t):
         assert await drone.takeoff(1.5) is True

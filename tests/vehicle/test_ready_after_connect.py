@@ -54,6 +54,7 @@ class _Silent(Topic[GeoPoint]):
         return None
 
 
+@pytest.mark.flight
 async def test_a_stream_that_never_arrives_is_named_and_is_not_a_link_error() -> None:
     t = FakeTransport(Firmware.ARDUPILOT)
     t.telemetry.gps = _Silent("gps")  # no GPS fix ever arrives; everything else does
