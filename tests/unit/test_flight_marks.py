@@ -12,6 +12,7 @@ the names below. Tests that the scan flags but that open nothing are listed in
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 TESTS = Path(__file__).resolve().parents[1]
@@ -131,6 +132,7 @@ def scan(path: Path) -> dict[str, set[str]]:
     return flagged
 
 
+@functools.cache  # one scan for both tests of the tree
 def _all_findings() -> dict[tuple[str, str], set[str]]:
     findings: dict[tuple[str, str], set[str]] = {}
     for path in sorted(TESTS.rglob("test_*.py")):
