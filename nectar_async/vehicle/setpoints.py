@@ -309,10 +309,12 @@ class EstimateTrim:
     -0.66..-0.03 m, up -0.40..+0.40 m around one setpoint, after 10 s of hold): the velocity
     loop works on a velocity estimate that disagrees with the position estimate by tenths of
     m/s. The trim adds ``gain`` × ∫(intended - estimate) to every local position target sent,
-    per axis, bounded by ``max_h`` / ``max_v``; it integrates only while the estimate is
-    within ``near`` of the intended position (not during a climb or a far move, no windup)
-    and is forgotten after ``stale`` seconds without a position target. The truth stays off
-    the estimate by the estimator's own error: that no client can remove.
+    per axis, bounded by ``max_h`` / ``max_v``. It integrates only on a *hold*: a target
+    without velocity, unchanged for ``settled`` seconds, with the estimate within ``near`` of
+    it and moving slower than ``rest_speed`` (no windup from the lag of a moving target, a
+    climb or an approach); it is forgotten after ``stale`` seconds without a position
+    target. The truth stays off the estimate by the estimator's own error: that no client
+    can remove.
     """
 
     def __init__(
@@ -322,10 +324,17 @@ class EstimateTrim:
         max_v: float = 0.4,
         near: float = 0.8,
         stale: float = 1.0,
+        settled: float = 1.0,
+        rest_speed: float = 0.25,
     ) -> None:
         self.gain, self.max_h, self.max_v, self.near, self.stale = gain, max_h, max_v, near, stale
+        self.settled, self.rest_speed = settled, rest_speed
         self.x = self.y = self.z = 0.0
         self._t = -math.inf
+        self._target: Vec3 | None = None
+        self._since = -math.inf
+        self._rest: tuple[float, Vec3] | None = None
+        self._still = False
 
     def apply(self, target: LocalTarget, pose: LocalPose | None, now: float) -> LocalTarget:
         """``target`` trimmed (an intended position in, the position to send out)."""
@@ -334,7 +343,19 @@ class EstimateTrim:
         if dt > self.stale:
             self.x = self.y = self.z = 0.0
             dt = 0.0
+        here = target.position
+        last = self._target
+        if last is None or (here - last).norm() > 0.01 or target.velocity is not None:
+            self._since = now  # a new or moving target: not a hold (yet)
+        self._target = here
         if pose is not None:
+            rest = self._rest
+            if rest is None or now - rest[0] >= 0.5:
+                if rest is not None:
+                    moved = (pose.position - rest[1]).norm() / (now - rest[0])
+                    self._still = moved <= self.rest_speed
+                self._rest = (now, pose.position)
+        if pose is not None and self._still and now - self._since >= self.settled:
             ex, ey, ez = target.x - pose.x, target.y - pose.y, target.z - pose.z
             if math.sqrt(ex * ex + ey * ey + ez * ez) <= self.near:
                 k = self.gain * min(dt, 0.2)

@@ -37,7 +37,10 @@ STEPS: list[tuple[str, Step]] = [
     ("land", lambda d: d.land()),
 ]
 ROUNDS = 8
-HOLD_TOL = 0.4  # m over 2 s, after 1.5 s to brake
+HOLD_TOL = 0.4  # m over 2 s, after 1.5 s to brake, judged on the estimate
+TRUTH_EXTRA = {"ardupilot": 0.0, "px4": 0.5}
+"""On the truth, on top: how far PX4's in-flight estimate error moves within 2 s (up to
+0.39-0.48 m in the two in-flight recordings, px4-sih-1.16/altitude-in-flight.md)."""
 
 
 @pytest.mark.parametrize("firmware", FIRMWARES)
@@ -58,10 +61,14 @@ async def test_random_cancellation_always_leaves_a_hold(firmware: str) -> None:
                 continue
             cancelled.append(f"{name} after {delay:.2f} s")
             await anyio.sleep(1.5)  # brake
-            p0 = enu(v)
+            p0, e0 = enu(v), drone.local_pose.value
             await anyio.sleep(2.0)
-            moved = math.dist(enu(v), p0)
-            assert moved < HOLD_TOL, f"{name} cancelled after {delay:.2f} s: drifted {moved:.2f} m"
+            moved, e1 = math.dist(enu(v), p0), drone.local_pose.value
+            assert e0 is not None and e1 is not None
+            est = (e1.position - e0.position).norm()
+            what = f"{name} cancelled after {delay:.2f} s: drifted {moved:.2f} m ({est:.2f} m est.)"
+            assert est < HOLD_TOL, what
+            assert moved < HOLD_TOL + TRUTH_EXTRA[firmware], what
             assert drone.mode == control_mode, f"{name}: mode {drone.mode} after the cancel"
             assert drone.is_armed
             if enu(v)[2] < 1.0:  # a cancelled landing: climb back before the next round
