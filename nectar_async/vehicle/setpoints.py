@@ -24,6 +24,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import anyio
 
@@ -381,16 +382,8 @@ class OffboardChannel(SetpointChannel):
 
     keeps_last = True
 
-    def __init__(
-        self,
-        transport: VehicleTransport,
-        clock: Clock,
-        pose: Callable[[], LocalPose | None],
-        *,
-        tuning: HoldTuning | None = None,
-        rate_hz: float = 20.0,
-    ) -> None:
-        super().__init__(transport, clock, pose, tuning=tuning, rate_hz=rate_hz)
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
         self._moving = MovingTarget()
         self.trim = EstimateTrim()
 
