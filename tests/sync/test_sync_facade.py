@@ -204,10 +204,7 @@ def test_ctrl_c_during_motion_leaves_the_vehicle_holding(sim_thread: StartSim) -
         pose = drone.local_pose.get()
         moved = pose.position - before
         speed = Vec3(moved.x, moved.y, 0.0).norm() / 0.5
-        # judged on the reported (EKF) velocity: on PX4 it is off the truth by the velocity-
-        # estimate error even when the vehicle holds (recorded up to ~0.35 m/s in a position
-        # hold, data/px4-sih-1.16/altitude-in-flight.md), so 0.3 m/s is not a "moving" limit
-        assert speed < 0.5, f"still moving at {speed:.2f} m/s after Ctrl-C"
+        assert speed < 0.3, f"still moving at {speed:.2f} m/s after Ctrl-C"
         here = pose.position
         time.sleep(1.0)
         drift = (drone.local_pose.get().position - here).norm()
