@@ -107,17 +107,14 @@ LINE_TOL = 0.15
 """Cross-track of a ``move_velocity`` that follows a ``move_to`` (the issue's tolerance)."""
 LENGTH_TOL = 0.2
 """Its length against the commanded one."""
-VELOCITY_SETTLE_S = 3.0
-"""After the velocity's end: the hold catches up with the end of the moving target."""
-PX4_WANDER_5S = 0.4
-"""How far PX4's horizontal estimate error moves within 5 s (the leg and its settle), p90 of
-both in-flight recordings (0.39 and 0.43 m; median 0.21-0.23 m): no client can hold the truth
+VELOCITY_SETTLE_S = 5.0
+"""After the velocity's end: the hold catches up with the end of the moving target (on PX4
+the estimate trim needs a few seconds to take out PX4's own hold error)."""
+PX4_WANDER_7S = 0.5
+"""How far PX4's horizontal estimate error moves within 7 s (the leg and its settle), p90 of
+both in-flight recordings (0.46 and 0.45 m; median 0.23-0.28 m): no client can hold the truth
 tighter over that window, so on PX4 the truth gets this on top of the issue's tolerances
 (the recording wins), and the issue's own tolerances judge the estimate, as a user sees it."""
-
-
-def _xy(p: Any) -> tuple[float, float]:
-    return float(p.x), float(p.y)
 
 
 async def _velocity_leg(v: Any, drone: VehicleDrone) -> dict[str, tuple[float, float]]:
@@ -155,7 +152,7 @@ async def test_move_velocity_after_move_to_flies_its_line(firmware: str, transpo
         ", ".join(f"{k} east {a:+.2f} north {c:+.2f}" for k, (a, c) in leg.items()) for leg in legs
     )
     print(f"{firmware}/{transport}: {report}")  # the figures, for -s
-    truth_extra = PX4_WANDER_5S if firmware == "px4" else 0.0
+    truth_extra = PX4_WANDER_7S if firmware == "px4" else 0.0
     for leg in legs:
         along, cross = leg["truth"]
         assert abs(cross) <= LINE_TOL + truth_extra, report
