@@ -153,7 +153,7 @@ async def run(
     transport = open_transport(url)
     async with transport:
         try:
-            await transport.wait_heartbeat(timeout)
+            await transport.wait_connected(timeout)
         except NotConnectedError:
             stderr.write(f"nectar-async params: no heartbeat from {url} within {timeout:g} s\n")
             return 1

@@ -210,7 +210,7 @@ async def run(
 
         async def _wait(t: VehicleTransport) -> None:
             try:
-                await t.wait_heartbeat(timeout)
+                await t.wait_connected(timeout)
             except NotConnectedError:
                 missing.append(t.url)
 

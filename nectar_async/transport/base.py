@@ -316,7 +316,7 @@ class VehicleTransport(ABC):
         """System id of the autopilot this transport is bound to (None until known)."""
 
     @abstractmethod
-    async def wait_heartbeat(self, timeout: float) -> VehicleState:
+    async def wait_connected(self, timeout: float) -> VehicleState:
         """Wait for a live autopilot heartbeat; ``NotConnectedError`` on timeout."""
 
     @abstractmethod
@@ -399,7 +399,7 @@ class VehicleTransport(ABC):
         name or a non-finite rate."""
 
     @abstractmethod
-    async def set_gps_global_origin(
+    async def set_origin(
         self, latitude: float, longitude: float, altitude_amsl: float
     ) -> None:
         """Set the EKF origin (indoor flight without GPS)."""

@@ -157,4 +157,4 @@ class ArduPilotDrone(VehicleDrone):
             pass
         lat, lon, alt = self.ekf_origin
         logger.info("no EKF origin reported: setting it to %.7f, %.7f, %.1f m", lat, lon, alt)
-        await self._transport.set_gps_global_origin(lat, lon, alt)
+        await self._transport.set_origin(lat, lon, alt)

@@ -159,7 +159,7 @@ class Connection:
         self._transport = transport
         try:
             try:
-                state = await transport.wait_heartbeat(self._timeout)
+                state = await transport.wait_connected(self._timeout)
             except MessageSetError:
                 raise  # heard, but in message versions without types here: it says which
             except (TimeoutError, NotConnectedError) as exc:

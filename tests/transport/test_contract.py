@@ -122,7 +122,7 @@ async def opened(kind: str, fw: str) -> AsyncIterator[tuple[Any, VehicleTranspor
         v = sim.vehicles[0]
         transport = TRANSPORTS[kind](v, fw)
         async with transport:
-            await transport.wait_heartbeat(15.0)
+            await transport.wait_connected(15.0)
             yield v, transport
 
 

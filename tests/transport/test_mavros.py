@@ -336,7 +336,7 @@ async def test_personality_and_transport_speak_mavros_names() -> None:
                 probe.subscribe(PositionTarget, f"{ns}/setpoint_raw/local",
                                 qos_profile_sensor_data, seen.put_nowait)  # fmt: skip
                 async with MavrosTransport(mavros_url(ns, domain)) as t:
-                    await t.wait_heartbeat(15.0)
+                    await t.wait_connected(15.0)
                     with pytest.raises(ValueError):
                         await t.send_velocity_target(Vec3(math.inf, 0, 0), TargetFrame.LOCAL)
 
@@ -386,7 +386,7 @@ async def test_sim_cli_serves_a_mavros_node() -> None:
         from nectar_async.transport.mavros import MavrosTransport
 
         async with MavrosTransport(f"mavros:///mavros?domain={domain}") as t:
-            state = await t.wait_heartbeat(15.0)
+            state = await t.wait_connected(15.0)
         assert state.connected and state.firmware is Firmware.PX4
     finally:
         serve.cancel()

@@ -69,7 +69,7 @@ async def session(
     async with Simulator(firmware=firmware, **_ports(firmware), **{**FAST, **opts}) as sim:
         v = sim.vehicles[0]
         async with MavsdkTransport("mavsdk:" + v.mavsdk_address, **(transport_kwargs or {})) as t:
-            await t.wait_heartbeat(10)
+            await t.wait_connected(10)
             if opts.get("gps", True):
                 await v.wait_for(lambda s: s.ekf_ready, timeout=10)
             yield v, t
@@ -170,7 +170,7 @@ def test_frame_conversions() -> None:
 async def test_not_started_and_stopped() -> None:
     t = MavsdkTransport("mavsdk:udpin://127.0.0.1:1")
     with pytest.raises(TransportClosedError):
-        await t.wait_heartbeat(0.1)
+        await t.wait_connected(0.1)
     with pytest.raises(TransportClosedError):
         await t.arm()
     await t.stop()  # idempotent, also before start
@@ -294,7 +294,7 @@ async def test_telemetry_params_and_refusals_on_the_ground(firmware: str) -> Non
 
         # the EKF already has a GPS origin: a different one is refused (kept origin)
         with pytest.raises(CommandRejectedError, match="kept origin"):
-            await t.set_gps_global_origin(lat + 0.01, lon, amsl)
+            await t.set_origin(lat + 0.01, lon, amsl)
 
         # a refused command raises (the autopilot answers FAILED)
         v.refuse_next_command(4, command=400)
@@ -317,7 +317,7 @@ async def test_ekf_origin_indoor() -> None:
     """Without GPS the client sets the EKF origin; it comes back on the origin topic."""
     async with session("ardupilot", gps=False) as (_v, t):
         assert t.telemetry.origin.value is None
-        await t.set_gps_global_origin(47.1, 8.2, 410.0)
+        await t.set_origin(47.1, 8.2, 410.0)
         origin = t.telemetry.origin.value
         assert origin is not None
         assert (origin.latitude, origin.longitude, origin.amsl) == pytest.approx(

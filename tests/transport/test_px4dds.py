@@ -323,7 +323,7 @@ async def test_declared_gaps_raise_before_anything_is_sent() -> None:
                   udp_remote_base_port=None, **SIM_FAST) as sim,
         Px4DdsTransport(f"px4dds://?domain={d}") as t,
     ):  # fmt: skip
-        await t.wait_heartbeat(10.0)
+        await t.wait_connected(10.0)
         caps = t.capabilities
         assert t.excluded_methods == frozenset({NavigationMethod.POSITION_GLOBAL})
         missing = {Feature.PARAMETERS, Feature.STREAM_RATES, Feature.GLOBAL_SETPOINT}
@@ -365,7 +365,7 @@ async def test_commands_acks_retries_and_refusals() -> None:
         Px4DdsTransport(f"px4dds://?domain={d}", command_timeout=0.3) as t,
     ):  # fmt: skip
         v = sim.vehicles[0]
-        await t.wait_heartbeat(10.0)
+        await t.wait_connected(10.0)
         assert t.system_id == v.sysid and t.firmware is not None
         v.refuse_next_command(result=1, command=176)
         with pytest.raises(CommandRejectedError) as info:
@@ -397,16 +397,16 @@ async def test_ekf_origin_indoors() -> None:
         Px4DdsTransport(f"px4dds://?domain={d}") as t,
     ):  # fmt: skip
         v = sim.vehicles[0]
-        await t.wait_heartbeat(10.0)
+        await t.wait_connected(10.0)
         assert t.telemetry.origin.value is None and not v.ap.origin_set
         lat, lon, amsl = 47.0, 8.0, 400.0
-        await t.set_gps_global_origin(lat, lon, amsl)
+        await t.set_origin(lat, lon, amsl)
         origin = t.telemetry.origin.value
         assert origin is not None and origin.latitude == pytest.approx(lat, abs=1e-7)
         assert origin.amsl == pytest.approx(amsl, abs=0.01)
         assert v.ap.origin_set and v.ap.plane.lat == pytest.approx(lat)
         with pytest.raises(ValueError):
-            await t.set_gps_global_origin(91.0, lon, amsl)
+            await t.set_origin(91.0, lon, amsl)
 
 
 def test_the_sim_cli_serves_dds() -> None:
@@ -427,7 +427,7 @@ async def test_nobody_on_the_domain_is_a_clear_timeout() -> None:
     d = dds_domain()
     async with Px4DdsTransport(f"px4dds://?domain={d}&instance=7") as t:
         with pytest.raises(NotConnectedError, match="rt/px4_7/fmu"):
-            await t.wait_heartbeat(0.5)
+            await t.wait_connected(0.5)
         assert not t.is_connected and t.system_id is None and t.silence() == math.inf
         with pytest.raises(NotConnectedError):  # nothing to address a command to
             await t.arm()
@@ -475,7 +475,7 @@ async def test_the_message_set_is_discovered_from_the_vehicle_topics(px4_version
         _dds_sim(d, px4_version=px4_version) as sim,
         Px4DdsTransport(f"px4dds://?domain={d}") as t,
     ):
-        await t.wait_heartbeat(10.0)
+        await t.wait_connected(10.0)
         assert t.message_set == px4_version
         suffix = {"1.15": "", "1.16": "_v1", "main": "_v1"}[px4_version]
         one = 1 if px4_version == "main" else 0
@@ -530,7 +530,7 @@ async def test_a_command_topic_in_an_unknown_version_fails_too() -> None:
     async with sim, Px4DdsTransport(f"px4dds://?domain={d}") as t:
         with pytest.raises(MessageSetError, match=r"fmu/in/vehicle_command: the vehicle reads "
                                                   r"vehicle_command_v3"):  # fmt: skip
-            await t.wait_heartbeat(2.0)
+            await t.wait_connected(2.0)
 
 
 @pytest.mark.flight
@@ -540,11 +540,11 @@ async def test_a_pinned_set_is_used_as_is_and_a_mismatch_is_named() -> None:
     async with _dds_sim(d, px4_version="main"):
         async with Px4DdsTransport(f"px4dds://?domain={d}&px4=main") as t:
             assert t.message_set == "main"  # before anything is discovered
-            await t.wait_heartbeat(10.0)
+            await t.wait_connected(10.0)
             assert (await t.telemetry.home.wait_value(5.0)) is not None
         async with Px4DdsTransport(f"px4dds://?domain={d}&px4=1.16") as t:
             with pytest.raises(MessageSetError) as info:
-                await t.wait_heartbeat(2.0)
+                await t.wait_connected(2.0)
         text = str(info.value)
         assert "publishes home_position_v1" in text, text
         assert "the pinned set 1.16 uses home_position." in text and "drop px4=" in text, text
@@ -565,7 +565,7 @@ async def test_a_topic_that_never_arrives_is_named(
     sim.dds_bridges[0].topic_versions["battery_status"] = 9
     caplog.set_level(logging.WARNING, logger=mod.__name__)
     async with sim, Px4DdsTransport(f"px4dds://?domain={d}") as t:
-        await t.wait_heartbeat(10.0)
+        await t.wait_connected(10.0)
         deadline = time.monotonic() + 5.0
         while "battery_status_v9" not in caplog.text and time.monotonic() < deadline:
             await t.clock.sleep(0.1)
@@ -590,7 +590,7 @@ async def test_arm_is_confirmed_by_a_status_newer_than_the_command(
     # the 1.16 set: this test runs unchanged against the transport before the fix
     sim = _dds_sim(d, px4_version="1.16")
     async with sim, Px4DdsTransport(f"px4dds://?domain={d}") as t:
-        await t.wait_heartbeat(10.0)
+        await t.wait_connected(10.0)
         await t.telemetry.home.wait_value(10.0)  # the EKF is ready: arming is accepted
         last = t.telemetry.state.value
         assert last is not None

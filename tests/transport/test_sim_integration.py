@@ -61,7 +61,7 @@ async def px4(**opts: object) -> AsyncIterator[tuple[object, int]]:
 
 
 async def ready(t: PymavlinkTransport) -> None:
-    await t.wait_heartbeat(5)
+    await t.wait_connected(5)
     await t.wait_streams_requested(10)
     await t.telemetry.local_pose.wait_value(10)
 
@@ -158,7 +158,7 @@ async def test_ardupilot_parameters() -> None:
     async with ardupilot() as sim:
         v = sim.vehicles[0]
         async with PymavlinkTransport(v.connection_string) as t:
-            await t.wait_heartbeat(5)
+            await t.wait_connected(5)
             assert await t.get_param("DISARM_DELAY") == 10.0  # INT8, C-cast
             assert await t.set_param("DISARM_DELAY", 5) == 5.0
             assert await t.get_param("DISARM_DELAY") == 5.0
@@ -205,9 +205,9 @@ async def test_ardupilot_indoor_origin_and_vio() -> None:
     async with ardupilot(gps=False, vio=True) as sim:
         v = sim.vehicles[0]
         async with PymavlinkTransport(v.connection_string) as t:
-            await t.wait_heartbeat(5)
+            await t.wait_connected(5)
             await t.wait_streams_requested(10)
-            await t.set_gps_global_origin(-35.3632620, 149.1652373, 584.0)
+            await t.set_origin(-35.3632620, 149.1652373, 584.0)
             origin = t.telemetry.origin.get()
             assert origin.amsl == pytest.approx(584.0)
             assert origin.latitude == pytest.approx(-35.363262)
@@ -264,7 +264,7 @@ async def test_px4_udp_telemetry_commands_and_offboard() -> None:
 
 async def test_px4_parameters_bytewise() -> None:
     async with px4() as (_sim, port), PymavlinkTransport(f"udpin://127.0.0.1:{port}") as t:
-        await t.wait_heartbeat(5)
+        await t.wait_connected(5)
         await t.wait_streams_requested(10)
         assert t.protocol.param_encoding.value == "bytewise"
         assert await t.get_param("MAV_SYS_ID") == 1.0  # INT32, bytewise on the wire

@@ -47,7 +47,7 @@ async def running_pair() -> AsyncIterator[tuple[PymavlinkTransport, UdpAutopilot
     async with anyio.create_task_group() as tg:
         async with PymavlinkTransport("udpin://127.0.0.1:0", stream_rates=QUIET) as t:
             await _start(ap, tg, t)
-            await t.wait_heartbeat(5)
+            await t.wait_connected(5)
             yield t, ap
         tg.cancel_scope.cancel()
 
@@ -147,13 +147,13 @@ async def test_link_lost_and_back() -> None:
             "udpin://127.0.0.1:0", stream_rates=QUIET, link_timeout=0.5
         ) as t:
             await _start(ap, tg, t)
-            await t.wait_heartbeat(5)
+            await t.wait_connected(5)
             assert t.system_id == 3 and t.is_connected
             ap.beating = False
             s = await t.telemetry.state.wait_for(lambda s: not s.connected, 5)
             assert s.system_id == 3 and not t.is_connected
             ap.beating = True
-            await t.wait_heartbeat(5)
+            await t.wait_connected(5)
             assert t.is_connected
         tg.cancel_scope.cancel()
 
@@ -165,7 +165,7 @@ async def test_signing_required() -> None:
             "udpin://127.0.0.1:0", stream_rates=QUIET, signing_key=KEY, require_signing=True
         ) as t:
             await _start(signed, tg, t)
-            await t.wait_heartbeat(5)
+            await t.wait_connected(5)
             await t.arm()  # our COMMAND_LONG passed the autopilot's signature check
             assert signed.rejected == 0 and all(m._signed for m in signed.received)
         tg.cancel_scope.cancel()
@@ -176,7 +176,7 @@ async def test_signing_required() -> None:
         ) as t:
             await _start(unsigned, tg, t)
             with pytest.raises(NotConnectedError):
-                await t.wait_heartbeat(0.5)
+                await t.wait_connected(0.5)
             assert t.link_stats().signature_rejected >= 3
         tg.cancel_scope.cancel()
     wrong = UdpAutopilot(1, signing_key=hashlib.sha256(b"other").digest())
@@ -186,7 +186,7 @@ async def test_signing_required() -> None:
         ) as t:
             await _start(wrong, tg, t)
             with pytest.raises(NotConnectedError):
-                await t.wait_heartbeat(0.5)
+                await t.wait_connected(0.5)
             assert t.link_stats().signature_rejected >= 3
         tg.cancel_scope.cancel()
 

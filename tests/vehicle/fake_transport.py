@@ -129,7 +129,7 @@ class FakeTransport(VehicleTransport):
     def system_id(self) -> int | None:
         return 1
 
-    async def wait_heartbeat(self, timeout: float) -> VehicleState:
+    async def wait_connected(self, timeout: float) -> VehicleState:
         if not self._running:
             raise NotConnectedError("fake transport not started")
         return self.telemetry.state.get()
@@ -296,7 +296,7 @@ class FakeTransport(VehicleTransport):
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
         self.sent.append(Sent("stream_rate", (topic, rate_hz)))
 
-    async def set_gps_global_origin(
+    async def set_origin(
         self, latitude: float, longitude: float, altitude_amsl: float
     ) -> None:
         self.sent.append(Sent("origin", (latitude, longitude, altitude_amsl)))

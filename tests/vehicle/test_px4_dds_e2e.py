@@ -149,7 +149,7 @@ async def test_another_process_on_the_loopback_domain() -> None:
     extra = ["--dds", "--dds-domain", str(d), "--ekf-time", "1", "--boot-time", "0.3"]
     with SimProcess("px4", extra=extra):
         async with Px4DdsTransport(f"px4dds://?domain={d}") as t:
-            state = await t.wait_heartbeat(15.0)
+            state = await t.wait_connected(15.0)
             assert state.system_id == 1 and state.mode == "AUTO.LOITER"
             await t.set_mode("POSCTL")
             assert t.telemetry.state.value is not None

@@ -3,7 +3,7 @@
 ::
 
     async with PymavlinkTransport("tcp:127.0.0.1:5760") as t:
-        await t.wait_heartbeat(10)
+        await t.wait_connected(10)
         await t.set_mode("GUIDED")
         await t.arm()
         await t.command_takeoff(3.0)
@@ -478,7 +478,7 @@ class PymavlinkTransport(VehicleTransport):
         sysid = self._proto.system_id
         if sysid is None or self._proto.component_id is None:
             raise NotConnectedError(
-                f"no autopilot heartbeat on {self._url} yet; await wait_heartbeat() first"
+                f"no autopilot heartbeat on {self._url} yet; await wait_connected() first"
             )
         return sysid
 
@@ -610,7 +610,7 @@ class PymavlinkTransport(VehicleTransport):
         """AUTOPILOT_VERSION.capabilities (MAV_PROTOCOL_CAPABILITY bits) once received."""
         return self._proto.capabilities
 
-    async def wait_heartbeat(self, timeout: float) -> VehicleState:
+    async def wait_connected(self, timeout: float) -> VehicleState:
         if not self._running:
             raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
         try:
@@ -883,7 +883,7 @@ class PymavlinkTransport(VehicleTransport):
         )
         self._conn.send_nowait(msg, sysid)
 
-    async def set_gps_global_origin(
+    async def set_origin(
         self, latitude: float, longitude: float, altitude_amsl: float
     ) -> None:
         """Set the EKF origin; confirmed by the GPS_GLOBAL_ORIGIN the autopilot sends back.
@@ -1219,5 +1219,5 @@ async def discover_vehicles(
                 await stack.enter_async_context(t)
                 transports.append(t)
             for t in transports:
-                await t.wait_heartbeat(timeout)
+                await t.wait_connected(timeout)
             yield transports

@@ -3,7 +3,7 @@
 ::
 
     async with MavrosTransport("mavros:///mavros?domain=0") as t:
-        await t.wait_heartbeat(10)
+        await t.wait_connected(10)
         await t.arm()
 
 MAVROS owns the MAVLink link; this transport is a ROS 2 client of it. Its
@@ -512,7 +512,7 @@ class MavrosTransport(VehicleTransport):
         if self._sysid is None or self._firmware is None:
             raise NotConnectedError(
                 f"MAVROS on {self._ns} has not told which vehicle it talks to yet; "
-                "await wait_heartbeat() first"
+                "await wait_connected() first"
             )
 
     def _publish(self, rel: str, msg: Any) -> None:
@@ -704,7 +704,7 @@ class MavrosTransport(VehicleTransport):
         through ``cmd/command``). ``set_stream_rate`` is MAV_CMD_SET_MESSAGE_INTERVAL."""
         return TransportCapabilities("MAVROS", ALL_FEATURES)
 
-    async def wait_heartbeat(self, timeout: float) -> VehicleState:
+    async def wait_connected(self, timeout: float) -> VehicleState:
         self._require_running()
         try:
             with anyio.fail_after(timeout):
@@ -1041,7 +1041,7 @@ class MavrosTransport(VehicleTransport):
         if refused is not None and not accepted:
             raise refused
 
-    async def set_gps_global_origin(
+    async def set_origin(
         self, latitude: float, longitude: float, altitude_amsl: float
     ) -> None:
         """Publish ``global_position/set_gp_origin`` (ellipsoid height, which MAVROS turns

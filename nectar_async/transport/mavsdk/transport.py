@@ -3,7 +3,7 @@
 ::
 
     async with MavsdkTransport("mavsdk:udpin://0.0.0.0:14540") as t:
-        await t.wait_heartbeat(10)
+        await t.wait_connected(10)
         await t.arm()
 
 It proves the :class:`~nectar_async.transport.base.VehicleTransport` contract on a
@@ -506,7 +506,7 @@ class MavsdkTransport(VehicleTransport):
             raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
         if self._system is None or self._sysid is None:
             raise NotConnectedError(
-                f"no autopilot discovered on {self._mavsdk_url} yet; await wait_heartbeat() first"
+                f"no autopilot discovered on {self._mavsdk_url} yet; await wait_connected() first"
             )
 
     async def _blocking(
@@ -868,7 +868,7 @@ class MavsdkTransport(VehicleTransport):
             "MAVSDK", _FEATURES_ALL - {Feature.ACTUATORS}, {Feature.ACTUATORS: note}
         )
 
-    async def wait_heartbeat(self, timeout: float) -> VehicleState:
+    async def wait_connected(self, timeout: float) -> VehicleState:
         if not self._running:
             raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
         try:
@@ -1367,7 +1367,7 @@ class MavsdkTransport(VehicleTransport):
         )
         self._rates[topic] = rate  # asked for again after a reboot or an outage
 
-    async def set_gps_global_origin(
+    async def set_origin(
         self, latitude: float, longitude: float, altitude_amsl: float
     ) -> None:
         """``Action.set_gps_global_origin`` (SET_GPS_GLOBAL_ORIGIN; MAVSDK waits for the

@@ -3,7 +3,7 @@
 ::
 
     async with Px4DdsTransport("px4dds://?domain=0&instance=0") as t:
-        await t.wait_heartbeat(10)
+        await t.wait_connected(10)
         await t.arm()
 
 PX4's ``uxrce_dds_client`` and a Micro XRCE-DDS agent put uORB topics on a DDS domain
@@ -17,7 +17,7 @@ set (:data:`~nectar_async.interfaces.px4_dds.MESSAGE_SETS`: 1.15, 1.16, main) th
 agree with and reads/writes each topic in the matching version; ``px4dds://?px4=1.15``
 pins a set instead. A topic the core needs (``vehicle_status``, ``vehicle_local_position``,
 ``home_position``, ``vehicle_global_position``, ``vehicle_command_ack``) that the vehicle
-publishes only in versions this SDK has no type for fails :meth:`wait_heartbeat` (so
+publishes only in versions this SDK has no type for fails :meth:`wait_connected` (so
 ``connect()``) with :class:`~nectar_async.errors.MessageSetError`, naming the topic, the
 versions published and the ones supported; a telemetry topic that never delivers a sample
 is named in a warning. What goes where:
@@ -941,7 +941,7 @@ class Px4DdsTransport(VehicleTransport):
 
     # ------------------------------------------------------------- waiting
 
-    async def wait_heartbeat(self, timeout: float) -> VehicleState:
+    async def wait_connected(self, timeout: float) -> VehicleState:
         """The first ``vehicle_status`` (the heartbeat), once the topics the core needs are
         known to be in versions this SDK reads: :class:`MessageSetError` when one is
         published only in other versions, ``NotConnectedError`` when nothing arrives."""
@@ -992,7 +992,7 @@ class Px4DdsTransport(VehicleTransport):
         if not self._running:
             raise TransportClosedError("the transport is not running")
         if self._system_id is None:
-            raise NotConnectedError("no PX4 heard on DDS yet (wait_heartbeat first)")
+            raise NotConnectedError("no PX4 heard on DDS yet (wait_connected first)")
         return self._system_id
 
     async def _wait_matched(self) -> None:
@@ -1023,7 +1023,7 @@ class Px4DdsTransport(VehicleTransport):
                 raise self._message_set_error({name: self._unsupported[name]}, 0.0)
             raise NotConnectedError(
                 f"fmu/in/{name}: PX4's message set is not known yet (no vehicle_status "
-                "discovered; wait_heartbeat first)"
+                "discovered; wait_connected first)"
             )
         return writer
 
@@ -1204,7 +1204,7 @@ class Px4DdsTransport(VehicleTransport):
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
         self.capabilities.require(Feature.STREAM_RATES)
 
-    async def set_gps_global_origin(
+    async def set_origin(
         self, latitude: float, longitude: float, altitude_amsl: float
     ) -> None:
         """VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (PX4 acks none): sent until the EKF origin in
