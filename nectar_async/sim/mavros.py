@@ -50,9 +50,10 @@ MAVROS's semantics, as its plugins implement them (mavros 2.x):
 * a HEARTBEAT of its own at 1 Hz (MAVROS's ``conn/heartbeat_rate``).
 
 Not carried (as in MAVROS unless configured): status texts, mission, fence, rally.
-Threading: the node spins a SingleThreadedExecutor on a daemon thread; service
-callbacks hop to the simulator's loop (``run_coroutine_threadsafe``) and block that
-thread until the autopilot answered; MAVLink -> ROS publishing happens on the loop.
+Threading: the node is the client's own runner (:class:`nectar_async.interfaces.ros_node.
+RosNode`: a SingleThreadedExecutor on a daemon thread); subscriptions are handled on the
+simulator's loop, service callbacks wait for it (:func:`~nectar_async.interfaces.threads.
+run_on_loop`) until the autopilot answered; MAVLink -> ROS publishing happens on the loop.
 
 Needs rclpy and the ``mavros_msgs`` / ``geographic_msgs`` interfaces (the ``ros``
 extra and ``python -m nectar_async.tools.build_ros_interfaces``); the simulator itself
@@ -65,18 +66,22 @@ import asyncio
 import contextlib
 import logging
 import math
-import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Coroutine, Mapping
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any, ClassVar, Self
+from typing import TYPE_CHECKING, Any, ClassVar, Self
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from nectar_async.interfaces.threads import run_on_loop
 
 from . import ardupilot, px4
 from .geodesy import geoid_height
 from .vehicle import SimVehicle
+
+if TYPE_CHECKING:
+    from nectar_async.interfaces.ros_node import RosNode
 
 log = logging.getLogger(__name__)
 
@@ -164,7 +169,6 @@ class _Ros:
     """rclpy pieces, imported when the personality starts (never by the simulator)."""
 
     def __init__(self) -> None:
-        import rclpy
         from geographic_msgs.msg import GeoPoint, GeoPointStamped
         from geometry_msgs.msg import PoseStamped, TwistStamped
         from mavros_msgs.msg import (
@@ -187,16 +191,9 @@ class _Ros:
         )
         from rcl_interfaces.msg import ListParametersResult, ParameterType, ParameterValue
         from rcl_interfaces.srv import GetParameters, ListParameters
-        from rclpy.qos import (
-            DurabilityPolicy,
-            QoSProfile,
-            ReliabilityPolicy,
-            qos_profile_sensor_data,
-        )
         from sensor_msgs.msg import BatteryState, Imu, NavSatFix, NavSatStatus, Range
         from std_msgs.msg import Float64, UInt32
 
-        self.rclpy = rclpy
         self.GeoPoint, self.GeoPointStamped = GeoPoint, GeoPointStamped
         self.PoseStamped, self.TwistStamped = PoseStamped, TwistStamped
         self.ExtendedState, self.GlobalPositionTarget = ExtendedState, GlobalPositionTarget
@@ -211,12 +208,6 @@ class _Ros:
         self.BatteryState, self.Imu, self.NavSatFix = BatteryState, Imu, NavSatFix
         self.NavSatStatus, self.Range = NavSatStatus, Range
         self.Float64, self.UInt32 = Float64, UInt32
-        self.sensor_qos = qos_profile_sensor_data
-        self.latched_qos = QoSProfile(
-            depth=10,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
 
 
 class MavrosPersonality:
@@ -258,11 +249,7 @@ class MavrosPersonality:
                                      else distance_sensors)  # fmt: skip
         self._enc = mav.MAVLink(None, srcSystem=MAVROS_SYSID, srcComponent=MAVROS_COMPID)
         self._r: _Ros | None = None
-        self._ctx: Any = None
-        self._node: Any = None
-        self._executor: Any = None
-        self._thread: threading.Thread | None = None
-        self._spinning = False
+        self._node: RosNode | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._hb_task: asyncio.Task[None] | None = None
         self._pubs: dict[str, Any] = {}
@@ -304,22 +291,13 @@ class MavrosPersonality:
     async def start(self) -> None:
         if self._node is not None:
             return
+        from nectar_async.interfaces import ros_node  # rclpy: only when the node starts
+
         self._loop = asyncio.get_running_loop()
         r = self._r = _Ros()
-        rclpy = r.rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        ctx = rclpy.context.Context()
-        rclpy.init(context=ctx, domain_id=self.domain_id,
-                   signal_handler_options=SignalHandlerOptions.NO)  # fmt: skip
-        self._ctx = ctx
         node_name = f"mavros_sim_{self.vehicle.sysid}_{id(self) & 0xFFFFFF:x}"
-        node = rclpy.create_node(
-            node_name, context=ctx, enable_rosout=False, start_parameter_services=False
-        )
-        self._node = node
-        sq, lq = r.sensor_qos, r.latched_qos
+        node = self._node = ros_node.RosNode(node_name, self.domain_id, self._loop)
+        sq, lq = ros_node.SENSOR_QOS, ros_node.LATCHED_QOS
         pubs = {
             "state": (r.State, lq),
             "extended_state": (r.ExtendedState, lq),
@@ -338,7 +316,7 @@ class MavrosPersonality:
         for name in self.distance_sensors:
             pubs[f"distance_sensor/{name}"] = (r.Range, sq)
         for rel, (typ, qos) in pubs.items():
-            self._pubs[rel] = node.create_publisher(typ, self._name(rel), qos)
+            self._pubs[rel] = node.publisher(typ, self._name(rel), qos)
         services: list[tuple[Any, str, Callable[[Any, Any], Any]]] = [
             (r.SetMode, "set_mode", self._srv_set_mode),
             (r.VehicleInfoGet, "vehicle_info_get", self._srv_vehicle_info),
@@ -353,7 +331,7 @@ class MavrosPersonality:
             (r.ListParameters, "param/list_parameters", self._srv_list_parameters),
         ]
         for typ, rel, cb in services:
-            self._keep.append(node.create_service(typ, self._name(rel), cb))
+            self._keep.append(node.service(typ, self._name(rel), cb))
         subs: list[tuple[Any, str, Callable[[Any], None]]] = [
             (r.PositionTarget, "setpoint_raw/local", self._on_local_target),
             (r.GlobalPositionTarget, "setpoint_raw/global", self._on_global_target),
@@ -362,30 +340,11 @@ class MavrosPersonality:
             (r.GeoPointStamped, "global_position/set_gp_origin", self._on_set_origin),
         ]
         for typ, rel, handler in subs:
-            self._keep.append(
-                node.create_subscription(typ, self._name(rel), self._to_loop(handler), sq)
-            )
-        executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(node)
-        self._executor = executor
-        self._spinning = True
-        self._thread = threading.Thread(target=self._spin, name=f"mavros-sim-{node_name}",
-                                        daemon=True)  # fmt: skip
-        self._thread.start()
+            self._keep.append(node.subscribe(typ, self._name(rel), sq, handler))
         self.vehicle.add_listener(self._on_mavlink)
         self._hb_task = asyncio.create_task(self._heartbeat_task(), name="mavros-sim-heartbeat")
         log.info("MAVROS personality of vehicle %d on %s (ROS domain %d)",
                  self.vehicle.sysid, self.namespace, self.domain_id)  # fmt: skip
-
-    def _spin(self) -> None:
-        executor = self._executor
-        while self._spinning:
-            try:
-                executor.spin_once(timeout_sec=0.05)
-            except Exception as exc:  # context shut down under us, or a callback failed
-                if not self._spinning:
-                    return
-                log.warning("MAVROS personality executor: %r", exc)
 
     async def stop(self) -> None:
         if self._node is None:
@@ -399,17 +358,8 @@ class MavrosPersonality:
         for fut in self._acks.values():
             if not fut.done():
                 fut.cancel()
-        self._spinning = False
-        thread, self._thread = self._thread, None
-        if thread is not None:
-            await asyncio.to_thread(thread.join, 5.0)
         node, self._node = self._node, None
-        with contextlib.suppress(Exception):
-            self._executor.shutdown(timeout_sec=1.0)
-        with contextlib.suppress(Exception):
-            node.destroy_node()
-        with contextlib.suppress(Exception):
-            self._ctx.try_shutdown()
+        await asyncio.to_thread(node.close)
         self._pubs.clear()
         self._keep.clear()
 
@@ -425,39 +375,12 @@ class MavrosPersonality:
         self._enc.seq = (self._enc.seq + 1) & 0xFF
         self.vehicle.deliver([msg])
 
-    def _to_loop(self, handler: Callable[[Any], None]) -> Callable[[Any], None]:
-        loop = self._loop
-        assert loop is not None
-
-        def cb(msg: Any) -> None:
-            with contextlib.suppress(RuntimeError):  # the loop closed
-                loop.call_soon_threadsafe(self._guarded, handler, msg)
-
-        return cb
-
-    def _guarded(self, handler: Callable[[Any], None], msg: Any) -> None:
-        if self._node is None:
-            return
-        try:
-            handler(msg)
-        except Exception:
-            log.exception("MAVROS personality: %s failed", getattr(handler, "__name__", handler))
-
-    def _on_loop(self, coro_fn: Callable[[], Any], default: Any) -> Any:
+    def _on_loop[R](self, coro_fn: Callable[[], Coroutine[Any, Any, R]], default: R) -> R:
         """From the executor thread: run ``coro_fn()`` on the simulator's loop and wait."""
-        loop = self._loop
-        if loop is None or self._node is None:
+        if self._node is None:
             return default
-        try:
-            fut = asyncio.run_coroutine_threadsafe(coro_fn(), loop)
-        except RuntimeError:
-            return default
-        try:
-            return fut.result(self.CALL_TIMEOUT)
-        except Exception as exc:
-            fut.cancel()
-            log.warning("MAVROS personality: a service call failed: %r", exc)
-            return default
+        return run_on_loop(self._loop, coro_fn, self.CALL_TIMEOUT, default,
+                           what="MAVROS personality: a service call")  # fmt: skip
 
     def _header(self, msg: Any, frame_id: str = "map") -> None:
         sec, nsec = _ros_time(time.time())
@@ -930,11 +853,12 @@ class MavrosPersonality:
         r = self._r
         assert r is not None
         result = r.ListParametersResult()
-        result.names = self._on_loop(names, [])
+        no_names: list[str] = []
+        result.names = self._on_loop(names, no_names)
         response.result = result
         return response
 
-    # setpoints (loop thread, through _to_loop)
+    # setpoints (on the loop: RosNode.subscribe)
     def _on_local_target(self, req: Any) -> None:
         frame = int(req.coordinate_frame)
         p, v, a = req.position, req.velocity, req.acceleration_or_force
