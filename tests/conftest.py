@@ -8,13 +8,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
-
-
-def sim_kwargs(firmware: str) -> dict[str, Any]:
-    """Simulator arguments that bind ephemeral loopback ports (parallel-safe)."""
-    if firmware == "ardupilot":
-        return {"tcp_base_port": 0}
-    return {"udp_local_base_port": 0, "udp_remote_base_port": None}
+from helpers import sim_ports
 
 
 class SimThread:
@@ -23,7 +17,7 @@ class SimThread:
     def __init__(self, firmware: str, count: int, **kwargs: Any) -> None:
         from nectar_async.sim import Simulator
 
-        self.sim = Simulator(firmware=firmware, count=count, **sim_kwargs(firmware), **kwargs)
+        self.sim = Simulator(firmware=firmware, count=count, **sim_ports(firmware), **kwargs)
         self._ready = threading.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
@@ -75,12 +69,35 @@ def sim_thread() -> Iterator[Callable[..., SimThread]]:
         st.stop()
 
 
+def selects_flight(config: pytest.Config) -> bool:
+    """Whether this run's ``-m`` expression keeps the tests marked ``flight`` (the fast
+    lane, ``-m "not flight"``, does not)."""
+    markexpr = str(config.getoption("markexpr", "") or "").strip()
+    if not markexpr:
+        return True
+    try:  # pytest's own parser of -m (private: any change in it means "build")
+        from _pytest.mark.expression import Expression
+
+        return Expression.compile(markexpr).evaluate(lambda name, **kw: name == "flight")
+    except (ImportError, SyntaxError):  # pytest reports a bad expression itself
+        return True
+
+
 def pytest_configure(config: pytest.Config) -> None:
     """Build the ROS interface subset the MAVROS tests use, once, before the test workers
     start (cached in the venv by input hash; a no-op without rclpy). Building here keeps
-    the compile off the cores the timed flights run on."""
+    the compile off the cores the timed flights run on.
+
+    A run without the flight tests (the fast lane) compiles nothing: it only installs a
+    build this machine already keeps (seconds), and the two MAVROS tests outside the
+    flight mark that need the types skip, saying so, when there is none (a first clone's
+    fast lane would otherwise spend a minute or more on CMake and gcc)."""
     import importlib.util
 
+    import mavros_support
+
+    if not selects_flight(config):
+        mavros_support.BUILD_ON_DEMAND = False
     if hasattr(config, "workerinput") or importlib.util.find_spec("rclpy") is None:
         return
     import logging
@@ -88,6 +105,8 @@ def pytest_configure(config: pytest.Config) -> None:
 
     from nectar_async.tools.build_ros_interfaces import BuildError, ensure_built
 
+    if not mavros_support.BUILD_ON_DEMAND and not mavros_support.build_is_kept():
+        return
     t0 = time.monotonic()
     try:
         built = ensure_built()

@@ -25,6 +25,10 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 DOMAINS = range(98, 102)
 _counter = itertools.count(1)
+BUILD_ON_DEMAND = True
+"""Whether a test that needs MAVROS's types may compile them (a minute or more of CMake
+and gcc); ``tests/conftest.py`` turns it off for a run without the flight tests (the fast
+lane), where such a test skips unless this machine keeps a build (:func:`build_is_kept`)."""
 
 
 def ros_available() -> bool:
@@ -43,9 +47,25 @@ def require_mavros() -> None:
     except ImportError:
         from nectar_async.tools.build_ros_interfaces import ensure_built
 
+        if not BUILD_ON_DEMAND and not build_is_kept():
+            pytest.skip(
+                "MAVROS's message types are not built yet and the fast lane compiles "
+                "nothing: the whole suite builds them (or: python -m "
+                "nectar_async.tools.build_ros_interfaces)"
+            )
         ensure_built()
         importlib.invalidate_caches()
         importlib.import_module("mavros_msgs.srv")
+
+
+def build_is_kept() -> bool:
+    """True when this machine keeps a finished interface build for these inputs (another
+    environment built them): installing it takes seconds, not a compile."""
+    from nectar_async.tools import build_ros_interfaces as build
+
+    where = build.cache_dir()
+    key = build.cache_key(build.inputs_hash())
+    return where is not None and (where / f"{key}.tar.gz").is_file()
 
 
 def worker_domain() -> int:

@@ -28,6 +28,7 @@ from typing import Any
 
 import anyio
 import pytest
+from helpers import sim_ports
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
@@ -160,13 +161,6 @@ def compile_snippet(snippet: Snippet, docs_dir: Path) -> tuple[object, bool]:
 # =========================================================================== running
 
 
-def sim_kwargs(firmware: str) -> dict[str, Any]:
-    """Simulator arguments that bind ephemeral loopback ports (parallel-safe)."""
-    if firmware == "ardupilot":
-        return {"tcp_base_port": 0}
-    return {"udp_local_base_port": 0, "udp_remote_base_port": None}
-
-
 @contextlib.asynccontextmanager
 async def _simulator(firmware: str, count: int) -> AsyncIterator[list[str]]:
     """Start the built-in simulator; yield the connection strings of its vehicles."""
@@ -174,7 +168,7 @@ async def _simulator(firmware: str, count: int) -> AsyncIterator[list[str]]:
     simulator = getattr(sim_mod, "Simulator", None)
     if simulator is None:
         pytest.skip("nectar_async.sim.Simulator does not exist yet")
-    async with simulator(firmware=firmware, count=count, **sim_kwargs(firmware)) as sim:
+    async with simulator(firmware=firmware, count=count, **sim_ports(firmware)) as sim:
         yield [v.connection_string for v in sim.vehicles]
 
 
