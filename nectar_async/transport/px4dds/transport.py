@@ -6,82 +6,58 @@
         await t.wait_connected(10)
         await t.arm()
 
-PX4's ``uxrce_dds_client`` and a Micro XRCE-DDS agent put uORB topics on a DDS domain
-(:mod:`nectar_async.interfaces.px4_dds`); this transport joins that domain with Cyclone DDS
-(the ``cyclonedds`` wheel, extra ``dds``) and the generated types of the PX4 release the
-vehicle runs. No type information travels on the wire, and the releases differ in topic
-names (``home_position`` in 1.16, ``home_position_v1`` on main) and in layouts, so on start
-the transport reads the DDS builtin topics: which ``fmu/out`` topics (and ``_v<N>``
-versions) the vehicle publishes and which ``fmu/in`` ones it reads. It picks the message
-set (:data:`~nectar_async.interfaces.px4_dds.MESSAGE_SETS`: 1.15, 1.16, main) those names
-agree with and reads/writes each topic in the matching version; ``px4dds://?px4=1.15``
-pins a set instead. A topic the core needs (``vehicle_status``, ``vehicle_local_position``,
-``home_position``, ``vehicle_global_position``, ``vehicle_command_ack``) that the vehicle
-publishes only in versions this SDK has no type for fails :meth:`wait_connected` (so
-``connect()``) with :class:`~nectar_async.errors.MessageSetError`, naming the topic, the
-versions published and the ones supported; a telemetry topic that never delivers a sample
-is named in a warning. What goes where:
-
-* telemetry from ``fmu/out``: ``vehicle_status_v1`` (mode from ``nav_state``, arming,
-  failsafe, system id; it is the heartbeat), ``vehicle_local_position`` (the EKF pose and
-  the EKF origin), ``vehicle_attitude``, ``vehicle_odometry`` (body rates),
-  ``vehicle_global_position``, ``vehicle_gps_position``, ``vehicle_land_detected``,
-  ``home_position``, ``battery_status``, ``distance_sensor``, converted to ENU/FLU in
-  :mod:`.convert`; ``log_message`` (PX4_INFO/WARN/ERR lines, when the firmware's
-  dds_topics.yaml bridges it: stock PX4 does not) as status texts;
-* commands through ``fmu/in/vehicle_command`` (``from_external``), each answered on
-  ``fmu/out/vehicle_command_ack``: discovery is asymmetric, so the first command waits
-  until the command writer and the ack reader have matched, and every command is sent
-  again until its ack arrives (``command_retries`` sends, ``command_timeout`` each);
-* setpoints: ``fmu/in/offboard_control_mode`` (the offboard heartbeat, sent with every
-  setpoint: the drone's pump sends at 20 Hz, PX4 wants >= 2 Hz) and
-  ``fmu/in/trajectory_setpoint`` (local NED only); vision through
-  ``fmu/in/vehicle_visual_odometry``.
-
-What the bridge cannot carry is declared in :attr:`Px4DdsTransport.capabilities` and
-raises ``CapabilityNotSupportedError`` before anything is sent: parameters (no parameter
-service on the bridge; set them over a MAVLink link alongside), stream rates (fixed by
-the firmware's dds_topics.yaml), global setpoints (POSITION_GLOBAL; the bridge has no
-global ``trajectory_setpoint``). Status texts only through ``log_message`` (PX4's ``event``
-topic carries binary event ids and arguments that need the firmware's event metadata).
-
-Needs the asyncio backend (Cyclone's listeners run on its own threads and hand over with
-``call_soon_threadsafe``).
+It joins the DDS domain of PX4's ``uxrce_dds_client`` with Cyclone DDS (extra ``dds``),
+discovers the message set the vehicle speaks (or takes the pinned one), reads
+``fmu/out`` telemetry and writes ``fmu/in`` commands and setpoints in the matching
+versions; what the bridge cannot carry is in :attr:`Px4DdsTransport.capabilities`.
+What goes where, the message sets and the limits: docs/transports.md, section
+"Px4DdsTransport".
+Cyclone's listeners run on its own threads and hand over through a
+:class:`~nectar_async.interfaces.threads.LoopInbox` (the asyncio backend).
 """
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 import logging
 import math
-from collections.abc import AsyncIterator, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from types import MappingProxyType
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit
 
+import anyio
+
 from nectar_async.clock import Clock, system_clock
 from nectar_async.errors import (
     CommandRejectedError,
-    CommandTimeoutError,
     MessageSetError,
     NotConnectedError,
     TransportClosedError,
 )
 from nectar_async.frames import enu_yaw_to_ned
 from nectar_async.interfaces import px4_dds
+from nectar_async.interfaces.threads import LoopInbox
+from nectar_async.transport._shared import (
+    TransportBase,
+    check_local_target,
+    check_position,
+    check_reposition,
+    check_takeoff_altitude,
+    check_velocity_target,
+    check_vision_pose,
+    stamped,
+)
 from nectar_async.transport.base import (
-    CommandResult,
     Feature,
-    LinkStats,
+    Origin,
+    Payload,
     ProgressCallback,
     SpeedKind,
     TransportCapabilities,
-    TransportTelemetry,
     VehicleTransport,
 )
-from nectar_async.transport.common import StreamReader, stream_from
 from nectar_async.transport.mavids import (
+    ARM_FORCE_MAGIC,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_DO_GRIPPER,
@@ -92,10 +68,12 @@ from nectar_async.transport.mavids import (
     MAV_CMD_NAV_RETURN_TO_LAUNCH,
     MAV_CMD_NAV_TAKEOFF,
     SPEED_TYPE,
+    CommandResult,
 )
 from nectar_async.transport.mavlink.decode import geoid_height
 from nectar_async.transport.mavlink.modes import Px4Modes
 from nectar_async.transport.px4dds import convert
+from nectar_async.transport.retry import CommandRetry
 from nectar_async.types import (
     BatteryState,
     DistanceReading,
@@ -305,16 +283,30 @@ def parse_dds_url(url: str) -> DdsAddress:
 # ---------------------------------------------------------------------------- transport
 
 
+IN_PROGRESS_TIMEOUT = 5.0
+"""After an IN_PROGRESS ack: how long to wait for the final one (no re-sends meanwhile)."""
+
+
 class _Pending:
-    __slots__ = ("command", "future", "progress")
+    """One command awaiting its final ``vehicle_command_ack``."""
 
-    def __init__(self, command: int, future: asyncio.Future[CommandResult]) -> None:
-        self.command = command
-        self.future = future
-        self.progress: ProgressCallback | None = None
+    __slots__ = ("done", "error", "progress", "result", "retry")
+
+    def __init__(self, retry: CommandRetry, progress: ProgressCallback | None) -> None:
+        self.retry = retry
+        self.progress = progress
+        self.done = anyio.Event()
+        self.result: CommandResult | None = None
+        self.error: Exception | None = None
+
+    def finish(self, result: CommandResult | None, error: Exception | None = None) -> None:
+        if not self.done.is_set():
+            self.result, self.error = result, error
+            self.retry.finish()
+            self.done.set()
 
 
-class Px4DdsTransport(VehicleTransport):
+class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
     """One PX4 over its uXRCE-DDS bridge (see the module docstring).
 
     * ``url``: ``px4dds://?domain=N&instance=I`` (:func:`parse_dds_url`);
@@ -324,9 +316,12 @@ class Px4DdsTransport(VehicleTransport):
     * ``command_timeout`` / ``command_retries``: ack wait per send, sends per command;
     * ``match_timeout``: how long the first command waits for DDS discovery;
     * ``link_timeout``: silence of every ``fmu/out`` topic that counts as a lost link;
+    * ``arm_confirm_timeout``: how long arm / disarm wait for a newer ``vehicle_status``;
     * ``source_system`` / ``source_component``: who the commands come from (the acks are
       addressed to it).
     """
+
+    STATE_SOURCE = "vehicle_status"
 
     def __init__(
         self,
@@ -338,19 +333,20 @@ class Px4DdsTransport(VehicleTransport):
         command_retries: int = 5,
         match_timeout: float = 5.0,
         link_timeout: float = 3.0,
+        arm_confirm_timeout: float = 2.5,
         source_system: int = 255,
         source_component: int = 190,
         system_id: int | None = None,
         firmware: Firmware | None = None,
     ) -> None:
         self._address = parse_dds_url(url)
-        self._url = str(url)
         if firmware not in (None, Firmware.PX4):
             raise ValueError("the uXRCE-DDS bridge is PX4's: firmware must be PX4 or None")
         for name, value in (
             ("command_timeout", command_timeout),
             ("match_timeout", match_timeout),
             ("link_timeout", link_timeout),
+            ("arm_confirm_timeout", arm_confirm_timeout),
         ):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be > 0 s, got {value!r}")
@@ -364,8 +360,9 @@ class Px4DdsTransport(VehicleTransport):
                 raise ValueError(f"{name} must be 1-{top}, got {ident!r}")
         if config is not None and not config.lstrip().startswith("<"):
             raise ValueError("config is Cyclone DDS XML text (it starts with '<')")
+        super().__init__(str(url), clock, link_timeout=link_timeout,
+                         arm_confirm_timeout=arm_confirm_timeout, codec=Px4Modes())  # fmt: skip
         self._config = config
-        self.clock = clock
         self.command_timeout = float(command_timeout)
         self.command_retries = int(command_retries)
         self.match_timeout = float(match_timeout)
@@ -373,17 +370,13 @@ class Px4DdsTransport(VehicleTransport):
         self.source_system = source_system
         self.source_component = source_component
         self._want_system = system_id
-        self.telemetry = TransportTelemetry(clock)
-        self._codec = Px4Modes()
-        self._running = False
-        self._closed = False
-        self._loop: asyncio.AbstractEventLoop | None = None
         self._participant: Any = None
         self._readers: dict[str, Any] = {}
         self._writers: dict[str, Any] = {}
         self._types: dict[str, type[Any]] = {}
         self._builtin: list[Any] = []
         self._listener: Any = None
+        self._inbox: LoopInbox[None] = LoopInbox(self._drain)
         self._seen: dict[str, dict[str, set[int]]] = {"out": {}, "in": {}}
         """What the vehicle's participant(s) publish ("out") and read ("in") under the
         namespace: topic -> versions, from the DDS builtin topics."""
@@ -393,20 +386,12 @@ class Px4DdsTransport(VehicleTransport):
         """(direction, topic) -> (message set whose type is used, version) once resolved."""
         self._unsupported: dict[str, set[int]] = {}
         """Topics the vehicle publishes or reads only in versions without a type here."""
-        self._resolved = asyncio.Event()
+        self._resolved = False
         self._samples: dict[str, int] = {}
         self._warned_silent = False
         self._first_heard = math.inf
-        self._wake = asyncio.Event()
-        self._tasks: list[asyncio.Task[None]] = []
-        self._sinks: list[StreamReader] = []
         self._pending: dict[int, _Pending] = {}
-        self._command_locks: dict[int, asyncio.Lock] = {}
-        self._system_id: int | None = None
-        self._last_rx = -math.inf
-        self._connected = False
-        self._received = 0
-        self._sent = 0
+        self._command_locks: dict[int, anyio.Lock] = {}
         self._roll = 0.0
         self._pitch = 0.0
         self._rates = (0.0, 0.0, 0.0)
@@ -414,8 +399,6 @@ class Px4DdsTransport(VehicleTransport):
         self._landed: tuple[bool, bool] | None = None
         self._home_amsl: float | None = None
         self._origin_key: tuple[float, float, float] | None = None
-        self._sensors: dict[int, DistanceReading] = {}
-        self._last_state: VehicleState | None = None
         self._t0 = clock.monotonic()
         self._handlers: dict[str, Callable[[Any, float], None]] = {
             "vehicle_status": self._on_status,
@@ -433,10 +416,6 @@ class Px4DdsTransport(VehicleTransport):
         }
 
     # ------------------------------------------------------------- identity
-
-    @property
-    def url(self) -> str:
-        return self._url
 
     @property
     def address(self) -> DdsAddress:
@@ -460,27 +439,6 @@ class Px4DdsTransport(VehicleTransport):
         return MappingProxyType({t: frozenset(v) for t, v in self._seen[direction].items()})
 
     @property
-    def is_running(self) -> bool:
-        return self._running
-
-    @property
-    def is_connected(self) -> bool:
-        return self._running and self._connected
-
-    def silence(self) -> float:
-        if not self._running or not math.isfinite(self._last_rx):
-            return math.inf
-        return max(0.0, self.clock.monotonic() - self._last_rx)
-
-    @property
-    def firmware(self) -> Firmware | None:
-        return Firmware.PX4 if self._system_id is not None else None
-
-    @property
-    def system_id(self) -> int | None:
-        return self._system_id
-
-    @property
     def capabilities(self) -> TransportCapabilities:
         return TransportCapabilities(
             "PX4 uXRCE-DDS",
@@ -489,19 +447,11 @@ class Px4DdsTransport(VehicleTransport):
             frozenset({NavigationMethod.POSITION_GLOBAL}),
         )
 
-    def link_stats(self) -> LinkStats:
-        return LinkStats(received=self._received, sent=self._sent)
-
-    def stream(self) -> AsyncIterator[tuple[str, object]]:
-        return stream_from(self._sinks, 512, lambda: self._running)
-
     # ------------------------------------------------------------- lifecycle
 
     async def start(self) -> None:
-        if self._running:
+        if self._check_startable():
             return
-        if self._closed:
-            raise TransportClosedError("this transport was stopped; create a new one")
         try:
             from cyclonedds.builtin import (
                 BuiltinDataReader,
@@ -517,9 +467,7 @@ class Px4DdsTransport(VehicleTransport):
             raise ImportError(
                 "the PX4 uXRCE-DDS transport needs cyclonedds: pip install 'nectar-async[dds]'"
             ) from exc
-        self._loop = asyncio.get_running_loop()
-        self._wake = asyncio.Event()
-        self._resolved = asyncio.Event()
+        self._inbox.open()
         domain = px4_dds.domain_for(self._address.domain, self._config)
         dp = DomainParticipant(domain)
         self._participant = dp
@@ -528,14 +476,11 @@ class Px4DdsTransport(VehicleTransport):
             BuiltinDataReader(dp, BuiltinTopicDcpsPublication),
             BuiltinDataReader(dp, BuiltinTopicDcpsSubscription),
         ]
-        self._running = True
+        await self._start_tasks(
+            (self._watchdog_task, "the link watchdog"), (self._discover, "discovery")
+        )
         if self._address.message_set is not None:
             self._resolve(self._address.message_set)
-        self._tasks = [
-            asyncio.create_task(self._rx_loop(), name="px4dds-rx"),
-            asyncio.create_task(self._supervise(), name="px4dds-link"),
-            asyncio.create_task(self._discover(), name="px4dds-discovery"),
-        ]
         logger.info(
             "PX4 uXRCE-DDS transport on domain %d under %s (%s)", domain,
             self._address.namespace,
@@ -650,8 +595,8 @@ class Px4DdsTransport(VehicleTransport):
             f"; no type here for {', '.join(sorted(self._unsupported))}"
             if self._unsupported else "",
         )  # fmt: skip
-        self._resolved.set()
-        self._wake.set()
+        self._resolved = True
+        self._inbox.push(None)  # take what arrived before the readers had the listener
 
     async def _discover(self) -> None:
         """Read the builtin topics until the vehicle's endpoints are known (vehicle_status
@@ -661,12 +606,12 @@ class Px4DdsTransport(VehicleTransport):
             self._poll_builtin()
             now = self.clock.monotonic()
             if (
-                not self._resolved.is_set()
+                not self._resolved
                 and self._seen["out"].get("vehicle_status")
                 and now - self._seen_change >= DISCOVERY_SETTLE
             ):
                 self._resolve(self._choose_set())
-            await self.clock.sleep(0.05 if not self._resolved.is_set() else 0.25)
+            await self.clock.sleep(0.05 if not self._resolved else 0.25)
 
     def _describe(self, topic: str) -> str:
         direction = "out" if topic in OUT_TOPICS else "in"
@@ -721,111 +666,68 @@ class Px4DdsTransport(VehicleTransport):
         )
 
     async def stop(self) -> None:
-        if self._closed and not self._running:
+        self._inbox.close()
+        if not await self._stop_tasks():
             return
-        self._running = False
-        self._closed = True
-        tasks, self._tasks = self._tasks, []
-        for task in tasks:
-            task.cancel()
-        for task in tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
         for p in self._pending.values():
-            if not p.future.done():
-                p.future.set_exception(TransportClosedError("the transport was stopped"))
+            p.finish(None, TransportClosedError("the transport was stopped"))
         self._pending.clear()
         self._readers.clear()
         self._writers.clear()
         self._builtin.clear()
         self._participant = None  # deleting the participant deletes its readers and writers
-        for sink in self._sinks:
-            sink.event.set()
-        self.telemetry.close()
+        self._close_telemetry()
 
     def _on_data_available(self, _reader: Any) -> None:
-        # Cyclone's thread (or the writer's, in-process): hand over to the loop
-        loop = self._loop
-        if loop is None or not self._running:
-            return
-        with contextlib.suppress(RuntimeError):  # the loop is closing
-            loop.call_soon_threadsafe(self._wake.set)
+        # Cyclone's thread (or the writer's, in-process): one loop wake-up per batch
+        self._inbox.push(None)
 
-    async def _rx_loop(self) -> None:
+    def _drain(self, _batch: list[None]) -> None:
+        """On the loop: take every reader's samples into its handler."""
         from nectar_async.interfaces.px4_dds import take_all
 
-        while self._running:
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._wake.wait(), 0.1)
-            self._wake.clear()
-            now = self.clock.monotonic()
-            for name, reader in self._readers.items():
-                samples = take_all(reader)
-                if not samples:
-                    continue
-                handler = self._handlers[name]
-                self._samples[name] = self._samples.get(name, 0) + len(samples)
-                for sample in samples:
-                    self._received += 1
-                    try:
-                        handler(sample, now)
-                    except Exception:  # a bad sample must never stop the receive path
-                        logger.exception("%s: could not decode a sample", name)
-                if name != "vehicle_command_ack" or self._system_id is not None:
-                    self._heard(now)
+        if not self._running:
+            return
+        now = self.clock.monotonic()
+        for name, reader in self._readers.items():
+            samples = take_all(reader)
+            if not samples:
+                continue
+            handler = self._handlers[name]
+            self._samples[name] = self._samples.get(name, 0) + len(samples)
+            for sample in samples:
+                self._receive(handler, sample, now)
 
     def _heard(self, now: float) -> None:
+        if self._sysid is None:  # an ack for someone else before PX4's first status
+            return
         self._last_rx = now
-        if not self._connected and self._system_id is not None:
+        if not self._connected:
             self._connected = True
             self._first_heard = min(self._first_heard, now)
-            logger.info("PX4 system %s heard on DDS", self._system_id)
+            logger.info("PX4 system %s heard on DDS", self._sysid)
 
     def silent_topics(self) -> list[str]:
         """Expected telemetry topics (:data:`EXPECTED_TOPICS`) without a sample so far."""
         return [t for t in EXPECTED_TOPICS if not self._samples.get(t)]
 
-    def _warn_silent(self, now: float) -> None:
-        if self._warned_silent or now - self._first_heard < SILENT_TOPIC_WARNING:
-            return
-        self._warned_silent = True
-        for topic in self.silent_topics():
-            logger.warning("no %s from PX4 in %.0f s after its first vehicle_status (%s): the "
-                           "telemetry it carries stays empty", topic, SILENT_TOPIC_WARNING,
-                           self._describe(topic))  # fmt: skip
-
-    async def _supervise(self) -> None:
-        while self._running:
-            await self.clock.sleep(0.25)
-            self._warn_silent(self.clock.monotonic())
-            if self._connected and self.clock.monotonic() - self._last_rx > self.link_timeout:
-                self._connected = False
-                logger.warning("nothing from PX4 on DDS for %.1f s: link lost", self.link_timeout)
-                last = self._last_state
-                if last is not None:
-                    self._publish_state(
-                        VehicleState(False, last.armed, last.mode, last.system_status,
-                                     Firmware.PX4, last.system_id, self.clock.monotonic())
-                    )  # fmt: skip
+    def _watch(self, now: float) -> None:
+        if not self._warned_silent and now - self._first_heard >= SILENT_TOPIC_WARNING:
+            self._warned_silent = True
+            for topic in self.silent_topics():
+                logger.warning("no %s from PX4 in %.0f s after its first vehicle_status (%s): "
+                               "the telemetry it carries stays empty", topic,
+                               SILENT_TOPIC_WARNING, self._describe(topic))  # fmt: skip
+        super()._watch(now)
 
     # ------------------------------------------------------------- telemetry
-
-    def _pub(self, topic: Any, value: object) -> None:
-        topic.publish(value)
-        if self._sinks:
-            for sink in self._sinks:
-                sink.push(topic.name, value)
-
-    def _publish_state(self, state: VehicleState) -> None:
-        self._last_state = state
-        self._pub(self.telemetry.state, state)
 
     def _on_status(self, s: Any, now: float) -> None:
         sysid = int(s.system_id)
         if self._want_system is not None and sysid != self._want_system:
             return
-        if self._system_id is None:
-            self._system_id = sysid
+        if self._sysid is None:
+            self._sysid, self._firmware = sysid, Firmware.PX4
         armed = int(s.arming_state) == px4_dds.ARMING_STATE_ARMED
         nav = int(s.nav_state)
         mode = px4_dds.NAV_STATE_MODES.get(nav, f"UNKNOWN({nav})")
@@ -907,14 +809,10 @@ class Px4DdsTransport(VehicleTransport):
 
     def _on_distance_sensor(self, m: Any, now: float) -> None:
         raw = int(m.orientation)
-        reading = DistanceReading(
+        self._merge_distance(DistanceReading(
             float(m.current_distance), SensorOrientation.from_raw(raw), float(m.min_distance),
             float(m.max_distance), int(m.device_id), int(m.type), None, raw, now,
-        )  # fmt: skip
-        self._sensors[reading.sensor_id] = reading
-        self._pub(self.telemetry.distance_sensors, MappingProxyType(dict(self._sensors)))
-        if reading.orientation is SensorOrientation.DOWN:
-            self._pub(self.telemetry.rangefinder, reading.distance)
+        ))  # fmt: skip
 
     def _on_log_message(self, m: Any, now: float) -> None:
         raw = bytes(int(c) & 0xFF for c in m.text)
@@ -928,43 +826,41 @@ class Px4DdsTransport(VehicleTransport):
         if int(m.target_system) not in (0, self.source_system):
             return
         p = self._pending.get(int(m.command))
-        if p is None or p.future.done():
+        if p is None or p.done.is_set():
             return
         result = int(m.result)
         if result == px4_dds.VEHICLE_CMD_RESULT_IN_PROGRESS:
+            p.retry.progress(now)
             if p.progress is not None:
                 p.progress(float(m.result_param1))
             return
-        p.future.set_result(
-            CommandResult(int(m.command), result, int(m.result_param1), int(m.result_param2))
-        )
+        p.finish(CommandResult(int(m.command), result, int(m.result_param1),
+                               int(m.result_param2), p.retry.attempts))  # fmt: skip
 
     # ------------------------------------------------------------- waiting
+
+    def _not_connected(self, timeout: float) -> Exception:
+        self._poll_builtin()
+        problems = self._core_problems()
+        if not self._resolved and self._seen["out"].get("vehicle_status"):
+            problems.setdefault("vehicle_status", set(self._seen["out"]["vehicle_status"]))
+        if problems:
+            return self._message_set_error(problems, timeout)
+        heard = sorted(f"{d}/{t}" for d in ("out", "in") for t in self._seen[d])
+        seen = (f"; discovered under it: {', '.join(heard[:8])}"
+                f"{' ...' if len(heard) > 8 else ''}") if heard else ""  # fmt: skip
+        return NotConnectedError(
+            f"no vehicle_status from PX4 on DDS domain {self._address.domain} under "
+            f"{self._address.namespace} within {timeout:.1f} s (is the agent running, "
+            f"with the same domain and namespace?){seen}"
+        )
 
     async def wait_connected(self, timeout: float) -> VehicleState:
         """The first ``vehicle_status`` (the heartbeat), once the topics the core needs are
         known to be in versions this SDK reads: :class:`MessageSetError` when one is
         published only in other versions, ``NotConnectedError`` when nothing arrives."""
-        if not self._running:
-            raise TransportClosedError("the transport is not running")
         deadline = self.clock.monotonic() + timeout
-        try:
-            state = await self.telemetry.state.wait_for(lambda s: s.connected, timeout)
-        except TimeoutError:
-            self._poll_builtin()
-            problems = self._core_problems()
-            if not self._resolved.is_set() and self._seen["out"].get("vehicle_status"):
-                problems.setdefault("vehicle_status", set(self._seen["out"]["vehicle_status"]))
-            if problems:
-                raise self._message_set_error(problems, timeout) from None
-            heard = sorted(f"{d}/{t}" for d in ("out", "in") for t in self._seen[d])
-            seen = (f"; discovered under it: {', '.join(heard[:8])}"
-                    f"{' ...' if len(heard) > 8 else ''}") if heard else ""  # fmt: skip
-            raise NotConnectedError(
-                f"no vehicle_status from PX4 on DDS domain {self._address.domain} under "
-                f"{self._address.namespace} within {timeout:.1f} s (is the agent running, "
-                f"with the same domain and namespace?){seen}"
-            ) from None
+        state = await super().wait_connected(timeout)
         # the core topics: discovered with the vehicle_status (one participant's endpoints
         # come together); vehicle_local_position must be there, the others must not be in
         # an unsupported version only (PX4 creates a writer with its first sample: home and
@@ -980,20 +876,6 @@ class Px4DdsTransport(VehicleTransport):
         if problems:
             raise self._message_set_error(problems, timeout)
         return state
-
-    async def _wait_state(self, pred: Callable[[VehicleState], bool], timeout: float) -> bool:
-        try:
-            await self.telemetry.state.wait_for(pred, max(timeout, 0.0))
-        except TimeoutError:
-            return False
-        return True
-
-    def _require_bound(self) -> int:
-        if not self._running:
-            raise TransportClosedError("the transport is not running")
-        if self._system_id is None:
-            raise NotConnectedError("no PX4 heard on DDS yet (wait_connected first)")
-        return self._system_id
 
     async def _wait_matched(self) -> None:
         """Until the command writer and the ack reader have found PX4 (DDS discovery runs
@@ -1038,8 +920,8 @@ class Px4DdsTransport(VehicleTransport):
         expect_ack: bool = True,
     ) -> CommandResult:
         """Send a VEHICLE_CMD through ``fmu/in/vehicle_command`` and wait for its
-        ``vehicle_command_ack`` (re-sent until it arrives); the ACCEPTED result, or
-        ``CommandRejectedError`` / ``CommandTimeoutError``."""
+        ``vehicle_command_ack`` (re-sent until it arrives, :class:`CommandRetry`); the
+        ACCEPTED result, or ``CommandRejectedError`` / ``CommandTimeoutError``."""
         if len(params) > 7:
             raise ValueError(f"a vehicle command has 7 parameters, got {len(params)}")
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
@@ -1058,80 +940,49 @@ class Px4DdsTransport(VehicleTransport):
             self._sent += 1
             return CommandResult(int(command), px4_dds.VEHICLE_CMD_RESULT_ACCEPTED)
         # one command of a kind at a time: acks name the command only
-        lock = self._command_locks.setdefault(int(command), asyncio.Lock())
+        lock = self._command_locks.setdefault(int(command), anyio.Lock())
         async with lock:
-            return await self._send_and_wait(int(command), msg, progress)
+            return await self._send_and_wait(int(command), msg, writer, progress)
 
     async def _send_and_wait(
-        self, command: int, msg: Any, progress: ProgressCallback | None
+        self, command: int, msg: Any, writer: Any, progress: ProgressCallback | None
     ) -> CommandResult:
-        writer = self._writer("vehicle_command")
-        loop = asyncio.get_running_loop()
-        pending = _Pending(int(command), loop.create_future())
-        pending.progress = progress
-        self._pending[int(command)] = pending
+        clock = self.clock
+        retry = CommandRetry(self.command_timeout, self.command_retries, IN_PROGRESS_TIMEOUT)
+        pending = self._pending[command] = _Pending(retry, progress)
         try:
-            for attempt in range(1, self.command_retries + 1):
-                msg.confirmation = attempt - 1
-                writer.write(msg)
-                self._sent += 1
-                with self.clock.move_on_after(self.command_timeout):
-                    await asyncio.shield(pending.future)
-                if not pending.future.done():
-                    continue
-                result = pending.future.result()
-                if result.result != px4_dds.VEHICLE_CMD_RESULT_ACCEPTED:
-                    err = CommandRejectedError(int(command), result.result)
-                    err.attempts = attempt
-                    raise err
-                return CommandResult(
-                    result.command, result.result, result.progress, result.result_param2,
-                    attempt,
-                )  # fmt: skip
-            raise CommandTimeoutError(
-                int(command), self.command_timeout * self.command_retries, self.command_retries
-            )
+            while not pending.done.is_set():
+                now = clock.monotonic()
+                if now >= retry.deadline or retry.attempts == 0:
+                    if not retry.may_resend:
+                        raise retry.timed_out(command)
+                    msg.confirmation = retry.send(now)
+                    writer.write(msg)
+                    self._sent += 1
+                with clock.move_on_after(max(0.0, retry.deadline - clock.monotonic())):
+                    await pending.done.wait()
         finally:
-            self._pending.pop(int(command), None)
+            self._pending.pop(command, None)
+        if pending.error is not None:
+            raise pending.error
+        result = pending.result
+        assert result is not None
+        if result.result != px4_dds.VEHICLE_CMD_RESULT_ACCEPTED:
+            err = CommandRejectedError(command, result.result)
+            err.attempts = result.attempts
+            raise err
+        return result
 
-    async def _arm_disarm(self, arm: bool, force: bool) -> None:
-        # confirmed by a vehicle_status that arrived after the command went out, as the
-        # MAVLink transport does with heartbeats: the latest one may predate the command
-        # (a disarm right after an arm still sees "disarmed" from before the arm)
-        state = self.telemetry.state
-        seq = state.sequence
+    async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
+        params = (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0)
+        await self.send_command(MAV_CMD_COMPONENT_ARM_DISARM, params)
+        return "arm" if arm else "disarm"
 
-        def shows(s: VehicleState) -> bool:
-            return s.armed is arm and state.sequence > seq
-
-        await self.send_command(
-            MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, 21196.0 if force else 0.0)
-        )
-        if not await self._wait_state(shows, 2.5):
-            logger.warning("%s accepted, but no vehicle_status since the command shows it",
-                           "arm" if arm else "disarm")  # fmt: skip
-
-    async def arm(self, *, force: bool = False) -> None:
-        await self._arm_disarm(True, force)
-
-    async def disarm(self, *, force: bool = False) -> None:
-        await self._arm_disarm(False, force)
-
-    async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
-        name = self._codec.normalize(mode)
+    async def _send_mode(self, name: str, timeout: float) -> None:
         if name not in px4_dds.NAV_STATE_BY_MODE:
             raise ValueError(f"mode {name!r} has no vehicle_status nav_state to confirm it by")
-        params = self._codec.set_mode_params(name)
-        deadline = self.clock.monotonic() + timeout
-        await self.send_command(MAV_CMD_DO_SET_MODE, params)
-        remaining = deadline - self.clock.monotonic()
-        if not await self._wait_state(lambda s: s.mode == name and s.connected, remaining):
-            current = self.telemetry.state.value
-            raise CommandTimeoutError(
-                f"DO_SET_MODE {name} (ack ACCEPTED, but vehicle_status still shows "
-                f"{current.mode if current else 'nothing'})",
-                timeout,
-            )
+        assert self._codec is not None
+        await self.send_command(MAV_CMD_DO_SET_MODE, self._codec.set_mode_params(name))
 
     def _home_or_origin_amsl(self) -> float:
         home = self.telemetry.home.value
@@ -1143,9 +994,7 @@ class Px4DdsTransport(VehicleTransport):
         raise NotConnectedError("no home position or EKF origin from PX4 yet")
 
     async def command_takeoff(self, altitude: float) -> None:
-        alt = require_finite("altitude", altitude)
-        if alt <= 0:
-            raise ValueError(f"takeoff altitude must be > 0 m, got {alt}")
+        alt = check_takeoff_altitude(altitude)
         self._require_bound()
         # PX4 reads param7 as AMSL (there is no MIS_TAKEOFF_ALT to set: no parameters here)
         amsl = self._home_or_origin_amsl() + alt
@@ -1162,11 +1011,7 @@ class Px4DdsTransport(VehicleTransport):
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """VEHICLE_CMD_DO_REPOSITION with the change-mode flag (PX4 goes to AUTO.LOITER);
         latitude and longitude travel as float64 degrees (params 5/6 of vehicle_command)."""
-        if not isinstance(target, GlobalTarget):
-            raise ValueError(f"reposition needs a GlobalTarget, got {type(target).__name__}")
-        v = -1.0 if speed is None else require_finite("speed", speed)
-        if speed is not None and v <= 0.0:
-            raise ValueError(f"speed must be > 0 m/s, got {speed}")
+        v = check_reposition(target, speed)
         heading = math.nan if target.yaw is None else math.degrees(enu_yaw_to_ned(target.yaw))
         params = (v, 1.0, 0.0, heading, target.latitude, target.longitude, target.altitude_amsl)
         await self.send_command(MAV_CMD_DO_REPOSITION, params)
@@ -1187,52 +1032,20 @@ class Px4DdsTransport(VehicleTransport):
             MAV_CMD_DO_CHANGE_SPEED, (SPEED_TYPE[kind], require_finite("speed", speed), -1.0, 0.0)
         )
 
-    async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
-        self.capabilities.require(Feature.PARAMETERS)
-        raise AssertionError("unreachable")  # pragma: no cover
-
-    async def get_param(self, name: str, *, timeout: float | None = None) -> float:
-        self.capabilities.require(Feature.PARAMETERS)
-        raise AssertionError("unreachable")  # pragma: no cover
-
-    async def get_all_params(
-        self, *, timeout: float | None = None, progress: ProgressCallback | None = None
-    ) -> dict[str, float]:
-        self.capabilities.require(Feature.PARAMETERS)
-        raise AssertionError("unreachable")  # pragma: no cover
-
-    async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
-        self.capabilities.require(Feature.STREAM_RATES)
-
-    async def set_origin(
-        self, latitude: float, longitude: float, altitude_amsl: float
-    ) -> None:
+    async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
         """VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (PX4 acks none): sent until the EKF origin in
         ``vehicle_local_position`` shows it."""
-        lat = require_finite("latitude", latitude)
-        lon = require_finite("longitude", longitude)
-        alt = require_finite("altitude_amsl", altitude_amsl)
-        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
-            raise ValueError(f"({lat}, {lon}) is not a latitude/longitude in degrees")
-        nan = math.nan
+        lat, lon, alt = check_position(latitude, longitude, altitude_amsl)
+        params = (0.0, 0.0, 0.0, math.nan, lat, lon, alt)
+
+        async def send() -> None:
+            await self.send_command(CMD_SET_GPS_GLOBAL_ORIGIN, params, expect_ack=False)
 
         def shows(o: GeoPoint) -> bool:
             return abs(o.latitude - lat) < 1e-6 and abs(o.longitude - lon) < 1e-6
 
-        for _ in range(self.command_retries):
-            await self.send_command(
-                CMD_SET_GPS_GLOBAL_ORIGIN, (0.0, 0.0, 0.0, nan, lat, lon, alt), expect_ack=False
-            )
-            try:
-                await self.telemetry.origin.wait_for(shows, self.command_timeout * 2)
-                return
-            except TimeoutError:
-                continue
-        raise CommandTimeoutError(
-            "SET_GPS_GLOBAL_ORIGIN (the EKF origin did not change)",
-            self.command_timeout * 2 * self.command_retries,
-            self.command_retries,
-        )
+        await self._confirm_origin(send, shows, "SET_GPS_GLOBAL_ORIGIN",
+                                   self.command_retries, self.command_timeout * 2)  # fmt: skip
 
     # ------------------------------------------------------------- setpoints
 
@@ -1240,8 +1053,6 @@ class Px4DdsTransport(VehicleTransport):
         return self.telemetry.local_pose.value
 
     def _send_trajectory(self, tr: convert.Trajectory, *, position: bool) -> None:
-        if not self._running:
-            raise TransportClosedError("the transport is not running")
         self._require_bound()
         self._writer("trajectory_setpoint")
         ocm = self._types["offboard_control_mode"](
@@ -1270,22 +1081,14 @@ class Px4DdsTransport(VehicleTransport):
         yaw_rate: float | None = None,
         yaw: float | None = None,
     ) -> None:
-        velocity.checked("velocity")
-        if yaw is not None:
-            require_finite("yaw", yaw)
-        if yaw_rate is not None:
-            require_finite("yaw_rate", yaw_rate)
-        if frame is TargetFrame.GLOBAL:
-            raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
+        check_velocity_target(velocity, frame, yaw, yaw_rate)
         cur = self._current()
         current_yaw = cur.yaw if cur is not None else 0.0
         tr = convert.trajectory_for_velocity(velocity, frame, current_yaw, yaw, yaw_rate)
         self._send_trajectory(tr, position=False)
 
     async def send_local_target(self, target: LocalTarget) -> None:
-        if not isinstance(target, LocalTarget):
-            raise ValueError(f"send_local_target needs a LocalTarget, got {type(target).__name__}")
-        target.position.checked("target")
+        check_local_target(target)
         cur = self._current()
         tr = convert.trajectory_for_position(
             target,
@@ -1298,13 +1101,8 @@ class Px4DdsTransport(VehicleTransport):
         self.capabilities.require(Feature.GLOBAL_SETPOINT)
 
     async def send_vision_pose(self, pose: LocalPose) -> None:
-        if not isinstance(pose, LocalPose):
-            raise ValueError(f"send_vision_pose needs a LocalPose, got {type(pose).__name__}")
-        pose.position.checked("pose.position")
-        for name in ("yaw", "roll", "pitch"):
-            require_finite(f"pose.{name}", getattr(pose, name))
-        if not self._running:
-            raise TransportClosedError("the transport is not running")
+        check_vision_pose(pose)
+        self._require_running()
         self._writer("vehicle_visual_odometry")
         pos, q, _vel = convert.vision_odometry(pose)
         us = int((self.clock.monotonic() - self._t0) * 1e6)
@@ -1325,10 +1123,7 @@ class Px4DdsTransport(VehicleTransport):
         )
         self._writer("vehicle_visual_odometry").write(msg)
         self._sent += 1
-        stamped = pose if pose.timestamp else LocalPose(
-            pose.position, pose.yaw, pose.velocity, pose.roll, pose.pitch, self.clock.monotonic()
-        )  # fmt: skip
-        self._pub(self.telemetry.vision_pose, stamped)
+        self._pub(self.telemetry.vision_pose, stamped(pose, self.clock.monotonic()))
 
     def __repr__(self) -> str:
-        return f"Px4DdsTransport({self._url!r}, system_id={self._system_id})"
+        return f"Px4DdsTransport({self._url!r}, system_id={self._sysid})"

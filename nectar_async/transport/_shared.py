@@ -1,0 +1,520 @@
+"""What every transport does the same way, written once (docs/transports.md).
+
+:class:`TransportBase` owns the telemetry publication and ``stream()``, the lifecycle (a
+stopped transport cannot be restarted; one background task group; ``stop`` idempotent),
+link liveness (what was heard when, the watchdog, the disconnected state),
+``wait_connected``, the confirmations of arm/disarm (a state *newer* than the command) and
+of a mode, and the EKF origin's set-and-confirm retries. The functions below validate the
+arguments every transport takes. A transport keeps only its wire: how a command, a mode
+or a setpoint goes out and how what comes in becomes telemetry.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any
+
+from nectar_async._tasks import BackgroundTaskGroup
+from nectar_async.clock import Clock
+from nectar_async.errors import (
+    CapabilityNotSupportedError,
+    CommandRejectedError,
+    CommandTimeoutError,
+    NotConnectedError,
+    TransportClosedError,
+)
+from nectar_async.telemetry import Topic
+from nectar_async.transport.base import STREAM_TOPICS, LinkStats, TransportTelemetry
+from nectar_async.transport.common import StreamReader, stream_from
+from nectar_async.types import (
+    DistanceReading,
+    Firmware,
+    GeoPoint,
+    GlobalTarget,
+    LocalPose,
+    LocalTarget,
+    SensorOrientation,
+    SystemStatus,
+    TargetFrame,
+    Vec3,
+    VehicleState,
+    require_finite,
+)
+
+if TYPE_CHECKING:  # the mavlink package imports this module
+    from nectar_async.transport.mavlink.modes import ModeCodec
+
+__all__ = [
+    "TransportBase",
+    "check_global_target",
+    "check_ids",
+    "check_local_target",
+    "check_position",
+    "check_reposition",
+    "check_takeoff_altitude",
+    "check_velocity_target",
+    "check_vision_pose",
+    "merge_distance",
+    "parse_firmware",
+    "stamped",
+    "stream_rates",
+]
+
+logger = logging.getLogger(__name__)
+
+# ---------------------------------------------------------------------------- validators
+
+
+def parse_firmware(firmware: Firmware | str | None) -> Firmware | None:
+    """``Firmware``, its name (any case) or None; anything else is a ``ValueError``."""
+    if isinstance(firmware, str) and not isinstance(firmware, Firmware):
+        try:
+            return Firmware(firmware.lower())
+        except ValueError:
+            raise ValueError(
+                f"firmware must be 'ardupilot', 'px4' or None, got {firmware!r}"
+            ) from None
+    return firmware
+
+
+def check_ids(**ids: int | None) -> None:
+    """Each MAVLink id given (None: not given) is an int in 1..255."""
+    for name, ident in ids.items():
+        if ident is not None and (isinstance(ident, bool) or not isinstance(ident, int)
+                                  or not 1 <= ident <= 255):  # fmt: skip
+            raise ValueError(f"{name} must be an int in 1..255, got {ident!r}")
+
+
+def stream_rates(
+    defaults: Mapping[str, float], overrides: Mapping[str, float | None] | None
+) -> dict[str, float]:
+    """``defaults`` with ``overrides`` on top (topic -> Hz; None removes the topic)."""
+    rates = dict(defaults)
+    for topic, rate in (overrides or {}).items():
+        if topic not in STREAM_TOPICS:
+            raise ValueError(
+                f"stream_rates: unknown topic {topic!r}; one of {sorted(STREAM_TOPICS)}"
+            )
+        if rate is None:
+            rates.pop(topic, None)
+        else:
+            rates[topic] = require_finite(f"stream_rates[{topic!r}]", rate)
+    return rates
+
+
+def check_takeoff_altitude(altitude: float) -> float:
+    alt = require_finite("altitude", altitude)
+    if alt <= 0:
+        raise ValueError(f"takeoff altitude must be > 0 m, got {alt}")
+    return alt
+
+
+def check_reposition(target: GlobalTarget, speed: float | None) -> float:
+    """The speed param of a reposition (-1: the autopilot's default)."""
+    if not isinstance(target, GlobalTarget):
+        raise ValueError(f"reposition needs a GlobalTarget, got {type(target).__name__}")
+    v = -1.0 if speed is None else require_finite("speed", speed)
+    if speed is not None and v <= 0.0:
+        raise ValueError(f"speed must be > 0 m/s, got {speed}")
+    return v
+
+
+def check_position(latitude: float, longitude: float, altitude_amsl: float) -> tuple[float, ...]:
+    lat = require_finite("latitude", latitude)
+    lon = require_finite("longitude", longitude)
+    alt = require_finite("altitude_amsl", altitude_amsl)
+    if not -90 <= lat <= 90 or not -180 <= lon <= 180:
+        raise ValueError(f"origin ({lat}, {lon}) is outside [-90, 90] x [-180, 180]")
+    return lat, lon, alt
+
+
+def check_velocity_target(
+    velocity: Vec3, frame: TargetFrame, yaw: float | None, yaw_rate: float | None
+) -> None:
+    velocity.checked("velocity")
+    if yaw is not None:
+        require_finite("yaw", yaw)
+    if yaw_rate is not None:
+        require_finite("yaw_rate", yaw_rate)
+    if frame not in (TargetFrame.BODY, TargetFrame.LOCAL):
+        raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
+
+
+def check_local_target(target: LocalTarget) -> None:
+    if not isinstance(target, LocalTarget):
+        raise ValueError(f"send_local_target needs a LocalTarget, got {type(target).__name__}")
+    target.position.checked("target")
+
+
+def check_global_target(target: GlobalTarget) -> None:
+    if not isinstance(target, GlobalTarget):
+        raise ValueError(f"send_global_target needs a GlobalTarget, got {type(target).__name__}")
+    require_finite("altitude_amsl", target.altitude_amsl)
+
+
+def check_vision_pose(pose: LocalPose) -> None:
+    if not isinstance(pose, LocalPose):
+        raise ValueError(f"send_vision_pose needs a LocalPose, got {type(pose).__name__}")
+    pose.position.checked("pose.position")
+    for name in ("yaw", "roll", "pitch"):
+        require_finite(f"pose.{name}", getattr(pose, name))
+
+
+def stamped(pose: LocalPose, now: float) -> LocalPose:
+    """``pose`` with ``now`` as its timestamp when it has none."""
+    if pose.timestamp:
+        return pose
+    return LocalPose(pose.position, pose.yaw, pose.velocity, pose.roll, pose.pitch, now)
+
+
+def merge_distance(
+    sensors: dict[int, DistanceReading],
+    reading: DistanceReading,
+    publish: Callable[[Topic[Any], object], None],
+    telemetry: TransportTelemetry,
+) -> None:
+    """One distance sensor's reading into the map of every sensor (by id); a downward one
+    also feeds ``rangefinder``."""
+    sensors[reading.sensor_id] = reading
+    publish(telemetry.distance_sensors, MappingProxyType(dict(sensors)))
+    if reading.orientation is SensorOrientation.DOWN:
+        publish(telemetry.rangefinder, reading.distance)
+
+
+# ---------------------------------------------------------------------------- the base
+
+
+class TransportBase:
+    """The shared half of a transport (mixed in before the contract's ABC).
+
+    A subclass calls ``super().__init__(...)``, opens its wire in ``start`` between
+    :meth:`_check_startable` and :meth:`_start_tasks`, closes it in ``stop`` after
+    :meth:`_stop_tasks` and ends with :meth:`_close_telemetry`; it implements
+    :meth:`_require_bound`, :meth:`_send_arm`, :meth:`_send_mode` and the rest of its wire.
+    """
+
+    STATE_SOURCE = "heartbeat"
+    """What shows the vehicle's state on this transport (for log and error texts)."""
+    LINK_TIMEOUT: float = 3.0
+    """Seconds without anything from the vehicle before the link counts as lost."""
+    WATCHDOG_PERIOD: float = 0.25
+
+    def __init__(
+        self,
+        url: str,
+        clock: Clock,
+        *,
+        link_timeout: float | None = None,
+        arm_confirm_timeout: float = 2.5,
+        stream_buffer: int = 1024,
+        firmware: Firmware | None = None,
+        codec: ModeCodec | None = None,
+    ) -> None:
+        self._url = url
+        self._clock = self.clock = clock
+        self.telemetry = TransportTelemetry(clock)
+        self._sinks: list[StreamReader] = []
+        self._stream_buffer = stream_buffer
+        self._link_timeout = self.LINK_TIMEOUT if link_timeout is None else float(link_timeout)
+        self._arm_confirm_timeout = arm_confirm_timeout
+        self._tg: BackgroundTaskGroup | None = None
+        self._running = False
+        self._closed = False
+        self._firmware: Firmware | None = firmware
+        self._codec: ModeCodec | None = codec
+        self._sysid: int | None = None
+        self._connected = False
+        self._last_rx = -math.inf
+        self._received = 0
+        self._sent = 0
+        self._rejected = 0
+        self._last_state: VehicleState | None = None
+        self._sensors: dict[int, DistanceReading] = {}
+
+    # ------------------------------------------------------------- identity
+
+    @property
+    def url(self) -> str:
+        return self._url
+
+    @property
+    def is_running(self) -> bool:
+        return self._running
+
+    @property
+    def is_connected(self) -> bool:
+        return self._running and self._connected
+
+    def silence(self) -> float:
+        """Seconds since the vehicle last sent anything (inf: never)."""
+        return max(0.0, self._clock.monotonic() - self._last_rx)
+
+    @property
+    def firmware(self) -> Firmware | None:
+        return self._firmware
+
+    @property
+    def system_id(self) -> int | None:
+        return self._sysid
+
+    @property
+    def mode_codec(self) -> ModeCodec | None:
+        """The mode-name codec of the firmware (None before it is known)."""
+        return self._codec
+
+    def link_stats(self) -> LinkStats:
+        return LinkStats(received=self._received, sent=self._sent, malformed=self._rejected)
+
+    # ------------------------------------------------------------- telemetry out
+
+    def _pub(self, topic: Topic[Any], value: object) -> None:
+        topic.publish(value)
+        if self._sinks:
+            name = topic.name
+            for sink in self._sinks:
+                sink.push(name, value)
+
+    def stream(self) -> AsyncIterator[tuple[str, object]]:
+        return stream_from(self._sinks, self._stream_buffer, lambda: self._running)
+
+    def _merge_distance(self, reading: DistanceReading) -> None:
+        merge_distance(self._sensors, reading, self._pub, self.telemetry)
+
+    def _publish_state(self, state: VehicleState) -> None:
+        self._last_state = state
+        self._pub(self.telemetry.state, state)
+
+    def _publish_disconnected(self, now: float) -> None:
+        """The last state again, not connected (nothing when none was seen)."""
+        last = self._last_state
+        if last is None:
+            return
+        self._publish_state(VehicleState(False, last.armed, last.mode, last.system_status,
+                                         self._firmware, self._sysid or 0, now))  # fmt: skip
+
+    def _unknown_state(self, now: float) -> VehicleState:
+        return VehicleState(False, False, "UNKNOWN", SystemStatus.UNINIT, self._firmware,
+                            self._sysid or 0, now)  # fmt: skip
+
+    # ------------------------------------------------------------- lifecycle
+
+    def _check_startable(self) -> bool:
+        """True when already running (``start`` returns); raises once stopped."""
+        if self._running:
+            return True
+        if self._closed:
+            raise TransportClosedError("a stopped transport cannot be restarted; create a new one")
+        return False
+
+    async def _start_tasks(self, *tasks: tuple[Callable[[], Awaitable[Any]], str]) -> None:
+        """Open the background task group (only :meth:`_stop_tasks` ends it: an outer
+        cancellation does not, docs/behaviour.md#on-exit), mark the transport running and
+        start ``tasks`` (each a function and what it does, for the log when it fails)."""
+        tg = BackgroundTaskGroup()
+        await tg.__aenter__()
+        self._tg = tg
+        self._running = True
+        for fn, what in tasks:
+            self._spawn(fn, what)
+
+    def _spawn(self, fn: Callable[[], Awaitable[Any]], what: str) -> None:
+        if self._tg is not None:
+            self._tg.start_soon(self._guarded, fn, what)
+
+    async def _guarded(self, task: Callable[[], Awaitable[Any]], what: str) -> None:
+        """A background task whose failure is logged instead of cancelling its siblings."""
+        try:
+            await task()
+        except Exception:
+            logger.exception("%r: %s failed", self, what)
+
+    async def _stop_tasks(self) -> bool:
+        """Mark the transport stopped and end its tasks; False when it was not running."""
+        was_running = self._running
+        self._running = False
+        self._closed = True
+        tg, self._tg = self._tg, None
+        if tg is not None:
+            tg.cancel()
+            with contextlib.suppress(Exception):
+                await tg.__aexit__(None, None, None)
+        return was_running
+
+    def _close_telemetry(self) -> None:
+        """Wake every ``stream()`` reader and close the topics (the last step of stop)."""
+        for sink in self._sinks:
+            sink.event.set()
+        self.telemetry.close()
+
+    def _require_running(self) -> None:
+        if not self._running:
+            raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
+
+    def _require_bound(self) -> Any:
+        """Raise the reason a command cannot go out yet (not running, no vehicle)."""
+        self._require_running()
+        if self._sysid is None:
+            raise NotConnectedError(f"no vehicle on {self._url} yet; await wait_connected() first")
+        return self._sysid
+
+    # ------------------------------------------------------------- liveness
+
+    def _heard(self, now: float) -> None:
+        self._last_rx = now
+
+    def _receive(self, handler: Callable[[Any, float], None], data: Any, now: float) -> None:
+        """One update from the wire into ``handler``: counted, heard; an impossible value
+        (a faulty peer) is dropped, logged once as a warning then at debug level."""
+        self._received += 1
+        self._heard(now)
+        try:
+            handler(data, now)
+        except Exception as exc:
+            self._rejected += 1
+            (logger.warning if self._rejected == 1 else logger.debug)(
+                "%s: dropped a %s update: %s", self._url, getattr(handler, "__name__", "?"), exc
+            )
+
+    def _link_lost(self, now: float) -> None:
+        """The watchdog's verdict: nothing for ``link_timeout``."""
+        self._connected = False
+        logger.warning("%s: nothing from the vehicle for %.1f s: link lost", self._url,
+                       self._link_timeout)  # fmt: skip
+        self._publish_disconnected(now)
+
+    def _watch(self, now: float) -> None:
+        """One watchdog tick (a subclass adds its own checks)."""
+        if self._connected and now - self._last_rx > self._link_timeout:
+            self._link_lost(now)
+
+    async def _watchdog_task(self) -> None:
+        while True:
+            await self._clock.sleep(self.WATCHDOG_PERIOD)
+            self._watch(self._clock.monotonic())
+
+    async def _before_connected(self) -> None:
+        """What ``wait_connected`` waits for before a connected state (nothing here)."""
+
+    def _not_connected(self, timeout: float) -> Exception:
+        return NotConnectedError(
+            f"no autopilot heartbeat on {self._url} within {timeout:.1f} s; check the "
+            "connection string, that the autopilot is running, and its system id"
+        )
+
+    async def wait_connected(self, timeout: float) -> VehicleState:
+        self._require_running()
+        try:
+            with self._clock.fail_after(timeout):
+                await self._before_connected()
+                return await self.telemetry.state.wait_for(lambda s: s.connected, None)
+        except TimeoutError:
+            raise self._not_connected(timeout) from None
+
+    # ------------------------------------------------------------- arm, disarm, mode
+
+    async def arm(self, *, force: bool = False) -> None:
+        await self._arm_disarm(True, force)
+
+    async def disarm(self, *, force: bool = False) -> None:
+        await self._arm_disarm(False, force)
+
+    async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
+        """Send arm/disarm (``force``: without checks / even in flight); what it was, for
+        the log. ``seq`` is the state's sequence at the command."""
+        raise CapabilityNotSupportedError("this transport cannot arm")
+
+    async def _arm_disarm(self, arm: bool, force: bool) -> None:
+        """Send, then wait for a state *newer than the command* that shows it: the latest
+        state may predate the command (a disarm right after an arm still sees "disarmed"
+        from before the arm). Not shown within ``arm_confirm_timeout``: a warning."""
+        state = self.telemetry.state
+        seq = state.sequence
+        what = await self._send_arm(arm, force, seq)
+        try:
+            await state.wait_for(self._arm_shown(arm, seq), self._arm_confirm_timeout)
+        except TimeoutError:
+            logger.warning("%s accepted, but no %s since the command shows it (the vehicle %s) "
+                           "within %.1f s", what, self.STATE_SOURCE,
+                           "armed" if arm else "disarmed", self._arm_confirm_timeout)  # fmt: skip
+
+    def _arm_shown(self, arm: bool, seq: int) -> Callable[[VehicleState], bool]:
+        state = self.telemetry.state
+
+        def shows(s: VehicleState) -> bool:
+            return s.armed == arm and state.sequence > seq
+
+        return shows
+
+    async def _send_mode(self, name: str, timeout: float) -> None:
+        raise CapabilityNotSupportedError("this transport cannot change modes")
+
+    def _mode_codec(self, mode: str) -> ModeCodec:
+        codec = self._codec
+        if codec is None:
+            raise CapabilityNotSupportedError(
+                f"set_mode({mode!r}): the firmware is not known yet; pass firmware="
+            )
+        return codec
+
+    async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
+        """Switch mode by name; returns once the vehicle's state shows it
+        (``CommandTimeoutError`` after ``timeout`` otherwise)."""
+        self._require_bound()
+        name = self._mode_codec(mode).normalize(mode)
+        deadline = self._clock.monotonic() + timeout
+        await self._send_mode(name, timeout)
+        remaining = max(0.0, deadline - self._clock.monotonic())
+        try:
+            await self.telemetry.state.wait_for(lambda s: s.mode == name and s.connected, remaining)
+        except TimeoutError:
+            current = self.telemetry.state.value
+            raise CommandTimeoutError(
+                f"mode {name} (accepted, but the {self.STATE_SOURCE} still shows "
+                f"{current.mode if current else 'nothing'})",
+                timeout,
+            ) from None
+
+    # ------------------------------------------------------------- EKF origin
+
+    async def _confirm_origin(
+        self,
+        send: Callable[[], Awaitable[None]],
+        matches: Callable[[GeoPoint], bool],
+        what: str,
+        attempts: int,
+        per_try: float,
+    ) -> None:
+        """``send()`` until the origin shows what was set: an origin that ``matches``, or a
+        newer one that does not (then, after one more, ``CommandRejectedError``: the
+        autopilot kept another). ``CommandTimeoutError`` when no origin came."""
+        origin = self.telemetry.origin
+        for _ in range(attempts):
+            seq = origin.sequence
+            await send()
+
+            def newer_or_match(p: GeoPoint, s: int = seq) -> bool:
+                return origin.sequence > s or matches(p)
+
+            try:
+                p = await origin.wait_for(newer_or_match, per_try)
+            except TimeoutError:
+                continue
+            if matches(p) or matches(await self._settle_origin(p)):
+                return
+            raise CommandRejectedError(
+                what,
+                4,
+                f"the autopilot kept origin {p.latitude:.7f}, {p.longitude:.7f}, {p.amsl} m",
+            )
+        raise CommandTimeoutError(what, per_try * attempts, attempts)
+
+    async def _settle_origin(self, p: GeoPoint) -> GeoPoint:
+        # a stale origin may arrive just before the new one: give it one more message
+        try:
+            return await self.telemetry.origin.next(0.5)
+        except TimeoutError:
+            return p
