@@ -10,29 +10,22 @@ from __future__ import annotations
 
 import asyncio
 import os
-import socket
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from helpers import SIM_FAST
+from helpers import free_udp_port as free_udp_port  # re-exported for the sim tests
 from pymavlink import mavutil
 
-FAST = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
+FAST = SIM_FAST
 
 
 async def run_client[T](fn: Callable[..., T], *args: Any, timeout: float = 90.0) -> T:
     """Run a blocking client function in a worker thread (the simulator keeps the loop)."""
     return await asyncio.wait_for(asyncio.to_thread(fn, *args), timeout)
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
 
 
 class Client:
