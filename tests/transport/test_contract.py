@@ -11,14 +11,13 @@ parameters, stream rates, and a clean stop. A new transport joins by adding itse
 from __future__ import annotations
 
 import math
-import os
-import socket
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
 
 import anyio
 import pytest
+from helpers import SIM_FAST, dds_domain, sim_ports
 
 from nectar_async.errors import CapabilityNotSupportedError, ParameterError
 from nectar_async.geo.gps import GPSUtils
@@ -42,8 +41,6 @@ from nectar_async.types import (
 
 pytestmark = [pytest.mark.flight]
 
-SIM_FAST: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
-
 
 def _mavlink(v: Any, fw: str) -> VehicleTransport:
     return PymavlinkTransport(v.connection_string)
@@ -53,21 +50,6 @@ def _mavsdk(v: Any, fw: str) -> VehicleTransport:
     mod = pytest.importorskip("nectar_async.transport.mavsdk")
     transport: VehicleTransport = mod.MavsdkTransport("mavsdk:" + v.mavsdk_address)
     return transport
-
-
-def dds_domain() -> int:
-    """The DDS domain of this xdist worker, configured to look for no other process
-    (``PROCESS_LOCAL_CONFIG``: the simulator and the transport share the process), so that
-    workers and concurrent test runs never meet; distinct between the workers of a run, in
-    1-95 (96: the cross-process test, 97: the docs, 98-101: the ROS tests; the ports of
-    these domains stay below the ephemeral range)."""
-    from nectar_async.interfaces import px4_dds
-
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
-    index = int(worker) if worker.isdigit() else 0
-    run = os.getppid() if os.environ.get("PYTEST_XDIST_WORKER") else os.getpid()
-    domain = 1 + ((run * 2654435761 >> 8) + index) % 95
-    return px4_dds.domain_for(domain, px4_dds.PROCESS_LOCAL_CONFIG)
 
 
 def _dds(v: Any, fw: str) -> VehicleTransport:
@@ -101,24 +83,10 @@ CASES = [
 ]
 
 
-def _sim_ports(fw: str, kind: str = "mavlink") -> dict[str, Any]:
-    if kind == "dds":
-        return {"udp_local_base_port": 0, "udp_remote_base_port": None, "dds": True,
-                "dds_domain": dds_domain()}  # fmt: skip
-    if fw == "ardupilot":
-        return {"tcp_base_port": 0}
-    return {"udp_local_base_port": 0, "udp_remote_base_port": _free_udp_port()}
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @asynccontextmanager
 async def opened(kind: str, fw: str) -> AsyncIterator[tuple[Any, VehicleTransport]]:
-    async with Simulator(firmware=fw, **_sim_ports(fw, kind), **SIM_FAST) as sim:
+    ports = sim_ports(fw, kind, client_listens=True)  # PX4 sends to the port a client binds
+    async with Simulator(firmware=fw, **ports, **SIM_FAST) as sim:
         v = sim.vehicles[0]
         transport = TRANSPORTS[kind](v, fw)
         async with transport:
