@@ -59,9 +59,9 @@ __all__ = [
     "check_velocity_target",
     "check_vision_pose",
     "merge_distance",
+    "merge_stream_rates",
     "parse_firmware",
     "stamped",
-    "stream_rates",
 ]
 
 logger = logging.getLogger(__name__)
@@ -89,7 +89,7 @@ def check_ids(**ids: int | None) -> None:
             raise ValueError(f"{name} must be an int in 1..255, got {ident!r}")
 
 
-def stream_rates(
+def merge_stream_rates(
     defaults: Mapping[str, float], overrides: Mapping[str, float | None] | None
 ) -> dict[str, float]:
     """``defaults`` with ``overrides`` on top (topic -> Hz; None removes the topic)."""

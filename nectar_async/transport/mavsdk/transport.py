@@ -6,64 +6,18 @@
         await t.wait_connected(10)
         await t.arm()
 
-It proves the :class:`~nectar_async.transport.base.VehicleTransport` contract on a
-second, independent MAVLink stack: MAVSDK's C++ core (libcmavsdk through ctypes, no
-``mavsdk_server``) owns the link, the heartbeats, the retransmissions and the
-parameter protocol; this module only maps MAVSDK's plugins onto the contract.
-
-What goes through which plugin:
-
-* telemetry: the Telemetry plugin's subscriptions (attitude, local position and
-  velocity, global position, GPS, battery, landed state, home, status text),
-  converted to ENU/FLU in :mod:`.convert` with the MAVLink decoder's exact
-  semantics. MavlinkDirect (MAVSDK's raw-message plugin) is read where the typed
-  telemetry loses what the decoder relies on: HEARTBEAT (MAVSDK's ``FlightMode``
-  folds GUIDED into "offboard" and has no system status, so the mode *names* and
-  ``system_status`` come from the heartbeat through the same mode codecs as the
-  MAVLink transport), DISTANCE_SENSOR (Telemetry keeps one sensor without id, type
-  or quality) and GPS_GLOBAL_ORIGIN (Telemetry has no subscription for it);
-* commands: Action (arm, force arm, disarm, kill = force disarm, takeoff with
-  ``set_takeoff_altitude``, land, return to launch, hold, actuators, speed, EKF
-  origin), Gripper, Param (int and float parameters), Telemetry ``set_rate_*``;
-* modes: PX4 ``OFFBOARD`` is ``Offboard.start`` (MAVSDK refuses it until a setpoint
-  was sent), ``AUTO.LOITER`` ``Action.hold``, ``AUTO.LAND`` / ``AUTO.RTL`` the Action
-  land / return-to-launch; ArduPilot ``BRAKE`` is ``Action.hold`` (MAVSDK's "hold" on
-  ArduCopter), ``LAND`` / ``RTL`` the Action ones. Every other mode name of the
-  firmware (ArduPilot ``GUIDED``, ``LOITER``, PX4 ``POSCTL``, ...) has no plugin, and
-  goes as MAV_CMD_DO_SET_MODE through MavlinkDirect's ``send_command`` (MAVSDK's
-  command sender: retransmission and the final COMMAND_ACK);
-* setpoints: Offboard (NED / body velocity, NED / global position), Mocap (vision
-  position estimate).
-
-MAVSDK behaviours that differ from the MAVLink transport (each one documented where
-it happens):
-
-* MAVSDK re-sends the last Offboard setpoint at 20 Hz until ``Offboard.stop``: a
-  velocity setpoint does not expire on ArduPilot (GUID_TIMEOUT) while MAVSDK runs.
-  On ArduPilot a mode change, FCU takeoff, land or RTL first stops that stream
-  (``Offboard.stop``, which passes through BRAKE), so a stale target is never obeyed
-  when GUIDED is entered again or cuts short the next NAV_TAKEOFF; on PX4 the stream
-  is harmless outside OFFBOARD and left alone.
-* MAVSDK's setpoints always control yaw: a target that leaves yaw free holds the
-  current yaw (:mod:`.convert`).
-* no sequence-gap counting (:meth:`link_stats` counts what MAVSDK delivered and what
-  was asked of it). Reboots are noticed as the MAVLink transport does (ATTITUDE's boot
-  time going back, the heartbeat back in BOOT); the stream rates are asked for again
-  after a reboot, a link outage, or when ATTITUDE stops while the link is up (MAVSDK
-  reconnects a dropped TCP link on its own, but never re-asks for the rates). An
-  ArduPilot reboot over TCP shorter than ``link_timeout`` may go uncounted (its streams
-  stop, so no boot time is seen going back), though its telemetry comes back.
-* ``vision_pose`` carries what :meth:`MavsdkTransport.send_vision_pose` forwards; a
-  visual-odometry component's own ODOMETRY (which the MAVLink decoder reads) is not
-  read.
-* MAVSDK's own log lines go to the ``nectar_async.transport.mavsdk.native`` logger
-  (process-wide, installed by the first transport started) instead of stdout.
-
-What it cannot carry is in :attr:`MavsdkTransport.capabilities`.
-
-Needs the asyncio backend (MAVSDK's callbacks arrive on its own threads and are
-handed to the loop with ``call_soon_threadsafe``). ``start()`` and ``stop()`` (or
-``async with``) must run in the same task.
+MAVSDK's C++ core (libcmavsdk through ctypes, no ``mavsdk_server``) owns the link, the
+heartbeats, the retransmissions and the parameter protocol; this module maps MAVSDK's
+plugins onto the contract: Telemetry subscriptions (converted in :mod:`.convert`),
+MavlinkDirect for what the typed telemetry loses (HEARTBEAT for the exact mode names and
+system status, DISTANCE_SENSOR, GPS_GLOBAL_ORIGIN) and for DO_SET_MODE, Action, Offboard,
+Param, Gripper and Mocap. Which plugin carries what, and how MAVSDK differs from the
+MAVLink transport (its 20 Hz setpoint re-sends, yaw always controlled, no sequence gaps):
+docs/transports.md, section "MavsdkTransport"; what it cannot carry is in
+:attr:`MavsdkTransport.capabilities`. MAVSDK's callbacks arrive on its own threads and
+cross to the loop through a :class:`~nectar_async.interfaces.threads.LoopInbox` (the
+asyncio backend); its blocking calls run in worker threads. ``start()`` and ``stop()``
+(or ``async with``) must run in the same task.
 """
 
 from __future__ import annotations
@@ -75,13 +29,11 @@ import logging
 import math
 import re
 import threading
-from collections import deque
-from collections.abc import AsyncIterator, Callable, Mapping
+from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import Any, TypeVar
 
 import anyio
-import anyio.abc
 import anyio.to_thread
 
 from nectar_async.clock import Clock, system_clock
@@ -91,22 +43,38 @@ from nectar_async.errors import (
     CommandTimeoutError,
     NotConnectedError,
     ParameterError,
-    TransportClosedError,
 )
-from nectar_async.telemetry import Topic
+from nectar_async.interfaces.threads import BlockingCalls, LoopInbox
+from nectar_async.transport._shared import (
+    TransportBase,
+    check_global_target,
+    check_ids,
+    check_local_target,
+    check_position,
+    check_reposition,
+    check_takeoff_altitude,
+    check_velocity_target,
+    check_vision_pose,
+    merge_stream_rates,
+    parse_firmware,
+    stamped,
+)
 from nectar_async.transport.base import (
     STREAM_TOPICS,
     Feature,
     LinkStats,
+    Origin,
+    Params,
+    Payload,
     ProgressCallback,
     SpeedKind,
+    StreamRates,
     TransportCapabilities,
-    TransportTelemetry,
     VehicleTransport,
 )
-from nectar_async.transport.common import StatusTextLog, StreamReader, stream_from
+from nectar_async.transport.common import StatusTextLog
 from nectar_async.transport.mavlink.decode import geoid_height
-from nectar_async.transport.mavlink.modes import ModeCodec, codec_for_firmware
+from nectar_async.transport.mavlink.modes import codec_for_firmware
 from nectar_async.transport.mavsdk import convert
 from nectar_async.types import (
     BatteryState,
@@ -232,7 +200,6 @@ def parse_mavsdk_url(url: str) -> str:
 MAV_CMD_DO_SET_MODE = 176
 MAV_AUTOPILOT_INVALID = 8
 _AUTOPILOT_FIRMWARE = {3: Firmware.ARDUPILOT, 12: Firmware.PX4}
-_ORIENTATION_DOWN = 25
 _GPS_FALLBACK_AFTER = 2.0
 _NATIVE_LEVEL = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
 
@@ -286,7 +253,7 @@ def _finite_or_none(v: float | None) -> float | None:
 Handler = Callable[[Any, float], None]
 
 
-class MavsdkTransport(VehicleTransport):
+class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRates, Origin):
     """The MAVSDK transport (see the module docstring).
 
     * ``url``: ``mavsdk:<MAVSDK URL>`` or the bare MAVSDK URL (``udpin://0.0.0.0:14540``,
@@ -302,9 +269,6 @@ class MavsdkTransport(VehicleTransport):
     * ``call_timeout``: outer bound of any one MAVSDK call (MAVSDK times out and
       retransmits on its own well within it).
     """
-
-    LINK_TIMEOUT: float = 3.0
-    """Seconds without any message from the autopilot before the link counts as lost."""
 
     def __init__(
         self,
@@ -328,46 +292,19 @@ class MavsdkTransport(VehicleTransport):
                 "MavsdkTransport needs the 'mavsdk' package (>= 4, the native binding): "
                 "pip install 'nectar-async[mavsdk]'"
             ) from _IMPORT_ERROR
-        if system_id is not None and not (isinstance(system_id, int) and 1 <= system_id <= 255):
-            raise ValueError(f"system_id must be an int in 1..255, got {system_id!r}")
-        for name, ident in (
-            ("source_system", source_system),
-            ("source_component", source_component),
-        ):
-            if ident is not None and not (isinstance(ident, int) and 1 <= ident <= 255):
-                raise ValueError(f"{name} must be an int in 1..255, got {ident!r}")
-        if isinstance(firmware, str):
-            try:
-                firmware = Firmware(firmware.lower())
-            except ValueError:
-                raise ValueError(
-                    f"firmware must be 'ardupilot', 'px4' or None, got {firmware!r}"
-                ) from None
-        rates = dict(DEFAULT_STREAM_RATES)
-        for topic, rate in (stream_rates or {}).items():
-            if topic not in STREAM_TOPICS:
-                raise ValueError(
-                    f"stream_rates: unknown topic {topic!r}; one of {sorted(STREAM_TOPICS)}"
-                )
-            if rate is None:
-                rates.pop(topic, None)
-            else:
-                rates[topic] = require_finite(f"stream_rates[{topic!r}]", rate)
-        self._url = url
-        self._clock = self.clock = clock
+        check_ids(system_id=system_id, source_system=source_system,
+                  source_component=source_component)  # fmt: skip
+        fw = parse_firmware(firmware)
+        rates = merge_stream_rates(DEFAULT_STREAM_RATES, stream_rates)
+        super().__init__(url, clock, link_timeout=link_timeout,
+                         arm_confirm_timeout=arm_confirm_timeout, stream_buffer=stream_buffer,
+                         firmware=fw, codec=codec_for_firmware(fw) if fw else None)  # fmt: skip
         self._wanted_sysid = system_id
-        self._fixed_firmware = firmware
-        self._firmware: Firmware | None = firmware
-        self._codec: ModeCodec | None = codec_for_firmware(firmware) if firmware else None
+        self._fixed_firmware = fw
         self._source = (source_system, source_component)
         self._rates = rates
         self._call_timeout = require_finite("call_timeout", call_timeout)
-        self._link_timeout = self.LINK_TIMEOUT if link_timeout is None else link_timeout
-        self._arm_confirm_timeout = arm_confirm_timeout
-        self._stream_buffer = stream_buffer
         self._forward_native_log = forward_native_log
-        self.telemetry = TransportTelemetry(clock)
-        self._sinks: list[StreamReader] = []
 
         # MAVSDK objects (created in start / on discovery)
         self._mavsdk: Any = None
@@ -382,28 +319,11 @@ class MavsdkTransport(VehicleTransport):
 
         # lifecycle
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._tg: anyio.abc.TaskGroup | None = None
-        self._running = False
-        self._closed = False
         self._accepting = False
-        self._sysid: int | None = None
         self._compid: int | None = None
-        self._threads = 0
-        self._threads_lock = threading.Lock()
-
-        # the MAVSDK-thread -> loop inbox
-        self._inbox: deque[tuple[Handler, Any]] = deque(maxlen=8192)
-        self._inbox_lock = threading.Lock()
-        self._drain_scheduled = False
-        self._inbox_dropped = 0
-
-        # link state and counters (loop thread)
-        self._connected = False
+        self._calls = BlockingCalls()
+        self._inbox: LoopInbox[tuple[Handler, Any]] = LoopInbox(self._drain, maxlen=8192)
         self._lost_once = False
-        self._last_rx = -math.inf
-        self._received = 0
-        self._sent = 0
-        self._rejected = 0
 
         # decoder state (loop thread)
         self._roll = 0.0
@@ -413,9 +333,7 @@ class MavsdkTransport(VehicleTransport):
         self._fix = GpsFix.NO_GPS
         self._sats = 0
         self._last_gpi = -math.inf
-        self._sensors: dict[int, DistanceReading] = {}
         self._texts = StatusTextLog(logger)
-        self._last_state: VehicleState | None = None
         self._param_types: dict[str, type] = {}
         self._reboots = 0
         self._boot_us: int | None = None
@@ -432,43 +350,17 @@ class MavsdkTransport(VehicleTransport):
 
     def _post(self, handler: Handler, data: Any) -> None:
         """From a MAVSDK thread: queue ``data`` for ``handler`` on the event loop."""
-        if not self._accepting:
-            return
-        inbox = self._inbox
-        if len(inbox) == inbox.maxlen:
-            self._inbox_dropped += 1
-        inbox.append((handler, data))
-        with self._inbox_lock:
-            if self._drain_scheduled:
-                return
-            self._drain_scheduled = True
-        loop = self._loop
-        if loop is None:
-            return
-        with contextlib.suppress(RuntimeError):  # the loop closed under us
-            loop.call_soon_threadsafe(self._drain)
+        if self._accepting:
+            self._inbox.push((handler, data))
 
-    def _drain(self) -> None:
-        with self._inbox_lock:
-            self._drain_scheduled = False
+    def _drain(self, batch: list[tuple[Handler, Any]]) -> None:
         if not self._running:
-            self._inbox.clear()
             return
         now = self._clock.monotonic()
-        inbox = self._inbox
-        while inbox:
-            handler, data = inbox.popleft()
-            self._received += 1
-            self._last_rx = now
+        for handler, data in batch:
             if not self._connected and self._sysid is not None:
                 self._link_restored()
-            try:
-                handler(data, now)
-            except Exception as exc:
-                # an impossible value from a faulty peer: drop it, keep the receive path
-                self._rejected += 1
-                log = logger.warning if self._rejected == 1 else logger.debug
-                log("dropped a %s update: %s", getattr(handler, "__name__", "?"), exc)
+            self._receive(handler, data, now)
 
     def _link_restored(self) -> None:
         self._connected = True
@@ -494,16 +386,8 @@ class MavsdkTransport(VehicleTransport):
 
         return cb
 
-    def _pub(self, topic: Topic[Any], value: object) -> None:
-        topic.publish(value)
-        if self._sinks:
-            name = topic.name
-            for sink in self._sinks:
-                sink.push(name, value)
-
     def _require_bound(self) -> None:
-        if not self._running:
-            raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
+        self._require_running()
         if self._system is None or self._sysid is None:
             raise NotConnectedError(
                 f"no autopilot discovered on {self._mavsdk_url} yet; await wait_connected() first"
@@ -521,22 +405,12 @@ class MavsdkTransport(VehicleTransport):
         errors become the library's (``translate``, default :meth:`_translate`). ``limit``
         replaces ``call_timeout`` for a call that may legitimately take longer."""
         self._require_bound()
-        with self._threads_lock:
-            self._threads += 1
-
-        def work() -> T:
-            try:
-                return fn(*args)
-            finally:
-                with self._threads_lock:
-                    self._threads -= 1
-
         self._sent += 1
         started = self._clock.monotonic()
         try:
             bound = self._call_timeout if limit is None else limit
-            with self._clock.move_on_after(bound) as scope:
-                return await anyio.to_thread.run_sync(work, abandon_on_cancel=True)
+            with self._clock.move_on_after(bound):
+                return await self._calls.run(fn, *args)
         except _mavsdk.MavsdkError as exc:
             err = (translate or self._translate)(what, exc)
             if isinstance(err, CommandTimeoutError):
@@ -544,11 +418,10 @@ class MavsdkTransport(VehicleTransport):
                     err.command, max(0.0, self._clock.monotonic() - started), err.attempts
                 )
             raise err from exc
-        if scope.cancelled_caught:
-            if translate is not None:
-                raise translate(what, TimeoutError(f"no answer within {bound:.1f} s"))
-            raise CommandTimeoutError(what, bound)
-        raise AssertionError("unreachable")  # pragma: no cover
+        # here only when the scope ran out (the body returned or raised otherwise)
+        if translate is not None:
+            raise translate(what, TimeoutError(f"no answer within {bound:.1f} s"))
+        raise CommandTimeoutError(what, bound)
 
     def _translate(self, what: str, exc: Exception) -> Exception:
         result = getattr(exc, "result", None)
@@ -582,10 +455,8 @@ class MavsdkTransport(VehicleTransport):
     # ================================================================= lifecycle
 
     async def start(self) -> None:
-        if self._running:
+        if self._check_startable():
             return
-        if self._closed:
-            raise TransportClosedError("a stopped transport cannot be restarted; create a new one")
         try:
             self._loop = asyncio.get_running_loop()
         except RuntimeError:
@@ -613,47 +484,29 @@ class MavsdkTransport(VehicleTransport):
             if isinstance(exc, _mavsdk.MavsdkError):
                 raise NotConnectedError(f"MAVSDK could not open {self._mavsdk_url}: {exc}") from exc
             raise
-        tg = anyio.create_task_group()
-        await tg.__aenter__()
-        self._tg = tg
-        self._running = True
-        tg.start_soon(self._guarded, self._bind_task, "binding to the autopilot")
-        tg.start_soon(self._guarded, self._watchdog_task, "the link watchdog")
-
-    async def _guarded(self, task: Callable[[], Any], what: str) -> None:
-        """A background task whose failure is logged instead of cancelling its siblings."""
-        try:
-            await task()
-        except Exception:
-            logger.exception("MAVSDK transport %s: %s failed", self._mavsdk_url, what)
+        self._inbox.open(self._loop)
+        await self._start_tasks(
+            (self._bind_task, "binding to the autopilot"),
+            (self._watchdog_task, "the link watchdog"),
+        )
 
     async def stop(self) -> None:
-        if not self._running:
-            self._closed = True
-            return
-        self._running = False
-        self._closed = True
         self._accepting = False
-        tg, self._tg = self._tg, None
-        if tg is not None:
-            tg.cancel_scope.cancel()
-            with contextlib.suppress(Exception):
-                await tg.__aexit__(None, None, None)
+        self._inbox.close()
+        if not await self._stop_tasks():
+            return
         # a MAVSDK call still running in a worker thread must end before its plugin goes
         with self._clock.move_on_after(self.STOP_GRACE):
-            while self._threads:
+            while self._calls.in_flight:
                 await self._clock.sleep(0.02)
-        if self._threads:
-            logger.warning("%d MAVSDK call(s) still running at stop", self._threads)
+        if self._calls.in_flight:
+            logger.warning("%d MAVSDK call(s) still running at stop", self._calls.in_flight)
         mavsdk_obj, self._mavsdk = self._mavsdk, None
         self._system = None
         if mavsdk_obj is not None:
             with anyio.CancelScope(shield=True):
                 await anyio.to_thread.run_sync(mavsdk_obj.destroy)
-        self._inbox.clear()
-        for sink in self._sinks:
-            sink.event.set()
-        self.telemetry.close()
+        self._close_telemetry()
 
     STOP_GRACE: float = 5.0
     """How long ``stop`` waits for MAVSDK calls still running in worker threads."""
@@ -681,7 +534,7 @@ class MavsdkTransport(VehicleTransport):
         self._streams_pending = True
         if self._tg is not None and not self._streams_task_running:
             self._streams_task_running = True
-            self._tg.start_soon(self._guarded, self._stream_request_task, "stream requests")
+            self._spawn(self._stream_request_task, "stream requests")
 
     async def _stream_request_task(self) -> None:
         try:
@@ -769,26 +622,19 @@ class MavsdkTransport(VehicleTransport):
         d.subscribe_message("DISTANCE_SENSOR", raw(self._on_distance_sensor))
         d.subscribe_message("GPS_GLOBAL_ORIGIN", raw(self._on_origin))
 
-    async def _watchdog_task(self) -> None:
-        while True:
-            await self._clock.sleep(0.25)
-            if self._connected and self._clock.monotonic() - self._last_rx > self._link_timeout:
-                self._connected = False
-                self._lost_once = True
-                logger.warning(
-                    "autopilot %s on %s silent for %.1f s: link lost",
-                    self._sysid,
-                    self._mavsdk_url,
-                    self._link_timeout,
-                )
-                self._publish_disconnected(self._clock.monotonic())
-            elif self._streams_stalled():
-                logger.info(
-                    "autopilot %s: the attitude stream stopped while the link is up (a reboot "
-                    "that forgot the stream rates?); asking for the streams again",
-                    self._sysid,
-                )
-                self._schedule_stream_requests()
+    def _link_lost(self, now: float) -> None:
+        self._lost_once = True
+        super()._link_lost(now)
+
+    def _watch(self, now: float) -> None:
+        super()._watch(now)
+        if self._streams_stalled():
+            logger.info(
+                "autopilot %s: the attitude stream stopped while the link is up (a reboot "
+                "that forgot the stream rates?); asking for the streams again",
+                self._sysid,
+            )
+            self._schedule_stream_requests()
 
     STREAM_STALL: float = 2.0
     """Seconds without a requested ATTITUDE while other messages arrive before the streams are
@@ -815,44 +661,15 @@ class MavsdkTransport(VehicleTransport):
     # ================================================================= properties
 
     @property
-    def url(self) -> str:
-        return self._url
-
-    @property
     def mavsdk_url(self) -> str:
         """The connection URL as MAVSDK takes it (without the ``mavsdk:`` prefix)."""
         return self._mavsdk_url
-
-    @property
-    def is_running(self) -> bool:
-        return self._running
-
-    @property
-    def is_connected(self) -> bool:
-        return self._running and self._connected
-
-    def silence(self) -> float:
-        """Seconds since the autopilot last sent anything MAVSDK delivered (inf: never)."""
-        return max(0.0, self._clock.monotonic() - self._last_rx)
 
     @property
     def reboots(self) -> int:
         """Reboots noticed: ATTITUDE's boot time going back by more than a second, or the
         heartbeat back in BOOT after having left it (as the MAVLink transport)."""
         return self._reboots
-
-    @property
-    def firmware(self) -> Firmware | None:
-        return self._firmware
-
-    @property
-    def system_id(self) -> int | None:
-        return self._sysid
-
-    @property
-    def mode_codec(self) -> ModeCodec | None:
-        """The mode-name codec of the firmware (None before it is known)."""
-        return self._codec
 
     @property
     def capabilities(self) -> TransportCapabilities:
@@ -868,17 +685,12 @@ class MavsdkTransport(VehicleTransport):
             "MAVSDK", _FEATURES_ALL - {Feature.ACTUATORS}, {Feature.ACTUATORS: note}
         )
 
-    async def wait_connected(self, timeout: float) -> VehicleState:
-        if not self._running:
-            raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
-        try:
-            return await self.telemetry.state.wait_for(lambda s: s.connected, timeout)
-        except TimeoutError:
-            raise NotConnectedError(
-                f"no autopilot heartbeat through MAVSDK on {self._mavsdk_url} within "
-                f"{timeout:.1f} s; check the connection URL (udpin:// listens, udpout:// and "
-                "tcpout:// connect), that the autopilot is running, and its system id"
-            ) from None
+    def _not_connected(self, timeout: float) -> Exception:
+        return NotConnectedError(
+            f"no autopilot heartbeat through MAVSDK on {self._mavsdk_url} within "
+            f"{timeout:.1f} s; check the connection URL (udpin:// listens, udpout:// and "
+            "tcpout:// connect), that the autopilot is running, and its system id"
+        )
 
     def link_stats(self) -> LinkStats:
         """What MAVSDK lets us count: updates delivered (``received``), calls and setpoints
@@ -888,12 +700,9 @@ class MavsdkTransport(VehicleTransport):
         return LinkStats(
             received=self._received,
             sent=self._sent,
-            dropped=self._inbox_dropped,
+            dropped=self._inbox.dropped,
             malformed=self._rejected,
         )
-
-    def stream(self) -> AsyncIterator[tuple[str, object]]:
-        return stream_from(self._sinks, self._stream_buffer, lambda: self._running)
 
     # ================================================================= telemetry in
 
@@ -932,22 +741,7 @@ class MavsdkTransport(VehicleTransport):
             timestamp=now,
         )
         self._connected = True
-        self._last_state = state
-        self._pub(self.telemetry.state, state)
-
-    def _publish_disconnected(self, now: float) -> None:
-        last = self._last_state
-        state = VehicleState(
-            connected=False,
-            armed=last.armed if last else False,
-            mode=last.mode if last else "UNKNOWN",
-            system_status=last.system_status if last else SystemStatus.UNINIT,
-            firmware=self._firmware,
-            system_id=self._sysid or 0,
-            timestamp=now,
-        )
-        self._last_state = state
-        self._pub(self.telemetry.state, state)
+        self._publish_state(state)
 
     def _on_body_rates(self, av: Any, now: float) -> None:
         self._rates_frd = (float(av.roll_rad_s), float(av.pitch_rad_s), float(av.yaw_rad_s))
@@ -1083,7 +877,7 @@ class MavsdkTransport(VehicleTransport):
         raw = int(f["orientation"])
         sensor_id = int(f.get("id", 0))
         quality = int(f.get("signal_quality", 0) or 0)
-        reading = DistanceReading(
+        self._merge_distance(DistanceReading(
             int(f["current_distance"]) * 0.01,
             SensorOrientation.from_raw(raw),
             int(f["min_distance"]) * 0.01,
@@ -1093,11 +887,7 @@ class MavsdkTransport(VehicleTransport):
             quality if quality > 0 else None,
             raw,
             now,
-        )
-        self._sensors[sensor_id] = reading
-        self._pub(self.telemetry.distance_sensors, MappingProxyType(dict(self._sensors)))
-        if raw == _ORIENTATION_DOWN:
-            self._pub(self.telemetry.rangefinder, reading.distance)
+        ))  # fmt: skip
 
     def _on_origin(self, data: tuple[int, int, dict[str, Any]], now: float) -> None:
         sysid, _compid, f = data
@@ -1116,64 +906,23 @@ class MavsdkTransport(VehicleTransport):
         st = self.telemetry.state.value
         return st.mode if st is not None else None
 
-    async def _arm_disarm(self, arm: bool, force: bool) -> None:
+    async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
+        """``Action.arm`` / ``arm_force`` (no pre-arm checks; on PX4, MAVSDK first switches a
+        vehicle in AUTO.MISSION or AUTO.RTL to Hold), ``Action.disarm`` / ``kill`` (stops
+        the motors even in flight)."""
         self._require_bound()
-        state = self.telemetry.state
-        seq = state.sequence
         a = self._action
         if arm:
             what, fn = ("arm (forced)", a.arm_force) if force else ("arm", a.arm)
         else:
             what, fn = ("disarm (forced: kill)", a.kill) if force else ("disarm", a.disarm)
         await self._blocking(what, fn)
+        return what
 
-        def shows(s: VehicleState) -> bool:
-            return s.armed == arm and state.sequence > seq
-
-        try:
-            await state.wait_for(shows, self._arm_confirm_timeout)
-        except TimeoutError:
-            logger.warning(
-                "%s accepted but no heartbeat showed the vehicle %s within %.1f s",
-                what,
-                "armed" if arm else "disarmed",
-                self._arm_confirm_timeout,
-            )
-
-    async def arm(self, *, force: bool = False) -> None:
-        """Arm (``Action.arm``; ``force``: ``Action.arm_force``, no pre-arm checks). On PX4,
-        MAVSDK first switches a vehicle in AUTO.MISSION or AUTO.RTL to Hold."""
-        await self._arm_disarm(True, force)
-
-    async def disarm(self, *, force: bool = False) -> None:
-        """Disarm (``Action.disarm``; ``force``: ``Action.kill``, which stops the motors even
-        in flight)."""
-        await self._arm_disarm(False, force)
-
-    async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
-        """Switch mode by name; returns once the autopilot accepted and a heartbeat shows it
-        (``CommandTimeoutError`` after ``timeout`` otherwise). See the module docstring for
-        which plugin carries which name."""
-        self._require_bound()
-        codec = self._codec
-        if codec is None:
-            raise CapabilityNotSupportedError(
-                f"set_mode({mode!r}): the firmware is not known yet; pass firmware="
-            )
-        name = codec.normalize(mode)
-        deadline = self._clock.monotonic() + timeout
-        await self._switch_mode(name)
-        remaining = max(0.0, deadline - self._clock.monotonic())
-        try:
-            await self.telemetry.state.wait_for(lambda s: s.mode == name and s.connected, remaining)
-        except TimeoutError:
-            raise CommandTimeoutError(
-                f"mode {name} (accepted, but the heartbeat still shows "
-                f"{self._current_mode() or 'nothing'})",
-                timeout,
-            ) from None
-
-    async def _switch_mode(self, name: str) -> None:
+    async def _send_mode(self, name: str, timeout: float) -> None:
+        """PX4 OFFBOARD is ``Offboard.start``, AUTO.LOITER / ArduPilot BRAKE ``Action.hold``,
+        the land and RTL modes the Action ones; any other name DO_SET_MODE through
+        MavlinkDirect."""
         a = self._action
         if self._firmware is Firmware.PX4:
             plugin_modes: dict[str, tuple[str, Callable[[], Any]]] = {
@@ -1254,9 +1003,7 @@ class MavsdkTransport(VehicleTransport):
         """FCU takeoff: ``Action.set_takeoff_altitude`` then ``Action.takeoff`` (PX4: AUTO.TAKEOFF
         with MIS_TAKEOFF_ALT; ArduPilot: NAV_TAKEOFF in GUIDED, armed)."""
         self.capabilities.require(Feature.FCU_TAKEOFF)
-        alt = require_finite("altitude", altitude)
-        if alt <= 0:
-            raise ValueError(f"takeoff altitude must be > 0 m, got {alt}")
+        alt = check_takeoff_altitude(altitude)
         self._require_bound()
         if self._streaming and self._firmware is Firmware.ARDUPILOT:
             await self._drop_stale_stream(None)
@@ -1283,10 +1030,7 @@ class MavsdkTransport(VehicleTransport):
         own. A ``speed`` goes first through ``set_current_speed``. MAVSDK's setpoint stream
         is stopped first (on ArduPilot it would overwrite the target)."""
         self.capabilities.require(Feature.REPOSITION)
-        if not isinstance(target, GlobalTarget):
-            raise ValueError(f"reposition needs a GlobalTarget, got {type(target).__name__}")
-        if speed is not None and not require_finite("speed", speed) > 0.0:
-            raise ValueError(f"speed must be > 0 m/s, got {speed}")
+        check_reposition(target, speed)
         self._require_bound()
         await self._drop_stale_stream(None)
         if speed is not None:
@@ -1367,18 +1111,12 @@ class MavsdkTransport(VehicleTransport):
         )
         self._rates[topic] = rate  # asked for again after a reboot or an outage
 
-    async def set_origin(
-        self, latitude: float, longitude: float, altitude_amsl: float
-    ) -> None:
+    async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
         """``Action.set_gps_global_origin`` (SET_GPS_GLOBAL_ORIGIN; MAVSDK waits for the
         GPS_GLOBAL_ORIGIN echo). ``CommandRejectedError`` when the autopilot keeps another
         origin, ``CommandTimeoutError`` when no echo came."""
         self.capabilities.require(Feature.EKF_ORIGIN)
-        lat = require_finite("latitude", latitude)
-        lon = require_finite("longitude", longitude)
-        alt = require_finite("altitude_amsl", altitude_amsl)
-        if not -90 <= lat <= 90 or not -180 <= lon <= 180:
-            raise ValueError(f"origin ({lat}, {lon}) is outside [-90, 90] x [-180, 180]")
+        lat, lon, alt = check_position(latitude, longitude, altitude_amsl)
         self._require_bound()
         origin = self.telemetry.origin
 
@@ -1424,7 +1162,7 @@ class MavsdkTransport(VehicleTransport):
             require_finite("timeout", timeout)
             if timeout <= 0:
                 raise ValueError(f"timeout must be positive, got {timeout}")
-        with self._clock.move_on_after(timeout) as scope:
+        with self._clock.move_on_after(timeout):
             return await self._blocking(
                 what,
                 fn,
@@ -1432,9 +1170,8 @@ class MavsdkTransport(VehicleTransport):
                 translate=self._translate_param,
                 limit=None if timeout is None else max(timeout, self._call_timeout),
             )
-        if scope.cancelled_caught:
-            raise ParameterError(f"{what}: no reply within {timeout:.1f} s")
-        raise AssertionError("unreachable")  # pragma: no cover
+        # here only when the scope ran out (the body returned or raised otherwise)
+        raise ParameterError(f"{what}: no reply within {timeout:.1f} s")
 
     @staticmethod
     def _is_wrong_type(exc: ParameterError) -> bool:
@@ -1533,13 +1270,7 @@ class MavsdkTransport(VehicleTransport):
         """Offboard ``set_velocity_ned`` / ``set_velocity_body`` (see
         :func:`.convert.velocity_setpoint` for which, and how a free yaw is held)."""
         self.capabilities.require(Feature.VELOCITY_SETPOINT)
-        velocity.checked("velocity")
-        if yaw is not None:
-            require_finite("yaw", yaw)
-        if yaw_rate is not None:
-            require_finite("yaw_rate", yaw_rate)
-        if frame not in (TargetFrame.BODY, TargetFrame.LOCAL):
-            raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
+        check_velocity_target(velocity, frame, yaw, yaw_rate)
         self._require_bound()
         kind, a, b, c, d = convert.velocity_setpoint(
             velocity,
@@ -1562,9 +1293,7 @@ class MavsdkTransport(VehicleTransport):
         """Offboard ``set_position_ned`` (a BODY target is made absolute from the current pose
         first; a free yaw holds the current one)."""
         self.capabilities.require(Feature.LOCAL_SETPOINT)
-        if not isinstance(target, LocalTarget):
-            raise ValueError(f"send_local_target needs a LocalTarget, got {type(target).__name__}")
-        target.position.checked("target")
+        check_local_target(target)
         self._require_bound()
         current = self._yaw_now()
         if target.frame is TargetFrame.BODY:
@@ -1592,11 +1321,7 @@ class MavsdkTransport(VehicleTransport):
         """Offboard ``set_position_global`` with an AMSL altitude (a free yaw holds the
         current one)."""
         self.capabilities.require(Feature.GLOBAL_SETPOINT)
-        if not isinstance(target, GlobalTarget):
-            raise ValueError(
-                f"send_global_target needs a GlobalTarget, got {type(target).__name__}"
-            )
-        require_finite("altitude_amsl", target.altitude_amsl)
+        check_global_target(target)
         self._require_bound()
         yaw = target.yaw if target.yaw is not None else self._yaw_now()
         self._offboard_call(
@@ -1615,11 +1340,7 @@ class MavsdkTransport(VehicleTransport):
         """Mocap ``set_vision_position_estimate`` (VISION_POSITION_ESTIMATE, NED, covariance
         unknown); also publishes ``vision_pose``."""
         self.capabilities.require(Feature.VISION_POSE)
-        if not isinstance(pose, LocalPose):
-            raise ValueError(f"send_vision_pose needs a LocalPose, got {type(pose).__name__}")
-        pose.position.checked("pose.position")
-        for name in ("yaw", "roll", "pitch"):
-            require_finite(f"pose.{name}", getattr(pose, name))
+        check_vision_pose(pose)
         self._require_bound()
         now = self._clock.monotonic()
         position_ned, angles_ned = convert.pose_to_ned(pose)
@@ -1635,12 +1356,7 @@ class MavsdkTransport(VehicleTransport):
         except _mavsdk.MavsdkError as exc:
             raise self._translate("set_vision_position_estimate", exc) from exc
         self._sent += 1
-        stamped = (
-            pose
-            if pose.timestamp
-            else LocalPose(pose.position, pose.yaw, pose.velocity, pose.roll, pose.pitch, now)
-        )
-        self._pub(self.telemetry.vision_pose, stamped)
+        self._pub(self.telemetry.vision_pose, stamped(pose, now))
 
     def __repr__(self) -> str:
         return (
