@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from helpers import SIM_FAST, dds_domain
 
 pytest.importorskip("cyclonedds")
 
@@ -39,11 +40,6 @@ from nectar_async.types import (
     TargetFrame,
     Vec3,
 )
-
-from .test_contract import dds_domain
-
-SIM_FAST = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
-
 
 # ---------------------------------------------------------------- connection strings
 
