@@ -6,56 +6,16 @@
         await t.wait_connected(10)
         await t.arm()
 
-MAVROS owns the MAVLink link; this transport is a ROS 2 client of it. Its
-subscriptions become telemetry, its service clients commands, its publishers
-setpoints, all under MAVROS's own names (relative to the node's namespace, ``/mavros``
-by default), types and QoS:
-
-=============================================  ==========================================
-telemetry                                      MAVROS topic (type, QoS)
-=============================================  ==========================================
-``state`` (mode names from MAVROS)             ``state`` (mavros_msgs/State, latched)
-``landed_state``                               ``extended_state`` (ExtendedState, latched)
-``local_pose``                                 ``local_position/pose`` (PoseStamped) and
-                                               ``local_position/velocity_local`` (sensor)
-``attitude``                                   ``imu/data`` (sensor_msgs/Imu, sensor)
-``gps``, ``rel_alt``, ``heading``              ``global_position/global`` (NavSatFix),
-                                               ``global_position/rel_alt``,
-                                               ``global_position/compass_hdg`` (Float64)
-``gps_info``                                   ``global_position/raw/fix``,
-                                               ``global_position/raw/satellites``
-``home``                                       ``home_position/home`` (HomePosition, latched)
-``origin``                                     ``global_position/gp_origin`` (latched)
-``battery``                                    ``battery`` (sensor_msgs/BatteryState)
-``distance_sensors``, ``rangefinder``          ``distance_sensor/<name>`` (sensor_msgs/Range)
-=============================================  ==========================================
-
-Commands: ``cmd/arming`` (CommandBool; a forced arm/disarm is MAV_CMD_COMPONENT_ARM_DISARM
-with the magic 21196 through ``cmd/command``), ``set_mode`` (SetMode by name, then the
-mode is awaited on ``state``), ``cmd/takeoff`` and ``cmd/land`` (CommandTOL), ``cmd/command``
-(CommandLong: RTL, actuators, gripper, speed, message intervals), ``cmd/command_int``
-(CommandInt: DO_REPOSITION), ``param/pull`` / ``param/set`` (ParamSetV2) and the param
-node's ``get_parameters`` / ``list_parameters`` (rcl_interfaces), ``vehicle_info_get``
-(the firmware and system id, once on binding). Setpoints: ``setpoint_raw/local``
-(PositionTarget) and ``setpoint_raw/global`` (GlobalPositionTarget); the vision pose
-goes to ``vision_pose/pose``; the EKF origin to ``global_position/set_gp_origin``.
-
-Frames: MAVROS already speaks ENU / FLU (see :mod:`.convert`), so nothing is turned
-from NED here; MAVROS turns setpoints into NED / FRD itself. Altitudes: ``gps``,
-``home`` and ``origin`` are MAVROS's WGS84 ellipsoid heights (AMSL = ellipsoid - EGM96
-geoid height); global setpoints and ``reposition`` take AMSL, as MAVROS forwards them.
-
-The distance sensors MAVROS publishes are those its ``distance_sensor`` plugin was
-configured with: a ``Range`` carries no id or facing, so they are given here too (the
-``sensor`` query option, default ``rangefinder_pub`` id 0 facing down, as MAVROS's
-example configuration).
-
-Threading: a daemon thread spins the node (:mod:`.ros`); every callback is handed to
-the event loop, every service future bridged to it. Needs the asyncio backend.
-
-rclpy and MAVROS's ``mavros_msgs`` come from the user's ROS 2 install (or, without one,
-the ``ros`` extra plus ``python -m nectar_async.tools.build_ros_interfaces``); both are
-imported when the transport is created, with a clear error if absent.
+MAVROS owns the MAVLink link; this transport is a ROS 2 client of it: MAVROS's
+subscriptions become telemetry, its service clients commands, its publishers setpoints,
+under MAVROS's own names (relative to the node's namespace), types and QoS. MAVROS already
+speaks ENU / FLU (:mod:`.convert` only turns quaternions into angles); its NavSatFix, home
+and origin altitudes are ellipsoid heights. The topic and service of every telemetry item
+and command, the frames and what differs from the MAVLink transport: docs/transports.md,
+section "MavrosTransport". A daemon thread spins the node (:mod:`.ros`); its callbacks and
+service futures cross to the loop (the asyncio backend). rclpy and ``mavros_msgs`` come
+from a ROS 2 install (or the ``ros`` extra plus ``python -m
+nectar_async.tools.build_ros_interfaces``), imported when the transport is created.
 """
 
 from __future__ import annotations
@@ -66,7 +26,7 @@ import logging
 import math
 import os
 import re
-from collections.abc import AsyncIterator, Callable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -77,7 +37,6 @@ import anyio.to_thread
 
 from nectar_async.clock import Clock, system_clock
 from nectar_async.errors import (
-    CapabilityNotSupportedError,
     CommandRejectedError,
     CommandTimeoutError,
     NotConnectedError,
@@ -85,18 +44,30 @@ from nectar_async.errors import (
     TransportClosedError,
 )
 from nectar_async.frames import yaw_to_heading
-from nectar_async.telemetry import Topic
+from nectar_async.transport._shared import (
+    TransportBase,
+    check_global_target,
+    check_ids,
+    check_local_target,
+    check_position,
+    check_reposition,
+    check_takeoff_altitude,
+    check_velocity_target,
+    check_vision_pose,
+    merge_stream_rates,
+    parse_firmware,
+)
 from nectar_async.transport.base import (
     ALL_FEATURES,
-    STREAM_TOPICS,
-    LinkStats,
+    Origin,
+    Params,
+    Payload,
     ProgressCallback,
     SpeedKind,
+    StreamRates,
     TransportCapabilities,
-    TransportTelemetry,
     VehicleTransport,
 )
-from nectar_async.transport.common import StreamReader, stream_from
 from nectar_async.transport.mavids import (
     ARM_FORCE_MAGIC,
     IGNORE_ACC,
@@ -117,7 +88,7 @@ from nectar_async.transport.mavids import (
     MAV_FRAME_LOCAL_NED,
 )
 from nectar_async.transport.mavlink.decode import geoid_height
-from nectar_async.transport.mavlink.modes import ModeCodec, codec_for_firmware
+from nectar_async.transport.mavlink.modes import codec_for_firmware
 from nectar_async.transport.mavros import convert
 from nectar_async.types import (
     Attitude,
@@ -361,7 +332,7 @@ class _Interfaces:
         self.Float64, self.UInt32 = Float64, UInt32
 
 
-class MavrosTransport(VehicleTransport):
+class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRates, Origin):
     """The transport contract over a running MAVROS node (see the module docstring).
 
     ``url`` is a ``mavros:`` connection string (:func:`parse_mavros_url`). Options:
@@ -377,8 +348,7 @@ class MavrosTransport(VehicleTransport):
     * ``arm_confirm_timeout``: how long ``arm`` / ``disarm`` wait for ``state`` to show it.
     """
 
-    LINK_TIMEOUT: float = 3.0
-    STOP_GRACE: float = 5.0
+    STATE_SOURCE = "MAVROS state"
 
     def __init__(
         self,
@@ -395,67 +365,32 @@ class MavrosTransport(VehicleTransport):
         stream_buffer: int = 1024,
     ) -> None:
         self._parsed = parse_mavros_url(url)
-        rates = dict(DEFAULT_STREAM_RATES)
-        for topic, rate in (stream_rates or {}).items():
-            if topic not in STREAM_TOPICS:
-                raise ValueError(
-                    f"stream_rates: unknown topic {topic!r}; one of {sorted(STREAM_TOPICS)}"
-                )
-            if rate is None:
-                rates.pop(topic, None)
-            else:
-                rates[topic] = require_finite(f"stream_rates[{topic!r}]", rate)
+        rates = merge_stream_rates(DEFAULT_STREAM_RATES, stream_rates)
         self._i = _Interfaces()
-        self._url = url
+        fw = parse_firmware(firmware)
+        if fw is not None and self._parsed.firmware not in (None, fw):
+            raise ValueError(
+                f"{url!r} names firmware {self._parsed.firmware.value}, the argument {fw.value}"
+            )
+        check_ids(system_id=system_id)
+        fw = self._parsed.firmware or fw
+        super().__init__(url, clock, link_timeout=link_timeout,
+                         arm_confirm_timeout=arm_confirm_timeout, stream_buffer=stream_buffer,
+                         firmware=fw, codec=codec_for_firmware(fw) if fw else None)  # fmt: skip
         self._ns = self._parsed.namespace
-        self._clock = self.clock = clock
         self._call_timeout = require_finite("call_timeout", call_timeout)
         self._param_timeout = require_finite("param_timeout", param_timeout)
-        self._link_timeout = self.LINK_TIMEOUT if link_timeout is None else link_timeout
         self._rates = rates
-        self._arm_confirm_timeout = arm_confirm_timeout
-        self._stream_buffer = stream_buffer
-        if isinstance(firmware, str):
-            try:
-                firmware = Firmware(firmware.lower())
-            except ValueError:
-                raise ValueError(
-                    f"firmware must be 'ardupilot', 'px4' or None, got {firmware!r}"
-                ) from None
-        if firmware is not None and self._parsed.firmware not in (None, firmware):
-            raise ValueError(
-                f"{url!r} names firmware {self._parsed.firmware.value}, the argument "
-                f"{firmware.value}"
-            )
-        if system_id is not None and not (isinstance(system_id, int) and 1 <= system_id <= 255):
-            raise ValueError(f"system_id must be an int in 1..255, got {system_id!r}")
         self._wanted_sysid = system_id
-        self._firmware: Firmware | None = self._parsed.firmware or firmware
-        self._codec: ModeCodec | None = (
-            codec_for_firmware(self._firmware) if self._firmware else None
-        )
-        self.telemetry = TransportTelemetry(clock)
-        self._sinks: list[StreamReader] = []
         self._node: Any = None
         self._clients: dict[str, Any] = {}
         self._pubs: dict[str, Any] = {}
-        self._tg: Any = None
-        self._running = False
-        self._closed = False
-        self._sysid: int | None = None
         self._bound = anyio.Event()
-        self._received = 0
-        self._sent = 0
-        self._rejected = 0
-        self._last_rx = -math.inf
-        self._state_seen = False
-        self._last_state: VehicleState | None = None
         self._ros_state: Any = None
         self._velocity = Vec3()
         self._rel_alt: float | None = None
         self._fix_status = -1
         self._sats = 0
-        self._sensors: dict[int, DistanceReading] = {}
         self._pulled = False
         self._pull_task: asyncio.Task[None] | None = None
 
@@ -464,26 +399,10 @@ class MavrosTransport(VehicleTransport):
     def _name(self, rel: str) -> str:
         return f"{self._ns}/{rel}"
 
-    def _pub(self, topic: Topic[Any], value: object) -> None:
-        topic.publish(value)
-        if self._sinks:
-            for sink in self._sinks:
-                sink.push(topic.name, value)
-
     def _handler(self, fn: Callable[[Any, float], None]) -> Callable[[Any], None]:
         def handle(msg: Any) -> None:
-            if not self._running:
-                return
-            now = self._clock.monotonic()
-            self._received += 1
-            self._last_rx = now
-            try:
-                fn(msg, now)
-            except Exception as exc:  # an impossible value: drop it, keep receiving
-                self._rejected += 1
-                (logger.warning if self._rejected == 1 else logger.debug)(
-                    "MAVROS %s: dropped a message: %s", self._ns, exc
-                )
+            if self._running:
+                self._receive(fn, msg, self._clock.monotonic())
 
         return handle
 
@@ -529,10 +448,8 @@ class MavrosTransport(VehicleTransport):
     # ================================================================= lifecycle
 
     async def start(self) -> None:
-        if self._running:
+        if self._check_startable():
             return
-        if self._closed:
-            raise TransportClosedError("a stopped transport cannot be restarted; create a new one")
         try:
             loop = asyncio.get_running_loop()
         except RuntimeError:
@@ -572,31 +489,14 @@ class MavrosTransport(VehicleTransport):
         }
         for rel, typ in pubs.items():
             self._pubs[rel] = node.publisher(typ, self._name(rel), sq)
-        self._running = True
-        tg = anyio.create_task_group()
-        await tg.__aenter__()
-        self._tg = tg
-        tg.start_soon(self._guarded, self._bind_task, "binding to the vehicle")
-        tg.start_soon(self._guarded, self._watchdog_task, "the link watchdog")
+        await self._start_tasks(
+            (self._bind_task, "binding to the vehicle"), (self._watchdog_task, "the link watchdog")
+        )
         logger.info("MAVROS transport on %s (ROS domain %d)", self._ns, self._parsed.domain)
 
-    async def _guarded(self, task: Callable[[], Any], what: str) -> None:
-        try:
-            await task()
-        except Exception:
-            logger.exception("MAVROS transport %s: %s failed", self._ns, what)
-
     async def stop(self) -> None:
-        if not self._running:
-            self._closed = True
+        if not await self._stop_tasks():
             return
-        self._running = False
-        self._closed = True
-        tg, self._tg = self._tg, None
-        if tg is not None:
-            tg.cancel_scope.cancel()
-            with contextlib.suppress(Exception):
-                await tg.__aexit__(None, None, None)
         task, self._pull_task = self._pull_task, None
         if task is not None and not task.done():
             task.cancel()
@@ -608,9 +508,7 @@ class MavrosTransport(VehicleTransport):
         if node is not None:
             with anyio.CancelScope(shield=True):
                 await anyio.to_thread.run_sync(node.close)
-        for sink in self._sinks:
-            sink.event.set()
-        self.telemetry.close()
+        self._close_telemetry()
 
     async def _bind_task(self) -> None:
         """Ask MAVROS which vehicle it talks to (``vehicle_info_get``), then the streams."""
@@ -639,7 +537,7 @@ class MavrosTransport(VehicleTransport):
             self._sysid = int(info.sysid)
         self._bound.set()
         if self._ros_state is not None:
-            self._publish_state(self._ros_state, self._clock.monotonic())
+            self._publish_ros_state(self._ros_state, self._clock.monotonic())
         logger.info("MAVROS %s talks to system %d (%s)", self._ns, self._sysid,
                     self._firmware.value if self._firmware else "?")  # fmt: skip
         for topic, rate in self._rates.items():
@@ -647,18 +545,7 @@ class MavrosTransport(VehicleTransport):
                 await self.set_stream_rate(topic, rate)
         self._start_pull()
 
-    async def _watchdog_task(self) -> None:
-        while True:
-            await self._clock.sleep(0.5)
-            last = self._last_state
-            if last is not None and last.connected and self.silence() > self._link_timeout:
-                self._publish_disconnected(self._clock.monotonic())
-
     # ================================================================= properties
-
-    @property
-    def url(self) -> str:
-        return self._url
 
     @property
     def namespace(self) -> str:
@@ -670,33 +557,8 @@ class MavrosTransport(VehicleTransport):
         return self._parsed.domain
 
     @property
-    def is_running(self) -> bool:
-        return self._running
-
-    @property
     def is_connected(self) -> bool:
-        last = self._last_state
-        return (
-            self._running
-            and last is not None
-            and last.connected
-            and self.silence() <= self._link_timeout
-        )
-
-    def silence(self) -> float:
-        return max(0.0, self._clock.monotonic() - self._last_rx)
-
-    @property
-    def firmware(self) -> Firmware | None:
-        return self._firmware
-
-    @property
-    def system_id(self) -> int | None:
-        return self._sysid
-
-    @property
-    def mode_codec(self) -> ModeCodec | None:
-        return self._codec
+        return self._running and self._connected and self.silence() <= self._link_timeout
 
     @property
     def capabilities(self) -> TransportCapabilities:
@@ -704,36 +566,24 @@ class MavrosTransport(VehicleTransport):
         through ``cmd/command``). ``set_stream_rate`` is MAV_CMD_SET_MESSAGE_INTERVAL."""
         return TransportCapabilities("MAVROS", ALL_FEATURES)
 
-    async def wait_connected(self, timeout: float) -> VehicleState:
-        self._require_running()
-        try:
-            with anyio.fail_after(timeout):
-                await self._bound.wait()
-                return await self.telemetry.state.wait_for(lambda s: s.connected, None)
-        except TimeoutError:
-            raise NotConnectedError(
-                f"no vehicle through MAVROS on {self._ns} (ROS domain {self._parsed.domain}) "
-                f"within {timeout:.1f} s; check that the mavros node runs in that namespace "
-                "and domain and that it is connected to the autopilot"
-            ) from None
+    async def _before_connected(self) -> None:
+        await self._bound.wait()
 
-    def link_stats(self) -> LinkStats:
-        """ROS messages received (``received``), service calls and publishes made
-        (``sent``), messages refused as impossible (``malformed``). MAVROS hides the
-        MAVLink link, so there are no sequence gaps or byte counts."""
-        return LinkStats(received=self._received, sent=self._sent, malformed=self._rejected)
-
-    def stream(self) -> AsyncIterator[tuple[str, object]]:
-        return stream_from(self._sinks, self._stream_buffer, lambda: self._running)
+    def _not_connected(self, timeout: float) -> Exception:
+        return NotConnectedError(
+            f"no vehicle through MAVROS on {self._ns} (ROS domain {self._parsed.domain}) "
+            f"within {timeout:.1f} s; check that the mavros node runs in that namespace "
+            "and domain and that it is connected to the autopilot"
+        )
 
     # ================================================================= telemetry in
 
     def _on_state(self, msg: Any, now: float) -> None:
         self._ros_state = msg
         if self._bound.is_set():
-            self._publish_state(msg, now)
+            self._publish_ros_state(msg, now)
 
-    def _publish_state(self, msg: Any, now: float) -> None:
+    def _publish_ros_state(self, msg: Any, now: float) -> None:
         try:
             status = SystemStatus(int(msg.system_status))
         except ValueError:
@@ -748,17 +598,8 @@ class MavrosTransport(VehicleTransport):
             system_id=self._sysid or 0,
             timestamp=now,
         )
-        self._last_state = state
-        self._pub(self.telemetry.state, state)
-
-    def _publish_disconnected(self, now: float) -> None:
-        last = self._last_state
-        if last is None:
-            return
-        state = VehicleState(False, last.armed, last.mode, last.system_status,
-                             self._firmware, self._sysid or 0, now)  # fmt: skip
-        self._last_state = state
-        self._pub(self.telemetry.state, state)
+        self._connected = state.connected
+        self._publish_state(state)
 
     def _on_extended_state(self, msg: Any, now: float) -> None:
         try:
@@ -848,7 +689,7 @@ class MavrosTransport(VehicleTransport):
             dist = float(msg.range)
             if not math.isfinite(dist):
                 return
-            reading = DistanceReading(
+            self._merge_distance(DistanceReading(
                 distance=dist,
                 orientation=spec.orientation,
                 min_distance=float(msg.min_range),
@@ -857,11 +698,7 @@ class MavrosTransport(VehicleTransport):
                 sensor_type=convert.sensor_type_from_radiation(int(msg.radiation_type)),
                 raw_orientation=int(spec.orientation),
                 timestamp=now,
-            )
-            self._sensors[spec.sensor_id] = reading
-            self._pub(self.telemetry.distance_sensors, MappingProxyType(dict(self._sensors)))
-            if spec.orientation is SensorOrientation.DOWN:
-                self._pub(self.telemetry.rangefinder, dist)
+            ))  # fmt: skip
 
         return on_range
 
@@ -881,46 +718,26 @@ class MavrosTransport(VehicleTransport):
         if not resp.success:
             raise CommandRejectedError(what, int(resp.result), "through MAVROS cmd/command")
 
-    async def _arm_disarm(self, arm: bool, force: bool) -> None:
+    async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
+        """``cmd/arming`` (``force``: COMPONENT_ARM_DISARM with 21196 via ``cmd/command``)."""
         self._require_bound()
-        state = self.telemetry.state
-        seq = state.sequence
         what = ("arm" if arm else "disarm") + (" (forced)" if force else "")
         if force:
             await self._command_long(
                 MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, ARM_FORCE_MAGIC), what
             )
-        else:
-            i = self._i
-            req = i.CommandBool.Request()
-            req.value = arm
-            resp = await self._call(i.CommandBool, "cmd/arming", req, what)
-            if not resp.success:
-                raise CommandRejectedError(what, int(resp.result), "through MAVROS cmd/arming")
-        try:
-            await state.wait_for(lambda s: s.armed == arm and state.sequence > seq,
-                                 self._arm_confirm_timeout)  # fmt: skip
-        except TimeoutError:
-            logger.warning("%s accepted but MAVROS's state did not show it within %.1f s",
-                           what, self._arm_confirm_timeout)  # fmt: skip
+            return what
+        i = self._i
+        req = i.CommandBool.Request()
+        req.value = arm
+        resp = await self._call(i.CommandBool, "cmd/arming", req, what)
+        if not resp.success:
+            raise CommandRejectedError(what, int(resp.result), "through MAVROS cmd/arming")
+        return what
 
-    async def arm(self, *, force: bool = False) -> None:
-        """``cmd/arming`` (``force``: COMPONENT_ARM_DISARM with 21196 via ``cmd/command``)."""
-        await self._arm_disarm(True, force)
-
-    async def disarm(self, *, force: bool = False) -> None:
-        await self._arm_disarm(False, force)
-
-    async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
-        """``set_mode`` with the mode's name (MAVROS sends SET_MODE); returns once ``state``
-        shows it, ``CommandTimeoutError`` otherwise, ``CommandRejectedError`` when MAVROS
-        did not know the name."""
-        self._require_bound()
-        codec = self._codec
-        if codec is None:
-            raise CapabilityNotSupportedError(f"set_mode({mode!r}): the firmware is not known")
-        name = codec.normalize(mode)
-        deadline = self._clock.monotonic() + timeout
+    async def _send_mode(self, name: str, timeout: float) -> None:
+        """``set_mode`` with the mode's name (MAVROS sends SET_MODE); ``CommandRejectedError``
+        when MAVROS did not know the name."""
         i = self._i
         req = i.SetMode.Request()
         req.base_mode = 0
@@ -928,17 +745,6 @@ class MavrosTransport(VehicleTransport):
         resp = await self._call(i.SetMode, "set_mode", req, f"mode {name}", timeout=timeout)
         if not resp.mode_sent:
             raise CommandRejectedError(f"mode {name}", 2, "MAVROS did not send it (mode_sent)")
-        remaining = max(0.0, deadline - self._clock.monotonic())
-        try:
-            await self.telemetry.state.wait_for(lambda s: s.mode == name and s.connected,
-                                                remaining)  # fmt: skip
-        except TimeoutError:
-            last = self._last_state
-            raise CommandTimeoutError(
-                f"mode {name} (sent, but MAVROS's state still shows "
-                f"{last.mode if last else 'nothing'})",
-                timeout,
-            ) from None
 
     async def _tol(self, rel: str, what: str, values: tuple[float, float, float, float, float],
                    ) -> None:  # fmt: skip
@@ -954,9 +760,7 @@ class MavrosTransport(VehicleTransport):
         """``cmd/takeoff``. ArduPilot takes the altitude above home; PX4 reads it as AMSL, so
         there the height goes to MIS_TAKEOFF_ALT and the fields are NaN (current position,
         as the MAVLink transport does)."""
-        alt = require_finite("altitude", altitude)
-        if alt <= 0:
-            raise ValueError(f"takeoff altitude must be > 0 m, got {alt}")
+        alt = check_takeoff_altitude(altitude)
         self._require_bound()
         nan = math.nan
         if self._firmware is Firmware.PX4:
@@ -980,11 +784,7 @@ class MavrosTransport(VehicleTransport):
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """MAV_CMD_DO_REPOSITION through ``cmd/command_int`` (MAV_FRAME_GLOBAL, AMSL), with
         the change-mode flag (ArduPilot switches to GUIDED, PX4 to AUTO.LOITER)."""
-        if not isinstance(target, GlobalTarget):
-            raise ValueError(f"reposition needs a GlobalTarget, got {type(target).__name__}")
-        v = -1.0 if speed is None else require_finite("speed", speed)
-        if speed is not None and v <= 0.0:
-            raise ValueError(f"speed must be > 0 m/s, got {speed}")
+        v = check_reposition(target, speed)
         self._require_bound()
         i = self._i
         req = i.CommandInt.Request()
@@ -1041,32 +841,24 @@ class MavrosTransport(VehicleTransport):
         if refused is not None and not accepted:
             raise refused
 
-    async def set_origin(
-        self, latitude: float, longitude: float, altitude_amsl: float
-    ) -> None:
+    async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
         """Publish ``global_position/set_gp_origin`` (ellipsoid height, which MAVROS turns
         back into AMSL) and wait for ``gp_origin`` to show it."""
-        lat = require_finite("latitude", latitude)
-        lon = require_finite("longitude", longitude)
-        amsl = require_finite("altitude_amsl", altitude_amsl)
-        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
-            raise ValueError(f"origin ({lat}, {lon}) is not a WGS84 position")
+        lat, lon, amsl = check_position(latitude, longitude, altitude_amsl)
         self._require_bound()
-        i = self._i
-        msg = i.GeoPointStamped()
+        msg = self._i.GeoPointStamped()
         self._stamp(msg, "earth")
         msg.position.latitude, msg.position.longitude = lat, lon
         msg.position.altitude = amsl + geoid_height(lat, lon)
-        self._publish("global_position/set_gp_origin", msg)
+
+        async def send() -> None:
+            self._publish("global_position/set_gp_origin", msg)
 
         def matches(p: GeoPoint) -> bool:
             return abs(p.latitude - lat) < 1e-6 and abs(p.longitude - lon) < 1e-6
 
-        try:
-            await self.telemetry.origin.wait_for(matches, self._call_timeout)
-        except TimeoutError:
-            raise CommandTimeoutError("set EKF origin (gp_origin did not show it)",
-                                      self._call_timeout) from None  # fmt: skip
+        await self._confirm_origin(send, matches, "set EKF origin (gp_origin)", 1,
+                                   self._call_timeout)  # fmt: skip
 
     # ================================================================= parameters
 
@@ -1201,17 +993,8 @@ class MavrosTransport(VehicleTransport):
     ) -> None:
         """``setpoint_raw/local``: LOCAL (ENU, FRAME_LOCAL_NED) or BODY (FLU,
         FRAME_BODY_NED); MAVROS turns both into NED / FRD, yaw and yaw rate included."""
-        velocity.checked("velocity")
-        if yaw is not None:
-            require_finite("yaw", yaw)
-        if yaw_rate is not None:
-            require_finite("yaw_rate", yaw_rate)
-        if frame is TargetFrame.BODY:
-            mav_frame = MAV_FRAME_BODY_NED
-        elif frame is TargetFrame.LOCAL:
-            mav_frame = MAV_FRAME_LOCAL_NED
-        else:
-            raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
+        check_velocity_target(velocity, frame, yaw, yaw_rate)
+        mav_frame = MAV_FRAME_BODY_NED if frame is TargetFrame.BODY else MAV_FRAME_LOCAL_NED
         self._require_running()
         mask = IGNORE_POS | IGNORE_ACC
         if yaw is None:
@@ -1227,9 +1010,7 @@ class MavrosTransport(VehicleTransport):
     async def send_local_target(self, target: LocalTarget) -> None:
         """``setpoint_raw/local`` position: LOCAL (ENU, FRAME_LOCAL_NED) or BODY offsets
         (FLU, FRAME_BODY_OFFSET_NED)."""
-        if not isinstance(target, LocalTarget):
-            raise ValueError(f"send_local_target needs a LocalTarget, got {type(target).__name__}")
-        target.position.checked("target")
+        check_local_target(target)
         self._require_running()
         frame = (
             MAV_FRAME_BODY_OFFSET_NED if target.frame is TargetFrame.BODY else MAV_FRAME_LOCAL_NED
@@ -1247,10 +1028,7 @@ class MavrosTransport(VehicleTransport):
 
     async def send_global_target(self, target: GlobalTarget) -> None:
         """``setpoint_raw/global`` (FRAME_GLOBAL_INT: AMSL altitude, ENU yaw)."""
-        if not isinstance(target, GlobalTarget):
-            raise ValueError(
-                f"send_global_target needs a GlobalTarget, got {type(target).__name__}"
-            )
+        check_global_target(target)
         self._require_running()
         mask = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW_RATE
         if target.yaw is None:
@@ -1266,11 +1044,7 @@ class MavrosTransport(VehicleTransport):
 
     async def send_vision_pose(self, pose: LocalPose) -> None:
         """``vision_pose/pose`` (PoseStamped, ENU position, base_link->ENU orientation)."""
-        if not isinstance(pose, LocalPose):
-            raise ValueError(f"send_vision_pose needs a LocalPose, got {type(pose).__name__}")
-        pose.position.checked("vision pose")
-        for name in ("yaw", "roll", "pitch"):
-            require_finite(name, getattr(pose, name))
+        check_vision_pose(pose)
         self._require_running()
         msg = self._i.PoseStamped()
         self._stamp(msg, "map")
