@@ -9,11 +9,11 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import socket
 from collections.abc import AsyncIterator
 
 import anyio
 import pytest
+from helpers import SIM_FAST, free_udp_port
 
 from nectar_async.errors import CommandRejectedError, CommandTimeoutError, ParameterError
 from nectar_async.transport.mavlink import PymavlinkTransport
@@ -34,15 +34,7 @@ Simulator = sim_mod.Simulator
 
 pytestmark = pytest.mark.flight
 
-FAST = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.3}
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = int(s.getsockname()[1])
-    s.close()
-    return port
+FAST = {**SIM_FAST, "takeoff_spool_delay": 0.3}
 
 
 @contextlib.asynccontextmanager
