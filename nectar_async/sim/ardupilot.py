@@ -33,8 +33,6 @@ from __future__ import annotations
 import math
 from typing import ClassVar
 
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
 from .autopilot import (
     ACCEPTED,
     CMD_COMPONENT_ARM_DISARM,
@@ -68,7 +66,6 @@ from .autopilot import (
     UNSUPPORTED,
     Autopilot,
     Command,
-    Msg,
     Setpoint,
     Stream,
     ival,
@@ -190,7 +187,7 @@ class ArduCopter(Autopilot):
     firmware = "ardupilot"
     estimator_model = ARDUPILOT_SITL
     capabilities = 0xFBEF
-    param_index_on_named_reply = False
+    named_param_reply_index = 65535  # not the parameter's index
     default_land_detect_delay = 1.7
     params_per_tick = 45  # ~2000 PARAM_VALUE/s, as measured (1349 in 0.63 s)
     mode_names: ClassVar[dict[int, str]] = MODES
@@ -309,17 +306,11 @@ class ArduCopter(Autopilot):
                 self.failsafe = False
         return ACCEPTED
 
-    def on_set_mode_message(self, m: Msg) -> None:
-        result = self.set_mode(int(m.custom_mode))
-        ack = mav.MAVLink_command_ack_message(
-            11, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()
-        )
-        self.emit(ack)
+    def on_set_mode_message(self, custom_mode: int) -> int | None:
+        return self.set_mode(custom_mode)  # ACKed with command 11 (SET_MODE's id)
 
-    def on_request_data_stream(self, m: Msg) -> None:
-        sid = int(m.req_stream_id)
-        rate = int(m.req_message_rate)
-        start = int(m.start_stop)
+    def on_request_data_stream(self, stream_id: int, rate: int, start: int) -> None:
+        sid = stream_id
         groups = list(STREAM_GROUPS) if sid == 0 else [sid]
         for g in groups:
             for mid in STREAM_GROUPS.get(g, []):

@@ -1,9 +1,13 @@
-"""Sans-I/O autopilot core shared by the ArduPilot and PX4 personalities.
+"""Sans-I/O, link-neutral autopilot core shared by the ArduPilot and PX4 personalities.
 
-Messages in (:meth:`Autopilot.handle`), messages out (the ``emit`` callback),
-time explicit (``now`` from the simulator's clock). The personalities
-(:mod:`.ardupilot`, :mod:`.px4`) implement only what differs: modes, command
-acceptance rules, landed-state logic, telemetry defaults.
+The core computes the vehicle's state and answers commands; it encodes nothing. Calls in
+(:meth:`Autopilot.execute`, :meth:`~Autopilot.local_target`, :meth:`~Autopilot.vision`,
+... — :mod:`.mavlink_in` decodes MAVLink into them, :mod:`.px4_dds` DDS samples), answers
+out through its :class:`Outbox` (:class:`.mavlink_out.MavlinkOut` encodes them), time
+explicit (``now`` from the simulator's clock). The personalities (:mod:`.ardupilot`,
+:mod:`.px4`) implement only what differs: modes, command acceptance rules, landed-state
+logic, telemetry defaults. The numbering (MAV_CMD, MAV_RESULT, MAV_FRAME, type masks) is
+MAVLink's because both firmwares use it inside too (PX4's vehicle_command on DDS).
 
 Rules common to both firmwares, as measured (see the recordings'
 observations.md):
@@ -20,29 +24,20 @@ from __future__ import annotations
 import logging
 import math
 import random
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
-
-from pymavlink.dialects.v20 import ardupilotmega as mav
+from typing import Protocol
 
 from .config import VehicleOptions
 from .estimator import IDEAL, EstimatorError, EstimatorModel
 from .faults import CommandFaults, SensorFaults
 from .geodesy import FastGeodetic, LocalTangentPlane, geoid_height
-from .params import ParamStore
+from .params import ParamStore, decode_value
 from .physics import Body, Guidance, Limits, wrap_pi
 
 log = logging.getLogger(__name__)
 
-Msg = Any  # a pymavlink MAVLink_message
-Emit = Callable[[Msg], None]
-Fields = tuple[Any, ...]  # a message's constructor arguments, in declaration order
-EmitFields = Callable[[type[Msg], Fields], None]
-_NO_COVARIANCE = (math.nan,) + (0.0,) * 20  # a covariance whose first element says "unknown"
 _ZERO_V = (0.0, 0.0, 0.0)
-_ZERO_Q = (0.0, 0.0, 0.0, 0.0)  # an unset quaternion field (repr_offset_q, a sensor's)
 
 # MAV_RESULT
 ACCEPTED = 0
@@ -165,24 +160,6 @@ class Stream:
         self.next_due = next_due
 
 
-# Messages carrying target_system: ignored unless it is 0 (broadcast) or this vehicle.
-_ADDRESSED = frozenset(
-    {
-        mav.MAVLINK_MSG_ID_COMMAND_LONG,
-        mav.MAVLINK_MSG_ID_COMMAND_INT,
-        mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
-        mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
-        mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
-        mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
-        mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
-        mav.MAVLINK_MSG_ID_PARAM_SET,
-        mav.MAVLINK_MSG_ID_SET_MODE,
-        mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM,
-        mav.MAVLINK_MSG_ID_SET_GPS_GLOBAL_ORIGIN,
-    }
-)
-
-
 def ival(x: float, default: int = 0) -> int:
     """int() of a command parameter; NaN/inf (MAVSDK sends NaN for unused) -> default."""
     if not math.isfinite(x):
@@ -190,23 +167,62 @@ def ival(x: float, default: int = 0) -> int:
     return int(x)
 
 
-def _s(text: str) -> bytes:
-    return text.encode("ascii", "replace")
+@dataclass(frozen=True)
+class GpsReading:
+    """What the GNSS receiver reports (noise included); no position when ``fix_type < 2``."""
+
+    fix_type: int
+    lat: float = 0.0
+    lon: float = 0.0
+    amsl: float = 0.0
+    alt_ellipsoid: float = 0.0
+    ground_speed: float = 0.0
+    course: float | None = None  # degrees from north; None below 0.2 m/s
+    hdop: float = 1.21
+    vdop: float = 2.0
+    h_acc: float = 0.3  # m
+    v_acc: float = 0.3
+    satellites: int = 10
 
 
-def _param_name(param_id: str | bytes) -> str:
-    """A PARAM_* message's param_id as text (pymavlink gives str or NUL-padded bytes)."""
-    name = param_id if isinstance(param_id, str) else param_id.decode("ascii", "replace")
-    return name.rstrip("\x00")
+@dataclass(frozen=True)
+class RangeReading:
+    """One distance sensor's reading (MAVLink's DISTANCE_SENSOR units: cm)."""
+
+    min_cm: int
+    max_cm: int
+    current_cm: int
+    sensor_type: int
+    sensor_id: int
+    orientation: int
+
+
+class Outbox(Protocol):
+    """Where the core's answers go (:class:`.mavlink_out.MavlinkOut` on MAVLink)."""
+
+    def knows(self, mid: int) -> bool: ...
+    def send_now(self, mid: int) -> None: ...
+    def run_streams(self) -> None: ...
+    def ack(self, cmd: Command, result: int) -> None: ...
+    def text(self, severity: int, text: str) -> None: ...
+    def param_value(self, name: str, wire: float, ptype: int, count: int, index: int) -> None: ...
+    def message_interval(self, mid: int, interval_us: int) -> None: ...
 
 
 class Autopilot:
-    """Base class: state, parameter protocol, commands, setpoints, telemetry."""
+    """Base class: state, parameter protocol, commands, setpoints, guidance."""
 
     autopilot_type = 0
     firmware = "generic"
     capabilities = 0
-    param_index_on_named_reply = True  # PX4 gives the real index; ArduPilot 65535
+    named_param_reply_index: int | None = None
+    """The index a parameter value answering a read-by-name or a set carries: None for the
+    parameter's own (each personality says which its firmware sends)."""
+    statustext_suffix = ""
+    """Appended to every status text on the link (not to :attr:`text_listeners`' copy)."""
+    board_version = 0
+    version_custom_in_middleware = False
+    """AUTOPILOT_VERSION repeats the flight custom version as the middleware's."""
     default_land_detect_delay = 1.0
     estimator_model: EstimatorModel = IDEAL
     """The personality's default estimator/GNSS imperfections (sim/estimator.py)."""
@@ -216,7 +232,7 @@ class Autopilot:
         opts: VehicleOptions,
         params: ParamStore,
         now: float,
-        emit: Emit,
+        out: Callable[[Autopilot], Outbox],
         rng: random.Random,
         sensor_faults: SensorFaults,
         command_faults: CommandFaults,
@@ -224,7 +240,8 @@ class Autopilot:
         self.opts = opts
         self.sysid = opts.sysid
         self.params = params
-        self.emit = emit
+        self.text_listeners: list[Callable[[int, str], None]] = []
+        """Called with every status text (severity, text) besides the outbox."""
         self.rng = rng
         self.sf = sensor_faults
         self.cf = command_faults
@@ -266,14 +283,10 @@ class Autopilot:
         self.vision_pos: tuple[float, float, float] | None = None
         self.battery = 100.0
         self.streams: dict[int, Stream] = {}
-        self.builders: dict[int, Callable[[], Msg | list[Msg] | None]] = self._builders()
-        self.field_builders = self._field_builders()
-        self.emit_fields: EmitFields | None = None
-        """Set by the vehicle: sends a message given as its class and constructor
-        arguments (streams in :meth:`_field_builders` go this way when set)."""
+        """The telemetry streams: message id -> interval and next send (the outbox sends)."""
+        self.out = out(self)
         self._param_queue: list[int] = []
         self._param_hash_pending = False
-        self._statustext_id = 0
         self._prev_on_ground = True
         self.hold_pos: tuple[float, float, float] | None = None
         self.hold_yaw: float | None = None
@@ -356,90 +369,34 @@ class Autopilot:
 
     # ---------------------------------------------------------------- output
     def statustext(self, severity: int, text: str) -> None:
-        data = _s(text)
-        if len(data) <= 50:
-            self.emit(mav.MAVLink_statustext_message(severity, data, 0, 0))
-            return
-        self._statustext_id = (self._statustext_id % 0xFFFF) + 1
-        chunks = [data[i : i + 50] for i in range(0, len(data), 50)]
-        if len(data) % 50 == 0:
-            chunks.append(b"")  # a full last chunk: an empty one ends the text (MAVLink rule)
-        for seq, chunk in enumerate(chunks):
-            self.emit(mav.MAVLink_statustext_message(severity, chunk, self._statustext_id, seq))
+        for listener in self.text_listeners:
+            listener(severity, text)
+        self.out.text(severity, text + self.statustext_suffix)
 
-    def ack(self, cmd: Command, result: int) -> None:
-        self.emit(
-            mav.MAVLink_command_ack_message(
-                cmd.command, result, 0, 0, cmd.src_system, cmd.src_component
-            )
-        )
+    def send_message_now(self, mid: int) -> None:
+        self.out.send_now(mid)
 
-    # --------------------------------------------------------------- inbound
-    def handle(self, msg: Msg, now: float) -> None:
-        self.now = now
-        t = msg.get_msgId()
-        if t in _ADDRESSED and msg.target_system not in (0, self.sysid):
-            return  # for another vehicle
-        if t == mav.MAVLINK_MSG_ID_COMMAND_LONG:
-            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6)
-            cmd = Command(
-                msg.command,
-                (*p, msg.param7),
-                msg.get_srcSystem(),
-                msg.get_srcComponent(),
-                confirmation=msg.confirmation,
-            )
-            self._dispatch(cmd)
-        elif t == mav.MAVLINK_MSG_ID_COMMAND_INT:
-            cmd = Command(
-                msg.command,
-                (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z),
-                msg.get_srcSystem(),
-                msg.get_srcComponent(),
-                is_int=True,
-                frame=msg.frame,
-            )
-            self._dispatch(cmd)
-        elif t == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            self._on_local_target(msg)
-        elif t == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
-            self._on_global_target(msg)
-        elif t == mav.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
-            self.on_attitude_target(msg)
-        elif t == mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
-            self._param_queue = list(range(len(self.params)))
-            self._param_hash_pending = True
-        elif t == mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
-            self._on_param_read(msg)
-        elif t == mav.MAVLINK_MSG_ID_PARAM_SET:
-            self._on_param_set(msg)
-        elif t == mav.MAVLINK_MSG_ID_SET_MODE:
-            self.on_set_mode_message(msg)
-        elif t == mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
-            self.on_request_data_stream(msg)
-        elif t == mav.MAVLINK_MSG_ID_SET_GPS_GLOBAL_ORIGIN:
-            self.on_set_origin(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
-        elif t == mav.MAVLINK_MSG_ID_VISION_POSITION_ESTIMATE:
-            self._on_vision(msg.x, msg.y, msg.z)
-        elif t == mav.MAVLINK_MSG_ID_ODOMETRY:
-            if msg.get_srcComponent() != 197 or msg.get_srcSystem() != self.sysid:
-                self._on_vision(msg.x, msg.y, msg.z)
-        elif t == mav.MAVLINK_MSG_ID_TIMESYNC and msg.tc1 == 0:
-            self.emit(mav.MAVLink_timesync_message(int(self.boot_us() * 1000), msg.ts1))
-
-    def _dispatch(self, cmd: Command) -> None:
+    # -------------------------------------------------------------- commands
+    def execute(
+        self, cmd: Command, answer: Callable[[Command, int], None] | None = None
+    ) -> int | None:
+        """Run one command: its result (MAV_RESULT), answered through ``answer`` (default:
+        the outbox's ACK) before what follows it (AUTOPILOT_VERSION, MESSAGE_INTERVAL...);
+        None when the personality sends no answer."""
         refused = self.cf.take_refusal(cmd.command)
         if refused is not None:
-            self.ack(cmd, refused)
-            return
-        try:
-            result = self.command(cmd)
-        except Exception:  # a malformed command must still be answered
-            log.exception("command %d failed", cmd.command)
-            result = FAILED
+            result: int | None = refused
+        else:
+            try:
+                result = self.command(cmd)
+            except Exception:  # a malformed command must still be answered
+                log.exception("command %d failed", cmd.command)
+                result = FAILED
         if result is not None:
-            self.ack(cmd, result)
-        self.after_command(cmd, result)
+            (answer or self.out.ack)(cmd, result)
+        if refused is None:
+            self.after_command(cmd, result)
+        return result
 
     def after_command(self, cmd: Command, result: int | None) -> None:
         """Messages that follow the ACK (AUTOPILOT_VERSION, MESSAGE_INTERVAL...)."""
@@ -456,13 +413,12 @@ class Autopilot:
             s = self.streams.get(mid)
             # MESSAGE_INTERVAL: -1 = not being sent (MAVLink), else the period in µs
             us = round(s.interval * 1e6) if s is not None and s.interval > 0 else -1
-            self.emit(mav.MAVLink_message_interval_message(mid, us))
+            self.out.message_interval(mid, us)
         elif cmd.command == CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             self.reboot_requested = True
 
     reboot_requested = False
 
-    # -------------------------------------------------------------- commands
     def command(self, cmd: Command) -> int | None:
         """Common commands; personalities override and call super()."""
         c = cmd.command
@@ -470,12 +426,12 @@ class Autopilot:
         if c == CMD_SET_MESSAGE_INTERVAL:
             return self.set_message_interval(ival(p[0]), p[1])
         if c == CMD_GET_MESSAGE_INTERVAL:
-            return ACCEPTED if ival(p[0]) in self.builders else self.unknown_message_result()
+            return ACCEPTED if self.out.knows(ival(p[0])) else self.unknown_message_result()
         if c == CMD_REQUEST_MESSAGE:
             mid = ival(p[0])
             if mid == MSG_HOME_POSITION and not self.home_set:
                 return FAILED
-            return ACCEPTED if mid in self.builders else self.unknown_message_result()
+            return ACCEPTED if self.out.knows(mid) else self.unknown_message_result()
         if c == CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return ACCEPTED
         if c == CMD_GET_HOME_POSITION:
@@ -507,7 +463,7 @@ class Autopilot:
         return FAILED
 
     def set_message_interval(self, mid: int, interval_us: float) -> int:
-        if mid not in self.builders:
+        if not self.out.knows(mid):
             return self.unknown_message_result()
         if interval_us < 0:
             self.streams.pop(mid, None)
@@ -572,9 +528,17 @@ class Autopilot:
     def body_offsets_yaw_relative(self) -> bool:
         return True
 
-    def _on_local_target(self, m: Msg) -> None:
-        tm = m.type_mask
-        frame = m.coordinate_frame
+    def local_target(
+        self,
+        frame: int,
+        tm: int,
+        xyz: tuple[float, float, float],
+        vxyz: tuple[float, float, float],
+        yaw_in: float,
+        yaw_rate_in: float,
+    ) -> None:
+        """A local position/velocity target (SET_POSITION_TARGET_LOCAL_NED's fields: NED or
+        FRD values in ``frame``, ``tm`` the POSITION_TARGET_TYPEMASK)."""
         psi = self._yaw_now()
         c, s = math.cos(psi), math.sin(psi)
         pos: tuple[float, float, float] | None = None
@@ -588,7 +552,7 @@ class Autopilot:
             and not tm & (TM_Z | TM_VX | TM_VY)
         )
         if mixed or not tm & (TM_X | TM_Y | TM_Z):
-            x, y, z = (0.0, 0.0, m.z) if mixed else (m.x, m.y, m.z)
+            x, y, z = (0.0, 0.0, xyz[2]) if mixed else xyz
             if frame == FRAME_LOCAL_NED:
                 pos = (y, x, -z)
             elif frame == FRAME_LOCAL_OFFSET_NED:
@@ -606,7 +570,7 @@ class Autopilot:
             if mixed:
                 z_pos, pos = pos[2], None
         if mixed or not tm & (TM_VX | TM_VY | TM_VZ):
-            vx, vy, vz = m.vx, m.vy, (0.0 if tm & TM_VZ else m.vz)
+            vx, vy, vz = vxyz[0], vxyz[1], (0.0 if tm & TM_VZ else vxyz[2])
             if frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED):
                 n = vx * c - vy * s
                 e = vx * s + vy * c
@@ -615,10 +579,10 @@ class Autopilot:
                 vel = (vy, vx, -vz)
             else:
                 return
-        yaw = None if tm & TM_YAW else float(m.yaw)
+        yaw = None if tm & TM_YAW else float(yaw_in)
         if yaw is not None and frame == FRAME_BODY_OFFSET_NED and self.body_offsets_yaw_relative():
             yaw = wrap_pi(psi + yaw)
-        yaw_rate = None if tm & TM_YAW_RATE else float(m.yaw_rate)
+        yaw_rate = None if tm & TM_YAW_RATE else float(yaw_rate_in)
         sp = Setpoint(pos, vel, yaw, yaw_rate, frame, tm, self.now, z_pos=z_pos)
         self._accept_setpoint(sp)
 
@@ -634,23 +598,29 @@ class Autopilot:
         if frame in (FRAME_GLOBAL_INT, FRAME_GLOBAL):
             _, _, u = self.plane.from_geodetic_amsl(lat, lon, alt)
         elif frame in (FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_GLOBAL_RELATIVE_ALT):
-            # PX4 quirk (flagged, off by default): the home/origin offset gets the wrong sign
-            quirk = self.opts.px4_frame6_quirk
-            u = alt - self.home_local[2] if quirk else self.home_local[2] + alt
+            u = self.home_local[2] + alt
         elif frame in (FRAME_GLOBAL_TERRAIN_ALT_INT, FRAME_GLOBAL_TERRAIN_ALT):
             u = self.body.terrain(e - self.body.ox, n - self.body.oy) + self.body.oz + alt
         else:
             raise ValueError(frame)
         return e, n, u
 
-    def _on_global_target(self, m: Msg) -> None:
-        tm = m.type_mask
-        frame = m.coordinate_frame
+    def global_target(
+        self,
+        frame: int,
+        tm: int,
+        lat_lon_alt: tuple[float, float, float],
+        vxyz: tuple[float, float, float],
+        yaw_in: float,
+        yaw_rate_in: float,
+    ) -> None:
+        """A global position target (SET_POSITION_TARGET_GLOBAL_INT's fields, latitude and
+        longitude in degrees, the altitude as ``frame`` says; velocity NED)."""
         pos: tuple[float, float, float] | None = None
         vel: tuple[float, float, float] | None = None
         gt = None
         if not tm & (TM_X | TM_Y | TM_Z):
-            lat, lon, alt = m.lat_int * 1e-7, m.lon_int * 1e-7, float(m.alt)
+            lat, lon, alt = lat_lon_alt
             try:
                 e, n, u = self.global_to_local(frame, lat, lon, alt)
             except ValueError:
@@ -658,9 +628,9 @@ class Autopilot:
             pos = (e, n, u)
             gt = (lat, lon, alt)
         if not tm & (TM_VX | TM_VY | TM_VZ):
-            vel = (m.vy, m.vx, -m.vz)
-        yaw = None if tm & TM_YAW else float(m.yaw)
-        yaw_rate = None if tm & TM_YAW_RATE else float(m.yaw_rate)
+            vel = (vxyz[1], vxyz[0], -vxyz[2])
+        yaw = None if tm & TM_YAW else float(yaw_in)
+        yaw_rate = None if tm & TM_YAW_RATE else float(yaw_rate_in)
         sp = Setpoint(pos, vel, yaw, yaw_rate, frame, tm, self.now, gt)
         self._accept_setpoint(sp)
 
@@ -673,13 +643,19 @@ class Autopilot:
     def on_setpoint(self, sp: Setpoint) -> None:
         self.setpoint = sp
 
-    def on_attitude_target(self, m: Msg) -> None:
+    def attitude_target(self) -> None:
+        """An attitude target: not flown, but it keeps the setpoint stream alive."""
         self.last_setpoint_t = self.now
 
-    def on_set_mode_message(self, m: Msg) -> None:
-        pass
+    def setpoint_keepalive(self) -> None:
+        """The client's control stream is alive (PX4's offboard_control_mode over DDS)."""
+        self.last_setpoint_t = self.now
 
-    def on_request_data_stream(self, m: Msg) -> None:
+    def on_set_mode_message(self, custom_mode: int) -> int | None:
+        """A SET_MODE message (not the command): the result to answer with (None: none)."""
+        return None
+
+    def on_request_data_stream(self, stream_id: int, rate: int, start: int) -> None:
         pass
 
     def on_set_origin(self, lat: float, lon: float, alt: float) -> None:
@@ -693,7 +669,8 @@ class Autopilot:
             self.set_home_here()
             self.send_message_now(MSG_HOME_POSITION)
 
-    def _on_vision(self, x: float, y: float, z: float) -> None:
+    def vision(self, x: float, y: float, z: float) -> None:
+        """An external position estimate (NED metres in the EKF's frame)."""
         if not all(math.isfinite(v) for v in (x, y, z)):
             return
         self.vision_t = self.now
@@ -704,45 +681,38 @@ class Autopilot:
         """A parameter's value (``default`` when the firmware has no such parameter)."""
         return self.params.get(name, default)
 
-    def _param_msg(self, idx: int, reply_index: int | None = None) -> Msg:
+    def send_param(self, idx: int, reply_index: int | None = None) -> None:
         p = self.params.by_index(idx)
         assert p is not None
-        return mav.MAVLink_param_value_message(
-            _s(p.name),
-            self.params.wire_value(p),
-            p.ptype,
-            len(self.params),
-            idx if reply_index is None else reply_index,
-        )
+        wire = self.params.wire_value(p)
+        index = idx if reply_index is None else reply_index
+        self.out.param_value(p.name, wire, p.ptype, len(self.params), index)
 
-    def _emit_named_param(self, name: str) -> None:
-        """PARAM_VALUE answering a read-by-name or a set (ArduPilot: param_index 65535)."""
-        idx = self.params.index_of(name)
-        self.emit(self._param_msg(idx, None if self.param_index_on_named_reply else 65535))
+    def _send_named_param(self, name: str) -> None:
+        """The value answering a read-by-name or a set."""
+        self.send_param(self.params.index_of(name), self.named_param_reply_index)
 
-    def _on_param_read(self, m: Msg) -> None:
-        if m.param_index >= 0:
-            if self.params.by_index(m.param_index) is None:
-                return
-            self.emit(self._param_msg(m.param_index))
+    def request_param_list(self) -> None:
+        """Send every parameter (a few per tick), then :meth:`after_param_list`."""
+        self._param_queue = list(range(len(self.params)))
+        self._param_hash_pending = True
+
+    def read_param(self, index: int, name: str) -> None:
+        """A read by index (``index >= 0``) or by name; an unknown one gets no answer."""
+        if index >= 0:
+            if self.params.by_index(index) is not None:
+                self.send_param(index)
             return
-        name = _param_name(m.param_id)
-        if name not in self.params:
-            return
-        self._emit_named_param(name)
+        if name in self.params:
+            self._send_named_param(name)
 
-    def _on_param_set(self, m: Msg) -> None:
-        name = _param_name(m.param_id)
+    def write_param(self, name: str, wire: float, sent_type: int) -> None:
+        """A set (the value as the link carries it); answered with the value now held."""
         p = self.params.by_name(name)
-        if p is None:
+        if p is None or not self.param_type_acceptable(p.ptype, sent_type):
             return
-        if not self.param_type_acceptable(p.ptype, m.param_type):
-            return
-        from .params import decode_value
-
-        value = decode_value(p.ptype, m.param_value, self.params.encoding)
-        self.set_param(name, value)
-        self._emit_named_param(name)
+        self.set_param(name, decode_value(p.ptype, wire, self.params.encoding))
+        self._send_named_param(name)
 
     def param_type_acceptable(self, stored: int, sent: int) -> bool:
         return True
@@ -763,7 +733,7 @@ class Autopilot:
         batch = self._param_queue[:per_tick]
         del self._param_queue[:per_tick]
         for idx in batch:
-            self.emit(self._param_msg(idx))
+            self.send_param(idx)
 
     def after_param_list(self) -> None:
         pass
@@ -824,7 +794,7 @@ class Autopilot:
         if self.armed:
             self.battery = max(0.0, self.battery - dt * (0.08 if b.on_ground else 0.15))
         self._pump_params(self.params_per_tick)
-        self.run_streams()
+        self.out.run_streams()
 
     params_per_tick = 40
     tick_dt = 0.02
@@ -878,105 +848,20 @@ class Autopilot:
     def uses_vision(self) -> bool:
         return self.indoor or self.sf.gps_lost
 
-    # ------------------------------------------------------------- telemetry
+    # ------------------------------------------------------ telemetry state
+    # What the outbox reports, computed here; personalities override what differs.
     def default_rates(self) -> dict[int, float]:
         return {}
 
-    def run_streams(self) -> None:
-        now = self.now
-        for mid, st in self.streams.items():
-            if now + 1e-6 < st.next_due:
-                continue
-            n = 0
-            while st.next_due <= now + 1e-6 and n < 4:
-                self._send_built(mid)
-                st.next_due += st.interval
-                n += 1
-            if st.next_due < now:
-                st.next_due = now + st.interval
-
-    def _send_built(self, mid: int) -> None:
-        ef = self.emit_fields
-        if ef is not None:
-            fb = self.field_builders.get(mid)
-            if fb is not None:
-                args = fb[1]()
-                if isinstance(args, list):  # several messages (one per sensor)
-                    for a in args:
-                        ef(fb[0], a)
-                elif args is not None:
-                    ef(fb[0], args)
-                return
-        b = self.builders.get(mid)
-        if b is None:
-            return
-        out = b()
-        if out is None:
-            return
-        if isinstance(out, list):
-            for m in out:
-                self.emit(m)
-        else:
-            self.emit(out)
-
-    def send_message_now(self, mid: int) -> None:
-        self._send_built(mid)
-
-    def _field_builders(
-        self,
-    ) -> dict[int, tuple[type[Msg], Callable[[], Fields | list[Fields] | None]]]:
-        """The busiest streams, as the constructor arguments of their message (sent
-        through :attr:`emit_fields` without a message object; :meth:`_builders` has the
-        same messages as objects, built from these)."""
-        return {
-            30: (mav.MAVLink_attitude_message, self.fields_attitude),
-            31: (mav.MAVLink_attitude_quaternion_message, self.fields_attitude_quaternion),
-            32: (mav.MAVLink_local_position_ned_message, self.fields_local_position_ned),
-            33: (mav.MAVLink_global_position_int_message, self.fields_global_position_int),
-            74: (mav.MAVLink_vfr_hud_message, self.fields_vfr_hud),
-            105: (mav.MAVLink_highres_imu_message, self.fields_highres_imu),
-            331: (mav.MAVLink_odometry_message, self.fields_odometry),
-            132: (mav.MAVLink_distance_sensor_message, self.fields_distance_sensor),
-            245: (mav.MAVLink_extended_sys_state_message, self.fields_extended_sys_state),
-        }
-
-    def _builders(self) -> dict[int, Callable[[], Msg | list[Msg] | None]]:
-        return {
-            0: self.msg_heartbeat,
-            1: self.msg_sys_status,
-            24: self.msg_gps_raw_int,
-            30: self.msg_attitude,
-            31: self.msg_attitude_quaternion,
-            32: self.msg_local_position_ned,
-            33: self.msg_global_position_int,
-            36: self.msg_servo_output_raw,
-            49: self.msg_gps_global_origin,
-            74: self.msg_vfr_hud,
-            85: self.msg_position_target_local,
-            87: self.msg_position_target_global,
-            105: self.msg_highres_imu,
-            132: self.msg_distance_sensor,
-            141: self.msg_altitude,
-            147: self.msg_battery_status,
-            148: self.msg_autopilot_version,
-            230: self.msg_estimator_status,
-            242: self.msg_home_position,
-            245: self.msg_extended_sys_state,
-            2: self.msg_system_time,
-            331: self.msg_odometry,
-        }
-
-    # builders -------------------------------------------------------------
     def base_mode(self) -> int:
         return 1
 
     def system_status(self) -> int:
         return STATE_STANDBY
 
-    def msg_heartbeat(self) -> Msg:
-        return mav.MAVLink_heartbeat_message(
-            2, self.autopilot_type, self.base_mode(), self.mode, self.system_status(), 3
-        )
+    def heartbeat_modes(self) -> tuple[int, int]:
+        """(base mode flags, custom mode) as the heartbeat reports them."""
+        return self.base_mode(), self.mode
 
     def sensors(self) -> tuple[int, int, int]:
         present = SENSORS_BASE | SENSOR_PREARM
@@ -989,43 +874,11 @@ class Autopilot:
             health &= ~(0x4000 | SENSOR_PREARM)
         return present, present, health
 
-    def msg_sys_status(self) -> Msg:
-        pr, en, he = self.sensors()
-        return mav.MAVLink_sys_status_message(
-            pr,
-            en,
-            he,
-            200,
-            self.battery_mv(),
-            self.current_ca(),
-            int(self.battery),
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-        )
-
     def battery_mv(self) -> int:
         return 12600
 
     def current_ca(self) -> int:
         return 1500 if self.armed else 0
-
-    def msg_battery_status(self) -> Msg:
-        volts = [self.battery_mv()] + [65535] * 9
-        used = int((100.0 - self.battery) * 50)
-        return mav.MAVLink_battery_status_message(
-            0, 0, 0, 32767, volts, self.current_ca(), used, used // 2, int(self.battery), 0, 1
-        )
-
-    def fields_attitude(self) -> Fields:
-        b = self.body
-        return self.boot_ms(), b.roll, b.pitch, b.psi, 0.0, 0.0, b.yaw_rate_now
-
-    def msg_attitude(self) -> Msg:
-        return mav.MAVLink_attitude_message(*self.fields_attitude())
 
     def quaternion(self) -> tuple[float, float, float, float]:
         b = self.body
@@ -1039,52 +892,19 @@ class Autopilot:
             cr * cp * sy - sr * sp * cy,
         )
 
-    def fields_attitude_quaternion(self) -> Fields:
-        q = self.quaternion()
-        return self.boot_ms(), q[0], q[1], q[2], q[3], 0.0, 0.0, self.body.yaw_rate_now, _ZERO_Q
-
-    def msg_attitude_quaternion(self) -> Msg:
-        return mav.MAVLink_attitude_quaternion_message(*self.fields_attitude_quaternion())
-
     def local_position_valid(self) -> bool:
         return self.ekf_ready()
 
-    def fields_local_position_ned(self) -> Fields | None:
+    def local_ned(self) -> tuple[float, float, float, float, float, float] | None:
+        """The estimate's (north, east, down) position and velocity; None while invalid."""
         if not self.local_position_valid():
             return None
         x, y, z = self.est_ned()
         ve, vn, vu = self.body.est_vel
-        return self.boot_ms(), x, y, z, vn, ve, -vu
-
-    def msg_local_position_ned(self) -> Msg | None:
-        f = self.fields_local_position_ned()
-        return None if f is None else mav.MAVLink_local_position_ned_message(*f)
+        return x, y, z, vn, ve, -vu
 
     def global_position_valid(self) -> bool:
         return self.opts.gps or self.origin_set
-
-    def fields_global_position_int(self) -> Fields | None:
-        if not self.global_position_valid():
-            return None
-        lat, lon = self.lat_lon()
-        b = self.body
-        ve, vn, vu = b.est_vel
-        hdg = int(math.degrees(b.psi) % 360.0 * 100) % 36000
-        return (
-            self.boot_ms(),
-            round(lat * 1e7),
-            round(lon * 1e7),
-            round(self.amsl() * 1000),
-            round(self.rel_alt() * 1000),
-            round(vn * 100),
-            round(ve * 100),
-            round(-vu * 100),
-            hdg,
-        )
-
-    def msg_global_position_int(self) -> Msg | None:
-        f = self.fields_global_position_int()
-        return None if f is None else mav.MAVLink_global_position_int_message(*f)
 
     def gps_fix_type(self) -> int:
         return 3
@@ -1094,12 +914,12 @@ class Autopilot:
             return amsl
         return amsl + geoid_height(lat, lon)
 
-    def msg_gps_raw_int(self) -> Msg:
+    def gps_reading(self) -> GpsReading | None:
+        """The receiver's fix now, noise drawn (each call draws); None without a GPS or
+        while it is lost."""
         b = self.body
         if not self.opts.gps or self.sf.gps_lost:
-            return mav.MAVLink_gps_raw_int_message(
-                self.boot_us(), 1 if self.opts.gps else 0, 0, 0, 0, 65535, 65535, 0, 65535, 0
-            )
+            return None
         de, dn, du = self.est_err.gps_noise()
         e, n = b.x + de, b.y + dn
         if self.sf.gps_noise > 0:
@@ -1108,76 +928,21 @@ class Autopilot:
         lat, lon = self.world_geo.lat_lon(e, n)
         amsl = self.world.amsl + b.z + du
         vel = math.hypot(b.vx, b.vy)
-        cog = int(math.degrees(math.atan2(b.vx, b.vy)) % 360.0 * 100) if vel > 0.2 else 0
-        return mav.MAVLink_gps_raw_int_message(
-            self.boot_us(),
-            self.gps_fix_type(),
-            round(lat * 1e7),
-            round(lon * 1e7),
-            round(amsl * 1000),
-            121,
-            200,
-            int(vel * 100),
-            cog,
-            10,
-            round(self.gps_alt_ellipsoid(lat, lon, amsl) * 1000),
-            300,
-            300,
-            0,
-            0,
-            0,
-        )
-
-    def msg_gps_global_origin(self) -> Msg | None:
-        if not self.origin_set:
-            return None
-        return mav.MAVLink_gps_global_origin_message(
-            round(self.plane.lat * 1e7),
-            round(self.plane.lon * 1e7),
-            round(self.plane.amsl * 1000),
-            self.boot_us(),
-        )
+        course = math.degrees(math.atan2(b.vx, b.vy)) % 360.0 if vel > 0.2 else None
+        ellipsoid = self.gps_alt_ellipsoid(lat, lon, amsl)
+        return GpsReading(self.gps_fix_type(), lat, lon, amsl, ellipsoid, vel, course)
 
     def home_q(self) -> list[float]:
         return [math.nan] * 4
 
-    def msg_home_position(self) -> Msg | None:
-        if not self.home_set:
-            return None
-        lat, lon, alt = self.home_geo
+    def home_ned(self) -> tuple[float, float, float]:
         hx, hy, hz = self.home_local
-        return mav.MAVLink_home_position_message(
-            round(lat * 1e7),
-            round(lon * 1e7),
-            round(alt * 1000),
-            hy,
-            hx,
-            -hz,
-            self.home_q(),
-            0.0,
-            0.0,
-            0.0,
-            self.boot_us(),
-        )
+        return hy, hx, -hz
 
     def throttle_pct(self) -> int:
         if not self.armed:
             return 0
         return 0 if self.body.on_ground else 50
-
-    def fields_vfr_hud(self) -> Fields:
-        b = self.body
-        return (
-            self.airspeed(),
-            math.hypot(b.vx, b.vy),
-            int(math.degrees(b.psi) % 360.0),
-            self.throttle_pct(),
-            self.amsl(),
-            b.vz,
-        )
-
-    def msg_vfr_hud(self) -> Msg:
-        return mav.MAVLink_vfr_hud_message(*self.fields_vfr_hud())
 
     def airspeed(self) -> float:
         b = self.body
@@ -1186,12 +951,6 @@ class Autopilot:
     def vtol_state(self) -> int:
         return 0
 
-    def fields_extended_sys_state(self) -> Fields:
-        return self.vtol_state(), self.landed_state
-
-    def msg_extended_sys_state(self) -> Msg:
-        return mav.MAVLink_extended_sys_state_message(*self.fields_extended_sys_state())
-
     def rangefinder_enabled(self) -> bool:
         return self.opts.rangefinder
 
@@ -1199,9 +958,10 @@ class Autopilot:
         """(min_cm, max_cm, type)."""
         return 0, 10000, 0
 
-    def fields_distance_sensor(self) -> list[Fields] | None:
-        out: list[Fields] = []
-        ms = self.boot_ms()
+    def distance_readings(self) -> list[RangeReading]:
+        """The rangefinder's (facing down, tilt-corrected, spikes drawn) and each proximity
+        sensor's reading now (beyond ``max`` reads ``max + 1`` cm)."""
+        out: list[RangeReading] = []
         if self.opts.rangefinder and self.rangefinder_enabled():
             mn, mx, typ = self.rangefinder_limits_cm()
             b = self.body
@@ -1214,19 +974,13 @@ class Autopilot:
                 d += self.rng.choice((-1.0, 1.0)) * self.rng.uniform(lo, hi)
             cm = round(d * 100)
             cm = 0 if cm < mn else min(cm, mx + 1)
-            out.append((ms, mn, mx, cm, typ, 0, 25, 0, 0, 0, _ZERO_Q, 0))
+            out.append(RangeReading(mn, mx, cm, typ, 0, 25))
         for ps in self.opts.proximity:
             rng = self.proximity_range(ps.orientation, ps.max_range)
             mn, mx = int(ps.min_range * 100), int(ps.max_range * 100)
             cm = mx + 1 if rng is None else max(mn, round(rng * 100))
-            out.append(
-                (ms, mn, mx, cm, ps.sensor_type, ps.sensor_id, ps.orientation, 0, 0, 0, _ZERO_Q, 0)
-            )
-        return out or None
-
-    def msg_distance_sensor(self) -> list[Msg] | None:
-        f = self.fields_distance_sensor()
-        return None if f is None else [mav.MAVLink_distance_sensor_message(*a) for a in f]
+            out.append(RangeReading(mn, mx, cm, ps.sensor_type, ps.sensor_id, ps.orientation))
+        return out
 
     def proximity_range(self, orientation: int, max_range: float) -> float | None:
         b = self.body
@@ -1246,107 +1000,16 @@ class Autopilot:
                 best = t
         return best
 
-    def msg_position_target_local(self) -> Msg | None:
-        if not self.armed or self.guid.kind == "idle":
-            return None
-        g = self.guid
-        x, y, z = g.pos[1], g.pos[0], -g.pos[2]
-        tm = 0 if g.kind == "pos" else (TM_X | TM_Y | TM_Z)
-        if g.kind == "vel" and g.z_pos is not None:  # mixed: the height is a position
-            z, tm = -g.z_pos, TM_X | TM_Y
-        yaw = g.yaw if g.yaw_kind == "angle" else self.body.psi
-        return mav.MAVLink_position_target_local_ned_message(
-            self.boot_ms(), 1, tm, x, y, z, g.vel[1], g.vel[0], -g.vel[2], 0, 0, 0, yaw, g.yaw_rate
-        )
+    def reports_position_target(self) -> bool:
+        """The controller's target is reported (POSITION_TARGET_LOCAL_NED)."""
+        return self.armed and self.guid.kind != "idle"
 
-    def msg_position_target_global(self) -> Msg | None:
-        if not self.armed or self.guid.kind != "pos":
-            return None
-        g = self.guid
-        lat, lon = self.geo.lat_lon(g.pos[0], g.pos[1])
-        return mav.MAVLink_position_target_global_int_message(
-            self.boot_ms(),
-            FRAME_GLOBAL_INT,
-            0xDF8,
-            round(lat * 1e7),
-            round(lon * 1e7),
-            self.plane.amsl + g.pos[2],
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-            g.yaw,
-            0,
-        )
-
-    def msg_altitude(self) -> Msg:
-        amsl = self.amsl()
-        return mav.MAVLink_altitude_message(
-            self.boot_us(),
-            amsl,
-            amsl,
-            self.body.est[2],
-            self.rel_alt(),
-            self.body.agl(),
-            self.body.agl(),
-        )
-
-    def fields_highres_imu(self) -> Fields:
-        b = self.body
-        return (
-            self.boot_us(), 0.0, 0.0, -9.81, 0.0, 0.0, b.yaw_rate_now, 0.2, 0.0, 0.4,
-            1013.0, 0.0, self.amsl(), 25.0, 0x1FFF, 0,
-        )  # fmt: skip
-
-    def msg_highres_imu(self) -> Msg:
-        return mav.MAVLink_highres_imu_message(*self.fields_highres_imu())
-
-    def msg_estimator_status(self) -> Msg:
-        flags = 0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20 if self.ekf_ready() else 0x1
-        return mav.MAVLink_estimator_status_message(
-            self.boot_us(), flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.5
-        )
-
-    def msg_system_time(self) -> Msg:
-        return mav.MAVLink_system_time_message(int(time.time() * 1e6), self.boot_ms())
-
-    def fields_odometry(self) -> Fields | None:
-        if not self.local_position_valid():
-            return None
-        x, y, z = self.est_ned()
-        b = self.body
-        q = self.quaternion()
-        c, s = math.cos(b.psi), math.sin(b.psi)
-        ve, vn, vu = b.est_vel
-        fwd = vn * c + ve * s
-        right = -vn * s + ve * c
-        return (
-            self.boot_us(), 1, 12, x, y, z, q, fwd, right, -vu, 0.0, 0.0,
-            b.yaw_rate_now, _NO_COVARIANCE, _NO_COVARIANCE, 0, 1, 100,
-        )  # fmt: skip
-
-    def msg_odometry(self) -> Msg | None:
-        f = self.fields_odometry()
-        return None if f is None else mav.MAVLink_odometry_message(*f)
-
-    def msg_servo_output_raw(self) -> Msg:
-        pwm = 1500 if self.armed and not self.body.on_ground else (1100 if self.armed else 1000)
-        extra = [self.servos.get(i, 0) for i in range(5, 17)]
-        return mav.MAVLink_servo_output_raw_message(
-            self.boot_us() & 0xFFFFFFFF, 0, pwm, pwm, pwm, pwm, *extra
-        )
+    def reports_servo_output(self) -> bool:
+        return True
 
     def autopilot_version_fields(self) -> tuple[int, int, int, list[int], int, list[int]]:
         """(flight_sw, middleware_sw, os_sw, flight_custom, uid, uid2)."""
         return 0, 0, 0, [0] * 8, 0, [0] * 18
-
-    def msg_autopilot_version(self) -> Msg:
-        fsw, msw, osw, fcv, uid, uid2 = self.autopilot_version_fields()
-        return mav.MAVLink_autopilot_version_message(
-            self.capabilities, fsw, msw, osw, 0, fcv, [0] * 8, [0] * 8, 0, 0, uid, uid2
-        )
 
     # -------------------------------------------------------------- guidance
     def hold(self, lim: Limits | None = None) -> None:

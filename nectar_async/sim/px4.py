@@ -25,6 +25,8 @@ Rules reproduced from the recording (px4-sih-1.16/observations.md):
   COM_DISARM_LAND -> "Disarmed by landing" -> the mode selected before arming.
 * Parameters are bytewise encoded; replies carry the real index; PARAM_SET of
   the wrong type gets no reply; the list ends with ``_HASH_CHECK``.
+* With ``VehicleOptions.px4_frame6_quirk`` (off by default): a
+  GLOBAL_RELATIVE_ALT(_INT) target's home offset gets the wrong sign, as PX4 did.
 * REQUEST_MESSAGE of an unknown id: DENIED. AUTOPILOT_VERSION capabilities
   0xE8FF (PARAM_ENCODE_BYTEWISE set, SET_POSITION_TARGET_GLOBAL_INT not set,
   though the message is accepted).
@@ -33,8 +35,6 @@ Rules reproduced from the recording (px4-sih-1.16/observations.md):
 from __future__ import annotations
 
 import math
-
-from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from .autopilot import (
     ACCEPTED,
@@ -45,6 +45,8 @@ from .autopilot import (
     CMD_NAV_RETURN_TO_LAUNCH,
     CMD_NAV_TAKEOFF,
     DENIED,
+    FRAME_GLOBAL_RELATIVE_ALT,
+    FRAME_GLOBAL_RELATIVE_ALT_INT,
     LANDED_IN_AIR,
     LANDED_LANDING,
     LANDED_ON_GROUND,
@@ -60,13 +62,12 @@ from .autopilot import (
     UNSUPPORTED,
     Autopilot,
     Command,
-    Msg,
     Setpoint,
     Stream,
     ival,
 )
 from .estimator import PX4_SIH
-from .params import Encoding, ParamStore, load_table
+from .params import Encoding, ParamStore, encode_value, load_table
 from .physics import Limits, wrap_pi
 
 # (main, sub) -> name
@@ -149,7 +150,10 @@ class Px4(Autopilot):
     firmware = "px4"
     estimator_model = PX4_SIH
     capabilities = 0xE8FF
-    param_index_on_named_reply = True
+    named_param_reply_index = None  # the parameter's own index (ArduPilot: 65535)
+    statustext_suffix = "\t"  # PX4's MAVLink log ends each text with a tab
+    board_version = 1
+    version_custom_in_middleware = True
     default_land_detect_delay = 1.0
     params_per_tick = 20  # ~1000 PARAM_VALUE/s (911 in 0.9 s measured)
     accepts_mixed_z_position = True
@@ -188,9 +192,6 @@ class Px4(Autopilot):
     def default_rates(self) -> dict[int, float]:
         return DEFAULT_RATES
 
-    def statustext(self, severity: int, text: str) -> None:
-        super().statustext(severity, text + "\t")
-
     # ----------------------------------------------------------- params view
     def limits_key(self) -> object:
         return self.main
@@ -216,15 +217,19 @@ class Px4(Autopilot):
     def param_type_acceptable(self, stored: int, sent: int) -> bool:
         return stored == sent
 
+    def global_to_local(self, frame: int, lat: float, lon: float, alt: float) -> tuple[float, ...]:
+        if self.opts.px4_frame6_quirk and frame in (
+            FRAME_GLOBAL_RELATIVE_ALT_INT,
+            FRAME_GLOBAL_RELATIVE_ALT,
+        ):  # the home/origin offset with the wrong sign
+            e, n = self.plane.horizontal_from_geodetic(lat, lon)
+            return e, n, alt - self.home_local[2]
+        return super().global_to_local(frame, lat, lon, alt)
+
     def after_param_list(self) -> None:
         h = self.params.hash_check()
-        from .params import encode_value
-
-        self.emit(
-            mav.MAVLink_param_value_message(
-                b"_HASH_CHECK", encode_value(5, h, Encoding.BYTEWISE), 5, len(self.params), 65535
-            )
-        )
+        wire = encode_value(5, h, Encoding.BYTEWISE)
+        self.out.param_value("_HASH_CHECK", wire, 5, len(self.params), 65535)
 
     def unknown_message_result(self) -> int:
         return DENIED
@@ -278,7 +283,7 @@ class Px4(Autopilot):
             return "POSCTL"
         return MODES.get((self.main, self.sub), f"{self.main}.{self.sub}")
 
-    def msg_heartbeat(self) -> Msg:
+    def heartbeat_modes(self) -> tuple[int, int]:
         main, sub = self.main, self.sub
         if self.failsafe and self.failsafe_action == "position":
             main, sub = MAIN_POSCTL, 0
@@ -286,7 +291,7 @@ class Px4(Autopilot):
         bm = self.base_mode()
         if self.failsafe and self.failsafe_action == "position":
             bm = 0x51 | (0x80 if self.armed else 0)
-        return mav.MAVLink_heartbeat_message(2, 12, bm, self.mode, self.system_status(), 3)
+        return bm, self.mode
 
     def home_q(self) -> list[float]:
         return list(self.quaternion())
@@ -304,21 +309,13 @@ class Px4(Autopilot):
         custom = [0, 0, 0, 27, 61, 205, 46, 117]
         return 17825984, 17825984, 101854463, custom, 5283920058631409239, [8] + [0] * 17
 
-    def msg_autopilot_version(self) -> Msg:
-        fsw, msw, osw, fcv, uid, uid2 = self.autopilot_version_fields()
-        return mav.MAVLink_autopilot_version_message(
-            self.capabilities, fsw, msw, osw, 1, fcv, fcv, [0] * 8, 0, 0, uid, uid2
-        )
+    def reports_position_target(self) -> bool:
+        if self.body.on_ground and self.main != MAIN_AUTO:
+            return False
+        return super().reports_position_target()
 
-    def msg_position_target_local(self) -> Msg | None:
-        if not self.armed or (self.body.on_ground and self.main != MAIN_AUTO):
-            return None
-        return super().msg_position_target_local()
-
-    def msg_servo_output_raw(self) -> Msg | None:
-        if not self.armed:
-            return None
-        return super().msg_servo_output_raw()
+    def reports_servo_output(self) -> bool:
+        return self.armed
 
     # ----------------------------------------------------------------- modes
     def _set_mode(self, main: int, sub: int) -> None:
@@ -356,9 +353,9 @@ class Px4(Autopilot):
         self._set_mode(main, sub)
         return ACCEPTED
 
-    def on_set_mode_message(self, m: Msg) -> None:
-        cm = int(m.custom_mode)
-        self.request_mode((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
+    def on_set_mode_message(self, custom_mode: int) -> int | None:
+        self.request_mode((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+        return None  # PX4 answers SET_MODE with the heartbeat only
 
     # -------------------------------------------------------------- commands
     def command(self, cmd: Command) -> int | None:

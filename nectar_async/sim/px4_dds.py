@@ -3,12 +3,12 @@ agent put on a DDS domain (``Simulator(firmware="px4", dds=True)``).
 
 The same simulated vehicle that speaks MAVLink also publishes the bridge's ``fmu/out``
 topics and obeys its ``fmu/in`` topics, so a DDS client (``Px4DdsTransport``) flies it with
-no PX4 and no agent. Nothing of the vehicle is duplicated here: inputs become the
-personality's own commands and setpoints (:class:`~nectar_async.sim.autopilot.Command`,
-SET_POSITION_TARGET_LOCAL_NED, VISION_POSITION_ESTIMATE through ``Autopilot.handle``), and
-the outputs are read from the personality's own MAVLink builders (mode, arming, the EKF
-estimate, GNSS with its noise, home, landed state, battery, distance sensors), so both
-links always tell the same story.
+no PX4 and no agent. Nothing of the vehicle is duplicated here, and no MAVLink is made:
+inputs are calls on the link-neutral autopilot core (:meth:`Autopilot.execute
+<nectar_async.sim.autopilot.Autopilot.execute>` answers a command through the ack topic,
+``local_target``, ``vision``, ``on_set_origin``), and the outputs read the same state the
+MAVLink layer encodes (mode, arming, the EKF estimate, ``gps_reading`` with its noise,
+home, landed state, battery, ``distance_readings``), so both links tell the same story.
 
 Message sets: ``px4_version`` picks the PX4 line whose topic names, ``_v<N>`` versions
 and type layouts the bridge uses (:data:`~nectar_async.interfaces.px4_dds.MESSAGE_SETS`:
@@ -48,16 +48,15 @@ or published; ``set_packet_loss`` drops samples in each direction.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
-from pymavlink.dialects.v20 import ardupilotmega as mav
-
 from nectar_async.interfaces import px4_dds
 
-from .autopilot import FRAME_LOCAL_NED, TM_VX, TM_VY, TM_VZ, TM_X, TM_Y, TM_YAW, TM_YAW_RATE
+from . import autopilot as core
 from .autopilot import Command as ApCommand
 from .px4 import MODES, Px4
 
@@ -68,9 +67,8 @@ __all__ = ["Px4DdsBridge"]
 
 log = logging.getLogger(__name__)
 
-TM_Z = 4
 CMD_SET_GPS_GLOBAL_ORIGIN = 100000
-TM_ACCEL = 64 | 128 | 256
+TM_ACCEL = core.TM_AX | core.TM_AY | core.TM_AZ
 # name -> Hz; vehicle_status and vehicle_land_detected are also sent on change
 RATES: dict[str, float] = {
     "vehicle_status": 2.0,
@@ -193,15 +191,8 @@ class Px4DdsBridge:
             qos = px4_dds.reader_qos(IN_DEPTH.get(name, 1))
             self._readers[name] = DataReader(dp, Topic(dp, topic, cls), qos=qos)
         ap = self.vehicle.ap
-        if self.log_messages and "statustext" not in vars(ap):
-            text_out = ap.statustext  # the personality's own (PX4's adds its tab on MAVLink)
-
-            def statustext(severity: int, text: str) -> None:
-                text_out(severity, text)
-                if self._participant is not None:
-                    self._log = [*self._log[-(LOG_QUEUE - 1) :], (int(severity), str(text))]
-
-            ap.statustext = statustext  # type: ignore[method-assign]
+        if self.log_messages and self._on_text not in ap.text_listeners:
+            ap.text_listeners.append(self._on_text)
         log.info(
             "vehicle %d: PX4 uXRCE-DDS personality (PX4 %s message set) on domain %d under %s",
             self.vehicle.sysid,
@@ -217,7 +208,13 @@ class Px4DdsBridge:
         tname = OUT_TYPES.get(name) or IN_TYPES[name]
         return int(px4_dds.message_set(self.px4_version).MESSAGE_VERSIONS[tname])
 
+    def _on_text(self, severity: int, text: str) -> None:
+        if self._participant is not None:
+            self._log = [*self._log[-(LOG_QUEUE - 1) :], (int(severity), str(text))]
+
     def stop(self) -> None:
+        with contextlib.suppress(ValueError):
+            self.vehicle.ap.text_listeners.remove(self._on_text)
         self._writers.clear()
         self._readers.clear()
         self._types.clear()
@@ -280,7 +277,7 @@ class Px4DdsBridge:
             return  # no control loop asked for: not an offboard signal
         self._ocm_t = now
         # the heartbeat keeps the setpoint stream alive, as offboard_control_mode does in PX4
-        self.vehicle.ap.last_setpoint_t = now
+        self.vehicle.ap.setpoint_keepalive()
 
     def _on_trajectory_setpoint(self, sp: Any, now: float) -> None:
         if not self._offboard_alive(now):
@@ -290,32 +287,26 @@ class Px4DdsBridge:
         yaw, yaw_rate = float(sp.yaw), float(sp.yawspeed)
         tm = TM_ACCEL
         if not all(map(_finite, pos)):
-            tm |= TM_X | TM_Y | TM_Z
+            tm |= core.TM_X | core.TM_Y | core.TM_Z
             pos = [0.0, 0.0, 0.0]
         if not all(map(_finite, vel)):
-            tm |= TM_VX | TM_VY | TM_VZ
+            tm |= core.TM_VX | core.TM_VY | core.TM_VZ
             vel = [0.0, 0.0, 0.0]
         if not _finite(yaw):
-            tm |= TM_YAW
+            tm |= core.TM_YAW
             yaw = 0.0
         if not _finite(yaw_rate):
-            tm |= TM_YAW_RATE
+            tm |= core.TM_YAW_RATE
             yaw_rate = 0.0
-        ap = self.vehicle.ap
-        msg = mav.MAVLink_set_position_target_local_ned_message(
-            ap.boot_ms(), ap.sysid, 1, FRAME_LOCAL_NED, tm, *pos, *vel, 0.0, 0.0, 0.0, yaw,
-            yaw_rate,
-        )  # fmt: skip
         self.setpoints += 1
-        ap.handle(msg, now)
+        self.vehicle.ap.local_target(core.FRAME_LOCAL_NED, tm, (pos[0], pos[1], pos[2]),
+                                     (vel[0], vel[1], vel[2]), yaw, yaw_rate)  # fmt: skip
 
     def _on_visual_odometry(self, odo: Any) -> None:
         if odo.pose_frame not in (px4_dds.POSE_FRAME_NED, 2):
             return
         x, y, z = (float(v) for v in odo.position)
-        ap = self.vehicle.ap
-        msg = mav.MAVLink_vision_position_estimate_message(ap.boot_us(), x, y, z, 0.0, 0.0, 0.0)
-        ap.handle(msg, ap.now)
+        self.vehicle.ap.vision(x, y, z)
 
     def _on_command(self, vc: Any, now: float) -> None:
         ap = self.vehicle.ap
@@ -327,10 +318,7 @@ class Px4DdsBridge:
             # the EKF takes it, nobody acks it
             lat, lon, alt = float(vc.param5), float(vc.param6), float(vc.param7)
             if all(map(_finite, (lat, lon, alt))):
-                origin = mav.MAVLink_set_gps_global_origin_message(
-                    ap.sysid, round(lat * 1e7), round(lon * 1e7), round(alt * 1e3), ap.boot_us()
-                )
-                ap.handle(origin, now)
+                ap.on_set_origin(lat, lon, alt)
             return
         params = (
             float(vc.param1), float(vc.param2), float(vc.param3), float(vc.param4),
@@ -343,32 +331,17 @@ class Px4DdsBridge:
             int(vc.source_component),
             confirmation=int(vc.confirmation),
         )
-        acks: list[Any] = []
-        emit = ap.emit
+        # on this link the answer is the ack topic
+        ap.execute(cmd, lambda c, result: self._publish_ack(vc, c, result))
 
-        def capture(m: Any) -> None:
-            # the personality answers in MAVLink; on this link the answer is the ack topic
-            if m.get_msgId() == mav.MAVLINK_MSG_ID_COMMAND_ACK and m.command == cmd.command:
-                acks.append(m)
-            else:
-                emit(m)
-
-        ap.emit = capture
-        try:
-            ap._dispatch(cmd)
-        finally:
-            ap.emit = emit
-        for a in acks:
-            self._publish_ack(vc, a, now)
-
-    def _publish_ack(self, vc: Any, m: Any, now: float) -> None:
+    def _publish_ack(self, vc: Any, cmd: ApCommand, result: int) -> None:
         ack = self._make(
             "vehicle_command_ack",
             timestamp=self.vehicle.ap.boot_us(),
-            command=int(m.command),
-            result=int(m.result),
-            result_param1=int(m.progress) & 0xFF,
-            result_param2=int(m.result_param2),
+            command=cmd.command,
+            result=result,
+            result_param1=0,
+            result_param2=0,
             target_system=int(vc.source_system) & 0xFF,
             target_component=int(vc.source_component) & 0xFFFF,
             from_external=False,
@@ -513,8 +486,8 @@ class Px4DdsBridge:
 
     def _odometry(self) -> Any:
         ap = self.vehicle.ap
-        m = ap.msg_local_position_ned()
-        if m is None:
+        ned = ap.local_ned()
+        if ned is None:
             return None
         b = ap.body
         return self._make(
@@ -522,10 +495,10 @@ class Px4DdsBridge:
             timestamp=ap.boot_us(),
             timestamp_sample=ap.boot_us(),
             pose_frame=px4_dds.POSE_FRAME_NED,
-            position=[m.x, m.y, m.z],
+            position=list(ned[:3]),
             q=list(ap.quaternion()),
             velocity_frame=px4_dds.VELOCITY_FRAME_NED,
-            velocity=[m.vx, m.vy, m.vz],
+            velocity=list(ned[3:]),
             angular_velocity=[0.0, 0.0, b.yaw_rate_now],
             position_variance=[0.1, 0.1, 0.2],
             orientation_variance=[0.01, 0.01, 0.01],
@@ -535,8 +508,7 @@ class Px4DdsBridge:
 
     def _global_position(self) -> Any:
         ap = self.vehicle.ap
-        m = ap.msg_global_position_int()
-        if m is None:
+        if not ap.global_position_valid():
             return None
         lat, lon = ap.lat_lon()
         amsl = ap.amsl()
@@ -556,44 +528,39 @@ class Px4DdsBridge:
 
     def _gps(self) -> Any:
         ap = self.vehicle.ap
-        m = ap.msg_gps_raw_int()
+        g = ap.gps_reading()
         us = ap.boot_us()
-        if m.fix_type < 2 or (m.lat == 0 and m.lon == 0):
-            return self._make(
-                "vehicle_gps_position",
-                timestamp=us,
-                timestamp_sample=us,
-                fix_type=int(m.fix_type),
-                eph=99.0,
-                epv=99.0,
-            )
+        if g is None or g.fix_type < 2:
+            fix = (1 if ap.opts.gps else 0) if g is None else g.fix_type
+            return self._make("vehicle_gps_position", timestamp=us, timestamp_sample=us,
+                              fix_type=fix, eph=99.0, epv=99.0)  # fmt: skip
         return self._make(
             "vehicle_gps_position",
             timestamp=us,
             timestamp_sample=us,
             device_id=1,
-            latitude_deg=m.lat * 1e-7,
-            longitude_deg=m.lon * 1e-7,
-            altitude_msl_m=m.alt * 1e-3,
-            altitude_ellipsoid_m=m.alt_ellipsoid * 1e-3,
-            fix_type=int(m.fix_type),
-            eph=m.h_acc * 1e-3 if m.h_acc else m.eph * 1e-2,
-            epv=m.v_acc * 1e-3 if m.v_acc else m.epv * 1e-2,
-            hdop=m.eph * 1e-2,
-            vdop=m.epv * 1e-2,
-            vel_m_s=m.vel * 1e-2,
-            cog_rad=math.radians(m.cog * 1e-2),
-            satellites_used=int(m.satellites_visible),
+            latitude_deg=g.lat,
+            longitude_deg=g.lon,
+            altitude_msl_m=g.amsl,
+            altitude_ellipsoid_m=g.alt_ellipsoid,
+            fix_type=g.fix_type,
+            eph=g.h_acc,
+            epv=g.v_acc,
+            hdop=g.hdop,
+            vdop=g.vdop,
+            vel_m_s=g.ground_speed,
+            cog_rad=0.0 if g.course is None else math.radians(g.course),
+            satellites_used=g.satellites,
             heading=math.nan,
             heading_offset=math.nan,
         )
 
     def _home(self) -> Any:
         ap = self.vehicle.ap
-        m = ap.msg_home_position()
-        if m is None:
+        if not ap.home_set:
             return None
         lat, lon, alt = ap.home_geo
+        x, y, z = ap.home_ned()
         return self._make(
             "home_position",
             roll=0.0,
@@ -602,9 +569,9 @@ class Px4DdsBridge:
             lat=lat,
             lon=lon,
             alt=alt,
-            x=m.x,
-            y=m.y,
-            z=m.z,
+            x=x,
+            y=y,
+            z=z,
             yaw=0.0,
             valid_alt=True,
             valid_hpos=True,
@@ -627,19 +594,19 @@ class Px4DdsBridge:
 
     def _distance_sensor(self) -> list[Any] | None:
         ap = self.vehicle.ap
-        msgs = ap.msg_distance_sensor()
-        if not msgs:
+        readings = ap.distance_readings()
+        if not readings:
             return None
         return [
             self._make(
                 "distance_sensor",
                 timestamp=ap.boot_us(),
-                device_id=int(m.id),
-                min_distance=m.min_distance * 0.01,
-                max_distance=m.max_distance * 0.01,
-                current_distance=m.current_distance * 0.01,
-                type=int(m.type),
-                orientation=int(m.orientation),
+                device_id=r.sensor_id,
+                min_distance=r.min_cm * 0.01,
+                max_distance=r.max_cm * 0.01,
+                current_distance=r.current_cm * 0.01,
+                type=r.sensor_type,
+                orientation=r.orientation,
             )
-            for m in msgs
+            for r in readings
         ]

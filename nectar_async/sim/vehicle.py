@@ -18,17 +18,18 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from nectar_async.mavcodec import args_packer, frame, pack_message
 
-from . import ardupilot, px4
+from . import ardupilot, mavlink_in, px4
 from .autopilot import Autopilot
 from .config import Obstacle, ProximitySensor, VehicleOptions
 from .faults import CommandFaults, LinkFaults, SensorFaults
 from .links import Link, Signing, TcpServerEndpoint, UdpEndpoint
+from .mavlink_in import VIO_COMPID
+from .mavlink_out import MavlinkOut
 from .params import ParamStore
 
 if TYPE_CHECKING:
     from .physics import TerrainFn
 
-VIO_COMPID = 197  # MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
 SETUP_SIGNING = 256
 
 
@@ -112,6 +113,8 @@ class SimVehicle:
         self._vio_hb_next = 0.0
         self._vio_drift = [0.0, 0.0, 0.0]
         self._listeners: list[Callable[[Any, int, int], None]] = []
+        self.mavlink: MavlinkOut
+        """The autopilot's MAVLink output (made with it)."""
         self.ap: Autopilot = self._make_autopilot(0.0)
 
     # ------------------------------------------------------------ lifecycle
@@ -121,13 +124,17 @@ class SimVehicle:
             self.opts,
             self._params,
             now,
-            self._emit,
+            self._mavlink_out,
             self.rng,
             self.sensor_faults,
             self.command_faults,
         )
-        ap.emit_fields = self._emit_fields
         return ap
+
+    def _mavlink_out(self, ap: Autopilot) -> MavlinkOut:
+        out = MavlinkOut(ap, self._emit_fields)
+        self.mavlink = out
+        return out
 
     async def start(self, now: float) -> None:
         self._loop = asyncio.get_running_loop()
@@ -333,7 +340,7 @@ class SimVehicle:
             key = bytes(m.secret_key)
             self.set_signing_key(None if not any(key) else key)
             return
-        self.ap.handle(m, now)
+        mavlink_in.handle(self.ap, self.mavlink, m, now)
         if self.ap.reboot_requested:
             self.ap.reboot_requested = False
             self._pending_reboot = now + 0.05

@@ -13,7 +13,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from nectar_async.sim import VehicleOptions
+from nectar_async.sim import VehicleOptions, mavlink_in
 from nectar_async.sim.vehicle import SimVehicle
 
 
@@ -51,7 +51,7 @@ class Harness:
         buf = msg.pack(self._client)
         self._client.seq = (self._client.seq + 1) & 0xFF
         parsed = self._parser.parse_buffer(buf)
-        self.v.ap.handle(parsed[0], self.t)
+        mavlink_in.handle(self.v.ap, self.v.mavlink, parsed[0], self.t)
 
     def cmd(self, command: int, *params: float) -> int:
         p = list(params) + [0.0] * (7 - len(params))
