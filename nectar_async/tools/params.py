@@ -31,9 +31,15 @@ from typing import TextIO
 
 import anyio
 
-from nectar_async.errors import NectarError, NotConnectedError, ParameterError
+from nectar_async.errors import (
+    CapabilityNotSupportedError,
+    NectarError,
+    NotConnectedError,
+    ParameterError,
+)
 from nectar_async.tools._connect import open_transport
 from nectar_async.tools.progress import Progress
+from nectar_async.transport.base import Feature, Params
 
 __all__ = ["format_value", "main", "parse_assignment", "run"]
 
@@ -157,12 +163,17 @@ async def run(
         except NotConnectedError:
             stderr.write(f"nectar-async params: no heartbeat from {url} within {timeout:g} s\n")
             return 1
+        try:
+            part = Params.of(transport, Feature.PARAMETERS)
+        except CapabilityNotSupportedError as exc:  # PX4's uXRCE-DDS bridge: no parameters
+            stderr.write(f"nectar-async params: {exc}\n")
+            return 1
         status = 0
         bound = max(timeout, PARAM_OPERATION_BOUND)
         for name, value in sets:
             try:
                 with anyio.fail_after(bound):  # a safety net
-                    echoed = await transport.set_param(name, value)  # the API's timeout
+                    echoed = await part.set_param(name, value)  # the API's timeout
             except (ParameterError, NectarError, TimeoutError) as exc:
                 stderr.write(f"nectar-async params: cannot set {name}: {_why(exc, bound)}\n")
                 status = 1
@@ -171,7 +182,7 @@ async def run(
         for name in gets:
             try:
                 with anyio.fail_after(bound):  # a safety net
-                    value = await transport.get_param(name)  # the API's timeout
+                    value = await part.get_param(name)  # the API's timeout
             except (ParameterError, NectarError, TimeoutError) as exc:
                 stderr.write(f"nectar-async params: cannot read {name}: {_why(exc, bound)}\n")
                 status = 1
@@ -181,7 +192,7 @@ async def run(
             progress = Progress("parameters", stream=stderr)
             try:
                 with progress:
-                    params = await transport.get_all_params(timeout=timeout, progress=progress)
+                    params = await part.get_all_params(timeout=timeout, progress=progress)
             except (ParameterError, NectarError, TimeoutError) as exc:
                 stderr.write(f"nectar-async params: download failed: {exc}\n")
                 return 1

@@ -10,11 +10,11 @@ One small class, two sinks:
   the logging rate, so captured output stays readable.
 
 A :class:`Progress` is also a ``ProgressCallback`` (``Callable[[float], None]``
-taking a completion fraction 0..1), so it can be handed straight to
-``transport.get_all_params(progress=...)``::
+taking a completion fraction 0..1), so it can be handed straight to a parameter
+download (``drone.params.all(progress=...)``, or a transport's parameter part)::
 
     with Progress("parameters", stream=sys.stderr) as bar:
-        params = await transport.get_all_params(progress=bar)
+        params = await drone.params.all(progress=bar)
 
 Distance-to-go style work uses :meth:`Progress.update_remaining`::
 

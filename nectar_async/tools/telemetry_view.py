@@ -33,7 +33,7 @@ import anyio
 
 from nectar_async.errors import NotConnectedError
 from nectar_async.tools._connect import expand_urls, open_transport
-from nectar_async.transport.base import LinkStats, TransportTelemetry, VehicleTransport
+from nectar_async.transport.base import Link, LinkStats, TransportTelemetry
 from nectar_async.types import GeoPoint
 
 __all__ = ["main", "render_vehicle", "run"]
@@ -169,7 +169,7 @@ def render_vehicle(
     return lines
 
 
-def _render_all(transports: Sequence[VehicleTransport], *, live: bool = True) -> list[str]:
+def _render_all(transports: Sequence[Link], *, live: bool = True) -> list[str]:
     """Every panel under a header; ``live`` (a view redrawn until Ctrl-C) says how to quit,
     a ``--once`` snapshot does not."""
     quit_hint = "   (Ctrl-C to quit)" if live else ""
@@ -208,7 +208,7 @@ async def run(
             await stack.enter_async_context(transport)
         missing: list[str] = []
 
-        async def _wait(t: VehicleTransport) -> None:
+        async def _wait(t: Link) -> None:
             try:
                 await t.wait_connected(timeout)
             except NotConnectedError:

@@ -1,6 +1,23 @@
 """The transport contract (docs/behaviour.md#transport-contract, in its async shape).
 
-A transport owns the link to one autopilot. It exposes
+A transport owns the link to one autopilot. The contract comes in small parts, each an
+ABC a transport inherits when it carries it (MAVSDK's plugins in spirit):
+
+* :class:`Link`: the link and its telemetry (lifecycle, identity, liveness, counters,
+  every topic, the capability declaration); every transport is one;
+* :class:`Actions`: arm, disarm, modes, the autopilot's own takeoff/land/return/fly-to,
+  speed changes;
+* :class:`Offboard`: velocity, local and global position setpoints, external vision poses;
+* :class:`Params`: read, write and list parameters;
+* :class:`Payload`: actuators and grippers;
+* :class:`StreamRates` and :class:`Origin`: vehicle setup (telemetry rates, the EKF origin).
+
+:class:`VehicleTransport` (link, actions and offboard setpoints) is what the vehicle core
+flies; it reaches the optional parts through :meth:`Part.of`, which raises
+:class:`~nectar_async.errors.CapabilityNotSupportedError` before anything is sent when
+the transport lacks one. A transport that lacks a part does not have its members at all.
+
+Across the parts a transport exposes
 
 * typed telemetry in ENU/FLU as :class:`~nectar_async.telemetry.Topic` objects
   (latest value, conflated, any number of readers), plus one async stream of
@@ -22,12 +39,17 @@ from abc import ABC, abstractmethod
 from collections.abc import AsyncIterator, Callable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
-from types import MappingProxyType, TracebackType
-from typing import Any, Literal, Self
+from types import TracebackType
+from typing import Any, ClassVar, Literal, Self
 
 from nectar_async.clock import Clock, system_clock
-from nectar_async.errors import CapabilityNotSupportedError
+from nectar_async.errors import (
+    CapabilityNotSupportedError,
+    NotConnectedError,
+    TransportClosedError,
+)
 from nectar_async.telemetry import Topic
+from nectar_async.transport.common import StreamReader, stream_from
 from nectar_async.types import (
     Attitude,
     BatteryState,
@@ -51,27 +73,37 @@ SpeedKind = Literal["horizontal", "up", "down"]
 """Which speed ``change_speed`` sets."""
 
 __all__ = [
-    "CommandResult",
+    "PARTS",
+    "Actions",
     "Feature",
+    "Link",
     "LinkStats",
+    "Offboard",
+    "Origin",
+    "Params",
+    "Part",
+    "Payload",
     "ProgressCallback",
     "SpeedKind",
+    "StreamRates",
     "TransportCapabilities",
     "TransportTelemetry",
     "VehicleTransport",
 ]
 
 ProgressCallback = Callable[[float], None]
-"""Called with a completion fraction 0..1 (or a percentage for IN_PROGRESS ACKs)."""
-
-EMPTY_SENSORS: Mapping[int, DistanceReading] = MappingProxyType({})
+"""Called with how far a long operation has come: a fraction 0..1 (a parameter download),
+NaN when the autopilot reports progress without saying how much."""
 
 
 class Feature(StrEnum):
     """What a transport can carry beyond telemetry, arm/disarm and mode changes.
 
-    A transport declares the set it supports (:attr:`VehicleTransport.capabilities`);
-    the vehicle core asks before it sends, so an unsupported request raises
+    Each feature belongs to one part (:attr:`Part.FEATURES`): a transport without the
+    part has none of its features. A transport declares the set it supports
+    (:attr:`Link.capabilities`, by default every feature of the parts it has); the
+    vehicle core asks before it sends (:meth:`Part.of`,
+    :meth:`TransportCapabilities.require`), so an unsupported request raises
     :class:`~nectar_async.errors.CapabilityNotSupportedError` and nothing is sent.
     """
 
@@ -92,7 +124,7 @@ class Feature(StrEnum):
     LOCAL_SETPOINT = "local_setpoint"
     GLOBAL_SETPOINT = "global_setpoint"
     REPOSITION = "reposition"
-    """The autopilot's own fly-to-a-point (MAVLink MAV_CMD_DO_REPOSITION)."""
+    """The autopilot's own fly-to-a-point."""
     VISION_POSE = "vision_pose"
     """Forward an external (vision / motion-capture) pose."""
 
@@ -142,38 +174,27 @@ STREAM_TOPICS = frozenset(
         "origin",
     }
 )
-"""Topics whose rate :meth:`VehicleTransport.set_stream_rate` can change (``rel_alt`` and
+"""Topics whose rate :meth:`StreamRates.set_stream_rate` can change (``rel_alt`` and
 ``heading`` come with ``gps``; ``rangefinder`` with ``distance_sensors``)."""
 
 
 @dataclass(frozen=True, slots=True)
-class CommandResult:
-    """The final answer of the autopilot to a command."""
-
-    command: int
-    result: int
-    progress: int | None = None
-    result_param2: int = 0
-    attempts: int = 1
-
-
-@dataclass(frozen=True, slots=True)
 class LinkStats:
-    """Counters of one link, as seen by the receiving side."""
+    """Counters of one link, as seen by the receiving side (0 where a link cannot count).
+
+    A transport may return a subclass with counters only its protocol has (MAVLink's
+    signing rejections and per-system sequence gaps: ``MavlinkLinkStats``).
+    """
 
     received: int = 0
     """Well-formed messages received (all systems)."""
     sent: int = 0
     dropped: int = 0
-    """Messages lost, estimated from sequence-number gaps."""
+    """Messages lost or discarded on the way in, as far as the link can tell."""
     malformed: int = 0
-    """Bad CRC / unparseable frames."""
-    signature_rejected: int = 0
-    """Messages dropped because signing is required and they were unsigned or wrongly signed."""
+    """Messages refused as unreadable or impossible."""
     bytes_received: int = 0
     bytes_sent: int = 0
-    per_system_gaps: Mapping[int, int] = EMPTY_SENSORS  # type: ignore[assignment]
-    """Sequence gaps counted per source system id."""
 
 
 class TransportTelemetry:
@@ -181,11 +202,14 @@ class TransportTelemetry:
 
     ``distance_sensors`` holds an immutable mapping sensor id -> latest reading;
     ``rangefinder`` the latest DOWN-facing distance (m); ``heading`` the compass
-    heading (NED degrees); ``rel_alt`` the height above home (m); ``origin`` the
-    EKF origin the local frame is relative to (when the autopilot reports it).
+    heading (degrees clockwise from north in [0, 360), the one topic not in ENU
+    radians: ``attitude.yaw`` is the same direction as ENU yaw); ``rel_alt`` the height
+    above home (m); ``origin`` the EKF origin the local frame is relative to (when the
+    autopilot reports it).
     """
 
     __slots__ = (
+        "_readers",
         "attitude",
         "battery",
         "distance_sensors",
@@ -205,6 +229,7 @@ class TransportTelemetry:
 
     def __init__(self, clock: Clock = system_clock) -> None:
         c = clock
+        self._readers: list[StreamReader] = []
         self.state: Topic[VehicleState] = Topic("state", clock=c)
         self.local_pose: Topic[LocalPose] = Topic("local_pose", clock=c)
         self.vision_pose: Topic[LocalPose] = Topic("vision_pose", clock=c)
@@ -222,30 +247,42 @@ class TransportTelemetry:
         self.landed_state: Topic[LandedState] = Topic("landed_state", clock=c)
         self.status_text: Topic[StatusText] = Topic("status_text", clock=c)
         self.origin: Topic[GeoPoint] = Topic("origin", clock=c)
-        """The EKF origin (GPS_GLOBAL_ORIGIN on MAVLink): where local (0, 0, 0) lies."""
+        """The EKF origin: where local (0, 0, 0) lies."""
 
     def topics(self) -> dict[str, Topic[Any]]:
         """Every topic by name."""
-        return {name: getattr(self, name) for name in self.__slots__}
+        return {name: getattr(self, name) for name in self.__slots__ if name != "_readers"}
+
+    def publish(self, name: str, value: object) -> None:
+        """Publish ``value`` on topic ``name`` and to every :meth:`stream` reader."""
+        getattr(self, name).publish(value)
+        for reader in self._readers:
+            reader.push(name, value)
+
+    def stream(self, maxlen: int = 512) -> AsyncIterator[tuple[str, object]]:
+        """Every ``(topic name, value)`` published through :meth:`publish` from now on,
+        until :meth:`close` (a reader that falls behind loses the oldest items)."""
+        return stream_from(self._readers, maxlen, lambda: not self.state.closed)
 
     def close(self) -> None:
-        """Close every topic (ends every reader)."""
+        """Close every topic (ends every reader, of the topics and of :meth:`stream`)."""
         for topic in self.topics().values():
             topic.close()
+        for reader in self._readers:
+            reader.event.set()
 
 
-class VehicleTransport(ABC):
-    """One autopilot behind one link. Use as an async context manager.
+class Link(ABC):
+    """The link to one autopilot and its telemetry: the part every transport has. Use as
+    an async context manager.
 
-    ``async with transport:`` starts the link and its tasks (RX, heartbeat,
-    stream requests); leaving the block stops them all and closes every topic.
+    ``async with transport:`` starts the link and its tasks (RX, keep-alive, stream
+    requests); leaving the block stops them all and closes every topic.
     """
 
     telemetry: TransportTelemetry
     clock: Clock = system_clock
     """The clock every timeout, retry and topic age of this transport runs on."""
-
-    # ------------------------------------------------------------- lifecycle
 
     async def __aenter__(self) -> Self:
         await self.start()
@@ -278,17 +315,19 @@ class VehicleTransport(ABC):
         """True between a successful ``start`` and ``stop``."""
 
     @property
-    @abstractmethod
     def is_connected(self) -> bool:
-        """True while the autopilot is heard (raw link state)."""
+        """True while the autopilot is heard (raw link state; by default what the latest
+        ``state`` says while running)."""
+        state = self.telemetry.state.value
+        return self.is_running and state is not None and state.connected
 
     @property
     def capabilities(self) -> TransportCapabilities:
         """What this transport can carry (its own declaration; the capability matrix and
-        every intent read it). The default is everything; a transport that lacks something
-        overrides this, e.g. PX4's uXRCE-DDS bridge has no global setpoint and no
-        parameter service."""
-        return TransportCapabilities(type(self).__name__)
+        every intent read it). The default is every feature of the parts it has; a
+        transport that lacks something inside a part overrides this, e.g. PX4's uXRCE-DDS
+        bridge has no global setpoint."""
+        return TransportCapabilities(type(self).__name__, part_features(self))
 
     @property
     def excluded_methods(self) -> frozenset[NavigationMethod]:
@@ -306,18 +345,30 @@ class VehicleTransport(ABC):
         return 0.0 if self.is_connected else math.inf
 
     @property
-    @abstractmethod
     def firmware(self) -> Firmware | None:
-        """Firmware family from the heartbeat's autopilot field; None before one arrived."""
+        """Firmware family of the autopilot; None until the link has told (by default
+        what the latest ``state`` says)."""
+        state = self.telemetry.state.value
+        return None if state is None else state.firmware
 
     @property
-    @abstractmethod
     def system_id(self) -> int | None:
-        """System id of the autopilot this transport is bound to (None until known)."""
+        """System id of the autopilot this transport is bound to (None until known; by
+        default what the latest ``state`` says)."""
+        state = self.telemetry.state.value
+        return None if state is None or not state.system_id else state.system_id
 
-    @abstractmethod
     async def wait_connected(self, timeout: float) -> VehicleState:
-        """Wait for a live autopilot heartbeat; ``NotConnectedError`` on timeout."""
+        """Wait until the autopilot is heard: ``TransportClosedError`` when not running,
+        ``NotConnectedError`` on timeout (by default: a ``state`` that says connected)."""
+        if not self.is_running:
+            raise TransportClosedError(f"transport {self.url} is not running; use `async with`")
+        try:
+            return await self.telemetry.state.wait_for(lambda s: s.connected, timeout)
+        except TimeoutError:
+            raise NotConnectedError(
+                f"no autopilot heard on {self.url} within {timeout:.1f} s"
+            ) from None
 
     @abstractmethod
     def link_stats(self) -> LinkStats:
@@ -330,7 +381,46 @@ class VehicleTransport(ABC):
         Bounded: a reader that falls behind loses the oldest items, never blocks RX.
         """
 
-    # ------------------------------------------------------------- commands
+
+class Part(ABC):  # noqa: B024 (a marker base: each part declares its members)
+    """One optional piece of the contract a transport inherits when it carries it."""
+
+    FEATURES: ClassVar[frozenset[Feature]] = frozenset()
+    """The features that belong to this part (a transport without it has none of them)."""
+
+    @classmethod
+    def of(cls, transport: Link, feature: Feature | None = None) -> Self:
+        """``transport`` as this part, to use ``feature`` of it (when given).
+
+        Raises ``CapabilityNotSupportedError`` (saying why, from the transport's notes)
+        when the transport lacks the part or does not declare ``feature``; call it
+        before anything is sent.
+        """
+        caps = transport.capabilities
+        if feature is not None:
+            caps.require(feature)
+        if isinstance(transport, cls):
+            return transport
+        for missing in sorted(cls.FEATURES):
+            caps.require(missing)  # raises with the transport's note
+        raise CapabilityNotSupportedError(
+            f"the {caps.transport} transport has no {cls.__name__.lower()} part"
+        )
+
+
+class Actions(Part):
+    """What the autopilot does on its own when asked: arm, disarm, modes, takeoff, land,
+    return, fly to a point, speed limits. Each returns once the autopilot accepted it."""
+
+    FEATURES = frozenset(
+        {
+            Feature.FCU_TAKEOFF,
+            Feature.FCU_LAND,
+            Feature.FCU_RTL,
+            Feature.REPOSITION,
+            Feature.SPEED_CHANGE,
+        }
+    )
 
     @abstractmethod
     async def arm(self, *, force: bool = False) -> None:
@@ -344,21 +434,21 @@ class VehicleTransport(ABC):
     async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
         """Switch flight mode by name (``"GUIDED"``, ``"OFFBOARD"``, ``"AUTO.LAND"``).
 
-        Returns once the ACK is ACCEPTED *and* a heartbeat shows the new mode.
+        Returns once the autopilot accepted it *and* its state shows the new mode.
         Raises ``ValueError`` for a name the firmware does not have.
         """
 
     @abstractmethod
     async def command_takeoff(self, altitude: float) -> None:
-        """FCU takeoff to ``altitude`` metres above home (MAV_CMD_NAV_TAKEOFF)."""
+        """The autopilot's own takeoff to ``altitude`` metres above home."""
 
     @abstractmethod
     async def command_land(self) -> None:
-        """FCU land at the current position (MAV_CMD_NAV_LAND)."""
+        """The autopilot's own landing at the current position."""
 
     @abstractmethod
     async def command_rtl(self) -> None:
-        """FCU return to launch (MAV_CMD_NAV_RETURN_TO_LAUNCH)."""
+        """The autopilot's own return to launch."""
 
     @abstractmethod
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
@@ -367,44 +457,21 @@ class VehicleTransport(ABC):
         AUTO.LOITER and flies there; ArduPilot does it in GUIDED (switching to it)."""
 
     @abstractmethod
-    async def set_actuator(self, index: int, value: float) -> None:
-        """Set actuator ``index`` (1-6) to ``value`` in [-1, 1] (the caller validated both)."""
-
-    @abstractmethod
-    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
-        """Grab (True) or release (False) with gripper ``instance`` (>= 1)."""
-
-    @abstractmethod
     async def change_speed(self, speed: float, kind: SpeedKind) -> None:
         """Ask the autopilot for ``speed`` m/s: ``"horizontal"``, ``"up"`` or ``"down"``."""
 
-    @abstractmethod
-    async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
-        """Set a parameter; returns the value the autopilot echoed."""
 
-    @abstractmethod
-    async def get_param(self, name: str, *, timeout: float | None = None) -> float:
-        """Read one parameter by name; ``ParameterError`` if it does not exist."""
+class Offboard(Part):
+    """Setpoints streamed from the SDK (fire-and-forget, validated before the wire)."""
 
-    @abstractmethod
-    async def get_all_params(
-        self, *, timeout: float | None = None, progress: ProgressCallback | None = None
-    ) -> dict[str, float]:
-        """Download the whole parameter list (re-requesting missing indices)."""
-
-    @abstractmethod
-    async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
-        """Ask the autopilot to send telemetry ``topic`` (a name of :data:`STREAM_TOPICS`)
-        at ``rate_hz`` (0: its default rate, negative: stop). ``ValueError`` for another
-        name or a non-finite rate."""
-
-    @abstractmethod
-    async def set_origin(
-        self, latitude: float, longitude: float, altitude_amsl: float
-    ) -> None:
-        """Set the EKF origin (indoor flight without GPS)."""
-
-    # ------------------------------------------------------------- setpoints
+    FEATURES = frozenset(
+        {
+            Feature.VELOCITY_SETPOINT,
+            Feature.LOCAL_SETPOINT,
+            Feature.GLOBAL_SETPOINT,
+            Feature.VISION_POSE,
+        }
+    )
 
     @abstractmethod
     async def send_velocity_target(
@@ -431,3 +498,78 @@ class VehicleTransport(ABC):
     @abstractmethod
     async def send_vision_pose(self, pose: LocalPose) -> None:
         """Forward an external vision pose (ENU) to the autopilot; also updates ``vision_pose``."""
+
+
+class Params(Part):
+    """The autopilot's parameters, by name."""
+
+    FEATURES = frozenset({Feature.PARAMETERS})
+
+    @abstractmethod
+    async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
+        """Set a parameter; returns the value the autopilot echoed."""
+
+    @abstractmethod
+    async def get_param(self, name: str, *, timeout: float | None = None) -> float:
+        """Read one parameter by name; ``ParameterError`` if it does not exist."""
+
+    @abstractmethod
+    async def get_all_params(
+        self, *, timeout: float | None = None, progress: ProgressCallback | None = None
+    ) -> dict[str, float]:
+        """Download the whole parameter list (asking again for what went missing)."""
+
+
+class Payload(Part):
+    """Actuators and grippers."""
+
+    FEATURES = frozenset({Feature.ACTUATORS, Feature.GRIPPER})
+
+    @abstractmethod
+    async def set_actuator(self, index: int, value: float) -> None:
+        """Set actuator ``index`` (1-6) to ``value`` in [-1, 1] (the caller validated both)."""
+
+    @abstractmethod
+    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
+        """Grab (True) or release (False) with gripper ``instance`` (>= 1)."""
+
+
+class StreamRates(Part):
+    """Vehicle setup: how often the autopilot sends each telemetry topic."""
+
+    FEATURES = frozenset({Feature.STREAM_RATES})
+
+    @abstractmethod
+    async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
+        """Ask the autopilot to send telemetry ``topic`` (a name of :data:`STREAM_TOPICS`)
+        at ``rate_hz`` (0: its default rate, negative: stop). ``ValueError`` for another
+        name or a non-finite rate."""
+
+
+class Origin(Part):
+    """Vehicle setup: the EKF origin (indoor flight without GPS)."""
+
+    FEATURES = frozenset({Feature.EKF_ORIGIN})
+
+    @abstractmethod
+    async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
+        """Set the EKF origin: where local (0, 0, 0) lies (WGS84, AMSL altitude)."""
+
+
+PARTS: tuple[type[Part], ...] = (Actions, Offboard, Params, Payload, StreamRates, Origin)
+"""Every optional part; each feature belongs to exactly one."""
+
+assert frozenset().union(*(p.FEATURES for p in PARTS)) == ALL_FEATURES
+assert sum(len(p.FEATURES) for p in PARTS) == len(ALL_FEATURES)
+
+
+def part_features(transport: object) -> frozenset[Feature]:
+    """Every feature of the parts ``transport`` has (the most it can declare)."""
+    return frozenset().union(*(p.FEATURES for p in PARTS if isinstance(transport, p)))
+
+
+class VehicleTransport(Link, Actions, Offboard):
+    """What the vehicle core flies: the link and its telemetry, the autopilot's actions
+    and offboard setpoints. The optional parts (:class:`Params`, :class:`Payload`,
+    :class:`StreamRates`, :class:`Origin`) are inherited beside it by a transport that
+    carries them, and reached through :meth:`Part.of`."""

@@ -9,7 +9,21 @@ frame numbers and type mask), and the PX4 uXRCE-DDS transport in ``vehicle_comma
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from types import MappingProxyType
+
+
+@dataclass(frozen=True, slots=True)
+class CommandResult:
+    """The autopilot's final answer to a command (a COMMAND_ACK; PX4's
+    ``vehicle_command_ack`` carries the same fields)."""
+
+    command: int
+    result: int
+    progress: int | None = None
+    result_param2: int = 0
+    attempts: int = 1
+
 
 # MAV_CMD
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20

@@ -14,10 +14,10 @@ import logging
 import math
 
 from nectar_async.errors import CommandTimeoutError, ParameterError
-from nectar_async.transport.base import Feature
+from nectar_async.transport.base import Feature, Origin, SpeedKind
 from nectar_async.types import Firmware, SystemStatus
 from nectar_async.vehicle.capabilities import Capabilities
-from nectar_async.vehicle.drone import SpeedAxis, VehicleDrone
+from nectar_async.vehicle.drone import VehicleDrone
 
 __all__ = ["DEFAULT_EKF_ORIGIN", "ArduPilotDrone"]
 
@@ -57,7 +57,7 @@ class ArduPilotDrone(VehicleDrone):
         """Probe once which parameter set the vehicle has; True = legacy WPNAV_*."""
         if self._legacy_names is None:
             try:
-                await self._transport.get_param("WP_SPD", timeout=self.PARAM_PROBE_TIMEOUT)
+                await self.params.get("WP_SPD", timeout=self.PARAM_PROBE_TIMEOUT)
                 self._legacy_names = False
             except (ParameterError, CommandTimeoutError, TimeoutError):
                 self._legacy_names = True
@@ -101,29 +101,32 @@ class ArduPilotDrone(VehicleDrone):
         await self._transport.set_mode("LAND")
 
     async def _rtl_native(self, altitude: float | None, land: bool) -> None:
-        t = self._transport
+        params = self.params
         if altitude is not None:
-            await t.set_param("RTL_ALT", round(altitude * 100.0))
+            await params.set("RTL_ALT", round(altitude * 100.0))
         if land:
-            await t.set_param("RTL_ALT_FINAL", 0)
+            await params.set("RTL_ALT_FINAL", 0)
         else:
             hover = altitude if altitude is not None else (self.telemetry.rel_alt.value or 2.0)
-            await t.set_param("RTL_ALT_FINAL", round(max(hover, 1.0) * 100.0))
-        await t.set_mode("RTL")
+            await params.set("RTL_ALT_FINAL", round(max(hover, 1.0) * 100.0))
+        await self._transport.set_mode("RTL")
 
     async def _prepare_position_setpoint(self, precision: float) -> None:
-        """Keep the waypoint radius in step with the move's precision."""
+        """Keep the waypoint radius in step with the move's precision (when the transport
+        has parameters; without them the autopilot's own radius stays)."""
         radius = max(0.05, min(precision, 10.0))
         if self._radius is not None and math.isclose(self._radius, radius, abs_tol=1e-3):
             return
+        if not self._transport.capabilities.supports(Feature.PARAMETERS):
+            return
         legacy = await self._param_names()
         if legacy:
-            await self._transport.set_param("WPNAV_RADIUS", round(radius * 100.0, 1))
+            await self.params.set("WPNAV_RADIUS", round(radius * 100.0, 1))
         else:
-            await self._transport.set_param("WP_RADIUS_M", radius)
+            await self.params.set("WP_RADIUS_M", radius)
         self._radius = radius
 
-    async def _change_speed(self, speed: float, axis: SpeedAxis) -> None:
+    async def _change_speed(self, speed: float, axis: SpeedKind) -> None:
         self._transport.capabilities.require(Feature.SPEED_CHANGE)
         await self._transport.change_speed(speed, axis)
 
@@ -139,13 +142,13 @@ class ArduPilotDrone(VehicleDrone):
         legacy = await self._param_names()
         for name, value in cfg.to_fcu_params(self.firmware, legacy_names=legacy).items():
             try:
-                await self._transport.set_param(name, value, timeout=self.PARAM_PROBE_TIMEOUT)
+                await self.params.set(name, value, timeout=self.PARAM_PROBE_TIMEOUT)
             except ParameterError:
                 alias = PARAM_ALIASES.get(name)
                 if alias is None:
                     raise
                 logger.info("%s is not on this vehicle; setting %s instead", name, alias)
-                await self._transport.set_param(alias, value)
+                await self.params.set(alias, value)
         self._radius = cfg.waypoint_radius
 
     async def _ensure_ekf_origin(self) -> None:
@@ -157,4 +160,4 @@ class ArduPilotDrone(VehicleDrone):
             pass
         lat, lon, alt = self.ekf_origin
         logger.info("no EKF origin reported: setting it to %.7f, %.7f, %.1f m", lat, lon, alt)
-        await self._transport.set_origin(lat, lon, alt)
+        await Origin.of(self._transport, Feature.EKF_ORIGIN).set_origin(lat, lon, alt)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from nectar_async.transport.base import Feature, ProgressCallback, VehicleTransport
+from nectar_async.transport.base import Feature, Link, Params, ProgressCallback
 
 __all__ = ["VehicleParams", "check_param_name"]
 
@@ -40,17 +40,20 @@ class VehicleParams:
 
     __slots__ = ("_transport",)
 
-    def __init__(self, transport: VehicleTransport) -> None:
+    def __init__(self, transport: Link) -> None:
         self._transport = transport
 
     def __repr__(self) -> str:
         return f"VehicleParams({self._transport.url!r})"
 
+    def _part(self) -> Params:
+        """The transport's parameter part; ``CapabilityNotSupportedError`` without one."""
+        return Params.of(self._transport, Feature.PARAMETERS)
+
     async def get(self, name: str, *, timeout: float | None = None) -> float:
         """The value of parameter ``name``; ``ParameterError`` if the vehicle has none."""
         check_param_name(name)
-        self._transport.capabilities.require(Feature.PARAMETERS)
-        return await self._transport.get_param(name, timeout=timeout)
+        return await self._part().get_param(name, timeout=timeout)
 
     async def set(self, name: str, value: float, *, timeout: float | None = None) -> float:
         """Set parameter ``name``; returns the value the autopilot echoed (an integer
@@ -60,12 +63,10 @@ class VehicleParams:
             raise ValueError(f"parameter {name}: value must be a number, got {value!r}")
         if not math.isfinite(value):
             raise ValueError(f"parameter {name}: value must be finite, got {value!r}")
-        self._transport.capabilities.require(Feature.PARAMETERS)
-        return await self._transport.set_param(name, float(value), timeout=timeout)
+        return await self._part().set_param(name, float(value), timeout=timeout)
 
     async def all(
         self, *, timeout: float | None = None, progress: ProgressCallback | None = None
     ) -> dict[str, float]:
         """Every parameter, name -> value (``progress`` gets the fraction received)."""
-        self._transport.capabilities.require(Feature.PARAMETERS)
-        return await self._transport.get_all_params(timeout=timeout, progress=progress)
+        return await self._part().get_all_params(timeout=timeout, progress=progress)

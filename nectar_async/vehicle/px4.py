@@ -26,9 +26,10 @@ import contextlib
 import logging
 
 from nectar_async.errors import ControlLostError
+from nectar_async.transport.base import SpeedKind
 from nectar_async.types import Firmware, LocalTarget
 from nectar_async.vehicle.capabilities import Capabilities
-from nectar_async.vehicle.drone import SpeedAxis, VehicleDrone
+from nectar_async.vehicle.drone import VehicleDrone
 from nectar_async.vehicle.setpoints import OffboardChannel
 
 __all__ = ["Px4Drone"]
@@ -97,12 +98,11 @@ class Px4Drone(VehicleDrone):
         await self._transport.set_mode("AUTO.LAND")
 
     async def _rtl_native(self, altitude: float | None, land: bool) -> None:
-        t = self._transport
         if altitude is not None:
-            await t.set_param("RTL_RETURN_ALT", altitude)
-        await t.set_param("RTL_LAND_DELAY", 0.0 if land else -1.0)
+            await self.params.set("RTL_RETURN_ALT", altitude)
+        await self.params.set("RTL_LAND_DELAY", 0.0 if land else -1.0)
         self._last_setpoint = self._hold_setpoint()
-        await t.set_mode("AUTO.RTL")
+        await self._transport.set_mode("AUTO.RTL")
 
     HOLD_MODE = "AUTO.LOITER"
     """PX4's Hold mode: what ``on_exit="hold"`` leaves the vehicle in (it outlives the
@@ -146,5 +146,5 @@ class Px4Drone(VehicleDrone):
         self._last_setpoint = self._hold_setpoint()
         await self._enter_offboard()
 
-    async def _change_speed(self, speed: float, axis: SpeedAxis) -> None:
-        await self._transport.set_param(_SPEED_PARAMS[axis], speed)
+    async def _change_speed(self, speed: float, axis: SpeedKind) -> None:
+        await self.params.set(_SPEED_PARAMS[axis], speed)

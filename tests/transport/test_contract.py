@@ -1,11 +1,12 @@
 """The transport contract: one suite every transport must pass, on both personalities.
 
-Each case opens a real transport (the built-in MAVLink one, MAVSDK's) on the built-in
-simulator over loopback sockets and checks what the vehicle core relies on: the
-capability declaration and that undeclared intents raise before anything is sent,
-telemetry in ENU against the simulator's truth, validation before the wire,
-parameters, stream rates, and a clean stop. A new transport joins by adding itself to
-``TRANSPORTS``.
+Each case opens a real transport (the built-in MAVLink one, MAVSDK's, MAVROS's, PX4's
+uXRCE-DDS) on the built-in simulator over loopback sockets, or the in-memory fake
+(tests/transport/fake.py, on a manual clock, whose own model is its truth), and checks
+what the vehicle core relies on: the parts it has and the capability declaration (a
+missing part or an undeclared feature raises before anything is sent), telemetry in ENU
+against the truth, validation before the wire, parameters, stream rates, and a clean
+stop. A new transport joins by adding itself to ``TRANSPORTS``.
 """
 
 from __future__ import annotations
@@ -19,15 +20,20 @@ import anyio
 import pytest
 from helpers import SIM_FAST, dds_domain, sim_ports
 
+from nectar_async.clock import ManualClock
 from nectar_async.errors import CapabilityNotSupportedError, ParameterError
 from nectar_async.geo.gps import GPSUtils
 from nectar_async.sim import Simulator
 from nectar_async.transport.base import (
     ALL_FEATURES,
+    PARTS,
     STREAM_TOPICS,
     Feature,
+    Params,
+    StreamRates,
     TransportCapabilities,
     VehicleTransport,
+    part_features,
 )
 from nectar_async.transport.mavlink import PymavlinkTransport
 from nectar_async.types import (
@@ -38,6 +44,8 @@ from nectar_async.types import (
     TargetFrame,
     Vec3,
 )
+
+from .fake import HOME, HOME_AMSL, FakeTransport
 
 pytestmark = [pytest.mark.flight]
 
@@ -67,11 +75,48 @@ def _mavros(v: Any, fw: str) -> VehicleTransport:
     return transport
 
 
+class FakeTruth:
+    """The fake transport's own model, seen as the simulator's vehicle (its ground truth)."""
+
+    sysid, ekf_ready, params = 1, True, None
+
+    def __init__(self, t: FakeTransport) -> None:
+        self.t = t
+        self.home = (HOME[0], HOME[1], HOME_AMSL)
+
+    @property
+    def position(self) -> tuple[float, float, float]:
+        return (self.t.pos.x, self.t.pos.y, self.t.pos.z)
+
+    @property
+    def yaw(self) -> float:
+        return self.t.yaw
+
+    @property
+    def armed(self) -> bool:
+        return self.t.armed
+
+    @property
+    def geodetic(self) -> tuple[float, float, float, float]:
+        lat, lon = GPSUtils.destination(HOME[0], HOME[1], self.t.pos.x, self.t.pos.y)
+        return (lat, lon, HOME[2] + self.t.pos.z, HOME_AMSL + self.t.pos.z)
+
+    async def wait_for(self, pred: Callable[[FakeTruth], bool], timeout: float) -> None:
+        with self.t.clock.fail_after(timeout):
+            while not pred(self):
+                await self.t.clock.sleep(0.05)
+
+
+def _fake(v: Any, fw: str) -> VehicleTransport:
+    return FakeTransport(Firmware.PX4 if fw == "px4" else Firmware.ARDUPILOT)
+
+
 TRANSPORTS: dict[str, Callable[[Any, str], VehicleTransport]] = {
     "mavlink": _mavlink,
     "mavsdk": _mavsdk,
     "mavros": _mavros,
     "dds": _dds,
+    "fake": _fake,
 }
 PX4_ONLY = frozenset({"dds"})
 """Transports of one firmware: PX4's uXRCE-DDS bridge has no ArduPilot counterpart."""
@@ -85,6 +130,15 @@ CASES = [
 
 @asynccontextmanager
 async def opened(kind: str, fw: str) -> AsyncIterator[tuple[Any, VehicleTransport]]:
+    if kind == "fake":  # no simulator: the fake's model is the truth, its clock is driven here
+        fake = _fake(None, fw)
+        assert isinstance(fake, FakeTransport) and isinstance(fake.clock, ManualClock)
+        async with fake, anyio.create_task_group() as tg:
+            tg.start_soon(_drive, fake.clock)
+            await fake.wait_connected(15.0)
+            yield FakeTruth(fake), fake
+            tg.cancel_scope.cancel()
+        return
     ports = sim_ports(fw, kind, client_listens=True)  # PX4 sends to the port a client binds
     async with Simulator(firmware=fw, **ports, **SIM_FAST) as sim:
         v = sim.vehicles[0]
@@ -92,6 +146,12 @@ async def opened(kind: str, fw: str) -> AsyncIterator[tuple[Any, VehicleTranspor
         async with transport:
             await transport.wait_connected(15.0)
             yield v, transport
+
+
+async def _drive(clock: ManualClock) -> None:
+    """Move the manual clock on in 20 ms steps (autojump) while the test waits."""
+    while True:
+        await clock.sleep(0.02)
 
 
 @pytest.fixture(params=CASES, ids=[f"{t}-{fw}" for t, fw in CASES])
@@ -118,6 +178,16 @@ async def test_the_contract(case: tuple[str, str]) -> None:
         for feature in ALL_FEATURES - caps.features:
             with pytest.raises(CapabilityNotSupportedError):
                 caps.require(feature)
+        # ---- the parts: a feature only with its part; a missing part raises at once
+        assert caps.features <= part_features(t)
+        for part in PARTS:
+            if isinstance(t, part):
+                assert part.of(t) is t
+                continue
+            assert not part.FEATURES & caps.features
+            assert not any(hasattr(t, name) for name in part.__abstractmethods__)
+            with pytest.raises(CapabilityNotSupportedError):
+                part.of(t)
         # ---- telemetry in ENU, against the simulator's truth
         pose = await t.telemetry.local_pose.wait_value(15.0)
         assert isinstance(pose, LocalPose)
@@ -142,25 +212,29 @@ async def test_the_contract(case: tuple[str, str]) -> None:
             LocalTarget(math.inf, 0.0, 1.0)
         # ---- stream rates by topic
         if caps.supports(Feature.STREAM_RATES):
+            rates = StreamRates.of(t, Feature.STREAM_RATES)
             with pytest.raises(ValueError):
-                await t.set_stream_rate("no_such_topic", 5.0)
-            await t.set_stream_rate("attitude", 10.0)
+                await rates.set_stream_rate("no_such_topic", 5.0)
+            await rates.set_stream_rate("attitude", 10.0)
         else:
             with pytest.raises(CapabilityNotSupportedError):
-                await t.set_stream_rate(sorted(STREAM_TOPICS)[0], 5.0)
+                await StreamRates.of(t, Feature.STREAM_RATES).set_stream_rate(
+                    sorted(STREAM_TOPICS)[0], 5.0
+                )
         # ---- parameters
         name = "MPC_XY_VEL_MAX" if fw == "px4" else "WP_SPD"  # Copter 4.7 names
         if caps.supports(Feature.PARAMETERS):
-            before = await t.get_param(name)
-            echoed = await t.set_param(name, before + 1.0)
+            params = Params.of(t, Feature.PARAMETERS)
+            before = await params.get_param(name)
+            echoed = await params.set_param(name, before + 1.0)
             assert echoed == pytest.approx(before + 1.0, abs=1e-3)
             assert v.params.get(name) == pytest.approx(before + 1.0, abs=1e-3)
-            await t.set_param(name, before)
+            await params.set_param(name, before)
             with pytest.raises(ParameterError):
-                await t.get_param("NO_SUCH_PARAM")
+                await params.get_param("NO_SUCH_PARAM")
         else:
             with pytest.raises(CapabilityNotSupportedError):
-                await t.get_param(name)
+                await Params.of(t, Feature.PARAMETERS).get_param(name)
     # ---- a clean stop: topics closed, idempotent
     assert not t.is_running
     assert t.telemetry.state.closed

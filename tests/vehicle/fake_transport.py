@@ -20,8 +20,12 @@ from nectar_async.frames import rotate_xy, wrap_pi
 from nectar_async.geo.gps import GPSUtils
 from nectar_async.transport.base import (
     LinkStats,
+    Origin,
+    Params,
+    Payload,
     ProgressCallback,
     SpeedKind,
+    StreamRates,
     TransportTelemetry,
     VehicleTransport,
 )
@@ -52,7 +56,7 @@ class Sent:
     t: float = field(default_factory=time.monotonic)
 
 
-class FakeTransport(VehicleTransport):
+class FakeTransport(VehicleTransport, Params, Payload, StreamRates, Origin):
     RATE = 50.0
 
     def __init__(
@@ -296,9 +300,7 @@ class FakeTransport(VehicleTransport):
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
         self.sent.append(Sent("stream_rate", (topic, rate_hz)))
 
-    async def set_origin(
-        self, latitude: float, longitude: float, altitude_amsl: float
-    ) -> None:
+    async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
         self.sent.append(Sent("origin", (latitude, longitude, altitude_amsl)))
 
     async def send_velocity_target(

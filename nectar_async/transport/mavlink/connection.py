@@ -7,8 +7,8 @@ system (one :class:`~nectar_async.transport.mavlink.transport.PymavlinkTransport
 per autopilot); messages of unclaimed systems go to the wildcard handlers
 (transports still discovering, :func:`discover_vehicles`).
 
-Malformed bytes never raise: they are counted in :class:`LinkStats` (``malformed``),
-like signature rejections (``signature_rejected``) and sequence gaps
+Malformed bytes never raise: they are counted in :class:`MavlinkLinkStats`
+(``malformed``), like signature rejections (``signature_rejected``) and sequence gaps
 (``dropped`` and ``per_system_gaps``).
 """
 
@@ -18,7 +18,8 @@ import contextlib
 import hashlib
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from types import MappingProxyType, TracebackType
 from typing import Any, Self
 
@@ -50,7 +51,13 @@ from nectar_async.transport.mavlink.link import (
 from nectar_async.transport.mavlink.link import parse_connection_string as _parse
 from nectar_async.transport.mavlink.protocol import is_autopilot_heartbeat
 
-__all__ = ["MavlinkConnection", "RawListener", "signing_key_from_passphrase", "signing_timestamp"]
+__all__ = [
+    "MavlinkConnection",
+    "MavlinkLinkStats",
+    "RawListener",
+    "signing_key_from_passphrase",
+    "signing_timestamp",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -58,6 +65,18 @@ Message = Any
 MessageHandler = Callable[[Message, float], None]
 RawListener = Callable[[bytes, float, bool], None]
 """Called with one raw MAVLink packet, its unix time, and True for incoming / False outgoing."""
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkLinkStats(LinkStats):
+    """:class:`LinkStats` with what only MAVLink counts (``dropped`` is the sum of the
+    sequence-number gaps)."""
+
+    signature_rejected: int = 0
+    """Messages dropped because signing is required and they were unsigned or wrongly signed."""
+    per_system_gaps: Mapping[int, int] = field(default_factory=lambda: MappingProxyType({}))
+    """Sequence gaps counted per source system id."""
+
 
 _SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count 10 us from here
 
@@ -537,8 +556,8 @@ class MavlinkConnection:
 
     # ------------------------------------------------------------ stats
 
-    def stats(self) -> LinkStats:
-        return LinkStats(
+    def stats(self) -> MavlinkLinkStats:
+        return MavlinkLinkStats(
             received=self._received,
             sent=self._sent,
             dropped=sum(self._gaps.values()),
