@@ -52,7 +52,7 @@ Commands
   * MAV_RESULT_IN_PROGRESS: no more retransmissions; the wait is extended by
     ``in_progress_timeout`` from each progress ACK; the progress callback gets
     the percentage (0-100, or None when the autopilot reports 255 = unknown).
-  * ACCEPTED completes with a :class:`~nectar_async.transport.base.CommandResult`;
+  * ACCEPTED completes with a :class:`~nectar_async.transport.mavids.CommandResult`;
     any other result fails with CommandRejectedError, whose detail carries the
     STATUSTEXTs the autopilot sent while the command was pending.
 
@@ -99,7 +99,9 @@ from nectar_async.errors import (
     NotConnectedError,
     ParameterError,
 )
-from nectar_async.transport.base import CommandResult, ProgressCallback
+from nectar_async.transport.base import ProgressCallback
+from nectar_async.transport.mavids import CommandResult
+from nectar_async.transport.retry import CommandRetry
 
 __all__ = [
     "AutopilotDiscovered",
@@ -364,17 +366,15 @@ class CommandOperation(Operation[CommandResult]):
         progress: ProgressCallback | None,
         started: float,
     ) -> None:
+        self.retry = CommandRetry(timeout, attempts_max, in_progress_timeout)
+        """The sends and the deadline (the transport-neutral retry machine)."""
         super().__init__()
         self.command = command
         self.params = params
         self.use_int = use_int
         self.frame = frame
         self.target_component = target_component
-        self.timeout = timeout
-        self.attempts_max = attempts_max
-        self.in_progress_timeout = in_progress_timeout
         self.progress = progress
-        self.in_progress = False
         self.last_progress: int | None = None
         self.started = started
         self.texts: list[str] = []
@@ -382,6 +382,31 @@ class CommandOperation(Operation[CommandResult]):
     @property
     def name(self) -> str:
         return command_name(self.command)
+
+    # the retry machine's state under the names every operation has
+    @property
+    def attempts(self) -> int:
+        return self.retry.attempts
+
+    @attempts.setter
+    def attempts(self, value: int) -> None:
+        self.retry.attempts = value
+
+    @property
+    def deadline(self) -> float:
+        return self.retry.deadline
+
+    @deadline.setter
+    def deadline(self, value: float) -> None:
+        self.retry.deadline = value
+
+    @property
+    def timeout(self) -> float:
+        return self.retry.timeout
+
+    @property
+    def in_progress(self) -> bool:
+        return self.retry.in_progress
 
 
 class ParamReadOperation(Operation["ParamEntry"]):
@@ -649,8 +674,7 @@ class MavlinkEndpoint:
         for op in list(self._commands.values()):
             if now >= op.deadline:
                 if (lost or silent >= op.timeout) and not op.in_progress:
-                    self._send_command(op, now)  # keep trying; the attempt is not counted
-                    op.attempts -= 1
+                    self._send_command(op, now, counted=False)  # keep trying, uncounted
                 else:
                     self._command_timeout(op, now)
         for name, ops in list(self._reads.items()):
@@ -753,9 +777,10 @@ class MavlinkEndpoint:
         self._send_command(op, now)
         return op
 
-    def _send_command(self, op: CommandOperation, now: float) -> None:
+    def _send_command(self, op: CommandOperation, now: float, *, counted: bool = True) -> None:
         sysid = self._peer.system_id
         assert sysid is not None
+        confirmation = op.retry.send(now, counted=counted)
         p = op.params
         if op.use_int:
 
@@ -782,22 +807,19 @@ class MavlinkEndpoint:
                 sysid,
                 op.target_component,
                 op.command,
-                min(op.attempts, 255),
+                confirmation,
                 *p,
             )
-        op.attempts += 1
-        op.deadline = now + op.timeout
-        if op.attempts > 1:
+        if confirmation:
             logger.debug("%s: retry %d", op.name, op.attempts)
         self._outbox.append(msg)
 
     def _command_timeout(self, op: CommandOperation, now: float) -> None:
-        if not op.in_progress and op.attempts < op.attempts_max:
+        if op.retry.may_resend:
             self._send_command(op, now)
             return
         self._commands.pop(op.command, None)
-        waited = op.in_progress_timeout if op.in_progress else op.timeout * op.attempts
-        op._finish(None, CommandTimeoutError(op.name, waited, op.attempts))
+        op._finish(None, op.retry.timed_out(op.name))
 
     def _on_command_ack(self, msg: Message, now: float) -> None:
         op = self._commands.get(msg.command)
@@ -816,8 +838,7 @@ class MavlinkEndpoint:
         result = int(msg.result)
         progress = int(msg.progress) if msg.progress is not None else None
         if result == MAV_RESULT_IN_PROGRESS:
-            op.in_progress = True
-            op.deadline = now + op.in_progress_timeout
+            op.retry.progress(now)
             op.last_progress = progress
             if op.progress is not None:
                 try:

@@ -8,32 +8,13 @@
         await t.arm()
         await t.command_takeoff(3.0)
 
-One transport is bound to one autopilot (``system_id``, or the first one
-heard). Several transports can share one :class:`MavlinkConnection` (a swarm
-behind one UDP port); :func:`discover_vehicles` yields one per autopilot found.
-
-What it does on its own:
-
-* sends the GCS heartbeat at 1 Hz and tracks the link (lost after 3 s without
-  an autopilot heartbeat: ``state`` gets ``connected=False``);
-* on every (re)connection and reboot it requests AUTOPILOT_VERSION (for the
-  capabilities and parameter encoding) and the telemetry streams in
-  :data:`DEFAULT_STREAM_RATES` (ArduPilot streams nothing until asked);
-* decodes telemetry into ENU topics (:mod:`.decode`).
-
-Commands return when the autopilot accepted them. Two of them wait a little
-longer, for the heartbeat to confirm the effect:
-
-* ``set_mode`` returns after ACK ACCEPTED *and* a heartbeat showing the mode
-  (else ``CommandTimeoutError`` after ``timeout``);
-* ``arm``/``disarm`` return after ACK ACCEPTED and then wait up to
-  ``arm_confirm_timeout`` (2.5 s, more than one heartbeat period) for a
-  heartbeat showing the new arming state. If none shows it, a warning is
-  logged and the call returns: the autopilot accepted, and the ``state``
-  topic stays the truth.
-
-Lifecycle: ``start()`` and ``stop()`` (or ``async with``) must run in the same
-task; they own an anyio task group.
+One transport is bound to one autopilot (``system_id``, or the first one heard); several
+can share one :class:`MavlinkConnection` (a swarm behind one port, :func:`discover_vehicles`).
+The protocol rules (link state, command retries, parameters) are the sans-I/O
+:mod:`.protocol`; telemetry is decoded into ENU topics by :mod:`.decode`. On every
+(re)connection and reboot it asks for AUTOPILOT_VERSION and the streams in
+:data:`DEFAULT_STREAM_RATES`. ``set_mode`` and ``arm``/``disarm`` also wait for a heartbeat
+to show the effect (docs/transports.md, section "PymavlinkTransport").
 """
 
 from __future__ import annotations
@@ -46,10 +27,8 @@ from collections.abc import AsyncIterator, Callable, Mapping, Sequence
 from typing import Any
 
 import anyio
-import anyio.abc
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from nectar_async._tasks import BackgroundTaskGroup
 from nectar_async.clock import Clock, system_clock
 from nectar_async.errors import (
     CapabilityNotSupportedError,
@@ -60,15 +39,26 @@ from nectar_async.errors import (
 )
 from nectar_async.frames import enu_yaw_to_ned, yaw_to_heading
 from nectar_async.telemetry import Topic
+from nectar_async.transport._shared import (
+    TransportBase,
+    check_global_target,
+    check_local_target,
+    check_position,
+    check_reposition,
+    check_takeoff_altitude,
+    check_velocity_target,
+    check_vision_pose,
+    stamped,
+)
 from nectar_async.transport.base import (
-    CommandResult,
-    LinkStats,
+    Origin,
+    Params,
+    Payload,
     ProgressCallback,
     SpeedKind,
-    TransportTelemetry,
+    StreamRates,
     VehicleTransport,
 )
-from nectar_async.transport.common import StreamReader, stream_from
 from nectar_async.transport.mavids import (
     ARM_FORCE_MAGIC,
     IGNORE_VEL,
@@ -92,9 +82,11 @@ from nectar_async.transport.mavids import (
     SPEED_TYPE,
     TYPE_MASK_POSITION,
     TYPE_MASK_VELOCITY,
+    CommandResult,
 )
 from nectar_async.transport.mavlink.connection import (
     MavlinkConnection,
+    MavlinkLinkStats,
     RawListener,
     signing_timestamp,
 )
@@ -119,7 +111,6 @@ from nectar_async.types import (
     SystemStatus,
     TargetFrame,
     Vec3,
-    VehicleState,
     require_finite,
 )
 
@@ -190,7 +181,7 @@ async def _preload_geoid_off_loop() -> None:
         logger.debug("geoid preload failed: %s", exc)
 
 
-class PymavlinkTransport(VehicleTransport):
+class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRates, Origin):
     """The direct MAVLink transport (see the module docstring)."""
 
     def __init__(
@@ -215,7 +206,6 @@ class PymavlinkTransport(VehicleTransport):
         stream_buffer: int = 1024,
         clock: Clock = system_clock,
     ) -> None:
-        self._clock = self.clock = clock
         if connection is None:
             if url is None:
                 raise ValueError("give a connection string (url) or a shared connection")
@@ -234,7 +224,10 @@ class PymavlinkTransport(VehicleTransport):
         if command_retries < 1:
             raise ValueError("command_retries (total sends per command) must be >= 1")
         self._conn = connection
-        self._url = url if url is not None else connection.url
+        super().__init__(url if url is not None else connection.url, clock,
+                         link_timeout=link_timeout, arm_confirm_timeout=arm_confirm_timeout,
+                         stream_buffer=stream_buffer, codec=mode_codec,
+                         firmware=mode_codec.firmware if mode_codec else None)  # fmt: skip
         self._proto = MavlinkEndpoint(
             system_id=system_id,
             source_system=source_system,
@@ -257,11 +250,6 @@ class PymavlinkTransport(VehicleTransport):
                 rates[mid] = require_finite(f"stream_rates[{key!r}]", rate)
         self._stream_rates = rates
         self._fixed_codec = mode_codec
-        self._codec: ModeCodec | None = mode_codec
-        self._firmware: Firmware | None = mode_codec.firmware if mode_codec else None
-        self.telemetry = TransportTelemetry(clock)
-        self._sinks: list[StreamReader] = []
-        self._stream_buffer = stream_buffer
         self._decoder = TelemetryDecoder(
             self.telemetry,
             on_boot_time=self._proto.observe_boot_time,
@@ -270,10 +258,7 @@ class PymavlinkTransport(VehicleTransport):
         self._decoder.codec = mode_codec
         self._handlers: dict[int, Any] = {}
         self._build_handlers()
-        self._tg: BackgroundTaskGroup | None = None
         self._wake = anyio.Event()
-        self._running = False
-        self._closed = False
         self._bound_route: int | None = None
         self._bound_component: int | None = None
         self._cmd_locks: dict[int, anyio.Lock] = {}
@@ -282,7 +267,6 @@ class PymavlinkTransport(VehicleTransport):
         self._streams_requested = anyio.Event()
         self._stream_request_pending = False
         self._stream_task_running = False
-        self._arm_confirm_timeout = arm_confirm_timeout
         self.reboot_count = 0
         self.rejected_messages = 0
         """Messages dropped because a field held an impossible value (logged once, then
@@ -391,7 +375,7 @@ class PymavlinkTransport(VehicleTransport):
         self._stream_request_pending = True
         if self._tg is not None and not self._stream_task_running:
             self._stream_task_running = True
-            self._tg.start_soon(self._stream_request_task)
+            self._spawn(self._stream_request_task, "stream requests")
 
     async def _stream_request_task(self) -> None:
         try:
@@ -473,8 +457,7 @@ class PymavlinkTransport(VehicleTransport):
         return op.result()
 
     def _require_bound(self) -> int:
-        if not self._running:
-            raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
+        self._require_running()
         sysid = self._proto.system_id
         if sysid is None or self._proto.component_id is None:
             raise NotConnectedError(
@@ -488,22 +471,16 @@ class PymavlinkTransport(VehicleTransport):
     # ------------------------------------------------------------ lifecycle
 
     async def start(self) -> None:
-        if self._running:
+        if self._check_startable():
             return
-        if self._closed:
-            raise TransportClosedError("a stopped transport cannot be restarted; create a new one")
         await _preload_geoid_off_loop()
         if self._owns_connection:
             await self._conn.open()
         elif not self._conn.is_running:
             raise TransportClosedError("the shared MAVLink connection is not open")
-        tg = BackgroundTaskGroup()  # outlives a cancellation around it: only stop() ends it
-        await tg.__aenter__()
-        self._tg = tg
-        self._running = True
+        await self._start_tasks((self._timer_loop, "the timer loop"))
         self._t0 = self._clock.monotonic()
         try:
-            tg.start_soon(self._timer_loop)
             sysid = self._proto.system_id
             if sysid is not None:
                 self._conn.route(sysid, self._on_wildcard_until_bound)
@@ -544,24 +521,14 @@ class PymavlinkTransport(VehicleTransport):
         if self._bound_route is not None:
             self._conn.unroute(self._bound_route, self._on_message)
             self._conn.unroute(self._bound_route, self._on_wildcard_until_bound)
-        tg, self._tg = self._tg, None
         try:  # inside a cancelled scope the task group's exit raises the cancellation
-            if tg is not None:
-                tg.cancel()
-                with contextlib.suppress(Exception):
-                    await tg.__aexit__(None, None, None)
+            await self._stop_tasks()
         finally:
             if self._owns_connection:
                 await self._conn.aclose()
-        for sink in self._sinks:
-            sink.event.set()
-        self.telemetry.close()
+        self._close_telemetry()
 
     # ------------------------------------------------------------ properties
-
-    @property
-    def url(self) -> str:
-        return self._url
 
     @property
     def connection(self) -> MavlinkConnection:
@@ -572,10 +539,6 @@ class PymavlinkTransport(VehicleTransport):
     def protocol(self) -> MavlinkEndpoint:
         """The sans-I/O protocol state (parameters cache, capabilities, ...)."""
         return self._proto
-
-    @property
-    def is_running(self) -> bool:
-        return self._running
 
     @property
     def is_connected(self) -> bool:
@@ -590,10 +553,6 @@ class PymavlinkTransport(VehicleTransport):
         return self._proto.silence(self._clock.monotonic())
 
     @property
-    def firmware(self) -> Firmware | None:
-        return self._firmware
-
-    @property
     def system_id(self) -> int | None:
         return self._proto.system_id
 
@@ -602,35 +561,17 @@ class PymavlinkTransport(VehicleTransport):
         return self._proto.component_id
 
     @property
-    def mode_codec(self) -> ModeCodec | None:
-        return self._codec
-
-    @property
     def autopilot_capabilities(self) -> int | None:
         """AUTOPILOT_VERSION.capabilities (MAV_PROTOCOL_CAPABILITY bits) once received."""
         return self._proto.capabilities
-
-    async def wait_connected(self, timeout: float) -> VehicleState:
-        if not self._running:
-            raise TransportClosedError(f"transport {self._url} is not running; use `async with`")
-        try:
-            return await self.telemetry.state.wait_for(lambda s: s.connected, timeout)
-        except TimeoutError:
-            raise NotConnectedError(
-                f"no autopilot heartbeat on {self._url} within {timeout:.1f} s; check the "
-                "connection string, that the autopilot is running, and its system id"
-            ) from None
 
     async def wait_streams_requested(self, timeout: float) -> None:
         """Wait until the on-connect stream requests were sent and answered."""
         with self._clock.fail_after(timeout):
             await self._streams_requested.wait()
 
-    def link_stats(self) -> LinkStats:
+    def link_stats(self) -> MavlinkLinkStats:
         return self._conn.stats()
-
-    def stream(self) -> AsyncIterator[tuple[str, object]]:
-        return stream_from(self._sinks, self._stream_buffer, lambda: self._running)
 
     def add_raw_listener(self, callback: RawListener) -> None:
         """``callback(packet, unix_time, incoming)`` for every raw packet on the link."""
@@ -676,12 +617,6 @@ class PymavlinkTransport(VehicleTransport):
             )
             return result
 
-    async def _wait_state(self, predicate: Any, timeout: float) -> VehicleState | None:
-        try:
-            return await self.telemetry.state.wait_for(predicate, timeout)
-        except TimeoutError:
-            return None
-
     STREAM_REQUEST_ROUNDS: int = 3
     """Rounds of SET_MESSAGE_INTERVAL requests; a request that got no ACK is asked again."""
     EFFECT_WAIT: float = 1.5
@@ -715,70 +650,40 @@ class PymavlinkTransport(VehicleTransport):
                         "no ACK arrived" if isinstance(exc, CommandTimeoutError)
                         else "a retry was refused")  # fmt: skip
 
-    async def _arm_disarm(self, arm: bool, force: bool) -> None:
-        seq = self.telemetry.state.sequence
-        state = self.telemetry.state
-
-        def shows(s: VehicleState) -> bool:
-            return s.armed == arm and state.sequence > seq
+    async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
+        shows = self._arm_shown(arm, seq)
 
         def visible() -> bool:
-            v = state.value
+            v = self.telemetry.state.value
             return v is not None and shows(v)
 
-        await self._command_or_effect(
-            MAV_CMD_COMPONENT_ARM_DISARM,
-            (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0),
-            visible,
-            state,
-            "arm" if arm else "disarm",
-        )
+        what = "arm" if arm else "disarm"
+        params = (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0)
+        state = self.telemetry.state
+        await self._command_or_effect(MAV_CMD_COMPONENT_ARM_DISARM, params, visible, state, what)
+        return what
 
-        if await self._wait_state(shows, self._arm_confirm_timeout) is None:
-            logger.warning(
-                "%s accepted but no heartbeat showed the vehicle %s within %.1f s",
-                "arm" if arm else "disarm",
-                "armed" if arm else "disarmed",
-                self._arm_confirm_timeout,
-            )
-
-    async def arm(self, *, force: bool = False) -> None:
-        await self._arm_disarm(True, force)
-
-    async def disarm(self, *, force: bool = False) -> None:
-        await self._arm_disarm(False, force)
-
-    async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
-        self._require_bound()
-        codec = self._codec
-        if codec is None:
+    def _mode_codec(self, mode: str) -> ModeCodec:
+        if self._codec is None:
             raise CapabilityNotSupportedError(
                 f"set_mode({mode!r}): no mode codec for this autopilot; pass mode_codec="
             )
-        name = codec.normalize(mode)
-        params = codec.set_mode_params(name)
-        deadline = self._clock.monotonic() + timeout
+        return self._codec
+
+    async def _send_mode(self, name: str, timeout: float) -> None:
+        assert self._codec is not None
 
         def visible() -> bool:
             v = self.telemetry.state.value
             return v is not None and v.mode == name and v.connected
 
+        params = self._codec.set_mode_params(name)
         await self._command_or_effect(
             MAV_CMD_DO_SET_MODE, params, visible, self.telemetry.state, f"mode {name}"
         )
-        remaining = max(0.0, deadline - self._clock.monotonic())
-        if await self._wait_state(lambda s: s.mode == name and s.connected, remaining) is None:
-            current = self.telemetry.state.value
-            raise CommandTimeoutError(
-                f"DO_SET_MODE {name} (ACK ACCEPTED, but the heartbeat still shows "
-                f"{current.mode if current else 'nothing'})",
-                timeout,
-            )
 
     async def command_takeoff(self, altitude: float) -> None:
-        alt = require_finite("altitude", altitude)
-        if alt <= 0:
-            raise ValueError(f"takeoff altitude must be > 0 m, got {alt}")
+        alt = check_takeoff_altitude(altitude)
         self._require_bound()
         if self._firmware is Firmware.PX4:
             # PX4 reads param7 as AMSL; the portable way is MIS_TAKEOFF_ALT + NaN.
@@ -840,11 +745,7 @@ class PymavlinkTransport(VehicleTransport):
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """MAV_CMD_DO_REPOSITION as COMMAND_INT in MAV_FRAME_GLOBAL (AMSL), with the
         change-mode flag (ArduPilot switches to GUIDED, PX4 to AUTO.LOITER)."""
-        if not isinstance(target, GlobalTarget):
-            raise ValueError(f"reposition needs a GlobalTarget, got {type(target).__name__}")
-        v = -1.0 if speed is None else require_finite("speed", speed)
-        if speed is not None and v <= 0.0:
-            raise ValueError(f"speed must be > 0 m/s, got {speed}")
+        v = check_reposition(target, speed)
         heading = math.nan if target.yaw is None else yaw_to_heading(target.yaw)
         lat_e7, lon_e7 = round(target.latitude * 1e7), round(target.longitude * 1e7)
         params = (v, 1.0, 0.0, heading, lat_e7, lon_e7, target.altitude_amsl)
@@ -883,22 +784,15 @@ class PymavlinkTransport(VehicleTransport):
         )
         self._conn.send_nowait(msg, sysid)
 
-    async def set_origin(
-        self, latitude: float, longitude: float, altitude_amsl: float
-    ) -> None:
+    async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
         """Set the EKF origin; confirmed by the GPS_GLOBAL_ORIGIN the autopilot sends back.
 
         Retried like a command; ``CommandTimeoutError`` when no origin echo arrives,
         ``CommandRejectedError`` when the autopilot keeps a different origin.
         """
-        lat = require_finite("latitude", latitude)
-        lon = require_finite("longitude", longitude)
-        alt = require_finite("altitude_amsl", altitude_amsl)
-        if not -90 <= lat <= 90 or not -180 <= lon <= 180:
-            raise ValueError(f"origin ({lat}, {lon}) is outside [-90, 90] x [-180, 180]")
+        lat, lon, alt = check_position(latitude, longitude, altitude_amsl)
         sysid = self._require_bound()
         lat_e7, lon_e7 = round(lat * 1e7), round(lon * 1e7)
-        origin = self.telemetry.origin
 
         def matches(p: GeoPoint) -> bool:
             return (
@@ -908,10 +802,7 @@ class PymavlinkTransport(VehicleTransport):
                 and abs(p.amsl - alt) < 0.01
             )
 
-        attempts = self._proto.command_attempts
-        per_try = max(1.0, self._proto.command_timeout * 2)
-        for _ in range(attempts):
-            seq = origin.sequence
+        async def send() -> None:
             self._conn.send_nowait(
                 mavlink.MAVLink_set_gps_global_origin_message(
                     sysid, lat_e7, lon_e7, round(alt * 1000), int(time.time() * 1e6)
@@ -921,28 +812,9 @@ class PymavlinkTransport(VehicleTransport):
             with contextlib.suppress(CommandRejectedError, CommandTimeoutError):
                 await self.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
 
-            def newer(_p: GeoPoint, s: int = seq) -> bool:
-                return origin.sequence > s
-
-            try:
-                p = await origin.wait_for(newer, per_try)
-            except TimeoutError:
-                continue
-            if matches(p) or matches(await self._settle_origin(p)):
-                return
-            raise CommandRejectedError(
-                "SET_GPS_GLOBAL_ORIGIN",
-                4,
-                f"the autopilot kept origin {p.latitude:.7f}, {p.longitude:.7f}, {p.amsl} m",
-            )
-        raise CommandTimeoutError("SET_GPS_GLOBAL_ORIGIN", per_try * attempts, attempts)
-
-    async def _settle_origin(self, p: GeoPoint) -> GeoPoint:
-        # a stale origin may arrive just before the new one: give it one more message
-        try:
-            return await self.telemetry.origin.next(0.5)
-        except TimeoutError:
-            return p
+        per_try = max(1.0, self._proto.command_timeout * 2)
+        await self._confirm_origin(send, matches, "SET_GPS_GLOBAL_ORIGIN",
+                                   self._proto.command_attempts, per_try)  # fmt: skip
 
     # ------------------------------------------------------------ parameters
 
@@ -1024,21 +896,15 @@ class PymavlinkTransport(VehicleTransport):
         yaw_rate: float | None = None,
         yaw: float | None = None,
     ) -> None:
-        velocity.checked("velocity")
-        if yaw is not None:
-            require_finite("yaw", yaw)
-        if yaw_rate is not None:
-            require_finite("yaw_rate", yaw_rate)
+        check_velocity_target(velocity, frame, yaw, yaw_rate)
         if frame is TargetFrame.BODY:
             mav_frame = MAV_FRAME_BODY_NED
             vx, vy, vz = velocity.x, -velocity.y, -velocity.z  # FLU -> FRD
             yaw_ned = -yaw if yaw is not None else 0.0  # heading-relative, cw positive
-        elif frame is TargetFrame.LOCAL:
+        else:
             mav_frame = MAV_FRAME_LOCAL_NED
             vx, vy, vz = velocity.y, velocity.x, -velocity.z  # ENU -> NED
             yaw_ned = enu_yaw_to_ned(yaw) if yaw is not None else 0.0
-        else:
-            raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
         mask = TYPE_MASK_VELOCITY
         if yaw is None:
             mask |= IGNORE_YAW
@@ -1069,9 +935,7 @@ class PymavlinkTransport(VehicleTransport):
         )
 
     async def send_local_target(self, target: LocalTarget) -> None:
-        if not isinstance(target, LocalTarget):
-            raise ValueError(f"send_local_target needs a LocalTarget, got {type(target).__name__}")
-        target.position.checked("target")
+        check_local_target(target)
         mask = TYPE_MASK_POSITION
         if target.frame is TargetFrame.BODY:
             mav_frame = MAV_FRAME_BODY_OFFSET_NED
@@ -1113,11 +977,7 @@ class PymavlinkTransport(VehicleTransport):
         )
 
     async def send_global_target(self, target: GlobalTarget) -> None:
-        if not isinstance(target, GlobalTarget):
-            raise ValueError(
-                f"send_global_target needs a GlobalTarget, got {type(target).__name__}"
-            )
-        require_finite("altitude_amsl", target.altitude_amsl)
+        check_global_target(target)
         mask = TYPE_MASK_POSITION | (IGNORE_YAW if target.yaw is None else 0)
         yaw_ned = enu_yaw_to_ned(target.yaw) if target.yaw is not None else 0.0
         sysid, comp = self._target_ids()
@@ -1145,11 +1005,7 @@ class PymavlinkTransport(VehicleTransport):
         )
 
     async def send_vision_pose(self, pose: LocalPose) -> None:
-        if not isinstance(pose, LocalPose):
-            raise ValueError(f"send_vision_pose needs a LocalPose, got {type(pose).__name__}")
-        pose.position.checked("pose.position")
-        for name in ("yaw", "roll", "pitch"):
-            require_finite(f"pose.{name}", getattr(pose, name))
+        check_vision_pose(pose)
         sysid = self._require_bound()
         p = pose.position
         usec = int((self._clock.monotonic() - self._t0) * 1e6)
@@ -1158,19 +1014,8 @@ class PymavlinkTransport(VehicleTransport):
             (usec, p.y, p.x, -p.z, pose.roll, -pose.pitch, enu_yaw_to_ned(pose.yaw)),
             sysid,
         )
-        stamped = (
-            pose
-            if pose.timestamp
-            else LocalPose(
-                pose.position,
-                pose.yaw,
-                pose.velocity,
-                pose.roll,
-                pose.pitch,
-                self._clock.monotonic(),
-            )
-        )
-        self._decoder.publish(self.telemetry.vision_pose, stamped)
+        now = self._clock.monotonic()
+        self._decoder.publish(self.telemetry.vision_pose, stamped(pose, now))
 
     def __repr__(self) -> str:
         return (
