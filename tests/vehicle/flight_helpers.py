@@ -7,57 +7,23 @@ real PymavlinkTransport over real sockets: nothing is mocked.
 from __future__ import annotations
 
 import contextlib
-import os
-import socket
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
 import pytest
+from helpers import SIM_FAST, dds_domain, sim_ports
 
 from nectar_async.vehicle import VehicleDrone, connect
 
 sim_mod = pytest.importorskip("nectar_async.sim.simulator")
 Simulator = sim_mod.Simulator
 
-SIM_FAST: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
 SEQ_FAST = {"_SPIN_UP_DELAY": 0.3}
 FIRMWARES = ["ardupilot", "px4"]
 TRANSPORTS = ["mavlink", "mavsdk", "dds", "mavros"]
 """The transports the end-to-end suite flies with (``flight(..., transport=)``); "dds"
 (PX4's uXRCE-DDS bridge) is PX4 only: its ArduPilot cases are skipped by ``flight``."""
-
-
-def dds_domain() -> int:
-    """The DDS domain of this xdist worker, configured to look for no other process
-    (``PROCESS_LOCAL_CONFIG``: the simulator and the transport share the process), so that
-    workers and concurrent test runs never meet; distinct between the workers of a run, in
-    1-95 (96: the cross-process test, 97: the docs, 98-101: the ROS tests; the ports of
-    these domains stay below the ephemeral range)."""
-    from nectar_async.interfaces import px4_dds
-
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
-    index = int(worker) if worker.isdigit() else 0
-    run = os.getppid() if os.environ.get("PYTEST_XDIST_WORKER") else os.getpid()
-    domain = 1 + ((run * 2654435761 >> 8) + index) % 95
-    return px4_dds.domain_for(domain, px4_dds.PROCESS_LOCAL_CONFIG)
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def sim_ports(firmware: str, transport: str = "mavlink") -> dict[str, Any]:
-    if firmware == "ardupilot":
-        return {"tcp_base_port": 0}
-    if transport == "dds":  # the DDS personality (the MAVLink side waits for a client)
-        return {"udp_local_base_port": 0, "udp_remote_base_port": None, "dds": True,
-                "dds_domain": dds_domain()}  # fmt: skip
-    if transport == "mavsdk":  # MAVSDK listens (udpin) where PX4 sends, as with SITL
-        return {"udp_local_base_port": 0, "udp_remote_base_port": _free_udp_port()}
-    return {"udp_local_base_port": 0, "udp_remote_base_port": None}
 
 
 @asynccontextmanager
