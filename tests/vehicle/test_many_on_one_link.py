@@ -7,34 +7,22 @@ then fly independently on it, judged by the simulator's truth.
 
 from __future__ import annotations
 
-import socket
 import time
-from typing import Any
 
 import anyio
 import pytest
+from helpers import SIM_FAST, sim_ports
 from pymavlink import mavutil
 
 import nectar_async
 from nectar_async.errors import NotConnectedError
 from nectar_async.sim import Simulator
 
-SIM_FAST: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
 SEQ_FAST = {"_SPIN_UP_DELAY": 0.3}
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _shared(fw: str, count: int) -> Simulator:
-    ports: dict[str, Any] = (
-        {"tcp_base_port": 0}
-        if fw == "ardupilot"
-        else {"udp_local_base_port": 0, "udp_remote_base_port": _free_udp_port()}
-    )
+    ports = sim_ports(fw, client_listens=True)
     return Simulator(firmware=fw, count=count, shared_port=True, spacing=4.0, **ports, **SIM_FAST)
 
 
