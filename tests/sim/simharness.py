@@ -36,6 +36,8 @@ class Harness:
         self._parser.robust_parsing = True
         self._client = mav.MAVLink(None, srcSystem=255, srcComponent=190)
         self.v._write = self._capture  # type: ignore[method-assign]
+        self._streams: dict[int, tuple[float, float, Callable[[], None]]] = {}
+        self._read = 0  # how far wait/collect/cmd have read ``out``, as a client reads a link
 
     def _capture(self, buf: bytes) -> None:
         for m in self._parser.parse_buffer(buf) or []:
@@ -53,30 +55,132 @@ class Harness:
         parsed = self._parser.parse_buffer(buf)
         mavlink_in.handle(self.v.ap, self.v.mavlink, parsed[0], self.t)
 
-    def cmd(self, command: int, *params: float) -> int:
-        p = list(params) + [0.0] * (7 - len(params))
-        n = len(self.out)
-        self.send(mav.MAVLink_command_long_message(1, 1, command, 0, *p))
+    def _ack(self, n: int, command: int) -> int:
         acks = [m for m in self.out[n:] if m.get_type() == "COMMAND_ACK" and m.command == command]
         assert acks, f"no ACK for {command}"
+        self._read = len(self.out)
         return int(acks[-1].result)
+
+    def cmd(self, command: int, *params: float, confirmation: int = 0) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        n = len(self.out)
+        self.send(mav.MAVLink_command_long_message(1, 1, command, confirmation, *p))
+        return self._ack(n, command)
+
+    def cmd_int(self, command: int, *params: float, frame: int = 0) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        n = len(self.out)
+        x, y = int(p[4]), int(p[5])
+        self.send(mav.MAVLink_command_int_message(1, 1, frame, command, 0, 0, *p[:4], x, y, p[6]))
+        return self._ack(n, command)
+
+    def interval(self, msg_id: int, hz: float) -> None:
+        assert self.cmd(511, msg_id, 1e6 / hz) == 0
+
+    def arm(self, timeout: float = 10.0) -> None:
+        """Arm, retrying every 0.3 s (of simulated time) until accepted."""
+        deadline = self.t + timeout
+        while self.cmd(400, 1) != 0:
+            assert self.t < deadline, "arming kept failing"
+            self.run(0.3)
+
+    def param_set(self, name: str, value: float, ptype: int) -> Any:
+        n = len(self.out)
+        self.send(mav.MAVLink_param_set_message(1, 1, name.encode(), value, ptype))
+        (echo,) = [m for m in self.out[n:] if m.get_type() == "PARAM_VALUE"]
+        assert echo.param_id == name
+        return echo
+
+    def stream(self, period: float, send: Callable[[], None]) -> int:
+        """Call ``send`` every ``period`` seconds (from now on, before each tick) until
+        :meth:`stop_stream`; the key to stop it."""
+        key = max(self._streams, default=0) + 1
+        self._streams[key] = (period, self.t, send)
+        return key
+
+    def stop_stream(self, key: int) -> None:
+        del self._streams[key]
 
     def run(self, seconds: float, until: Callable[[SimVehicle], bool] | None = None) -> float:
         """Advance the clock; returns the time spent. Stops early when ``until`` holds."""
         start = self.t
         steps = round(seconds / self.dt)
         for _ in range(steps):
+            for key, (period, due, send) in list(self._streams.items()):
+                if self.t + 1e-9 >= due:
+                    send()
+                    self._streams[key] = (period, due + period, send)
             self.t += self.dt
             self.v.tick(self.t, self.dt)
             if until is not None and until(self.v):
                 break
         return self.t - start
 
+    def wait(
+        self,
+        mtype: str | tuple[str, ...],
+        pred: Callable[[Any], bool] | None = None,
+        timeout: float = 5.0,
+    ) -> Any:
+        """The next message of ``mtype`` (matching ``pred``) a client reading the link
+        would get: the first not yet read by :meth:`wait`, :meth:`collect` or :meth:`cmd`,
+        running the clock until it comes (an AssertionError after ``timeout`` simulated
+        seconds)."""
+        types = (mtype,) if isinstance(mtype, str) else mtype
+        deadline = self.t + timeout
+        while True:
+            for i in range(self._read, len(self.out)):
+                m = self.out[i]
+                if m.get_type() in types and (pred is None or pred(m)):
+                    self._read = i + 1
+                    return m
+            self._read = len(self.out)
+            assert self.t < deadline, f"no {mtype} within {timeout} s"
+            self.run(self.dt)
+
+    def collect(self, seconds: float, mtype: str | None = None) -> list[Any]:
+        """What was sent during the next ``seconds`` (of ``mtype`` only, if given)."""
+        n = len(self.out)
+        self.run(seconds)
+        self._read = len(self.out)
+        return [m for m in self.out[n:] if mtype is None or m.get_type() == mtype]
+
+    def find(self, mtype: str, pred: Callable[[Any], bool]) -> Any:
+        """The last message of ``mtype`` sent so far matching ``pred``, or None."""
+        found = [m for m in self.out if m.get_type() == mtype and pred(m)]
+        return found[-1] if found else None
+
     def msgs(self, mtype: str, since: float = -1.0) -> list[Any]:
         return [m for m in self.out if m.get_type() == mtype and m._t >= since]
 
     def texts(self) -> list[str]:
         return [m.text for m in self.msgs("STATUSTEXT")]
+
+    def local_ned(
+        self,
+        *,
+        x: float | None = None,
+        y: float | None = None,
+        z: float | None = None,
+        vx: float | None = None,
+        vy: float | None = None,
+        vz: float | None = None,
+        yaw: float | None = None,
+        yaw_rate: float | None = None,
+        frame: int = 1,
+    ) -> None:
+        """A local target of the given parts (the others masked out, acceleration too)."""
+        mask = 448
+        if x is None and y is None and z is None:
+            mask |= 7
+        if vx is None and vy is None and vz is None:
+            mask |= 56
+        if yaw is None:
+            mask |= 1024
+        if yaw_rate is None:
+            mask |= 2048
+        self.local(mask, frame, x or 0.0, y or 0.0, z or 0.0, vx or 0.0, vy or 0.0, vz or 0.0,
+                   yaw or 0.0, yaw_rate or 0.0)  # fmt: skip
 
     def local(
         self,
@@ -120,6 +224,15 @@ class Harness:
         )
 
     # --- canned sequences ---------------------------------------------------
+    def ap_takeoff(self, alt: float = 3.0) -> None:
+        """GUIDED, arm, NAV_TAKEOFF, until EXTENDED_SYS_STATE says IN_AIR (as the socket
+        helper ``simhelpers.ap_takeoff`` does)."""
+        self.interval(245, 5)
+        assert self.cmd(176, 1, 4) == 0
+        self.arm()
+        assert self.cmd(22, 0, 0, 0, 0, 0, 0, alt) == 0
+        self.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == 2, timeout=20)
+
     def ap_airborne(self, alt: float = 3.0) -> None:
         self.run(1.2)
         assert self.cmd(176, 1, 4) == 0
