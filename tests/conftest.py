@@ -1,4 +1,5 @@
-"""Shared fixtures: the built-in simulator on free loopback ports, in a thread."""
+"""Shared fixtures: a manual clock, and the built-in simulator on free loopback ports, in a
+thread. Plain helpers (no fixture needed) live in ``tests/helpers.py``."""
 
 from __future__ import annotations
 
@@ -9,6 +10,15 @@ from typing import Any
 
 import pytest
 from helpers import sim_ports
+
+from nectar_async.clock import ManualClock
+
+
+@pytest.fixture
+def manual_clock() -> ManualClock:
+    """A clock at 0.0 that moves only when a task sleeps on it (autojump) or the test
+    moves it (``advance``, ``helpers.elapse``): wall-clock waits without the waiting."""
+    return ManualClock()
 
 
 class SimThread:

@@ -1,5 +1,6 @@
 """Helpers every test folder shares: the simulator's fast timings, free loopback ports,
-the DDS domain of this test worker and the simulator's port arguments.
+the DDS domain of this test worker, the simulator's port arguments, and the two steps of a
+test on the manual clock (:func:`settle`, :func:`elapse`).
 
 ``tests/`` is on ``sys.path`` (``pythonpath`` in ``pyproject.toml``), so every test file,
 in a package folder or not, imports them the same way: ``from helpers import SIM_FAST``.
@@ -8,9 +9,14 @@ Fixtures built on them live in ``tests/conftest.py``.
 
 from __future__ import annotations
 
+import asyncio
 import os
 import socket
 from typing import Any, Final
+
+import anyio.lowlevel
+
+from nectar_async.clock import ManualClock
 
 SIM_FAST: Final[dict[str, Any]] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
 """Simulator options for tests: a short boot, EKF convergence and motor spool-up."""
@@ -60,3 +66,29 @@ def sim_ports(
         "udp_local_base_port": 0,
         "udp_remote_base_port": free_udp_port() if client_listens else None,
     }
+
+
+async def settle(max_rounds: int = 1000) -> None:
+    """Let every other task of the loop run until it waits on something (an event, a
+    lock, a sleep on the manual clock): the step a wall-clock ``sleep(0.01)`` stood for,
+    without the wall clock. Fails if some task is still runnable after ``max_rounds``
+    turns of the loop (a busy task would make the test's schedule meaningless)."""
+    this = asyncio.current_task()
+    for _ in range(max_rounds):
+        await anyio.lowlevel.checkpoint()
+        waiting = (
+            task._fut_waiter  # type: ignore[attr-defined]  # what anyio's own check reads
+            for task in asyncio.all_tasks()
+            if task is not this
+        )
+        if all(w is not None and not w.done() for w in waiting):
+            return
+    raise AssertionError(f"tasks still runnable after {max_rounds} turns of the loop")
+
+
+async def elapse(clock: ManualClock, seconds: float) -> None:
+    """Let the other tasks reach their waits (:func:`settle`), then move ``clock`` on by
+    ``seconds``: timeouts and sleeps due by then fire, in deadline order."""
+    await settle()
+    clock.advance(seconds)
+    await settle()

@@ -1,4 +1,8 @@
-"""Topic[T]: latest value, conflated concurrent readers, wait_for, next, close."""
+"""Topic[T]: latest value, conflated concurrent readers, wait_for, next, close.
+
+The async tests run the topic on the manual clock: ``settle()`` lets the other tasks reach
+their waits, ``elapse()`` moves time, so no test waits on the wall clock and timeouts are
+checked to the tick (not early, not late)."""
 
 from __future__ import annotations
 
@@ -7,7 +11,9 @@ import math
 import anyio
 import anyio.lowlevel
 import pytest
+from helpers import elapse, settle
 
+from nectar_async.clock import ManualClock
 from nectar_async.errors import TransportClosedError
 from nectar_async.telemetry import Topic
 from nectar_async.types import Vec3
@@ -38,8 +44,10 @@ def test_whole_object_replacement() -> None:
     assert t.get() == Vec3(4, 5, 6)
 
 
-async def test_many_concurrent_readers_see_ordered_values_and_end_on_close() -> None:
-    t: Topic[int] = Topic("n")
+async def test_many_concurrent_readers_see_ordered_values_and_end_on_close(
+    manual_clock: ManualClock,
+) -> None:
+    t: Topic[int] = Topic("n", clock=manual_clock)
     n_readers, n_values = 50, 200
     seen: list[list[int]] = [[] for _ in range(n_readers)]
 
@@ -55,17 +63,18 @@ async def test_many_concurrent_readers_see_ordered_values_and_end_on_close() -> 
             for v in range(1, n_values + 1):
                 t.publish(v)
                 if v % 10 == 0:
-                    await anyio.sleep(0.001)  # give readers turns, some values are skipped
-            await anyio.sleep(0.01)
+                    await settle()  # give readers turns, the nine values between are skipped
+            await settle()
             t.close()
     for values in seen:
         assert values, "every reader got something"
         assert values == sorted(set(values)), "strictly increasing: in order, never twice"
         assert values[-1] == n_values, "every reader ends on the newest value"
+        assert values == list(range(10, n_values + 1, 10)), "conflated to the newest"
 
 
-async def test_slow_reader_gets_newest_value_without_backlog() -> None:
-    t: Topic[int] = Topic("n")
+async def test_slow_reader_gets_newest_value_without_backlog(manual_clock: ManualClock) -> None:
+    t: Topic[int] = Topic("n", clock=manual_clock)
     got: list[int] = []
     release = anyio.Event()
 
@@ -80,9 +89,9 @@ async def test_slow_reader_gets_newest_value_without_backlog() -> None:
     with anyio.fail_after(10):
         async with anyio.create_task_group() as tg:
             tg.start_soon(slow)
-            await anyio.sleep(0.01)
+            await settle()
             t.publish(0)
-            await anyio.sleep(0.01)
+            await settle()
             for v in range(1, 1001):
                 t.publish(v)
             release.set()
@@ -98,37 +107,56 @@ async def test_iterator_starts_with_current_value() -> None:
         assert await anext(it) == "LAND"
 
 
-async def test_wait_for_current_future_and_timeout() -> None:
-    t: Topic[float] = Topic("alt", initial=0.5)
+async def test_wait_for_current_future_and_timeout(manual_clock: ManualClock) -> None:
+    clock = manual_clock
+    t: Topic[float] = Topic("alt", initial=0.5, clock=clock)
     assert await t.wait_for(lambda a: a > 0.1, timeout=1.0) == 0.5  # current value counts
 
     async def climb() -> None:
         for a in (1.0, 2.0, 3.0, 4.0):
-            await anyio.sleep(0.005)
+            await elapse(clock, 1.0)
             t.publish(a)
 
     async with anyio.create_task_group() as tg:
         tg.start_soon(climb)
         assert await t.wait_for(lambda a: a >= 3.0, timeout=5.0) == 3.0
-    with pytest.raises(TimeoutError):
-        await t.wait_for(lambda a: a > 100.0, timeout=0.05)
+        assert clock.monotonic() == 3.0  # woken by the third value, not by the timeout
+    start = clock.monotonic()
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(elapse, clock, 0.05)
+        with pytest.raises(TimeoutError):
+            await t.wait_for(lambda a: a > 100.0, timeout=0.05)
+    assert clock.monotonic() - start == pytest.approx(0.05)
 
 
-async def test_wait_value_times_out_on_empty_topic() -> None:
-    t: Topic[int] = Topic("empty")
-    with pytest.raises(TimeoutError):
-        await t.wait_value(timeout=0.05)
+async def test_wait_value_times_out_on_empty_topic(manual_clock: ManualClock) -> None:
+    t: Topic[int] = Topic("empty", clock=manual_clock)
+
+    async def wait() -> None:
+        with pytest.raises(TimeoutError):
+            await t.wait_value(timeout=0.05)
+        timed_out.append(manual_clock.monotonic())
+
+    timed_out: list[float] = []
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(wait)
+        await elapse(manual_clock, 0.04)
+        assert not timed_out, "not before its timeout"
+        await elapse(manual_clock, 0.01)
+        assert timed_out == [pytest.approx(0.05)]
     t.publish(7)
     assert await t.wait_value(timeout=0.05) == 7
 
 
-async def test_next_waits_for_a_new_value() -> None:
-    t: Topic[int] = Topic("n", initial=1)
-    with pytest.raises(TimeoutError):
-        await t.next(timeout=0.05)  # the current value does not count
+async def test_next_waits_for_a_new_value(manual_clock: ManualClock) -> None:
+    t: Topic[int] = Topic("n", initial=1, clock=manual_clock)
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(elapse, manual_clock, 0.05)
+        with pytest.raises(TimeoutError):
+            await t.next(timeout=0.05)  # the current value does not count
 
     async def later() -> None:
-        await anyio.sleep(0.01)
+        await elapse(manual_clock, 0.01)
         t.publish(2)
 
     async with anyio.create_task_group() as tg:
@@ -136,8 +164,8 @@ async def test_next_waits_for_a_new_value() -> None:
         assert await t.next(timeout=5.0) == 2
 
 
-async def test_close_wakes_every_waiter_and_reader() -> None:
-    t: Topic[int] = Topic("n")
+async def test_close_wakes_every_waiter_and_reader(manual_clock: ManualClock) -> None:
+    t: Topic[int] = Topic("n", clock=manual_clock)
     outcomes: list[str] = []
 
     async def waiter() -> None:
@@ -163,9 +191,10 @@ async def test_close_wakes_every_waiter_and_reader() -> None:
         async with anyio.create_task_group() as tg:
             for fn in (waiter, waiter, nexter, reader, reader):
                 tg.start_soon(fn)
-            await anyio.sleep(0.01)
+            await settle()
             t.publish(2)  # wakes everyone once; nobody is satisfied or finished by it
-            await anyio.sleep(0.01)
+            await settle()
+            assert outcomes == []
             t.close()
     assert sorted(outcomes) == sorted(
         ["wait_for closed"] * 2 + ["next closed"] + ["reader ended"] * 2
@@ -187,8 +216,8 @@ async def test_after_close() -> None:
     assert [v async for v in t] == [1]
 
 
-async def test_reader_cancellation_does_not_break_others() -> None:
-    t: Topic[int] = Topic("n")
+async def test_reader_cancellation_does_not_break_others(manual_clock: ManualClock) -> None:
+    t: Topic[int] = Topic("n", clock=manual_clock)
     got: list[int] = []
 
     async def reader() -> None:
@@ -201,20 +230,20 @@ async def test_reader_cancellation_does_not_break_others() -> None:
             with anyio.CancelScope() as scope:
                 async with anyio.create_task_group() as inner:
                     inner.start_soon(reader)
-                    await anyio.sleep(0.01)
+                    await settle()
                     scope.cancel()
-            await anyio.sleep(0.01)
+            await settle()
             t.publish(42)
-            await anyio.sleep(0.01)
+            await settle()
             t.close()
     assert got == [42]
 
 
-async def test_close_wakes_a_waiter_on_an_empty_topic() -> None:
-    t: Topic[int] = Topic("empty")
+async def test_close_wakes_a_waiter_on_an_empty_topic(manual_clock: ManualClock) -> None:
+    t: Topic[int] = Topic("empty", clock=manual_clock)
 
     async def closer() -> None:
-        await anyio.sleep(0.01)
+        await settle()
         t.close()
 
     with anyio.fail_after(5):
