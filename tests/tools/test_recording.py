@@ -11,6 +11,7 @@ from pathlib import Path
 import anyio
 import anyio.lowlevel
 import pytest
+from helpers import settle
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -170,7 +171,11 @@ async def test_write_error_stops_recording_without_cancelling_the_caller(
     async with TlogWriter(Path("/dev/full")) as tlog:  # every write fails: ENOSPC
         for _ in range(3000):  # more than a write buffer, so the write itself fails
             tlog.write(_heartbeat(vehicle), time.time(), True)
-        await anyio.sleep(0.6)  # the writer task drains (and fails) meanwhile
+        # the writer task drains (and fails) meanwhile: it flushes every 0.25 s of wall
+        # clock (no injected clock, no event to wait on), so poll for the failure
+        with anyio.fail_after(30):
+            while tlog.write_error is None:  # noqa: ASYNC110
+                await anyio.sleep(0.01)
         tlog.write(_heartbeat(vehicle), time.time(), True)  # after the failure: counted
         body_finished = True
     assert body_finished
@@ -231,16 +236,16 @@ async def test_flight_recorder_writes_tidy_jsonl(tmp_path: Path) -> None:
     tel = source.telemetry
     async with FlightRecorder(source, path, meta={"vehicle": "test"}) as rec:
         assert "local_pose" in rec.topics and "distance_sensors" not in rec.topics
-        await anyio.sleep(0.01)
+        await settle()
         for i in range(5):
             tel.local_pose.publish(LocalPose(position=Vec3(i, 0, 1), timestamp=time.monotonic()))
-            await anyio.sleep(0.005)
+            await settle()
         events.publish(FlightEvent.now("target", x=4.0, y=0.0, z=1.0, yaw=None))
-        await anyio.sleep(0.005)
+        await settle()
         events.publish(FlightEvent.now("phase", name="settled"))
-        await anyio.sleep(0.005)
+        await settle()
         tel.landed_state.publish(LandedState.IN_AIR)
-        await anyio.sleep(0.005)
+        await settle()
     rows = [json.loads(line) for line in path.read_text().splitlines()]
     assert rows[0]["kind"] == "meta"
     assert rows[0]["format"] == FLIGHT_FILE_FORMAT
@@ -273,7 +278,7 @@ async def test_record_flight_writes_both_files(tmp_path: Path) -> None:
         assert recording.tlog_path == tmp_path / "run" / "flight.tlog"
         source.telemetry.local_pose.publish(LocalPose(position=Vec3(1, 2, 3)))
         source.emit(_heartbeat(vehicle), incoming=True)
-        await anyio.sleep(0.01)
+        await settle()
     assert (tmp_path / "run" / "flight.tlog").stat().st_size > 8
     kinds = [json.loads(x)["kind"] for x in (tmp_path / "run" / "flight.jsonl").open()]
     assert kinds[0] == "meta" and "local_pose" in kinds
@@ -325,11 +330,11 @@ async def test_event_stream_wakes_a_waiting_reader_and_feeds_the_recorder(tmp_pa
     source.events = events  # type: ignore[attr-defined]
     path = tmp_path / "events.jsonl"
     async with FlightRecorder(source, path, topics=[]):
-        await anyio.sleep(0.01)
+        await settle()
         assert events.readers == 1
         events.publish(FlightEvent.now("target", x=1.0, y=2.0, z=1.5))
         events.publish(FlightEvent.now("phase", name="navigate"))  # same tick: both kept
-        await anyio.sleep(0.01)
+        await settle()
     rows = [json.loads(line) for line in path.read_text().splitlines()]
     assert [r["kind"] for r in rows] == ["meta", "target", "phase"]
     assert rows[1]["y"] == 2.0 and rows[2]["name"] == "navigate"
