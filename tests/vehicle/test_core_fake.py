@@ -1,4 +1,5 @@
-"""Fast logic tests of the sequencer, navigator and drone over an in-memory kinematic model.
+"""Fast logic tests of the sequencer, navigator and drone over an in-memory kinematic model,
+on a manual clock (tests/vehicle/kinematic.py): seconds of flight in milliseconds.
 
 The end-to-end proof against the built-in simulator is in test_flight_*.py.
 """
@@ -9,7 +10,6 @@ import math
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-import anyio
 import pytest
 
 from nectar_async.errors import (
@@ -35,22 +35,23 @@ from nectar_async.types import (
 from nectar_async.vehicle import ArduPilotDrone, Px4Drone, VehicleDrone
 from nectar_async.vehicle.sequencer import AltitudeSample, mean_vertical_speed
 
-from .fake_transport import FakeTransport
+from .kinematic import HOME, KinematicFake, driven
 
 FAST = {"_SPIN_UP_DELAY": 0.1, "_SETTLE_WINDOW": 0.5, "_LAND_SETTLE_WINDOW": 0.5}
-# FakeTransport runs on the wall clock: the tests that fly it for seconds are marked flight
+
+
+def drone_on(t: KinematicFake) -> VehicleDrone:
+    cls = ArduPilotDrone if t.fw is Firmware.ARDUPILOT else Px4Drone
+    return cls(t, simulator=True, sequencer_constants=FAST, clock=t.clock)
 
 
 @asynccontextmanager
 async def flying(
     fw: Firmware = Firmware.ARDUPILOT, **fake_kwargs: object
-) -> AsyncIterator[tuple[VehicleDrone, FakeTransport]]:
-    t = FakeTransport(fw, **fake_kwargs)  # type: ignore[arg-type]
-    cls = ArduPilotDrone if fw is Firmware.ARDUPILOT else Px4Drone
-    async with t:
-        drone = cls(t, simulator=True, sequencer_constants=FAST)
-        async with drone:
-            yield drone, t
+) -> AsyncIterator[tuple[VehicleDrone, KinematicFake]]:
+    t = KinematicFake(fw, **fake_kwargs)  # type: ignore[arg-type]
+    async with driven(t.clock), t, drone_on(t) as drone:
+        yield drone, t
 
 
 def test_mean_vertical_speed_is_robust_to_one_spike() -> None:
@@ -68,7 +69,7 @@ def test_mean_vertical_speed_is_robust_to_one_spike() -> None:
 
 
 def test_sequencer_constants_have_spec_defaults_and_override() -> None:
-    t = FakeTransport()
+    t = KinematicFake()
     d = ArduPilotDrone(t, sequencer_constants={"SPIN_UP_DELAY": 1.0})
     c = d.sequencer.constants()
     assert c["_SPIN_UP_DELAY"] == 1.0
@@ -78,7 +79,7 @@ def test_sequencer_constants_have_spec_defaults_and_override() -> None:
     assert c["_SETTLE_ALT_FRACTION"] == 0.3 and c["_AIRBORNE_THRESHOLD"] == 0.9
     assert c["_LANDED_THRESHOLD"] == 0.3 and c["_LAND_SETTLE_WINDOW"] == 1.2
     assert c["_LAND_STOP_VELOCITY"] == 0.05
-    other = ArduPilotDrone(FakeTransport())
+    other = ArduPilotDrone(KinematicFake())
     assert other.sequencer.constants()["_SPIN_UP_DELAY"] == 2.7  # per drone
     with pytest.raises(ValueError, match="unknown sequencer constant"):
         d.configure_sequencer(_NOPE=1.0)
@@ -111,7 +112,7 @@ def test_is_airborne_decision_tree(
     rng: float | None,
     expected: bool,
 ) -> None:
-    t = FakeTransport()
+    t = KinematicFake()
     d = ArduPilotDrone(t)
     t.telemetry.state.publish(VehicleState(True, armed, "GUIDED", status))
     if landed is not None:
@@ -121,11 +122,10 @@ def test_is_airborne_decision_tree(
     assert d.is_airborne is expected
 
 
-@pytest.mark.flight
 async def test_takeoff_move_land_ardupilot() -> None:
     async with flying() as (drone, t):
         assert await drone.takeoff(1.5)
-        assert t.kinds()[:3] == ["mode", "arm", "takeoff"] or "arm" in t.kinds()
+        assert t.kinds()[:2] == ["arm", "takeoff"]  # already in GUIDED: no mode change
         assert abs(t.pos.z - 1.5) < 0.2
         assert drone.is_airborne
         # BODY chaining: 1 m forward twice
@@ -141,7 +141,6 @@ async def test_takeoff_move_land_ardupilot() -> None:
         assert not drone.is_airborne
 
 
-@pytest.mark.flight
 async def test_yaw_first_then_translate() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -151,14 +150,14 @@ async def test_yaw_first_then_translate() -> None:
         # target computed in the original heading: 2 m east
         assert t.pos.x == pytest.approx(2.0, abs=0.2)
         assert abs(t.pos.y) < 0.2
-        vels = [s.value for s in t.sent if s.kind == "vel"]
+        vels = t.values("vel")
         # phase 1: the first commands rotate only
         first = vels[:20]
+        assert len(first) == 20
         assert all(v[0].x == 0.0 and v[0].y == 0.0 for v in first)  # type: ignore[index]
         assert any((v[2] or 0.0) > 0.0 for v in first)  # type: ignore[index]
 
 
-@pytest.mark.flight
 async def test_ground_guard_disables_z_but_moves_xy(caplog: pytest.LogCaptureFixture) -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -169,7 +168,6 @@ async def test_ground_guard_disables_z_but_moves_xy(caplog: pytest.LogCaptureFix
         assert t.pos.x == pytest.approx(1.0, abs=0.2)
 
 
-@pytest.mark.flight
 async def test_lidar_terrain_following() -> None:
     async with flying(terrain=0.6) as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -180,21 +178,18 @@ async def test_lidar_terrain_following() -> None:
         assert t.pos.z - 0.6 == pytest.approx(1.5, abs=0.2)
 
 
-@pytest.mark.flight
 async def test_takeoff_survives_rangefinder_spikes() -> None:
     async with flying(rangefinder_spikes=0.3) as (drone, t):
         assert await drone.takeoff(1.5, adjust_altitude=False)
         assert abs(t.pos.z - 1.5) < 0.5
 
 
-@pytest.mark.flight
 async def test_takeoff_retries_after_failed_liftoff() -> None:
     async with flying(fail_liftoffs=1) as (drone, t):
         assert await drone.takeoff(1.0, timeout=3.0, adjust_altitude=False)
         assert t.kinds().count("arm") == 2 and "disarm" in t.kinds()
 
 
-@pytest.mark.flight
 async def test_takeoff_climbs_while_no_heartbeat_since_the_arm() -> None:
     """Over a lossy link the heartbeats after an accepted arm can be lost for seconds: the
     latest state is still the disarmed one from before the arm. The climb goes on; it is
@@ -206,38 +201,37 @@ async def test_takeoff_climbs_while_no_heartbeat_since_the_arm() -> None:
         assert t.pos.z == pytest.approx(1.0, abs=0.2)
 
 
-@pytest.mark.flight
 async def test_takeoff_gives_up() -> None:
     async with flying(fail_liftoffs=5) as (drone, _t):
         with pytest.raises(TakeoffError, match="2 attempt"):
             await drone.takeoff(1.0, timeout=1.5, max_retries=1)
 
 
-@pytest.mark.flight
 async def test_cancel_move_holds_and_later_call_works() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
-        with anyio.move_on_after(0.5):
+        with t.clock.move_on_after(0.5) as scope:
             await drone.move_to(x=10.0)
-        last = t.sent[-1]
-        assert last.kind == "vel" and last.value[0] == Vec3()  # type: ignore[index]
+        assert scope.cancelled_caught
+        kind, value = t.sent[-1]
+        assert kind == "vel" and value[0] == Vec3()
         assert 0.1 < t.pos.x < 5.0
         assert await drone.move_to(x=-1.0)
 
 
-@pytest.mark.flight
 async def test_move_velocity_duration_then_hold() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
+        started = t.clock.monotonic()
         await drone.move_velocity(vx=1.0, reference=MoveReference.WORLD, duration=1.0)
-        assert t.sent[-1].value[0] == Vec3()  # type: ignore[index]
+        assert t.clock.monotonic() - started == pytest.approx(1.0, abs=0.1)
+        assert t.sent[-1][1][0] == Vec3()
         assert t.pos.x > 0.5
         await drone.move_velocity(vy=0.5)
-        assert t.sent[-1].value[1] is TargetFrame.BODY  # type: ignore[index]
+        assert t.sent[-1][1][1] is TargetFrame.BODY
         await drone.hold()
 
 
-@pytest.mark.flight
 async def test_position_methods_and_global() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(2.0, adjust_altitude=False)
@@ -251,13 +245,10 @@ async def test_position_methods_and_global() -> None:
         lat, lon = GPSUtils.destination(g.latitude, g.longitude, 3.0, 0.0)
         assert await drone.move_to_gps(lat, lon, 3.0, method=NavigationMethod.POSITION_GLOBAL)
         assert t.pos.z == pytest.approx(3.0, abs=0.5)
-        from .fake_transport import HOME
-
         assert await drone.move_to_gps(HOME[0], HOME[1], 2.0, precision=0.3)
         assert t.pos.x == pytest.approx(0.0, abs=0.35)
 
 
-@pytest.mark.flight
 async def test_unsupported_rows_raise_before_sending() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -272,7 +263,7 @@ async def test_unsupported_rows_raise_before_sending() -> None:
         with pytest.raises(ValueError, match="x"):
             await drone.move_to(x=math.nan)
         # the pump may have re-sent a setpoint meanwhile, but nothing new was commanded
-        assert all(s.kind in ("vel", "pos") for s in t.sent[n:])
+        assert all(kind in ("vel", "pos") for kind in t.kinds()[n:])
 
 
 async def test_not_armed_raises() -> None:
@@ -281,7 +272,6 @@ async def test_not_armed_raises() -> None:
             await drone.move_to(x=1.0)
 
 
-@pytest.mark.flight
 async def test_rtl_navigate_and_native() -> None:
     async with flying() as (drone, t):
         await drone.takeoff(1.5, adjust_altitude=False)
@@ -292,53 +282,51 @@ async def test_rtl_navigate_and_native() -> None:
         await drone.takeoff(1.5, adjust_altitude=False)
         t.sent.clear()
         await drone._rtl_native(5.0, True)
-        assert ("RTL_ALT", 500) in [s.value for s in t.sent if s.kind == "param"]
-        assert ("mode", "RTL") in [(s.kind, s.value) for s in t.sent]
+        assert ("RTL_ALT", 500) in t.values("param")
+        assert ("mode", "RTL") in t.sent
 
 
-@pytest.mark.flight
 async def test_px4_pump_streams_and_stops_with_context() -> None:
-    t = FakeTransport(Firmware.PX4)
-    async with t:
-        drone = Px4Drone(t, simulator=True, sequencer_constants=FAST)
-        async with drone:
+    t = KinematicFake(Firmware.PX4)
+    async with driven(t.clock), t:
+        async with drone_on(t) as drone:
             assert await drone.takeoff(1.5, adjust_altitude=False)
             assert drone.mode == "OFFBOARD"
-            await anyio.sleep(0.5)
+            await t.clock.sleep(0.5)
             n = len(t.sent)
-            await anyio.sleep(0.5)
-            assert len(t.sent) - n >= 8  # >= 10 Hz while idle (hold)
-            assert t.sent[-1].kind == "pos"
+            await t.clock.sleep(0.5)
+            assert 8 <= len(t.sent) - n <= 12  # 20 Hz while idle (hold), within 0.5 s
+            assert t.sent[-1][0] == "pos"
             assert await drone.move_to(x=1.0)
-            assert t.sent[-1].kind == "pos"  # hold after the PID move
+            assert t.sent[-1][0] == "pos"  # hold after the PID move
         n = len(t.sent)
-        await anyio.sleep(0.3)
+        await t.clock.sleep(0.3)
         assert len(t.sent) == n  # the pump died with the drone's context
 
 
 async def test_set_speed_actuator_gripper_config() -> None:
     async with flying() as (drone, t):
         await drone.set_speed(2.0)
-        assert [s.value for s in t.sent if s.kind == "change_speed"][-1] == (2.0, "horizontal")
+        assert t.values("horizontal")[-1] == 2.0
         await drone.set_actuator(2, 0.5)
-        assert [s.value for s in t.sent if s.kind == "actuator"][-1] == (2, 0.5)
+        assert t.values("actuator")[-1] == (2, 0.5)
         await drone.set_gripper(True)
-        assert [s.value for s in t.sent if s.kind == "gripper"][-1] == (1, True)
-        assert not [s for s in t.sent if s.kind == "command"]  # no raw MAV_CMD from the core
+        assert t.values("gripper")[-1] == (1, True)
+        assert "command" not in t.kinds()  # no raw MAV_CMD from the core
         with pytest.raises(ValueError):
             await drone.set_actuator(7, 0.0)
         with pytest.raises(ValueError):
             await drone.set_actuator(1, 2.0)
         cfg = await drone.set_setpoint_config({"horizontal_speed": 3.0})
-        assert cfg.horizontal_speed == 3.0 and t.params["WP_SPD"] == 3.0
+        assert cfg.horizontal_speed == 3.0 and t.param_values["WP_SPD"] == 3.0
         new = drone.set_pid_config({"x": {"kp": 0.5}})
         assert new.x.kp == 0.5 and drone.pid_config.x.kp == 0.5
     async with flying(Firmware.PX4) as (drone, t):
         await drone.set_speed(1.5, "up")
-        assert t.params["MPC_Z_VEL_MAX_UP"] == 1.5
+        assert t.param_values["MPC_Z_VEL_MAX_UP"] == 1.5
 
 
-class _NoGlobalSetpoints(FakeTransport):
+class _NoGlobalSetpoints(KinematicFake):
     """A transport that declares it cannot carry global setpoints nor parameters (as
     uXRCE-DDS)."""
 
@@ -352,30 +340,25 @@ class _NoGlobalSetpoints(FakeTransport):
         )
 
 
-@pytest.mark.flight
 @pytest.mark.parametrize("fw", [Firmware.ARDUPILOT, Firmware.PX4])
 async def test_the_capability_matrix_reads_the_transport_declaration(fw: Firmware) -> None:
     t = _NoGlobalSetpoints(fw)
-    cls = ArduPilotDrone if fw is Firmware.ARDUPILOT else Px4Drone
-    async with t:
-        drone = cls(t, simulator=True, sequencer_constants=FAST)
-        async with drone:
-            assert await drone.takeoff(1.0)
-            n = len(t.sent)
-            with pytest.raises(CapabilityNotSupportedError, match="POSITION_GLOBAL"):
-                await drone.move_to(x=1.0, method=NavigationMethod.POSITION_GLOBAL)
-            assert not [s for s in t.sent[n:] if s.kind in ("global", "command")]
-            assert await drone.move_to(x=0.5, method=NavigationMethod.POSITION)
+    async with driven(t.clock), t, drone_on(t) as drone:
+        assert await drone.takeoff(1.0)
+        n = len(t.sent)
+        with pytest.raises(CapabilityNotSupportedError, match="POSITION_GLOBAL"):
+            await drone.move_to(x=1.0, method=NavigationMethod.POSITION_GLOBAL)
+        assert not {"global", "command"} & set(t.kinds()[n:])
+        assert await drone.move_to(x=0.5, method=NavigationMethod.POSITION)
 
-            with pytest.raises(CapabilityNotSupportedError, match="no parameter service"):
-                await drone.params.get("WP_SPD")
-            n = len(t.sent)
-            with pytest.raises(CapabilityNotSupportedError):
-                await drone.params.set("WP_SPD", 3.0)
-            assert not [s for s in t.sent[n:] if s.kind == "param"]
+        with pytest.raises(CapabilityNotSupportedError, match="no parameter service"):
+            await drone.params.get("WP_SPD")
+        n = len(t.sent)
+        with pytest.raises(CapabilityNotSupportedError):
+            await drone.params.set("WP_SPD", 3.0)
+        assert "param" not in t.kinds()[n:]
 
 
-@pytest.mark.flight
 async def test_motion_calls_return_true_or_raise_never_false() -> None:
     async with flying() as (drone, _t):
         assert await drone.takeoff(1.5) is True

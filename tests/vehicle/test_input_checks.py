@@ -22,7 +22,7 @@ from nectar_async.types import Firmware, MoveReference
 from nectar_async.vehicle import ArduPilotDrone, Px4Drone, VehicleDrone
 from nectar_async.vehicle.limits import DEFAULT_MAX_ALTITUDE
 
-from .fake_transport import FakeTransport
+from .kinematic import KinematicFake as FakeTransport
 
 SETTINGS = settings(
     max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]

@@ -17,8 +17,8 @@ from nectar_async.telemetry import Topic
 from nectar_async.types import Firmware, GeoPoint
 from nectar_async.vehicle import ArduPilotDrone
 
-from .fake_transport import FakeTransport
 from .flight_helpers import FIRMWARES, SEQ_FAST, enu, simulator
+from .kinematic import KinematicFake, driven
 
 
 @pytest.mark.flight
@@ -54,17 +54,18 @@ class _Silent(Topic[GeoPoint]):
         return None
 
 
-@pytest.mark.flight
 async def test_a_stream_that_never_arrives_is_named_and_is_not_a_link_error() -> None:
-    t = FakeTransport(Firmware.ARDUPILOT)
-    t.telemetry.gps = _Silent("gps")  # no GPS fix ever arrives; everything else does
-    async with t:
-        drone = ArduPilotDrone(t, simulator=True, sequencer_constants={"_SPIN_UP_DELAY": 0.1})
+    t = KinematicFake(Firmware.ARDUPILOT)  # on a manual clock
+    t.telemetry.gps = _Silent("gps", clock=t.clock)  # no GPS fix ever arrives; all else does
+    async with driven(t.clock), t:
+        drone = ArduPilotDrone(
+            t, simulator=True, sequencer_constants={"_SPIN_UP_DELAY": 0.1}, clock=t.clock
+        )
         async with drone:
             assert await drone.takeoff(1.0, adjust_altitude=False)  # (a PID move: GPS)
-            started = anyio.current_time()
+            started = t.clock.monotonic()
             with pytest.raises(TelemetryNotReadyError, match="gps") as info:
                 await drone.move_to(x=0.3, timeout=1.5)
-            assert anyio.current_time() - started < 5.0  # waited within the move's timeout
+            assert t.clock.monotonic() - started < 5.0  # waited within the move's timeout
             assert not isinstance(info.value, NotConnectedError)
             assert "gps" in info.value.streams

@@ -8,7 +8,7 @@ from nectar_async.clock import ManualClock
 from nectar_async.types import Firmware, LocalTarget
 from nectar_async.vehicle.setpoints import OffboardChannel
 
-from .fake_transport import FakeTransport
+from .kinematic import KinematicFake as FakeTransport
 
 
 class CountingClock(ManualClock):
@@ -43,7 +43,7 @@ async def test_pump_sleeps_without_a_setpoint_and_streams_one_in_force() -> None
         for _ in range(20):  # 1 s in force: re-sent at 20 Hz
             clock.advance(0.05)
             await _settle()
-        sends = [s for s in t.sent if s.kind == "pos"]
+        sends = [s for s in t.sent if s[0] == "pos"]
         assert 19 <= len(sends) <= 22
         channel.last = None  # nothing in force again: the pump stops ticking
         await _settle()
