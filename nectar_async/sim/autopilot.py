@@ -33,7 +33,7 @@ from .estimator import IDEAL, EstimatorError, EstimatorModel
 from .faults import CommandFaults, SensorFaults
 from .geodesy import FastGeodetic, LocalTangentPlane, geoid_height
 from .params import ParamStore, decode_value
-from .physics import Body, Guidance, Limits, wrap_pi
+from .physics import Body, Guidance, Limits, euler_quaternion, wrap_pi
 
 log = logging.getLogger(__name__)
 
@@ -882,15 +882,7 @@ class Autopilot:
 
     def quaternion(self) -> tuple[float, float, float, float]:
         b = self.body
-        cr, sr = math.cos(b.roll / 2), math.sin(b.roll / 2)
-        cp, sp = math.cos(b.pitch / 2), math.sin(b.pitch / 2)
-        cy, sy = math.cos(b.psi / 2), math.sin(b.psi / 2)
-        return (
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        )
+        return euler_quaternion(b.roll, b.pitch, b.psi)
 
     def local_position_valid(self) -> bool:
         return self.ekf_ready()

@@ -154,8 +154,8 @@ class MavlinkOut:
         ap = self.ap
         volts = [ap.battery_mv()] + [65535] * 9
         used = int((100.0 - ap.battery) * 50)
-        pct = int(ap.battery)
-        return 0, 0, 0, 32767, volts, ap.current_ca(), used, used // 2, pct, 0, 1, (0, 0, 0, 0), 0, 0
+        pct, ext = int(ap.battery), (0, 0, 0, 0)
+        return 0, 0, 0, 32767, volts, ap.current_ca(), used, used // 2, pct, 0, 1, ext, 0, 0
 
     def fields_attitude(self) -> Fields:
         b = self.ap.body

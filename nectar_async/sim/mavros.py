@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import importlib
 import logging
 import math
 import time
@@ -78,6 +79,7 @@ from nectar_async.interfaces.threads import run_on_loop
 
 from . import ardupilot, px4
 from .geodesy import geoid_height
+from .physics import euler_quaternion
 from .vehicle import SimVehicle
 
 if TYPE_CHECKING:
@@ -165,49 +167,24 @@ def _ros_time(stamp_s: float) -> tuple[int, int]:
     return sec, int((stamp_s - sec) * 1e9)
 
 
+_ROS_TYPE_MODULES = (
+    "geographic_msgs.msg", "geometry_msgs.msg", "mavros_msgs.msg", "mavros_msgs.srv",
+    "rcl_interfaces.msg", "rcl_interfaces.srv", "sensor_msgs.msg", "std_msgs.msg",
+)  # fmt: skip
+
+
 class _Ros:
-    """rclpy pieces, imported when the personality starts (never by the simulator)."""
+    """The ROS message and service types by name (``r.State``, ``r.CommandBool``...),
+    imported when the personality starts (never by the simulator)."""
 
     def __init__(self) -> None:
-        from geographic_msgs.msg import GeoPoint, GeoPointStamped
-        from geometry_msgs.msg import PoseStamped, TwistStamped
-        from mavros_msgs.msg import (
-            ExtendedState,
-            GlobalPositionTarget,
-            HomePosition,
-            PositionTarget,
-            State,
-            VehicleInfo,
-        )
-        from mavros_msgs.srv import (
-            CommandBool,
-            CommandInt,
-            CommandLong,
-            CommandTOL,
-            ParamPull,
-            ParamSetV2,
-            SetMode,
-            VehicleInfoGet,
-        )
-        from rcl_interfaces.msg import ListParametersResult, ParameterType, ParameterValue
-        from rcl_interfaces.srv import GetParameters, ListParameters
-        from sensor_msgs.msg import BatteryState, Imu, NavSatFix, NavSatStatus, Range
-        from std_msgs.msg import Float64, UInt32
+        self._modules = [importlib.import_module(name) for name in _ROS_TYPE_MODULES]
 
-        self.GeoPoint, self.GeoPointStamped = GeoPoint, GeoPointStamped
-        self.PoseStamped, self.TwistStamped = PoseStamped, TwistStamped
-        self.ExtendedState, self.GlobalPositionTarget = ExtendedState, GlobalPositionTarget
-        self.HomePosition, self.PositionTarget, self.State = HomePosition, PositionTarget, State
-        self.VehicleInfo = VehicleInfo
-        self.CommandBool, self.CommandInt, self.CommandLong = CommandBool, CommandInt, CommandLong
-        self.CommandTOL, self.ParamPull, self.ParamSetV2 = CommandTOL, ParamPull, ParamSetV2
-        self.SetMode, self.VehicleInfoGet = SetMode, VehicleInfoGet
-        self.ListParametersResult, self.ParameterType = ListParametersResult, ParameterType
-        self.ParameterValue = ParameterValue
-        self.GetParameters, self.ListParameters = GetParameters, ListParameters
-        self.BatteryState, self.Imu, self.NavSatFix = BatteryState, Imu, NavSatFix
-        self.NavSatStatus, self.Range = NavSatStatus, Range
-        self.Float64, self.UInt32 = Float64, UInt32
+    def __getattr__(self, name: str) -> Any:
+        for module in self._modules:
+            if hasattr(module, name):
+                return getattr(module, name)
+        raise AttributeError(name)
 
 
 class MavrosPersonality:
@@ -284,6 +261,12 @@ class MavrosPersonality:
         tb: TracebackType | None,
     ) -> None:
         await self.stop()
+
+    @property
+    def r(self) -> _Ros:
+        """The ROS types (set while the node runs)."""
+        assert self._r is not None
+        return self._r
 
     def _name(self, rel: str) -> str:
         return f"{self.namespace}/{rel}"
@@ -421,8 +404,7 @@ class MavrosPersonality:
         return ardupilot.MODE_NUMBERS.get(name)
 
     def _h_heartbeat(self, m: Any) -> None:
-        r = self._r
-        assert r is not None
+        r = self.r
         self._heartbeat = m
         self._armed = bool(m.base_mode & _ARMED)
         st = r.State()
@@ -436,8 +418,7 @@ class MavrosPersonality:
         self._pub("state", st)
 
     def _h_extended_sys_state(self, m: Any) -> None:
-        r = self._r
-        assert r is not None
+        r = self.r
         es = r.ExtendedState()
         self._header(es, "")
         es.vtol_state = m.vtol_state
@@ -445,8 +426,6 @@ class MavrosPersonality:
         self._pub("extended_state", es)
 
     def _h_sys_status(self, m: Any) -> None:
-        r = self._r
-        assert r is not None
         if self.vehicle.firmware == "px4":
             return  # PX4 sends BATTERY_STATUS; MAVROS then uses it
         self._publish_battery(m.voltage_battery / 1000.0, m.current_battery, m.battery_remaining)
@@ -457,8 +436,7 @@ class MavrosPersonality:
         self._publish_battery(volts, m.current_battery, m.battery_remaining)
 
     def _publish_battery(self, volts: float, current_ca: int, remaining: int) -> None:
-        r = self._r
-        assert r is not None
+        r = self.r
         b = r.BatteryState()
         self._header(b, "")
         b.voltage = float(volts)
@@ -475,20 +453,11 @@ class MavrosPersonality:
     def _h_attitude(self, m: Any) -> None:
         if self._have_quaternion:
             return
-        cr, sr = math.cos(m.roll / 2), math.sin(m.roll / 2)
-        cp, sp = math.cos(m.pitch / 2), math.sin(m.pitch / 2)
-        cy, sy = math.cos(m.yaw / 2), math.sin(m.yaw / 2)
-        q_ned = (
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        )
+        q_ned = euler_quaternion(m.roll, m.pitch, m.yaw)
         self._attitude(ned_frd_to_enu_flu(q_ned), m.rollspeed, m.pitchspeed, m.yawspeed)
 
     def _attitude(self, q: tuple[float, ...], p: float, qr: float, rr: float) -> None:
-        r = self._r
-        assert r is not None
+        r = self.r
         self._att_q = q
         self._rates_flu = (p, -qr, -rr)
         imu = r.Imu()
@@ -499,8 +468,7 @@ class MavrosPersonality:
         self._pub("imu/data", imu)
 
     def _h_local_position_ned(self, m: Any) -> None:
-        r = self._r
-        assert r is not None
+        r = self.r
         pose = r.PoseStamped()
         self._header(pose, "map")
         pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = m.y, m.x, -m.z
@@ -513,8 +481,7 @@ class MavrosPersonality:
         self._pub("local_position/velocity_local", tw)
 
     def _navsat(self, lat_e7: int, lon_e7: int, alt_mm: int) -> Any:
-        r = self._r
-        assert r is not None
+        r = self.r
         fix = r.NavSatFix()
         self._header(fix, "base_link")
         fix.latitude = lat_e7 / 1e7
@@ -527,8 +494,7 @@ class MavrosPersonality:
         return fix
 
     def _h_gps_raw_int(self, m: Any) -> None:
-        r = self._r
-        assert r is not None
+        r = self.r
         ok = m.fix_type > 2
         self._gps_fix = r.NavSatStatus.STATUS_FIX if ok else r.NavSatStatus.STATUS_NO_FIX
         eph = m.eph / 100.0 if m.eph != 0xFFFF else 1.0
@@ -540,8 +506,7 @@ class MavrosPersonality:
         self._pub("global_position/raw/satellites", sats)
 
     def _h_global_position_int(self, m: Any) -> None:
-        r = self._r
-        assert r is not None
+        r = self.r
         self._pub("global_position/global", self._navsat(m.lat, m.lon, m.alt))
         rel = r.Float64()
         rel.data = m.relative_alt / 1e3
@@ -551,8 +516,7 @@ class MavrosPersonality:
         self._pub("global_position/compass_hdg", hdg)
 
     def _h_gps_global_origin(self, m: Any) -> None:
-        r = self._r
-        assert r is not None
+        r = self.r
         g = r.GeoPointStamped()
         self._header(g, "earth")
         g.position.latitude = m.latitude / 1e7
@@ -563,8 +527,7 @@ class MavrosPersonality:
         self._pub("global_position/gp_origin", g)
 
     def _h_home_position(self, m: Any) -> None:
-        r = self._r
-        assert r is not None
+        r = self.r
         h = r.HomePosition()
         self._header(h, "map")
         h.geo.latitude = m.latitude / 1e7
@@ -577,8 +540,7 @@ class MavrosPersonality:
         self._pub("home_position/home", h)
 
     def _h_distance_sensor(self, m: Any) -> None:
-        r = self._r
-        assert r is not None
+        r = self.r
         for name, cfg in self.distance_sensors.items():
             if cfg.sensor_id != m.id:
                 continue
@@ -780,8 +742,7 @@ class MavrosPersonality:
         return response
 
     def _to_value(self, value: float, mav_type: int) -> Any:
-        r = self._r
-        assert r is not None
+        r = self.r
         pv = r.ParameterValue()
         if mav_type in (9, 10):  # REAL32 / REAL64
             pv.type = r.ParameterType.PARAMETER_DOUBLE
@@ -792,8 +753,7 @@ class MavrosPersonality:
         return pv
 
     def _srv_param_set(self, request: Any, response: Any) -> Any:
-        r = self._r
-        assert r is not None
+        r = self.r
         name = request.param_id
         pv = request.value
 
@@ -833,8 +793,7 @@ class MavrosPersonality:
 
     def _srv_get_parameters(self, request: Any, response: Any) -> Any:
         async def values() -> list[Any]:
-            r = self._r
-            assert r is not None
+            r = self.r
             out = []
             for name in request.names:
                 known = self._params.get(name)
@@ -850,8 +809,7 @@ class MavrosPersonality:
             return [n for n in sorted(self._params)
                     if not prefixes or any(n.startswith(p) for p in prefixes)]  # fmt: skip
 
-        r = self._r
-        assert r is not None
+        r = self.r
         result = r.ListParametersResult()
         no_names: list[str] = []
         result.names = self._on_loop(names, no_names)

@@ -27,6 +27,19 @@ def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def euler_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """The (w, x, y, z) quaternion of Z-Y-X Euler angles (aircraft FRD -> NED)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
 def _flat(_x: float, _y: float) -> float:
     return 0.0
 
