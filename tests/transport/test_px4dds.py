@@ -23,7 +23,7 @@ from nectar_async.errors import CapabilityNotSupportedError, MessageSetError
 from nectar_async.interfaces import px4_dds
 from nectar_async.sim import Simulator
 from nectar_async.tools import gen_px4_dds_types as gen
-from nectar_async.transport.base import Feature
+from nectar_async.transport.base import Feature, Params, StreamRates
 from nectar_async.transport.px4dds import (
     DdsAddress,
     Px4DdsTransport,
@@ -326,14 +326,13 @@ async def test_declared_gaps_raise_before_anything_is_sent() -> None:
         assert caps.features == frozenset(Feature) - missing
         bridge = sim.dds_bridges[0]
         sent, commands, setpoints = t.link_stats().sent, bridge.commands, bridge.setpoints
+        assert not isinstance(t, Params | StreamRates)  # the parts are not there at all
         with pytest.raises(CapabilityNotSupportedError, match="MAVLink link alongside"):
-            await t.set_param("MPC_XY_VEL_MAX", 5.0)
+            await Params.of(t, Feature.PARAMETERS).set_param("MPC_XY_VEL_MAX", 5.0)
         with pytest.raises(CapabilityNotSupportedError, match="parameter"):
-            await t.get_param("MPC_XY_VEL_MAX")
-        with pytest.raises(CapabilityNotSupportedError, match="parameter"):
-            await t.get_all_params()
+            await Params.of(t).get_param("MPC_XY_VEL_MAX")
         with pytest.raises(CapabilityNotSupportedError, match=r"dds_topics\.yaml"):
-            await t.set_stream_rate("attitude", 10.0)
+            await StreamRates.of(t).set_stream_rate("attitude", 10.0)
         with pytest.raises(CapabilityNotSupportedError, match="local NED"):
             await t.send_global_target(GlobalTarget(47.0, 8.0, 500.0))
         with pytest.raises(ValueError):
