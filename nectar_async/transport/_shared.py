@@ -18,6 +18,8 @@ from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
+import anyio
+
 from nectar_async._tasks import BackgroundTaskGroup
 from nectar_async.clock import Clock
 from nectar_async.errors import (
@@ -49,6 +51,7 @@ if TYPE_CHECKING:  # the mavlink package imports this module
     from nectar_async.transport.mavlink.modes import ModeCodec
 
 __all__ = [
+    "TOPIC_RATES",
     "TransportBase",
     "check_global_target",
     "check_ids",
@@ -65,6 +68,21 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
+
+TOPIC_RATES: Mapping[str, float] = MappingProxyType(
+    {
+        "attitude": 30.0,
+        "local_pose": 30.0,
+        "gps": 10.0,
+        "gps_info": 5.0,
+        "battery": 2.0,
+        "landed_state": 5.0,
+        "home": 1.0,
+        "distance_sensors": 10.0,
+    }
+)
+"""Telemetry rates (Hz) a transport that sets rates by topic asks for on binding (ArduPilot
+sends nothing until asked; neither MAVSDK nor MAVROS asks on its own)."""
 
 # ---------------------------------------------------------------------------- validators
 
@@ -234,6 +252,9 @@ class TransportBase:
         self._rejected = 0
         self._last_state: VehicleState | None = None
         self._sensors: dict[int, DistanceReading] = {}
+        self._streams_pending = False
+        self._streams_task_running = False
+        self._streams_requested = anyio.Event()
 
     # ------------------------------------------------------------- identity
 
@@ -360,6 +381,34 @@ class TransportBase:
         if self._sysid is None:
             raise NotConnectedError(f"no vehicle on {self._url} yet; await wait_connected() first")
         return self._sysid
+
+    # ------------------------------------------------------------- stream requests
+
+    def _schedule_stream_requests(self) -> None:
+        """Ask for the telemetry streams (:meth:`_request_streams`) in the background: on
+        binding, after a reboot or a link outage (an autopilot that rebooted forgets them);
+        one round at a time, another after it when asked again meanwhile."""
+        self._streams_pending = True
+        if self._tg is not None and not self._streams_task_running:
+            self._streams_task_running = True
+            self._spawn(self._stream_request_task, "stream requests")
+
+    async def _stream_request_task(self) -> None:
+        try:
+            while self._streams_pending:
+                self._streams_pending = False
+                await self._request_streams()
+        finally:
+            self._streams_task_running = False
+
+    async def _request_streams(self) -> None:
+        """One round of stream requests; sets ``_streams_requested`` when answered."""
+        self._streams_requested.set()
+
+    async def wait_streams_requested(self, timeout: float) -> None:
+        """Wait until the on-connect stream requests were answered (or failed)."""
+        with self._clock.fail_after(timeout):
+            await self._streams_requested.wait()
 
     # ------------------------------------------------------------- liveness
 

@@ -264,9 +264,6 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         self._cmd_locks: dict[int, anyio.Lock] = {}
         self._param_locks: dict[str, anyio.Lock] = {}
         self._list_lock = anyio.Lock()
-        self._streams_requested = anyio.Event()
-        self._stream_request_pending = False
-        self._stream_task_running = False
         self.reboot_count = 0
         self.rejected_messages = 0
         """Messages dropped because a field held an impossible value (logged once, then
@@ -370,20 +367,6 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
                 ev.capabilities,
                 self._proto.param_encoding.value,
             )
-
-    def _schedule_stream_requests(self) -> None:
-        self._stream_request_pending = True
-        if self._tg is not None and not self._stream_task_running:
-            self._stream_task_running = True
-            self._spawn(self._stream_request_task, "stream requests")
-
-    async def _stream_request_task(self) -> None:
-        try:
-            while self._stream_request_pending:
-                self._stream_request_pending = False
-                await self._request_streams()
-        finally:
-            self._stream_task_running = False
 
     async def _request_streams(self) -> None:
         # A lost or closed link ends this round quietly: LinkRestored schedules a new one.
@@ -564,11 +547,6 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
     def autopilot_capabilities(self) -> int | None:
         """AUTOPILOT_VERSION.capabilities (MAV_PROTOCOL_CAPABILITY bits) once received."""
         return self._proto.capabilities
-
-    async def wait_streams_requested(self, timeout: float) -> None:
-        """Wait until the on-connect stream requests were sent and answered."""
-        with self._clock.fail_after(timeout):
-            await self._streams_requested.wait()
 
     def link_stats(self) -> MavlinkLinkStats:
         return self._conn.stats()
@@ -910,29 +888,25 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
             mask |= IGNORE_YAW
         if yaw_rate is None:
             mask |= IGNORE_YAW_RATE
+        yaw_rate_ned = -yaw_rate if yaw_rate is not None else 0.0
+        self._send_target(_SET_POSITION_TARGET_LOCAL_NED, mav_frame, mask, (0.0, 0.0, 0.0),
+                          (vx, vy, vz), yaw_ned, yaw_rate_ned)  # fmt: skip
+
+    def _send_target(
+        self,
+        cls: Any,
+        frame: int,
+        mask: int,
+        position: tuple[float, float, float],
+        velocity: tuple[float, float, float],
+        yaw: float,
+        yaw_rate: float,
+    ) -> None:
+        """One SET_POSITION_TARGET_LOCAL_NED or _GLOBAL_INT (the same field layout)."""
         sysid, comp = self._target_ids()
-        self._conn.send_fields(
-            _SET_POSITION_TARGET_LOCAL_NED,
-            (
-                int((self._clock.monotonic() - self._t0) * 1000) & 0xFFFFFFFF,  # time_boot_ms
-                sysid,
-                comp,
-                mav_frame,
-                mask,
-                0.0,
-                0.0,
-                0.0,
-                vx,
-                vy,
-                vz,
-                0.0,
-                0.0,
-                0.0,
-                yaw_ned,
-                -yaw_rate if yaw_rate is not None else 0.0,
-            ),
-            sysid,
-        )
+        fields = (self._time_boot_ms(), sysid, comp, frame, mask, *position, *velocity,
+                  0.0, 0.0, 0.0, yaw, yaw_rate)  # fmt: skip
+        self._conn.send_fields(cls, fields, sysid)
 
     async def send_local_target(self, target: LocalTarget) -> None:
         check_local_target(target)
@@ -952,57 +926,17 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         if ff is not None:  # a moving target: position and its velocity (feed-forward)
             mask &= ~IGNORE_VEL
             vn, ve, vd = ff.y, ff.x, -ff.z
-        sysid, comp = self._target_ids()
-        self._conn.send_fields(
-            mavlink.MAVLink_set_position_target_local_ned_message,
-            (
-                self._time_boot_ms(),
-                sysid,
-                comp,
-                mav_frame,
-                mask,
-                x,
-                y,
-                z,
-                vn,
-                ve,
-                vd,
-                0.0,
-                0.0,
-                0.0,
-                yaw_ned,
-                0.0,
-            ),
-            sysid,
-        )
+        self._send_target(_SET_POSITION_TARGET_LOCAL_NED, mav_frame, mask, (x, y, z),
+                          (vn, ve, vd), yaw_ned, 0.0)  # fmt: skip
 
     async def send_global_target(self, target: GlobalTarget) -> None:
         check_global_target(target)
         mask = TYPE_MASK_POSITION | (IGNORE_YAW if target.yaw is None else 0)
         yaw_ned = enu_yaw_to_ned(target.yaw) if target.yaw is not None else 0.0
-        sysid, comp = self._target_ids()
-        self._conn.send_fields(
-            mavlink.MAVLink_set_position_target_global_int_message,
-            (
-                self._time_boot_ms(),
-                sysid,
-                comp,
-                MAV_FRAME_GLOBAL_INT,
-                mask,
-                round(target.latitude * 1e7),
-                round(target.longitude * 1e7),
-                target.altitude_amsl,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                yaw_ned,
-                0.0,
-            ),
-            sysid,
-        )
+        position = (round(target.latitude * 1e7), round(target.longitude * 1e7),
+                    target.altitude_amsl)  # fmt: skip
+        cls = mavlink.MAVLink_set_position_target_global_int_message
+        self._send_target(cls, MAV_FRAME_GLOBAL_INT, mask, position, (0.0, 0.0, 0.0), yaw_ned, 0.0)
 
     async def send_vision_pose(self, pose: LocalPose) -> None:
         check_vision_pose(pose)

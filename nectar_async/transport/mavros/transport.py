@@ -45,6 +45,7 @@ from nectar_async.errors import (
 )
 from nectar_async.frames import yaw_to_heading
 from nectar_async.transport._shared import (
+    TOPIC_RATES,
     TransportBase,
     check_global_target,
     check_ids,
@@ -135,18 +136,7 @@ _TOPIC_MESSAGES: Mapping[str, tuple[int, ...]] = MappingProxyType(
 )
 """The MAVLink messages behind each rate-settable topic (what MAVROS republishes them from)."""
 
-DEFAULT_STREAM_RATES: Mapping[str, float] = MappingProxyType(
-    {
-        "attitude": 30.0,
-        "local_pose": 30.0,
-        "gps": 10.0,
-        "gps_info": 5.0,
-        "battery": 2.0,
-        "landed_state": 5.0,
-        "home": 1.0,
-        "distance_sensors": 10.0,
-    }
-)
+DEFAULT_STREAM_RATES = TOPIC_RATES
 """Asked for on binding (MAVROS does not ask an ArduPilot for streams on its own)."""
 
 _SEGMENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")

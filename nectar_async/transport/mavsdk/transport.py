@@ -46,6 +46,7 @@ from nectar_async.errors import (
 )
 from nectar_async.interfaces.threads import BlockingCalls, LoopInbox
 from nectar_async.transport._shared import (
+    TOPIC_RATES,
     TransportBase,
     check_global_target,
     check_ids,
@@ -129,20 +130,8 @@ native_logger = logging.getLogger("nectar_async.transport.mavsdk.native")
 
 T = TypeVar("T")
 
-DEFAULT_STREAM_RATES: Mapping[str, float] = MappingProxyType(
-    {
-        "attitude": 30.0,
-        "local_pose": 30.0,
-        "gps": 10.0,
-        "gps_info": 5.0,
-        "battery": 2.0,
-        "landed_state": 5.0,
-        "home": 1.0,
-        "distance_sensors": 10.0,
-    }
-)
-"""Topic rates (Hz) asked for on connect, as the MAVLink transport does (ArduPilot sends
-nothing until asked; MAVSDK does not ask on its own)."""
+DEFAULT_STREAM_RATES = TOPIC_RATES
+"""Topic rates (Hz) asked for on connect, as the MAVLink transport does."""
 
 # ---------------------------------------------------------------------------- URLs
 
@@ -338,9 +327,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         self._reboots = 0
         self._boot_us: int | None = None
         self._left_boot = False
-        self._streams_pending = False
-        self._streams_task_running = False
-        self._streams_requested = anyio.Event()
         self._last_stream_request = -math.inf
         self._streaming = False
         """True while MAVSDK re-sends an Offboard setpoint (from the first set_* until
@@ -528,22 +514,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         logger.info("MAVSDK bound to system %d on %s", self._sysid, self._mavsdk_url)
         self._schedule_stream_requests()
 
-    def _schedule_stream_requests(self) -> None:
-        """Ask for the telemetry streams (on binding, after a reboot or a link outage: an
-        autopilot that rebooted forgets them, and MAVSDK does not ask again on its own)."""
-        self._streams_pending = True
-        if self._tg is not None and not self._streams_task_running:
-            self._streams_task_running = True
-            self._spawn(self._stream_request_task, "stream requests")
-
-    async def _stream_request_task(self) -> None:
-        try:
-            while self._streams_pending:
-                self._streams_pending = False
-                await self._request_streams()
-        finally:
-            self._streams_task_running = False
-
     async def _request_streams(self) -> None:
         self._last_stream_request = self._clock.monotonic()
         for topic, rate in list(self._rates.items()):
@@ -568,11 +538,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
                     self._clock.monotonic(),
                 )
         self._streams_requested.set()
-
-    async def wait_streams_requested(self, timeout: float) -> None:
-        """Wait until the on-connect stream requests were answered (or failed)."""
-        with self._clock.fail_after(timeout):
-            await self._streams_requested.wait()
 
     def _rebooted(self, reason: str) -> None:
         self._reboots += 1
