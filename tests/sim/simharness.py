@@ -17,6 +17,33 @@ from nectar_async.sim import VehicleOptions, mavlink_in
 from nectar_async.sim.vehicle import SimVehicle
 
 
+def local_ned_args(
+    *,
+    x: float | None = None,
+    y: float | None = None,
+    z: float | None = None,
+    vx: float | None = None,
+    vy: float | None = None,
+    vz: float | None = None,
+    yaw: float | None = None,
+    yaw_rate: float | None = None,
+    frame: int = 1,
+) -> tuple[int, int, float, float, float, float, float, float, float, float]:
+    """(type_mask, frame, x, y, z, vx, vy, vz, yaw, yaw_rate) of a SET_POSITION_TARGET_LOCAL_NED
+    with the given parts: the others (and the acceleration) masked out."""
+    mask = 448
+    if x is None and y is None and z is None:
+        mask |= 7
+    if vx is None and vy is None and vz is None:
+        mask |= 56
+    if yaw is None:
+        mask |= 1024
+    if yaw_rate is None:
+        mask |= 2048
+    return (mask, frame, x or 0.0, y or 0.0, z or 0.0, vx or 0.0, vy or 0.0, vz or 0.0,
+            yaw or 0.0, yaw_rate or 0.0)  # fmt: skip
+
+
 class Harness:
     def __init__(self, firmware: str, seed: int = 0, **opts: Any) -> None:
         defaults: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
@@ -156,31 +183,9 @@ class Harness:
     def texts(self) -> list[str]:
         return [m.text for m in self.msgs("STATUSTEXT")]
 
-    def local_ned(
-        self,
-        *,
-        x: float | None = None,
-        y: float | None = None,
-        z: float | None = None,
-        vx: float | None = None,
-        vy: float | None = None,
-        vz: float | None = None,
-        yaw: float | None = None,
-        yaw_rate: float | None = None,
-        frame: int = 1,
-    ) -> None:
-        """A local target of the given parts (the others masked out, acceleration too)."""
-        mask = 448
-        if x is None and y is None and z is None:
-            mask |= 7
-        if vx is None and vy is None and vz is None:
-            mask |= 56
-        if yaw is None:
-            mask |= 1024
-        if yaw_rate is None:
-            mask |= 2048
-        self.local(mask, frame, x or 0.0, y or 0.0, z or 0.0, vx or 0.0, vy or 0.0, vz or 0.0,
-                   yaw or 0.0, yaw_rate or 0.0)  # fmt: skip
+    def local_ned(self, *, frame: int = 1, **parts: float | None) -> None:
+        """A local target of the given parts (:func:`local_ned_args`)."""
+        self.local(*local_ned_args(frame=frame, **parts))
 
     def local(
         self,

@@ -82,13 +82,6 @@ class Client:
             if pred is None or pred(msg):
                 return msg
 
-    def find_seen(self, mtype: str, pred: Callable[[Any], bool] | None = None) -> Any | None:
-        """A message already received (consumed by an earlier wait) matching ``pred``."""
-        for m in self.seen:
-            if m.get_type() == mtype and (pred is None or pred(m)):
-                return m
-        return None
-
     def collect(self, seconds: float, types: str | Iterable[str] | None = None) -> list[Any]:
         tset = None if types is None else ({types} if isinstance(types, str) else set(types))
         out = []
@@ -128,23 +121,8 @@ class Client:
             return int(ack.result)
         raise AssertionError("unreachable")
 
-    def command_int(self, cmd: int, *params: float, frame: int = 0, timeout: float = 3.0) -> int:
-        self.drain()
-        p = list(params) + [0.0] * (7 - len(params))
-        self.m.mav.command_int_send(
-            self.target, 1, frame, cmd, 0, 0, p[0], p[1], p[2], p[3], int(p[4]), int(p[5]), p[6]
-        )
-        ack = self.wait("COMMAND_ACK", lambda a: a.command == cmd, timeout=timeout)
-        return int(ack.result)
-
     def interval(self, msg_id: int, hz: float) -> None:
         assert self.command(511, msg_id, 1e6 / hz) == 0
-
-    def set_mode_ap(self, number: int) -> int:
-        return self.command(176, 1, number)
-
-    def set_mode_px4(self, main: int, sub: int = 0) -> int:
-        return self.command(176, 1, main, sub)
 
     def arm(self, timeout: float = 10.0) -> None:
         deadline = time.monotonic() + timeout
@@ -154,48 +132,3 @@ class Client:
             if time.monotonic() > deadline:
                 raise AssertionError("arming kept failing")
             time.sleep(0.3)
-
-    def local_ned(
-        self,
-        *,
-        x: float | None = None,
-        y: float | None = None,
-        z: float | None = None,
-        vx: float | None = None,
-        vy: float | None = None,
-        vz: float | None = None,
-        yaw: float | None = None,
-        yaw_rate: float | None = None,
-        frame: int = 1,
-    ) -> None:
-        mask = 0
-        if x is None and y is None and z is None:
-            mask |= 7
-        if vx is None and vy is None and vz is None:
-            mask |= 56
-        mask |= 448
-        if yaw is None:
-            mask |= 1024
-        if yaw_rate is None:
-            mask |= 2048
-        self.m.mav.set_position_target_local_ned_send(
-            0, self.target, 1, frame, mask, x or 0.0, y or 0.0, z or 0.0,
-            vx or 0.0, vy or 0.0, vz or 0.0, 0, 0, 0, yaw or 0.0, yaw_rate or 0.0,
-        )  # fmt: skip
-
-    def global_target(
-        self, lat: float, lon: float, alt: float, frame: int, yaw: float = 0.0
-    ) -> None:
-        self.m.mav.set_position_target_global_int_send(
-            0, self.target, 1, frame, 0xDF8 & ~0x400 | 0x800, int(lat * 1e7), int(lon * 1e7),
-            alt, 0, 0, 0, 0, 0, 0, yaw, 0,
-        )  # fmt: skip
-
-
-def ap_takeoff(c: Client, alt: float = 3.0) -> None:
-    """GUIDED, arm, NAV_TAKEOFF, wait until IN_AIR (EXTENDED_SYS_STATE requested)."""
-    c.interval(245, 5)
-    assert c.set_mode_ap(4) == 0
-    c.arm()
-    assert c.command(22, 0, 0, 0, 0, 0, 0, alt) == 0
-    c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == 2, timeout=20)
