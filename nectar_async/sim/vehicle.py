@@ -228,9 +228,6 @@ class SimVehicle:
     def _now(self) -> float:
         return self._loop.time() if self._loop is not None else 0.0
 
-    def _emit(self, msg: Any) -> None:
-        self._send(msg, self._mav)
-
     def _send(self, msg: Any, enc: Any) -> None:
         loop = self._loop
         now = loop.time() if loop is not None else 0.0
