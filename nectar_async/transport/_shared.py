@@ -4,9 +4,9 @@
 stopped transport cannot be restarted; one background task group; ``stop`` idempotent),
 link liveness (what was heard when, the watchdog, the disconnected state),
 ``wait_connected``, the confirmations of arm/disarm (a state *newer* than the command) and
-of a mode, and the EKF origin's set-and-confirm retries. The functions below validate the
-arguments every transport takes. A transport keeps only its wire: how a command, a mode
-or a setpoint goes out and how what comes in becomes telemetry.
+of a mode, the stream requests and the EKF origin's set-and-confirm retries (the argument
+checks every transport makes are in :mod:`.checks`). A transport keeps only its wire: how a
+command, a mode or a setpoint goes out and how what comes in becomes telemetry.
 """
 
 from __future__ import annotations
@@ -30,42 +30,21 @@ from nectar_async.errors import (
     TransportClosedError,
 )
 from nectar_async.telemetry import Topic
-from nectar_async.transport.base import STREAM_TOPICS, LinkStats, TransportTelemetry
+from nectar_async.transport.base import LinkStats, TransportTelemetry
 from nectar_async.transport.common import StreamReader, stream_from
 from nectar_async.types import (
     DistanceReading,
     Firmware,
     GeoPoint,
-    GlobalTarget,
-    LocalPose,
-    LocalTarget,
     SensorOrientation,
     SystemStatus,
-    TargetFrame,
-    Vec3,
     VehicleState,
-    require_finite,
 )
 
 if TYPE_CHECKING:  # the mavlink package imports this module
     from nectar_async.transport.mavlink.modes import ModeCodec
 
-__all__ = [
-    "TOPIC_RATES",
-    "TransportBase",
-    "check_global_target",
-    "check_ids",
-    "check_local_target",
-    "check_position",
-    "check_reposition",
-    "check_takeoff_altitude",
-    "check_velocity_target",
-    "check_vision_pose",
-    "merge_distance",
-    "merge_stream_rates",
-    "parse_firmware",
-    "stamped",
-]
+__all__ = ["TOPIC_RATES", "TransportBase", "merge_distance"]
 
 logger = logging.getLogger(__name__)
 
@@ -83,110 +62,6 @@ TOPIC_RATES: Mapping[str, float] = MappingProxyType(
 )
 """Telemetry rates (Hz) a transport that sets rates by topic asks for on binding (ArduPilot
 sends nothing until asked; neither MAVSDK nor MAVROS asks on its own)."""
-
-# ---------------------------------------------------------------------------- validators
-
-
-def parse_firmware(firmware: Firmware | str | None) -> Firmware | None:
-    """``Firmware``, its name (any case) or None; anything else is a ``ValueError``."""
-    if isinstance(firmware, str) and not isinstance(firmware, Firmware):
-        try:
-            return Firmware(firmware.lower())
-        except ValueError:
-            raise ValueError(
-                f"firmware must be 'ardupilot', 'px4' or None, got {firmware!r}"
-            ) from None
-    return firmware
-
-
-def check_ids(**ids: int | None) -> None:
-    """Each MAVLink id given (None: not given) is an int in 1..255."""
-    for name, ident in ids.items():
-        if ident is not None and (isinstance(ident, bool) or not isinstance(ident, int)
-                                  or not 1 <= ident <= 255):  # fmt: skip
-            raise ValueError(f"{name} must be an int in 1..255, got {ident!r}")
-
-
-def merge_stream_rates(
-    defaults: Mapping[str, float], overrides: Mapping[str, float | None] | None
-) -> dict[str, float]:
-    """``defaults`` with ``overrides`` on top (topic -> Hz; None removes the topic)."""
-    rates = dict(defaults)
-    for topic, rate in (overrides or {}).items():
-        if topic not in STREAM_TOPICS:
-            raise ValueError(
-                f"stream_rates: unknown topic {topic!r}; one of {sorted(STREAM_TOPICS)}"
-            )
-        if rate is None:
-            rates.pop(topic, None)
-        else:
-            rates[topic] = require_finite(f"stream_rates[{topic!r}]", rate)
-    return rates
-
-
-def check_takeoff_altitude(altitude: float) -> float:
-    alt = require_finite("altitude", altitude)
-    if alt <= 0:
-        raise ValueError(f"takeoff altitude must be > 0 m, got {alt}")
-    return alt
-
-
-def check_reposition(target: GlobalTarget, speed: float | None) -> float:
-    """The speed param of a reposition (-1: the autopilot's default)."""
-    if not isinstance(target, GlobalTarget):
-        raise ValueError(f"reposition needs a GlobalTarget, got {type(target).__name__}")
-    v = -1.0 if speed is None else require_finite("speed", speed)
-    if speed is not None and v <= 0.0:
-        raise ValueError(f"speed must be > 0 m/s, got {speed}")
-    return v
-
-
-def check_position(latitude: float, longitude: float, altitude_amsl: float) -> tuple[float, ...]:
-    lat = require_finite("latitude", latitude)
-    lon = require_finite("longitude", longitude)
-    alt = require_finite("altitude_amsl", altitude_amsl)
-    if not -90 <= lat <= 90 or not -180 <= lon <= 180:
-        raise ValueError(f"origin ({lat}, {lon}) is outside [-90, 90] x [-180, 180]")
-    return lat, lon, alt
-
-
-def check_velocity_target(
-    velocity: Vec3, frame: TargetFrame, yaw: float | None, yaw_rate: float | None
-) -> None:
-    velocity.checked("velocity")
-    if yaw is not None:
-        require_finite("yaw", yaw)
-    if yaw_rate is not None:
-        require_finite("yaw_rate", yaw_rate)
-    if frame not in (TargetFrame.BODY, TargetFrame.LOCAL):
-        raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
-
-
-def check_local_target(target: LocalTarget) -> None:
-    if not isinstance(target, LocalTarget):
-        raise ValueError(f"send_local_target needs a LocalTarget, got {type(target).__name__}")
-    target.position.checked("target")
-
-
-def check_global_target(target: GlobalTarget) -> None:
-    if not isinstance(target, GlobalTarget):
-        raise ValueError(f"send_global_target needs a GlobalTarget, got {type(target).__name__}")
-    require_finite("altitude_amsl", target.altitude_amsl)
-
-
-def check_vision_pose(pose: LocalPose) -> None:
-    if not isinstance(pose, LocalPose):
-        raise ValueError(f"send_vision_pose needs a LocalPose, got {type(pose).__name__}")
-    pose.position.checked("pose.position")
-    for name in ("yaw", "roll", "pitch"):
-        require_finite(f"pose.{name}", getattr(pose, name))
-
-
-def stamped(pose: LocalPose, now: float) -> LocalPose:
-    """``pose`` with ``now`` as its timestamp when it has none."""
-    if pose.timestamp:
-        return pose
-    return LocalPose(pose.position, pose.yaw, pose.velocity, pose.roll, pose.pitch, now)
 
 
 def merge_distance(

@@ -39,17 +39,8 @@ from nectar_async.errors import (
 )
 from nectar_async.frames import enu_yaw_to_ned, yaw_to_heading
 from nectar_async.telemetry import Topic
-from nectar_async.transport._shared import (
-    TransportBase,
-    check_global_target,
-    check_local_target,
-    check_position,
-    check_reposition,
-    check_takeoff_altitude,
-    check_velocity_target,
-    check_vision_pose,
-    stamped,
-)
+from nectar_async.transport import checks
+from nectar_async.transport._shared import TransportBase
 from nectar_async.transport.base import (
     Origin,
     Params,
@@ -661,7 +652,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         )
 
     async def command_takeoff(self, altitude: float) -> None:
-        alt = check_takeoff_altitude(altitude)
+        alt = checks.takeoff_altitude(altitude)
         self._require_bound()
         if self._firmware is Firmware.PX4:
             # PX4 reads param7 as AMSL; the portable way is MIS_TAKEOFF_ALT + NaN.
@@ -723,7 +714,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """MAV_CMD_DO_REPOSITION as COMMAND_INT in MAV_FRAME_GLOBAL (AMSL), with the
         change-mode flag (ArduPilot switches to GUIDED, PX4 to AUTO.LOITER)."""
-        v = check_reposition(target, speed)
+        v = checks.reposition(target, speed)
         heading = math.nan if target.yaw is None else yaw_to_heading(target.yaw)
         lat_e7, lon_e7 = round(target.latitude * 1e7), round(target.longitude * 1e7)
         params = (v, 1.0, 0.0, heading, lat_e7, lon_e7, target.altitude_amsl)
@@ -768,7 +759,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         Retried like a command; ``CommandTimeoutError`` when no origin echo arrives,
         ``CommandRejectedError`` when the autopilot keeps a different origin.
         """
-        lat, lon, alt = check_position(latitude, longitude, altitude_amsl)
+        lat, lon, alt = checks.position(latitude, longitude, altitude_amsl)
         sysid = self._require_bound()
         lat_e7, lon_e7 = round(lat * 1e7), round(lon * 1e7)
 
@@ -874,7 +865,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         yaw_rate: float | None = None,
         yaw: float | None = None,
     ) -> None:
-        check_velocity_target(velocity, frame, yaw, yaw_rate)
+        checks.velocity_target(velocity, frame, yaw, yaw_rate)
         if frame is TargetFrame.BODY:
             mav_frame = MAV_FRAME_BODY_NED
             vx, vy, vz = velocity.x, -velocity.y, -velocity.z  # FLU -> FRD
@@ -909,7 +900,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         self._conn.send_fields(cls, fields, sysid)
 
     async def send_local_target(self, target: LocalTarget) -> None:
-        check_local_target(target)
+        checks.local_target(target)
         mask = TYPE_MASK_POSITION
         if target.frame is TargetFrame.BODY:
             mav_frame = MAV_FRAME_BODY_OFFSET_NED
@@ -930,7 +921,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
                           (vn, ve, vd), yaw_ned, 0.0)  # fmt: skip
 
     async def send_global_target(self, target: GlobalTarget) -> None:
-        check_global_target(target)
+        checks.global_target(target)
         mask = TYPE_MASK_POSITION | (IGNORE_YAW if target.yaw is None else 0)
         yaw_ned = enu_yaw_to_ned(target.yaw) if target.yaw is not None else 0.0
         position = (round(target.latitude * 1e7), round(target.longitude * 1e7),
@@ -939,7 +930,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         self._send_target(cls, MAV_FRAME_GLOBAL_INT, mask, position, (0.0, 0.0, 0.0), yaw_ned, 0.0)
 
     async def send_vision_pose(self, pose: LocalPose) -> None:
-        check_vision_pose(pose)
+        checks.vision_pose(pose)
         sysid = self._require_bound()
         p = pose.position
         usec = int((self._clock.monotonic() - self._t0) * 1e6)
@@ -949,7 +940,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
             sysid,
         )
         now = self._clock.monotonic()
-        self._decoder.publish(self.telemetry.vision_pose, stamped(pose, now))
+        self._decoder.publish(self.telemetry.vision_pose, checks.stamped(pose, now))
 
     def __repr__(self) -> str:
         return (

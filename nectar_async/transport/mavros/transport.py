@@ -44,20 +44,8 @@ from nectar_async.errors import (
     TransportClosedError,
 )
 from nectar_async.frames import yaw_to_heading
-from nectar_async.transport._shared import (
-    TOPIC_RATES,
-    TransportBase,
-    check_global_target,
-    check_ids,
-    check_local_target,
-    check_position,
-    check_reposition,
-    check_takeoff_altitude,
-    check_velocity_target,
-    check_vision_pose,
-    merge_stream_rates,
-    parse_firmware,
-)
+from nectar_async.transport import checks
+from nectar_async.transport._shared import TOPIC_RATES, TransportBase
 from nectar_async.transport.base import (
     ALL_FEATURES,
     Origin,
@@ -355,14 +343,14 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         stream_buffer: int = 1024,
     ) -> None:
         self._parsed = parse_mavros_url(url)
-        rates = merge_stream_rates(DEFAULT_STREAM_RATES, stream_rates)
+        rates = checks.stream_rates(DEFAULT_STREAM_RATES, stream_rates)
         self._i = _Interfaces()
-        fw = parse_firmware(firmware)
+        fw = checks.firmware(firmware)
         if fw is not None and self._parsed.firmware not in (None, fw):
             raise ValueError(
                 f"{url!r} names firmware {self._parsed.firmware.value}, the argument {fw.value}"
             )
-        check_ids(system_id=system_id)
+        checks.ids(system_id=system_id)
         fw = self._parsed.firmware or fw
         super().__init__(url, clock, link_timeout=link_timeout,
                          arm_confirm_timeout=arm_confirm_timeout, stream_buffer=stream_buffer,
@@ -750,7 +738,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         """``cmd/takeoff``. ArduPilot takes the altitude above home; PX4 reads it as AMSL, so
         there the height goes to MIS_TAKEOFF_ALT and the fields are NaN (current position,
         as the MAVLink transport does)."""
-        alt = check_takeoff_altitude(altitude)
+        alt = checks.takeoff_altitude(altitude)
         self._require_bound()
         nan = math.nan
         if self._firmware is Firmware.PX4:
@@ -774,7 +762,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """MAV_CMD_DO_REPOSITION through ``cmd/command_int`` (MAV_FRAME_GLOBAL, AMSL), with
         the change-mode flag (ArduPilot switches to GUIDED, PX4 to AUTO.LOITER)."""
-        v = check_reposition(target, speed)
+        v = checks.reposition(target, speed)
         self._require_bound()
         i = self._i
         req = i.CommandInt.Request()
@@ -834,7 +822,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
     async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
         """Publish ``global_position/set_gp_origin`` (ellipsoid height, which MAVROS turns
         back into AMSL) and wait for ``gp_origin`` to show it."""
-        lat, lon, amsl = check_position(latitude, longitude, altitude_amsl)
+        lat, lon, amsl = checks.position(latitude, longitude, altitude_amsl)
         self._require_bound()
         msg = self._i.GeoPointStamped()
         self._stamp(msg, "earth")
@@ -983,7 +971,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
     ) -> None:
         """``setpoint_raw/local``: LOCAL (ENU, FRAME_LOCAL_NED) or BODY (FLU,
         FRAME_BODY_NED); MAVROS turns both into NED / FRD, yaw and yaw rate included."""
-        check_velocity_target(velocity, frame, yaw, yaw_rate)
+        checks.velocity_target(velocity, frame, yaw, yaw_rate)
         mav_frame = MAV_FRAME_BODY_NED if frame is TargetFrame.BODY else MAV_FRAME_LOCAL_NED
         self._require_running()
         mask = IGNORE_POS | IGNORE_ACC
@@ -1000,7 +988,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
     async def send_local_target(self, target: LocalTarget) -> None:
         """``setpoint_raw/local`` position: LOCAL (ENU, FRAME_LOCAL_NED) or BODY offsets
         (FLU, FRAME_BODY_OFFSET_NED)."""
-        check_local_target(target)
+        checks.local_target(target)
         self._require_running()
         frame = (
             MAV_FRAME_BODY_OFFSET_NED if target.frame is TargetFrame.BODY else MAV_FRAME_LOCAL_NED
@@ -1018,7 +1006,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def send_global_target(self, target: GlobalTarget) -> None:
         """``setpoint_raw/global`` (FRAME_GLOBAL_INT: AMSL altitude, ENU yaw)."""
-        check_global_target(target)
+        checks.global_target(target)
         self._require_running()
         mask = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW_RATE
         if target.yaw is None:
@@ -1034,7 +1022,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def send_vision_pose(self, pose: LocalPose) -> None:
         """``vision_pose/pose`` (PoseStamped, ENU position, base_link->ENU orientation)."""
-        check_vision_pose(pose)
+        checks.vision_pose(pose)
         self._require_running()
         msg = self._i.PoseStamped()
         self._stamp(msg, "map")

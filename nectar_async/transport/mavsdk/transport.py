@@ -45,21 +45,8 @@ from nectar_async.errors import (
     ParameterError,
 )
 from nectar_async.interfaces.threads import BlockingCalls, LoopInbox
-from nectar_async.transport._shared import (
-    TOPIC_RATES,
-    TransportBase,
-    check_global_target,
-    check_ids,
-    check_local_target,
-    check_position,
-    check_reposition,
-    check_takeoff_altitude,
-    check_velocity_target,
-    check_vision_pose,
-    merge_stream_rates,
-    parse_firmware,
-    stamped,
-)
+from nectar_async.transport import checks
+from nectar_async.transport._shared import TOPIC_RATES, TransportBase
 from nectar_async.transport.base import (
     STREAM_TOPICS,
     Feature,
@@ -281,10 +268,10 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
                 "MavsdkTransport needs the 'mavsdk' package (>= 4, the native binding): "
                 "pip install 'nectar-async[mavsdk]'"
             ) from _IMPORT_ERROR
-        check_ids(system_id=system_id, source_system=source_system,
+        checks.ids(system_id=system_id, source_system=source_system,
                   source_component=source_component)  # fmt: skip
-        fw = parse_firmware(firmware)
-        rates = merge_stream_rates(DEFAULT_STREAM_RATES, stream_rates)
+        fw = checks.firmware(firmware)
+        rates = checks.stream_rates(DEFAULT_STREAM_RATES, stream_rates)
         super().__init__(url, clock, link_timeout=link_timeout,
                          arm_confirm_timeout=arm_confirm_timeout, stream_buffer=stream_buffer,
                          firmware=fw, codec=codec_for_firmware(fw) if fw else None)  # fmt: skip
@@ -968,7 +955,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         """FCU takeoff: ``Action.set_takeoff_altitude`` then ``Action.takeoff`` (PX4: AUTO.TAKEOFF
         with MIS_TAKEOFF_ALT; ArduPilot: NAV_TAKEOFF in GUIDED, armed)."""
         self.capabilities.require(Feature.FCU_TAKEOFF)
-        alt = check_takeoff_altitude(altitude)
+        alt = checks.takeoff_altitude(altitude)
         self._require_bound()
         if self._streaming and self._firmware is Firmware.ARDUPILOT:
             await self._drop_stale_stream(None)
@@ -995,7 +982,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         own. A ``speed`` goes first through ``set_current_speed``. MAVSDK's setpoint stream
         is stopped first (on ArduPilot it would overwrite the target)."""
         self.capabilities.require(Feature.REPOSITION)
-        check_reposition(target, speed)
+        checks.reposition(target, speed)
         self._require_bound()
         await self._drop_stale_stream(None)
         if speed is not None:
@@ -1081,7 +1068,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         GPS_GLOBAL_ORIGIN echo). ``CommandRejectedError`` when the autopilot keeps another
         origin, ``CommandTimeoutError`` when no echo came."""
         self.capabilities.require(Feature.EKF_ORIGIN)
-        lat, lon, alt = check_position(latitude, longitude, altitude_amsl)
+        lat, lon, alt = checks.position(latitude, longitude, altitude_amsl)
         self._require_bound()
         origin = self.telemetry.origin
 
@@ -1235,7 +1222,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         """Offboard ``set_velocity_ned`` / ``set_velocity_body`` (see
         :func:`.convert.velocity_setpoint` for which, and how a free yaw is held)."""
         self.capabilities.require(Feature.VELOCITY_SETPOINT)
-        check_velocity_target(velocity, frame, yaw, yaw_rate)
+        checks.velocity_target(velocity, frame, yaw, yaw_rate)
         self._require_bound()
         kind, a, b, c, d = convert.velocity_setpoint(
             velocity,
@@ -1258,7 +1245,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         """Offboard ``set_position_ned`` (a BODY target is made absolute from the current pose
         first; a free yaw holds the current one)."""
         self.capabilities.require(Feature.LOCAL_SETPOINT)
-        check_local_target(target)
+        checks.local_target(target)
         self._require_bound()
         current = self._yaw_now()
         if target.frame is TargetFrame.BODY:
@@ -1286,7 +1273,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         """Offboard ``set_position_global`` with an AMSL altitude (a free yaw holds the
         current one)."""
         self.capabilities.require(Feature.GLOBAL_SETPOINT)
-        check_global_target(target)
+        checks.global_target(target)
         self._require_bound()
         yaw = target.yaw if target.yaw is not None else self._yaw_now()
         self._offboard_call(
@@ -1305,7 +1292,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         """Mocap ``set_vision_position_estimate`` (VISION_POSITION_ESTIMATE, NED, covariance
         unknown); also publishes ``vision_pose``."""
         self.capabilities.require(Feature.VISION_POSE)
-        check_vision_pose(pose)
+        checks.vision_pose(pose)
         self._require_bound()
         now = self._clock.monotonic()
         position_ned, angles_ned = convert.pose_to_ned(pose)
@@ -1321,7 +1308,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         except _mavsdk.MavsdkError as exc:
             raise self._translate("set_vision_position_estimate", exc) from exc
         self._sent += 1
-        self._pub(self.telemetry.vision_pose, stamped(pose, now))
+        self._pub(self.telemetry.vision_pose, checks.stamped(pose, now))
 
     def __repr__(self) -> str:
         return (

@@ -37,16 +37,8 @@ from nectar_async.errors import (
 from nectar_async.frames import enu_yaw_to_ned
 from nectar_async.interfaces import px4_dds
 from nectar_async.interfaces.threads import LoopInbox
-from nectar_async.transport._shared import (
-    TransportBase,
-    check_local_target,
-    check_position,
-    check_reposition,
-    check_takeoff_altitude,
-    check_velocity_target,
-    check_vision_pose,
-    stamped,
-)
+from nectar_async.transport import checks
+from nectar_async.transport._shared import TransportBase
 from nectar_async.transport.base import (
     Feature,
     Origin,
@@ -994,7 +986,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         raise NotConnectedError("no home position or EKF origin from PX4 yet")
 
     async def command_takeoff(self, altitude: float) -> None:
-        alt = check_takeoff_altitude(altitude)
+        alt = checks.takeoff_altitude(altitude)
         self._require_bound()
         # PX4 reads param7 as AMSL (there is no MIS_TAKEOFF_ALT to set: no parameters here)
         amsl = self._home_or_origin_amsl() + alt
@@ -1011,7 +1003,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """VEHICLE_CMD_DO_REPOSITION with the change-mode flag (PX4 goes to AUTO.LOITER);
         latitude and longitude travel as float64 degrees (params 5/6 of vehicle_command)."""
-        v = check_reposition(target, speed)
+        v = checks.reposition(target, speed)
         heading = math.nan if target.yaw is None else math.degrees(enu_yaw_to_ned(target.yaw))
         params = (v, 1.0, 0.0, heading, target.latitude, target.longitude, target.altitude_amsl)
         await self.send_command(MAV_CMD_DO_REPOSITION, params)
@@ -1035,7 +1027,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
     async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
         """VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (PX4 acks none): sent until the EKF origin in
         ``vehicle_local_position`` shows it."""
-        lat, lon, alt = check_position(latitude, longitude, altitude_amsl)
+        lat, lon, alt = checks.position(latitude, longitude, altitude_amsl)
         params = (0.0, 0.0, 0.0, math.nan, lat, lon, alt)
 
         async def send() -> None:
@@ -1081,14 +1073,14 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         yaw_rate: float | None = None,
         yaw: float | None = None,
     ) -> None:
-        check_velocity_target(velocity, frame, yaw, yaw_rate)
+        checks.velocity_target(velocity, frame, yaw, yaw_rate)
         cur = self._current()
         current_yaw = cur.yaw if cur is not None else 0.0
         tr = convert.trajectory_for_velocity(velocity, frame, current_yaw, yaw, yaw_rate)
         self._send_trajectory(tr, position=False)
 
     async def send_local_target(self, target: LocalTarget) -> None:
-        check_local_target(target)
+        checks.local_target(target)
         cur = self._current()
         tr = convert.trajectory_for_position(
             target,
@@ -1101,7 +1093,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         self.capabilities.require(Feature.GLOBAL_SETPOINT)
 
     async def send_vision_pose(self, pose: LocalPose) -> None:
-        check_vision_pose(pose)
+        checks.vision_pose(pose)
         self._require_running()
         self._writer("vehicle_visual_odometry")
         pos, q, _vel = convert.vision_odometry(pose)
@@ -1123,7 +1115,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         )
         self._writer("vehicle_visual_odometry").write(msg)
         self._sent += 1
-        self._pub(self.telemetry.vision_pose, stamped(pose, self.clock.monotonic()))
+        self._pub(self.telemetry.vision_pose, checks.stamped(pose, self.clock.monotonic()))
 
     def __repr__(self) -> str:
         return f"Px4DdsTransport({self._url!r}, system_id={self._sysid})"
