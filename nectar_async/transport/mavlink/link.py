@@ -1,36 +1,16 @@
 """Connection strings and anyio byte links (UDP, TCP, serial).
 
-Connection strings, in both dialects users already type:
+:func:`parse_connection_string` turns a connection string, in the MAVSDK or the pymavlink
+dialect (the table: docs/transports.md, section "Connection strings"), into an
+:class:`Endpoint`, or raises ``ValueError`` naming the wrong part with a valid example.
 
-=========================  ====================================  ==============
-MAVSDK style               pymavlink style                       link
-=========================  ====================================  ==============
-``udpin://0.0.0.0:14540``  ``udpin:0.0.0.0:14540``               UDP, listen
-``udp://:14540``           ``udp:0.0.0.0:14540``, ``udp:14540``  UDP, listen
-``udpout://host:14580``    ``udpout:host:14580``                 UDP, connected
-``tcpin://:5760``          ``tcpin:0.0.0.0:5760``                TCP server
-``tcpout://host:5760``     ``tcp:host:5760``                     TCP client
-``tcp://host:5760``                                              TCP client
-``serial:///dev/ttyACM0:57600``  ``/dev/ttyUSB0,57600``, ``COM3``  serial
-=========================  ====================================  ==============
-
-:func:`parse_connection_string` turns one into an :class:`Endpoint` and
-raises ``ValueError`` naming the wrong part with a valid example. A listening
-string may give the port alone (``udp:14540``, ``tcpin:5760``: every interface).
-The docs write PX4's link as ``udpin://0.0.0.0:14540`` (MAVSDK and QGroundControl
-read it too).
-
-A *byte link* moves raw bytes; it knows nothing of MAVLink. Links are async
-context managers. ``receive()`` returns ``(data, peer)`` where ``peer``
-identifies the remote end on links with several (a UDP listener hears many
-autopilots, a TCP server accepts many clients); ``send(data, peer)`` sends to
-that peer, or to every known peer when ``peer`` is None.
-
-* A TCP client that loses its connection reconnects with exponential backoff
-  (``receive`` keeps waiting meanwhile; sends while down are dropped and
-  counted).
-* A serial link opens the device raw (termios), non-blocking, and waits on the
-  descriptor with anyio; if the device goes away it is reopened with backoff.
+A *byte link* moves raw bytes; it knows nothing of MAVLink. Links are async context
+managers. ``receive()`` returns ``(data, peer)``, ``peer`` naming the remote end on links
+with several (a UDP listener hears many autopilots, a TCP server accepts many clients);
+``send(data, peer)`` sends to that peer, or to every known one when ``peer`` is None. A TCP
+client that loses its connection reconnects with exponential backoff (sends while down are
+dropped and counted); a serial link (raw termios, non-blocking) is reopened with backoff
+when the device goes away.
 """
 
 from __future__ import annotations
