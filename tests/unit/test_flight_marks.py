@@ -19,8 +19,9 @@ TESTS = Path(__file__).resolve().parents[1]
 
 # calls that start the simulator or a vehicle peer (by name: Simulator(...), sim.Simulator(...))
 SIMULATOR_CALLS = {"Simulator", "simulator", "flight", "SimThread", "SimProcess"}
-# a socket autopilot, a mavutil client, a port found by binding one (tests/sim/simhelpers.py)
-SIMULATOR_CALLS |= {"UdpAutopilot", "run_client", "free_udp_port"}
+# a socket autopilot, a mavutil client (tests/sim/simhelpers.py), a port found by binding one
+# and the simulator's ports, which bind one for a listening client (tests/helpers.py)
+SIMULATOR_CALLS |= {"UdpAutopilot", "run_client", "free_udp_port", "sim_ports"}
 # calls that open a real socket or spawn a process: (module name, function)
 MODULE_CALLS = {
     ("socket", "socket"),
