@@ -32,8 +32,10 @@ from .config import VehicleOptions
 from .estimator import IDEAL, EstimatorError, EstimatorModel
 from .faults import CommandFaults, SensorFaults
 from .geodesy import FastGeodetic, LocalTangentPlane, geoid_height
+from .guidance import GuidanceMixin
+from .guidance import Setpoint as Setpoint  # re-exported: the personalities take it from here
 from .params import ParamStore, decode_value
-from .physics import Body, Guidance, Limits, euler_quaternion, wrap_pi
+from .physics import Body, Guidance, Limits, euler_quaternion, ray_circle, ray_segment, wrap_pi
 
 log = logging.getLogger(__name__)
 
@@ -137,21 +139,6 @@ class Command:
         return self.params[4], self.params[5]
 
 
-@dataclass
-class Setpoint:
-    """A parsed SET_POSITION_TARGET_* in the estimate's ENU frame."""
-
-    pos: tuple[float, float, float] | None
-    vel: tuple[float, float, float] | None
-    yaw: float | None  # NED heading rad
-    yaw_rate: float | None
-    frame: int
-    type_mask: int
-    t: float
-    global_target: tuple[float, float, float] | None = None  # lat, lon, alt as sent
-    z_pos: float | None = None  # mixed mask: height as a position (ENU up), ``vel`` horizontal
-
-
 class Stream:
     __slots__ = ("interval", "next_due")
 
@@ -209,8 +196,9 @@ class Outbox(Protocol):
     def message_interval(self, mid: int, interval_us: int) -> None: ...
 
 
-class Autopilot:
-    """Base class: state, parameter protocol, commands, setpoints, guidance."""
+class Autopilot(GuidanceMixin):
+    """Base class: state, parameter protocol, commands, setpoints (guidance:
+    :class:`.guidance.GuidanceMixin`)."""
 
     autopilot_type = 0
     firmware = "generic"
@@ -985,9 +973,9 @@ class Autopilot:
         best: float | None = None
         for ob in self.opts.obstacles:
             if ob.x2 is not None and ob.y2 is not None:
-                t = _ray_segment(b.x, b.y, dx, dy, ob.x, ob.y, ob.x2, ob.y2)
+                t = ray_segment(b.x, b.y, dx, dy, ob.x, ob.y, ob.x2, ob.y2)
             else:
-                t = _ray_circle(b.x, b.y, dx, dy, ob.x, ob.y, ob.radius)
+                t = ray_circle(b.x, b.y, dx, dy, ob.x, ob.y, ob.radius)
             if t is not None and t <= max_range and (best is None or t < best):
                 best = t
         return best
@@ -1002,160 +990,3 @@ class Autopilot:
     def autopilot_version_fields(self) -> tuple[int, int, int, list[int], int, list[int]]:
         """(flight_sw, middleware_sw, os_sw, flight_custom, uid, uid2)."""
         return 0, 0, 0, [0] * 8, 0, [0] * 18
-
-    # -------------------------------------------------------------- guidance
-    def hold(self, lim: Limits | None = None) -> None:
-        """Hold the position (and heading) captured when the hold began."""
-        hold_pos, hold_yaw = self._capture_hold()
-        g = self.guid
-        g.kind = "pos"
-        g.pos = hold_pos
-        g.vel = (0.0, 0.0, 0.0)
-        g.z_rate = None
-        self._apply_yaw_cmd(g, "angle", hold_yaw)
-        g.limits = lim or self.limits()
-
-    def _capture_hold(self) -> tuple[tuple[float, float, float], float]:
-        """The hold point and heading, captured (braking point, current heading) if unset."""
-        if self.hold_pos is None:
-            self.hold_pos = self._braking_point()
-        if self.hold_yaw is None:
-            self.hold_yaw = self.body.psi
-        return self.hold_pos, self.hold_yaw
-
-    def _braking_point(self) -> tuple[float, float, float]:
-        b = self.body
-        ex, ey, ez = b.est
-        lim = self.limits()
-        sp = math.hypot(b.vx, b.vy)
-        if sp < 0.05:
-            return ex, ey, ez
-        d = sp * sp / (2.0 * max(lim.accel_h, 0.5))
-        return ex + b.vx / sp * d, ey + b.vy / sp * d, ez + b.vz * 0.2
-
-    def clear_hold(self) -> None:
-        self.hold_pos = None
-        self.hold_yaw = None
-
-    def _apply_yaw_cmd(self, g: Guidance, kind: str, yaw: float = 0.0) -> None:
-        """Yaw command, overridden by an active CONDITION_YAW."""
-        if self.cmd_yaw is not None:
-            g.yaw_kind = "angle"
-            g.yaw = self.cmd_yaw[0]
-            return
-        g.yaw_kind = kind
-        g.yaw = yaw
-
-    def descend_in_place(self, rate: float, lim: Limits | None = None) -> None:
-        """Vertical descent at ``rate`` m/s (positive), holding x/y."""
-        hold_pos, hold_yaw = self._capture_hold()
-        g = self.guid
-        g.kind = "pos"
-        g.pos = (hold_pos[0], hold_pos[1], self.body.est[2])
-        g.vel = (0.0, 0.0, 0.0)
-        g.z_rate = -abs(rate)
-        self._apply_yaw_cmd(g, "angle", hold_yaw)
-        lm = lim or self.limits()
-        g.limits = Limits(lm.speed_h, lm.speed_up, max(lm.speed_dn, abs(rate)), lm.accel_h,
-                          lm.accel_z, lm.yaw_rate)  # fmt: skip
-
-    def goto(
-        self,
-        pos: tuple[float, float, float],
-        yaw_kind: str,
-        yaw: float = 0.0,
-        yaw_rate: float = 0.0,
-        lim: Limits | None = None,
-        vel_ff: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    ) -> None:
-        g = self.guid
-        g.kind = "pos"
-        g.pos = pos
-        g.vel = vel_ff
-        g.z_rate = None
-        self._apply_yaw_cmd(g, yaw_kind, yaw)
-        g.yaw_rate = yaw_rate
-        g.limits = lim or self.limits()
-
-    def fly_velocity(
-        self,
-        vel: tuple[float, float, float],
-        yaw_kind: str,
-        yaw: float = 0.0,
-        yaw_rate: float = 0.0,
-        lim: Limits | None = None,
-        z_pos: float | None = None,
-    ) -> None:
-        g = self.guid
-        g.kind = "vel"
-        g.vel = vel
-        e, n, u = self.body.est
-        g.pos = (e, n, u)
-        g.z_rate = None
-        g.z_pos = z_pos
-        self._apply_yaw_cmd(g, yaw_kind, yaw)
-        g.yaw_rate = yaw_rate
-        g.limits = lim or self.limits()
-
-    def idle(self) -> None:
-        g = self.guid
-        g.kind = "idle"
-        g.z_rate = None
-        g.vel = (0.0, 0.0, 0.0)
-
-    def track_setpoint(self, sp: Setpoint, lim: Limits, travel_yaw: bool) -> None:
-        """Follow a client setpoint (position and/or velocity, yaw or yaw rate)."""
-        if sp.yaw is not None:
-            yk, yaw, rate = "angle", sp.yaw, 0.0
-        elif sp.yaw_rate is not None:
-            yk, yaw, rate = "rate", 0.0, sp.yaw_rate
-        elif travel_yaw:
-            yk, yaw, rate = "travel", 0.0, 0.0
-        else:
-            if self.hold_yaw is None:
-                self.hold_yaw = self.body.psi
-            yk, yaw, rate = "angle", self.hold_yaw, 0.0
-        if yk != "angle" or sp.yaw is not None:
-            self.hold_yaw = None
-        if sp.pos is not None:
-            self.goto(sp.pos, yk, yaw, rate, lim, sp.vel or (0.0, 0.0, 0.0))
-        elif sp.vel is not None:
-            self.fly_velocity(sp.vel, yk, yaw, rate, lim, sp.z_pos)
-        else:
-            self.hold(lim)
-            self.guid.yaw_kind = yk
-            self.guid.yaw = yaw
-            self.guid.yaw_rate = rate
-        if yk == "rate":
-            self.guid.yaw_kind = "rate"
-
-
-def _ray_circle(
-    px: float, py: float, dx: float, dy: float, cx: float, cy: float, r: float
-) -> float | None:
-    fx, fy = px - cx, py - cy
-    b = fx * dx + fy * dy
-    c = fx * fx + fy * fy - r * r
-    disc = b * b - c
-    if disc < 0:
-        return None
-    sq = math.sqrt(disc)
-    t = -b - sq
-    if t < 0:
-        t = -b + sq
-    return t if t >= 0 else None
-
-
-def _ray_segment(
-    px: float, py: float, dx: float, dy: float, ax: float, ay: float, bx: float, by: float
-) -> float | None:
-    ex, ey = bx - ax, by - ay
-    den = dx * ey - dy * ex
-    if abs(den) < 1e-12:
-        return None
-    wx, wy = ax - px, ay - py
-    t = (wx * ey - wy * ex) / den
-    u = (wx * dy - wy * dx) / den
-    if t >= 0 and 0 <= u <= 1:
-        return t
-    return None

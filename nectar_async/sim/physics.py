@@ -266,3 +266,36 @@ class Body:
             self.on_ground = True
             return True
         return False
+
+
+def ray_circle(
+    px: float, py: float, dx: float, dy: float, cx: float, cy: float, r: float
+) -> float | None:
+    """Distance along the unit ray (px, py) + t (dx, dy) to a circle, None if it misses."""
+    fx, fy = px - cx, py - cy
+    b = fx * dx + fy * dy
+    c = fx * fx + fy * fy - r * r
+    disc = b * b - c
+    if disc < 0:
+        return None
+    sq = math.sqrt(disc)
+    t = -b - sq
+    if t < 0:
+        t = -b + sq
+    return t if t >= 0 else None
+
+
+def ray_segment(
+    px: float, py: float, dx: float, dy: float, ax: float, ay: float, bx: float, by: float
+) -> float | None:
+    """Distance along the unit ray to the segment (ax, ay)-(bx, by), None if it misses."""
+    ex, ey = bx - ax, by - ay
+    den = dx * ey - dy * ex
+    if abs(den) < 1e-12:
+        return None
+    wx, wy = ax - px, ay - py
+    t = (wx * ey - wy * ex) / den
+    u = (wx * dy - wy * dx) / den
+    if t >= 0 and 0 <= u <= 1:
+        return t
+    return None
