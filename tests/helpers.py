@@ -29,6 +29,14 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
+def closed_tcp_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on (bound, then released): a connect
+    to it is refused."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 def dds_domain() -> int:
     """The DDS domain of this xdist worker, configured to look for no other process
     (``PROCESS_LOCAL_CONFIG``: the simulator and the transport share the process), so that

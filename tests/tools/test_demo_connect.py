@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import argparse
 import io
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from helpers import closed_tcp_port
 
 from nectar_async.demo import _parser, confirm
 from nectar_async.sim.process import SimProcess
@@ -33,14 +33,6 @@ def _demo(
         check=False,
         cwd=cwd,
     )
-
-
-def _closed_port() -> int:
-    """A loopback TCP port nothing listens on (bound, then released)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-    return port
 
 
 @pytest.mark.flight
@@ -63,7 +55,7 @@ def test_demo_flies_the_vehicle_at_the_url(tmp_path: Path) -> None:
 
 @pytest.mark.flight
 def test_refuses_to_arm_without_yes_when_stdin_is_not_a_terminal() -> None:
-    res = _demo("--connect", f"tcp:127.0.0.1:{_closed_port()}")
+    res = _demo("--connect", f"tcp:127.0.0.1:{closed_tcp_port()}")
     assert res.returncode == 1
     assert "not a TTY" in res.stderr and "--yes" in res.stderr
     assert "connecting" not in res.stdout  # refused before opening anything
@@ -79,7 +71,7 @@ def test_on_a_real_terminal_an_answer_other_than_yes_arms_nothing() -> None:
     controller, terminal = pty.openpty()
     try:
         proc = subprocess.Popen(
-            [*DEMO, "--connect", f"tcp:127.0.0.1:{_closed_port()}"],
+            [*DEMO, "--connect", f"tcp:127.0.0.1:{closed_tcp_port()}"],
             stdin=terminal,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -107,7 +99,7 @@ def test_a_malformed_url_is_a_usage_error() -> None:
 
 @pytest.mark.flight
 def test_no_vehicle_at_the_url_is_one_clear_line() -> None:
-    res = _demo("--connect", f"tcp:127.0.0.1:{_closed_port()}", "--yes", "--timeout", "1")
+    res = _demo("--connect", f"tcp:127.0.0.1:{closed_tcp_port()}", "--yes", "--timeout", "1")
     assert res.returncode == 1
     # a NotConnectedError that says why (issue #24: not "heard nothing at all")
     assert "LinkRefusedError: cannot connect to" in res.stderr

@@ -11,6 +11,7 @@ import time
 
 import anyio
 import pytest
+from helpers import closed_tcp_port
 
 from nectar_async import connect, connect_all
 from nectar_async.errors import (
@@ -22,12 +23,6 @@ from nectar_async.errors import (
 )
 from nectar_async.transport.mavlink import parse_connection_string
 from nectar_async.transport.mavlink.link import link_open_error
-
-
-def _closed_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])  # closed again when the block ends: refused
 
 
 @pytest.mark.flight
@@ -65,7 +60,7 @@ async def test_a_missing_serial_device_is_device_not_found() -> None:
 
 @pytest.mark.flight
 async def test_a_refused_tcp_port_says_connection_refused_and_keeps_trying() -> None:
-    port = _closed_tcp_port()
+    port = closed_tcp_port()
     started = time.monotonic()
     with pytest.raises(LinkRefusedError) as info:
         async with connect(f"tcp:127.0.0.1:{port}", timeout=2.0):
@@ -83,7 +78,7 @@ async def test_a_tcp_vehicle_that_starts_late_is_still_found() -> None:
     """Retrying inside the timeout: a simulator started a second after connect() is found."""
     from nectar_async.sim import Simulator
 
-    port = _closed_tcp_port()
+    port = closed_tcp_port()
 
     async def late_simulator(ready: anyio.Event, done: anyio.Event) -> None:
         await anyio.sleep(1.0)
@@ -101,7 +96,7 @@ async def test_a_tcp_vehicle_that_starts_late_is_still_found() -> None:
 
 @pytest.mark.flight
 async def test_connect_all_refused_and_every_link_error_is_a_not_connected_error() -> None:
-    port = _closed_tcp_port()
+    port = closed_tcp_port()
     with pytest.raises(LinkRefusedError):
         async with connect_all(f"tcp:127.0.0.1:{port}", count=2, timeout=1.5):
             pass

@@ -21,7 +21,7 @@ TESTS = Path(__file__).resolve().parents[1]
 SIMULATOR_CALLS = {"Simulator", "simulator", "flight", "SimThread", "SimProcess"}
 # a socket autopilot, a mavutil client (tests/sim/simhelpers.py), a port found by binding one
 # and the simulator's ports, which bind one for a listening client (tests/helpers.py)
-SIMULATOR_CALLS |= {"UdpAutopilot", "run_client", "free_udp_port", "sim_ports"}
+SIMULATOR_CALLS |= {"UdpAutopilot", "run_client", "free_udp_port", "sim_ports", "closed_tcp_port"}
 # calls that open a real socket or spawn a process: (module name, function)
 MODULE_CALLS = {
     ("socket", "socket"),
