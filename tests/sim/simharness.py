@@ -11,6 +11,7 @@ import random
 from collections.abc import Callable
 from typing import Any
 
+from helpers import SIM_FAST
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from nectar_async.sim import VehicleOptions, mavlink_in
@@ -46,7 +47,7 @@ def local_ned_args(
 
 class Harness:
     def __init__(self, firmware: str, seed: int = 0, **opts: Any) -> None:
-        defaults: dict[str, Any] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_spool_delay": 0.5}
+        defaults: dict[str, Any] = dict(SIM_FAST)
         defaults.update(opts)
         o = VehicleOptions(sysid=1, **defaults)
         if o.home is None:

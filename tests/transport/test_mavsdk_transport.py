@@ -16,6 +16,7 @@ from typing import Any
 
 import anyio
 import pytest
+from helpers import SIM_FAST, sim_ports
 
 from nectar_async.errors import (
     CapabilityNotSupportedError,
@@ -46,19 +47,8 @@ Simulator = sim_mod.Simulator
 
 pytestmark = [pytest.mark.flight, pytest.mark.timeout(60)]
 
-FAST: dict[str, Any] = {
-    "boot_time": 0.3,
-    "ekf_time": 1.0,
-    "takeoff_spool_delay": 0.3,
-    "land_detect_delay": 0.5,
-}
+FAST: dict[str, Any] = {**SIM_FAST, "takeoff_spool_delay": 0.3, "land_detect_delay": 0.5}
 FIRMWARES = ["ardupilot", "px4"]
-
-
-def _ports(firmware: str) -> dict[str, Any]:
-    if firmware == "ardupilot":
-        return {"tcp_base_port": 0}
-    return {"udp_local_base_port": 0, "udp_remote_base_port": None}
 
 
 @contextlib.asynccontextmanager
@@ -66,7 +56,7 @@ async def session(
     firmware: str, transport_kwargs: dict[str, Any] | None = None, **opts: Any
 ) -> AsyncIterator[tuple[Any, MavsdkTransport]]:
     """(sim vehicle 0, running transport with a heartbeat and a ready EKF)."""
-    async with Simulator(firmware=firmware, **_ports(firmware), **{**FAST, **opts}) as sim:
+    async with Simulator(firmware=firmware, **sim_ports(firmware), **{**FAST, **opts}) as sim:
         v = sim.vehicles[0]
         async with MavsdkTransport("mavsdk:" + v.mavsdk_address, **(transport_kwargs or {})) as t:
             await t.wait_connected(10)
@@ -454,7 +444,7 @@ async def test_ardupilot_flight() -> None:
 async def test_vehicle_core_flies_through_mavsdk(firmware: str) -> None:
     from nectar_async import connect
 
-    async with Simulator(firmware=firmware, **_ports(firmware), **FAST) as sim:
+    async with Simulator(firmware=firmware, **sim_ports(firmware), **FAST) as sim:
         v = sim.vehicles[0]
         async with connect(
             "mavsdk:" + v.mavsdk_address,
