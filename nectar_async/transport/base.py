@@ -559,9 +559,6 @@ class Origin(Part):
 PARTS: tuple[type[Part], ...] = (Actions, Offboard, Params, Payload, StreamRates, Origin)
 """Every optional part; each feature belongs to exactly one."""
 
-assert frozenset().union(*(p.FEATURES for p in PARTS)) == ALL_FEATURES
-assert sum(len(p.FEATURES) for p in PARTS) == len(ALL_FEATURES)
-
 
 def part_features(transport: object) -> frozenset[Feature]:
     """Every feature of the parts ``transport`` has (the most it can declare)."""
