@@ -514,10 +514,14 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             self._publish_ros_state(self._ros_state, self._clock.monotonic())
         logger.info("MAVROS %s talks to system %d (%s)", self._ns, self._sysid,
                     self._firmware.value if self._firmware else "?")  # fmt: skip
+        self._schedule_stream_requests()
+        self._start_pull()
+
+    async def _request_streams(self) -> None:
         for topic, rate in self._rates.items():
             with contextlib.suppress(Exception):
                 await self.set_stream_rate(topic, rate)
-        self._start_pull()
+        self._streams_requested.set()
 
     # ================================================================= properties
 
