@@ -8,7 +8,6 @@ import dataclasses
 import logging
 import random
 import time
-from types import TracebackType
 from typing import TYPE_CHECKING, Any, Self
 
 from .config import DEFAULT_HOME_ARDUPILOT, DEFAULT_HOME_PX4, VehicleOptions
@@ -220,12 +219,7 @@ class Simulator:
         await self.start()
         return self
 
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    async def __aexit__(self, *exc_info: object) -> None:
         await self.stop()
 
     async def run_forever(self) -> None:
