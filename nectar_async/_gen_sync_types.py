@@ -16,8 +16,10 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
+from nectar_async.sync import public_members
 from nectar_async.vehicle import drone as drone_module
 from nectar_async.vehicle.drone import VehicleDrone
 
@@ -41,17 +43,6 @@ _BUILTIN = frozenset(
     {"float", "int", "bool", "str", "None", "True", "False", "bytes", "object", "dict", "list"}
 )
 _TYPING = {"Any", "Literal", "Callable", "Mapping"}
-
-
-def _public_members(cls: type) -> list[tuple[str, Any]]:
-    seen: dict[str, Any] = {}
-    for klass in cls.__mro__:
-        if klass is object:
-            continue
-        for name, attr in vars(klass).items():
-            if not name.startswith("_") and name not in seen:
-                seen[name] = attr
-    return sorted(seen.items())
 
 
 def _sync_type(annotation: str) -> str:
@@ -95,24 +86,57 @@ def _names(annotation: str) -> set[str]:
     return set(_IDENT.findall(annotation)) - _BUILTIN - {"SyncTopicView", "SyncTelemetryView"}
 
 
-def _source_module(name: str) -> str:
-    obj = vars(drone_module).get(name)
+def _defining_module(attr: Any) -> ModuleType:
+    """The module whose names a member's annotations use: where its function (behind any
+    delegation to a helper such as ``vehicle.motion``) or its getter is written."""
+    fn = attr.fget if isinstance(attr, property) else attr
+    if not callable(fn):
+        return drone_module
+    module = sys.modules.get(getattr(inspect.unwrap(fn), "__module__", "") or "")
+    return module if module is not None else drone_module
+
+
+def _exporter(name: str, obj: object) -> str | None:
+    """A ``nectar_async`` module that exports ``name`` (in its ``__all__``) as ``obj``, or
+    as anything when ``obj`` is None; the drone's module first."""
+    found = sorted(
+        m.__name__
+        for m in list(sys.modules.values())
+        if m is not None
+        and m.__name__.startswith("nectar_async")
+        and name in getattr(m, "__all__", ())
+        and (obj is None or getattr(m, name, None) is obj)
+    )
+    return drone_module.__name__ if drone_module.__name__ in found else next(iter(found), None)
+
+
+def _source_module(name: str, where: ModuleType) -> str:
+    obj = vars(where).get(name)
+    if obj is None:  # a name of an instance attribute (EXTRA_ATTRIBUTES)
+        holder = _exporter(name, None)
+        obj = None if holder is None else getattr(sys.modules[holder], name)
     module = getattr(obj, "__module__", None)
     if isinstance(module, str) and module.startswith("nectar_async") and isinstance(obj, type):
         return module
-    return drone_module.__name__  # aliases defined (and exported) there
+    # an alias (``PidSource``, ``SpeedKind``): a module that exports it
+    return _exporter(name, obj) or where.__name__
 
 
 def render() -> str:
     """The generated region of ``sync_types.py``."""
     lines: list[str] = []
-    used: set[str] = set()
-    for name, attr in _public_members(VehicleDrone):
+    used: dict[str, ModuleType] = {}  # each name and the module whose import it is
+
+    def use(names: set[str], attr: Any) -> None:
+        for n in names:
+            used.setdefault(n, _defining_module(attr))
+
+    for name, attr in public_members(VehicleDrone):
         if name in SKIP:
             continue
         if isinstance(attr, property) and attr.fget is not None:
             ret = _sync_type(str(inspect.signature(attr.fget).return_annotation))
-            used |= _names(ret)
+            use(_names(ret), attr)
             doc = (attr.__doc__ or "").strip().splitlines()
             lines += ["    @property", f"    def {name}(self) -> {ret}:"]
             lines += [f'        """{doc[0]}"""' if doc else "        ...", ""]
@@ -120,7 +144,7 @@ def render() -> str:
             sig = inspect.signature(attr)
             ret = _sync_type(str(sig.return_annotation))
             params = _params(sig)
-            used |= _names(ret) | _annotations(sig)
+            use(_names(ret) | _annotations(sig), attr)
             doc = (attr.__doc__ or "").strip().splitlines()
             lines.append(f"    def {name}({params}) -> {ret}:")
             lines += [f'        """{doc[0]}"""' if doc else "        ...", ""]
@@ -128,10 +152,10 @@ def render() -> str:
             lines += [f"    {name}: {type(attr).__name__}", ""]
     for name, ann in EXTRA_ATTRIBUTES.items():
         lines += [f"    {name}: {ann}", ""]
-        used |= _names(ann)
-    used.add("VehicleDrone")  # SyncDroneBase.async_drone
+        use(_names(ann), VehicleDrone.__init__)
+    use({"VehicleDrone"}, VehicleDrone.__init__)  # SyncDroneBase.async_drone
     imports: dict[str, set[str]] = {}
-    for n in sorted(used - {"SyncParamsView", "Any", "Callable", "Iterator"}):  # header has them
+    for n in sorted(used.keys() - {"SyncParamsView", "Any", "Callable", "Iterator"}):  # in header
         module = "typing" if n in _TYPING and n not in vars(drone_module) else None
         if n in ("Mapping", "Callable"):
             module = "collections.abc"
@@ -141,7 +165,7 @@ def render() -> str:
             module = "typing"
         if n == "Clock":
             module = "nectar_async.clock"
-        imports.setdefault(module or _source_module(n), set()).add(n)
+        imports.setdefault(module or _source_module(n, used[n]), set()).add(n)
     out = [BEGIN, "if TYPE_CHECKING:\n"]
     stdlib = sorted(m for m in imports if not m.startswith("nectar_async"))
     ours = sorted(m for m in imports if m.startswith("nectar_async"))

@@ -338,7 +338,7 @@ class _SyncTopicBase[T]:
 
 def _make_sync_topic_class() -> type[_SyncTopicBase[Any]]:
     namespace: dict[str, Any] = {"__slots__": (), "__module__": __name__}
-    for name, attr in _public_members(Topic):
+    for name, attr in public_members(Topic):
         if name in _SyncTopicBase.__dict__:
             continue
         if isinstance(attr, property):
@@ -399,7 +399,7 @@ class SyncTelemetry:
 # =========================================================================== member generation
 
 
-def _public_members(cls: type) -> list[tuple[str, Any]]:
+def public_members(cls: type) -> list[tuple[str, Any]]:
     """Public members of ``cls`` and its bases (the most derived definition wins)."""
     seen: dict[str, Any] = {}
     for klass in cls.__mro__:
@@ -516,7 +516,7 @@ class SyncDrone:
 def sync_class(async_cls: type[VehicleDrone]) -> type[SyncDrone]:
     """The :class:`SyncDrone` subclass mirroring ``async_cls`` (cached per class)."""
     namespace: dict[str, Any] = {"__module__": __name__}
-    for name, attr in _public_members(async_cls):
+    for name, attr in public_members(async_cls):
         if name in SyncDrone._OWN:
             logger.warning("%s.%s is shadowed by the sync facade", async_cls.__name__, name)
             continue

@@ -27,11 +27,11 @@ from nectar_async.errors import MessageSetError, NotConnectedError
 from nectar_async.transport.base import VehicleTransport
 from nectar_async.types import Firmware, PoseSource
 from nectar_async.vehicle.ardupilot import ArduPilotDrone
-from nectar_async.vehicle.drone import ExitAction, PidSource, VehicleDrone, exit_action
+from nectar_async.vehicle.drone import VehicleDrone
 from nectar_async.vehicle.limits import DEFAULT_MAX_ALTITUDE, check_max_altitude
+from nectar_async.vehicle.options import DroneOptions, ExitAction, PidSource, SetpointSource
 from nectar_async.vehicle.px4 import Px4Drone
 from nectar_async.vehicle.readiness import await_connect_telemetry
-from nectar_async.vehicle.setpoint_config import SetpointConfig
 
 __all__ = ["Connection", "FirmwareChoice", "connect", "connect_all", "drone_class"]
 
@@ -69,7 +69,7 @@ class Connection:
         timeout: float,
         system_id: int | None,
         transport_factory: Callable[[str], VehicleTransport] | None,
-        drone_kwargs: dict[str, Any],
+        options: DroneOptions,
         transport_kwargs: dict[str, Any] | None = None,
         max_altitude: float = DEFAULT_MAX_ALTITUDE,
     ) -> None:
@@ -80,7 +80,7 @@ class Connection:
         self._timeout = float(timeout)
         self._system_id = system_id
         self._factory = transport_factory
-        self._drone_kwargs = drone_kwargs
+        self._options = options
         self._transport_kwargs = dict(transport_kwargs or {})
         if self._factory is not None and self._transport_kwargs:
             raise ValueError(
@@ -94,7 +94,7 @@ class Connection:
     def _make_transport(self) -> VehicleTransport:
         if self._factory is not None:
             return self._factory(self.url)
-        clock = self._drone_kwargs.get("clock", system_clock)
+        clock = self._options.clock
         transport: VehicleTransport
         if self.url.startswith(MAVSDK_PREFIX):
             if self._transport_kwargs:
@@ -197,7 +197,7 @@ class Connection:
                     transport.firmware.value if transport.firmware else "?",
                 )
             cls = drone_class(fw)
-            drone = cls(transport, **self._drone_kwargs)
+            drone = cls(transport, self._options)
             drone.MAX_ALTITUDE = self._max_altitude
             logger.info(
                 "connected to %s: %s system %s, mode %s",
@@ -268,7 +268,7 @@ def connect(
     on_exit: ExitAction | None = None,
     pid_config: PidSource | None = None,
     simulator: bool = False,
-    setpoint_config: SetpointConfig | Mapping[str, Any] | str | Path | None = None,
+    setpoint_config: SetpointSource | None = None,
     sequencer_constants: Mapping[str, float] | None = None,
     clock: Clock = system_clock,
     transport_factory: Callable[[str], VehicleTransport] | None = None,
@@ -309,8 +309,7 @@ def connect(
       return and landing); None (default) leaves it to the autopilot
       (docs/behaviour.md#on-exit).
     """
-    exit_action(on_exit)  # a bad value is refused before any I/O
-    kwargs: dict[str, Any] = dict(
+    options = DroneOptions(  # checked here (on_exit too), before any I/O
         is_indoor=is_indoor,
         pose_source=pose_source,
         pid_config_file=pid_config_file,
@@ -328,7 +327,7 @@ def connect(
         timeout=timeout,
         system_id=system_id,
         transport_factory=transport_factory,
-        drone_kwargs=kwargs,
+        options=options,
         transport_kwargs=signing,
         max_altitude=check_max_altitude(max_altitude),
     )
@@ -346,7 +345,7 @@ async def connect_all(
     pid_config_file: str | Path | None = None,
     pid_config: PidSource | None = None,
     simulator: bool = False,
-    setpoint_config: SetpointConfig | Mapping[str, Any] | str | Path | None = None,
+    setpoint_config: SetpointSource | None = None,
     sequencer_constants: Mapping[str, float] | None = None,
     clock: Clock = system_clock,
     signing_key: bytes | None = None,
@@ -389,7 +388,7 @@ async def connect_all(
         raise ValueError(f"timeout must be > 0 s, got {timeout}")
     ceiling = check_max_altitude(max_altitude)
     choice = _firmware_choice(firmware)
-    drone_kwargs: dict[str, Any] = dict(
+    options = DroneOptions(
         is_indoor=is_indoor,
         pose_source=pose_source,
         pid_config_file=pid_config_file,
@@ -416,7 +415,7 @@ async def connect_all(
                     f"system {transport.system_id} on {url} names no known autopilot; "
                     "pass firmware='ardupilot' or 'px4'"
                 )
-            drone = drone_class(fw)(transport, **drone_kwargs)
+            drone = drone_class(fw)(transport, options)
             drone.MAX_ALTITUDE = ceiling
             await stack.enter_async_context(drone)
             drones.append(drone)

@@ -19,7 +19,7 @@ from nectar_async.clock import Clock
 from nectar_async.transport.base import TransportTelemetry
 from nectar_async.types import GlobalTarget, LocalTarget, TargetFrame, Vec3
 
-__all__ = ["CommandSink", "EventSink", "FlightPort", "LinkPort", "SetpointChannel"]
+__all__ = ["CommandSink", "EventSink", "FlightPort", "LinkPort", "SetpointSink"]
 
 
 class CommandSink(Protocol):
@@ -42,7 +42,7 @@ class CommandSink(Protocol):
         ...
 
 
-class SetpointChannel(Protocol):
+class SetpointSink(Protocol):
     """Where the navigator's setpoints go (the firmware owns the last one: PX4's pump
     re-sends it, ArduPilot's GUIDED keeps it)."""
 
@@ -132,7 +132,7 @@ class FlightPort(Protocol):
     def commands(self) -> CommandSink: ...
 
     @property
-    def setpoints(self) -> SetpointChannel: ...
+    def setpoints(self) -> SetpointSink: ...
 
     @property
     def events(self) -> EventSink: ...

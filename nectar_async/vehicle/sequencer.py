@@ -12,9 +12,9 @@ slope of the altitude samples of the last ``_SETTLE_WINDOW`` seconds) and the
 rangefinder/EKF/vision neither fake a settle nor restart the detection.
 
 Every sequencer constant (docs/behaviour.md#sequencer-constants) is a class attribute
-with its default; a drone can
-override any of them per instance (``FlightSequencer(port, _SPIN_UP_DELAY=1.0)``
-or ``drone.sequencer.configure(_SPIN_UP_DELAY=1.0)``).
+with its default; a drone can override any of them per instance
+(``FlightSequencer(port, _SPIN_UP_DELAY=1.0)`` or
+``drone.sequencer.configure(_SPIN_UP_DELAY=1.0)``).
 """
 
 from __future__ import annotations

@@ -228,7 +228,7 @@ class ModelPort:
         self.v.landing = True
         self.v.landed = LandedState.LANDING
 
-    # SetpointChannel
+    # SetpointSink
     async def velocity(
         self,
         velocity: Vec3,
@@ -498,14 +498,20 @@ async def test_pid_loops_started_apart_share_their_deadlines() -> None:
         v = ModelVehicle(clock)  # type: ignore[arg-type]
         v.armed, v.landed, v.position = True, LandedState.IN_AIR, Vec3(0.0, y, 2.0)
         ports.append(ModelPort(v))
-    tasks: list[int] = []
+    ticks: list[list[float]] = []
 
     async def fly(port: ModelPort, y: float) -> None:
-        tasks.append(anyio.get_current_task().id)
+        times: list[float] = []
+        ticks.append(times)
+
+        def pose() -> LocalPose | None:
+            times.append(clock.monotonic())  # read once per tick
+            return port.telemetry.local_pose.value
+
         nav = VehicleNavigator(port)
         reached = await nav.navigate_pid(
             _target(50.0, y, 2.0),
-            pose=lambda: port.telemetry.local_pose.value,
+            pose=pose,
             precision=0.1,
             timeout=0.3,
             pid_config=PID_CFG,
@@ -524,10 +530,13 @@ async def test_pid_loops_started_apart_share_their_deadlines() -> None:
         await run_until(0.1071)
         tg.start_soon(fly, ports[1], 10.0)
         await run_until(0.5)
-    first, second = (clock.deadlines[t] for t in tasks)
+    first, second = (t[2:] for t in ticks)  # (the first pose read is the target event's)
     period = 1.0 / VehicleNavigator.PID_RATE_HZ
-    # every deadline is a tick of the grid, and both loops' deadlines are the same numbers
-    assert all(d == round(d / period) * period for d in first + second)
-    overlap = [d for d in first if second[0] <= d <= second[-1]]
+    # every deadline slept until is a tick of the grid, and after its first tick (at the
+    # call) each loop ticks in the same turns of the event loop as the other
+    deadlines = [d for ds in clock.deadlines.values() for d in ds]
+    assert len(deadlines) >= 30
+    assert all(d == round(d / period) * period for d in deadlines)
+    overlap = [t for t in first if second[0] <= t <= second[-1]]
     assert len(overlap) >= 20
     assert overlap == second[: len(overlap)]
