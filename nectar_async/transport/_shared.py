@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+from abc import abstractmethod
 from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
@@ -37,7 +38,6 @@ from nectar_async.types import (
     Firmware,
     GeoPoint,
     SensorOrientation,
-    SystemStatus,
     VehicleState,
 )
 
@@ -192,10 +192,6 @@ class TransportBase:
         self._publish_state(VehicleState(False, last.armed, last.mode, last.system_status,
                                          self._firmware, self._sysid or 0, now))  # fmt: skip
 
-    def _unknown_state(self, now: float) -> VehicleState:
-        return VehicleState(False, False, "UNKNOWN", SystemStatus.UNINIT, self._firmware,
-                            self._sysid or 0, now)  # fmt: skip
-
     # ------------------------------------------------------------- lifecycle
 
     def _check_startable(self) -> bool:
@@ -346,10 +342,10 @@ class TransportBase:
     async def disarm(self, *, force: bool = False) -> None:
         await self._arm_disarm(False, force)
 
+    @abstractmethod
     async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
         """Send arm/disarm (``force``: without checks / even in flight); what it was, for
         the log. ``seq`` is the state's sequence at the command."""
-        raise CapabilityNotSupportedError("this transport cannot arm")
 
     async def _arm_disarm(self, arm: bool, force: bool) -> None:
         """Send, then wait for a state *newer than the command* that shows it: the latest
@@ -373,8 +369,9 @@ class TransportBase:
 
         return shows
 
+    @abstractmethod
     async def _send_mode(self, name: str, timeout: float) -> None:
-        raise CapabilityNotSupportedError("this transport cannot change modes")
+        """Send the switch to mode ``name`` (normalized); :meth:`set_mode` waits for it."""
 
     def _mode_codec(self, mode: str) -> ModeCodec:
         codec = self._codec
