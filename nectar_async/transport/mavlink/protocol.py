@@ -352,38 +352,16 @@ class Operation[T]:
                 logger.exception("operation callback failed")
 
 
-class CommandOperation(Operation[CommandResult]):
+class _RetriedOperation[T](Operation[T]):
+    """A request sent again until answered: its sends, deadline and IN_PROGRESS wait are
+    the transport-neutral :class:`~nectar_async.transport.retry.CommandRetry`'s."""
+
     def __init__(
-        self,
-        command: int,
-        params: tuple[float, ...],
-        use_int: bool,
-        frame: int,
-        target_component: int,
-        timeout: float,
-        attempts_max: int,
-        in_progress_timeout: float,
-        progress: ProgressCallback | None,
-        started: float,
+        self, timeout: float, attempts_max: int, in_progress_timeout: float = math.inf
     ) -> None:
         self.retry = CommandRetry(timeout, attempts_max, in_progress_timeout)
-        """The sends and the deadline (the transport-neutral retry machine)."""
         super().__init__()
-        self.command = command
-        self.params = params
-        self.use_int = use_int
-        self.frame = frame
-        self.target_component = target_component
-        self.progress = progress
-        self.last_progress: int | None = None
-        self.started = started
-        self.texts: list[str] = []
 
-    @property
-    def name(self) -> str:
-        return command_name(self.command)
-
-    # the retry machine's state under the names every operation has
     @property
     def attempts(self) -> int:
         return self.retry.attempts
@@ -409,24 +387,50 @@ class CommandOperation(Operation[CommandResult]):
         return self.retry.in_progress
 
 
-class ParamReadOperation(Operation["ParamEntry"]):
+class CommandOperation(_RetriedOperation[CommandResult]):
+    def __init__(
+        self,
+        command: int,
+        params: tuple[float, ...],
+        use_int: bool,
+        frame: int,
+        target_component: int,
+        timeout: float,
+        attempts_max: int,
+        in_progress_timeout: float,
+        progress: ProgressCallback | None,
+        started: float,
+    ) -> None:
+        super().__init__(timeout, attempts_max, in_progress_timeout)
+        self.command = command
+        self.params = params
+        self.use_int = use_int
+        self.frame = frame
+        self.target_component = target_component
+        self.progress = progress
+        self.last_progress: int | None = None
+        self.started = started
+        self.texts: list[str] = []
+
+    @property
+    def name(self) -> str:
+        return command_name(self.command)
+
+
+class ParamReadOperation(_RetriedOperation["ParamEntry"]):
     def __init__(self, name: str, timeout: float, attempts_max: int) -> None:
-        super().__init__()
+        super().__init__(timeout, attempts_max)
         self.name = name
-        self.timeout = timeout
-        self.attempts_max = attempts_max
 
 
-class ParamSetOperation(Operation["ParamEntry"]):
+class ParamSetOperation(_RetriedOperation["ParamEntry"]):
     def __init__(
         self, name: str, value: float, param_type: int, timeout: float, attempts_max: int
     ) -> None:
-        super().__init__()
+        super().__init__(timeout, attempts_max)
         self.name = name
         self.value = value
         self.param_type = param_type
-        self.timeout = timeout
-        self.attempts_max = attempts_max
         self.last_echo: float | None = None
 
 
@@ -681,9 +685,8 @@ class MavlinkEndpoint:
             for rop in list(ops):
                 if now >= rop.deadline:
                     if lost or silent >= rop.timeout:
-                        self._send_param_read(rop, now)
-                        rop.attempts -= 1
-                    elif rop.attempts >= rop.attempts_max:
+                        self._send_param_read(rop, now, counted=False)
+                    elif not rop.retry.may_resend:
                         ops.remove(rop)
                         rop._finish(
                             None,
@@ -700,9 +703,8 @@ class MavlinkEndpoint:
         for name, sop in list(self._sets.items()):
             if now >= sop.deadline:
                 if lost or silent >= sop.timeout:
-                    self._send_param_set(sop, now)
-                    sop.attempts -= 1
-                elif sop.attempts >= sop.attempts_max:
+                    self._send_param_set(sop, now, counted=False)
+                elif not sop.retry.may_resend:
                     del self._sets[name]
                     if sop.last_echo is None:
                         detail = f"no PARAM_VALUE echo{self._signing_hint()}"
@@ -892,13 +894,12 @@ class MavlinkEndpoint:
         self._send_param_read(op, now)
         return op
 
-    def _send_param_read(self, op: ParamReadOperation, now: float) -> None:
+    def _send_param_read(self, op: ParamReadOperation, now: float, *, counted: bool = True) -> None:
         sysid, comp = self._target()
         self._outbox.append(
             mavlink.MAVLink_param_request_read_message(sysid, comp, op.name.encode("ascii"), -1)
         )
-        op.attempts += 1
-        op.deadline = now + op.timeout
+        op.retry.send(now, counted=counted)
 
     def start_param_set(
         self,
@@ -929,7 +930,7 @@ class MavlinkEndpoint:
         self._send_param_set(op, now)
         return op
 
-    def _send_param_set(self, op: ParamSetOperation, now: float) -> None:
+    def _send_param_set(self, op: ParamSetOperation, now: float, *, counted: bool = True) -> None:
         sysid, comp = self._target()
         wire = encode_param_value(op.value, op.param_type, self.param_encoding)
         self._outbox.append(
@@ -937,8 +938,7 @@ class MavlinkEndpoint:
                 sysid, comp, op.name.encode("ascii"), wire, op.param_type
             )
         )
-        op.attempts += 1
-        op.deadline = now + op.timeout
+        op.retry.send(now, counted=counted)
 
     def start_param_list(
         self,
