@@ -7,6 +7,7 @@ from nectar_async.vehicle.capabilities import CAPABILITY_MATRIX, Capabilities, C
 from nectar_async.vehicle.connect import Connection, connect, connect_all
 from nectar_async.vehicle.drone import TakeoffPose, VehicleDrone
 from nectar_async.vehicle.navigator import VehicleNavigator
+from nectar_async.vehicle.options import DroneOptions
 from nectar_async.vehicle.px4 import Px4Drone
 from nectar_async.vehicle.sequencer import FlightSequencer
 
@@ -16,6 +17,7 @@ __all__ = [
     "Capabilities",
     "CapabilityRow",
     "Connection",
+    "DroneOptions",
     "FlightSequencer",
     "Px4Drone",
     "TakeoffPose",

@@ -4,7 +4,7 @@
 in-air decision), :class:`~nectar_async.vehicle.navigator.VehicleNavigator` (the
 PID loop, setpoint navigation) and :class:`~nectar_async.vehicle.link.LinkWatch`
 do not know the drone. They see a :class:`FlightPort`: telemetry readers, a
-command sink, a setpoint channel, an event sink, the link's status and a clock.
+command sink, a setpoint sink, an event sink, the link's status and a clock.
 The drone hands them one (its firmware hooks behind it); a test hands them a
 small vehicle model on a :class:`~nectar_async.clock.ManualClock` and runs
 minutes of flight logic in milliseconds.
