@@ -349,10 +349,9 @@ class TelemetryDecoder:
             raw,
             now,
         )
-        self._sensors[m.id] = reading
-        self._pub(self.t.distance_sensors, MappingProxyType(dict(self._sensors)))
-        if raw == _ORIENTATION_DOWN:
-            self._pub(self.t.rangefinder, reading.distance)
+        from nectar_async.transport._shared import merge_distance  # shared by every transport
+
+        merge_distance(self._sensors, reading, self._pub, self.t)
 
     def sys_status(self, m: Message, now: float) -> None:
         mv = m.voltage_battery
