@@ -305,19 +305,24 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         if m._header.msgId != 0:
             return
         self._proto.receive(m, now)
-        sysid = self._proto.system_id
-        if self._proto.component_id is not None and sysid is not None:
-            # bound: from now on the connection routes this system to us
+        if self._proto.component_id is not None and self._proto.system_id is not None:
             self._conn.remove_wildcard(self._on_wildcard)
-            try:
-                self._conn.route(sysid, self._on_message)
-            except ValueError:
-                logger.error("system %d already has a transport on %s", sysid, self._conn.endpoint)
-                return
-            self._bound_route = sysid
-            self._bound_component = self._proto.component_id
-            self._pump(now)
-            self._decoder.heartbeat(m, now)
+            self._bind(m, now)
+
+    def _bind(self, m: Message, now: float) -> None:
+        """The first autopilot heartbeat bound the protocol: from now on the connection
+        routes this system to :meth:`_on_message`, whose traffic keeps the link alive."""
+        sysid = self._proto.system_id
+        assert sysid is not None
+        try:
+            self._conn.route(sysid, self._on_message)
+        except ValueError:
+            logger.error("system %d already has a transport on %s", sysid, self._conn.endpoint)
+            return
+        self._bound_route = sysid
+        self._bound_component = self._proto.component_id
+        self._pump(now)
+        self._decoder.heartbeat(m, now)
 
     def _pump(self, now: float | None = None) -> None:
         """Process protocol events and flush its outbox."""
@@ -476,13 +481,9 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
             return
         if m._header.msgId == 0:
             self._proto.receive(m, now)
-            if self._proto.component_id is not None:
-                sysid = self._proto.system_id
-                assert sysid is not None
-                self._conn.unroute(sysid, self._on_wildcard_until_bound)
-                self._conn.route(sysid, self._on_message)
-                self._pump(now)
-                self._decoder.heartbeat(m, now)
+            if self._proto.component_id is not None and self._proto.system_id is not None:
+                self._conn.unroute(self._proto.system_id, self._on_wildcard_until_bound)
+                self._bind(m, now)
 
     async def stop(self) -> None:
         if not self._running:
