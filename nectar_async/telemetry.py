@@ -15,12 +15,19 @@ Rules:
   future) that satisfies the predicate or raises ``TimeoutError``;
 * ``close()`` ends every reader: iterators stop, waiters get
   :class:`~nectar_async.errors.TransportClosedError`.
+
+A value may be published *unbuilt* (:meth:`Topic.publish_built`): the topic keeps the
+function and arguments that build it and builds it when someone reads it, once (a
+transport receiving thousands of messages a second builds only what is read). The
+sequence, the timestamp and the wake-up of readers are those of a publish; the value a
+reader gets is the one the publish would have stored (the builder must not fail and
+must depend on its arguments only).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import anyio
 
@@ -35,20 +42,34 @@ T = TypeVar("T")
 class Topic[T]:
     """The latest value of one telemetry kind, readable by any number of tasks."""
 
-    __slots__ = ("_clock", "_closed", "_event", "_now", "_seq", "_stamp", "_value", "name")
+    __slots__ = (
+        "_args",
+        "_build",
+        "_clock",
+        "_closed",
+        "_event",
+        "_now",
+        "_seq",
+        "_stamp",
+        "_value",
+        "name",
+    )
 
     def __init__(self, name: str, initial: T | None = None, *, clock: Clock = system_clock) -> None:
         self.name = name
         self._clock = clock
         self._now = clock.monotonic
         self._value: T | None = initial
+        self._build: Callable[..., T] | None = None
+        """Builds the latest value from ``_args`` when it is first read (None: built)."""
+        self._args: tuple[Any, ...] = ()
         self._seq = 0 if initial is None else 1
         self._stamp = self._now() if initial is not None else 0.0
         self._event: anyio.Event | None = None
         self._closed = False
 
     def __repr__(self) -> str:
-        return f"Topic({self.name!r}, value={self._value!r}, seq={self._seq})"
+        return f"Topic({self.name!r}, value={self.value!r}, seq={self._seq})"
 
     # ------------------------------------------------------------------ writing
 
@@ -57,12 +78,36 @@ class Topic[T]:
         if self._closed:
             return
         self._value = value
+        self._build = None
         self._seq += 1
         self._stamp = self._now()
         ev = self._event
         if ev is not None:
             self._event = None
             ev.set()
+
+    def publish_built(self, build: Callable[..., T], args: tuple[Any, ...]) -> None:
+        """Publish ``build(*args)``, built when it is first read (see the module
+        docstring): a publish in every other respect."""
+        if self._closed:
+            return
+        self._build = build
+        self._args = args
+        self._seq += 1
+        self._stamp = self._now()
+        ev = self._event
+        if ev is not None:
+            self._event = None
+            ev.set()
+
+    def _built(self) -> T | None:
+        """Build the latest value now (it was published unbuilt)."""
+        build = self._build
+        if build is not None:
+            self._value = build(*self._args)
+            self._build = None
+            self._args = ()
+        return self._value
 
     def close(self) -> None:
         """End every reader; later publishes are ignored."""
@@ -77,7 +122,9 @@ class Topic[T]:
     @property
     def value(self) -> T | None:
         """The latest value, or None before the first one."""
-        return self._value
+        if self._build is None:
+            return self._value
+        return self._built()
 
     @property
     def sequence(self) -> int:
@@ -101,9 +148,10 @@ class Topic[T]:
 
     def get(self) -> T:
         """The latest value; ``LookupError`` if nothing has been published yet."""
-        if self._value is None:
+        value = self.value
+        if value is None:
             raise LookupError(f"telemetry topic {self.name!r} has no value yet")
-        return self._value
+        return value
 
     async def _wait_after(self, seq: int) -> None:
         while self._seq == seq and not self._closed:
@@ -117,9 +165,10 @@ class Topic[T]:
         seq = self._seq
         with self._clock.fail_after(timeout):
             await self._wait_after(seq)
-        if self._seq == seq or self._value is None:
+        value = self.value
+        if self._seq == seq or value is None:
             raise TransportClosedError(f"telemetry topic {self.name!r} was closed")
-        return self._value
+        return value
 
     async def wait_for(self, predicate: Callable[[T], bool], timeout: float | None) -> T:
         """First value (the current one included) for which ``predicate`` is true.
@@ -130,7 +179,7 @@ class Topic[T]:
         with self._clock.fail_after(timeout):
             while True:
                 seq = self._seq
-                value = self._value
+                value = self.value
                 if value is not None and predicate(value):
                     return value
                 if self._closed:
@@ -160,9 +209,11 @@ class TopicIterator[T]:
     async def __anext__(self) -> T:
         topic = self._topic
         while True:
-            if topic._seq > self._seen and topic._value is not None:
-                self._seen = topic._seq
-                return topic._value
+            if topic._seq > self._seen:
+                value = topic.value
+                if value is not None:
+                    self._seen = topic._seq
+                    return value
             if topic._closed:
                 raise StopAsyncIteration
             await topic._wait_after(self._seen)

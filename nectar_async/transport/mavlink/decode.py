@@ -168,6 +168,54 @@ def _rotate(q: tuple[float, float, float, float], v: tuple[float, float, float])
     )
 
 
+def _attitude(
+    roll: float,
+    pitch_frd: float,
+    yaw_ned: float,
+    rollspeed: float,
+    pitchspeed: float,
+    yawspeed: float,
+    now: float,
+) -> Attitude:
+    """ATTITUDE's fields -> FLU/ENU :class:`Attitude` (pitch and its rates negated)."""
+    return Attitude(
+        roll, -pitch_frd, ned_yaw_to_enu(yaw_ned), rollspeed, -pitchspeed, -yawspeed, now
+    )
+
+
+def _heading(yaw_ned: float) -> float:
+    """Compass heading (degrees, [0, 360)) of a NED yaw."""
+    return math.degrees(yaw_ned) % 360.0
+
+
+def _local_pose(
+    x: float,
+    y: float,
+    z: float,
+    vx: float,
+    vy: float,
+    vz: float,
+    attitude_ned: tuple[float, float, float] | None,
+    now: float,
+) -> LocalPose:
+    """LOCAL_POSITION_NED's fields -> ENU :class:`LocalPose`, with the orientation of the
+    ATTITUDE received before it (level and facing East before any)."""
+    if attitude_ned is None:
+        roll = pitch = yaw = 0.0
+    else:
+        roll, pitch_frd, yaw_ned = attitude_ned
+        pitch, yaw = -pitch_frd, ned_yaw_to_enu(yaw_ned)
+    return LocalPose(Vec3(y, x, -z), yaw, Vec3(vy, vx, -vz), roll, pitch, now)
+
+
+def _geo_point(
+    lat_e7: int, lon_e7: int, amsl_mm: int, geoid: float, rel: float | None, now: float
+) -> GeoPoint:
+    """GLOBAL_POSITION_INT's integers -> :class:`GeoPoint` (ellipsoid = AMSL + geoid)."""
+    amsl = amsl_mm * 1e-3
+    return GeoPoint(lat_e7 * 1e-7, lon_e7 * 1e-7, amsl + geoid, amsl, rel, now)
+
+
 def _finite_or_zero(v: float) -> float:
     return v if math.isfinite(v) else 0.0
 
@@ -199,9 +247,8 @@ class TelemetryDecoder:
         self.vision_components = vision_components
         self._on_boot_time = on_boot_time
         self._sinks: list[StreamSink] = sinks if sinks is not None else []
-        self._roll = 0.0
-        self._pitch = 0.0
-        self._yaw = 0.0
+        self._attitude_ned: tuple[float, float, float] | None = None
+        """The last ATTITUDE's roll, pitch and yaw as sent (FRD / NED), for the pose."""
         self._sensors: dict[int, DistanceReading] = {}
         self._last_gpi = -math.inf
         self._text_chunks: dict[int, list[str]] = {}
@@ -262,33 +309,29 @@ class TelemetryDecoder:
         self._pub(self.t.state, state)
 
     def attitude(self, m: Message, now: float) -> None:
-        roll = m.roll
-        pitch = -m.pitch
-        yaw_ned = m.yaw
-        yaw = ned_yaw_to_enu(yaw_ned)
-        self._roll = roll
-        self._pitch = pitch
-        self._yaw = yaw
-        self._pub(
-            self.t.attitude,
-            Attitude(roll, pitch, yaw, m.rollspeed, -m.pitchspeed, -m.yawspeed, now),
-        )
-        self._pub(self.t.heading, math.degrees(yaw_ned) % 360.0)
+        roll, pitch_frd, yaw_ned = m.roll, m.pitch, m.yaw
+        self._attitude_ned = (roll, pitch_frd, yaw_ned)
+        t = self.t
+        if self._sinks:
+            self._pub(
+                t.attitude,
+                _attitude(roll, pitch_frd, yaw_ned, m.rollspeed, m.pitchspeed, m.yawspeed, now),
+            )
+            self._pub(t.heading, _heading(yaw_ned))
+        else:  # built when read
+            t.attitude.publish_built(
+                _attitude, (roll, pitch_frd, yaw_ned, m.rollspeed, m.pitchspeed, m.yawspeed, now)
+            )
+            t.heading.publish_built(_heading, (yaw_ned,))
         if self._on_boot_time is not None:
             self._on_boot_time(m.time_boot_ms)
 
     def local_position(self, m: Message, now: float) -> None:
-        self._pub(
-            self.t.local_pose,
-            LocalPose(
-                Vec3(m.y, m.x, -m.z),
-                self._yaw,
-                Vec3(m.vy, m.vx, -m.vz),
-                self._roll,
-                self._pitch,
-                now,
-            ),
-        )
+        args = (m.x, m.y, m.z, m.vx, m.vy, m.vz, self._attitude_ned, now)
+        if self._sinks:
+            self._pub(self.t.local_pose, _local_pose(*args))
+        else:  # built when read
+            self.t.local_pose.publish_built(_local_pose, args)
 
     def _geo(
         self, lat_e7: int, lon_e7: int, amsl: float, rel: float | None, now: float
@@ -300,10 +343,21 @@ class TelemetryDecoder:
     def global_position(self, m: Message, now: float) -> None:
         rel = m.relative_alt * 1e-3
         self._pub(self.t.rel_alt, rel)
-        if m.lat == 0 and m.lon == 0:
+        lat, lon = m.lat, m.lon
+        if lat == 0 and lon == 0:
             return
         self._last_gpi = now
-        self._pub(self.t.gps, self._geo(m.lat, m.lon, m.alt * 1e-3, rel, now))
+        if (
+            not self._sinks
+            and -900_000_000 <= lat <= 900_000_000
+            and -1_800_000_000 <= lon <= 1_800_000_000
+        ):
+            # a valid point (checked here: building it cannot fail), built when read
+            geoid = _geoid_height_e7(lat, lon)
+            if math.isfinite(geoid):
+                self.t.gps.publish_built(_geo_point, (lat, lon, m.alt, geoid, rel, now))
+                return
+        self._pub(self.t.gps, self._geo(lat, lon, m.alt * 1e-3, rel, now))
 
     def gps_raw(self, m: Message, now: float) -> None:
         try:
