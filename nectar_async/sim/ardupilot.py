@@ -1,31 +1,7 @@
-"""ArduCopter personality (4.7-dev SITL as recorded).
-
-Rules reproduced from the recording (ardupilot-copter-4.7-sitl/observations.md):
-
-* Nothing but HEARTBEAT (1 Hz), STATUSTEXT and one HOME_POSITION /
-  GPS_GLOBAL_ORIGIN is sent until a client asks (SET_MESSAGE_INTERVAL,
-  REQUEST_DATA_STREAM, REQUEST_MESSAGE); EXTENDED_SYS_STATE only on request.
-* LOCAL_POSITION_NED is not sent before the EKF has a position.
-* HEARTBEAT base_mode: 0x51 | 0x80 when armed | 0x08 while the horizontal
-  position controller runs; system_status BOOT, then STANDBY whenever landed
-  (armed or not), ACTIVE in the air, CRITICAL on a failsafe.
-* Arming fails (MAV_RESULT_FAILED + "Arm: Need Position Estimate") until the
-  EKF is ready; NAV_TAKEOFF fails unless GUIDED and armed and landed; takeoff
-  climbs only after a spool-up delay (3.3 s measured; ``takeoff_spool_delay``).
-* landed_state: ON_GROUND -> TAKEOFF (motors lifting) -> IN_AIR (takeoff
-  altitude reached) -> LANDING (LAND mode only) -> ON_GROUND 1.7 s after
-  touchdown; disarm 0.35 s later in LAND, DISARM_DELAY s when idle on the
-  ground.
-* GUIDED velocity targets time out after GUID_TIMEOUT: the vehicle brakes and
-  holds position (no mode change). Yaw follows the direction of travel when
-  the target ignores yaw and yaw rate (WP_YAW_BEHAVIOR != 0).
-* Parameters are C-cast encoded; read-by-name and set replies carry
-  param_index 65535. AUTOPILOT_VERSION.capabilities = 0xFBEF (no encoding bit).
-
-Parameter names: the recorded 4.7.0-dev still used WPNAV_SPEED (cm/s) etc.
-ArduPilot 4.7 renames them to WP_SPD (m/s), WP_SPD_UP, WP_SPD_DN, WP_ACC,
-WP_ACC_Z, WP_RADIUS_M; this simulator presents the new SI names by default and
-the legacy cm names with ``legacy_wpnav=True``.
+"""ArduCopter personality (4.7-dev SITL as recorded in
+ardupilot-copter-4.7-sitl/observations.md). The rules it reproduces (streams on request,
+heartbeat, arming and takeoff, landed state, GUIDED timeouts, parameters and their SI
+names): docs/simulator.md, "ArduPilot rules".
 """
 
 from __future__ import annotations

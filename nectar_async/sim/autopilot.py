@@ -1,22 +1,10 @@
 """Sans-I/O, link-neutral autopilot core shared by the ArduPilot and PX4 personalities.
 
-The core computes the vehicle's state and answers commands; it encodes nothing. Calls in
-(:meth:`Autopilot.execute`, :meth:`~Autopilot.local_target`, :meth:`~Autopilot.vision`,
-... — :mod:`.mavlink_in` decodes MAVLink into them, :mod:`.px4_dds` DDS samples), answers
-out through its :class:`Outbox` (:class:`.mavlink_out.MavlinkOut` encodes them), time
-explicit (``now`` from the simulator's clock). The personalities (:mod:`.ardupilot`,
-:mod:`.px4`) implement only what differs: modes, command acceptance rules, landed-state
-logic, telemetry defaults. The numbering (MAV_CMD, MAV_RESULT, MAV_FRAME, type masks) is
-MAVLink's because both firmwares use it inside too (PX4's vehicle_command on DDS).
-
-Rules common to both firmwares, as measured (see the recordings'
-observations.md):
-
-* COMMAND_LONG and COMMAND_INT are answered with exactly one COMMAND_ACK
-  (progress 0, result_param2 0, target = the sender). The confirmation field is
-  ignored: a retry is executed and ACKed again.
-* Unknown commands get MAV_RESULT_UNSUPPORTED (3), never silence.
-* PARAM_REQUEST_READ of an unknown name or index gets no reply.
+The core computes the vehicle's state and answers commands; it encodes nothing: calls in
+(:meth:`Autopilot.execute`, :meth:`~Autopilot.local_target`, ...; :mod:`.mavlink_in` and
+:mod:`.px4_dds` decode into them), answers out through its :class:`Outbox`, time explicit.
+The personalities implement only what differs. Layers and the rules both firmwares keep:
+docs/simulator.md, "How it is built" and "Common rules".
 """
 
 from __future__ import annotations
@@ -24,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 import random
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -196,7 +185,7 @@ class Outbox(Protocol):
     def message_interval(self, mid: int, interval_us: int) -> None: ...
 
 
-class Autopilot(GuidanceMixin):
+class Autopilot(GuidanceMixin, ABC):
     """Base class: state, parameter protocol, commands, setpoints (guidance:
     :class:`.guidance.GuidanceMixin`)."""
 
@@ -754,8 +743,9 @@ class Autopilot(GuidanceMixin):
         """Whatever else (besides parameters and overrides) the limits depend on."""
         return None
 
+    @abstractmethod
     def update_mode(self, dt: float) -> None:
-        raise NotImplementedError
+        """The personality's mode logic for one tick (guidance targets, failsafes)."""
 
     def on_touchdown(self) -> None:
         pass

@@ -1,73 +1,8 @@
-"""Estimator and GNSS imperfections, fitted to the recordings.
-
-A perfect simulator hides real bugs: on real PX4 SIH a zero-velocity OFFBOARD
-setpoint does not hold the vehicle, because the velocity controller tracks the
-*estimated* velocity and that estimate is off by a slowly walking error of
-about ±0.15 m/s (``data/px4-sih-1.16/velocity-hold.md``: 1.6 m down to the
-ground within 10 s, 4 m sideways in 40 s). Position setpoints hold, within the
-EKF's position error. ArduPilot SITL's estimate and GPS are essentially perfect
-(``data/ardupilot-copter-4.7-sitl/velocity-hold.md``) and its GUIDED velocity
-control integrates the velocity into a position target, so it holds anyway.
-
-The model, per ENU axis, advanced every tick:
-
-* velocity-estimate error ``b``: an Ornstein-Uhlenbeck process (stationary
-  1-sigma ``vel_error_h`` / ``vel_error_v``, correlation time
-  ``vel_error_tau``). The flight controller's velocity loop sees
-  ``v_true + b``; a velocity setpoint of zero leaves the truth moving at
-  ``-b``.
-* position-estimate error ``p``: the velocity error integrated, pulled back by
-  position fusion with time constant ``fuse_tau_*``
-  (``dp/dt = b - p / tau``): a position hold holds the estimate, and the truth
-  sits ``-p`` from it (a few decimetres, slowly varying).
-* in flight only (PX4), a second, larger position-estimate error ``q``: per
-  axis a noise-driven damped oscillator (1-sigma ``air_pos_error_h`` /
-  ``air_pos_error_v``, natural frequency ``air_pos_omega_*``, damping
-  ``air_pos_damping``), so it wanders over tens of seconds and swings through
-  zero rather than jittering. PX4 SIH in flight
-  (``data/px4-sih-1.16/altitude-in-flight.md``, 10 Hz truth against the EKF):
-  truth minus estimate -0.87 .. +0.42 m vertically (1-sigma 0.2-0.4 m, its
-  autocorrelation 0.85 at 3 s, zero at about 10 s, -0.4 at 15 s: a swing of
-  about 30 s), horizontally median 0.38 m and max 0.79 m from the truth (a
-  0.3 m offset already present on the ground plus 0.1-0.2 m per axis of
-  wander, zero correlation at about 5 s). A position hold holds the estimate,
-  so the truth is off the setpoint by this error.
-* in flight only (PX4), an extra velocity-estimate error ``c``: an
-  Ornstein-Uhlenbeck process (1-sigma ``air_vel_error_h`` / ``air_vel_error_v``,
-  correlation time ``air_vel_error_tau``) that the velocity loop sees but the
-  position estimate does not integrate (the recorded EKF velocity disagrees
-  with the EKF position's own rate by tenths of m/s). A position hold then
-  holds the *estimate* about ``error / gain`` off its setpoint (recorded: the
-  height within about ±0.25-0.4 m, the horizontal within about ±0.6-0.8 m), and
-  a velocity setpoint drifts 0.65-2.0 m sideways in 10 s and 1-3 m in 20 s at
-  zero velocity (runs 3-4).
-* PX4's velocity estimate over-reads a velocity setpoint given in a local
-  (world) frame by the fraction ``vel_sp_overread`` (low-passed,
-  ``vel_sp_overread_tau``): the velocity loop thinks it flies the commanded
-  speed while the truth (and the position estimate, which follows the truth)
-  covers only part of it. Recorded in LOCAL_NED: 1 m/s for 3 s moved 0.57-0.82 m
-  while LOCAL_POSITION_NED's velocity read 0.63-0.84 m/s
-  (``offboard-flight.tlog``); 10 s at 0.5 m/s moved 0.36-3.66 m along the
-  command (runs 3-4: 7-73 %, mean 33 %). Body-frame velocities are not
-  over-read: in BODY_NED 1 m/s for 3 s moved 1.86 m (the same tlog), and the
-  SDK's velocity PID (BODY_NED, at most 1 m/s) moved 3 m in 3 s
-  (``altitude-sdk-mission.tsv``). Why PX4 differs by frame is not known; the
-  model reproduces what was recorded. A position setpoint is closed on the
-  position estimate, so it is not affected.
-* both in-flight terms fade in over ``air_ramp`` seconds after liftoff and out
-  as fast after touchdown (on the ground the recorded estimate sits still).
-* after a landing (PX4) the EKF altitude settles ``landed_z_offset`` metres off
-  (recorded -0.4 to -1.1 m), fading once airborne (``landed_z_fade`` s).
-* GPS_RAW_INT noise, white per sample, separate from the EKF output
-  (PX4 SIH: altitude 1-sigma 0.51 m, horizontal about 0.2 m per axis, measured
-  on the ground in ``offboard-flight.tlog``); GLOBAL_POSITION_INT is the EKF.
-
-Every draw comes from the vehicle's seeded RNG (the in-flight terms from a
-generator seeded from it once, so a model without them draws exactly as before),
-so runs are reproducible; ``VehicleOptions(ideal=True)`` turns everything off.
-:meth:`EstimatorModel.without_inflight_error` gives a personality's model with
-the in-flight terms at their size before issue #22 (zero), for tests that must
-fail without them.
+"""Estimator and GNSS imperfections, fitted to the recordings: per ENU axis a walking
+velocity-estimate error and the position error it integrates, PX4's in-flight terms, the
+landed altitude offset and GPS_RAW_INT noise, all drawn from the vehicle's seeded RNG
+(``VehicleOptions(ideal=True)`` turns them off). The model term by term and the recordings
+behind each: docs/simulator.md, "Estimator model".
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import socket
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any
@@ -226,20 +227,44 @@ class UdpEndpoint(Link):
         self.default_remote = remote
         self.follow_sender = follow_sender
         self.transport: asyncio.DatagramTransport | None = None
+        self._sock: socket.socket | None = None
 
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
-        transport, _ = await loop.create_datagram_endpoint(
-            lambda: _UdpProtocol(self), local_addr=(self.bind_host, self.bind_port)
-        )
-        self.transport = transport
-        self.bind_port = int(transport.get_extra_info("sockname")[1])
+        family, kind, proto, _, addr = socket.getaddrinfo(
+            self.bind_host, self.bind_port, type=socket.SOCK_DGRAM
+        )[0]
+        sock = socket.socket(family, kind, proto)
+        try:
+            sock.setblocking(False)
+            sock.bind(addr)
+            transport, _ = await loop.create_datagram_endpoint(
+                lambda: _UdpProtocol(self), sock=sock
+            )
+        except BaseException:
+            sock.close()
+            raise
+        self.transport, self._sock = transport, sock
+        # bytes waiting in the transport's buffer (asyncio's selector transports have it)
+        self._backlog: Callable[[], int] = getattr(transport, "get_write_buffer_size", lambda: 1)
+        self.bind_port = int(sock.getsockname()[1])
 
     def write(self, data: bytes) -> None:
-        if self.transport is None or self.remote is None or self.closed:
+        """One datagram, straight to the socket while nothing waits in the transport's
+        buffer (the busiest path: ~400 a second per PX4 vehicle)."""
+        transport, remote = self.transport, self.remote
+        if transport is None or remote is None or self.closed:
             return
+        if self._sock is not None and not self._backlog():
+            try:
+                self._sock.sendto(data, remote)
+                return
+            except (BlockingIOError, InterruptedError):
+                pass  # the socket's buffer is full: the transport queues it
+            except OSError:
+                return
         with contextlib.suppress(OSError):
-            self.transport.sendto(data, self.remote)
+            transport.sendto(data, remote)
 
     def reset_remote(self) -> None:
         self.remote = self.default_remote

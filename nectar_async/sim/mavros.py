@@ -6,58 +6,11 @@
                                                                    domain_id=120):
         ...  # /mavros/state, /mavros/cmd/arming, /mavros/setpoint_raw/local, ...
 
-A thin ROS layer over the simulated autopilot, doing what MAVROS does between a
-MAVLink link and ROS: it hears every MAVLink message the vehicle sends (as a client on
-the link would, see :meth:`SimVehicle.add_listener`) and republishes it under MAVROS's
-topic names, types and QoS; its services and setpoint subscriptions become the MAVLink
-messages MAVROS would send, delivered to the vehicle as if they came over the link
-(:meth:`SimVehicle.deliver`). The autopilot's rules (what it accepts, modes, offboard
-and guided behaviour) are the personalities' own; nothing is decided here that MAVROS
-does not decide.
-
-MAVROS's semantics, as its plugins implement them (mavros 2.x):
-
-* ``sys``: ``state`` (State, latched QoS) from HEARTBEAT, with the mode named by
-  MAVROS's mode tables (PX4 ``AUTO.LOITER``, ``OFFBOARD``..., ArduCopter ``GUIDED``,
-  ``LAND``...); ``extended_state`` (EXTENDED_SYS_STATE, latched); ``battery``
-  (sensor_msgs/BatteryState, current negative while discharging); services
-  ``set_mode`` (SET_MODE with the custom mode; ``mode_sent`` only says it was sent) and
-  ``vehicle_info_get`` (what the heartbeat told);
-* ``local_position``: ``pose`` (PoseStamped) and ``velocity_local`` (TwistStamped) in ENU
-  from LOCAL_POSITION_NED, the orientation base_link (FLU) to ENU from the attitude;
-* ``imu``: ``data`` (Imu, orientation ENU/FLU, body rates FLU) from ATTITUDE_QUATERNION
-  (ATTITUDE when the autopilot sends no quaternion);
-* ``global_position``: ``global`` (NavSatFix, WGS84 *ellipsoid* altitude: AMSL plus the
-  geoid height), ``rel_alt`` and ``compass_hdg`` (Float64) from GLOBAL_POSITION_INT,
-  ``raw/fix`` and ``raw/satellites`` from GPS_RAW_INT, ``gp_origin`` (latched) from
-  GPS_GLOBAL_ORIGIN, subscription ``set_gp_origin`` (ellipsoid altitude in, AMSL out);
-* ``home_position/home`` (HomePosition, latched; geo altitude ellipsoid, position ENU);
-* ``distance_sensor/<name>`` (sensor_msgs/Range) for each configured sensor id, as
-  MAVROS's distance_sensor plugin is configured (default: ``rangefinder_pub``, id 0,
-  facing down);
-* ``cmd``: ``arming`` (CommandBool), ``takeoff`` / ``land`` (CommandTOL), ``command``
-  (CommandLong), ``command_int`` (CommandInt), each answered with the COMMAND_ACK's
-  result (``success`` = ACCEPTED), a missing ACK after :attr:`COMMAND_TIMEOUT` gives
-  ``success`` false;
-* ``param``: ``pull`` (the whole list into MAVROS's cache), ``set`` (ParamSetV2, the
-  echoed value), and the standard ``get_parameters`` / ``list_parameters`` services of
-  the ``param`` node, answered from the cache;
-* ``setpoint_raw/local`` (PositionTarget), ``setpoint_raw/global``
-  (GlobalPositionTarget), ``setpoint_velocity/cmd_vel`` (TwistStamped): ENU / FLU values
-  turned into SET_POSITION_TARGET_LOCAL_NED / GLOBAL_INT exactly as MAVROS's setpoint
-  plugins turn them (NED / FRD, yaw and yaw rate through the same frame changes);
-* ``vision_pose/pose`` (PoseStamped, ENU) -> VISION_POSITION_ESTIMATE (NED);
-* a HEARTBEAT of its own at 1 Hz (MAVROS's ``conn/heartbeat_rate``).
-
-Not carried (as in MAVROS unless configured): status texts, mission, fence, rally.
-Threading: the node is the client's own runner (:class:`nectar_async.interfaces.ros_node.
-RosNode`: a SingleThreadedExecutor on a daemon thread); subscriptions are handled on the
-simulator's loop, service callbacks wait for it (:func:`~nectar_async.interfaces.threads.
-run_on_loop`) until the autopilot answered; MAVLink -> ROS publishing happens on the loop.
-
-Needs rclpy and the ``mavros_msgs`` / ``geographic_msgs`` interfaces (the ``ros``
-extra and ``python -m nectar_async.tools.build_ros_interfaces``); the simulator itself
-never imports this module.
+A thin ROS layer doing what MAVROS does between a MAVLink link and ROS: it hears what the
+vehicle sends (:meth:`SimVehicle.add_listener`) and republishes it under MAVROS's names,
+types and QoS; its services and subscriptions become the MAVLink messages MAVROS would
+send (:meth:`SimVehicle.deliver`). Topics, services and threading: docs/simulator.md,
+"MAVROS personality". Needs rclpy and the ROS interfaces; the simulator never imports it.
 """
 
 from __future__ import annotations

@@ -1,35 +1,7 @@
-"""PX4 personality (1.16 SIH SITL on the onboard/API link, as recorded).
-
-Rules reproduced from the recording (px4-sih-1.16/observations.md):
-
-* Default stream set without any request (ATTITUDE 100 Hz, GLOBAL_POSITION_INT
-  50 Hz, LOCAL_POSITION_NED / ODOMETRY 30 Hz, EXTENDED_SYS_STATE 5 Hz,
-  DISTANCE_SENSOR 10 Hz, HOME_POSITION 0.5 Hz, ...). POSITION_TARGET_* only
-  while the controllers run.
-* custom_mode = (main << 16) | (sub << 24); boot mode AUTO.LOITER. base_mode
-  0x1d in AUTO modes, 0x11 in OFFBOARD once a setpoint came (0x01 before any),
-  0x51 in POSCTL/ALTCTL/MANUAL; +0x80 armed. system_status UNINIT while
-  pre-flight checks fail or the mode cannot arm, STANDBY armable, ACTIVE armed,
-  CRITICAL during a failsafe.
-* Arming before ready, in OFFBOARD without a stream, in AUTO.RTL/LAND on the
-  ground: TEMPORARILY_REJECTED + "Arming denied: Resolve system health
-  failures first" (STATUSTEXTs end in a TAB; long ones come in chunks).
-* OFFBOARD: accepted while disarmed even with no setpoint; armed/in the air it
-  needs any setpoint within COM_OF_LOSS_T, else TEMPORARILY_REJECTED. Loss of
-  the stream for COM_OF_LOSS_T -> "Failsafe activated", CRITICAL, fallback per
-  COM_OBL_RC_ACT (0 = "Position mode", which without RC descends at
-  MPC_LAND_SPEED and lands, as recorded).
-* NAV_TAKEOFF/NAV_LAND/NAV_RETURN_TO_LAUNCH are ACCEPTED even when disarmed
-  (the mode changes). Takeoff: ON_GROUND -> TAKEOFF -> IN_AIR -> AUTO.LOITER;
-  OFFBOARD takeoff skips TAKEOFF. Land -> LANDING -> "Landing detected" ->
-  COM_DISARM_LAND -> "Disarmed by landing" -> the mode selected before arming.
-* Parameters are bytewise encoded; replies carry the real index; PARAM_SET of
-  the wrong type gets no reply; the list ends with ``_HASH_CHECK``.
-* With ``VehicleOptions.px4_frame6_quirk`` (off by default): a
-  GLOBAL_RELATIVE_ALT(_INT) target's home offset gets the wrong sign, as PX4 did.
-* REQUEST_MESSAGE of an unknown id: DENIED. AUTOPILOT_VERSION capabilities
-  0xE8FF (PARAM_ENCODE_BYTEWISE set, SET_POSITION_TARGET_GLOBAL_INT not set,
-  though the message is accepted).
+"""PX4 personality (1.16 SIH SITL on the onboard/API link, as recorded in
+px4-sih-1.16/observations.md). The rules it reproduces (streams, modes and base_mode,
+arming, OFFBOARD and its failsafe, takeoff/landing, parameters): docs/simulator.md,
+"PX4 rules".
 """
 
 from __future__ import annotations
@@ -68,7 +40,7 @@ from .autopilot import (
 )
 from .estimator import PX4_SIH
 from .params import Encoding, ParamStore, encode_value, load_table
-from .physics import Limits, wrap_pi
+from .physics import Limits
 
 # (main, sub) -> name
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = (
@@ -687,4 +659,3 @@ class Px4(Autopilot):
                 and self.landed_t <= self.arm_t
             ):
                 self.disarm("Disarmed by auto preflight disarming")
-        _ = wrap_pi

@@ -1,49 +1,9 @@
 """The DDS personality of the simulated PX4: what ``uxrce_dds_client`` and a Micro XRCE-DDS
 agent put on a DDS domain (``Simulator(firmware="px4", dds=True)``).
 
-The same simulated vehicle that speaks MAVLink also publishes the bridge's ``fmu/out``
-topics and obeys its ``fmu/in`` topics, so a DDS client (``Px4DdsTransport``) flies it with
-no PX4 and no agent. Nothing of the vehicle is duplicated here, and no MAVLink is made:
-inputs are calls on the link-neutral autopilot core (:meth:`Autopilot.execute
-<nectar_async.sim.autopilot.Autopilot.execute>` answers a command through the ack topic,
-``local_target``, ``vision``, ``on_set_origin``), and the outputs read the same state the
-MAVLink layer encodes (mode, arming, the EKF estimate, ``gps_reading`` with its noise,
-home, landed state, battery, ``distance_readings``), so both links tell the same story.
-
-Message sets: ``px4_version`` picks the PX4 line whose topic names, ``_v<N>`` versions
-and type layouts the bridge uses (:data:`~nectar_async.interfaces.px4_dds.MESSAGE_SETS`:
-``1.15``, ``1.16``, ``main``; default ``main``, the PX4 main of July 2025 recorded in
-shared/data/px4-sih-1.16: ``home_position_v1``, ``battery_status_v1``,
-``vehicle_status_v1``). ``topic_versions`` overrides single topics, e.g.
-``{"home_position": 9}`` publishes a future version no client has a type for (the layout
-stays the set's).
-
-``fmu/out/log_message`` carries the personality's status texts (PX4_INFO/WARN/ERR level
-as severity). Stock PX4 does not bridge it (it is not in dds_topics.yaml); a PX4 built
-with it added publishes the same (``log_messages=False`` leaves it out, as stock PX4).
-
-Rules, as recorded on PX4 SIH (main of July 2025, v1.16.0-rc1-502) with agent v2.4.2
-(see docs/transports.md):
-
-* rates: ``vehicle_status`` 2 Hz and at once on a change of mode, arming or failsafe
-  (at most 5 Hz, the bridge's rate limit); ``vehicle_local_position``,
-  ``vehicle_attitude`` and ``vehicle_global_position`` 50 Hz; ``vehicle_odometry``
-  100 Hz (capped at the simulator's tick rate, 50 Hz by default);
-  ``vehicle_gps_position`` 8 Hz; ``vehicle_land_detected`` 1 Hz and on change;
-  ``home_position`` 1 Hz once set; ``battery_status`` 1 Hz; ``distance_sensor`` 10 Hz
-  with a rangefinder;
-* ``fmu/in/vehicle_command``: executed as the MAVLink command is (same checks, same
-  results), addressed to this system or to 0, answered on ``fmu/out/vehicle_command_ack``
-  with the command's source as target;
-* offboard: ``fmu/in/offboard_control_mode`` is the heartbeat. A ``trajectory_setpoint``
-  counts only while a heartbeat arrived within ``COM_OF_LOSS_T``; the heartbeat keeps the
-  setpoint stream alive (PX4 wants it at >= 2 Hz); when it stops, the personality's
-  offboard-loss failsafe fires exactly as on MAVLink;
-* ``fmu/in/vehicle_visual_odometry``: a NED pose is the vision position estimate;
-* VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (100000, PX4-internal) sets the EKF origin, unacked.
-
-Link faults apply: during an outage (``vehicle.outage``) or a reboot nothing is read
-or published; ``set_packet_loss`` drops samples in each direction.
+Inputs are calls on the link-neutral core (``execute``, ``local_target``, ``vision``,
+``on_set_origin``), outputs read the state the MAVLink layer encodes; no MAVLink is made.
+Message sets, rates and rules as recorded: docs/simulator.md, "PX4 DDS personality".
 """
 
 from __future__ import annotations
