@@ -5,10 +5,11 @@ it). The stream is a recorded session (``/work/shared/data/*/*.tlog``: 8-byte
 big-endian microsecond timestamp + raw packet) when present, else a generated
 telemetry mix at realistic rates. Run::
 
-    python benchmarks/bench_transport_decode.py [--repeat 5] [path.tlog ...]
+    python benchmarks/bench_transport_decode.py [--repeat 5] [--cpu] [path.tlog ...]
 
 Prints, per stream: raw pymavlink us/msg, nectar (parse + route + decode +
-publish) us/msg and the ratio.
+publish) us/msg and the ratio. ``--cpu`` times both with this process's CPU time
+instead of the wall clock (steadier on a machine that other work keeps busy).
 """
 
 from __future__ import annotations
@@ -93,16 +94,19 @@ def first_autopilot(packets: list[bytes]) -> int:
     raise ValueError("no autopilot heartbeat in the stream")
 
 
+_timer = time.perf_counter
+
+
 def bench_raw(packets: list[bytes]) -> tuple[float, int]:
     mav = mavlink.MAVLink(None)
     mav.robust_parsing = True
     n = 0
-    t0 = time.perf_counter()
+    t0 = _timer()
     for p in packets:
         msgs = mav.parse_buffer(p)
         if msgs:
             n += len(msgs)
-    return time.perf_counter() - t0, n
+    return _timer() - t0, n
 
 
 async def bench_nectar(packets: list[bytes], sysid: int) -> tuple[float, int, int]:
@@ -112,10 +116,10 @@ async def bench_nectar(packets: list[bytes], sysid: int) -> tuple[float, int, in
         before = sum(tp.sequence for tp in topics)
         n0 = conn.stats().received
         feed = conn.feed
-        t0 = time.perf_counter()
+        t0 = _timer()
         for p in packets:
             feed(p)
-        dt = time.perf_counter() - t0
+        dt = _timer() - t0
         published = sum(tp.sequence for tp in topics) - before
         return dt, conn.stats().received - n0, published
 
@@ -125,7 +129,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("tlogs", nargs="*", help="tlog files (default: /work/shared/data/*/*.tlog)")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--generated", action="store_true", help="also run the generated mix")
+    ap.add_argument("--cpu", action="store_true", help="time with CPU time, not wall time")
     args = ap.parse_args(argv)
+    global _timer
+    if args.cpu:
+        _timer = time.process_time
     # STATUSTEXTs are logged by the transport (part of the cost); keep them off the terminal
     logging.basicConfig(level=logging.INFO, handlers=[logging.NullHandler()])
     paths = [Path(p) for p in args.tlogs] or [

@@ -79,12 +79,7 @@ class Topic[T]:
             return
         self._value = value
         self._build = None
-        self._seq += 1
-        self._stamp = self._now()
-        ev = self._event
-        if ev is not None:
-            self._event = None
-            ev.set()
+        self._published()
 
     def publish_built(self, build: Callable[..., T], args: tuple[Any, ...]) -> None:
         """Publish ``build(*args)``, built when it is first read (see the module
@@ -93,6 +88,10 @@ class Topic[T]:
             return
         self._build = build
         self._args = args
+        self._published()
+
+    def _published(self) -> None:
+        """A new value is in: count it, stamp it, wake every waiting reader."""
         self._seq += 1
         self._stamp = self._now()
         ev = self._event
