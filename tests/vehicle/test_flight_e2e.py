@@ -237,11 +237,11 @@ async def test_move_to_gps_rows_and_rtl_navigate(firmware: str, transport: str) 
 
 
 async def _forward_truth_as_vision(v: Any, drone: VehicleDrone) -> None:
-    """A vision system of the test's own: the simulator's truth, sent at 30 Hz through the
-    transport's vision-pose intent (what a user's VIO / motion capture does)."""
+    """A vision system of the test's own: the simulator's truth, sent at 30 Hz with
+    ``drone.send_vision_pose`` (what a user's VIO / motion capture does)."""
     while True:
         x, y, z = enu(v)
-        await drone.transport.send_vision_pose(LocalPose(Vec3(x, y, z), float(v.yaw)))
+        await drone.send_vision_pose(LocalPose(Vec3(x, y, z), float(v.yaw)))
         await anyio.sleep(1 / 30)
 
 

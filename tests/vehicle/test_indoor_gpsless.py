@@ -29,7 +29,7 @@ async def test_gpsless_indoor_flight_on_bridged_vision(firmware: str) -> None:
             while True:
                 x, y, z = v.position
                 pose = LocalPose(position=Vec3(float(x), float(y), float(z)), yaw=float(v.yaw))
-                await drone.transport.send_vision_pose(pose)
+                await drone.send_vision_pose(pose)
                 await anyio.sleep(period)
 
         async with anyio.create_task_group() as tg:
