@@ -1,82 +1,59 @@
 """The sans-I/O MAVLink protocol core of a ground station talking to one autopilot.
 
-No sockets, no tasks, no sleeping: messages go in through :meth:`MavlinkEndpoint.receive`,
-time goes in through :meth:`MavlinkEndpoint.handle_timeout`, and what the endpoint wants
-to send comes out of :meth:`MavlinkEndpoint.messages_to_send` (pymavlink message
-objects; the caller encodes them). Operations (commands, parameter reads, writes
-and lists) are :class:`Operation` objects that complete with a result or an
-exception; the I/O layer attaches a callback to wake whoever awaits them.
-The same logic serves UDP, TCP, serial and in-memory links, and its tests need no
-sockets (the style of h11).
+No sockets, no tasks, no sleeping (the style of h11): messages go in through
+:meth:`MavlinkEndpoint.receive`, time through :meth:`MavlinkEndpoint.handle_timeout`, and
+what to send comes out of :meth:`MavlinkEndpoint.messages_to_send` (pymavlink messages,
+encoded by the caller). Commands and parameter reads, writes and lists are
+:class:`Operation` objects that complete with a result or an exception.
 
 Rules
 -----
 
 Discovery and link state
-  * An *autopilot heartbeat* is a HEARTBEAT whose ``autopilot`` is not
-    MAV_AUTOPILOT_INVALID (8) and whose ``type`` is not a GCS, camera, gimbal,
-    ADS-B, onboard computer or other peripheral (:func:`is_autopilot_heartbeat`).
-  * The endpoint binds to ``system_id`` if given, else to the first autopilot
-    heard; the component is the first autopilot component of that system.
-    Heartbeats from other systems or components never change the link state.
-  * Liveness comes from *everything* the bound autopilot sends
-    (:meth:`MavlinkEndpoint.note_traffic`), not only HEARTBEAT: over a 20 %
-    lossy link three heartbeats in a row go missing about every two minutes
-    while hundreds of other messages a second arrive. Connected while any
-    message arrived within ``link_timeout`` (3 s). Losing it emits
-    :class:`LinkLost`; the next message emits :class:`LinkRestored`.
-  * An attempt (a send awaiting its ACK or reply) only counts when the
-    autopilot was heard during it: while it is silent, and while the link is
-    lost, retries go on without using up the attempts. Pending operations so
-    ride out a lost link for ``link_grace`` (10 s). A link silent for
-    ``link_timeout + link_grace`` fails them with ConnectionLostError saying
-    how long it was silent.
-  * A reboot is noticed when the autopilot's boot time (``time_boot_ms`` fed
-    through :meth:`MavlinkEndpoint.observe_boot_time`) jumps backwards by more
-    than a second, or the heartbeat returns with system_status BOOT after
-    having left it: :class:`RebootDetected`, capabilities and cached
-    parameters are forgotten.
-  * Our own GCS HEARTBEAT (type GCS, autopilot INVALID) goes out every
-    ``heartbeat_interval`` (1 s), connected or not.
+  * An *autopilot heartbeat* has ``autopilot`` != MAV_AUTOPILOT_INVALID (8) and a ``type``
+    that is no GCS, camera, gimbal, ADS-B, onboard computer or other peripheral
+    (:func:`is_autopilot_heartbeat`). The endpoint binds to ``system_id`` if given, else to
+    the first autopilot heard, and to its first autopilot component; other systems and
+    components never change the link state.
+  * Liveness comes from *everything* the bound autopilot sends (``note_traffic``), not
+    only HEARTBEAT (over a 20 % lossy link three heartbeats in a row go missing about
+    every two minutes). Connected while a message arrived within ``link_timeout`` (3 s);
+    losing it emits :class:`LinkLost`, the next message :class:`LinkRestored`.
+  * An attempt (a send awaiting its ACK or reply) only counts when the autopilot was heard
+    during it, so pending operations ride out a lost link for ``link_grace`` (10 s); silent
+    for ``link_timeout + link_grace``, they fail with ConnectionLostError saying how long.
+  * A reboot (:class:`RebootDetected`; capabilities and cached parameters forgotten) is the
+    boot time (``time_boot_ms``, :meth:`~MavlinkEndpoint.observe_boot_time`) jumping back by
+    more than a second, or the heartbeat back in system_status BOOT after having left it.
+  * Our GCS HEARTBEAT (type GCS, autopilot INVALID) goes out every ``heartbeat_interval``
+    (1 s), connected or not.
 
 Commands
-  * COMMAND_LONG (or COMMAND_INT when ``use_int``); the ACK matches on command
-    id, source system == bound system, source component == target component
-    (any component of the system when the target is 0 = broadcast), and the
-    ACK's target system/component being us or 0.
-  * One outstanding command per command id: starting a second one raises
-    :class:`CommandBusyError` (the I/O layer queues).
-  * No ACK within ``command_timeout``: retransmit (COMMAND_LONG with
-    confirmation + 1) up to ``command_attempts`` sends in total, then fail with
-    CommandTimeoutError.
-  * MAV_RESULT_IN_PROGRESS: no more retransmissions; the wait is extended by
-    ``in_progress_timeout`` from each progress ACK; the progress callback gets
-    the percentage (0-100, or None when the autopilot reports 255 = unknown).
-  * ACCEPTED completes with a :class:`~nectar_async.transport.mavids.CommandResult`;
-    any other result fails with CommandRejectedError, whose detail carries the
-    STATUSTEXTs the autopilot sent while the command was pending.
+  * COMMAND_LONG (COMMAND_INT when ``use_int``); the ACK matches on command id, source
+    system == bound system, source component == target component (any when the target is
+    0 = broadcast), and its target system/component being us or 0.
+  * One outstanding command per command id; a second raises :class:`CommandBusyError`.
+  * No ACK within ``command_timeout``: resent (confirmation + 1) up to ``command_attempts``
+    sends in all, then CommandTimeoutError. MAV_RESULT_IN_PROGRESS stops the re-sends and
+    extends the wait by ``in_progress_timeout`` from each one; the progress callback gets
+    the percentage (None for 255 = unknown).
+  * ACCEPTED completes with a :class:`~nectar_async.transport.mavids.CommandResult`; any
+    other result is CommandRejectedError, with the STATUSTEXTs sent meanwhile as detail.
 
 Parameters
-  * Values travel in a float32 field. Two encodings exist:
-    C-cast (an integer goes as ``(float)value``: ArduPilot) and bytewise (the
-    integer's little-endian bytes reinterpreted: PX4). Chosen from the
-    AUTOPILOT_VERSION capabilities (PARAM_ENCODE_BYTEWISE 0x10, PARAM_ENCODE_C_CAST
-    0x20000); without either bit, from the heartbeat: PX4 bytewise, anything else
-    (ArduPilot sets neither bit) C-cast.
-  * Read by name: PARAM_REQUEST_READ(index -1); done on the PARAM_VALUE with that
-    name (any index: ArduPilot answers with 65535). Retried; no reply after every
-    attempt fails with ParameterError (that is how autopilots say "no such name").
-  * Set: PARAM_SET with the parameter's type (known from a previous read);
-    confirmed by the PARAM_VALUE echo with that name and the requested value;
-    retried; an echo that keeps a different value fails with ParameterError.
-  * List: PARAM_REQUEST_LIST, collected by index (0..param_count-1); values with
-    index 65535 (unsolicited, PX4's ``_HASH_CHECK``) are not list entries. When the
-    stream pauses for ``list_gap_timeout`` with indices missing, those are
-    re-requested by index; a round that recovers nothing counts against
-    ``list_rounds``, one that recovers some does not (a 20 % lossy link converges
-    round by round), then ParameterError.
-  * Every PARAM_VALUE from the autopilot updates the parameter cache (name ->
-    value, type, index).
+  * Values travel in a float32: C-cast (``(float)value``, ArduPilot) or bytewise (the
+    integer's bytes reinterpreted, PX4), from the AUTOPILOT_VERSION capabilities
+    (PARAM_ENCODE_BYTEWISE 0x10, PARAM_ENCODE_C_CAST 0x20000), else from the heartbeat
+    (PX4 bytewise, anything else C-cast).
+  * Read: PARAM_REQUEST_READ(index -1), done on the PARAM_VALUE with that name (any index:
+    ArduPilot answers 65535); retried, then ParameterError ("no such name").
+  * Set: PARAM_SET with the type known from a read, confirmed by the PARAM_VALUE echo of
+    the requested value; retried; an echo keeping another value is ParameterError.
+  * List: PARAM_REQUEST_LIST, collected by index (0..param_count-1; index 65535, PX4's
+    unsolicited ``_HASH_CHECK``, is no entry). After a ``list_gap_timeout`` pause the
+    missing indices are re-requested; a round that recovers nothing counts against
+    ``list_rounds`` (one that recovers some does not), then ParameterError.
+  * Every PARAM_VALUE updates the cache (name -> value, type, index).
 """
 
 from __future__ import annotations

@@ -1,21 +1,9 @@
 """MavrosTransport: the transport contract on a running MAVROS node (ROS 2, rclpy).
 
-::
-
-    async with MavrosTransport("mavros:///mavros?domain=0") as t:
-        await t.wait_connected(10)
-        await t.arm()
-
-MAVROS owns the MAVLink link; this transport is a ROS 2 client of it: MAVROS's
-subscriptions become telemetry, its service clients commands, its publishers setpoints,
-under MAVROS's own names (relative to the node's namespace), types and QoS. MAVROS already
-speaks ENU / FLU (:mod:`.convert` only turns quaternions into angles); its NavSatFix, home
-and origin altitudes are ellipsoid heights. The topic and service of every telemetry item
-and command, the frames and what differs from the MAVLink transport: docs/transports.md,
-section "MavrosTransport". A daemon thread spins the node (:mod:`.ros`); its callbacks and
-service futures cross to the loop (the asyncio backend). rclpy and ``mavros_msgs`` come
-from a ROS 2 install (or the ``ros`` extra plus ``python -m
-nectar_async.tools.build_ros_interfaces``), imported when the transport is created.
+A ROS 2 client of the MAVROS node that owns the MAVLink link: its subscriptions become
+telemetry, its service clients commands, its publishers setpoints (the topic and service
+of each, the frames and what differs: docs/transports.md, section "MavrosTransport"). A
+daemon thread spins the node (:mod:`.ros`); callbacks cross to the loop (asyncio backend).
 """
 
 from __future__ import annotations
@@ -188,17 +176,9 @@ def _sensor(spec: str, url: str) -> DistanceSensorSpec:
 
 
 def parse_mavros_url(url: str) -> MavrosUrl:
-    """Parse ``mavros://[/NAMESPACE][?domain=N&firmware=px4|ardupilot&sensor=N:ID:FACING]``.
-
-    * the path is the MAVROS node's namespace (``/mavros`` when empty;
-      ``mavros:///uas1/mavros`` for a multi-vehicle launch);
-    * ``domain``: the ROS domain id, 0..232 (default: ``ROS_DOMAIN_ID`` or 0);
-    * ``firmware``: skip asking MAVROS (``vehicle_info_get``) which autopilot it talks to;
-    * ``sensor`` (repeatable): a ``distance_sensor/NAME`` topic with the sensor id and
-      facing MAVROS was configured with (default ``rangefinder_pub:0:down``).
-
-    Anything else (a host, a port, an unknown or repeated option) is a ``ValueError``.
-    """
+    """Parse ``mavros://[/NAMESPACE][?domain=N&firmware=px4|ardupilot&sensor=N:ID:FACING]``
+    (the options: docs/transports.md, section "MavrosTransport"); anything else (a host, a
+    port, an unknown or repeated option) is a ``ValueError``."""
     if not isinstance(url, str) or not url.startswith(MAVROS_PREFIX):
         raise ValueError(f"{url!r} is not a mavros: URL (mavros:///mavros?domain=0)")
     rest = url[len(MAVROS_PREFIX) :]
@@ -307,20 +287,10 @@ class _Interfaces:
 
 
 class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRates, Origin):
-    """The transport contract over a running MAVROS node (see the module docstring).
-
-    ``url`` is a ``mavros:`` connection string (:func:`parse_mavros_url`). Options:
-
-    * ``system_id``: the vehicle to ask MAVROS about (default: MAVROS's target system);
-    * ``firmware``: skip asking which autopilot it is (as the URL's ``firmware``);
-    * ``call_timeout``: seconds one service call may take (MAVROS itself waits up to
-      5 s for a COMMAND_ACK);
-    * ``param_timeout``: seconds a parameter pull may take (the whole list);
-    * ``link_timeout``: seconds without any message before the link counts as lost;
-    * ``stream_rates``: topic -> Hz asked for on binding (merged over
-      :data:`DEFAULT_STREAM_RATES`; None removes one);
-    * ``arm_confirm_timeout``: how long ``arm`` / ``disarm`` wait for ``state`` to show it.
-    """
+    """Over a running MAVROS node; ``url``: :func:`parse_mavros_url`. ``system_id``: the
+    vehicle to ask MAVROS about; ``firmware``: skip asking (as the URL's); ``call_timeout``:
+    one service call; ``param_timeout``: one whole-list pull; ``stream_rates`` merge over
+    :data:`DEFAULT_STREAM_RATES` (None removes one)."""
 
     STATE_SOURCE = "MAVROS state"
 
@@ -540,8 +510,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     @property
     def capabilities(self) -> TransportCapabilities:
-        """Everything: each intent has a MAVROS service or topic (the plain-MAVLink ones
-        through ``cmd/command``). ``set_stream_rate`` is MAV_CMD_SET_MESSAGE_INTERVAL."""
+        """Everything: each intent has a MAVROS service or topic (or ``cmd/command``)."""
         return TransportCapabilities("MAVROS", ALL_FEATURES)
 
     async def _before_connected(self) -> None:
@@ -714,8 +683,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         return what
 
     async def _send_mode(self, name: str, timeout: float) -> None:
-        """``set_mode`` with the mode's name (MAVROS sends SET_MODE); ``CommandRejectedError``
-        when MAVROS did not know the name."""
+        """``set_mode`` with the mode's name (refused when MAVROS does not know it)."""
         i = self._i
         req = i.SetMode.Request()
         req.base_mode = 0
@@ -735,9 +703,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             raise CommandRejectedError(what, int(resp.result), f"through MAVROS {rel}")
 
     async def command_takeoff(self, altitude: float) -> None:
-        """``cmd/takeoff``. ArduPilot takes the altitude above home; PX4 reads it as AMSL, so
-        there the height goes to MIS_TAKEOFF_ALT and the fields are NaN (current position,
-        as the MAVLink transport does)."""
+        """``cmd/takeoff`` (PX4, which reads an AMSL altitude: MIS_TAKEOFF_ALT, NaN fields)."""
         alt = checks.takeoff_altitude(altitude)
         self._require_bound()
         nan = math.nan
@@ -760,8 +726,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         await self._command_long(MAV_CMD_NAV_RETURN_TO_LAUNCH, (), "return to launch")
 
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
-        """MAV_CMD_DO_REPOSITION through ``cmd/command_int`` (MAV_FRAME_GLOBAL, AMSL), with
-        the change-mode flag (ArduPilot switches to GUIDED, PX4 to AUTO.LOITER)."""
+        """MAV_CMD_DO_REPOSITION through ``cmd/command_int`` (AMSL, the change-mode flag)."""
         v = checks.reposition(target, speed)
         self._require_bound()
         i = self._i
@@ -797,8 +762,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         await self._command_long(MAV_CMD_DO_CHANGE_SPEED, (kinds[kind], s, -1.0), "change speed")
 
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
-        """MAV_CMD_SET_MESSAGE_INTERVAL through ``cmd/command`` for the MAVLink messages
-        MAVROS republishes ``topic`` from."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL (``cmd/command``) for ``topic``'s messages."""
         ids = _TOPIC_MESSAGES.get(topic)
         if ids is None:
             raise ValueError(
@@ -820,8 +784,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             raise refused
 
     async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
-        """Publish ``global_position/set_gp_origin`` (ellipsoid height, which MAVROS turns
-        back into AMSL) and wait for ``gp_origin`` to show it."""
+        """``global_position/set_gp_origin`` (an ellipsoid height), confirmed by ``gp_origin``."""
         lat, lon, amsl = checks.position(latitude, longitude, altitude_amsl)
         self._require_bound()
         msg = self._i.GeoPointStamped()
@@ -862,9 +825,8 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         return task
 
     async def _pull(self, force: bool = False) -> None:
-        """MAVROS answers parameter reads from its cache, filled by ``param/pull``: the
-        list is pulled once (started on binding, as MAVROS does after connecting), bounded
-        by ``param_timeout`` rather than by one read's timeout."""
+        """Reads come from MAVROS's cache, filled by one ``param/pull`` (started on binding,
+        bounded by ``param_timeout``)."""
         if force:
             await self._do_pull(True)
         elif not self._pulled:
@@ -930,8 +892,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
     async def get_all_params(
         self, *, timeout: float | None = None, progress: ProgressCallback | None = None
     ) -> dict[str, float]:
-        """``param/pull`` (forced) then the cache through ``list_parameters`` and
-        ``get_parameters``."""
+        """``param/pull`` (forced), then ``list_parameters`` and ``get_parameters``."""
         self._require_bound()
         await self._pull(force=True)
         if progress is not None:
@@ -969,8 +930,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         yaw_rate: float | None = None,
         yaw: float | None = None,
     ) -> None:
-        """``setpoint_raw/local``: LOCAL (ENU, FRAME_LOCAL_NED) or BODY (FLU,
-        FRAME_BODY_NED); MAVROS turns both into NED / FRD, yaw and yaw rate included."""
+        """``setpoint_raw/local``: LOCAL (ENU) or BODY (FLU); MAVROS turns them NED / FRD."""
         checks.velocity_target(velocity, frame, yaw, yaw_rate)
         mav_frame = MAV_FRAME_BODY_NED if frame is TargetFrame.BODY else MAV_FRAME_LOCAL_NED
         self._require_running()
@@ -986,8 +946,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         self._publish("setpoint_raw/local", msg)
 
     async def send_local_target(self, target: LocalTarget) -> None:
-        """``setpoint_raw/local`` position: LOCAL (ENU, FRAME_LOCAL_NED) or BODY offsets
-        (FLU, FRAME_BODY_OFFSET_NED)."""
+        """``setpoint_raw/local`` position: LOCAL (ENU) or BODY offsets (FLU)."""
         checks.local_target(target)
         self._require_running()
         frame = (

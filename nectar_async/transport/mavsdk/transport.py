@@ -1,23 +1,11 @@
 """MavsdkTransport: the transport contract on MAVSDK (the ``mavsdk`` 4.x native binding).
 
-::
-
-    async with MavsdkTransport("mavsdk:udpin://0.0.0.0:14540") as t:
-        await t.wait_connected(10)
-        await t.arm()
-
-MAVSDK's C++ core (libcmavsdk through ctypes, no ``mavsdk_server``) owns the link, the
-heartbeats, the retransmissions and the parameter protocol; this module maps MAVSDK's
-plugins onto the contract: Telemetry subscriptions (converted in :mod:`.convert`),
-MavlinkDirect for what the typed telemetry loses (HEARTBEAT for the exact mode names and
-system status, DISTANCE_SENSOR, GPS_GLOBAL_ORIGIN) and for DO_SET_MODE, Action, Offboard,
-Param, Gripper and Mocap. Which plugin carries what, and how MAVSDK differs from the
-MAVLink transport (its 20 Hz setpoint re-sends, yaw always controlled, no sequence gaps):
-docs/transports.md, section "MavsdkTransport"; what it cannot carry is in
-:attr:`MavsdkTransport.capabilities`. MAVSDK's callbacks arrive on its own threads and
-cross to the loop through a :class:`~nectar_async.interfaces.threads.LoopInbox` (the
-asyncio backend); its blocking calls run in worker threads. ``start()`` and ``stop()``
-(or ``async with``) must run in the same task.
+MAVSDK's C++ core owns the link, retransmissions and the parameter protocol; this module maps
+its plugins onto the contract (which plugin carries what, and how MAVSDK differs:
+docs/transports.md, section "MavsdkTransport"). MAVSDK's callbacks cross from its threads
+to the loop through a :class:`~nectar_async.interfaces.threads.LoopInbox` (the asyncio
+backend); its blocking calls run in worker threads. ``start()`` and ``stop()`` (or
+``async with``) must run in the same task.
 """
 
 from __future__ import annotations
@@ -230,21 +218,12 @@ Handler = Callable[[Any, float], None]
 
 
 class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRates, Origin):
-    """The MAVSDK transport (see the module docstring).
-
-    * ``url``: ``mavsdk:<MAVSDK URL>`` or the bare MAVSDK URL (``udpin://0.0.0.0:14540``,
-      ``tcpout://127.0.0.1:5760``, ``serial:///dev/ttyACM0:57600``); a malformed one
-      raises ``ValueError`` here, before anything is opened.
-    * ``system_id``: the autopilot to bind (None: the first one MAVSDK discovers).
-    * ``firmware``: the firmware family when the heartbeat's autopilot field does not
-      say (it normally does: 3 ArduPilot, 12 PX4); given, it wins.
-    * ``source_system`` / ``source_component``: this side's MAVLink ids (None: MAVSDK's
-      ground-station defaults, 245/190).
-    * ``stream_rates``: topic -> Hz asked for on connect (merged over
-      :data:`DEFAULT_STREAM_RATES`; None removes a topic).
-    * ``call_timeout``: outer bound of any one MAVSDK call (MAVSDK times out and
-      retransmits on its own well within it).
-    """
+    """The MAVSDK transport. ``url``: ``mavsdk:<MAVSDK URL>`` or the bare one (a malformed
+    one raises ``ValueError`` before anything opens); ``system_id``: the autopilot to bind
+    (None: the first discovered); ``firmware`` wins over the heartbeat's autopilot field;
+    ``source_system`` / ``source_component``: our ids (None: MAVSDK's 245/190);
+    ``stream_rates`` merge over :data:`DEFAULT_STREAM_RATES` (None removes a topic);
+    ``call_timeout`` bounds any one MAVSDK call."""
 
     def __init__(
         self,
@@ -315,9 +294,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         self._boot_us: int | None = None
         self._left_boot = False
         self._last_stream_request = -math.inf
-        self._streaming = False
-        """True while MAVSDK re-sends an Offboard setpoint (from the first set_* until
-        Offboard.stop)."""
+        self._streaming = False  # MAVSDK re-sends an Offboard setpoint
 
     # ================================================================= plumbing
 
@@ -374,9 +351,8 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         translate: Callable[[str, Exception], Exception] | None = None,
         limit: float | None = None,
     ) -> T:
-        """Run a blocking MAVSDK call in a worker thread, bounded by ``call_timeout``; MAVSDK
-        errors become the library's (``translate``, default :meth:`_translate`). ``limit``
-        replaces ``call_timeout`` for a call that may legitimately take longer."""
+        """A blocking MAVSDK call in a worker thread, bounded by ``limit`` (default
+        ``call_timeout``); MAVSDK errors ``translate``d (default :meth:`_translate`)."""
         self._require_bound()
         self._sent += 1
         started = self._clock.monotonic()
@@ -589,9 +565,8 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             self._schedule_stream_requests()
 
     STREAM_STALL: float = 2.0
-    """Seconds without a requested ATTITUDE while other messages arrive before the streams are
-    asked for again: an ArduPilot that rebooted within ``link_timeout`` (its TCP link dropped
-    and MAVSDK reconnected) keeps sending heartbeats but forgot every stream rate."""
+    """Seconds without a requested ATTITUDE, other messages arriving, before the streams are
+    asked for again (an ArduPilot rebooted within ``link_timeout`` forgot its rates)."""
 
     def _streams_stalled(self) -> bool:
         if not (self._connected and self._streams_requested.is_set()):
@@ -619,16 +594,12 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     @property
     def reboots(self) -> int:
-        """Reboots noticed: ATTITUDE's boot time going back by more than a second, or the
-        heartbeat back in BOOT after having left it (as the MAVLink transport)."""
+        """Reboots noticed (boot time going back, or the heartbeat back in BOOT)."""
         return self._reboots
 
     @property
     def capabilities(self) -> TransportCapabilities:
-        """What MAVSDK carries here. Everything but actuators on ArduPilot (and, before the
-        firmware is known, actuators at all). Partial support is documented on the methods:
-        ``change_speed`` sets the horizontal speed only; ``set_stream_rate`` cannot rate
-        ``origin``."""
+        """Everything but actuators on ArduPilot (or before the firmware is known)."""
         fw = self._firmware
         if fw is Firmware.PX4:
             return TransportCapabilities("MAVSDK", _FEATURES_ALL)
@@ -645,10 +616,8 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         )
 
     def link_stats(self) -> LinkStats:
-        """What MAVSDK lets us count: updates delivered (``received``), calls and setpoints
-        handed to MAVSDK (``sent``), updates dropped because the loop fell behind
-        (``dropped``) and updates refused as impossible (``malformed``). MAVSDK does not
-        expose sequence gaps or byte counts."""
+        """Updates delivered, calls and setpoints handed to MAVSDK, updates dropped (the loop
+        fell behind) and refused as impossible; MAVSDK exposes no gaps or byte counts."""
         return LinkStats(
             received=self._received,
             sent=self._sent,
@@ -859,9 +828,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         return st.mode if st is not None else None
 
     async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
-        """``Action.arm`` / ``arm_force`` (no pre-arm checks; on PX4, MAVSDK first switches a
-        vehicle in AUTO.MISSION or AUTO.RTL to Hold), ``Action.disarm`` / ``kill`` (stops
-        the motors even in flight)."""
+        """``Action.arm`` / ``arm_force``, ``Action.disarm`` / ``kill`` (forced)."""
         self._require_bound()
         a = self._action
         if arm:
@@ -872,9 +839,8 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         return what
 
     async def _send_mode(self, name: str, timeout: float) -> None:
-        """PX4 OFFBOARD is ``Offboard.start``, AUTO.LOITER / ArduPilot BRAKE ``Action.hold``,
-        the land and RTL modes the Action ones; any other name DO_SET_MODE through
-        MavlinkDirect."""
+        """A mode the plugins have (OFFBOARD, hold, land, RTL) through them, else
+        DO_SET_MODE."""
         a = self._action
         if self._firmware is Firmware.PX4:
             plugin_modes: dict[str, tuple[str, Callable[[], Any]]] = {
@@ -903,19 +869,10 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         p1, p2, p3 = self._codec.set_mode_params(name)
         target = self._sysid or 1
         comp = self._compid or 1
-        fields = {
-            "target_system": target,
-            "target_component": comp,
-            "command": MAV_CMD_DO_SET_MODE,
-            "confirmation": 0,
-            "param1": p1,
-            "param2": p2,
-            "param3": p3,
-            "param4": 0.0,
-            "param5": 0.0,
-            "param6": 0.0,
-            "param7": 0.0,
-        }
+        params = (p1, p2, p3, 0.0, 0.0, 0.0, 0.0)
+        fields: dict[str, float] = {"target_system": target, "target_component": comp}
+        fields |= {"command": MAV_CMD_DO_SET_MODE, "confirmation": 0}
+        fields |= {f"param{i}": v for i, v in enumerate(params, 1)}
         msg = _MavlinkMessage(
             message_name="COMMAND_LONG",
             system_id=0,
@@ -936,10 +893,9 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             raise CommandRejectedError(what, result)
 
     async def _drop_stale_stream(self, mode: str | None) -> None:
-        """ArduPilot: stop MAVSDK's setpoint stream before a mode change or FCU command, so
-        the last target is not obeyed when GUIDED is entered again (and cannot cut short a
-        NAV_TAKEOFF). Staying in GUIDED keeps the stream. ``Offboard.stop`` switches to BRAKE
-        on its way; the caller's own mode change follows at once."""
+        """ArduPilot: stop MAVSDK's setpoint stream before a mode change (but GUIDED to
+        GUIDED) or FCU command, so an old target is not obeyed again; ``Offboard.stop``
+        switches to BRAKE on its way."""
         if not self._streaming or self._firmware is not Firmware.ARDUPILOT:
             return
         if mode == "GUIDED" and self._current_mode() == "GUIDED":
@@ -952,8 +908,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             logger.info("setpoint stream stopped (MAVSDK's switch to BRAKE failed: %s)", exc)
 
     async def command_takeoff(self, altitude: float) -> None:
-        """FCU takeoff: ``Action.set_takeoff_altitude`` then ``Action.takeoff`` (PX4: AUTO.TAKEOFF
-        with MIS_TAKEOFF_ALT; ArduPilot: NAV_TAKEOFF in GUIDED, armed)."""
+        """``Action.set_takeoff_altitude`` then ``Action.takeoff``."""
         self.capabilities.require(Feature.FCU_TAKEOFF)
         alt = checks.takeoff_altitude(altitude)
         self._require_bound()
@@ -978,9 +933,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         await self._blocking("return_to_launch", self._action.return_to_launch)
 
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
-        """``Action.goto_location`` (MAV_CMD_DO_REPOSITION): the autopilot flies there on its
-        own. A ``speed`` goes first through ``set_current_speed``. MAVSDK's setpoint stream
-        is stopped first (on ArduPilot it would overwrite the target)."""
+        """``Action.goto_location`` (after ``set_current_speed`` for a ``speed``)."""
         self.capabilities.require(Feature.REPOSITION)
         checks.reposition(target, speed)
         self._require_bound()
@@ -998,8 +951,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         )
 
     async def set_actuator(self, index: int, value: float) -> None:
-        """``Action.set_actuator`` (MAV_CMD_DO_SET_ACTUATOR on PX4; not carried on ArduPilot,
-        see :attr:`capabilities`)."""
+        """``Action.set_actuator`` (PX4 only: :attr:`capabilities`)."""
         self.capabilities.require(Feature.ACTUATORS)
         v = require_finite("value", value)
         await self._blocking(f"set_actuator({index})", self._action.set_actuator, int(index), v)
@@ -1015,9 +967,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             await self._blocking(f"gripper {instance} release", g.release, int(instance))
 
     async def change_speed(self, speed: float, kind: SpeedKind) -> None:
-        """``Action.set_current_speed``: the horizontal (ground) speed only. MAVSDK has no
-        climb or descent speed command, so ``"up"`` / ``"down"`` raise
-        ``CapabilityNotSupportedError`` (set the firmware's speed parameters instead)."""
+        """``Action.set_current_speed``: the horizontal speed only."""
         self.capabilities.require(Feature.SPEED_CHANGE)
         if kind != "horizontal":
             raise CapabilityNotSupportedError(
@@ -1042,9 +992,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
     )
 
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
-        """Telemetry ``set_rate_*`` (0: the autopilot's default rate, negative: stop). The rate
-        is kept and asked for again after a reboot or an outage. ``origin`` has no MAVSDK rate
-        setter: ``CapabilityNotSupportedError``."""
+        """Telemetry ``set_rate_*`` (0: the default rate, negative: stop; none for origin)."""
         self.capabilities.require(Feature.STREAM_RATES)
         if topic not in STREAM_TOPICS:
             raise ValueError(f"no stream rate for topic {topic!r}; one of {sorted(STREAM_TOPICS)}")
@@ -1064,9 +1012,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         self._rates[topic] = rate  # asked for again after a reboot or an outage
 
     async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
-        """``Action.set_gps_global_origin`` (SET_GPS_GLOBAL_ORIGIN; MAVSDK waits for the
-        GPS_GLOBAL_ORIGIN echo). ``CommandRejectedError`` when the autopilot keeps another
-        origin, ``CommandTimeoutError`` when no echo came."""
+        """``Action.set_gps_global_origin`` (MAVSDK waits for the echo)."""
         self.capabilities.require(Feature.EKF_ORIGIN)
         lat, lon, alt = checks.position(latitude, longitude, altitude_amsl)
         self._require_bound()
@@ -1130,8 +1076,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         return getattr(getattr(exc.__cause__, "result", None), "name", "") == "WRONG_TYPE"
 
     async def get_param(self, name: str, *, timeout: float | None = None) -> float:
-        """Read a parameter (Param plugin; its type is learnt on the first read: float is
-        tried first, an integer parameter answers WRONG_TYPE and is read as int)."""
+        """Param plugin; the type is learnt on the first read (float, else WRONG_TYPE: int)."""
         self.capabilities.require(Feature.PARAMETERS)
         if not isinstance(name, str) or not name:
             raise ValueError(f"parameter name must be a non-empty string, got {name!r}")
@@ -1151,9 +1096,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         raise ParameterError(f"get parameter {name}: neither a float nor an int parameter")
 
     async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
-        """Set a parameter with its own type (read first when not known yet); an integer
-        parameter takes integral values only. Returns the value set (MAVSDK confirms the
-        autopilot's echo)."""
+        """With the parameter's own type (read first when unknown); MAVSDK confirms it."""
         self.capabilities.require(Feature.PARAMETERS)
         v = require_finite(f"parameter {name}", value)
         self._require_bound()
@@ -1173,8 +1116,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
     async def get_all_params(
         self, *, timeout: float | None = None, progress: ProgressCallback | None = None
     ) -> dict[str, float]:
-        """The whole list (``Param.get_all_params``; MAVSDK re-requests missing indices).
-        MAVSDK reports no progress: ``progress`` gets 1.0 once, at the end."""
+        """``Param.get_all_params``; no progress but 1.0 at the end."""
         self.capabilities.require(Feature.PARAMETERS)
         self._require_bound()
         every = await self._param_call(
@@ -1202,8 +1144,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         return self._yaw
 
     def _offboard_call(self, what: str, fn: Callable[[Any], Any], arg: Any) -> None:
-        """A setpoint: MAVSDK stores it, sends it at once and re-sends it at 20 Hz. Quick, so
-        called on the loop (no thread hop, setpoints stay in order)."""
+        """A setpoint (MAVSDK re-sends it at 20 Hz), called on the loop to keep the order."""
         try:
             fn(arg)
         except _mavsdk.MavsdkError as exc:
@@ -1219,8 +1160,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         yaw_rate: float | None = None,
         yaw: float | None = None,
     ) -> None:
-        """Offboard ``set_velocity_ned`` / ``set_velocity_body`` (see
-        :func:`.convert.velocity_setpoint` for which, and how a free yaw is held)."""
+        """Offboard ``set_velocity_ned`` / ``set_velocity_body`` (:mod:`.convert`)."""
         self.capabilities.require(Feature.VELOCITY_SETPOINT)
         checks.velocity_target(velocity, frame, yaw, yaw_rate)
         self._require_bound()
@@ -1242,8 +1182,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             )
 
     async def send_local_target(self, target: LocalTarget) -> None:
-        """Offboard ``set_position_ned`` (a BODY target is made absolute from the current pose
-        first; a free yaw holds the current one)."""
+        """Offboard ``set_position_ned`` (a BODY target made absolute first)."""
         self.capabilities.require(Feature.LOCAL_SETPOINT)
         checks.local_target(target)
         self._require_bound()
@@ -1270,8 +1209,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         )
 
     async def send_global_target(self, target: GlobalTarget) -> None:
-        """Offboard ``set_position_global`` with an AMSL altitude (a free yaw holds the
-        current one)."""
+        """Offboard ``set_position_global`` with an AMSL altitude."""
         self.capabilities.require(Feature.GLOBAL_SETPOINT)
         checks.global_target(target)
         self._require_bound()
@@ -1289,8 +1227,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         )
 
     async def send_vision_pose(self, pose: LocalPose) -> None:
-        """Mocap ``set_vision_position_estimate`` (VISION_POSITION_ESTIMATE, NED, covariance
-        unknown); also publishes ``vision_pose``."""
+        """Mocap ``set_vision_position_estimate``; also publishes ``vision_pose``."""
         self.capabilities.require(Feature.VISION_POSE)
         checks.vision_pose(pose)
         self._require_bound()

@@ -1,19 +1,10 @@
 """Px4DdsTransport: the transport contract over PX4's uXRCE-DDS bridge, without ROS.
 
-::
-
-    async with Px4DdsTransport("px4dds://?domain=0&instance=0") as t:
-        await t.wait_connected(10)
-        await t.arm()
-
-It joins the DDS domain of PX4's ``uxrce_dds_client`` with Cyclone DDS (extra ``dds``),
-discovers the message set the vehicle speaks (or takes the pinned one), reads
-``fmu/out`` telemetry and writes ``fmu/in`` commands and setpoints in the matching
-versions; what the bridge cannot carry is in :attr:`Px4DdsTransport.capabilities`.
-What goes where, the message sets and the limits: docs/transports.md, section
-"Px4DdsTransport".
-Cyclone's listeners run on its own threads and hand over through a
-:class:`~nectar_async.interfaces.threads.LoopInbox` (the asyncio backend).
+It joins the DDS domain of PX4's ``uxrce_dds_client`` with Cyclone DDS, discovers the
+message set the vehicle speaks (or takes the pinned one), reads ``fmu/out`` and writes
+``fmu/in`` in the matching versions (what goes where, the message sets and the limits:
+docs/transports.md, section "Px4DdsTransport"). Cyclone's listeners hand over to the loop
+through a :class:`~nectar_async.interfaces.threads.LoopInbox` (the asyncio backend).
 """
 
 from __future__ import annotations
@@ -299,19 +290,11 @@ class _Pending:
 
 
 class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
-    """One PX4 over its uXRCE-DDS bridge (see the module docstring).
-
-    * ``url``: ``px4dds://?domain=N&instance=I`` (:func:`parse_dds_url`);
-    * ``config``: a Cyclone DDS configuration (XML text) replacing the loopback-only
-      default :data:`~nectar_async.interfaces.px4_dds.LOOPBACK_CONFIG` (to reach an agent
-      on another machine, name its interface);
-    * ``command_timeout`` / ``command_retries``: ack wait per send, sends per command;
-    * ``match_timeout``: how long the first command waits for DDS discovery;
-    * ``link_timeout``: silence of every ``fmu/out`` topic that counts as a lost link;
-    * ``arm_confirm_timeout``: how long arm / disarm wait for a newer ``vehicle_status``;
-    * ``source_system`` / ``source_component``: who the commands come from (the acks are
-      addressed to it).
-    """
+    """One PX4 over its uXRCE-DDS bridge. ``url``: :func:`parse_dds_url`; ``config``: Cyclone
+    DDS XML replacing the loopback-only :data:`~nectar_async.interfaces.px4_dds.LOOPBACK_CONFIG`;
+    ``command_timeout`` / ``command_retries``: ack wait per send, sends per command;
+    ``match_timeout``: the first command's wait for discovery; ``source_system`` /
+    ``source_component``: who the commands (and so the acks) are from."""
 
     STATE_SOURCE = "vehicle_status"
 
@@ -344,12 +327,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
                 raise ValueError(f"{name} must be > 0 s, got {value!r}")
         if isinstance(command_retries, bool) or command_retries < 1:
             raise ValueError(f"command_retries must be >= 1, got {command_retries!r}")
-        for name, ident, top in (
-            ("source_system", source_system, 255),
-            ("source_component", source_component, 255),
-        ):
-            if isinstance(ident, bool) or not 1 <= ident <= top:
-                raise ValueError(f"{name} must be 1-{top}, got {ident!r}")
+        checks.ids(source_system=source_system, source_component=source_component)
         if config is not None and not config.lstrip().startswith("<"):
             raise ValueError("config is Cyclone DDS XML text (it starts with '<')")
         super().__init__(str(url), clock, link_timeout=link_timeout,
@@ -369,15 +347,12 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         self._builtin: list[Any] = []
         self._listener: Any = None
         self._inbox: LoopInbox[None] = LoopInbox(self._drain)
+        # what the vehicle publishes ("out") and reads ("in"): topic -> versions, from discovery
         self._seen: dict[str, dict[str, set[int]]] = {"out": {}, "in": {}}
-        """What the vehicle's participant(s) publish ("out") and read ("in") under the
-        namespace: topic -> versions, from the DDS builtin topics."""
         self._seen_change = -math.inf
         self._message_set: str | None = None
-        self._versions: dict[tuple[str, str], tuple[str, int]] = {}
-        """(direction, topic) -> (message set whose type is used, version) once resolved."""
-        self._unsupported: dict[str, set[int]] = {}
-        """Topics the vehicle publishes or reads only in versions without a type here."""
+        self._versions: dict[tuple[str, str], tuple[str, int]] = {}  # -> (set, version)
+        self._unsupported: dict[str, set[int]] = {}  # topics only in versions without a type
         self._resolved = False
         self._samples: dict[str, int] = {}
         self._warned_silent = False
@@ -415,19 +390,16 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
 
     @property
     def message_set(self) -> str | None:
-        """The PX4 message set in use (``1.15``, ``1.16``, ``main``): pinned by the URL, or
-        discovered on start (``None`` until then)."""
+        """The PX4 message set in use (``1.16``, ...): pinned, or discovered on start."""
         return self._message_set
 
     @property
     def topic_versions(self) -> Mapping[str, int]:
-        """``{"out/home_position": 1, "in/vehicle_command": 0, ...}``: the version of every
-        topic read or written (empty until the message set is known)."""
+        """``{"out/home_position": 1, ...}``: the version of every topic read or written."""
         return MappingProxyType({f"{d}/{t}": v for (d, t), (_s, v) in self._versions.items()})
 
     def vehicle_topics(self, direction: str = "out") -> Mapping[str, frozenset[int]]:
-        """What the vehicle publishes (``"out"``) or reads (``"in"``) under this namespace,
-        from DDS discovery: ``{"home_position": frozenset({1}), ...}``."""
+        """What the vehicle publishes (``"out"``) or reads (``"in"``): topic -> versions."""
         return MappingProxyType({t: frozenset(v) for t, v in self._seen[direction].items()})
 
     @property
@@ -483,8 +455,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
     # ------------------------------------------------------------- discovery
 
     def _poll_builtin(self) -> bool:
-        """Fold newly discovered endpoints of other participants under the namespace into
-        :attr:`_seen`; True when something new appeared."""
+        """Fold newly discovered endpoints into :attr:`_seen`; True when one is new."""
         if not self._builtin:
             return False
         own = self._participant.guid
@@ -532,9 +503,8 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         return chosen
 
     def _pick(self, direction: str, topic: str, tname: str, primary: str) -> tuple[str, int] | None:
-        """(message set, version) to use for one topic: the primary set's, when the vehicle
-        uses that version (or the topic is not discovered: it may appear later), else
-        another set's version that the vehicle uses; None: no version here."""
+        """(message set, version) for one topic: the primary set's when the vehicle uses it
+        (or it is not discovered yet), else another set's the vehicle uses; None: none."""
         seen = self._seen[direction].get(topic)
         version = px4_dds.message_set(primary).MESSAGE_VERSIONS[tname]
         if not seen or version in seen or self._address.message_set is not None:
@@ -591,9 +561,8 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         self._inbox.push(None)  # take what arrived before the readers had the listener
 
     async def _discover(self) -> None:
-        """Read the builtin topics until the vehicle's endpoints are known (vehicle_status
-        seen and no new endpoint for :data:`DISCOVERY_SETTLE` s), resolve, keep reading
-        (for the diagnostics of a topic that does not arrive)."""
+        """Read the builtin topics until the endpoints settle (:data:`DISCOVERY_SETTLE`),
+        resolve, keep reading (for the diagnostics of a topic that does not arrive)."""
         while self._running:
             self._poll_builtin()
             now = self.clock.monotonic()
@@ -625,9 +594,8 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         return text
 
     def _core_problems(self) -> dict[str, set[int]]:
-        """Core topics the vehicle publishes, or its command topic it reads, only in
-        versions without a type here (with the pinned set: in versions other than the
-        set's)."""
+        """Core topics (and vehicle_command) only in versions without a type here (pinned:
+        other than the set's)."""
         out: dict[str, set[int]] = {}
         for topic in (*CORE_TOPICS, "vehicle_command"):
             direction = "out" if topic in OUT_TOPICS else "in"
@@ -848,9 +816,8 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         )
 
     async def wait_connected(self, timeout: float) -> VehicleState:
-        """The first ``vehicle_status`` (the heartbeat), once the topics the core needs are
-        known to be in versions this SDK reads: :class:`MessageSetError` when one is
-        published only in other versions, ``NotConnectedError`` when nothing arrives."""
+        """The first ``vehicle_status``, once the core topics are in versions read here
+        (else :class:`MessageSetError`)."""
         deadline = self.clock.monotonic() + timeout
         state = await super().wait_connected(timeout)
         # the core topics: discovered with the vehicle_status (one participant's endpoints
@@ -870,8 +837,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         return state
 
     async def _wait_matched(self) -> None:
-        """Until the command writer and the ack reader have found PX4 (DDS discovery runs
-        separately for each: one direction can be up before the other)."""
+        """Until the command writer and the ack reader have both found PX4."""
         writer = self._writer("vehicle_command")
         reader = self._readers.get("vehicle_command_ack")
         if reader is None:
@@ -911,9 +877,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         progress: ProgressCallback | None = None,
         expect_ack: bool = True,
     ) -> CommandResult:
-        """Send a VEHICLE_CMD through ``fmu/in/vehicle_command`` and wait for its
-        ``vehicle_command_ack`` (re-sent until it arrives, :class:`CommandRetry`); the
-        ACCEPTED result, or ``CommandRejectedError`` / ``CommandTimeoutError``."""
+        """A VEHICLE_CMD re-sent (:class:`CommandRetry`) until its ``vehicle_command_ack``."""
         if len(params) > 7:
             raise ValueError(f"a vehicle command has 7 parameters, got {len(params)}")
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
@@ -1001,8 +965,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         await self.send_command(MAV_CMD_NAV_RETURN_TO_LAUNCH)
 
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
-        """VEHICLE_CMD_DO_REPOSITION with the change-mode flag (PX4 goes to AUTO.LOITER);
-        latitude and longitude travel as float64 degrees (params 5/6 of vehicle_command)."""
+        """VEHICLE_CMD_DO_REPOSITION with the change-mode flag (float64 lat/lon params)."""
         v = checks.reposition(target, speed)
         heading = math.nan if target.yaw is None else math.degrees(enu_yaw_to_ned(target.yaw))
         params = (v, 1.0, 0.0, heading, target.latitude, target.longitude, target.altitude_amsl)
@@ -1025,8 +988,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         )
 
     async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
-        """VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (PX4 acks none): sent until the EKF origin in
-        ``vehicle_local_position`` shows it."""
+        """VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (no ack) until the EKF origin shows it."""
         lat, lon, alt = checks.position(latitude, longitude, altitude_amsl)
         params = (0.0, 0.0, 0.0, math.nan, lat, lon, alt)
 
