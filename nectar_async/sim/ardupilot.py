@@ -7,6 +7,7 @@ names): docs/simulator.md, "ArduPilot rules".
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import ClassVar
 
 from .autopilot import (
@@ -480,8 +481,7 @@ class ArduCopter(Autopilot):
                 self.idle()
                 return
             to["lifting"] = 1
-            self.goto((e, n, to["alt"]), "hold", lim=Limits(0.0, lim.speed_up, lim.speed_dn,
-                      lim.accel_h, lim.accel_z, lim.yaw_rate))  # fmt: skip
+            self.goto((e, n, to["alt"]), "hold", lim=replace(lim, speed_h=0.0))
             self.guid.yaw_kind = "hold"
             return
         sp = self.guided_sp
@@ -561,8 +561,7 @@ class ArduCopter(Autopilot):
         hx, hy, hz = self.home_local
         rtl_up = hz + max(self.p("RTL_ALT", 1500.0) / 100.0, 0.0)
         speed = self.p("RTL_SPEED", 0.0) / 100.0
-        rl = Limits(speed or lim.speed_h, lim.speed_up, lim.speed_dn, lim.accel_h, lim.accel_z,
-                    lim.yaw_rate)  # fmt: skip
+        rl = replace(lim, speed_h=speed or lim.speed_h)
         if self.rtl_phase == "climb":
             target = max(u, rtl_up)
             if self.hold_pos is None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from .physics import Body, Guidance, Limits
 
@@ -89,8 +89,7 @@ class GuidanceMixin:
         g.z_rate = -abs(rate)
         self._apply_yaw_cmd(g, "angle", hold_yaw)
         lm = lim or self.limits()
-        g.limits = Limits(lm.speed_h, lm.speed_up, max(lm.speed_dn, abs(rate)), lm.accel_h,
-                          lm.accel_z, lm.yaw_rate)  # fmt: skip
+        g.limits = replace(lm, speed_dn=max(lm.speed_dn, abs(rate)))
 
     def goto(
         self,

@@ -114,6 +114,13 @@ def flu_yaw_to_frd(yaw: float) -> float:
     return _yaw_of(_q_mul(_q_mul(_Q_FRD_FLU, _q_yaw(yaw)), _Q_FRD_FLU))
 
 
+def _geo(point: Any, lat_e7: int, lon_e7: int, alt_mm: int) -> None:
+    """A ROS geo point (latitude, longitude, altitude) from MAVLink's AMSL: MAVROS
+    publishes the WGS84 ellipsoid height (AMSL plus the geoid height)."""
+    point.latitude, point.longitude = lat_e7 / 1e7, lon_e7 / 1e7
+    point.altitude = alt_mm / 1e3 + geoid_height(point.latitude, point.longitude)
+
+
 def _ros_time(stamp_s: float) -> tuple[int, int]:
     sec = int(stamp_s)
     return sec, int((stamp_s - sec) * 1e9)
@@ -431,9 +438,7 @@ class MavrosPersonality:
         r = self.r
         fix = r.NavSatFix()
         self._header(fix, "base_link")
-        fix.latitude = lat_e7 / 1e7
-        fix.longitude = lon_e7 / 1e7
-        fix.altitude = alt_mm / 1e3 + geoid_height(fix.latitude, fix.longitude)
+        _geo(fix, lat_e7, lon_e7, alt_mm)
         fix.status.service = r.NavSatStatus.SERVICE_GPS
         fix.status.status = self._gps_fix
         fix.position_covariance = self._cov
@@ -466,20 +471,14 @@ class MavrosPersonality:
         r = self.r
         g = r.GeoPointStamped()
         self._header(g, "earth")
-        g.position.latitude = m.latitude / 1e7
-        g.position.longitude = m.longitude / 1e7
-        g.position.altitude = m.altitude / 1e3 + geoid_height(
-            g.position.latitude, g.position.longitude
-        )
+        _geo(g.position, m.latitude, m.longitude, m.altitude)
         self._pub("global_position/gp_origin", g)
 
     def _h_home_position(self, m: Any) -> None:
         r = self.r
         h = r.HomePosition()
         self._header(h, "map")
-        h.geo.latitude = m.latitude / 1e7
-        h.geo.longitude = m.longitude / 1e7
-        h.geo.altitude = m.altitude / 1e3 + geoid_height(h.geo.latitude, h.geo.longitude)
+        _geo(h.geo, m.latitude, m.longitude, m.altitude)
         h.position.x, h.position.y, h.position.z = m.y, m.x, -m.z
         q = ned_frd_to_enu_flu(tuple(m.q))
         h.orientation.w, h.orientation.x, h.orientation.y, h.orientation.z = q
@@ -569,46 +568,40 @@ class MavrosPersonality:
             finally:
                 self._acks.pop(command, None)
 
-    def _srv_command_result(self, response: Any, result: int | None, has_result: bool) -> Any:
+    def _srv_command(
+        self, response: Any, command: int, params: tuple[float, ...], **kw: Any
+    ) -> Any:
+        """A cmd/* service: the command, its ACK's result (``result`` where the type has it)."""
+        result = self._on_loop(lambda: self._command(command, params, **kw), None)
         response.success = result == _ACCEPTED
-        if has_result:
+        if not kw.get("as_int"):  # CommandInt has no result field
             response.result = 0 if result is None else result
         return response
 
     def _srv_arming(self, request: Any, response: Any) -> Any:
-        arm = 1.0 if request.value else 0.0
-        result = self._on_loop(lambda: self._command(400, (arm,)), None)
-        return self._srv_command_result(response, result, True)
+        return self._srv_command(response, 400, (1.0 if request.value else 0.0,))
 
     def _srv_takeoff(self, request: Any, response: Any) -> Any:
-        params = (request.min_pitch, 0.0, 0.0, request.yaw,
-                  request.latitude, request.longitude, request.altitude)  # fmt: skip
-        result = self._on_loop(lambda: self._command(22, params), None)
-        return self._srv_command_result(response, result, True)
+        q = request
+        return self._srv_command(
+            response, 22, (q.min_pitch, 0.0, 0.0, q.yaw, q.latitude, q.longitude, q.altitude)
+        )
 
     def _srv_land(self, request: Any, response: Any) -> Any:
-        params = (0.0, 0.0, 0.0, request.yaw,
-                  request.latitude, request.longitude, request.altitude)  # fmt: skip
-        result = self._on_loop(lambda: self._command(21, params), None)
-        return self._srv_command_result(response, result, True)
+        q = request
+        return self._srv_command(
+            response, 21, (0.0, 0.0, 0.0, q.yaw, q.latitude, q.longitude, q.altitude)
+        )
 
     def _srv_command_long(self, request: Any, response: Any) -> Any:
-        params = (request.param1, request.param2, request.param3, request.param4,
-                  request.param5, request.param6, request.param7)  # fmt: skip
-        result = self._on_loop(
-            lambda: self._command(request.command, params, confirmation=request.confirmation),
-            None,
-        )
-        return self._srv_command_result(response, result, True)
+        q = request
+        params = (q.param1, q.param2, q.param3, q.param4, q.param5, q.param6, q.param7)
+        return self._srv_command(response, q.command, params, confirmation=q.confirmation)
 
     def _srv_command_int(self, request: Any, response: Any) -> Any:
-        params = (request.param1, request.param2, request.param3, request.param4,
-                  float(request.x), float(request.y), request.z)  # fmt: skip
-        result = self._on_loop(
-            lambda: self._command(request.command, params, as_int=True, frame=request.frame),
-            None,
-        )
-        return self._srv_command_result(response, result, False)
+        q = request
+        params = (q.param1, q.param2, q.param3, q.param4, float(q.x), float(q.y), q.z)
+        return self._srv_command(response, q.command, params, as_int=True, frame=q.frame)
 
     def _srv_set_mode(self, request: Any, response: Any) -> Any:
         async def send() -> bool:

@@ -7,6 +7,7 @@ arming, OFFBOARD and its failsafe, takeoff/landing, parameters): docs/simulator.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from .autopilot import (
     ACCEPTED,
@@ -183,8 +184,7 @@ class Px4(Autopilot):
 
     def offboard_limits(self) -> Limits:
         lim = self.limits()
-        return Limits(self.p("MPC_XY_VEL_MAX", 12.0), lim.speed_up, lim.speed_dn, lim.accel_h,
-                      lim.accel_z, lim.yaw_rate)  # fmt: skip
+        return replace(lim, speed_h=self.p("MPC_XY_VEL_MAX", 12.0))
 
     def param_type_acceptable(self, stored: int, sent: int) -> bool:
         return stored == sent

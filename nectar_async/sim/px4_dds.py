@@ -216,18 +216,16 @@ class Px4DdsBridge:
     def _read_inputs(self, now: float) -> None:
         ap = self.vehicle.ap
         ap.now = now
-        for sample in px4_dds.take_all(self._readers["offboard_control_mode"]):
-            if not self._uplink_lost():
-                self._on_offboard_heartbeat(sample, now)
-        for sample in px4_dds.take_all(self._readers["trajectory_setpoint"]):
-            if not self._uplink_lost():
-                self._on_trajectory_setpoint(sample, now)
-        for sample in px4_dds.take_all(self._readers["vehicle_visual_odometry"]):
-            if not self._uplink_lost():
-                self._on_visual_odometry(sample)
-        for sample in px4_dds.take_all(self._readers["vehicle_command"]):
-            if not self._uplink_lost():
-                self._on_command(sample, now)
+        handlers: list[tuple[str, Callable[[Any, float], None]]] = [
+            ("offboard_control_mode", self._on_offboard_heartbeat),
+            ("trajectory_setpoint", self._on_trajectory_setpoint),
+            ("vehicle_visual_odometry", lambda odo, _now: self._on_visual_odometry(odo)),
+            ("vehicle_command", self._on_command),
+        ]
+        for name, handle in handlers:  # in this order, as before
+            for sample in px4_dds.take_all(self._readers[name]):
+                if not self._uplink_lost():
+                    handle(sample, now)
 
     def _offboard_alive(self, now: float) -> bool:
         return now - self._ocm_t <= self.vehicle.ap.p("COM_OF_LOSS_T", 1.0)
