@@ -82,13 +82,9 @@ def merge_distance(
 
 
 class TransportBase:
-    """The shared half of a transport (mixed in before the contract's ABC).
-
-    A subclass calls ``super().__init__(...)``, opens its wire in ``start`` between
-    :meth:`_check_startable` and :meth:`_start_tasks`, closes it in ``stop`` after
-    :meth:`_stop_tasks` and ends with :meth:`_close_telemetry`; it implements
-    :meth:`_require_bound`, :meth:`_send_arm`, :meth:`_send_mode` and the rest of its wire.
-    """
+    """The shared half of a transport (mixed in before the contract's ABC). A subclass opens
+    its wire in ``start`` between :meth:`_check_startable` and :meth:`_start_tasks`, closes
+    it in ``stop`` after :meth:`_stop_tasks`, then :meth:`_close_telemetry`."""
 
     STATE_SOURCE = "heartbeat"
     """What shows the vehicle's state on this transport (for log and error texts)."""

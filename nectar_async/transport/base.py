@@ -1,35 +1,13 @@
 """The transport contract (docs/behaviour.md#transport-contract, in its async shape).
 
-A transport owns the link to one autopilot. The contract comes in small parts, each an
-ABC a transport inherits when it carries it (MAVSDK's plugins in spirit):
-
-* :class:`Link`: the link and its telemetry (lifecycle, identity, liveness, counters,
-  every topic, the capability declaration); every transport is one;
-* :class:`Actions`: arm, disarm, modes, the autopilot's own takeoff/land/return/fly-to,
-  speed changes;
-* :class:`Offboard`: velocity, local and global position setpoints, external vision poses;
-* :class:`Params`: read, write and list parameters;
-* :class:`Payload`: actuators and grippers;
-* :class:`StreamRates` and :class:`Origin`: vehicle setup (telemetry rates, the EKF origin).
-
-:class:`VehicleTransport` (link, actions and offboard setpoints) is what the vehicle core
-flies; it reaches the optional parts through :meth:`Part.of`, which raises
-:class:`~nectar_async.errors.CapabilityNotSupportedError` before anything is sent when
-the transport lacks one. A transport that lacks a part does not have its members at all.
-
-Across the parts a transport exposes
-
-* typed telemetry in ENU/FLU as :class:`~nectar_async.telemetry.Topic` objects
-  (latest value, conflated, any number of readers), plus one async stream of
-  every typed value;
-* awaitable commands that return once the autopilot *accepted* them and raise
-  :class:`~nectar_async.errors.CommandRejectedError` /
-  :class:`~nectar_async.errors.CommandTimeoutError` otherwise;
-* setpoints (fire-and-forget by nature, but validated: a non-finite value
-  raises ``ValueError`` before anything reaches the wire).
-
-Frame conversion happens inside the transport, at the edge, in one place.
-The vehicle core above never sees a wire message.
+A transport owns the link to one autopilot. The contract comes in small parts (the table:
+docs/transports.md, section "The contract, in parts"): :class:`Link` (every transport),
+:class:`Actions`, :class:`Offboard`, :class:`Params`, :class:`Payload`,
+:class:`StreamRates` and :class:`Origin`. :class:`VehicleTransport` (link, actions and
+setpoints) is what the vehicle core flies; it reaches the optional parts through
+:meth:`Part.of`. Telemetry is typed ENU/FLU :class:`~nectar_async.telemetry.Topic` objects;
+commands return once the autopilot *accepted* them; setpoints are fire-and-forget but
+validated. Frames are converted inside the transport: the core never sees a wire message.
 """
 
 from __future__ import annotations
@@ -97,15 +75,9 @@ NaN when the autopilot reports progress without saying how much."""
 
 
 class Feature(StrEnum):
-    """What a transport can carry beyond telemetry, arm/disarm and mode changes.
-
-    Each feature belongs to one part (:attr:`Part.FEATURES`): a transport without the
-    part has none of its features. A transport declares the set it supports
-    (:attr:`Link.capabilities`, by default every feature of the parts it has); the
-    vehicle core asks before it sends (:meth:`Part.of`,
-    :meth:`TransportCapabilities.require`), so an unsupported request raises
-    :class:`~nectar_async.errors.CapabilityNotSupportedError` and nothing is sent.
-    """
+    """What a transport can carry beyond telemetry, arm/disarm and mode changes; each belongs
+    to one part (:attr:`Part.FEATURES`), and the core asks before it sends
+    (:meth:`TransportCapabilities.require`)."""
 
     FCU_TAKEOFF = "fcu_takeoff"
     """The autopilot's own takeoff command."""
@@ -134,12 +106,8 @@ ALL_FEATURES = frozenset(Feature)
 
 @dataclass(frozen=True, slots=True)
 class TransportCapabilities:
-    """A transport's own declaration of what it can carry.
-
-    ``features`` is what it supports; ``notes`` says why a missing feature is
-    missing (shown in the error); ``excluded_methods`` are navigation methods it
-    cannot carry (the capability matrix removes them).
-    """
+    """What a transport carries: ``features``; ``notes``: why one is missing (shown in the
+    error); ``excluded_methods``: navigation methods it cannot carry."""
 
     transport: str
     features: frozenset[Feature] = ALL_FEATURES
@@ -180,11 +148,8 @@ STREAM_TOPICS = frozenset(
 
 @dataclass(frozen=True, slots=True)
 class LinkStats:
-    """Counters of one link, as seen by the receiving side (0 where a link cannot count).
-
-    A transport may return a subclass with counters only its protocol has (MAVLink's
-    signing rejections and per-system sequence gaps: ``MavlinkLinkStats``).
-    """
+    """Counters of one link, as seen by the receiving side (0 where a link cannot count); a
+    subclass adds a protocol's own (``MavlinkLinkStats``)."""
 
     received: int = 0
     """Well-formed messages received (all systems)."""
@@ -273,12 +238,8 @@ class TransportTelemetry:
 
 
 class Link(ABC):
-    """The link to one autopilot and its telemetry: the part every transport has. Use as
-    an async context manager.
-
-    ``async with transport:`` starts the link and its tasks (RX, keep-alive, stream
-    requests); leaving the block stops them all and closes every topic.
-    """
+    """The link to one autopilot and its telemetry: the part every transport has.
+    ``async with transport:`` starts it and its tasks; leaving stops them, closes every topic."""
 
     telemetry: TransportTelemetry
     clock: Clock = system_clock
@@ -323,10 +284,7 @@ class Link(ABC):
 
     @property
     def capabilities(self) -> TransportCapabilities:
-        """What this transport can carry (its own declaration; the capability matrix and
-        every intent read it). The default is every feature of the parts it has; a
-        transport that lacks something inside a part overrides this, e.g. PX4's uXRCE-DDS
-        bridge has no global setpoint."""
+        """What this transport can carry (default: every feature of the parts it has)."""
         return TransportCapabilities(type(self).__name__, part_features(self))
 
     @property
@@ -390,12 +348,8 @@ class Part(ABC):  # noqa: B024 (a marker base: each part declares its members)
 
     @classmethod
     def of(cls, transport: Link, feature: Feature | None = None) -> Self:
-        """``transport`` as this part, to use ``feature`` of it (when given).
-
-        Raises ``CapabilityNotSupportedError`` (saying why, from the transport's notes)
-        when the transport lacks the part or does not declare ``feature``; call it
-        before anything is sent.
-        """
+        """``transport`` as this part, to use ``feature`` of it (when given); else
+        ``CapabilityNotSupportedError`` saying why (call it before anything is sent)."""
         caps = transport.capabilities
         if feature is not None:
             caps.require(feature)

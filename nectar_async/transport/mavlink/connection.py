@@ -296,10 +296,7 @@ class MavlinkConnection:
             self._raw_listeners.remove(listener)
 
     async def wait_autopilots(self, count: int, timeout: float) -> list[int]:
-        """Wait until ``count`` autopilots were heard; their system ids, sorted.
-
-        Raises ``TimeoutError`` naming those found.
-        """
+        """The sorted system ids once ``count`` autopilots were heard (else ``TimeoutError``)."""
         with anyio.move_on_after(timeout):
             while len(self.autopilots) < count:
                 ev = self._autopilot_event
@@ -475,11 +472,8 @@ class MavlinkConnection:
         self._send_bytes(self.encode(msg), system_id, msg.get_type)
 
     def send_fields(self, cls: type[Any], fields: tuple[Any, ...], system_id: int | None) -> None:
-        """:meth:`send_nowait` of ``cls(*fields)`` without building the message object
-        where the fast packer applies (a scalar message, no signing): the setpoint path.
-
-        ``fields`` are in the class's declaration order, as its constructor takes them.
-        """
+        """:meth:`send_nowait` of ``cls(*fields)`` (constructor order) without building the
+        message where the fast packer applies (a scalar message, no signing)."""
         if not self._running or self._tx_send is None:
             raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed")
         if self.signing or _mcrf4xx is None:

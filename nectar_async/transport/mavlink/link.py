@@ -1,16 +1,11 @@
 """Connection strings and anyio byte links (UDP, TCP, serial).
 
-:func:`parse_connection_string` turns a connection string, in the MAVSDK or the pymavlink
-dialect (the table: docs/transports.md, section "Connection strings"), into an
-:class:`Endpoint`, or raises ``ValueError`` naming the wrong part with a valid example.
-
-A *byte link* moves raw bytes; it knows nothing of MAVLink. Links are async context
-managers. ``receive()`` returns ``(data, peer)``, ``peer`` naming the remote end on links
-with several (a UDP listener hears many autopilots, a TCP server accepts many clients);
-``send(data, peer)`` sends to that peer, or to every known one when ``peer`` is None. A TCP
-client that loses its connection reconnects with exponential backoff (sends while down are
-dropped and counted); a serial link (raw termios, non-blocking) is reopened with backoff
-when the device goes away.
+:func:`parse_connection_string` turns a MAVSDK- or pymavlink-style string (the table:
+docs/transports.md, section "Connection strings") into an :class:`Endpoint`. A *byte link*
+moves raw bytes, knowing nothing of MAVLink: ``receive()`` returns ``(data, peer)``,
+``send(data, peer)`` sends to that peer (None: every known one). A TCP client and a serial
+link reopen with backoff when the connection or device goes away (sends meanwhile are
+dropped and counted).
 """
 
 from __future__ import annotations
@@ -178,11 +173,7 @@ def _parse_serial(url: str, rest: str) -> Endpoint:
 
 
 def parse_connection_string(url: str) -> Endpoint:
-    """Parse a MAVSDK- or pymavlink-style connection string.
-
-    Raises ``ValueError`` naming the part that is wrong and showing a valid
-    example.
-    """
+    """Parse a connection string; ``ValueError`` names the wrong part with an example."""
     if not isinstance(url, str):
         raise ValueError(f"connection string must be a str, got {type(url).__name__}")
     text = url.strip()
@@ -251,11 +242,8 @@ class ByteLink(ABC):
         """Wait for the next chunk of bytes and who sent it."""
 
     async def receive_batch(self) -> list[tuple[bytes, Peer]]:
-        """Wait for bytes, then return every chunk already received, in order.
-
-        The receive loop's call: one wake-up per burst instead of one per chunk.
-        The default returns one chunk; the UDP links drain their socket.
-        """
+        """Wait for bytes, then every chunk already received, in order (one wake-up per
+        burst; the default returns one chunk)."""
         return [await self.receive()]
 
     @abstractmethod
@@ -263,23 +251,14 @@ class ByteLink(ABC):
         """Send ``data`` to ``peer`` (None: every known peer). False if dropped."""
 
     def set_receiver(self, receiver: Receiver | None) -> bool:
-        """Hand received bytes to ``receiver(data, peer)`` as they arrive, from the event
-        loop's read callback, instead of queueing them for :meth:`receive` (None: queue
-        again). Bytes already queued go to ``receiver`` first, so the order holds.
-
-        True when this link delivers that way; :meth:`receive` then only returns what
-        arrived before, and still raises when the link is closed. ``receiver`` must not
-        raise. The default cannot (False): keep calling :meth:`receive_batch`.
-        """
+        """Hand received bytes (what is queued first) to ``receiver(data, peer)`` from the
+        loop's read callback instead of queueing them (None: queue again); ``receiver``
+        must not raise. False when this link cannot: keep calling :meth:`receive_batch`."""
         return False
 
     def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
-        """Send ``data`` without waiting, if this link can right now.
-
-        True: handed to the OS (or to the event loop's write buffer, which keeps
-        the order); False: dropped and counted; None: this link cannot send
-        synchronously now, use :meth:`send`. The default is always None.
-        """
+        """Send without waiting: True handed over (in order), False dropped and counted,
+        None cannot now (use :meth:`send`; the default)."""
         return None
 
     @property
@@ -315,13 +294,8 @@ async def _udp_socket(host: str, port: int, *, bind: bool) -> socket.socket:
 
 
 class _UdpLink(ByteLink):
-    """What both UDP links share: a non-blocking socket drained per wake-up.
-
-    :meth:`receive_batch` takes every datagram the socket holds (up to
-    ``_BATCH_MAX``) each time the event loop reports it readable, so a burst of
-    telemetry costs one wake-up, not one per datagram; sends go straight to the
-    socket (no task switch). Works on any anyio backend (``anyio.wait_readable``).
-    """
+    """Both UDP links: a non-blocking socket drained (up to ``_BATCH_MAX`` datagrams) per
+    wake-up, sends straight to the socket; any anyio backend."""
 
     def __init__(self, endpoint: Endpoint) -> None:
         super().__init__(endpoint)
@@ -373,9 +347,29 @@ class _UdpLink(ByteLink):
             self._pending.extend(await self.receive_batch())
         return self._pending.popleft()
 
-    async def _wait_writable(self, sock: socket.socket) -> None:
-        with anyio.move_on_after(1.0):
-            await anyio.wait_writable(sock)
+    def _open_sock(self) -> socket.socket:
+        if self._sock is None:
+            raise anyio.ClosedResourceError
+        return self._sock
+
+    async def _send_to(self, data: bytes, target: tuple[str, int] | None) -> bool:
+        """Send one datagram (to ``target``, None: the connected address), waiting up to a
+        second, twice, for a full socket buffer; False if it could not."""
+        sock = self._open_sock()
+        for _attempt in range(2):
+            try:
+                if target is None:
+                    sock.send(data)
+                else:
+                    sock.sendto(data, target)
+                return True
+            except BlockingIOError:
+                with anyio.move_on_after(1.0):
+                    await anyio.wait_writable(sock)
+            except OSError as exc:
+                logger.debug("UDP send to %s failed: %s", target or self.endpoint, exc)
+                return False
+        return False
 
 
 class UdpListenLink(_UdpLink):
@@ -385,9 +379,7 @@ class UdpListenLink(_UdpLink):
         super().__init__(endpoint)
         self._peers: dict[tuple[str, int], None] = {}
 
-    RECEIVE_BUFFER = 1 << 20
-    """Socket receive buffer asked for (bytes; the kernel may cap it): many vehicles on
-    one port send their bursts at once."""
+    RECEIVE_BUFFER = 1 << 20  # bytes (the kernel may cap it): many vehicles burst at once
 
     async def open(self) -> None:
         sock = await _udp_socket(self.endpoint.host, self.endpoint.port, bind=True)
@@ -418,9 +410,7 @@ class UdpListenLink(_UdpLink):
             append((data, peer))
 
     def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
-        sock = self._sock
-        if sock is None:
-            raise anyio.ClosedResourceError
+        sock = self._open_sock()
         if isinstance(peer, tuple):
             target: tuple[str, int] = peer
         else:
@@ -436,23 +426,13 @@ class UdpListenLink(_UdpLink):
         return True
 
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
-        sock = self._sock
-        if sock is None:
-            raise anyio.ClosedResourceError
+        self._open_sock()
         targets = [peer] if isinstance(peer, tuple) else list(self._peers)
         if not targets:
             self.send_dropped += 1
             return False
         for target in targets:
-            for _attempt in range(2):
-                try:
-                    sock.sendto(data, target)
-                    break
-                except BlockingIOError:
-                    await self._wait_writable(sock)
-                except OSError as exc:
-                    logger.debug("UDP send to %s failed: %s", target, exc)
-                    break
+            await self._send_to(data, target)
         return True
 
 
@@ -475,9 +455,7 @@ class UdpConnectedLink(_UdpLink):
                 return
 
     def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
-        sock = self._sock
-        if sock is None:
-            raise anyio.ClosedResourceError
+        sock = self._open_sock()
         try:
             sock.send(data)
         except BlockingIOError:
@@ -489,18 +467,8 @@ class UdpConnectedLink(_UdpLink):
         return True
 
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
-        sock = self._sock
-        if sock is None:
-            raise anyio.ClosedResourceError
-        for _attempt in range(2):
-            try:
-                sock.send(data)
-                return True
-            except BlockingIOError:
-                await self._wait_writable(sock)
-            except OSError as exc:
-                logger.debug("UDP send failed: %s", exc)
-                break
+        if await self._send_to(data, None):
+            return True
         self.send_dropped += 1
         return False
 
@@ -523,13 +491,9 @@ class _Backoff:
 
 
 class _TcpPipe:
-    """One live TCP connection of a :class:`TcpClientLink` (asyncio protocol).
-
-    Received chunks queue up and :meth:`receive` returns everything queued at
-    once; writes go straight into the transport's buffer (ordered, never
-    waiting), so a setpoint costs no task switch. Reading is paused only when
-    more than :attr:`MAX_READ_BUFFER` bytes wait unread.
-    """
+    """One live TCP connection of a :class:`TcpClientLink` (asyncio protocol): :meth:`receive`
+    returns everything queued, writes go straight into the transport's buffer; reading
+    pauses over :attr:`MAX_READ_BUFFER` unread bytes."""
 
     MAX_READ_BUFFER = 1 << 20
 
@@ -680,14 +644,9 @@ def _asyncio_loop() -> asyncio.AbstractEventLoop | None:
 
 
 class TcpClientLink(ByteLink):
-    """TCP client that reconnects with exponential backoff when the connection drops.
-
-    On asyncio, the connection is an asyncio protocol: :meth:`send_nowait`
-    writes into the transport buffer without a task switch, and received bytes
-    are handed over in one piece per wake-up. A connection whose unsent bytes
-    exceed :attr:`MAX_WRITE_BUFFER` (a peer that stopped reading) drops new
-    writes and counts them, like a full serial port.
-    """
+    """TCP client that reconnects with exponential backoff when the connection drops (on
+    asyncio through :class:`_TcpPipe`); over :attr:`MAX_WRITE_BUFFER` unsent bytes (a
+    peer that stopped reading), new writes are dropped and counted."""
 
     MAX_WRITE_BUFFER = 1 << 20
 
@@ -713,8 +672,7 @@ class TcpClientLink(ByteLink):
         """Why the last attempt failed (None before any failure)."""
 
     def set_receiver(self, receiver: Receiver | None) -> bool:
-        """On asyncio, every connection (this one and each reconnection) hands its bytes
-        to ``receiver`` from its protocol's read callback: no task switch per chunk."""
+        """On asyncio, every connection (and reconnection) hands its bytes to ``receiver``."""
         self._receiver = receiver
         pipe = self._pipe
         if isinstance(pipe, _TcpPipe):
@@ -752,8 +710,7 @@ class TcpClientLink(ByteLink):
             raise
 
     FIRST_CONNECT_RETRY = 0.5
-    """Longest pause (s) between attempts until the first connection was made: a refused
-    port fails at once, and a simulator that is starting is found within a second."""
+    """Longest pause (s) between attempts before the first connection (a starting simulator)."""
 
     async def _connect_attempt(self) -> None:
         loop = _asyncio_loop()
@@ -958,10 +915,7 @@ class TcpServerLink(ByteLink):
 
 
 class SerialLink(ByteLink):
-    """A serial device (or pty) opened raw with termios, non-blocking, waited on with anyio.
-
-    POSIX only. If the device disappears (EIO/ENXIO), it is reopened with backoff.
-    """
+    """A serial device (or pty), raw termios, non-blocking (POSIX); reopened with backoff."""
 
     def __init__(self, endpoint: Endpoint) -> None:
         super().__init__(endpoint)

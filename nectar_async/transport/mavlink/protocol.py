@@ -462,11 +462,8 @@ class _Peer:
 
 
 class MavlinkEndpoint:
-    """The protocol state of one ground station <-> one autopilot.
-
-    Parameters are the protocol's tunables; all times are seconds on the
-    caller's monotonic clock (passed in as ``now``).
-    """
+    """The protocol state of one ground station <-> one autopilot (times: seconds on the
+    caller's monotonic clock, passed in as ``now``)."""
 
     def __init__(
         self,
@@ -589,10 +586,8 @@ class MavlinkEndpoint:
         return ev
 
     def receive(self, msg: Message, now: float) -> None:
-        """Feed one decoded message (any system; others are ignored).
-
-        Any message of the bound autopilot counts as traffic (an I/O layer that calls
-        the handlers directly calls :meth:`note_traffic` itself)."""
+        """Feed one decoded message (others' are ignored); the bound autopilot's count as
+        traffic (an I/O layer calling the handlers directly calls :meth:`note_traffic`)."""
         hdr = msg._header
         handler = self._handlers.get(hdr.msgId)
         if handler is not None:
@@ -1129,11 +1124,7 @@ class MavlinkEndpoint:
         return bool(self._commands or self._sets or self._reads or self._list is not None)
 
     def note_traffic(self, now: float) -> bool:
-        """Any message from the bound autopilot arrived: the link is alive.
-
-        Returns True when this message restored a lost link (a LinkRestored event
-        is waiting in :meth:`events`).
-        """
+        """A message from the bound autopilot arrived; True when it restored a lost link."""
         peer = self._peer
         peer.last_seen = now
         if peer.connected or peer.last_heartbeat == -math.inf:

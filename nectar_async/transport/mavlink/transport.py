@@ -1,13 +1,5 @@
 """PymavlinkTransport: the direct MAVLink transport (UDP, TCP, serial).
 
-::
-
-    async with PymavlinkTransport("tcp:127.0.0.1:5760") as t:
-        await t.wait_connected(10)
-        await t.set_mode("GUIDED")
-        await t.arm()
-        await t.command_takeoff(3.0)
-
 One transport is bound to one autopilot (``system_id``, or the first one heard); several
 can share one :class:`MavlinkConnection` (a swarm behind one port, :func:`discover_vehicles`).
 The protocol rules (link state, command retries, parameters) are the sans-I/O
@@ -255,11 +247,8 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         self._cmd_locks: dict[int, anyio.Lock] = {}
         self._param_locks: dict[str, anyio.Lock] = {}
         self._list_lock = anyio.Lock()
-        self.reboot_count = 0
-        self.rejected_messages = 0
-        """Messages dropped because a field held an impossible value (logged once, then
-        at debug level)."""
-        """Autopilot reboots noticed (boot time going backwards, heartbeat back in BOOT)."""
+        self.reboot_count = 0  # boot time going backwards, heartbeat back in BOOT
+        self.rejected_messages = 0  # a field held an impossible value (logged once)
         self._t0 = self._clock.monotonic()
 
     # ------------------------------------------------------------ plumbing
@@ -562,12 +551,8 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         progress: ProgressCallback | None = None,
         frame: int = 0,
     ) -> CommandResult:
-        """Send any MAV_CMD and wait for its final ACK.
-
-        ``timeout`` is the per-attempt ACK timeout (default ``command_timeout``).
-        With ``use_int``, params 5 and 6 go as int32 x/y (degrees * 1e7 for
-        global frames; NaN -> INT32_MAX = "unset") in ``frame``.
-        """
+        """Send any MAV_CMD and wait for its final ACK (``timeout`` per attempt). With
+        ``use_int``, params 5/6 go as int32 x/y in ``frame`` (NaN: INT32_MAX, unset)."""
         self._require_bound()
         lock = self._cmd_locks.get(command)
         if lock is None:
@@ -755,11 +740,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         self._conn.send_nowait(msg, sysid)
 
     async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
-        """Set the EKF origin; confirmed by the GPS_GLOBAL_ORIGIN the autopilot sends back.
-
-        Retried like a command; ``CommandTimeoutError`` when no origin echo arrives,
-        ``CommandRejectedError`` when the autopilot keeps a different origin.
-        """
+        """SET_GPS_GLOBAL_ORIGIN, retried until the GPS_GLOBAL_ORIGIN echo shows it."""
         lat, lon, alt = checks.position(latitude, longitude, altitude_amsl)
         sysid = self._require_bound()
         lat_e7, lon_e7 = round(lat * 1e7), round(lon * 1e7)
@@ -804,11 +785,8 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         return total / max(1, self._proto.param_attempts)
 
     async def get_param(self, name: str, *, timeout: float | None = None) -> float:
-        """Read a parameter by name (``ParameterError`` if the autopilot never answers).
-
-        ``timeout`` bounds the whole read, retries included (None: the
-        transport's ``param_timeout`` per attempt).
-        """
+        """``timeout`` bounds the whole read, retries included (None: ``param_timeout`` per
+        attempt)."""
         self._require_bound()
         op = self._proto.start_param_read(
             name, now=self._clock.monotonic(), timeout=self._per_attempt(timeout)
@@ -958,17 +936,9 @@ async def discover_vehicles(
     timeout: float = 10.0,
     **transport_options: Any,
 ) -> AsyncIterator[list[PymavlinkTransport]]:
-    """Open one link, wait for ``count`` autopilots, yield one running transport each.
-
-    ::
-
-        async with discover_vehicles("udpin://0.0.0.0:14540", count=3) as vehicles:
-            for v in vehicles: print(v.system_id)
-
-    Transports are sorted by system id and share the link. Raises
-    ``NotConnectedError`` naming what was found when fewer than ``count``
-    autopilots appear within ``timeout``.
-    """
+    """Open one link, wait for ``count`` autopilots, yield one running transport each
+    (sorted by system id, sharing the link; docs/transports.md, section "One link, many
+    vehicles"); ``NotConnectedError`` naming those found when fewer appear in time."""
     if count < 1:
         raise ValueError(f"count must be >= 1, got {count}")
     conn_kwargs = {
