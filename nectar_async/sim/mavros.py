@@ -319,6 +319,12 @@ class MavrosPersonality:
         return run_on_loop(self._loop, coro_fn, self.CALL_TIMEOUT, default,
                            what="MAVROS personality: a service call")  # fmt: skip
 
+    def _new(self, typ: str, frame_id: str = "map") -> Any:
+        """A ROS message of type ``typ`` (``"State"``...) with its header stamped now."""
+        msg = getattr(self.r, typ)()
+        self._header(msg, frame_id)
+        return msg
+
     def _header(self, msg: Any, frame_id: str = "map") -> None:
         sec, nsec = _ros_time(time.time())
         msg.header.stamp.sec = sec
@@ -358,11 +364,9 @@ class MavrosPersonality:
         return ardupilot.MODE_NUMBERS.get(name)
 
     def _h_heartbeat(self, m: Any) -> None:
-        r = self.r
         self._heartbeat = m
         self._armed = bool(m.base_mode & _ARMED)
-        st = r.State()
-        self._header(st, "")
+        st = self._new("State", "")
         st.connected = True
         st.armed = self._armed
         st.guided = bool(m.base_mode & _GUIDED)
@@ -372,9 +376,7 @@ class MavrosPersonality:
         self._pub("state", st)
 
     def _h_extended_sys_state(self, m: Any) -> None:
-        r = self.r
-        es = r.ExtendedState()
-        self._header(es, "")
+        es = self._new("ExtendedState", "")
         es.vtol_state = m.vtol_state
         es.landed_state = m.landed_state
         self._pub("extended_state", es)
@@ -390,9 +392,7 @@ class MavrosPersonality:
         self._publish_battery(volts, m.current_battery, m.battery_remaining)
 
     def _publish_battery(self, volts: float, current_ca: int, remaining: int) -> None:
-        r = self.r
-        b = r.BatteryState()
-        self._header(b, "")
+        b = self._new("BatteryState", "")
         b.voltage = float(volts)
         b.current = -(current_ca / 100.0) if current_ca != -1 else math.nan
         b.percentage = remaining / 100.0 if remaining != -1 else math.nan
@@ -411,33 +411,27 @@ class MavrosPersonality:
         self._attitude(ned_frd_to_enu_flu(q_ned), m.rollspeed, m.pitchspeed, m.yawspeed)
 
     def _attitude(self, q: tuple[float, ...], p: float, qr: float, rr: float) -> None:
-        r = self.r
         self._att_q = q
         self._rates_flu = (p, -qr, -rr)
-        imu = r.Imu()
-        self._header(imu, "base_link")
+        imu = self._new("Imu", "base_link")
         imu.orientation.w, imu.orientation.x, imu.orientation.y, imu.orientation.z = q
         (imu.angular_velocity.x, imu.angular_velocity.y,
          imu.angular_velocity.z) = self._rates_flu  # fmt: skip
         self._pub("imu/data", imu)
 
     def _h_local_position_ned(self, m: Any) -> None:
-        r = self.r
-        pose = r.PoseStamped()
-        self._header(pose, "map")
+        pose = self._new("PoseStamped", "map")
         pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = m.y, m.x, -m.z
         o = pose.pose.orientation
         o.w, o.x, o.y, o.z = self._att_q
         self._pub("local_position/pose", pose)
-        tw = r.TwistStamped()
-        self._header(tw, "map")
+        tw = self._new("TwistStamped", "map")
         tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = m.vy, m.vx, -m.vz
         self._pub("local_position/velocity_local", tw)
 
     def _navsat(self, lat_e7: int, lon_e7: int, alt_mm: int) -> Any:
         r = self.r
-        fix = r.NavSatFix()
-        self._header(fix, "base_link")
+        fix = self._new("NavSatFix", "base_link")
         _geo(fix, lat_e7, lon_e7, alt_mm)
         fix.status.service = r.NavSatStatus.SERVICE_GPS
         fix.status.status = self._gps_fix
@@ -468,16 +462,12 @@ class MavrosPersonality:
         self._pub("global_position/compass_hdg", hdg)
 
     def _h_gps_global_origin(self, m: Any) -> None:
-        r = self.r
-        g = r.GeoPointStamped()
-        self._header(g, "earth")
+        g = self._new("GeoPointStamped", "earth")
         _geo(g.position, m.latitude, m.longitude, m.altitude)
         self._pub("global_position/gp_origin", g)
 
     def _h_home_position(self, m: Any) -> None:
-        r = self.r
-        h = r.HomePosition()
-        self._header(h, "map")
+        h = self._new("HomePosition", "map")
         _geo(h.geo, m.latitude, m.longitude, m.altitude)
         h.position.x, h.position.y, h.position.z = m.y, m.x, -m.z
         q = ned_frd_to_enu_flu(tuple(m.q))
@@ -493,8 +483,7 @@ class MavrosPersonality:
             if cfg.orientation != m.orientation:
                 log.debug("distance_sensor %s: orientation %d does not match", name, m.orientation)
                 continue
-            rng = r.Range()
-            self._header(rng, name)
+            rng = self._new("Range", name)
             # MAVROS: ultrasound stays ultrasound, every other kind reads as infrared
             rng.radiation_type = r.Range.ULTRASOUND if m.type == 1 else r.Range.INFRARED
             rng.field_of_view = cfg.field_of_view
@@ -625,8 +614,7 @@ class MavrosPersonality:
             hb = self._heartbeat
             if r is None or hb is None:
                 return None
-            v = r.VehicleInfo()
-            self._header(v, "")
+            v = self._new("VehicleInfo", "")
             v.available_info = r.VehicleInfo.HAVE_INFO_HEARTBEAT
             v.sysid = self.vehicle.sysid
             v.compid = 1

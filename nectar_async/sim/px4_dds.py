@@ -295,7 +295,6 @@ class Px4DdsBridge:
     def _publish_ack(self, vc: Any, cmd: ApCommand, result: int) -> None:
         ack = self._make(
             "vehicle_command_ack",
-            timestamp=self.vehicle.ap.boot_us(),
             command=cmd.command,
             result=result,
             result_param1=0,
@@ -366,7 +365,6 @@ class Px4DdsBridge:
         nav = px4_dds.NAV_STATE_BY_MODE.get(name, 4)
         return self._make(
             "vehicle_status",
-            timestamp=ap.boot_us(),
             armed_time=int((ap.arm_t - ap.boot_t) * 1e6) if ap.armed else 0,
             arming_state=px4_dds.ARMING_STATE_ARMED if ap.armed else px4_dds.ARMING_STATE_DISARMED,
             nav_state=nav,
@@ -384,13 +382,14 @@ class Px4DdsBridge:
         left out (1.15 has no ``lat_lon_valid``, main's home has ``roll``, ...)."""
         cls = self._types[name]
         known = cls.__dataclass_fields__
+        us = self.vehicle.ap.boot_us()  # every topic's timestamp (and sample time, if it has one)
+        fields = {"timestamp": us, "timestamp_sample": us, **fields}
         return cls(**{k: v for k, v in fields.items() if k in known})
 
     def _log_message(self, severity: int, text: str) -> Any:
         data = list(text.encode("utf-8", "replace")[:126])
         return self._make(
             "log_message",
-            timestamp=self.vehicle.ap.boot_us(),
             severity=severity,
             text=data + [0] * (127 - len(data)),
         )
@@ -400,7 +399,6 @@ class Px4DdsBridge:
         landed = ap.landed_state == 1
         return self._make(
             "vehicle_land_detected",
-            timestamp=ap.boot_us(),
             landed=landed,
             maybe_landed=landed,
             ground_contact=landed,
@@ -419,8 +417,6 @@ class Px4DdsBridge:
         glob = bool(ap.global_position_valid())
         return self._make(
             "vehicle_local_position",
-            timestamp=ap.boot_us(),
-            timestamp_sample=ap.boot_us(),
             xy_valid=ok, z_valid=ok, v_xy_valid=ok, v_z_valid=ok,
             x=x, y=y, z=z, vx=vn, vy=ve, vz=-vu, z_deriv=-vu,
             heading=b.psi,
@@ -437,8 +433,6 @@ class Px4DdsBridge:
         ap = self.vehicle.ap
         return self._make(
             "vehicle_attitude",
-            timestamp=ap.boot_us(),
-            timestamp_sample=ap.boot_us(),
             q=list(ap.quaternion()),
         )
 
@@ -450,8 +444,6 @@ class Px4DdsBridge:
         b = ap.body
         return self._make(
             "vehicle_odometry",
-            timestamp=ap.boot_us(),
-            timestamp_sample=ap.boot_us(),
             pose_frame=px4_dds.POSE_FRAME_NED,
             position=list(ned[:3]),
             q=list(ap.quaternion()),
@@ -472,8 +464,6 @@ class Px4DdsBridge:
         amsl = ap.amsl()
         return self._make(
             "vehicle_global_position",
-            timestamp=ap.boot_us(),
-            timestamp_sample=ap.boot_us(),
             lat=lat,
             lon=lon,
             alt=amsl,
@@ -487,15 +477,11 @@ class Px4DdsBridge:
     def _gps(self) -> Any:
         ap = self.vehicle.ap
         g = ap.gps_reading()
-        us = ap.boot_us()
         if g is None or g.fix_type < 2:
             fix = (1 if ap.opts.gps else 0) if g is None else g.fix_type
-            return self._make("vehicle_gps_position", timestamp=us, timestamp_sample=us,
-                              fix_type=fix, eph=99.0, epv=99.0)  # fmt: skip
+            return self._make("vehicle_gps_position", fix_type=fix, eph=99.0, epv=99.0)
         return self._make(
             "vehicle_gps_position",
-            timestamp=us,
-            timestamp_sample=us,
             device_id=1,
             latitude_deg=g.lat,
             longitude_deg=g.lon,
@@ -523,7 +509,6 @@ class Px4DdsBridge:
             "home_position",
             roll=0.0,
             pitch=0.0,
-            timestamp=ap.boot_us(),
             lat=lat,
             lon=lon,
             alt=alt,
@@ -541,7 +526,6 @@ class Px4DdsBridge:
         ap = self.vehicle.ap
         return self._make(
             "battery_status",
-            timestamp=ap.boot_us(),
             connected=True,
             voltage_v=ap.battery_mv() * 1e-3,
             current_a=ap.current_ca() * 1e-2,
@@ -558,7 +542,6 @@ class Px4DdsBridge:
         return [
             self._make(
                 "distance_sensor",
-                timestamp=ap.boot_us(),
                 device_id=r.sensor_id,
                 min_distance=r.min_cm * 0.01,
                 max_distance=r.max_cm * 0.01,
