@@ -1,13 +1,8 @@
 """MAVROS <-> nectar values, in one place.
 
-MAVROS already converts to ROS conventions, and those are nectar's: its
-``local_position/pose`` and ``velocity_local`` are ENU, its orientations are base_link
-(FLU) to ENU quaternions, ``imu/data`` body rates are FLU, and its setpoint topics take
-ENU / FLU values (MAVROS turns them into NED / FRD, yaw included). So positions,
-velocities and yaws pass through unchanged; what remains is quaternion <-> Euler math,
-MAVROS's altitude conventions (NavSatFix, HomePosition and gp_origin altitudes are WGS84
-*ellipsoid* heights, setpoint_raw/global takes AMSL), and the enumerations of ROS
-messages (NavSatStatus, Range radiation types).
+MAVROS already speaks ENU / FLU (docs/transports.md, section "MavrosTransport"), so what
+remains is quaternion <-> Euler math, its altitudes (NavSatFix, HomePosition and gp_origin
+are WGS84 *ellipsoid* heights, setpoint_raw/global takes AMSL) and ROS enumerations.
 """
 
 from __future__ import annotations

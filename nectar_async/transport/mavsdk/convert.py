@@ -1,21 +1,11 @@
 """MAVSDK <-> nectar frames, in one place: NED/FRD (MAVSDK) to ENU/FLU (nectar) and back.
 
-Pure functions on plain numbers and nectar types; no MAVSDK object appears here,
-so every sign is testable without the native library. The conventions are the
-MAVLink decoder's (:mod:`nectar_async.transport.mavlink.decode`):
-
-* MAVSDK ``PositionVelocityNed`` (LOCAL_POSITION_NED: north, east, down) ->
-  ENU ``(east, north, -down)``, the same for the velocity;
-* ``EulerAngle`` (ATTITUDE, degrees, FRD body in a NED world): roll unchanged,
-  pitch negated, yaw ``pi/2 - yaw`` (ENU); ``AngularVelocityBody`` (rad/s,
-  FRD): roll rate unchanged, pitch and yaw rates negated; the compass heading
-  is the NED yaw in degrees;
-* outbound, the same maps reversed: ENU velocity -> NED, FLU body velocity ->
-  FRD, ENU yaw -> NED degrees, a counter-clockwise yaw rate -> clockwise.
-
-MAVSDK's Offboard setpoints always carry a yaw (NED) or a yaw rate (body): there
-is no "yaw not controlled". The outbound helpers therefore take the vehicle's
-current ENU yaw and hold it when the caller leaves yaw free.
+Pure functions on plain numbers and nectar types (no MAVSDK object: every sign is testable
+without the native library), with the MAVLink decoder's conventions (docs/concepts.md,
+section "Frames"): positions ``(east, north, -down)``, pitch negated, yaw ``pi/2 - yaw``,
+pitch and yaw rates negated, and the same maps reversed outbound. MAVSDK's setpoints always
+carry a yaw or a yaw rate, so the outbound helpers hold the current ENU yaw when the caller
+leaves yaw free.
 """
 
 from __future__ import annotations
@@ -105,20 +95,11 @@ def velocity_setpoint(
     yaw: float | None,
     yaw_rate: float | None,
 ) -> NedVelocityYaw:
-    """Pick the MAVSDK Offboard velocity setpoint for a nectar velocity target.
-
-    ``velocity`` is FLU (``body``) or ENU; ``yaw`` is ENU rad (LOCAL) or heading-relative
-    rad (BODY, counter-clockwise positive, as the MAVLink transport's BODY_NED yaw);
-    ``yaw_rate`` rad/s counter-clockwise. MAVSDK has a NED velocity with a yaw *angle*
-    and a body (FRD) velocity with a yaw *rate*, so:
-
-    * a yaw angle (either frame): NED velocity with that yaw (a yaw rate given as well
-      is only PX4's feed-forward on MAVLink, and is dropped);
-    * a non-zero yaw rate: body velocity with the rate (a LOCAL velocity is rotated into
-      the body frame at the current yaw, re-done on every send);
-    * otherwise (no yaw, zero or no yaw rate): LOCAL -> NED velocity holding the current
-      yaw; BODY -> body velocity with a zero yaw rate.
-    """
+    """The MAVSDK Offboard velocity setpoint for a nectar target (``velocity`` FLU when
+    ``body``, else ENU; ``yaw`` ENU or heading-relative rad). A yaw angle: NED velocity
+    with it (a yaw rate as well is dropped); a non-zero yaw rate: body velocity with it (a
+    LOCAL velocity rotated at the current yaw); else LOCAL: NED holding the current yaw,
+    BODY: body velocity with a zero rate."""
     if yaw is not None:
         target = current_yaw + yaw if body else yaw
         world = body_to_world(velocity, current_yaw) if body else velocity

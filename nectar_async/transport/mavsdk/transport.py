@@ -76,22 +76,7 @@ from nectar_async.types import (
 try:  # the native binding is an optional dependency (extra "mavsdk")
     import mavsdk as _mavsdk
     from mavsdk import logging as _mavsdk_logging
-    from mavsdk.plugins.action import Action as _Action
-    from mavsdk.plugins.gripper import Gripper as _Gripper
-    from mavsdk.plugins.mavlink_direct import MavlinkDirect as _MavlinkDirect
-    from mavsdk.plugins.mavlink_direct import MavlinkMessage as _MavlinkMessage
-    from mavsdk.plugins.mocap import AngleBody as _AngleBody
-    from mavsdk.plugins.mocap import Covariance as _Covariance
-    from mavsdk.plugins.mocap import Mocap as _Mocap
-    from mavsdk.plugins.mocap import PositionBody as _PositionBody
-    from mavsdk.plugins.mocap import VisionPositionEstimate as _VisionPositionEstimate
-    from mavsdk.plugins.offboard import Offboard as _Offboard
-    from mavsdk.plugins.offboard import PositionGlobalYaw as _PositionGlobalYaw
-    from mavsdk.plugins.offboard import PositionNedYaw as _PositionNedYaw
-    from mavsdk.plugins.offboard import VelocityBodyYawspeed as _VelocityBodyYawspeed
-    from mavsdk.plugins.offboard import VelocityNedYaw as _VelocityNedYaw
-    from mavsdk.plugins.param import Param as _Param
-    from mavsdk.plugins.telemetry import Telemetry as _Telemetry
+    from mavsdk.plugins import action, gripper, mavlink_direct, mocap, offboard, param, telemetry
 
     _IMPORT_ERROR: ImportError | None = None
 except ImportError as _exc:  # pragma: no cover - exercised only without the extra
@@ -527,13 +512,13 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     def _create_plugins(self, system: Any) -> None:
         """Blocking: the plugins and every subscription."""
-        self._action = _Action(system)
-        self._offboard = _Offboard(system)
-        self._telem = _Telemetry(system)
-        self._param = _Param(system)
-        self._mocap = _Mocap(system)
-        self._gripper = _Gripper(system)
-        self._direct = _MavlinkDirect(system)
+        self._action = action.Action(system)
+        self._offboard = offboard.Offboard(system)
+        self._telem = telemetry.Telemetry(system)
+        self._param = param.Param(system)
+        self._mocap = mocap.Mocap(system)
+        self._gripper = gripper.Gripper(system)
+        self._direct = mavlink_direct.MavlinkDirect(system)
         t, cb, raw = self._telem, self._callback, self._raw_callback
         t.subscribe_attitude_euler(cb(self._on_attitude))
         t.subscribe_attitude_angular_velocity_body(cb(self._on_body_rates))
@@ -873,7 +858,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         fields: dict[str, float] = {"target_system": target, "target_component": comp}
         fields |= {"command": MAV_CMD_DO_SET_MODE, "confirmation": 0}
         fields |= {f"param{i}": v for i, v in enumerate(params, 1)}
-        msg = _MavlinkMessage(
+        msg = mavlink_direct.MavlinkMessage(
             message_name="COMMAND_LONG",
             system_id=0,
             component_id=0,
@@ -1174,11 +1159,13 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         off = self._offboard
         if kind == "ned":
             self._offboard_call(
-                "set_velocity_ned", off.set_velocity_ned, _VelocityNedYaw(a, b, c, d)
+                "set_velocity_ned", off.set_velocity_ned, offboard.VelocityNedYaw(a, b, c, d)
             )
         else:
             self._offboard_call(
-                "set_velocity_body", off.set_velocity_body, _VelocityBodyYawspeed(a, b, c, d)
+                "set_velocity_body",
+                off.set_velocity_body,
+                offboard.VelocityBodyYawspeed(a, b, c, d),
             )
 
     async def send_local_target(self, target: LocalTarget) -> None:
@@ -1196,13 +1183,13 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             )
         else:
             pos, yaw = target.position, target.yaw if target.yaw is not None else current
-        ned = _PositionNedYaw(*convert.position_setpoint(pos, yaw))
+        ned = offboard.PositionNedYaw(*convert.position_setpoint(pos, yaw))
         ff = target.velocity
         if ff is None:
             self._offboard_call("set_position_ned", self._offboard.set_position_ned, ned)
             return
         # a moving target: the position and its velocity as feed-forward
-        vel = _VelocityNedYaw(ff.y, ff.x, -ff.z, ned.yaw_deg)
+        vel = offboard.VelocityNedYaw(ff.y, ff.x, -ff.z, ned.yaw_deg)
         off = self._offboard
         self._offboard_call(
             "set_position_velocity_ned", lambda v: off.set_position_velocity_ned(ned, v), vel
@@ -1217,12 +1204,12 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         self._offboard_call(
             "set_position_global",
             self._offboard.set_position_global,
-            _PositionGlobalYaw(
+            offboard.PositionGlobalYaw(
                 target.latitude,
                 target.longitude,
                 target.altitude_amsl,
                 convert.yaw_enu_to_ned_deg(yaw),
-                _PositionGlobalYaw.AltitudeType.AMSL,
+                offboard.PositionGlobalYaw.AltitudeType.AMSL,
             ),
         )
 
@@ -1233,11 +1220,11 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         self._require_bound()
         now = self._clock.monotonic()
         position_ned, angles_ned = convert.pose_to_ned(pose)
-        estimate = _VisionPositionEstimate(
+        estimate = mocap.VisionPositionEstimate(
             int(now * 1e6),
-            _PositionBody(*position_ned),
-            _AngleBody(*angles_ned),
-            _Covariance([math.nan]),
+            mocap.PositionBody(*position_ned),
+            mocap.AngleBody(*angles_ned),
+            mocap.Covariance([math.nan]),
             0,
         )
         try:

@@ -1,17 +1,10 @@
 """PX4 uORB (NED/FRD) <-> nectar (ENU/FLU), in one place, for the uXRCE-DDS transport.
 
-Pure functions on the generated message types' fields and nectar types:
-
-* ``vehicle_local_position`` (x N, y E, z D, velocities the same, ``heading`` NED yaw)
-  -> ENU ``(y, x, -z)``, yaw ``pi/2 - heading``; roll and pitch come from the latest
-  ``vehicle_attitude``;
-* ``vehicle_attitude.q`` (FRD body -> NED, w first) -> roll, pitch negated (FLU), ENU yaw;
-* ``vehicle_global_position``: ``alt`` AMSL, ``alt_ellipsoid`` the WGS84 height;
-* ``home_position``: local NED -> ENU;
-* outbound, ``trajectory_setpoint`` is NED in the local frame only: an ENU velocity or
-  position goes ``(y, x, -z)``; a BODY (FLU, heading-relative) target is turned into the
-  local frame with the vehicle's current yaw; yaw ENU -> NED ``pi/2 - yaw``, a
-  counter-clockwise yaw rate -> clockwise. NaN means "not controlled", as PX4 reads it.
+Pure functions on the generated message types' fields and nectar types, with the frame
+maps of docs/concepts.md (section "Frames"): NED ``(x, y, z)`` -> ENU ``(y, x, -z)``, yaw
+``pi/2 - heading``, ``vehicle_attitude.q`` (FRD -> NED, w first) -> FLU angles. Outbound,
+``trajectory_setpoint`` is local NED only: a BODY target is turned into the local frame at
+the current yaw; NaN means "not controlled", as PX4 reads it.
 """
 
 from __future__ import annotations
