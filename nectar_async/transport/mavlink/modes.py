@@ -1,18 +1,10 @@
 """Flight-mode codecs: mode names <-> HEARTBEAT custom_mode / DO_SET_MODE params.
 
-A codec is firmware knowledge the transport is injected with, so the
-transport itself stays firmware-neutral:
-
-* :class:`ArduCopterModes`: ``custom_mode`` is the mode number
-  (``GUIDED`` = 4); names are ArduPilot's upper-case names.
-* :class:`Px4Modes`: ``custom_mode = (main << 16) | (sub << 24)``; names are
-  ``MAIN`` or ``MAIN.SUB`` (``"OFFBOARD"``, ``"AUTO.LAND"``).
-
-Both encode a name into the three DO_SET_MODE parameters
-``(base_mode, custom main mode, custom sub mode)`` with base_mode 1
-(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), and decode a heartbeat back into a name.
-Lookups are case-insensitive; an unknown name raises ``ValueError`` listing the
-valid ones.
+A codec is the firmware knowledge a transport is injected with (so it stays firmware-neutral):
+:class:`ArduCopterModes` (``custom_mode`` is the mode number, ``GUIDED`` = 4) and
+:class:`Px4Modes` (``custom_mode = (main << 16) | (sub << 24)``, names ``MAIN`` or
+``MAIN.SUB``). Both give DO_SET_MODE's ``(base_mode 1, custom main, custom sub)`` and decode
+a heartbeat; lookups are case-insensitive, an unknown name a ``ValueError`` naming the valid.
 """
 
 from __future__ import annotations
@@ -40,10 +32,19 @@ class ModeCodec(ABC):
     """Mode names <-> custom_mode for one firmware family."""
 
     firmware: Firmware
+    _by_name: Mapping[str, object]
 
-    @abstractmethod
     def names(self) -> tuple[str, ...]:
         """Every mode name this codec knows."""
+        return tuple(self._by_name)
+
+    def _lookup[T](self, table: Mapping[str, T], name: str) -> T:
+        if not isinstance(name, str):
+            raise self._unknown(name)
+        try:
+            return table[name.strip().upper()]
+        except KeyError:
+            raise self._unknown(name) from None
 
     @abstractmethod
     def custom_mode(self, name: str) -> int:
@@ -110,16 +111,8 @@ class ArduCopterModes(ModeCodec):
         self._by_name = _ARDUCOPTER
         self._by_number = {v: k for k, v in _ARDUCOPTER.items()}
 
-    def names(self) -> tuple[str, ...]:
-        return tuple(self._by_name)
-
     def custom_mode(self, name: str) -> int:
-        if not isinstance(name, str):
-            raise self._unknown(name)
-        try:
-            return self._by_name[name.strip().upper()]
-        except KeyError:
-            raise self._unknown(name) from None
+        return self._lookup(_ARDUCOPTER, name)
 
     def set_mode_params(self, name: str) -> tuple[float, float, float]:
         return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(self.custom_mode(name)), 0.0)
@@ -179,16 +172,8 @@ class Px4Modes(ModeCodec):
         self._by_name: Mapping[str, tuple[int, int]] = MappingProxyType(_px4_table())
         self._by_pair = {v: k for k, v in self._by_name.items()}
 
-    def names(self) -> tuple[str, ...]:
-        return tuple(self._by_name)
-
     def _pair(self, name: str) -> tuple[int, int]:
-        if not isinstance(name, str):
-            raise self._unknown(name)
-        try:
-            return self._by_name[name.strip().upper()]
-        except KeyError:
-            raise self._unknown(name) from None
+        return self._lookup(self._by_name, name)
 
     def custom_mode(self, name: str) -> int:
         main, sub = self._pair(name)
