@@ -4,6 +4,7 @@ thread. Plain helpers (no fixture needed) live in ``tests/helpers.py``."""
 from __future__ import annotations
 
 import asyncio
+import os
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -91,6 +92,23 @@ def selects_flight(config: pytest.Config) -> bool:
         return Expression.compile(markexpr).evaluate(lambda name, **kw: name == "flight")
     except (ImportError, SyntaxError):  # pytest reports a bad expression itself
         return True
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist's own hook turns -n into workers
+def pytest_cmdline_main(config: pytest.Config) -> None:
+    """The fast lane runs no more xdist workers than the machine has cores, unless ``-n``
+    is given on the command line. Its tests are CPU-bound, and every worker collects the
+    whole tree first (about 10 s of CPU each here, assertion rewriting), so ``addopts``'
+    four workers, chosen for the flights that mostly wait on the wall clock, made the lane
+    ~25 s of CPU and ~30 s of wall time slower on two cores."""
+    if selects_flight(config) or not hasattr(config.option, "maxprocesses"):
+        return  # the whole suite, or no xdist (-p no:xdist)
+    if config.option.maxprocesses is not None:
+        return  # --maxprocesses given: as asked
+    args = [str(a) for a in config.invocation_params.args]
+    if any(a == "--numprocesses" or a.startswith(("-n", "--numprocesses=")) for a in args):
+        return
+    config.option.maxprocesses = os.cpu_count() or 1
 
 
 def pytest_configure(config: pytest.Config) -> None:
