@@ -1,5 +1,5 @@
-"""Pieces every transport shares: the bounded ``stream()`` fan-out and the
-rate-limited logging of the autopilot's status texts."""
+"""Pieces every transport shares: the bounded ``stream()`` fan-out, the rate-limited
+logging of the autopilot's status texts, a peer's enumeration values."""
 
 from __future__ import annotations
 
@@ -7,10 +7,20 @@ import contextlib
 import logging
 from collections import deque
 from collections.abc import AsyncIterator, Callable
+from enum import Enum
 
 import anyio
 
-__all__ = ["StatusTextLog", "StreamReader", "stream_from"]
+__all__ = ["StatusTextLog", "StreamReader", "enum_or", "stream_from"]
+
+
+def enum_or[E: Enum](cls: type[E], raw: object, default: E) -> E:
+    """``cls(raw)``, or ``default`` for a value the peer sent that ``cls`` does not have."""
+    try:
+        return cls(raw)
+    except ValueError:
+        return default
+
 
 TEXT_REPEAT_QUIET = 60.0
 """A STATUSTEXT repeated within this many seconds is logged at DEBUG, not again at its level.

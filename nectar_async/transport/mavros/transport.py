@@ -46,6 +46,7 @@ from nectar_async.transport.base import (
     TransportCapabilities,
     VehicleTransport,
 )
+from nectar_async.transport.common import enum_or
 from nectar_async.transport.mavids import (
     ARM_FORCE_MAGIC,
     IGNORE_ACC,
@@ -531,10 +532,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             self._publish_ros_state(msg, now)
 
     def _publish_ros_state(self, msg: Any, now: float) -> None:
-        try:
-            status = SystemStatus(int(msg.system_status))
-        except ValueError:
-            status = SystemStatus.UNINIT
+        status = enum_or(SystemStatus, int(msg.system_status), SystemStatus.UNINIT)
         mode = str(msg.mode) or "UNKNOWN"
         state = VehicleState(
             connected=bool(msg.connected),
@@ -549,10 +547,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         self._publish_state(state)
 
     def _on_extended_state(self, msg: Any, now: float) -> None:
-        try:
-            ls = LandedState(int(msg.landed_state))
-        except ValueError:
-            ls = LandedState.UNDEFINED
+        ls = enum_or(LandedState, int(msg.landed_state), LandedState.UNDEFINED)
         self._pub(self.telemetry.landed_state, ls)
 
     def _on_pose(self, msg: Any, now: float) -> None:

@@ -48,7 +48,7 @@ from nectar_async.transport.base import (
     TransportCapabilities,
     VehicleTransport,
 )
-from nectar_async.transport.common import StatusTextLog
+from nectar_async.transport.common import StatusTextLog, enum_or
 from nectar_async.transport.mavlink.decode import geoid_height
 from nectar_async.transport.mavlink.modes import codec_for_firmware
 from nectar_async.transport.mavsdk import convert
@@ -627,10 +627,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         base = int(f.get("base_mode", 0))
         codec = self._codec
         mode = codec.decode(custom, base) if codec is not None else f"UNKNOWN({custom})"
-        try:
-            status = SystemStatus(int(f.get("system_status", 0)))
-        except ValueError:
-            status = SystemStatus.UNINIT
+        status = enum_or(SystemStatus, int(f.get("system_status", 0)), SystemStatus.UNINIT)
         if status is SystemStatus.BOOT:
             if self._left_boot:
                 self._left_boot = False
@@ -705,10 +702,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         )
 
     def _on_gps_info(self, info: Any, now: float) -> None:
-        try:
-            self._fix = GpsFix(int(info.fix_type))
-        except ValueError:
-            self._fix = GpsFix.NO_FIX
+        self._fix = enum_or(GpsFix, int(info.fix_type), GpsFix.NO_FIX)
         sats = int(info.num_satellites)
         self._sats = sats if 0 <= sats != 255 else 0
 
@@ -753,11 +747,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         )
 
     def _on_landed_state(self, ls: Any, now: float) -> None:
-        try:
-            state = LandedState(int(ls))
-        except ValueError:
-            state = LandedState.UNDEFINED
-        self._pub(self.telemetry.landed_state, state)
+        self._pub(self.telemetry.landed_state, enum_or(LandedState, int(ls), LandedState.UNDEFINED))
 
     def _on_home(self, h: Any, now: float) -> None:
         lat, lon, amsl = float(h.latitude_deg), float(h.longitude_deg), float(h.absolute_altitude_m)

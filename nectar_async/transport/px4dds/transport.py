@@ -39,6 +39,7 @@ from nectar_async.transport.base import (
     TransportCapabilities,
     VehicleTransport,
 )
+from nectar_async.transport.common import enum_or
 from nectar_async.transport.mavids import (
     ARM_FORCE_MAGIC,
     MAV_CMD_COMPONENT_ARM_DISARM,
@@ -738,10 +739,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         self._pub(self.telemetry.gps, GeoPoint(lat, lon, ell, amsl, rel, now))
 
     def _on_gps(self, m: Any, now: float) -> None:
-        try:
-            fix = GpsFix(int(m.fix_type))
-        except ValueError:
-            fix = GpsFix.NO_FIX
+        fix = enum_or(GpsFix, int(m.fix_type), GpsFix.NO_FIX)
         eph = float(m.eph) if math.isfinite(m.eph) and m.eph > 0 else None
         epv = float(m.epv) if math.isfinite(m.epv) and m.epv > 0 else None
         self._pub(self.telemetry.gps_info, GpsInfo(fix, int(m.satellites_used), eph, epv, now))
