@@ -228,6 +228,7 @@ class UdpEndpoint(Link):
         self.follow_sender = follow_sender
         self.transport: asyncio.DatagramTransport | None = None
         self._sock: socket.socket | None = None
+        self._queued = False  # datagrams wait in the transport's buffer
 
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
@@ -250,21 +251,24 @@ class UdpEndpoint(Link):
         self.bind_port = int(sock.getsockname()[1])
 
     def write(self, data: bytes) -> None:
-        """One datagram, straight to the socket while nothing waits in the transport's
-        buffer (the busiest path: ~400 a second per PX4 vehicle)."""
-        transport, remote = self.transport, self.remote
-        if transport is None or remote is None or self.closed:
+        """One datagram, straight to the socket (the busiest path: ~400 a second per PX4
+        vehicle); through the transport's queue from when the socket would block until
+        that queue is empty again, so the order holds."""
+        remote = self.remote
+        if remote is None or self.closed or self.transport is None:
             return
-        if self._sock is not None and not self._backlog():
+        if self._queued and not self._backlog():
+            self._queued = False
+        if not self._queued and self._sock is not None:
             try:
                 self._sock.sendto(data, remote)
                 return
             except (BlockingIOError, InterruptedError):
-                pass  # the socket's buffer is full: the transport queues it
+                self._queued = True  # the socket's buffer is full: the transport queues it
             except OSError:
                 return
         with contextlib.suppress(OSError):
-            transport.sendto(data, remote)
+            self.transport.sendto(data, remote)
 
     def reset_remote(self) -> None:
         self.remote = self.default_remote
