@@ -59,3 +59,33 @@ TYPE_MASK_VELOCITY = IGNORE_POS | IGNORE_ACC
 """A velocity target (add the yaw bits as given)."""
 TYPE_MASK_POSITION = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW_RATE
 """A position target (add the yaw bit as given)."""
+
+TOPIC_MESSAGES: Mapping[str, tuple[int, ...]] = MappingProxyType(
+    {
+        "local_pose": (32,),  # LOCAL_POSITION_NED
+        "gps": (33,),  # GLOBAL_POSITION_INT
+        "gps_info": (24,),  # GPS_RAW_INT
+        "attitude": (30,),  # ATTITUDE
+        "battery": (1, 147),  # SYS_STATUS, BATTERY_STATUS
+        "landed_state": (245,),  # EXTENDED_SYS_STATE
+        "home": (242,),  # HOME_POSITION
+        "distance_sensors": (132,),  # DISTANCE_SENSOR
+        "origin": (49,),  # GPS_GLOBAL_ORIGIN
+    }
+)
+"""The MAVLink messages behind each rate-settable topic (``STREAM_TOPICS``)."""
+
+
+def stream_messages(
+    topic: str, messages: Mapping[str, tuple[int, ...]] = TOPIC_MESSAGES
+) -> tuple[int, ...]:
+    """The messages whose rate sets ``topic``'s (``ValueError`` for another name)."""
+    ids = messages.get(topic)
+    if ids is None:
+        raise ValueError(f"no stream rate for topic {topic!r}; one of {sorted(messages)}")
+    return ids
+
+
+def message_interval(rate_hz: float) -> float:
+    """SET_MESSAGE_INTERVAL's interval (us) for a rate: 0 the default rate, -1 stop."""
+    return 1e6 / rate_hz if rate_hz > 0 else (0.0 if rate_hz == 0 else -1.0)

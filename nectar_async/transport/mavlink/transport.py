@@ -66,6 +66,8 @@ from nectar_async.transport.mavids import (
     TYPE_MASK_POSITION,
     TYPE_MASK_VELOCITY,
     CommandResult,
+    message_interval,
+    stream_messages,
 )
 from nectar_async.transport.mavlink.connection import (
     MavlinkConnection,
@@ -126,20 +128,6 @@ DEFAULT_STREAM_RATES: Mapping[str, float] = {
 
 _PUMP_AFTER = frozenset({0, 22, 77, 148})
 """Messages after which the protocol may have produced events or replies."""
-
-
-_TOPIC_MESSAGES: dict[str, tuple[int, ...]] = {
-    "local_pose": (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,),
-    "gps": (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
-    "gps_info": (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,),
-    "attitude": (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
-    "battery": (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_BATTERY_STATUS),
-    "landed_state": (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,),
-    "home": (mavlink.MAVLINK_MSG_ID_HOME_POSITION,),
-    "distance_sensors": (mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR,),
-    "origin": (mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,),
-}
-"""The MAVLink messages behind each rate-settable topic (``STREAM_TOPICS``)."""
 
 
 def _message_id(name_or_id: str | int) -> int:
@@ -676,11 +664,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         await self.send_command(MAV_CMD_NAV_RETURN_TO_LAUNCH, ())
 
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
-        ids = _TOPIC_MESSAGES.get(topic)
-        if ids is None:
-            raise ValueError(
-                f"no stream rate for topic {topic!r}; one of {sorted(_TOPIC_MESSAGES)}"
-            )
+        ids = stream_messages(topic)
         rate = require_finite("rate_hz", rate_hz)
         for msg_id in ids:
             await self.set_message_interval(msg_id, rate)
@@ -690,7 +674,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         if not isinstance(message_id, int) or message_id < 0:
             raise ValueError(f"message_id must be a MAVLink message id, got {message_id!r}")
         rate = require_finite("rate_hz", rate_hz)
-        interval = 1e6 / rate if rate > 0 else (0.0 if rate == 0 else -1.0)
+        interval = message_interval(rate)
         await self.send_command(MAV_CMD_SET_MESSAGE_INTERVAL, (float(message_id), interval))
 
     async def request_message(self, message_id: int, *params: float) -> None:

@@ -65,6 +65,9 @@ from nectar_async.transport.mavids import (
     MAV_FRAME_BODY_OFFSET_NED,
     MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_LOCAL_NED,
+    TOPIC_MESSAGES,
+    message_interval,
+    stream_messages,
 )
 from nectar_async.transport.mavlink.decode import geoid_height
 from nectar_async.transport.mavlink.modes import codec_for_firmware
@@ -99,20 +102,8 @@ MAVROS_PREFIX = "mavros:"
 # MAV_AUTOPILOT
 _AUTOPILOT_FIRMWARE = {12: Firmware.PX4, 3: Firmware.ARDUPILOT}
 
-_TOPIC_MESSAGES: Mapping[str, tuple[int, ...]] = MappingProxyType(
-    {
-        "local_pose": (32,),  # LOCAL_POSITION_NED
-        "gps": (33,),  # GLOBAL_POSITION_INT
-        "gps_info": (24,),  # GPS_RAW_INT
-        "attitude": (30, 31),  # ATTITUDE, ATTITUDE_QUATERNION
-        "battery": (1, 147),  # SYS_STATUS, BATTERY_STATUS
-        "landed_state": (245,),  # EXTENDED_SYS_STATE
-        "home": (242,),  # HOME_POSITION
-        "distance_sensors": (132,),  # DISTANCE_SENSOR
-        "origin": (49,),  # GPS_GLOBAL_ORIGIN
-    }
-)
-"""The MAVLink messages behind each rate-settable topic (what MAVROS republishes them from)."""
+_TOPIC_MESSAGES = MappingProxyType({**TOPIC_MESSAGES, "attitude": (30, 31)})
+"""What MAVROS republishes each topic from (its attitude also from ATTITUDE_QUATERNION)."""
 
 DEFAULT_STREAM_RATES = TOPIC_RATES
 """Asked for on binding (MAVROS does not ask an ArduPilot for streams on its own)."""
@@ -758,13 +749,8 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL (``cmd/command``) for ``topic``'s messages."""
-        ids = _TOPIC_MESSAGES.get(topic)
-        if ids is None:
-            raise ValueError(
-                f"no stream rate for topic {topic!r}; one of {sorted(_TOPIC_MESSAGES)}"
-            )
-        rate = require_finite("rate_hz", rate_hz)
-        interval = 1e6 / rate if rate > 0 else (0.0 if rate == 0 else -1.0)
+        ids = stream_messages(topic, _TOPIC_MESSAGES)
+        interval = message_interval(require_finite("rate_hz", rate_hz))
         refused: CommandRejectedError | None = None
         accepted = 0
         for mid in ids:
