@@ -15,6 +15,7 @@ import contextlib
 import logging
 import math
 import time
+from collections import defaultdict
 from collections.abc import AsyncIterator, Callable, Mapping, Sequence
 from typing import Any
 
@@ -232,8 +233,8 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         self._wake = anyio.Event()
         self._bound_route: int | None = None
         self._bound_component: int | None = None
-        self._cmd_locks: dict[int, anyio.Lock] = {}
-        self._param_locks: dict[str, anyio.Lock] = {}
+        self._cmd_locks: defaultdict[int, anyio.Lock] = defaultdict(anyio.Lock)
+        self._param_locks: defaultdict[str, anyio.Lock] = defaultdict(anyio.Lock)
         self._list_lock = anyio.Lock()
         self.reboot_count = 0  # boot time going backwards, heartbeat back in BOOT
         self.rejected_messages = 0  # a field held an impossible value (logged once)
@@ -542,10 +543,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         """Send any MAV_CMD and wait for its final ACK (``timeout`` per attempt). With
         ``use_int``, params 5/6 go as int32 x/y in ``frame`` (NaN: INT32_MAX, unset)."""
         self._require_bound()
-        lock = self._cmd_locks.get(command)
-        if lock is None:
-            lock = self._cmd_locks[command] = anyio.Lock()
-        async with lock:
+        async with self._cmd_locks[command]:
             op = self._proto.start_command(
                 command,
                 params,
@@ -753,12 +751,6 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
 
     # ------------------------------------------------------------ parameters
 
-    def _param_lock(self, name: str) -> anyio.Lock:
-        lock = self._param_locks.get(name)
-        if lock is None:
-            lock = self._param_locks[name] = anyio.Lock()
-        return lock
-
     def _per_attempt(self, total: float | None) -> float | None:
         """Split a caller's total parameter timeout over the protocol's attempts."""
         if total is None:
@@ -782,7 +774,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         """Set a parameter (type from the cache, else read first); returns the echoed value."""
         require_finite(f"parameter {name}", value)
         self._require_bound()
-        async with self._param_lock(name):
+        async with self._param_locks[name]:
             entry = self._proto.params.get(name)
             if entry is None:
                 await self.get_param(name, timeout=timeout)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit
@@ -166,22 +167,20 @@ _URL_HELP = (
 )
 
 
+@dataclass(frozen=True, slots=True)
 class DdsAddress:
     """Where a PX4 is on DDS: the domain and the bridge's instance (namespace), and the
     message set when pinned (``None``: discovered)."""
 
-    __slots__ = ("domain", "instance", "message_set")
+    domain: int = px4_dds.DEFAULT_DOMAIN
+    instance: int = 0
+    message_set: str | None = None
 
-    def __init__(
-        self,
-        domain: int = px4_dds.DEFAULT_DOMAIN,
-        instance: int = 0,
-        message_set: str | None = None,
-    ) -> None:
-        self.domain = px4_dds.check_domain(domain)
-        px4_dds.namespace(instance)
-        self.instance = instance
-        self.message_set = None if message_set is None else px4_dds.message_set_name(message_set)
+    def __post_init__(self) -> None:
+        px4_dds.check_domain(self.domain)
+        px4_dds.namespace(self.instance)
+        if self.message_set is not None:
+            object.__setattr__(self, "message_set", px4_dds.message_set_name(self.message_set))
 
     @property
     def namespace(self) -> str:
@@ -190,19 +189,6 @@ class DdsAddress:
     def __str__(self) -> str:
         pin = f"&px4={self.message_set}" if self.message_set else ""
         return f"px4dds://?domain={self.domain}&instance={self.instance}{pin}"
-
-    def __repr__(self) -> str:
-        return (f"DdsAddress(domain={self.domain}, instance={self.instance}, "
-                f"message_set={self.message_set!r})")  # fmt: skip
-
-    def _key(self) -> tuple[int, int, str | None]:
-        return (self.domain, self.instance, self.message_set)
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, DdsAddress) and self._key() == other._key()
-
-    def __hash__(self) -> int:
-        return hash(self._key())
 
 
 def _int_value(url: str, key: str, text: str, low: int, high: int | None) -> int:
