@@ -777,6 +777,9 @@ class _PidDriver:
         """Step ``move`` from the next deadline on; the future brings back what its task
         must do (a :data:`Step`, or :data:`_ALONE`) or raises the move's error."""
         fut: asyncio.Future[Step | None] = self._loop.create_future()
+        if self.task.done():  # it stopped (on an error of its own) while the move was away
+            fut.set_result(_ALONE)
+            return fut
         self.members.add(move)
         self.moves[move] = fut
         idle = self._idle

@@ -167,3 +167,39 @@ async def test_a_cancelled_move_is_not_stepped_again() -> None:
     assert reached == [True]
     assert read_b.calls[-1][0] <= 0.5
     assert read_a.calls[-1][0] > 1.0
+
+
+class _Boom(BaseException):
+    """Not an Exception: the driver does not catch it."""
+
+
+async def test_moves_fly_on_alone_when_their_driver_stops() -> None:
+    """A BaseException out of a tick stops the driver itself; the other move goes on
+    with its own deadlines and arrives, the failing one ends with it in its own task."""
+    clock = ManualClock()
+    port_a, port_b = _airborne(clock, 0.0), _airborne(clock, 10.0)
+    read_a = _Reader(port_a)
+    outcome: dict[str, object] = {}
+
+    def read_b() -> LocalPose | None:
+        if clock.monotonic() >= 1.0:
+            raise _Boom
+        return port_b.telemetry.local_pose.value
+
+    async def fly(name: str, port: ModelPort, reader: object, x: float, y: float) -> None:
+        try:
+            outcome[name] = await VehicleNavigator(port).navigate_pid(
+                _target(x, y, 2.0), pose=reader, precision=0.1, timeout=30.0,  # type: ignore[arg-type]
+                pid_config=PID_CFG,
+            )  # fmt: skip
+        except _Boom as exc:
+            outcome[name] = exc
+
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(fly, "a", port_a, read_a, 3.0, 0.0)
+        tg.start_soon(fly, "b", port_b, read_b, 3.0, 10.0)
+    assert outcome["a"] is True and isinstance(outcome["b"], _Boom)
+    assert read_a.calls[-1][0] > 2.0
+    later = {task for t, task in read_a.calls if t > 1.1}
+    assert len(later) == 1 and later != {task for t, task in read_a.calls[2:10]}
+    assert pid_drivers() == []
