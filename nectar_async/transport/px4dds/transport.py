@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit
@@ -257,17 +257,15 @@ IN_PROGRESS_TIMEOUT = 5.0
 """After an IN_PROGRESS ack: how long to wait for the final one (no re-sends meanwhile)."""
 
 
+@dataclass(slots=True, eq=False)
 class _Pending:
     """One command awaiting its final ``vehicle_command_ack``."""
 
-    __slots__ = ("done", "error", "progress", "result", "retry")
-
-    def __init__(self, retry: CommandRetry, progress: ProgressCallback | None) -> None:
-        self.retry = retry
-        self.progress = progress
-        self.done = anyio.Event()
-        self.result: CommandResult | None = None
-        self.error: Exception | None = None
+    retry: CommandRetry
+    progress: ProgressCallback | None
+    done: anyio.Event = field(default_factory=anyio.Event)
+    result: CommandResult | None = None
+    error: Exception | None = None
 
     def finish(self, result: CommandResult | None, error: Exception | None = None) -> None:
         if not self.done.is_set():
