@@ -1,12 +1,9 @@
 """What every transport does the same way, written once (docs/transports.md).
 
-:class:`TransportBase` owns the telemetry publication and ``stream()``, the lifecycle (a
-stopped transport cannot be restarted; one background task group; ``stop`` idempotent),
-link liveness (what was heard when, the watchdog, the disconnected state),
-``wait_connected``, the confirmations of arm/disarm (a state *newer* than the command) and
-of a mode, the stream requests and the EKF origin's set-and-confirm retries (the argument
-checks every transport makes are in :mod:`.checks`). A transport keeps only its wire: how a
-command, a mode or a setpoint goes out and how what comes in becomes telemetry.
+:class:`TransportBase` owns telemetry publication and ``stream()``, the lifecycle and its
+task group, liveness (the watchdog, the disconnected state), ``wait_connected``, the arm,
+disarm and mode confirmations (a state *newer* than the command), the stream requests and
+the EKF origin's retries; a transport keeps only its wire (argument checks: :mod:`.checks`).
 """
 
 from __future__ import annotations
@@ -199,9 +196,8 @@ class TransportBase:
         return False
 
     async def _start_tasks(self, *tasks: tuple[Callable[[], Awaitable[Any]], str]) -> None:
-        """Open the background task group (only :meth:`_stop_tasks` ends it: an outer
-        cancellation does not, docs/behaviour.md#on-exit), mark the transport running and
-        start ``tasks`` (each a function and what it does, for the log when it fails)."""
+        """Open the task group (only :meth:`_stop_tasks` ends it, docs/behaviour.md#on-exit),
+        mark the transport running, start ``tasks`` (function, what it does: for the log)."""
         tg = BackgroundTaskGroup()
         await tg.__aenter__()
         self._tg = tg
@@ -252,9 +248,8 @@ class TransportBase:
     # ------------------------------------------------------------- stream requests
 
     def _schedule_stream_requests(self) -> None:
-        """Ask for the telemetry streams (:meth:`_request_streams`) in the background: on
-        binding, after a reboot or a link outage (an autopilot that rebooted forgets them);
-        one round at a time, another after it when asked again meanwhile."""
+        """Ask for the streams (:meth:`_request_streams`) in the background, one round at a
+        time (another after it when asked again meanwhile): on binding, reboot, outage."""
         self._streams_pending = True
         if self._tg is not None and not self._streams_task_running:
             self._streams_task_running = True
@@ -344,9 +339,8 @@ class TransportBase:
         the log. ``seq`` is the state's sequence at the command."""
 
     async def _arm_disarm(self, arm: bool, force: bool) -> None:
-        """Send, then wait for a state *newer than the command* that shows it: the latest
-        state may predate the command (a disarm right after an arm still sees "disarmed"
-        from before the arm). Not shown within ``arm_confirm_timeout``: a warning."""
+        """Send, then wait for a state *newer than the command* that shows it (the latest may
+        predate it); not shown within ``arm_confirm_timeout``: a warning."""
         state = self.telemetry.state
         seq = state.sequence
         what = await self._send_arm(arm, force, seq)
@@ -405,9 +399,8 @@ class TransportBase:
         attempts: int,
         per_try: float,
     ) -> None:
-        """``send()`` until the origin shows what was set: an origin that ``matches``, or a
-        newer one that does not (then, after one more, ``CommandRejectedError``: the
-        autopilot kept another). ``CommandTimeoutError`` when no origin came."""
+        """``send()`` until an origin that ``matches`` (a newer one that does not, twice:
+        ``CommandRejectedError``); ``CommandTimeoutError`` when no origin came."""
         origin = self.telemetry.origin
         for _ in range(attempts):
             seq = origin.sequence

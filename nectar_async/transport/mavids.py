@@ -1,9 +1,6 @@
-"""MAVLink protocol numbers the transports share: commands, frames, type-mask bits.
-
-The MAVLink transport sends them in COMMAND_LONG / SET_POSITION_TARGET_*, the MAVROS
-transport through ``cmd/command`` and ``setpoint_raw/*`` (PositionTarget uses MAVLink's
-frame numbers and type mask), and the PX4 uXRCE-DDS transport in ``vehicle_command``
-(PX4's VEHICLE_CMD_* are MAVLink's MAV_CMD_* numbers). One definition for all of them.
+"""MAVLink protocol numbers the transports share: commands, frames, type-mask bits, the
+messages behind each stream topic (MAVROS's ``cmd/command`` and PositionTarget and PX4's
+``vehicle_command`` use MAVLink's numbers too).
 """
 
 from __future__ import annotations

@@ -253,9 +253,8 @@ class MavlinkConnection:
         logger.info("MAVLink connection on %s closed", self.endpoint)
 
     def open_failure(self) -> LinkOpenError | None:
-        """Why nothing can be heard although the link is open: a TCP client that never
-        connected (every attempt refused, or unanswered) gives its reason; None otherwise
-        (the link works, or it cannot tell)."""
+        """Why nothing is heard on an open link: a TCP client that never connected gives its
+        reason; None otherwise."""
         link = self.link
         error = link.last_error if isinstance(link, TcpClientLink) else None
         if isinstance(link, TcpClientLink) and not link.connected_once and error is not None:

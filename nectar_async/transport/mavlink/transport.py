@@ -705,10 +705,8 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         )
 
     async def setup_signing(self, key: bytes | None) -> None:
-        """Provision the autopilot's MAVLink 2 signing key (SETUP_SIGNING); None turns
-        signing off (the autopilot then only takes that from a packet signed with its
-        current key). The key travels in clear: do this over a trusted link (USB). There
-        is no acknowledgement in MAVLink; afterwards connect with ``signing_key=key``."""
+        """SETUP_SIGNING: provision the autopilot's key (None: off), in clear and unacknowledged
+        (docs/transports.md, section "Putting the key on the autopilot")."""
         sysid = self._require_bound()
         if key is not None and (not isinstance(key, bytes) or len(key) != 32):
             raise ValueError("a MAVLink signing key is 32 bytes (signing_key_from_passphrase)")
