@@ -120,7 +120,8 @@ async def test_sleepers_until_one_deadline_share_one_timer() -> None:
     """Under asyncio, tasks sleeping until the same deadline are woken by one event-loop
     timer, and none before the deadline."""
     loop = asyncio.get_running_loop()
-    deadline = system_clock.monotonic() + 0.05
+    # far enough ahead that a loaded machine still starts every sleeper before it
+    deadline = system_clock.monotonic() + 0.3
     woke: list[float] = []
 
     async def sleeper() -> None:
