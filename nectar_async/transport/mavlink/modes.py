@@ -9,7 +9,6 @@ a heartbeat; lookups are case-insensitive, an unknown name a ``ValueError`` nami
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from types import MappingProxyType
 
@@ -28,35 +27,72 @@ MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
 
 
-class ModeCodec(ABC):
-    """Mode names <-> custom_mode for one firmware family."""
+def _numbered(table: str) -> dict[str, int]:
+    """``"0 STABILIZE 1 ACRO"`` -> ``{"STABILIZE": 0, "ACRO": 1}``."""
+    words = table.split()
+    return {name: int(number) for number, name in zip(words[::2], words[1::2], strict=True)}
+
+
+# ArduCopter mode numbers (ArduCopter's mode.h).
+_ARDUCOPTER = _numbered("""
+    0 STABILIZE  1 ACRO  2 ALT_HOLD  3 AUTO  4 GUIDED  5 LOITER  6 RTL  7 CIRCLE  9 LAND
+    11 DRIFT  13 SPORT  14 FLIP  15 AUTOTUNE  16 POSHOLD  17 BRAKE  18 THROW  19 AVOID_ADSB
+    20 GUIDED_NOGPS  21 SMART_RTL  22 FLOWHOLD  23 FOLLOW  24 ZIGZAG  25 SYSTEMID
+    26 AUTOROTATE  27 AUTO_RTL  28 TURTLE
+""")
+
+# PX4 main modes, AUTO and POSCTL sub modes (px4_custom_mode.h values).
+_PX4_MAIN = _numbered("""
+    1 MANUAL  2 ALTCTL  3 POSCTL  4 AUTO  5 ACRO  6 OFFBOARD  7 STABILIZED  8 RATTITUDE
+""")
+_PX4_SUB = {
+    "AUTO": _numbered("""
+        1 READY  2 TAKEOFF  3 LOITER  4 MISSION  5 RTL  6 LAND  8 FOLLOW_TARGET  9 PRECLAND
+        10 VTOL_TAKEOFF
+    """),
+    "POSCTL": _numbered("1 ORBIT 2 SLOW"),
+}
+
+
+def _px4_table() -> dict[str, int]:
+    """Every PX4 mode name -> its custom_mode (AUTO alone is no mode: a sub mode is)."""
+    table = {name: main << 16 for name, main in _PX4_MAIN.items() if name != "AUTO"}
+    for main_name, subs in _PX4_SUB.items():
+        for sub_name, sub in subs.items():
+            table[f"{main_name}.{sub_name}"] = (_PX4_MAIN[main_name] << 16) | (sub << 24)
+    return table
+
+
+class ModeCodec:
+    """Mode names <-> custom_mode for one firmware family, from its table."""
 
     firmware: Firmware
-    _by_name: Mapping[str, object]
+
+    def __init__(self, table: Mapping[str, int]) -> None:
+        self._by_name: Mapping[str, int] = MappingProxyType(table)
+        self._by_number = {v: k for k, v in table.items()}
 
     def names(self) -> tuple[str, ...]:
         """Every mode name this codec knows."""
         return tuple(self._by_name)
 
-    def _lookup[T](self, table: Mapping[str, T], name: str) -> T:
+    def custom_mode(self, name: str) -> int:
+        """The HEARTBEAT custom_mode value of ``name`` (``ValueError`` if unknown)."""
         if not isinstance(name, str):
             raise self._unknown(name)
         try:
-            return table[name.strip().upper()]
+            return self._by_name[name.strip().upper()]
         except KeyError:
             raise self._unknown(name) from None
 
-    @abstractmethod
-    def custom_mode(self, name: str) -> int:
-        """The HEARTBEAT custom_mode value of ``name`` (``ValueError`` if unknown)."""
-
-    @abstractmethod
     def set_mode_params(self, name: str) -> tuple[float, float, float]:
         """DO_SET_MODE param1..3 for ``name``: (base_mode, custom main, custom sub)."""
+        return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(self.custom_mode(name)), 0.0)
 
-    @abstractmethod
     def decode(self, custom_mode: int, base_mode: int = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) -> str:
         """Name of a heartbeat's mode (``"UNKNOWN(<n>)"`` for an unknown number)."""
+        name = self._by_number.get(custom_mode)
+        return name if name is not None else f"UNKNOWN({custom_mode})"
 
     def normalize(self, name: str) -> str:
         """Canonical spelling of ``name`` (``ValueError`` if unknown)."""
@@ -70,97 +106,13 @@ class ModeCodec(ABC):
         )
 
 
-_ARDUCOPTER: Mapping[str, int] = MappingProxyType(
-    {
-        "STABILIZE": 0,
-        "ACRO": 1,
-        "ALT_HOLD": 2,
-        "AUTO": 3,
-        "GUIDED": 4,
-        "LOITER": 5,
-        "RTL": 6,
-        "CIRCLE": 7,
-        "LAND": 9,
-        "DRIFT": 11,
-        "SPORT": 13,
-        "FLIP": 14,
-        "AUTOTUNE": 15,
-        "POSHOLD": 16,
-        "BRAKE": 17,
-        "THROW": 18,
-        "AVOID_ADSB": 19,
-        "GUIDED_NOGPS": 20,
-        "SMART_RTL": 21,
-        "FLOWHOLD": 22,
-        "FOLLOW": 23,
-        "ZIGZAG": 24,
-        "SYSTEMID": 25,
-        "AUTOROTATE": 26,
-        "AUTO_RTL": 27,
-        "TURTLE": 28,
-    }
-)
-
-
 class ArduCopterModes(ModeCodec):
     """ArduCopter custom modes (custom_mode = mode number)."""
 
     firmware = Firmware.ARDUPILOT
 
     def __init__(self) -> None:
-        self._by_name = _ARDUCOPTER
-        self._by_number = {v: k for k, v in _ARDUCOPTER.items()}
-
-    def custom_mode(self, name: str) -> int:
-        return self._lookup(_ARDUCOPTER, name)
-
-    def set_mode_params(self, name: str) -> tuple[float, float, float]:
-        return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(self.custom_mode(name)), 0.0)
-
-    def decode(self, custom_mode: int, base_mode: int = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) -> str:
-        name = self._by_number.get(custom_mode)
-        return name if name is not None else f"UNKNOWN({custom_mode})"
-
-
-# PX4 main modes and AUTO sub modes (px4_custom_mode.h values).
-_PX4_MAIN: Mapping[str, int] = MappingProxyType(
-    {
-        "MANUAL": 1,
-        "ALTCTL": 2,
-        "POSCTL": 3,
-        "AUTO": 4,
-        "ACRO": 5,
-        "OFFBOARD": 6,
-        "STABILIZED": 7,
-        "RATTITUDE": 8,
-    }
-)
-_PX4_AUTO_SUB: Mapping[str, int] = MappingProxyType(
-    {
-        "READY": 1,
-        "TAKEOFF": 2,
-        "LOITER": 3,
-        "MISSION": 4,
-        "RTL": 5,
-        "LAND": 6,
-        "FOLLOW_TARGET": 8,
-        "PRECLAND": 9,
-        "VTOL_TAKEOFF": 10,
-    }
-)
-_PX4_POSCTL_SUB: Mapping[str, int] = MappingProxyType({"ORBIT": 1, "SLOW": 2})
-
-
-def _px4_table() -> dict[str, tuple[int, int]]:
-    table: dict[str, tuple[int, int]] = {}
-    for main_name, main in _PX4_MAIN.items():
-        if main_name != "AUTO":
-            table[main_name] = (main, 0)
-    for sub_name, sub in _PX4_AUTO_SUB.items():
-        table[f"AUTO.{sub_name}"] = (_PX4_MAIN["AUTO"], sub)
-    for sub_name, sub in _PX4_POSCTL_SUB.items():
-        table[f"POSCTL.{sub_name}"] = (_PX4_MAIN["POSCTL"], sub)
-    return table
+        super().__init__(_ARDUCOPTER)
 
 
 class Px4Modes(ModeCodec):
@@ -169,25 +121,16 @@ class Px4Modes(ModeCodec):
     firmware = Firmware.PX4
 
     def __init__(self) -> None:
-        self._by_name: Mapping[str, tuple[int, int]] = MappingProxyType(_px4_table())
-        self._by_pair = {v: k for k, v in self._by_name.items()}
-
-    def _pair(self, name: str) -> tuple[int, int]:
-        return self._lookup(self._by_name, name)
-
-    def custom_mode(self, name: str) -> int:
-        main, sub = self._pair(name)
-        return (main << 16) | (sub << 24)
+        super().__init__(_px4_table())
 
     def set_mode_params(self, name: str) -> tuple[float, float, float]:
-        main, sub = self._pair(name)
+        custom = self.custom_mode(name)
+        main, sub = (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
         return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub))
 
     def decode(self, custom_mode: int, base_mode: int = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) -> str:
-        main = (custom_mode >> 16) & 0xFF
-        sub = (custom_mode >> 24) & 0xFF
-        name = self._by_pair.get((main, sub))
-        if name is None and main == _PX4_MAIN["POSCTL"]:
+        name = self._by_number.get(custom_mode & 0xFFFF0000)
+        if name is None and (custom_mode >> 16) & 0xFF == _PX4_MAIN["POSCTL"]:
             name = "POSCTL"
         return name if name is not None else f"UNKNOWN({custom_mode:#010x})"
 
