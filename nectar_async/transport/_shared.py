@@ -12,7 +12,7 @@ import contextlib
 import logging
 import math
 from abc import abstractmethod
-from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
+from collections.abc import AsyncIterator, Awaitable, Callable, Mapping, Sequence
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
@@ -28,20 +28,28 @@ from nectar_async.errors import (
     TransportClosedError,
 )
 from nectar_async.telemetry import Topic
-from nectar_async.transport.base import LinkStats, TransportTelemetry
+from nectar_async.transport.base import LinkStats, SpeedKind, TransportTelemetry
 from nectar_async.transport.common import StreamReader, stream_from
+from nectar_async.transport.mavids import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_DO_GRIPPER,
+    MAV_CMD_DO_SET_ACTUATOR,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    SPEED_TYPE,
+)
 from nectar_async.types import (
     DistanceReading,
     Firmware,
     GeoPoint,
     SensorOrientation,
     VehicleState,
+    require_finite,
 )
 
 if TYPE_CHECKING:  # the mavlink package imports this module
     from nectar_async.transport.mavlink.modes import ModeCodec
 
-__all__ = ["TOPIC_RATES", "TransportBase", "merge_distance"]
+__all__ = ["TOPIC_RATES", "CommandActions", "TransportBase", "merge_distance"]
 
 logger = logging.getLogger(__name__)
 
@@ -415,12 +423,14 @@ class TransportBase:
                 continue
             if matches(p) or matches(await self._settle_origin(p)):
                 return
-            raise CommandRejectedError(
-                what,
-                4,
-                f"the autopilot kept origin {p.latitude:.7f}, {p.longitude:.7f}, {p.amsl} m",
-            )
+            raise self._origin_kept(what, p)
         raise CommandTimeoutError(what, per_try * attempts, attempts)
+
+    @staticmethod
+    def _origin_kept(what: str, p: GeoPoint) -> CommandRejectedError:
+        return CommandRejectedError(
+            what, 4, f"the autopilot kept origin {p.latitude:.7f}, {p.longitude:.7f}, {p.amsl} m"
+        )
 
     async def _settle_origin(self, p: GeoPoint) -> GeoPoint:
         # a stale origin may arrive just before the new one: give it one more message
@@ -428,3 +438,30 @@ class TransportBase:
             return await self.telemetry.origin.next(0.5)
         except TimeoutError:
             return p
+
+
+class CommandActions:
+    """RTL, speed, actuators and the gripper as MAVLink commands (MAVROS's ``cmd/command``,
+    PX4's ``vehicle_command``), mixed in before the parts; the transport sends them."""
+
+    @abstractmethod
+    async def _command(self, command: int, params: Sequence[float], what: str) -> None:
+        """Send MAV_CMD ``command`` with ``params`` (the rest 0) until it is accepted."""
+
+    async def command_rtl(self) -> None:
+        await self._command(MAV_CMD_NAV_RETURN_TO_LAUNCH, (), "return to launch")
+
+    async def set_actuator(self, index: int, value: float) -> None:
+        params = [math.nan] * 7
+        params[index - 1] = require_finite("value", value)
+        params[6] = 0.0  # actuator group 0 (outputs 1-6)
+        await self._command(MAV_CMD_DO_SET_ACTUATOR, params, f"actuator {index}")
+
+    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
+        await self._command(MAV_CMD_DO_GRIPPER, (float(instance), 1.0 if grab else 0.0), "gripper")
+
+    async def change_speed(self, speed: float, kind: SpeedKind) -> None:
+        if kind not in SPEED_TYPE:
+            raise ValueError(f"speed kind is one of {sorted(SPEED_TYPE)}, got {kind!r}")
+        s = require_finite("speed", speed)
+        await self._command(MAV_CMD_DO_CHANGE_SPEED, (SPEED_TYPE[kind], s, -1.0), "change speed")

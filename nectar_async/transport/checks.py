@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 from nectar_async.transport.base import STREAM_TOPICS
@@ -36,6 +37,13 @@ def ids(**ids: int | None) -> None:
         if ident is not None and (isinstance(ident, bool) or not isinstance(ident, int)
                                   or not 1 <= ident <= 255):  # fmt: skip
             raise ValueError(f"{name} must be an int in 1..255, got {ident!r}")
+
+
+def positive(**seconds: float) -> None:
+    """Each duration given is a finite number of seconds > 0."""
+    for name, value in seconds.items():
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be > 0 s, got {value!r}")
 
 
 def stream_rates(

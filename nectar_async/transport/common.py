@@ -1,17 +1,25 @@
 """Pieces every transport shares: the bounded ``stream()`` fan-out, the rate-limited
-logging of the autopilot's status texts, a peer's enumeration values."""
+logging of the autopilot's status texts, a peer's enumeration values, quaternion math."""
 
 from __future__ import annotations
 
 import contextlib
 import logging
+import math
 from collections import deque
 from collections.abc import AsyncIterator, Callable
 from enum import Enum
 
 import anyio
 
-__all__ = ["StatusTextLog", "StreamReader", "enum_or", "stream_from"]
+__all__ = [
+    "StatusTextLog",
+    "StreamReader",
+    "enum_or",
+    "euler_from_quaternion",
+    "quaternion_from_euler",
+    "stream_from",
+]
 
 
 def enum_or[E: Enum](cls: type[E], raw: object, default: E) -> E:
@@ -20,6 +28,32 @@ def enum_or[E: Enum](cls: type[E], raw: object, default: E) -> E:
         return cls(raw)
     except ValueError:
         return default
+
+
+def euler_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of a rotation quaternion (ZYX, in the quaternion's own frames);
+    ``ValueError`` for a zero or non-finite one."""
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(n) or n < 1e-9:
+        raise ValueError(f"not a rotation quaternion: ({w}, {x}, {y}, {z})")
+    w, x, y, z = w / n, x / n, y / n, z / n
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
+    """(w, x, y, z) of ZYX roll, pitch and yaw (the convention of ROS and PX4)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
 
 
 TEXT_REPEAT_QUIET = 60.0

@@ -275,7 +275,7 @@ async def test_personality_and_transport_speak_mavros_names() -> None:
     from nectar_async.sim import Simulator
     from nectar_async.sim.mavros import MavrosPersonality
     from nectar_async.transport.mavros import MavrosTransport
-    from nectar_async.transport.mavros.ros import RosNode
+    from nectar_async.interfaces.ros_node import RosNode
 
     ns, domain = fresh_endpoint()
     loop = asyncio.get_running_loop()

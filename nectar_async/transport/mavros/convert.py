@@ -1,56 +1,25 @@
 """MAVROS <-> nectar values, in one place.
 
 MAVROS already speaks ENU / FLU (docs/transports.md, section "MavrosTransport"), so what
-remains is quaternion <-> Euler math, its altitudes (NavSatFix, HomePosition and gp_origin
-are WGS84 *ellipsoid* heights, setpoint_raw/global takes AMSL) and ROS enumerations.
+remains is quaternion math (in :mod:`..common`), its altitudes (NavSatFix, HomePosition and
+gp_origin are WGS84 *ellipsoid* heights, setpoint_raw/global takes AMSL) and ROS enums.
 """
 
 from __future__ import annotations
 
-import math
-
+from nectar_async.transport.common import euler_from_quaternion, quaternion_from_euler
 from nectar_async.types import GpsFix
 
 __all__ = [
     "NAVSAT_FIX",
     "euler_from_quaternion",
     "fix_from_navsat_status",
-    "quaternion_from_yaw",
+    "quaternion_from_euler",
     "sensor_type_from_radiation",
 ]
 
 NAVSAT_FIX = 0
 """sensor_msgs/NavSatStatus STATUS_FIX (-1 NO_FIX, 1 SBAS_FIX, 2 GBAS_FIX)."""
-
-
-def euler_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) of a base_link->ENU quaternion: FLU roll and pitch, ENU yaw."""
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if not math.isfinite(n) or n < 1e-9:
-        raise ValueError(f"not a rotation quaternion: ({w}, {x}, {y}, {z})")
-    w, x, y, z = w / n, x / n, y / n, z / n
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of a level attitude with ENU ``yaw``."""
-    return math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)
-
-
-def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
-    """(w, x, y, z) of FLU roll/pitch and ENU yaw (the ZYX convention ROS uses)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
 
 
 def fix_from_navsat_status(status: int) -> GpsFix:

@@ -3,7 +3,7 @@
 A ROS 2 client of the MAVROS node that owns the MAVLink link: its subscriptions become
 telemetry, its service clients commands, its publishers setpoints (the topic and service
 of each, the frames and what differs: docs/transports.md, section "MavrosTransport"). A
-daemon thread spins the node (:mod:`.ros`); callbacks cross to the loop (asyncio backend).
+daemon thread spins the node (``interfaces/ros_node.py``); callbacks cross to the loop.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import logging
 import math
 import os
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -34,14 +34,13 @@ from nectar_async.errors import (
 )
 from nectar_async.frames import yaw_to_heading
 from nectar_async.transport import checks
-from nectar_async.transport._shared import TOPIC_RATES, TransportBase
+from nectar_async.transport._shared import TOPIC_RATES, CommandActions, TransportBase
 from nectar_async.transport.base import (
     ALL_FEATURES,
     Origin,
     Params,
     Payload,
     ProgressCallback,
-    SpeedKind,
     StreamRates,
     TransportCapabilities,
     VehicleTransport,
@@ -55,11 +54,7 @@ from nectar_async.transport.mavids import (
     IGNORE_YAW,
     IGNORE_YAW_RATE,
     MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_CHANGE_SPEED,
-    MAV_CMD_DO_GRIPPER,
     MAV_CMD_DO_REPOSITION,
-    MAV_CMD_DO_SET_ACTUATOR,
-    MAV_CMD_NAV_RETURN_TO_LAUNCH,
     MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_FRAME_BODY_NED,
     MAV_FRAME_BODY_OFFSET_NED,
@@ -247,7 +242,7 @@ class _Interfaces:
 
     def __init__(self) -> None:
         try:
-            from nectar_async.transport.mavros import ros
+            from nectar_async.interfaces import ros_node as ros  # imports rclpy
         except ImportError as exc:
             raise ImportError(
                 "MavrosTransport needs rclpy (a ROS 2 install, or the registry wheels: "
@@ -278,7 +273,9 @@ class _Interfaces:
             raise AttributeError(name) from None
 
 
-class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRates, Origin):
+class MavrosTransport(
+    TransportBase, CommandActions, VehicleTransport, Params, Payload, StreamRates, Origin
+):
     """Over a running MAVROS node; ``url``: :func:`parse_mavros_url`. ``system_id``: the
     vehicle to ask MAVROS about; ``firmware``: skip asking (as the URL's); ``call_timeout``:
     one service call; ``param_timeout``: one whole-list pull; ``stream_rates`` merge over
@@ -637,35 +634,37 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     # ================================================================= commands
 
-    async def _command_long(self, command: int, params: tuple[float, ...], what: str) -> None:
+    async def _command_call(self, srv: Any, rel: str, req: Any, what: str) -> None:
+        """A ``cmd/*`` service call; ``success`` False is a ``CommandRejectedError``."""
+        resp = await self._call(srv, rel, req, what)
+        if not resp.success:  # CommandInt answers without a result: FAILED
+            raise CommandRejectedError(
+                what, int(getattr(resp, "result", 4)), f"through MAVROS {rel}"
+            )
+
+    async def _command(self, command: int, params: Sequence[float], what: str) -> None:
         self._require_bound()
-        i = self._i
-        req = i.CommandLong.Request()
+        req = self._i.CommandLong.Request()
         req.broadcast = False
         req.command = command
         req.confirmation = 0
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         (req.param1, req.param2, req.param3, req.param4,
          req.param5, req.param6, req.param7) = p  # fmt: skip
-        resp = await self._call(i.CommandLong, "cmd/command", req, what)
-        if not resp.success:
-            raise CommandRejectedError(what, int(resp.result), "through MAVROS cmd/command")
+        await self._command_call(self._i.CommandLong, "cmd/command", req, what)
 
     async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
         """``cmd/arming`` (``force``: COMPONENT_ARM_DISARM with 21196 via ``cmd/command``)."""
         self._require_bound()
         what = ("arm" if arm else "disarm") + (" (forced)" if force else "")
         if force:
-            await self._command_long(
+            await self._command(
                 MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, ARM_FORCE_MAGIC), what
             )
             return what
-        i = self._i
-        req = i.CommandBool.Request()
+        req = self._i.CommandBool.Request()
         req.value = arm
-        resp = await self._call(i.CommandBool, "cmd/arming", req, what)
-        if not resp.success:
-            raise CommandRejectedError(what, int(resp.result), "through MAVROS cmd/arming")
+        await self._command_call(self._i.CommandBool, "cmd/arming", req, what)
         return what
 
     async def _send_mode(self, name: str, timeout: float) -> None:
@@ -681,12 +680,9 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
     async def _tol(self, rel: str, what: str, values: tuple[float, float, float, float, float],
                    ) -> None:  # fmt: skip
         self._require_bound()
-        i = self._i
-        req = i.CommandTOL.Request()
+        req = self._i.CommandTOL.Request()
         req.min_pitch, req.yaw, req.latitude, req.longitude, req.altitude = values
-        resp = await self._call(i.CommandTOL, rel, req, what)
-        if not resp.success:
-            raise CommandRejectedError(what, int(resp.result), f"through MAVROS {rel}")
+        await self._command_call(self._i.CommandTOL, rel, req, what)
 
     async def command_takeoff(self, altitude: float) -> None:
         """``cmd/takeoff`` (PX4, which reads an AMSL altitude: MIS_TAKEOFF_ALT, NaN fields)."""
@@ -708,15 +704,11 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         else:
             await self._tol("cmd/land", "land", (0.0, 0.0, 0.0, 0.0, 0.0))
 
-    async def command_rtl(self) -> None:
-        await self._command_long(MAV_CMD_NAV_RETURN_TO_LAUNCH, (), "return to launch")
-
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """MAV_CMD_DO_REPOSITION through ``cmd/command_int`` (AMSL, the change-mode flag)."""
         v = checks.reposition(target, speed)
         self._require_bound()
-        i = self._i
-        req = i.CommandInt.Request()
+        req = self._i.CommandInt.Request()
         req.broadcast = False
         req.frame = 0
         req.command = MAV_CMD_DO_REPOSITION
@@ -726,26 +718,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         req.x = round(target.latitude * 1e7)
         req.y = round(target.longitude * 1e7)
         req.z = float(target.altitude_amsl)
-        resp = await self._call(i.CommandInt, "cmd/command_int", req, "reposition")
-        if not resp.success:
-            raise CommandRejectedError("reposition", 4, "through MAVROS cmd/command_int")
-
-    async def set_actuator(self, index: int, value: float) -> None:
-        params = [math.nan] * 7
-        params[index - 1] = require_finite("value", value)
-        params[6] = 0.0
-        await self._command_long(MAV_CMD_DO_SET_ACTUATOR, tuple(params), f"actuator {index}")
-
-    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
-        await self._command_long(MAV_CMD_DO_GRIPPER, (float(instance), 1.0 if grab else 0.0),
-                                 "gripper")  # fmt: skip
-
-    async def change_speed(self, speed: float, kind: SpeedKind) -> None:
-        s = require_finite("speed", speed)
-        kinds = {"horizontal": 1.0, "up": 2.0, "down": 3.0}
-        if kind not in kinds:
-            raise ValueError(f"kind must be one of {sorted(kinds)}, got {kind!r}")
-        await self._command_long(MAV_CMD_DO_CHANGE_SPEED, (kinds[kind], s, -1.0), "change speed")
+        await self._command_call(self._i.CommandInt, "cmd/command_int", req, "reposition")
 
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL (``cmd/command``) for ``topic``'s messages."""
@@ -755,7 +728,7 @@ class MavrosTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         accepted = 0
         for mid in ids:
             try:
-                await self._command_long(
+                await self._command(
                     MAV_CMD_SET_MESSAGE_INTERVAL, (float(mid), interval), f"message interval {mid}"
                 )
                 accepted += 1

@@ -884,7 +884,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def command_takeoff(self, altitude: float) -> None:
         """``Action.set_takeoff_altitude`` then ``Action.takeoff``."""
-        self.capabilities.require(Feature.FCU_TAKEOFF)
         alt = checks.takeoff_altitude(altitude)
         self._require_bound()
         if self._streaming and self._firmware is Firmware.ARDUPILOT:
@@ -895,21 +894,18 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def command_land(self) -> None:
         """FCU land (``Action.land``)."""
-        self.capabilities.require(Feature.FCU_LAND)
         self._require_bound()
         await self._drop_stale_stream(None)
         await self._blocking("land", self._action.land)
 
     async def command_rtl(self) -> None:
         """FCU return to launch (``Action.return_to_launch``)."""
-        self.capabilities.require(Feature.FCU_RTL)
         self._require_bound()
         await self._drop_stale_stream(None)
         await self._blocking("return_to_launch", self._action.return_to_launch)
 
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """``Action.goto_location`` (after ``set_current_speed`` for a ``speed``)."""
-        self.capabilities.require(Feature.REPOSITION)
         checks.reposition(target, speed)
         self._require_bound()
         await self._drop_stale_stream(None)
@@ -933,17 +929,14 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
         """Gripper plugin grab / release (MAV_CMD_DO_GRIPPER)."""
-        self.capabilities.require(Feature.GRIPPER)
         self._require_bound()
-        g = self._gripper
-        if grab:
-            await self._blocking(f"gripper {instance} grab", g.grab, int(instance))
-        else:
-            await self._blocking(f"gripper {instance} release", g.release, int(instance))
+        verb = "grab" if grab else "release"
+        await self._blocking(
+            f"gripper {instance} {verb}", getattr(self._gripper, verb), int(instance)
+        )
 
     async def change_speed(self, speed: float, kind: SpeedKind) -> None:
         """``Action.set_current_speed``: the horizontal speed only."""
-        self.capabilities.require(Feature.SPEED_CHANGE)
         if kind != "horizontal":
             raise CapabilityNotSupportedError(
                 f"the MAVSDK transport cannot change the {kind!r} speed: Action.set_current_speed "
@@ -968,7 +961,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
         """Telemetry ``set_rate_*`` (0: the default rate, negative: stop; none for origin)."""
-        self.capabilities.require(Feature.STREAM_RATES)
         if topic not in STREAM_TOPICS:
             raise ValueError(f"no stream rate for topic {topic!r}; one of {sorted(STREAM_TOPICS)}")
         rate = require_finite("rate_hz", rate_hz)
@@ -988,10 +980,10 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
         """``Action.set_gps_global_origin`` (MAVSDK waits for the echo)."""
-        self.capabilities.require(Feature.EKF_ORIGIN)
         lat, lon, alt = checks.position(latitude, longitude, altitude_amsl)
         self._require_bound()
         origin = self.telemetry.origin
+        what = "set_gps_global_origin"
 
         def matches(p: GeoPoint) -> bool:
             return (
@@ -1001,30 +993,19 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
                 and abs(p.amsl - alt) < 0.01
             )
 
-        def kept() -> CommandRejectedError | None:
-            p = origin.value
-            if p is None or matches(p):
-                return None
-            return CommandRejectedError(
-                "set_gps_global_origin",
-                4,
-                f"the autopilot kept origin {p.latitude:.7f}, {p.longitude:.7f}, {p.amsl} m",
-            )
-
+        timed_out: CommandTimeoutError | None = None
         try:
-            await self._blocking(
-                "set_gps_global_origin", self._action.set_gps_global_origin, lat, lon, alt
-            )
-        except CommandTimeoutError:
-            refused = kept()
-            if refused is not None:
-                raise refused from None
-            raise
-        with contextlib.suppress(TimeoutError):
-            await origin.wait_for(matches, 1.0)
-        refused = kept()
-        if refused is not None:
-            raise refused
+            await self._blocking(what, self._action.set_gps_global_origin, lat, lon, alt)
+        except CommandTimeoutError as exc:
+            timed_out = exc
+        else:
+            with contextlib.suppress(TimeoutError):
+                await origin.wait_for(matches, 1.0)
+        p = origin.value
+        if p is not None and not matches(p):
+            raise self._origin_kept(what, p) from None
+        if timed_out is not None:
+            raise timed_out
 
     # ================================================================= parameters
 
@@ -1052,7 +1033,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def get_param(self, name: str, *, timeout: float | None = None) -> float:
         """Param plugin; the type is learnt on the first read (float, else WRONG_TYPE: int)."""
-        self.capabilities.require(Feature.PARAMETERS)
         if not isinstance(name, str) or not name:
             raise ValueError(f"parameter name must be a non-empty string, got {name!r}")
         self._require_bound()
@@ -1072,7 +1052,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def set_param(self, name: str, value: float, *, timeout: float | None = None) -> float:
         """With the parameter's own type (read first when unknown); MAVSDK confirms it."""
-        self.capabilities.require(Feature.PARAMETERS)
         v = require_finite(f"parameter {name}", value)
         self._require_bound()
         if name not in self._param_types:
@@ -1092,7 +1071,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         self, *, timeout: float | None = None, progress: ProgressCallback | None = None
     ) -> dict[str, float]:
         """``Param.get_all_params``; no progress but 1.0 at the end."""
-        self.capabilities.require(Feature.PARAMETERS)
         self._require_bound()
         every = await self._param_call(
             "get all parameters", 60.0 if timeout is None else timeout, self._param.get_all_params
@@ -1136,7 +1114,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         yaw: float | None = None,
     ) -> None:
         """Offboard ``set_velocity_ned`` / ``set_velocity_body`` (:mod:`.convert`)."""
-        self.capabilities.require(Feature.VELOCITY_SETPOINT)
         checks.velocity_target(velocity, frame, yaw, yaw_rate)
         self._require_bound()
         kind, a, b, c, d = convert.velocity_setpoint(
@@ -1160,7 +1137,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def send_local_target(self, target: LocalTarget) -> None:
         """Offboard ``set_position_ned`` (a BODY target made absolute first)."""
-        self.capabilities.require(Feature.LOCAL_SETPOINT)
         checks.local_target(target)
         self._require_bound()
         current = self._yaw_now()
@@ -1187,7 +1163,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def send_global_target(self, target: GlobalTarget) -> None:
         """Offboard ``set_position_global`` with an AMSL altitude."""
-        self.capabilities.require(Feature.GLOBAL_SETPOINT)
         checks.global_target(target)
         self._require_bound()
         yaw = target.yaw if target.yaw is not None else self._yaw_now()
@@ -1205,7 +1180,6 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     async def send_vision_pose(self, pose: LocalPose) -> None:
         """Mocap ``set_vision_position_estimate``; also publishes ``vision_pose``."""
-        self.capabilities.require(Feature.VISION_POSE)
         checks.vision_pose(pose)
         self._require_bound()
         now = self._clock.monotonic()

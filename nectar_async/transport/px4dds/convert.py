@@ -13,6 +13,7 @@ import math
 from collections.abc import Sequence
 
 from nectar_async.frames import body_to_world, enu_yaw_to_ned, ned_yaw_to_enu, wrap_pi
+from nectar_async.transport.common import euler_from_quaternion, quaternion_from_euler
 from nectar_async.types import (
     Attitude,
     LandedState,
@@ -42,15 +43,12 @@ Trajectory = tuple[tuple[float, float, float], tuple[float, float, float], float
 
 
 def euler_from_q(q: Sequence[float]) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) of a FRD->NED quaternion (w, x, y, z), radians, NED/FRD."""
-    w, x, y, z = (float(v) for v in q[:4])
-    if not all(map(math.isfinite, (w, x, y, z))) or (w == x == y == z == 0.0):
+    """(roll, pitch, yaw) of a FRD->NED quaternion (w, x, y, z), radians, NED/FRD (zeros for
+    an invalid one)."""
+    try:
+        return euler_from_quaternion(*(float(v) for v in q[:4]))
+    except ValueError:
         return 0.0, 0.0, 0.0
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    sp = max(-1.0, min(1.0, 2.0 * (w * y - z * x)))
-    pitch = math.asin(sp)
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 def attitude_from_q(
@@ -155,14 +153,5 @@ def vision_odometry(
     """An ENU/FLU pose -> (position NED, q FRD->NED (w, x, y, z), velocity NED) for
     ``vehicle_visual_odometry`` in the NED pose frame."""
     p, v = pose.position, pose.velocity
-    roll, pitch, yaw = pose.roll, -pose.pitch, enu_yaw_to_ned(pose.yaw)
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    q = [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
-    return [p.y, p.x, -p.z], q, [v.y, v.x, -v.z]
+    q = quaternion_from_euler(pose.roll, -pose.pitch, enu_yaw_to_ned(pose.yaw))
+    return [p.y, p.x, -p.z], list(q), [v.y, v.x, -v.z]

@@ -30,13 +30,12 @@ from nectar_async.frames import enu_yaw_to_ned
 from nectar_async.interfaces import px4_dds
 from nectar_async.interfaces.threads import LoopInbox
 from nectar_async.transport import checks
-from nectar_async.transport._shared import TransportBase
+from nectar_async.transport._shared import CommandActions, TransportBase
 from nectar_async.transport.base import (
     Feature,
     Origin,
     Payload,
     ProgressCallback,
-    SpeedKind,
     TransportCapabilities,
     VehicleTransport,
 )
@@ -44,15 +43,10 @@ from nectar_async.transport.common import enum_or
 from nectar_async.transport.mavids import (
     ARM_FORCE_MAGIC,
     MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_CHANGE_SPEED,
-    MAV_CMD_DO_GRIPPER,
     MAV_CMD_DO_REPOSITION,
-    MAV_CMD_DO_SET_ACTUATOR,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_LAND,
-    MAV_CMD_NAV_RETURN_TO_LAUNCH,
     MAV_CMD_NAV_TAKEOFF,
-    SPEED_TYPE,
     CommandResult,
 )
 from nectar_async.transport.mavlink.decode import geoid_height
@@ -76,7 +70,6 @@ from nectar_async.types import (
     TargetFrame,
     Vec3,
     VehicleState,
-    require_finite,
 )
 
 __all__ = ["DDS_PREFIX", "DdsAddress", "Px4DdsTransport", "parse_dds_url"]
@@ -274,7 +267,7 @@ class _Pending:
             self.done.set()
 
 
-class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
+class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, Origin):
     """One PX4 over its uXRCE-DDS bridge. ``url``: :func:`parse_dds_url`; ``config``: Cyclone
     DDS XML replacing the loopback-only :data:`~nectar_async.interfaces.px4_dds.LOOPBACK_CONFIG`;
     ``command_timeout`` / ``command_retries``: ack wait per send, sends per command;
@@ -302,14 +295,12 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         self._address = parse_dds_url(url)
         if firmware not in (None, Firmware.PX4):
             raise ValueError("the uXRCE-DDS bridge is PX4's: firmware must be PX4 or None")
-        for name, value in (
-            ("command_timeout", command_timeout),
-            ("match_timeout", match_timeout),
-            ("link_timeout", link_timeout),
-            ("arm_confirm_timeout", arm_confirm_timeout),
-        ):
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be > 0 s, got {value!r}")
+        checks.positive(
+            command_timeout=command_timeout,
+            match_timeout=match_timeout,
+            link_timeout=link_timeout,
+            arm_confirm_timeout=arm_confirm_timeout,
+        )
         if isinstance(command_retries, bool) or command_retries < 1:
             raise ValueError(f"command_retries must be >= 1, got {command_retries!r}")
         checks.ids(source_system=source_system, source_component=source_component)
@@ -353,18 +344,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         self._origin_key: tuple[float, float, float] | None = None
         self._t0 = clock.monotonic()
         self._handlers: dict[str, Callable[[Any, float], None]] = {
-            "vehicle_status": self._on_status,
-            "vehicle_local_position": self._on_local_position,
-            "vehicle_attitude": self._on_attitude,
-            "vehicle_odometry": self._on_odometry,
-            "vehicle_global_position": self._on_global_position,
-            "vehicle_gps_position": self._on_gps,
-            "vehicle_land_detected": self._on_land_detected,
-            "home_position": self._on_home,
-            "battery_status": self._on_battery,
-            "distance_sensor": self._on_distance_sensor,
-            "vehicle_command_ack": self._on_ack,
-            "log_message": self._on_log_message,
+            name: getattr(self, "_on_" + name) for name in OUT_TOPICS
         }
 
     # ------------------------------------------------------------- identity
@@ -667,7 +647,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
 
     # ------------------------------------------------------------- telemetry
 
-    def _on_status(self, s: Any, now: float) -> None:
+    def _on_vehicle_status(self, s: Any, now: float) -> None:
         sysid = int(s.system_id)
         if self._want_system is not None and sysid != self._want_system:
             return
@@ -683,7 +663,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         if self._landed is not None:
             self._pub(self.telemetry.landed_state, convert.landed_state(*self._landed, mode))
 
-    def _on_local_position(self, m: Any, now: float) -> None:
+    def _on_vehicle_local_position(self, m: Any, now: float) -> None:
         if m.xy_valid and m.z_valid:
             pose = convert.local_pose(
                 (m.x, m.y, m.z), (m.vx, m.vy, m.vz), m.heading, self._roll, self._pitch, now
@@ -699,17 +679,17 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
                     GeoPoint(lat, lon, amsl + geoid_height(lat, lon), amsl, None, now),
                 )
 
-    def _on_attitude(self, m: Any, now: float) -> None:
+    def _on_vehicle_attitude(self, m: Any, now: float) -> None:
         att, heading = convert.attitude_from_q(m.q, self._rates, now)
         self._roll, self._pitch = att.roll, att.pitch
         self._pub(self.telemetry.attitude, att)
         self._pub(self.telemetry.heading, heading)
 
-    def _on_odometry(self, m: Any, now: float) -> None:
+    def _on_vehicle_odometry(self, m: Any, now: float) -> None:
         w = m.angular_velocity
         self._rates = (float(w[0]), float(w[1]), float(w[2]))
 
-    def _on_global_position(self, m: Any, now: float) -> None:
+    def _on_vehicle_global_position(self, m: Any, now: float) -> None:
         # PX4 1.15 has no validity flags: it publishes a global position only when valid
         if not (getattr(m, "lat_lon_valid", True) and getattr(m, "alt_valid", True)):
             return
@@ -722,17 +702,17 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
             self._pub(self.telemetry.rel_alt, rel)
         self._pub(self.telemetry.gps, GeoPoint(lat, lon, ell, amsl, rel, now))
 
-    def _on_gps(self, m: Any, now: float) -> None:
+    def _on_vehicle_gps_position(self, m: Any, now: float) -> None:
         fix = enum_or(GpsFix, int(m.fix_type), GpsFix.NO_FIX)
         eph = float(m.eph) if math.isfinite(m.eph) and m.eph > 0 else None
         epv = float(m.epv) if math.isfinite(m.epv) and m.epv > 0 else None
         self._pub(self.telemetry.gps_info, GpsInfo(fix, int(m.satellites_used), eph, epv, now))
 
-    def _on_land_detected(self, m: Any, now: float) -> None:
+    def _on_vehicle_land_detected(self, m: Any, now: float) -> None:
         self._landed = (bool(m.landed), bool(m.in_descend))
         self._pub(self.telemetry.landed_state, convert.landed_state(*self._landed, self._mode))
 
-    def _on_home(self, m: Any, now: float) -> None:
+    def _on_home_position(self, m: Any, now: float) -> None:
         if not (m.valid_hpos and m.valid_alt):
             return
         lat, lon, amsl = float(m.lat), float(m.lon), float(m.alt)
@@ -740,7 +720,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         point = GeoPoint(lat, lon, amsl + geoid_height(lat, lon), amsl, 0.0, now)
         self._pub(self.telemetry.home, HomePosition(point, Vec3(m.y, m.x, -m.z), now))
 
-    def _on_battery(self, m: Any, now: float) -> None:
+    def _on_battery_status(self, m: Any, now: float) -> None:
         v = float(m.voltage_v)
         a = float(m.current_a)
         r = float(m.remaining)
@@ -764,7 +744,7 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
             severity = min(max(int(m.severity), 0), 7)
             self._pub(self.telemetry.status_text, StatusText(text, severity, now))
 
-    def _on_ack(self, m: Any, now: float) -> None:
+    def _on_vehicle_command_ack(self, m: Any, now: float) -> None:
         if int(m.target_system) not in (0, self.source_system):
             return
         p = self._pending.get(int(m.command))
@@ -911,6 +891,9 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
             raise err
         return result
 
+    async def _command(self, command: int, params: Sequence[float], what: str) -> None:
+        await self.send_command(command, params)
+
     async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
         params = (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0)
         await self.send_command(MAV_CMD_COMPONENT_ARM_DISARM, params)
@@ -943,31 +926,12 @@ class Px4DdsTransport(TransportBase, VehicleTransport, Payload, Origin):
         nan = math.nan
         await self.send_command(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, nan, nan, nan, nan))
 
-    async def command_rtl(self) -> None:
-        await self.send_command(MAV_CMD_NAV_RETURN_TO_LAUNCH)
-
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """VEHICLE_CMD_DO_REPOSITION with the change-mode flag (float64 lat/lon params)."""
         v = checks.reposition(target, speed)
         heading = math.nan if target.yaw is None else math.degrees(enu_yaw_to_ned(target.yaw))
         params = (v, 1.0, 0.0, heading, target.latitude, target.longitude, target.altitude_amsl)
         await self.send_command(MAV_CMD_DO_REPOSITION, params)
-
-    async def set_actuator(self, index: int, value: float) -> None:
-        params = [math.nan] * 7
-        params[index - 1] = require_finite("value", value)
-        params[6] = 0.0
-        await self.send_command(MAV_CMD_DO_SET_ACTUATOR, params)
-
-    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
-        await self.send_command(MAV_CMD_DO_GRIPPER, (float(instance), 1.0 if grab else 0.0))
-
-    async def change_speed(self, speed: float, kind: SpeedKind) -> None:
-        if kind not in SPEED_TYPE:
-            raise ValueError(f"speed kind is one of {sorted(SPEED_TYPE)}, got {kind!r}")
-        await self.send_command(
-            MAV_CMD_DO_CHANGE_SPEED, (SPEED_TYPE[kind], require_finite("speed", speed), -1.0, 0.0)
-        )
 
     async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
         """VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (no ack) until the EKF origin shows it."""
