@@ -12,18 +12,10 @@ from typing import ClassVar
 
 from .autopilot import (
     ACCEPTED,
-    CMD_COMPONENT_ARM_DISARM,
-    CMD_CONDITION_YAW,
-    CMD_DO_REPOSITION,
-    CMD_DO_SET_MODE,
-    CMD_NAV_LAND,
-    CMD_NAV_RETURN_TO_LAUNCH,
-    CMD_NAV_TAKEOFF,
     DENIED,
     FAILED,
     LANDED_IN_AIR,
     LANDED_LANDING,
-    LANDED_ON_GROUND,
     LANDED_TAKEOFF,
     SEV_CRITICAL,
     SEV_INFO,
@@ -32,14 +24,7 @@ from .autopilot import (
     STATE_BOOT,
     STATE_CRITICAL,
     STATE_STANDBY,
-    TM_AX,
-    TM_AY,
-    TM_AZ,
-    TM_VX,
-    TM_VY,
-    TM_VZ,
-    TM_YAW,
-    TM_YAW_RATE,
+    TM_POSITION_ONLY,
     UNSUPPORTED,
     Autopilot,
     Command,
@@ -85,19 +70,7 @@ STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, CIRCLE, LAND, POSHOLD, BRAKE = (
 )  # fmt: skip
 SMART_RTL, AUTO_RTL = 21, 27
 POSITION_MODES = {AUTO, GUIDED, LOITER, RTL, CIRCLE, POSHOLD, BRAKE, SMART_RTL, 23, 24, AUTO_RTL}
-POS_CONTROL_MODES = {
-    GUIDED,
-    LAND,
-    LOITER,
-    AUTO,
-    BRAKE,
-    CIRCLE,
-    POSHOLD,
-    SMART_RTL,
-    23,
-    24,
-    AUTO_RTL,
-}
+POS_CONTROL_MODES = (POSITION_MODES - {RTL}) | {LAND}  # the horizontal controller runs
 NOT_ARMABLE = {LAND, RTL, SMART_RTL, AUTO_RTL, CIRCLE, BRAKE}
 
 # 4.7 renames: legacy name -> (new name, scale legacy->new)
@@ -167,27 +140,26 @@ class ArduCopter(Autopilot):
     named_param_reply_index = 65535  # not the parameter's index
     default_land_detect_delay = 1.7
     params_per_tick = 45  # ~2000 PARAM_VALUE/s, as measured (1349 in 0.63 s)
-    mode_names: ClassVar[dict[int, str]] = MODES
+    indoor_needs_origin = True
+    gps_fix_type = 6
+    texts: ClassVar[dict[str, str]] = {
+        "gcs": "Disarming motors",
+        "land": "Disarming motors",
+        "idle": "Disarming motors",
+        "gps": "EKF Failsafe: changed to LAND Mode",
+    }
 
     def __init__(self, *a: object, **k: object) -> None:
         super().__init__(*a, **k)  # type: ignore[arg-type]
         self.mode = STABILIZE
-        self.land_complete = True
-        self.land_complete_t = self.now
         self.takeoff: dict[str, float] | None = None
         self.guided_sp: Setpoint | None = None
-        self.rtl_phase = ""
-        self.rtl_t = 0.0
-        self.disarm_at: float | None = None
         self.ekf_announced = False
         self.boot_announced = False
         self.prearm_t = -1e9
-        self.streams[0] = _stream(1.0, self.now)
+        self.streams[0] = Stream(1.0, self.now)
 
     # ----------------------------------------------------------- params view
-    def wp_speed(self) -> float:
-        return self.params.first(("WP_SPD", 1.0), ("WPNAV_SPEED", 0.01), default=10.0)
-
     def compute_limits(self) -> Limits:
         pf = self.params.first
         sh = self.speed_override or pf(("WP_SPD", 1.0), ("WPNAV_SPEED", 0.01), default=10.0)
@@ -220,19 +192,11 @@ class ArduCopter(Autopilot):
     def booted(self) -> bool:
         return self.uptime() >= self.opts.boot_time
 
-    def origin_ok_for_indoor(self) -> bool:
-        return self.origin_set
-
     def base_mode(self) -> int:
         bm = 0x51
         if self.armed:
             bm |= 0x80
-        if (
-            not self.booted()
-            or self.mode in POS_CONTROL_MODES
-            or (self.mode == RTL and self.armed)
-            or (self.mode == GUIDED)
-        ):
+        if not self.booted() or self.mode in POS_CONTROL_MODES or (self.mode == RTL and self.armed):
             bm |= 0x08
         return bm
 
@@ -241,15 +205,12 @@ class ArduCopter(Autopilot):
             return STATE_BOOT
         if self.failsafe:
             return STATE_CRITICAL
-        if self.land_complete:
+        if self.landed_detected:
             return STATE_STANDBY
         return STATE_ACTIVE
 
     def vtol_state(self) -> int:
         return 3
-
-    def gps_fix_type(self) -> int:
-        return 6
 
     def local_position_valid(self) -> bool:
         return self.ekf_ready() and (self.origin_set or not self.indoor)
@@ -283,45 +244,32 @@ class ArduCopter(Autopilot):
                 self.failsafe = False
         return ACCEPTED
 
+    def request_mode(self, main: int, sub: int) -> int:
+        return self.set_mode(main)
+
     def on_set_mode_message(self, custom_mode: int) -> int | None:
         return self.set_mode(custom_mode)  # ACKed with command 11 (SET_MODE's id)
 
     def on_request_data_stream(self, stream_id: int, rate: int, start: int) -> None:
-        sid = stream_id
-        groups = list(STREAM_GROUPS) if sid == 0 else [sid]
-        for g in groups:
+        for g in list(STREAM_GROUPS) if stream_id == 0 else [stream_id]:
             for mid in STREAM_GROUPS.get(g, []):
                 if start and rate > 0:
-                    self.streams[mid] = _stream(1.0 / rate, self.now)
+                    self.streams[mid] = Stream(1.0 / rate, self.now)
                 else:
                     self.streams.pop(mid, None)
 
     # -------------------------------------------------------------- commands
-    def command(self, cmd: Command) -> int | None:
-        c, p = cmd.command, cmd.params
-        if c == CMD_COMPONENT_ARM_DISARM:
-            return self.arm_disarm(p[0] > 0.5, ival(p[1]) == 21196)
-        if c == CMD_DO_SET_MODE:
-            if ival(p[0]) & 1 == 0:
-                return UNSUPPORTED
-            return self.set_mode(ival(p[1]))
-        if c == CMD_NAV_TAKEOFF:
-            return self.cmd_takeoff(p[6])
-        if c == CMD_NAV_LAND:
-            return self.set_mode(LAND)
-        if c == CMD_NAV_RETURN_TO_LAUNCH:
-            return self.set_mode(RTL)
-        if c == CMD_CONDITION_YAW:
-            return self.condition_yaw(p[0], p[1], p[2], p[3])
-        if c == CMD_DO_REPOSITION:
-            return self.cmd_reposition(cmd)
-        return super().command(cmd)
+    def cmd_land(self) -> int:
+        return self.set_mode(LAND)
 
-    _POSITION_ONLY = TM_VX | TM_VY | TM_VZ | TM_AX | TM_AY | TM_AZ | TM_YAW | TM_YAW_RATE
+    def land_now(self) -> None:
+        self.set_mode(LAND)
+
+    def cmd_rtl(self) -> int:
+        return self.set_mode(RTL)
 
     def cmd_reposition(self, cmd: Command) -> int:
-        """As Copter's COMMAND_INT handler: outside GUIDED only with the change-mode flag
-        (param2 bit 0), the point checked, then GUIDED flies to it (a position target)."""
+        """As Copter's COMMAND_INT handler (docs/simulator.md, "ArduPilot rules")."""
         if not cmd.is_int:
             return UNSUPPORTED  # Copter takes DO_REPOSITION as COMMAND_INT only
         p = cmd.params
@@ -336,59 +284,40 @@ class ArduCopter(Autopilot):
             return DENIED
         if self.mode != GUIDED and self.set_mode(GUIDED) != ACCEPTED:
             return FAILED
-        sp = Setpoint((e, n, u), None, None, None, cmd.frame, self._POSITION_ONLY, self.now,
+        sp = Setpoint((e, n, u), None, None, None, cmd.frame, TM_POSITION_ONLY, self.now,
                       (lat, lon, p[6]))  # fmt: skip
         self._accept_setpoint(sp)
         return ACCEPTED
 
-    def arm_disarm(self, arm: bool, force: bool) -> int:
-        if not arm:
-            if not self.armed:
-                return ACCEPTED
-            if not self.land_complete and not force:
-                return FAILED
-            self.disarm("GCS")
-            return ACCEPTED
-        if self.armed:
-            return ACCEPTED
-        if not force:
-            reason = self.prearm_failure()
-            if reason is not None:
-                self.statustext(SEV_CRITICAL, f"Arm: {reason}")
-                return FAILED
-        self.armed = True
-        self.arm_t = self.now
-        self.land_complete_t = self.now
-        self.set_home_here()
+    def arm_refusal(self) -> str | None:
+        if not self.booted():
+            reason: str | None = "AHRS: EKF3 still initialising"
+        elif self.mode in NOT_ARMABLE:
+            reason = "Mode not armable"
+        elif self.indoor and not self.origin_set:
+            reason = "Need Position Estimate" if self.mode in POSITION_MODES else None
+        elif self.mode in POSITION_MODES and not self.ekf_ready():
+            reason = "Need Position Estimate"
+        elif self.uptime() < self.opts.ekf_time * 0.6:
+            reason = "Gyros inconsistent"
+        else:
+            reason = None
+        return None if reason is None else f"Arm: {reason}"
+
+    def on_armed(self) -> None:
+        self.landed_t = self.now
         self.send_message_now(242)
         self.statustext(SEV_INFO, "Arming motors")
-        return ACCEPTED
 
-    def prearm_failure(self) -> str | None:
-        if not self.booted():
-            return "AHRS: EKF3 still initialising"
-        if self.mode in NOT_ARMABLE:
-            return "Mode not armable"
-        if self.indoor and not self.origin_set:
-            return "Need Position Estimate" if self.mode in POSITION_MODES else None
-        if self.mode in POSITION_MODES and not self.ekf_ready():
-            return "Need Position Estimate"
-        if self.uptime() < self.opts.ekf_time * 0.6:
-            return "Gyros inconsistent"
-        return None
-
-    def disarm(self, why: str) -> None:
-        if not self.armed:
-            return
-        self.armed = False
+    def on_disarmed(self) -> None:
         self.takeoff = None
-        self.disarm_at = None
-        self.body.lift_blocked = False
         self.guided_sp = None
-        self.statustext(SEV_INFO, "Disarming motors")
+
+    def flying(self) -> bool:
+        return self.armed and not self.landed_detected
 
     def cmd_takeoff(self, alt: float) -> int:
-        if self.mode != GUIDED or not self.armed or not self.land_complete or self.takeoff:
+        if self.mode != GUIDED or not self.armed or not self.landed_detected or self.takeoff:
             return FAILED
         if not math.isfinite(alt) or alt <= 0:
             return FAILED
@@ -413,15 +342,13 @@ class ArduCopter(Autopilot):
         super().on_setpoint(sp)
         if self.mode != GUIDED or not self.armed:
             return
-        if self.land_complete and self.takeoff is None:
+        if self.landed_detected and self.takeoff is None:
             return  # GUIDED on the ground needs NAV_TAKEOFF first
         self.guided_sp = sp
         self.cmd_yaw = None
         self.clear_hold()
         if sp.pos is not None and sp.vel is None:
-            # on receipt, as ArduPilot's set_destination: a position target replaces the
-            # target integrated from earlier velocities, and a velocity that follows (even
-            # in the same tick) continues from it
+            # as set_destination: a position target replaces the integrated velocity target
             self._vel_target = [*sp.pos, 0.0, 0.0, 0.0]
             self._vel_target_tick = self.ticks
         if self.takeoff is not None and self.takeoff.get("lifting") and not self.body.on_ground:
@@ -429,8 +356,8 @@ class ArduCopter(Autopilot):
             self.landed_state = LANDED_IN_AIR
 
     # ------------------------------------------------------------ per tick
-    def update_mode(self, dt: float) -> None:
-        now = self.now
+    def announce(self) -> None:
+        """The boot and EKF status texts (and the origin and home the GPS gives)."""
         if not self.boot_announced and self.booted():
             self.boot_announced = True
             self.statustext(SEV_INFO, "ArduCopter V4.7.0-dev (2598e9d4)")
@@ -442,19 +369,19 @@ class ArduCopter(Autopilot):
                 if not self.origin_set:
                     self.origin_set = True
                     self.send_message_now(49)
-                if not self.home_set:
-                    self.set_home_here()
-                    self.send_message_now(242)
+                self.ensure_home()
             else:
                 self.statustext(SEV_INFO, "EKF3 IMU0 is using external nav data")
-        if self.booted() and not self.ekf_ready() and now - self.prearm_t > 30.0:
-            self.prearm_t = now
+        if self.booted() and not self.ekf_ready() and self.now - self.prearm_t > 30.0:
+            self.prearm_t = self.now
             self.statustext(SEV_CRITICAL, "PreArm: Need Position Estimate")
+
+    def update_mode(self, dt: float) -> None:
+        self.announce()
         self.check_gps_failsafe()
         lim = self.limits()
         m = self.mode
-        b = self.body
-        if not self.armed or (self.land_complete and self.takeoff is None and m != LAND):
+        if not self.armed or (self.landed_detected and self.takeoff is None and m != LAND):
             self.idle()
             return
         if m == GUIDED:
@@ -468,35 +395,28 @@ class ArduCopter(Autopilot):
         else:
             self.hold(lim)
         if self.cmd_yaw is not None and self.cmd_yaw[1] > 0:
-            self.guid.limits = Limits(
-                lim.speed_h, lim.speed_up, lim.speed_dn, lim.accel_h, lim.accel_z, self.cmd_yaw[1]
-            )
-        _ = b
+            self.guid.limits = replace(lim, yaw_rate=self.cmd_yaw[1])
 
     def run_guided(self, lim: Limits) -> None:
         to = self.takeoff
         if to is not None:
-            e, n, _u = self.body.est
             if self.now < to["t"]:
                 self.idle()
                 return
             to["lifting"] = 1
+            e, n, _u = self.body.est
             self.goto((e, n, to["alt"]), "hold", lim=replace(lim, speed_h=0.0))
             self.guid.yaw_kind = "hold"
             return
         sp = self.guided_sp
-        travel = self.p("WP_YAW_BEHAVIOR", 2) != 0
+        timeout = self.p("GUID_TIMEOUT", 3.0)
+        if sp is not None and sp.pos is None and sp.vel is not None and self.now - sp.t > timeout:
+            self.guided_sp = sp = None  # a velocity target timed out: brake and hold
+            self.clear_hold()
         if sp is None:
             self.hold(lim)
-            return
-        if sp.pos is None and sp.vel is not None:
-            timeout = self.p("GUID_TIMEOUT", 3.0)
-            if self.now - sp.t > timeout:
-                self.guided_sp = None
-                self.clear_hold()
-                self.hold(lim)
-                return
-        self.track_setpoint(sp, lim, travel)
+        else:
+            self.track_setpoint(sp, lim, self.p("WP_YAW_BEHAVIOR", 2) != 0)
 
     def fly_velocity(
         self,
@@ -507,17 +427,13 @@ class ArduCopter(Autopilot):
         lim: Limits | None = None,
         z_pos: float | None = None,  # mixed masks are a PX4 feature: never set here
     ) -> None:
-        """GUIDED velocity control: ArduPilot shapes the requested velocity with its
-        acceleration limits and integrates it into a position target that the
-        position controller tracks (velocity feed-forward). A zero velocity is
-        therefore a position hold, whatever the velocity estimate does
-        (ardupilot-copter-4.7-sitl/velocity-hold.md)."""
+        """GUIDED velocity control: shaped and integrated into a position target
+        (docs/simulator.md, "ArduPilot rules")."""
         lm = lim or self.limits()
         dt = self.tick_dt
         vt = self._vel_target
         # re-seeded from the estimate when velocity was not flown on the last two ticks
-        # (counted in ticks: after a stalled loop the missed ticks run back to back with
-        # bunched timestamps, and a gap in ``now`` there is no gap in the flight)
+        # (counted in ticks: a stalled loop's missed ticks run with bunched timestamps)
         if vt is None or self.ticks - self._vel_target_tick > 2:
             e, n, u = self.body.est
             ve, vn, vu = self.body.est_vel
@@ -543,27 +459,18 @@ class ArduCopter(Autopilot):
     _vel_target_tick = -(10**9)
 
     def land_rate(self, lim: Limits) -> float:
-        high = self.p("LAND_SPEED_HIGH", 0.0) / 100.0 or lim.speed_dn
-        low = self.p("LAND_SPEED", 50.0) / 100.0
         if self.body.agl() > self.p("LAND_ALT_LOW", 1000.0) / 100.0:
-            return high
-        return low
-
-    def run_land(self, lim: Limits) -> None:
-        if self.land_complete:
-            self.idle()
-            return
-        self.descend_in_place(self.land_rate(lim), lim)
+            return self.p("LAND_SPEED_HIGH", 0.0) / 100.0 or lim.speed_dn
+        return self.p("LAND_SPEED", 50.0) / 100.0
 
     def run_rtl(self, lim: Limits) -> None:
         b = self.body
         e, n, u = b.est
         hx, hy, hz = self.home_local
-        rtl_up = hz + max(self.p("RTL_ALT", 1500.0) / 100.0, 0.0)
-        speed = self.p("RTL_SPEED", 0.0) / 100.0
-        rl = replace(lim, speed_h=speed or lim.speed_h)
+        rl = replace(lim, speed_h=self.p("RTL_SPEED", 0.0) / 100.0 or lim.speed_h)
+        final = self.p("RTL_ALT_FINAL", 0.0) / 100.0
         if self.rtl_phase == "climb":
-            target = max(u, rtl_up)
+            target = max(u, hz + max(self.p("RTL_ALT", 1500.0) / 100.0, 0.0))
             if self.hold_pos is None:
                 self.hold_pos = (e, n, target)
             self.goto((self.hold_pos[0], self.hold_pos[1], target), "hold", lim=rl)
@@ -580,67 +487,38 @@ class ArduCopter(Autopilot):
         elif self.rtl_phase == "loiter":
             self.goto((hx, hy, self.rtl_alt), "hold", lim=rl)
             if self.now - self.rtl_t >= self.p("RTL_LOIT_TIME", 5000.0) / 1000.0:
-                final = self.p("RTL_ALT_FINAL", 0.0) / 100.0
                 self.rtl_phase = "final" if final > 0 else "land"
         elif self.rtl_phase == "final":
-            self.goto((hx, hy, hz + self.p("RTL_ALT_FINAL", 0.0) / 100.0), "hold", lim=rl)
-        else:  # land
-            if self.land_complete:
-                self.idle()
-                return
-            if self.hold_pos is None:
-                self.hold_pos = (hx, hy, u)
-            self.descend_in_place(self.land_rate(lim), lim)
+            self.goto((hx, hy, hz + final), "hold", lim=rl)
+        else:
+            self.run_land(lim, over_home=True)
 
-    rtl_alt = 0.0
-
-    def check_gps_failsafe(self) -> None:
-        lost_for = self.gps_lost_for() or 0.0
-        if lost_for > 1.0 and self.armed and not self.land_complete and not self.failsafe:
-            self.statustext(SEV_CRITICAL, "EKF Failsafe: changed to LAND Mode")
-            self.set_mode(LAND)
-            self.failsafe = True
+    def landing(self) -> bool:
+        """LAND, or RTL's last leg."""
+        return self.mode == LAND or (self.mode == RTL and self.rtl_phase == "land")
 
     def on_liftoff(self) -> None:
-        self.land_complete = False
-        self.disarm_at = None
         if self.takeoff is not None:
             self.landed_state = LANDED_TAKEOFF
 
-    def post_physics(self, dt: float) -> None:
-        now = self.now
+    def on_landed(self) -> float | None:
+        self.takeoff = None
+        self.guided_sp = None
+        return 0.35 if self.landing() else None
+
+    def update_air_state(self) -> None:
         b = self.body
-        if not self.land_complete and self.touchdown_settled():
-            self.land_complete = True
-            self.land_complete_t = now
-            self.takeoff = None
-            self.guided_sp = None
-            if self.armed and (
-                self.mode == LAND or (self.mode == RTL and self.rtl_phase == "land")
-            ):
-                self.disarm_at = now + 0.35
-        # landed state
-        if self.land_complete:
-            self.landed_state = LANDED_ON_GROUND
-        elif self.takeoff is not None and self.takeoff.get("lifting") and not b.on_ground:
+        if self.takeoff is not None and self.takeoff.get("lifting") and not b.on_ground:
             self.landed_state = LANDED_TAKEOFF
             if b.est[2] >= self.takeoff["alt"] - 0.05:
                 self.takeoff = None
                 self.landed_state = LANDED_IN_AIR
                 self.clear_hold()
-        elif self.mode == LAND or (self.mode == RTL and self.rtl_phase == "land"):
+        elif self.landing():
             self.landed_state = LANDED_LANDING
         elif not b.on_ground:
             self.landed_state = LANDED_IN_AIR
-        # auto disarm
-        if self.armed:
-            if self.disarm_at is not None and now >= self.disarm_at:
-                self.disarm("land")
-            elif self.land_complete and self.takeoff is None:
-                dd = self.p("DISARM_DELAY", 10.0)
-                if dd > 0 and now - max(self.land_complete_t, self.arm_t) >= dd:
-                    self.disarm("delay")
 
-
-def _stream(interval: float, now: float) -> Stream:
-    return Stream(interval, now)
+    def idle_disarm_due(self) -> bool:
+        dd = self.p("DISARM_DELAY", 10.0)
+        return self.takeoff is None and 0 < dd <= self.now - max(self.landed_t, self.arm_t)

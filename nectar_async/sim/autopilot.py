@@ -1,9 +1,4 @@
-"""Sans-I/O, link-neutral autopilot core shared by the ArduPilot and PX4 personalities.
-
-The core computes the vehicle's state and answers commands; it encodes nothing: calls in
-(:meth:`Autopilot.execute`, :meth:`~Autopilot.local_target`, ...; :mod:`.mavlink_in` and
-:mod:`.px4_dds` decode into them), answers out through its :class:`Outbox`, time explicit.
-The personalities implement only what differs. Layers and the rules both firmwares keep:
+"""Sans-I/O, link-neutral autopilot core shared by the ArduPilot and PX4 personalities:
 docs/simulator.md, "How it is built" and "Common rules".
 """
 
@@ -15,7 +10,7 @@ import random
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 from .config import VehicleOptions
 from .estimator import IDEAL, EstimatorError, EstimatorModel
@@ -45,7 +40,6 @@ STATE_ACTIVE = 4
 STATE_CRITICAL = 5
 
 # MAV_LANDED_STATE
-LANDED_UNDEFINED = 0
 LANDED_ON_GROUND = 1
 LANDED_IN_AIR = 2
 LANDED_TAKEOFF = 3
@@ -54,16 +48,15 @@ LANDED_LANDING = 4
 # MAV_SEVERITY
 SEV_CRITICAL = 2
 SEV_WARNING = 4
-SEV_NOTICE = 5
 SEV_INFO = 6
 
 # POSITION_TARGET_TYPEMASK
 TM_X, TM_Y, TM_Z = 1, 2, 4
 TM_VX, TM_VY, TM_VZ = 8, 16, 32
 TM_AX, TM_AY, TM_AZ = 64, 128, 256
-TM_FORCE = 512
 TM_YAW = 1024
 TM_YAW_RATE = 2048
+TM_POSITION_ONLY = TM_VX | TM_VY | TM_VZ | TM_AX | TM_AY | TM_AZ | TM_YAW | TM_YAW_RATE
 
 # MAV_FRAME
 FRAME_GLOBAL = 0
@@ -187,14 +180,14 @@ class Outbox(Protocol):
 
 class Autopilot(GuidanceMixin, ABC):
     """Base class: state, parameter protocol, commands, setpoints (guidance:
-    :class:`.guidance.GuidanceMixin`)."""
+    :class:`.guidance.GuidanceMixin`), and the flow both firmwares share (arming, landing,
+    auto-disarm, GPS failsafe) with per-firmware hooks and tables."""
 
     autopilot_type = 0
     firmware = "generic"
     capabilities = 0
     named_param_reply_index: int | None = None
-    """The index a parameter value answering a read-by-name or a set carries: None for the
-    parameter's own (each personality says which its firmware sends)."""
+    """The index a read-by-name or set reply carries (None: the parameter's own)."""
     statustext_suffix = ""
     """Appended to every status text on the link (not to :attr:`text_listeners`' copy)."""
     board_version = 0
@@ -203,6 +196,22 @@ class Autopilot(GuidanceMixin, ABC):
     default_land_detect_delay = 1.0
     estimator_model: EstimatorModel = IDEAL
     """The personality's default estimator/GNSS imperfections (sim/estimator.py)."""
+    unknown_message_result = FAILED
+    """REQUEST_MESSAGE / SET_MESSAGE_INTERVAL of a message the outbox does not know."""
+    param_types_must_match = False
+    """A PARAM_SET of another type than the parameter's is ignored."""
+    indoor_needs_origin = False
+    """Without GPS the EKF needs an origin (SET_GPS_GLOBAL_ORIGIN) to be ready."""
+    default_rates: ClassVar[dict[int, float]] = {}
+    """The streams (message id -> Hz) a SET_MESSAGE_INTERVAL of 0 restores."""
+    gps_fix_type = 3
+    refused = FAILED
+    """The result of a refused arm or disarm."""
+    disarm_land_param: str | None = None
+    """The parameter that, when not positive, cancels the disarm after landing."""
+    texts: ClassVar[dict[str, str]] = {}
+    """Status texts: "gcs"/"land"/"idle" (a disarm by why), "gps" (GPS failsafe),
+    "not_landed" (a disarm refused)."""
 
     def __init__(
         self,
@@ -247,7 +256,15 @@ class Autopilot(GuidanceMixin, ABC):
         self.mode = 0
         self.landed_state = LANDED_ON_GROUND
         self.touchdown_t: float | None = now
+        self.landed_detected = True
+        """The land detector's verdict (set the land-detect delay after touchdown)."""
+        self.landed_t = now
+        self.disarm_at: float | None = None
         self.failsafe = False
+        self.failsafe_action = ""
+        self.rtl_phase = ""
+        self.rtl_alt = 0.0
+        self.rtl_t = 0.0
         self.setpoint: Setpoint | None = None
         self.last_setpoint_t = -1e9
         self.speed_override: float | None = None
@@ -264,12 +281,9 @@ class Autopilot(GuidanceMixin, ABC):
         self.out = out(self)
         self._param_queue: list[int] = []
         self._param_hash_pending = False
-        self._prev_on_ground = True
         self.hold_pos: tuple[float, float, float] | None = None
         self.hold_yaw: float | None = None
         self.cmd_yaw: tuple[float, float] | None = None  # (target, rate) from CONDITION_YAW
-        self.sent_origin_once = False
-        self.rangefinder_spike = 0.0
         self.gps_fs_since: float | None = None
 
     # ------------------------------------------------------------------ time
@@ -300,11 +314,8 @@ class Autopilot(GuidanceMixin, ABC):
         if self.uptime() < self.opts.ekf_time:
             return False
         if self.indoor:
-            return self.vision_ok() and self.origin_ok_for_indoor()
+            return self.vision_ok() and (self.origin_set or not self.indoor_needs_origin)
         return not self.sf.gps_lost or self.vision_ok()
-
-    def origin_ok_for_indoor(self) -> bool:
-        return True
 
     def gps_lost_for(self) -> float | None:
         """Seconds the GPS has been lost with no vision to replace it; None while it is fine."""
@@ -397,18 +408,32 @@ class Autopilot(GuidanceMixin, ABC):
     reboot_requested = False
 
     def command(self, cmd: Command) -> int | None:
-        """Common commands; personalities override and call super()."""
+        """Run a command (the personality's hooks for the firmware's own)."""
         c = cmd.command
         p = cmd.params
+        if c == CMD_COMPONENT_ARM_DISARM:
+            return self.arm_disarm(p[0] > 0.5, ival(p[1]) == 21196)
+        if c == CMD_DO_SET_MODE:
+            return self.request_mode(ival(p[1]), ival(p[2])) if ival(p[0]) & 1 else UNSUPPORTED
+        if c == CMD_NAV_TAKEOFF:
+            return self.cmd_takeoff(p[6])
+        if c == CMD_NAV_LAND:
+            return self.cmd_land()
+        if c == CMD_NAV_RETURN_TO_LAUNCH:
+            return self.cmd_rtl()
+        if c == CMD_DO_REPOSITION:
+            return self.cmd_reposition(cmd)
+        if c == CMD_CONDITION_YAW:
+            return self.condition_yaw(p[0], p[1], p[2], p[3])
         if c == CMD_SET_MESSAGE_INTERVAL:
             return self.set_message_interval(ival(p[0]), p[1])
         if c == CMD_GET_MESSAGE_INTERVAL:
-            return ACCEPTED if self.out.knows(ival(p[0])) else self.unknown_message_result()
+            return ACCEPTED if self.out.knows(ival(p[0])) else self.unknown_message_result
         if c == CMD_REQUEST_MESSAGE:
             mid = ival(p[0])
             if mid == MSG_HOME_POSITION and not self.home_set:
                 return FAILED
-            return ACCEPTED if self.out.knows(mid) else self.unknown_message_result()
+            return ACCEPTED if self.out.knows(mid) else self.unknown_message_result
         if c == CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return ACCEPTED
         if c == CMD_GET_HOME_POSITION:
@@ -436,18 +461,15 @@ class Autopilot(GuidanceMixin, ABC):
             return UNSUPPORTED if ival(p[0]) not in (0,) else ACCEPTED
         return UNSUPPORTED
 
-    def unknown_message_result(self) -> int:
-        return FAILED
-
     def set_message_interval(self, mid: int, interval_us: float) -> int:
         if not self.out.knows(mid):
-            return self.unknown_message_result()
+            return self.unknown_message_result
         if interval_us < 0:
             self.streams.pop(mid, None)
             self.streams[mid] = Stream(0.0, math.inf)
             return ACCEPTED
         if interval_us == 0:
-            default = self.default_rates().get(mid)
+            default = self.default_rates.get(mid)
             if default:
                 self.streams[mid] = Stream(1.0 / default, self.now)
             else:
@@ -498,12 +520,112 @@ class Autopilot(GuidanceMixin, ABC):
         self.home_geo = (lat, lon, self.plane.amsl + u)
         self.home_set = True
 
+    def ensure_home(self) -> None:
+        """Home here (HOME_POSITION sent at once) unless it is set."""
+        if not self.home_set:
+            self.set_home_here()
+            self.send_message_now(MSG_HOME_POSITION)
+
+    @abstractmethod
+    def request_mode(self, main: int, sub: int) -> int:
+        """DO_SET_MODE's custom mode (params 2 and 3)."""
+
+    @abstractmethod
+    def cmd_takeoff(self, alt: float) -> int:
+        """NAV_TAKEOFF to ``alt`` (param 7)."""
+
+    @abstractmethod
+    def cmd_land(self) -> int:
+        """NAV_LAND."""
+
+    @abstractmethod
+    def cmd_rtl(self) -> int:
+        """NAV_RETURN_TO_LAUNCH."""
+
+    @abstractmethod
+    def cmd_reposition(self, cmd: Command) -> int:
+        """DO_REPOSITION."""
+
+    def condition_yaw(self, angle: float, rate: float, direction: float, relative: float) -> int:
+        return UNSUPPORTED
+
+    # ---------------------------------------------------------------- flight
+    def arm_disarm(self, arm: bool, force: bool) -> int:
+        """COMPONENT_ARM_DISARM (``force``: param 2 is 21196)."""
+        if arm == self.armed:
+            return ACCEPTED
+        refusal = None if force else (self.arm_refusal() if arm else self.disarm_refusal())
+        if refusal is not None:
+            if refusal:
+                self.statustext(SEV_CRITICAL, refusal)
+            return self.refused
+        if not arm:
+            self.disarm("gcs")
+            return ACCEPTED
+        self.armed = True
+        self.arm_t = self.now
+        self.set_home_here()
+        self.on_armed()
+        return ACCEPTED
+
+    @abstractmethod
+    def arm_refusal(self) -> str | None:
+        """Why arming is refused now (the status text), None when it is not."""
+
+    def disarm_refusal(self) -> str | None:
+        return self.texts.get("not_landed", "") if self.flying() else None
+
+    @abstractmethod
+    def on_armed(self) -> None:
+        """After arming (home already set here)."""
+
+    def disarm(self, why: str) -> None:
+        """Stop the motors; ``why`` ("gcs", "land", "idle") picks the status text."""
+        if not self.armed:
+            return
+        self.armed = False
+        self.disarm_at = None
+        self.body.lift_blocked = False
+        self.statustext(SEV_INFO, self.texts[why])
+        self.on_disarmed()
+
+    @abstractmethod
+    def on_disarmed(self) -> None:
+        """After a disarm."""
+
+    @abstractmethod
+    def flying(self) -> bool:
+        """In flight as the firmware sees it (no disarm without force, GPS failsafe lands)."""
+
+    @abstractmethod
+    def land_now(self) -> None:
+        """Switch to the firmware's land mode."""
+
+    @abstractmethod
+    def land_rate(self, lim: Limits) -> float:
+        """The landing descent speed now (m/s)."""
+
+    def run_land(self, lim: Limits, over_home: bool = False) -> None:
+        """Descend (over home: RTL's last leg) at :meth:`land_rate` until landed."""
+        if not self.flying():
+            self.idle()
+            return
+        if over_home and self.hold_pos is None:
+            self.hold_pos = (self.home_local[0], self.home_local[1], self.body.est[2])
+        self.descend_in_place(self.land_rate(lim), lim)
+
+    def check_gps_failsafe(self) -> None:
+        """The GPS lost for over a second (no vision to replace it) in flight: land."""
+        lost_for = self.gps_lost_for() or 0.0
+        if lost_for > 1.0 and not self.failsafe and self.flying():
+            self.statustext(SEV_CRITICAL, self.texts["gps"])
+            self.land_now()
+            self.failsafe = True
+            self.failsafe_action = "land"
+
     # ------------------------------------------------------------- setpoints
     def _yaw_now(self) -> float:
         return self.body.psi
-
-    def body_offsets_yaw_relative(self) -> bool:
-        return True
 
     def local_target(
         self,
@@ -534,21 +656,17 @@ class Autopilot(GuidanceMixin, ABC):
                 pos = (y, x, -z)
             elif frame == FRAME_LOCAL_OFFSET_NED:
                 pos = (ex + y, ey + x, ez - z)
-            elif frame == FRAME_BODY_OFFSET_NED or (
-                frame == FRAME_BODY_NED and self.body_ned_position_is_offset()
-            ):
+            elif frame in _BODY_FRAMES:
                 n = x * c - y * s
                 e = x * s + y * c
                 pos = (ex + e, ey + n, ez - z)
-            elif frame == FRAME_BODY_NED:
-                pos = (y, x, -z)
             else:
                 return
             if mixed:
                 z_pos, pos = pos[2], None
         if mixed or not tm & (TM_VX | TM_VY | TM_VZ):
             vx, vy, vz = vxyz[0], vxyz[1], (0.0 if tm & TM_VZ else vxyz[2])
-            if frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED):
+            if frame in _BODY_FRAMES:
                 n = vx * c - vy * s
                 e = vx * s + vy * c
                 vel = (e, n, -vz)
@@ -557,7 +675,7 @@ class Autopilot(GuidanceMixin, ABC):
             else:
                 return
         yaw = None if tm & TM_YAW else float(yaw_in)
-        if yaw is not None and frame == FRAME_BODY_OFFSET_NED and self.body_offsets_yaw_relative():
+        if yaw is not None and frame == FRAME_BODY_OFFSET_NED:
             yaw = wrap_pi(psi + yaw)
         yaw_rate = None if tm & TM_YAW_RATE else float(yaw_rate_in)
         sp = Setpoint(pos, vel, yaw, yaw_rate, frame, tm, self.now, z_pos=z_pos)
@@ -566,9 +684,6 @@ class Autopilot(GuidanceMixin, ABC):
     accepts_mixed_z_position = False
     """A SET_POSITION_TARGET_LOCAL_NED with the height as a position and north/east as
     velocities (x, y and vz ignored; PX4 flies it, altitude-in-flight.md runs 3-4)."""
-
-    def body_ned_position_is_offset(self) -> bool:
-        return True
 
     def global_to_local(self, frame: int, lat: float, lon: float, alt: float) -> tuple[float, ...]:
         e, n = self.plane.horizontal_from_geodetic(lat, lon)
@@ -642,9 +757,7 @@ class Autopilot(GuidanceMixin, ABC):
         self.geo = FastGeodetic(self.plane)
         self.origin_set = True
         self.send_message_now(MSG_GPS_GLOBAL_ORIGIN)
-        if not self.home_set:
-            self.set_home_here()
-            self.send_message_now(MSG_HOME_POSITION)
+        self.ensure_home()
 
     def vision(self, x: float, y: float, z: float) -> None:
         """An external position estimate (NED metres in the EKF's frame)."""
@@ -686,13 +799,10 @@ class Autopilot(GuidanceMixin, ABC):
     def write_param(self, name: str, wire: float, sent_type: int) -> None:
         """A set (the value as the link carries it); answered with the value now held."""
         p = self.params.by_name(name)
-        if p is None or not self.param_type_acceptable(p.ptype, sent_type):
+        if p is None or (self.param_types_must_match and p.ptype != sent_type):
             return
         self.set_param(name, decode_value(p.ptype, wire, self.params.encoding))
         self._send_named_param(name)
-
-    def param_type_acceptable(self, stored: int, sent: int) -> bool:
-        return True
 
     def set_param(self, name: str, value: float | int) -> None:
         self.params.set(name, value)
@@ -747,9 +857,6 @@ class Autopilot(GuidanceMixin, ABC):
     def update_mode(self, dt: float) -> None:
         """The personality's mode logic for one tick (guidance targets, failsafes)."""
 
-    def on_touchdown(self) -> None:
-        pass
-
     def on_liftoff(self) -> None:
         pass
 
@@ -763,9 +870,10 @@ class Autopilot(GuidanceMixin, ABC):
         touched = b.step(dt, self.guid, self.armed)
         if touched:
             self.touchdown_t = now
-            self.on_touchdown()
         if was_ground and not b.on_ground:
             self.touchdown_t = None
+            self.landed_detected = False
+            self.disarm_at = None  # the auto-disarm after landing is off once flying again
             self.on_liftoff()
         self.update_estimate(dt)
         self.post_physics(dt)
@@ -782,7 +890,37 @@ class Autopilot(GuidanceMixin, ABC):
     a rule about "the previous tick" counts ticks, not seconds."""
 
     def post_physics(self, dt: float) -> None:
-        pass
+        """The land detector, the landed state and the auto-disarms."""
+        if not self.landed_detected and self.touchdown_settled():
+            self.landed_detected = True
+            self.landed_t = self.now
+            delay = self.on_landed()
+            if self.armed and delay is not None:
+                self.disarm_at = self.now + delay
+        if self.landed_detected:
+            self.landed_state = LANDED_ON_GROUND
+        else:
+            self.update_air_state()
+        if not self.armed:
+            return
+        if self.disarm_at is not None and self.now >= self.disarm_at:
+            self.disarm_at = None
+            if self.disarm_land_param is None or self.p(self.disarm_land_param, 2.0) > 0:
+                self.disarm("land")
+        elif self.landed_detected and self.idle_disarm_due():
+            self.disarm("idle")
+
+    @abstractmethod
+    def on_landed(self) -> float | None:
+        """The land detector has just fired: the delay of the disarm it starts, if any."""
+
+    @abstractmethod
+    def update_air_state(self) -> None:
+        """The landed state while the land detector says airborne."""
+
+    @abstractmethod
+    def idle_disarm_due(self) -> bool:
+        """Armed and landed long enough without taking off: disarm."""
 
     def _sync_estimate(self) -> None:
         b = self.body
@@ -816,21 +954,15 @@ class Autopilot(GuidanceMixin, ABC):
             b.ox += dx * dt
             b.oy += dy * dt
             b.oz += dz * dt
-        if self.vision_pos is not None and self.vision_ok() and self.uses_vision():
+        if self.vision_pos is not None and self.vision_ok() and (self.indoor or self.sf.gps_lost):
             vx, vy, vz = self.vision_pos
             a = min(1.0, dt / 0.3)
             b.ox += ((vx - b.x - b.nx) - b.ox) * a
             b.oy += ((vy - b.y - b.ny) - b.oy) * a
             b.oz += ((vz - b.z - b.nz) - b.oz) * a
 
-    def uses_vision(self) -> bool:
-        return self.indoor or self.sf.gps_lost
-
     # ------------------------------------------------------ telemetry state
     # What the outbox reports, computed here; personalities override what differs.
-    def default_rates(self) -> dict[int, float]:
-        return {}
-
     def base_mode(self) -> int:
         return 1
 
@@ -876,9 +1008,6 @@ class Autopilot(GuidanceMixin, ABC):
     def global_position_valid(self) -> bool:
         return self.opts.gps or self.origin_set
 
-    def gps_fix_type(self) -> int:
-        return 3
-
     def gps_alt_ellipsoid(self, lat: float, lon: float, amsl: float) -> float:
         if self.opts.gps_alt_ellipsoid_is_amsl:
             return amsl
@@ -900,7 +1029,7 @@ class Autopilot(GuidanceMixin, ABC):
         vel = math.hypot(b.vx, b.vy)
         course = math.degrees(math.atan2(b.vx, b.vy)) % 360.0 if vel > 0.2 else None
         ellipsoid = self.gps_alt_ellipsoid(lat, lon, amsl)
-        return GpsReading(self.gps_fix_type(), lat, lon, amsl, ellipsoid, vel, course)
+        return GpsReading(self.gps_fix_type, lat, lon, amsl, ellipsoid, vel, course)
 
     def home_q(self) -> list[float]:
         return [math.nan] * 4

@@ -40,12 +40,28 @@ class GuidanceMixin:
     def hold(self, lim: Limits | None = None) -> None:
         """Hold the position (and heading) captured when the hold began."""
         hold_pos, hold_yaw = self._capture_hold()
+        self._steer("pos", hold_pos, None, "angle", hold_yaw, None, lim)
+
+    def _steer(
+        self,
+        kind: str,
+        pos: tuple[float, float, float],
+        z_rate: float | None,
+        yaw_kind: str,
+        yaw: float,
+        yaw_rate: float | None,
+        lim: Limits | None,
+        vel: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        """Set the guidance (``yaw_rate`` None: the previous one stays)."""
         g = self.guid
-        g.kind = "pos"
-        g.pos = hold_pos
-        g.vel = (0.0, 0.0, 0.0)
-        g.z_rate = None
-        self._apply_yaw_cmd(g, "angle", hold_yaw)
+        g.kind = kind
+        g.pos = pos
+        g.vel = vel
+        g.z_rate = z_rate
+        self._apply_yaw_cmd(g, yaw_kind, yaw)
+        if yaw_rate is not None:
+            g.yaw_rate = yaw_rate
         g.limits = lim or self.limits()
 
     def _capture_hold(self) -> tuple[tuple[float, float, float], float]:
@@ -82,14 +98,10 @@ class GuidanceMixin:
     def descend_in_place(self, rate: float, lim: Limits | None = None) -> None:
         """Vertical descent at ``rate`` m/s (positive), holding x/y."""
         hold_pos, hold_yaw = self._capture_hold()
-        g = self.guid
-        g.kind = "pos"
-        g.pos = (hold_pos[0], hold_pos[1], self.body.est[2])
-        g.vel = (0.0, 0.0, 0.0)
-        g.z_rate = -abs(rate)
-        self._apply_yaw_cmd(g, "angle", hold_yaw)
         lm = lim or self.limits()
-        g.limits = replace(lm, speed_dn=max(lm.speed_dn, abs(rate)))
+        lm = replace(lm, speed_dn=max(lm.speed_dn, abs(rate)))
+        pos = (hold_pos[0], hold_pos[1], self.body.est[2])
+        self._steer("pos", pos, -abs(rate), "angle", hold_yaw, None, lm)
 
     def goto(
         self,
@@ -100,14 +112,7 @@ class GuidanceMixin:
         lim: Limits | None = None,
         vel_ff: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
-        g = self.guid
-        g.kind = "pos"
-        g.pos = pos
-        g.vel = vel_ff
-        g.z_rate = None
-        self._apply_yaw_cmd(g, yaw_kind, yaw)
-        g.yaw_rate = yaw_rate
-        g.limits = lim or self.limits()
+        self._steer("pos", pos, None, yaw_kind, yaw, yaw_rate, lim, vel_ff)
 
     def fly_velocity(
         self,
@@ -118,16 +123,8 @@ class GuidanceMixin:
         lim: Limits | None = None,
         z_pos: float | None = None,
     ) -> None:
-        g = self.guid
-        g.kind = "vel"
-        g.vel = vel
-        e, n, u = self.body.est
-        g.pos = (e, n, u)
-        g.z_rate = None
-        g.z_pos = z_pos
-        self._apply_yaw_cmd(g, yaw_kind, yaw)
-        g.yaw_rate = yaw_rate
-        g.limits = lim or self.limits()
+        self.guid.z_pos = z_pos
+        self._steer("vel", self.body.est, None, yaw_kind, yaw, yaw_rate, lim, vel)
 
     def idle(self) -> None:
         g = self.guid

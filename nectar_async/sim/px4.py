@@ -8,15 +8,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import ClassVar
 
 from .autopilot import (
     ACCEPTED,
-    CMD_COMPONENT_ARM_DISARM,
-    CMD_DO_REPOSITION,
-    CMD_DO_SET_MODE,
-    CMD_NAV_LAND,
-    CMD_NAV_RETURN_TO_LAUNCH,
-    CMD_NAV_TAKEOFF,
     DENIED,
     FRAME_GLOBAL_RELATIVE_ALT,
     FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -37,7 +32,6 @@ from .autopilot import (
     Command,
     Setpoint,
     Stream,
-    ival,
 )
 from .estimator import PX4_SIH
 from .params import Encoding, ParamStore, encode_value, load_table
@@ -75,6 +69,7 @@ MANUAL_TEXT = {
 }
 
 ARM_DENIED = "Arming denied: Resolve system health failures first"
+OFFBOARD_LOSS_ACTIONS = {3: ("rtl", SUB_RTL), 4: ("land", SUB_LAND)}  # COM_OBL_RC_ACT; else hold
 
 # Default rates (Hz) of the onboard/API link, as configured in PX4 (measured ~2 % lower)
 DEFAULT_RATES: dict[int, float] = {
@@ -130,6 +125,18 @@ class Px4(Autopilot):
     default_land_detect_delay = 1.0
     params_per_tick = 20  # ~1000 PARAM_VALUE/s (911 in 0.9 s measured)
     accepts_mixed_z_position = True
+    unknown_message_result = DENIED
+    param_types_must_match = True
+    default_rates = DEFAULT_RATES
+    refused = TEMPORARILY_REJECTED
+    disarm_land_param = "COM_DISARM_LAND"
+    texts: ClassVar[dict[str, str]] = {
+        "gcs": "Disarmed by external command",
+        "land": "Disarmed by landing",
+        "idle": "Disarmed by auto preflight disarming",
+        "gps": "Failsafe activated",
+        "not_landed": "Disarming denied: not landed",
+    }
 
     def __init__(self, *a: object, **k: object) -> None:
         super().__init__(*a, **k)  # type: ignore[arg-type]
@@ -139,13 +146,6 @@ class Px4(Autopilot):
         self.takeoff_alt: float | None = None
         self.takeoff_phase = ""
         self.takeoff_done_t = 0.0
-        self.landed_detected = True
-        self.landed_t = self.now
-        self.disarm_at: float | None = None
-        self.rtl_phase = ""
-        self.rtl_alt = 0.0
-        self.rtl_t = 0.0
-        self.failsafe_action = ""
         self.ready_announced = False
         self.origin_set = bool(self.opts.gps)
         self.reposition: tuple[float, float, float] | None = None
@@ -161,9 +161,6 @@ class Px4(Autopilot):
                 # random phase so that many vehicles do not all send in the same tick
                 phase = 0.0 if mid == 0 else self.rng.random() / rate
                 self.streams[mid] = Stream(1.0 / rate, self.now + phase)
-
-    def default_rates(self) -> dict[int, float]:
-        return DEFAULT_RATES
 
     # ----------------------------------------------------------- params view
     def limits_key(self) -> object:
@@ -182,13 +179,6 @@ class Px4(Autopilot):
             math.radians(self.p("MPC_YAWRAUTO_MAX", 60.0)),
         )
 
-    def offboard_limits(self) -> Limits:
-        lim = self.limits()
-        return replace(lim, speed_h=self.p("MPC_XY_VEL_MAX", 12.0))
-
-    def param_type_acceptable(self, stored: int, sent: int) -> bool:
-        return stored == sent
-
     def global_to_local(self, frame: int, lat: float, lon: float, alt: float) -> tuple[float, ...]:
         if self.opts.px4_frame6_quirk and frame in (
             FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -202,9 +192,6 @@ class Px4(Autopilot):
         h = self.params.hash_check()
         wire = encode_value(5, h, Encoding.BYTEWISE)
         self.out.param_value("_HASH_CHECK", wire, 5, len(self.params), 65535)
-
-    def unknown_message_result(self) -> int:
-        return DENIED
 
     # ---------------------------------------------------------------- status
     def ready(self) -> bool:
@@ -228,9 +215,7 @@ class Px4(Autopilot):
         if self.main == MAIN_AUTO:
             bm |= 0x1C
         elif self.main == MAIN_OFFBOARD:
-            # the control mode of the last offboard stream stays: 0x11 from the first
-            # setpoint on, also once the stream stopped (recorded after the disarm of a
-            # landing: 0x11, OFFBOARD, UNINIT); 0x01 only before any setpoint
+            # 0x11 from the first setpoint on (also once the stream stopped), 0x01 before
             if self.last_setpoint_t > -1e8:
                 bm |= 0x10
         elif self.main == MAIN_ACRO:
@@ -250,20 +235,21 @@ class Px4(Autopilot):
             return STATE_UNINIT
         return STATE_STANDBY
 
+    def position_failsafe(self) -> bool:
+        """The offboard-loss failsafe flies (and reports) POSCTL."""
+        return self.failsafe and self.failsafe_action == "position"
+
     def mode_name(self) -> str:
-        if self.failsafe and self.failsafe_action == "position":
+        if self.position_failsafe():
             return "POSCTL"
         return MODES.get((self.main, self.sub), f"{self.main}.{self.sub}")
 
     def heartbeat_modes(self) -> tuple[int, int]:
-        main, sub = self.main, self.sub
-        if self.failsafe and self.failsafe_action == "position":
-            main, sub = MAIN_POSCTL, 0
-        self.mode = encode_mode(main, sub)
-        bm = self.base_mode()
-        if self.failsafe and self.failsafe_action == "position":
-            bm = 0x51 | (0x80 if self.armed else 0)
-        return bm, self.mode
+        if self.position_failsafe():
+            self.mode = encode_mode(MAIN_POSCTL, 0)
+            return 0x51 | (0x80 if self.armed else 0), self.mode
+        self.mode = encode_mode(self.main, self.sub)
+        return self.base_mode(), self.mode
 
     def home_q(self) -> list[float]:
         return list(self.quaternion())
@@ -310,19 +296,16 @@ class Px4(Autopilot):
             sub = SUB_LOITER
         if (main, sub) not in MODES:
             return UNSUPPORTED
-        airborne = self.armed
-        if main == MAIN_OFFBOARD and airborne and not self.offboard_alive():
-            self.statustext(SEV_CRITICAL, "Switching to Offboard is currently not available")
-            return TEMPORARILY_REJECTED
-        if main in MANUAL_MODES and airborne:
-            self.statustext(
-                SEV_CRITICAL, f"Switching to {MANUAL_TEXT[main]} is currently not available"
-            )
+        if self.armed and (
+            main in MANUAL_MODES or (main == MAIN_OFFBOARD and not self.offboard_alive())
+        ):
+            name = "Offboard" if main == MAIN_OFFBOARD else MANUAL_TEXT[main]
+            self.statustext(SEV_CRITICAL, f"Switching to {name} is currently not available")
             return TEMPORARILY_REJECTED
         if main == MAIN_AUTO and sub == SUB_TAKEOFF:
             self.begin_takeoff(None)
-            return ACCEPTED
-        self._set_mode(main, sub)
+        else:
+            self._set_mode(main, sub)
         return ACCEPTED
 
     def on_set_mode_message(self, custom_mode: int) -> int | None:
@@ -330,60 +313,31 @@ class Px4(Autopilot):
         return None  # PX4 answers SET_MODE with the heartbeat only
 
     # -------------------------------------------------------------- commands
-    def command(self, cmd: Command) -> int | None:
-        c, p = cmd.command, cmd.params
-        if c == CMD_COMPONENT_ARM_DISARM:
-            return self.arm_disarm(p[0] > 0.5, ival(p[1]) == 21196)
-        if c == CMD_DO_SET_MODE:
-            if ival(p[0]) & 1 == 0:
-                return UNSUPPORTED
-            return self.request_mode(ival(p[1]), ival(p[2]))
-        if c == CMD_NAV_TAKEOFF:
-            return self.cmd_takeoff(p[6])
-        if c == CMD_NAV_LAND:
-            self.statustext(SEV_INFO, "Landing at current position")
-            self._set_mode(MAIN_AUTO, SUB_LAND)
-            return ACCEPTED
-        if c == CMD_NAV_RETURN_TO_LAUNCH:
-            self._set_mode(MAIN_AUTO, SUB_RTL)
-            return ACCEPTED
-        if c == CMD_DO_REPOSITION:
-            return self.cmd_reposition(cmd)
-        return super().command(cmd)
+    def cmd_land(self) -> int:
+        self.statustext(SEV_INFO, "Landing at current position")
+        self.land_now()
+        return ACCEPTED
 
-    def arm_disarm(self, arm: bool, force: bool) -> int:
-        if not arm:
-            if not self.armed:
-                return ACCEPTED
-            if not self.body.on_ground and not force:
-                self.statustext(SEV_CRITICAL, "Disarming denied: not landed")
-                return TEMPORARILY_REJECTED
-            self.disarm("Disarmed by external command")
-            return ACCEPTED
-        if self.armed:
-            return ACCEPTED
-        if not force and (not self.ready() or not self.mode_armable()):
-            self.statustext(SEV_CRITICAL, ARM_DENIED)
-            return TEMPORARILY_REJECTED
-        self.armed = True
-        self.arm_t = self.now
+    def land_now(self) -> None:
+        self._set_mode(MAIN_AUTO, SUB_LAND)
+
+    def cmd_rtl(self) -> int:
+        self._set_mode(MAIN_AUTO, SUB_RTL)
+        return ACCEPTED
+
+    def arm_refusal(self) -> str | None:
+        return None if self.ready() and self.mode_armable() else ARM_DENIED
+
+    def on_armed(self) -> None:
         self.mode_at_arm = (self.main, self.sub)
-        self.set_home_here()
         self.statustext(SEV_INFO, "Armed by external command")
         if self.main == MAIN_AUTO and self.sub == SUB_TAKEOFF:
             self.begin_takeoff(self.takeoff_alt)
-        return ACCEPTED
 
-    def disarm(self, text: str) -> None:
-        if not self.armed:
-            return
-        self.armed = False
-        self.disarm_at = None
-        self.body.lift_blocked = False
+    def on_disarmed(self) -> None:
         self.takeoff_phase = ""
         self.failsafe = False
         self.failsafe_action = ""
-        self.statustext(SEV_INFO, text)
         # "mode after disarming": PX4 restores the mode selected before arming
         main, sub = self.mode_at_arm
         if main == MAIN_AUTO and sub in (SUB_TAKEOFF, SUB_LAND, SUB_RTL):
@@ -392,12 +346,15 @@ class Px4(Autopilot):
         self.mode = encode_mode(main, sub)
         self.clear_hold()
 
-    def cmd_takeoff(self, alt_amsl: float) -> int:
-        if not math.isfinite(alt_amsl):
+    def flying(self) -> bool:
+        return not self.body.on_ground
+
+    def cmd_takeoff(self, alt: float) -> int:
+        if not math.isfinite(alt):
             rel = self.p("MIS_TAKEOFF_ALT", 2.5)
             self.statustext(SEV_INFO, f"Using default takeoff altitude: {rel:.1f} m")
         else:
-            rel = alt_amsl - self.home_geo[2]
+            rel = alt - self.home_geo[2]  # AMSL
             if rel < 1.0:
                 self.statustext(SEV_WARNING, "Takeoff altitude below home, using 1 m")
                 rel = 1.0
@@ -443,20 +400,17 @@ class Px4(Autopilot):
 
     # ------------------------------------------------------------ per tick
     def start_rtl(self) -> None:
-        u = self.body.est[2]
         home_up = self.home_local[2]
-        ret = max(u, home_up + self.p("RTL_RETURN_ALT", 30.0))
-        self.rtl_alt = ret
+        ret = self.rtl_alt = max(self.body.est[2], home_up + self.p("RTL_RETURN_ALT", 30.0))
         self.rtl_phase = "climb"
         self.statustext(SEV_INFO, "Returning to launch")
-        amsl = self.plane.amsl + ret
-        above = ret - home_up
+        amsl, above = self.plane.amsl + ret, ret - home_up
         self.statustext(
             SEV_INFO, f"RTL: start return at {amsl:.0f} m ({above:.0f} m above destination)"
         )
         self.clear_hold()
 
-    def land_rate(self) -> float:
+    def land_rate(self, lim: Limits) -> float:
         agl = self.body.agl()
         a1, a2 = self.p("MPC_LAND_ALT1", 10.0), self.p("MPC_LAND_ALT2", 5.0)
         fast = self.p("MPC_Z_V_AUTO_DN", 1.5)
@@ -470,9 +424,8 @@ class Px4(Autopilot):
     def update_mode(self, dt: float) -> None:
         if not self.ready_announced and self.ready():
             self.ready_announced = True
-            if not self.home_set and (self.opts.gps or self.origin_set):
-                self.set_home_here()
-                self.send_message_now(242)
+            if self.opts.gps or self.origin_set:
+                self.ensure_home()
         if not self.sent_origin_once and self.origin_set and self.uptime() > 0.3:
             self.sent_origin_once = True
             self.send_message_now(49)
@@ -481,77 +434,51 @@ class Px4(Autopilot):
         if not self.armed:
             self.idle()
             return
-        # offboard loss failsafe
         if self.main == MAIN_OFFBOARD and not self.failsafe and not self.offboard_alive():
             self.trigger_offboard_failsafe()
         self.check_gps_failsafe()
-        if self.failsafe:
-            act = self.failsafe_action
-            if act in ("position", "land"):
-                if b.on_ground:
-                    self.idle()
-                else:
-                    self.descend_in_place(self.p("MPC_LAND_SPEED", 0.7), lim)
-                    self.landed_state = LANDED_LANDING if act == "land" else self.landed_state
+        main, sub, sp = self.main, self.sub, self.setpoint
+        if self.failsafe and self.failsafe_action in ("position", "land"):
+            if b.on_ground:
+                self.idle()
             else:
-                self.hold(lim)
-            return
-        main, sub = self.main, self.sub
-        if main == MAIN_OFFBOARD:
-            sp = self.setpoint
-            if sp is None:
-                self.hold(lim)
-            elif b.on_ground and _height_of(sp) <= b.est[2] + 0.05:
+                self.descend_in_place(self.p("MPC_LAND_SPEED", 0.7), lim)
+                if self.failsafe_action == "land":
+                    self.landed_state = LANDED_LANDING
+        elif self.failsafe:
+            self.hold(lim)
+        elif main == MAIN_OFFBOARD and sp is not None:
+            if b.on_ground and _height_of(sp) <= b.est[2] + 0.05:
                 self.idle()
             else:
                 self.track_setpoint(sp, self.offboard_limits(), travel_yaw=False)
-            return
-        if main == MAIN_AUTO:
-            if sub == SUB_TAKEOFF:
-                self.run_takeoff(lim)
-            elif sub == SUB_LAND:
-                self.run_land(lim)
-            elif sub == SUB_RTL:
-                self.run_rtl(lim)
-            elif self.reposition is not None:
-                self.goto(self.reposition, "travel", lim=lim)
-            elif b.on_ground:
-                self.idle()
-            else:
-                self.hold(lim)
-            return
-        self.hold(lim)
+        elif main == MAIN_AUTO and sub == SUB_TAKEOFF:
+            self.run_takeoff(lim)
+        elif main == MAIN_AUTO and sub == SUB_LAND:
+            self.run_land(lim)
+        elif main == MAIN_AUTO and sub == SUB_RTL:
+            self.run_rtl(lim)
+        elif main == MAIN_AUTO and self.reposition is not None:
+            self.goto(self.reposition, "travel", lim=lim)
+        elif main == MAIN_AUTO and b.on_ground:
+            self.idle()
+        else:
+            self.hold(lim)
+
+    def offboard_limits(self) -> Limits:
+        return replace(self.limits(), speed_h=self.p("MPC_XY_VEL_MAX", 12.0))
 
     def trigger_offboard_failsafe(self) -> None:
         self.statustext(SEV_CRITICAL, "Failsafe activated")
         act = int(self.p("COM_OBL_RC_ACT", 0))
-        self.failsafe = True
         if act in (0, 1, 2):
             self.failsafe_action = "position"
-        elif act == 3:
-            self.failsafe = False
-            self._set_mode(MAIN_AUTO, SUB_RTL)
-            self.failsafe = True
-            self.failsafe_action = "rtl"
-        elif act == 4:
-            self.failsafe = False
-            self._set_mode(MAIN_AUTO, SUB_LAND)
-            self.failsafe = True
-            self.failsafe_action = "land"
         else:
-            self.failsafe = False
-            self._set_mode(MAIN_AUTO, SUB_LOITER)
-            self.failsafe = True
-            self.failsafe_action = "hold"
+            action, sub = OFFBOARD_LOSS_ACTIONS.get(act, ("hold", SUB_LOITER))
+            self._set_mode(MAIN_AUTO, sub)
+            self.failsafe_action = action
+        self.failsafe = True
         self.clear_hold()
-
-    def check_gps_failsafe(self) -> None:
-        lost_for = self.gps_lost_for() or 0.0
-        if lost_for > 1.0 and not self.failsafe and not self.body.on_ground:
-            self.statustext(SEV_CRITICAL, "Failsafe activated")
-            self._set_mode(MAIN_AUTO, SUB_LAND)
-            self.failsafe = True
-            self.failsafe_action = "land"
 
     def run_takeoff(self, lim: Limits) -> None:
         b = self.body
@@ -574,16 +501,12 @@ class Px4(Autopilot):
             self._set_mode(MAIN_AUTO, SUB_LOITER)
             self.hold_pos = self.takeoff_target
 
-    def run_land(self, lim: Limits) -> None:
-        if self.body.on_ground:
-            self.idle()
-            return
-        self.descend_in_place(self.land_rate(), lim)
-
     def run_rtl(self, lim: Limits) -> None:
         b = self.body
         e, n, u = b.est
         hx, hy, hz = self.home_local
+        delay = self.p("RTL_LAND_DELAY", 0.0)
+        descend_to = min(self.rtl_alt, hz + self.p("RTL_DESCEND_ALT", 10.0))
         if self.rtl_phase == "climb":
             if self.hold_pos is None:
                 self.hold_pos = (e, n, self.rtl_alt)
@@ -594,68 +517,43 @@ class Px4(Autopilot):
         elif self.rtl_phase == "return":
             self.goto((hx, hy, self.rtl_alt), "travel", lim=lim)
             if math.hypot(e - hx, n - hy) < 1.0:
-                delay = self.p("RTL_LAND_DELAY", 0.0)
                 self.rtl_t = self.now
+                self.rtl_phase = "descend"
                 if delay == 0:
-                    self.statustext(SEV_INFO, "RTL: land at destination")
-                    self.rtl_phase = "land"
-                    self.landed_state = LANDED_LANDING
-                else:
-                    self.rtl_phase = "descend"
+                    self.rtl_land()
                 self.clear_hold()
         elif self.rtl_phase == "descend":
-            target = hz + self.p("RTL_DESCEND_ALT", 10.0)
-            self.goto((hx, hy, min(self.rtl_alt, target)), "hold", lim=lim)
-            delay = self.p("RTL_LAND_DELAY", 0.0)
-            if abs(u - min(self.rtl_alt, target)) < 0.3:
-                if self.rtl_phase == "descend" and self.rtl_t == 0:
-                    self.rtl_t = self.now
-                if delay >= 0 and self.now - self.rtl_t >= delay:
-                    self.statustext(SEV_INFO, "RTL: land at destination")
-                    self.rtl_phase = "land"
-                    self.landed_state = LANDED_LANDING
-                    self.clear_hold()
+            self.goto((hx, hy, descend_to), "hold", lim=lim)
+            if abs(u - descend_to) < 0.3 and delay >= 0 and self.now - self.rtl_t >= delay:
+                self.rtl_land()
+                self.clear_hold()
         else:
-            if b.on_ground:
-                self.idle()
-            else:
-                if self.hold_pos is None:
-                    self.hold_pos = (hx, hy, u)
-                self.descend_in_place(self.land_rate(), lim)
+            self.run_land(lim, over_home=True)
+
+    def rtl_land(self) -> None:
+        self.statustext(SEV_INFO, "RTL: land at destination")
+        self.rtl_phase = "land"
+        self.landed_state = LANDED_LANDING
 
     def on_liftoff(self) -> None:
-        self.landed_detected = False
-        self.disarm_at = None  # the auto-disarm after landing is off once flying again
         self.statustext(SEV_INFO, "Takeoff detected")
         if self.main == MAIN_AUTO and self.sub == SUB_TAKEOFF:
             self.landed_state = LANDED_TAKEOFF
         else:
             self.landed_state = LANDED_IN_AIR
 
-    def post_physics(self, dt: float) -> None:
-        now = self.now
-        b = self.body
-        if not self.landed_detected and self.touchdown_settled():
-            self.landed_detected = True
-            self.landed_t = now
-            self.landed_state = LANDED_ON_GROUND
-            self.statustext(SEV_INFO, "Landing detected")
-            if self.armed:
-                self.disarm_at = now + self.p("COM_DISARM_LAND", 2.0)
-        if self.landed_detected:
-            self.landed_state = LANDED_ON_GROUND
-        elif not b.on_ground and self.landed_state == LANDED_ON_GROUND:
+    def on_landed(self) -> float | None:
+        self.statustext(SEV_INFO, "Landing detected")
+        return self.p("COM_DISARM_LAND", 2.0)
+
+    def update_air_state(self) -> None:
+        if not self.body.on_ground and self.landed_state == LANDED_ON_GROUND:
             self.landed_state = LANDED_IN_AIR
-        if self.armed:
-            if self.disarm_at is not None and now >= self.disarm_at:
-                if self.p("COM_DISARM_LAND", 2.0) > 0:
-                    self.disarm("Disarmed by landing")
-                self.disarm_at = None
-            elif (
-                self.landed_detected
-                and self.disarm_at is None
-                and self.takeoff_phase == ""
-                and now - self.arm_t >= self.p("COM_DISARM_PRFLT", 10.0) > 0
-                and self.landed_t <= self.arm_t
-            ):
-                self.disarm("Disarmed by auto preflight disarming")
+
+    def idle_disarm_due(self) -> bool:
+        return (
+            self.disarm_at is None
+            and self.takeoff_phase == ""
+            and self.now - self.arm_t >= self.p("COM_DISARM_PRFLT", 10.0) > 0
+            and self.landed_t <= self.arm_t
+        )
