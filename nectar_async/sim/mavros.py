@@ -23,7 +23,7 @@ import math
 import time
 from collections.abc import Callable, Coroutine, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar, Self
+from typing import TYPE_CHECKING, Any, Self
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -49,8 +49,7 @@ _GUIDED = 0x08
 _CUSTOM = 0x01
 
 _ACCEPTED = 0
-_AUTOPILOT_PX4 = 12
-_AUTOPILOT_ARDUPILOT = 3
+_PARAM_FIELDS = {1: "bool_value", 2: "integer_value", 3: "double_value"}  # ParameterType
 
 
 @dataclass(frozen=True)
@@ -90,8 +89,9 @@ _Q_NED_ENU = (0.0, _S, _S, 0.0)  # rotation between the NED and ENU world frames
 _Q_FRD_FLU = (0.0, 1.0, 0.0, 0.0)  # pi about x: aircraft (FRD) <-> base_link (FLU)
 
 
-def ned_frd_to_enu_flu(q_ned: tuple[float, float, float, float]) -> tuple[float, ...]:
-    """An attitude quaternion aircraft->NED as MAVROS publishes it: base_link->ENU."""
+def ned_frd_to_enu_flu(q_ned: tuple[float, ...]) -> tuple[float, ...]:
+    """An attitude quaternion aircraft->NED as MAVROS publishes it: base_link->ENU (the
+    same product turns base_link->ENU back into aircraft->NED)."""
     return _q_mul(_q_mul(_Q_NED_ENU, q_ned), _Q_FRD_FLU)
 
 
@@ -106,12 +106,22 @@ def _q_yaw(yaw: float) -> tuple[float, float, float, float]:
 
 def enu_yaw_to_ned(yaw: float) -> float:
     """setpoint_raw's yaw in a world frame: ENU (base_link) -> NED (aircraft)."""
-    return _yaw_of(_q_mul(_q_mul(_Q_NED_ENU, _q_yaw(yaw)), _Q_FRD_FLU))
+    return _yaw_of(ned_frd_to_enu_flu(_q_yaw(yaw)))
 
 
 def flu_yaw_to_frd(yaw: float) -> float:
     """setpoint_raw's yaw in a body frame: FLU -> FRD (a rotation by pi about x)."""
     return _yaw_of(_q_mul(_q_mul(_Q_FRD_FLU, _q_yaw(yaw)), _Q_FRD_FLU))
+
+
+def _ned(v: Any) -> tuple[float, float, float]:
+    """A ROS vector in ENU as a NED tuple (or NED as ENU: the same swap)."""
+    return v.y, v.x, -v.z
+
+
+def _frd(v: Any) -> tuple[float, float, float]:
+    """A ROS vector in FLU as an FRD tuple."""
+    return v.x, -v.y, -v.z
 
 
 def _geo(point: Any, lat_e7: int, lon_e7: int, alt_mm: int) -> None:
@@ -121,15 +131,14 @@ def _geo(point: Any, lat_e7: int, lon_e7: int, alt_mm: int) -> None:
     point.altitude = alt_mm / 1e3 + geoid_height(point.latitude, point.longitude)
 
 
-def _ros_time(stamp_s: float) -> tuple[int, int]:
-    sec = int(stamp_s)
-    return sec, int((stamp_s - sec) * 1e9)
-
-
 _ROS_TYPE_MODULES = (
     "geographic_msgs.msg", "geometry_msgs.msg", "mavros_msgs.msg", "mavros_msgs.srv",
     "rcl_interfaces.msg", "rcl_interfaces.srv", "sensor_msgs.msg", "std_msgs.msg",
 )  # fmt: skip
+
+
+type _Service = Callable[[Any, Any], Coroutine[Any, Any, None]]
+"""A service handler: fills the response (its second argument) on the loop."""
 
 
 class _Ros:
@@ -194,7 +203,6 @@ class MavrosPersonality:
         self._heartbeat: Any = None
         self._armed = False
         self._att_q: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
-        self._rates_flu = (0.0, 0.0, 0.0)
         self._have_quaternion = False
         self._gps_fix: int = -1
         self._cov: list[float] = [0.0] * 9
@@ -221,9 +229,6 @@ class MavrosPersonality:
         """The ROS types (set while the node runs)."""
         assert self._r is not None
         return self._r
-
-    def _name(self, rel: str) -> str:
-        return f"{self.namespace}/{rel}"
 
     async def start(self) -> None:
         if self._node is not None:
@@ -253,8 +258,8 @@ class MavrosPersonality:
         for name in self.distance_sensors:
             pubs[f"distance_sensor/{name}"] = (r.Range, sq)
         for rel, (typ, qos) in pubs.items():
-            self._pubs[rel] = node.publisher(typ, self._name(rel), qos)
-        services: list[tuple[Any, str, Callable[[Any, Any], Any]]] = [
+            self._pubs[rel] = node.publisher(typ, f"{self.namespace}/{rel}", qos)
+        services: list[tuple[Any, str, _Service]] = [
             (r.SetMode, "set_mode", self._srv_set_mode),
             (r.VehicleInfoGet, "vehicle_info_get", self._srv_vehicle_info),
             (r.CommandBool, "cmd/arming", self._srv_arming),
@@ -267,8 +272,8 @@ class MavrosPersonality:
             (r.GetParameters, "param/get_parameters", self._srv_get_parameters),
             (r.ListParameters, "param/list_parameters", self._srv_list_parameters),
         ]
-        for typ, rel, cb in services:
-            self._keep.append(node.service(typ, self._name(rel), cb))
+        for typ, rel, srv in services:
+            self._keep.append(node.service(typ, f"{self.namespace}/{rel}", self._on_loop(srv)))
         subs: list[tuple[Any, str, Callable[[Any], None]]] = [
             (r.PositionTarget, "setpoint_raw/local", self._on_local_target),
             (r.GlobalPositionTarget, "setpoint_raw/global", self._on_global_target),
@@ -277,7 +282,7 @@ class MavrosPersonality:
             (r.GeoPointStamped, "global_position/set_gp_origin", self._on_set_origin),
         ]
         for typ, rel, handler in subs:
-            self._keep.append(node.subscribe(typ, self._name(rel), sq, handler))
+            self._keep.append(node.subscribe(typ, f"{self.namespace}/{rel}", sq, handler))
         self.vehicle.add_listener(self._on_mavlink)
         self._hb_task = asyncio.create_task(self._heartbeat_task(), name="mavros-sim-heartbeat")
         log.info("MAVROS personality of vehicle %d on %s (ROS domain %d)",
@@ -312,29 +317,27 @@ class MavrosPersonality:
         self._enc.seq = (self._enc.seq + 1) & 0xFF
         self.vehicle.deliver([msg])
 
-    def _on_loop[R](self, coro_fn: Callable[[], Coroutine[Any, Any, R]], default: R) -> R:
-        """From the executor thread: run ``coro_fn()`` on the simulator's loop and wait."""
-        if self._node is None:
-            return default
-        return run_on_loop(self._loop, coro_fn, self.CALL_TIMEOUT, default,
-                           what="MAVROS personality: a service call")  # fmt: skip
+    def _on_loop(self, srv: _Service) -> Callable[[Any, Any], Any]:
+        """A service callback (executor thread): ``srv(request, response)`` fills the
+        response on the simulator's loop; its defaults stay if that fails or times out."""
 
-    def _new(self, typ: str, frame_id: str = "map") -> Any:
-        """A ROS message of type ``typ`` (``"State"``...) with its header stamped now."""
-        msg = getattr(self.r, typ)()
-        self._header(msg, frame_id)
+        def callback(request: Any, response: Any) -> Any:
+            if self._node is not None:
+                run_on_loop(self._loop, lambda: srv(request, response), self.CALL_TIMEOUT,
+                            None, what="MAVROS personality: a service call")  # fmt: skip
+            return response
+
+        return callback
+
+    def _new(self, typ: str, frame_id: str = "map", **fields: Any) -> Any:
+        """A ROS message of type ``typ`` (``"State"``...) with ``fields``, stamped now."""
+        msg = getattr(self.r, typ)(**fields)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 10**9)
+        msg.header.frame_id = frame_id
         return msg
 
-    def _header(self, msg: Any, frame_id: str = "map") -> None:
-        sec, nsec = _ros_time(time.time())
-        msg.header.stamp.sec = sec
-        msg.header.stamp.nanosec = nsec
-        msg.header.frame_id = frame_id
-
     def _pub(self, rel: str, msg: Any) -> None:
-        pub = self._pubs.get(rel)
-        if pub is not None:
-            pub.publish(msg)
+        self._pubs[rel].publish(msg)
 
     # ------------------------------------------------------- MAVLink -> ROS
     def _on_mavlink(self, m: Any, src_system: int, src_component: int) -> None:
@@ -342,10 +345,10 @@ class MavrosPersonality:
             return
         if src_system != self.vehicle.sysid or src_component != 1:
             return  # MAVROS binds to the autopilot's component (the VIO's is another)
-        handler = self._handlers.get(m.get_msgId())
+        handler = getattr(self, f"_h_{m.get_type().lower()}", None)
         if handler is not None:
             try:
-                handler(self, m)
+                handler(m)
             except Exception:
                 log.exception("MAVROS personality: %s failed", m.get_type())
 
@@ -363,12 +366,11 @@ class MavrosPersonality:
             return None if pair is None else (pair[0] << 16) | (pair[1] << 24)
         return ardupilot.MODE_NUMBERS.get(name)
 
+    # _h_<message type>: one MAVLink message (MAVROS's plugins)
     def _h_heartbeat(self, m: Any) -> None:
         self._heartbeat = m
         self._armed = bool(m.base_mode & _ARMED)
-        st = self._new("State", "")
-        st.connected = True
-        st.armed = self._armed
+        st = self._new("State", "", connected=True, armed=self._armed)
         st.guided = bool(m.base_mode & _GUIDED)
         st.manual_input = bool(m.base_mode & _MANUAL)
         st.mode = self._mode_name(m.base_mode, m.custom_mode)
@@ -376,9 +378,7 @@ class MavrosPersonality:
         self._pub("state", st)
 
     def _h_extended_sys_state(self, m: Any) -> None:
-        es = self._new("ExtendedState", "")
-        es.vtol_state = m.vtol_state
-        es.landed_state = m.landed_state
+        es = self._new("ExtendedState", "", vtol_state=m.vtol_state, landed_state=m.landed_state)
         self._pub("extended_state", es)
 
     def _h_sys_status(self, m: Any) -> None:
@@ -392,11 +392,9 @@ class MavrosPersonality:
         self._publish_battery(volts, m.current_battery, m.battery_remaining)
 
     def _publish_battery(self, volts: float, current_ca: int, remaining: int) -> None:
-        b = self._new("BatteryState", "")
-        b.voltage = float(volts)
+        b = self._new("BatteryState", "", voltage=float(volts), present=True)
         b.current = -(current_ca / 100.0) if current_ca != -1 else math.nan
         b.percentage = remaining / 100.0 if remaining != -1 else math.nan
-        b.present = True
         self._pub("battery", b)
 
     def _h_attitude_quaternion(self, m: Any) -> None:
@@ -412,16 +410,14 @@ class MavrosPersonality:
 
     def _attitude(self, q: tuple[float, ...], p: float, qr: float, rr: float) -> None:
         self._att_q = q
-        self._rates_flu = (p, -qr, -rr)
         imu = self._new("Imu", "base_link")
         imu.orientation.w, imu.orientation.x, imu.orientation.y, imu.orientation.z = q
-        (imu.angular_velocity.x, imu.angular_velocity.y,
-         imu.angular_velocity.z) = self._rates_flu  # fmt: skip
+        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = p, -qr, -rr
         self._pub("imu/data", imu)
 
     def _h_local_position_ned(self, m: Any) -> None:
         pose = self._new("PoseStamped", "map")
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = m.y, m.x, -m.z
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = _ned(m)
         o = pose.pose.orientation
         o.w, o.x, o.y, o.z = self._att_q
         self._pub("local_position/pose", pose)
@@ -431,11 +427,10 @@ class MavrosPersonality:
 
     def _navsat(self, lat_e7: int, lon_e7: int, alt_mm: int) -> Any:
         r = self.r
-        fix = self._new("NavSatFix", "base_link")
+        fix = self._new("NavSatFix", "base_link", position_covariance=self._cov)
         _geo(fix, lat_e7, lon_e7, alt_mm)
         fix.status.service = r.NavSatStatus.SERVICE_GPS
         fix.status.status = self._gps_fix
-        fix.position_covariance = self._cov
         fix.position_covariance_type = r.NavSatFix.COVARIANCE_TYPE_APPROXIMATED
         return fix
 
@@ -447,19 +442,15 @@ class MavrosPersonality:
         epv = m.epv / 100.0 if m.epv != 0xFFFF else 1.0
         self._cov = [eph * eph, 0.0, 0.0, 0.0, eph * eph, 0.0, 0.0, 0.0, epv * epv]
         self._pub("global_position/raw/fix", self._navsat(m.lat, m.lon, m.alt))
-        sats = r.UInt32()
-        sats.data = int(m.satellites_visible) if m.satellites_visible != 255 else 0
-        self._pub("global_position/raw/satellites", sats)
+        sats = int(m.satellites_visible) if m.satellites_visible != 255 else 0
+        self._pub("global_position/raw/satellites", r.UInt32(data=sats))
 
     def _h_global_position_int(self, m: Any) -> None:
         r = self.r
         self._pub("global_position/global", self._navsat(m.lat, m.lon, m.alt))
-        rel = r.Float64()
-        rel.data = m.relative_alt / 1e3
-        self._pub("global_position/rel_alt", rel)
-        hdg = r.Float64()
-        hdg.data = m.hdg / 100.0 if m.hdg != 0xFFFF else math.nan
-        self._pub("global_position/compass_hdg", hdg)
+        self._pub("global_position/rel_alt", r.Float64(data=m.relative_alt / 1e3))
+        hdg = m.hdg / 100.0 if m.hdg != 0xFFFF else math.nan
+        self._pub("global_position/compass_hdg", r.Float64(data=hdg))
 
     def _h_gps_global_origin(self, m: Any) -> None:
         g = self._new("GeoPointStamped", "earth")
@@ -469,7 +460,7 @@ class MavrosPersonality:
     def _h_home_position(self, m: Any) -> None:
         h = self._new("HomePosition", "map")
         _geo(h.geo, m.latitude, m.longitude, m.altitude)
-        h.position.x, h.position.y, h.position.z = m.y, m.x, -m.z
+        h.position.x, h.position.y, h.position.z = _ned(m)
         q = ned_frd_to_enu_flu(tuple(m.q))
         h.orientation.w, h.orientation.x, h.orientation.y, h.orientation.z = q
         h.approach.x, h.approach.y, h.approach.z = m.approach_y, m.approach_x, -m.approach_z
@@ -483,10 +474,9 @@ class MavrosPersonality:
             if cfg.orientation != m.orientation:
                 log.debug("distance_sensor %s: orientation %d does not match", name, m.orientation)
                 continue
-            rng = self._new("Range", name)
+            rng = self._new("Range", name, field_of_view=cfg.field_of_view)
             # MAVROS: ultrasound stays ultrasound, every other kind reads as infrared
             rng.radiation_type = r.Range.ULTRASOUND if m.type == 1 else r.Range.INFRARED
-            rng.field_of_view = cfg.field_of_view
             rng.min_range = m.min_distance / 100.0
             rng.max_range = m.max_distance / 100.0
             rng.range = m.current_distance / 100.0
@@ -515,27 +505,14 @@ class MavrosPersonality:
         if fut is not None and not fut.done():
             fut.set_result((value, int(m.param_type)))
 
-    _handlers: ClassVar[dict[int, Callable[[MavrosPersonality, Any], None]]] = {
-        mav.MAVLINK_MSG_ID_HEARTBEAT: _h_heartbeat,
-        mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _h_extended_sys_state,
-        mav.MAVLINK_MSG_ID_SYS_STATUS: _h_sys_status,
-        mav.MAVLINK_MSG_ID_BATTERY_STATUS: _h_battery_status,
-        mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: _h_attitude_quaternion,
-        mav.MAVLINK_MSG_ID_ATTITUDE: _h_attitude,
-        mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _h_local_position_ned,
-        mav.MAVLINK_MSG_ID_GPS_RAW_INT: _h_gps_raw_int,
-        mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _h_global_position_int,
-        mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: _h_gps_global_origin,
-        mav.MAVLINK_MSG_ID_HOME_POSITION: _h_home_position,
-        mav.MAVLINK_MSG_ID_DISTANCE_SENSOR: _h_distance_sensor,
-        mav.MAVLINK_MSG_ID_COMMAND_ACK: _h_command_ack,
-        mav.MAVLINK_MSG_ID_PARAM_VALUE: _h_param_value,
-    }
-
     # ------------------------------------------------------- ROS -> MAVLink
-    async def _command(self, command: int, params: tuple[float, ...], *, as_int: bool = False,
-                       frame: int = 0, confirmation: int = 0) -> int | None:  # fmt: skip
-        """Send one command and wait for its ACK (None: no ACK in COMMAND_TIMEOUT)."""
+    # services: _srv_<name>(request, response) fills the response on the loop (_on_loop)
+    async def _command(
+        self, resp: Any, command: int, params: tuple[float, ...], *, as_int: bool = False,
+        frame: int = 0, confirmation: int = 0,
+    ) -> None:  # fmt: skip
+        """A cmd/* service: one command, then its ACK's result (``success`` = ACCEPTED,
+        ``result`` where the type has it; no ACK in COMMAND_TIMEOUT: not a success)."""
         loop = asyncio.get_running_loop()
         async with self._lock:  # MAVROS waits for one ACK per command id at a time
             fut: asyncio.Future[int] = loop.create_future()
@@ -551,89 +528,65 @@ class MavrosPersonality:
                 msg = mav.MAVLink_command_long_message(sysid, 1, command, confirmation, *p)
             self._send(msg)
             try:
-                return await asyncio.wait_for(fut, self.COMMAND_TIMEOUT)
+                result: int | None = await asyncio.wait_for(fut, self.COMMAND_TIMEOUT)
             except TimeoutError:
-                return None
+                result = None
             finally:
                 self._acks.pop(command, None)
+        resp.success = result == _ACCEPTED
+        if not as_int:  # CommandInt has no result field
+            resp.result = 0 if result is None else result
 
-    def _srv_command(
-        self, response: Any, command: int, params: tuple[float, ...], **kw: Any
-    ) -> Any:
-        """A cmd/* service: the command, its ACK's result (``result`` where the type has it)."""
-        result = self._on_loop(lambda: self._command(command, params, **kw), None)
-        response.success = result == _ACCEPTED
-        if not kw.get("as_int"):  # CommandInt has no result field
-            response.result = 0 if result is None else result
-        return response
+    async def _srv_arming(self, q: Any, resp: Any) -> None:
+        await self._command(resp, 400, (1.0 if q.value else 0.0,))
 
-    def _srv_arming(self, request: Any, response: Any) -> Any:
-        return self._srv_command(response, 400, (1.0 if request.value else 0.0,))
+    async def _srv_takeoff(self, q: Any, resp: Any) -> None:
+        params = (q.min_pitch, 0.0, 0.0, q.yaw, q.latitude, q.longitude, q.altitude)
+        await self._command(resp, 22, params)
 
-    def _srv_takeoff(self, request: Any, response: Any) -> Any:
-        q = request
-        return self._srv_command(
-            response, 22, (q.min_pitch, 0.0, 0.0, q.yaw, q.latitude, q.longitude, q.altitude)
-        )
+    async def _srv_land(self, q: Any, resp: Any) -> None:
+        await self._command(resp, 21, (0.0, 0.0, 0.0, q.yaw, q.latitude, q.longitude, q.altitude))
 
-    def _srv_land(self, request: Any, response: Any) -> Any:
-        q = request
-        return self._srv_command(
-            response, 21, (0.0, 0.0, 0.0, q.yaw, q.latitude, q.longitude, q.altitude)
-        )
-
-    def _srv_command_long(self, request: Any, response: Any) -> Any:
-        q = request
+    async def _srv_command_long(self, q: Any, resp: Any) -> None:
         params = (q.param1, q.param2, q.param3, q.param4, q.param5, q.param6, q.param7)
-        return self._srv_command(response, q.command, params, confirmation=q.confirmation)
+        await self._command(resp, q.command, params, confirmation=q.confirmation)
 
-    def _srv_command_int(self, request: Any, response: Any) -> Any:
-        q = request
+    async def _srv_command_int(self, q: Any, resp: Any) -> None:
         params = (q.param1, q.param2, q.param3, q.param4, float(q.x), float(q.y), q.z)
-        return self._srv_command(response, q.command, params, as_int=True, frame=q.frame)
+        await self._command(resp, q.command, params, as_int=True, frame=q.frame)
 
-    def _srv_set_mode(self, request: Any, response: Any) -> Any:
-        async def send() -> bool:
-            if request.custom_mode:
-                number = self._mode_number(request.custom_mode)
-                if number is None:
-                    log.error("SM: unknown mode %r", request.custom_mode)
-                    return False
-                base = _CUSTOM | (_ARMED if self._armed else 0)
-            else:
-                number, base = 0, int(request.base_mode)
-            self._send(mav.MAVLink_set_mode_message(self.vehicle.sysid, base, number))
-            return True
+    async def _srv_set_mode(self, q: Any, resp: Any) -> None:
+        if q.custom_mode:
+            number = self._mode_number(q.custom_mode)
+            if number is None:
+                log.error("SM: unknown mode %r", q.custom_mode)
+                return
+            base = _CUSTOM | (_ARMED if self._armed else 0)
+        else:
+            number, base = 0, int(q.base_mode)
+        self._send(mav.MAVLink_set_mode_message(self.vehicle.sysid, base, number))
+        resp.mode_sent = True
 
-        response.mode_sent = bool(self._on_loop(send, False))
-        return response
-
-    def _srv_vehicle_info(self, request: Any, response: Any) -> Any:
-        async def info() -> Any:
-            r = self._r
-            hb = self._heartbeat
-            if r is None or hb is None:
-                return None
-            v = self._new("VehicleInfo", "")
-            v.available_info = r.VehicleInfo.HAVE_INFO_HEARTBEAT
-            v.sysid = self.vehicle.sysid
-            v.compid = 1
-            v.autopilot = hb.autopilot
-            v.type = hb.type
-            v.system_status = hb.system_status
-            v.base_mode = hb.base_mode
-            v.custom_mode = hb.custom_mode
-            v.mode = self._mode_name(hb.base_mode, hb.custom_mode)
-            v.mode_id = hb.custom_mode
-            return v
-
-        v = self._on_loop(info, None)
-        response.success = v is not None
-        if v is not None:
-            response.vehicles = [v]
-        return response
+    async def _srv_vehicle_info(self, q: Any, resp: Any) -> None:
+        hb = self._heartbeat
+        if hb is None:
+            return
+        v = self._new("VehicleInfo", "", sysid=self.vehicle.sysid, compid=1, mode_id=hb.custom_mode)
+        v.available_info = self.r.VehicleInfo.HAVE_INFO_HEARTBEAT
+        v.autopilot = hb.autopilot
+        v.type = hb.type
+        v.system_status = hb.system_status
+        v.base_mode = hb.base_mode
+        v.custom_mode = hb.custom_mode
+        v.mode = self._mode_name(hb.base_mode, hb.custom_mode)
+        resp.success = True
+        resp.vehicles = [v]
 
     # parameters
+    async def _srv_param_pull(self, q: Any, resp: Any) -> None:
+        resp.success = await self._pull(q.force_pull)
+        resp.param_received = len(self._params)
+
     async def _pull(self, force: bool) -> bool:
         if not force and 0 < self._param_count <= len(self._param_seen):
             return True  # the cache is complete (MAVROS answers a pull from it)
@@ -664,133 +617,87 @@ class MavrosPersonality:
         finally:
             self._param_list_done = None
 
-    def _srv_param_pull(self, request: Any, response: Any) -> Any:
-        response.success = bool(self._on_loop(lambda: self._pull(request.force_pull), False))
-        response.param_received = len(self._params)
-        return response
-
     def _to_value(self, value: float, mav_type: int) -> Any:
-        r = self.r
-        pv = r.ParameterValue()
+        types = self.r.ParameterType
         if mav_type in (9, 10):  # REAL32 / REAL64
-            pv.type = r.ParameterType.PARAMETER_DOUBLE
-            pv.double_value = float(value)
-        else:
-            pv.type = r.ParameterType.PARAMETER_INTEGER
-            pv.integer_value = int(value)
-        return pv
+            return self.r.ParameterValue(type=types.PARAMETER_DOUBLE, double_value=float(value))
+        return self.r.ParameterValue(type=types.PARAMETER_INTEGER, integer_value=int(value))
 
-    def _srv_param_set(self, request: Any, response: Any) -> Any:
-        r = self.r
-        name = request.param_id
-        pv = request.value
+    async def _srv_param_set(self, q: Any, resp: Any) -> None:
+        name, pv = q.param_id, q.value
+        known = self._params.get(name)
+        if known is None:
+            log.error("PR: Unknown parameter to set: %s", name)
+            return
+        field = _PARAM_FIELDS.get(pv.type)
+        if field is None:
+            return
+        value = float(getattr(pv, field))
+        loop = asyncio.get_running_loop()
+        for _ in range(self.PARAM_RETRIES):
+            fut: asyncio.Future[tuple[float, int]] = loop.create_future()
+            self._param_waiters[name] = fut
+            self._send(mav.MAVLink_param_set_message(
+                self.vehicle.sysid, 1, name.encode(), value, known[1]))  # fmt: skip
+            try:
+                got = await asyncio.wait_for(fut, self.PARAM_TIMEOUT)
+            except TimeoutError:
+                continue
+            finally:
+                self._param_waiters.pop(name, None)
+            resp.success = True
+            resp.value = self._to_value(*got)
+            return
 
-        async def set_param() -> tuple[float, int] | None:
-            known = self._params.get(name)
-            if known is None:
-                log.error("PR: Unknown parameter to set: %s", name)
-                return None
-            mav_type = known[1]
-            if pv.type == r.ParameterType.PARAMETER_DOUBLE:
-                value = float(pv.double_value)
-            elif pv.type == r.ParameterType.PARAMETER_INTEGER:
-                value = float(pv.integer_value)
-            elif pv.type == r.ParameterType.PARAMETER_BOOL:
-                value = 1.0 if pv.bool_value else 0.0
-            else:
-                return None
-            loop = asyncio.get_running_loop()
-            for _ in range(self.PARAM_RETRIES):
-                fut: asyncio.Future[tuple[float, int]] = loop.create_future()
-                self._param_waiters[name] = fut
-                self._send(mav.MAVLink_param_set_message(
-                    self.vehicle.sysid, 1, name.encode(), value, mav_type))  # fmt: skip
-                try:
-                    return await asyncio.wait_for(fut, self.PARAM_TIMEOUT)
-                except TimeoutError:
-                    continue
-                finally:
-                    self._param_waiters.pop(name, None)
-            return None
+    async def _srv_get_parameters(self, q: Any, resp: Any) -> None:
+        known = [self._params.get(n) for n in q.names]
+        resp.values = [self.r.ParameterValue() if k is None else self._to_value(*k) for k in known]
 
-        got = self._on_loop(set_param, None)
-        response.success = got is not None
-        if got is not None:
-            response.value = self._to_value(*got)
-        return response
-
-    def _srv_get_parameters(self, request: Any, response: Any) -> Any:
-        async def values() -> list[Any]:
-            r = self.r
-            out = []
-            for name in request.names:
-                known = self._params.get(name)
-                out.append(r.ParameterValue() if known is None else self._to_value(*known))
-            return out
-
-        response.values = self._on_loop(values, [])
-        return response
-
-    def _srv_list_parameters(self, request: Any, response: Any) -> Any:
-        async def names() -> list[str]:
-            prefixes = list(request.prefixes)
-            return [n for n in sorted(self._params)
-                    if not prefixes or any(n.startswith(p) for p in prefixes)]  # fmt: skip
-
-        r = self.r
-        result = r.ListParametersResult()
-        no_names: list[str] = []
-        result.names = self._on_loop(names, no_names)
-        response.result = result
-        return response
+    async def _srv_list_parameters(self, q: Any, resp: Any) -> None:
+        prefixes = tuple(q.prefixes)
+        resp.result.names = [
+            n for n in sorted(self._params) if not prefixes or n.startswith(prefixes)
+        ]
 
     # setpoints (on the loop: RosNode.subscribe)
-    def _on_local_target(self, req: Any) -> None:
-        frame = int(req.coordinate_frame)
-        p, v, a = req.position, req.velocity, req.acceleration_or_force
-        if frame in (8, 9):  # FRAME_BODY_NED / FRAME_BODY_OFFSET_NED: FLU -> FRD
-            pos, vel, acc = (p.x, -p.y, -p.z), (v.x, -v.y, -v.z), (a.x, -a.y, -a.z)
-            yaw = flu_yaw_to_frd(req.yaw)
-        else:  # ENU -> NED
-            pos, vel, acc = (p.y, p.x, -p.z), (v.y, v.x, -v.z), (a.y, a.x, -a.z)
-            yaw = enu_yaw_to_ned(req.yaw)
-        self._send(mav.MAVLink_set_position_target_local_ned_message(
-            self.vehicle.ap.boot_ms(), self.vehicle.sysid, 1, frame, int(req.type_mask),
-            *pos, *vel, *acc, yaw, -req.yaw_rate,
-        ))  # fmt: skip
+    def _setpoint(self, make: Callable[..., Any], *fields: Any) -> None:
+        """A SET_POSITION_TARGET_* message: time, target, then ``fields``."""
+        self._send(make(self.vehicle.ap.boot_ms(), self.vehicle.sysid, 1, *fields))
         self.setpoints_forwarded += 1
 
+    def _on_local_target(self, req: Any) -> None:
+        frame = int(req.coordinate_frame)
+        if frame in (8, 9):  # FRAME_BODY_NED / FRAME_BODY_OFFSET_NED: FLU -> FRD
+            turn, yaw = _frd, flu_yaw_to_frd(req.yaw)
+        else:  # ENU -> NED
+            turn, yaw = _ned, enu_yaw_to_ned(req.yaw)
+        self._setpoint(mav.MAVLink_set_position_target_local_ned_message, frame,
+                       int(req.type_mask), *turn(req.position), *turn(req.velocity),
+                       *turn(req.acceleration_or_force), yaw, -req.yaw_rate)  # fmt: skip
+
     def _on_global_target(self, req: Any) -> None:
-        v, a = req.velocity, req.acceleration_or_force
-        self._send(mav.MAVLink_set_position_target_global_int_message(
-            self.vehicle.ap.boot_ms(), self.vehicle.sysid, 1, int(req.coordinate_frame),
-            int(req.type_mask), int(req.latitude * 1e7), int(req.longitude * 1e7),
-            req.altitude, v.y, v.x, -v.z, a.y, a.x, -a.z,
-            enu_yaw_to_ned(req.yaw), -req.yaw_rate,
-        ))  # fmt: skip
-        self.setpoints_forwarded += 1
+        self._setpoint(mav.MAVLink_set_position_target_global_int_message,
+                       int(req.coordinate_frame), int(req.type_mask), int(req.latitude * 1e7),
+                       int(req.longitude * 1e7), req.altitude, *_ned(req.velocity),
+                       *_ned(req.acceleration_or_force), enu_yaw_to_ned(req.yaw),
+                       -req.yaw_rate)  # fmt: skip
 
     def _on_cmd_vel(self, req: Any) -> None:
         # setpoint_velocity (mav_frame LOCAL_NED): velocity and yaw rate only
-        lin, ang = req.twist.linear, req.twist.angular
         mask = 1 | 2 | 4 | 64 | 128 | 256 | 1024
-        self._send(mav.MAVLink_set_position_target_local_ned_message(
-            self.vehicle.ap.boot_ms(), self.vehicle.sysid, 1, 1, mask,
-            0.0, 0.0, 0.0, lin.y, lin.x, -lin.z, 0.0, 0.0, 0.0, 0.0, -ang.z,
-        ))  # fmt: skip
-        self.setpoints_forwarded += 1
+        self._setpoint(mav.MAVLink_set_position_target_local_ned_message, 1, mask,
+                       0.0, 0.0, 0.0, *_ned(req.twist.linear), 0.0, 0.0, 0.0, 0.0,
+                       -req.twist.angular.z)  # fmt: skip
 
     def _on_vision_pose(self, req: Any) -> None:
-        p, o = req.pose.position, req.pose.orientation
-        q = (o.w, o.x, o.y, o.z)
-        # base_link->ENU back to aircraft->NED: the inverse of ned_frd_to_enu_flu
-        q_ned = _q_mul(_q_mul(_Q_NED_ENU, q), _Q_FRD_FLU)
-        w, x, y, z = q_ned
+        o = req.pose.orientation
+        # base_link->ENU back to aircraft->NED
+        w, x, y, z = q_ned = ned_frd_to_enu_flu((o.w, o.x, o.y, o.z))
         roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-        yaw = _yaw_of(q_ned)
         self._send(mav.MAVLink_vision_position_estimate_message(
-            int(self.vehicle.ap.boot_us()), p.y, p.x, -p.z, roll, pitch, yaw))  # fmt: skip
+            int(self.vehicle.ap.boot_us()), *_ned(req.pose.position), roll, pitch,
+            _yaw_of(q_ned)))  # fmt: skip
 
     def _on_set_origin(self, req: Any) -> None:
         g = req.position

@@ -29,40 +29,24 @@ log = logging.getLogger(__name__)
 
 CMD_SET_GPS_GLOBAL_ORIGIN = 100000
 TM_ACCEL = core.TM_AX | core.TM_AY | core.TM_AZ
-# name -> Hz; vehicle_status and vehicle_land_detected are also sent on change
-RATES: dict[str, float] = {
-    "vehicle_status": 2.0,
-    "vehicle_local_position": 50.0,
-    "vehicle_attitude": 50.0,
-    "vehicle_global_position": 50.0,
-    "vehicle_odometry": 100.0,
-    "vehicle_gps_position": 8.0,
-    "vehicle_land_detected": 1.0,
-    "home_position": 1.0,
-    "battery_status": 1.0,
-    "distance_sensor": 10.0,
+# fmu/out: name -> (type, Hz; 0: per event); vehicle_status and vehicle_land_detected are
+# also sent on change, each other periodic topic is built by the bridge's method _<name>
+OUT_TOPICS: dict[str, tuple[str, float]] = {
+    "vehicle_status": ("VehicleStatus", 2.0),
+    "vehicle_local_position": ("VehicleLocalPosition", 50.0),
+    "vehicle_attitude": ("VehicleAttitude", 50.0),
+    "vehicle_global_position": ("VehicleGlobalPosition", 50.0),
+    "vehicle_odometry": ("VehicleOdometry", 100.0),
+    "vehicle_gps_position": ("SensorGps", 8.0),
+    "vehicle_land_detected": ("VehicleLandDetected", 1.0),
+    "home_position": ("HomePosition", 1.0),
+    "battery_status": ("BatteryStatus", 1.0),
+    "distance_sensor": ("DistanceSensor", 10.0),
+    "vehicle_command_ack": ("VehicleCommandAck", 0.0),
+    "log_message": ("LogMessage", 0.0),
 }
-DEFAULT_PX4_VERSION = "main"
-"""The message set of the recorded PX4 (main of July 2025)."""
-LOG_QUEUE = 16
-"""Status texts kept for log_message between two ticks (PX4's ORB queue is 4 deep)."""
-STATUS_MIN_INTERVAL = 0.2
-"""The bridge's rate limit of vehicle_status (5 Hz): the quickest a change shows."""
-
-OUT_TYPES = {
-    "vehicle_status": "VehicleStatus",
-    "vehicle_local_position": "VehicleLocalPosition",
-    "vehicle_attitude": "VehicleAttitude",
-    "vehicle_global_position": "VehicleGlobalPosition",
-    "vehicle_odometry": "VehicleOdometry",
-    "vehicle_gps_position": "SensorGps",
-    "vehicle_land_detected": "VehicleLandDetected",
-    "home_position": "HomePosition",
-    "battery_status": "BatteryStatus",
-    "distance_sensor": "DistanceSensor",
-    "vehicle_command_ack": "VehicleCommandAck",
-    "log_message": "LogMessage",
-}
+_ON_CHANGE = ("vehicle_status", "vehicle_land_detected")
+_BUILT = [name for name, (_, hz) in OUT_TOPICS.items() if hz > 0 and name not in _ON_CHANGE]
 IN_TYPES = {
     "vehicle_command": "VehicleCommand",
     "offboard_control_mode": "OffboardControlMode",
@@ -70,10 +54,12 @@ IN_TYPES = {
     "vehicle_visual_odometry": "VehicleOdometry",
 }
 IN_DEPTH = {"vehicle_command": 8}  # PX4's vehicle_command ORB queue
-
-
-def _finite(v: float) -> bool:
-    return math.isfinite(v)
+DEFAULT_PX4_VERSION = "main"
+"""The message set of the recorded PX4 (main of July 2025)."""
+LOG_QUEUE = 16
+"""Status texts kept for log_message between two ticks (PX4's ORB queue is 4 deep)."""
+STATUS_MIN_INTERVAL = 0.2
+"""The bridge's rate limit of vehicle_status (5 Hz): the quickest a change shows."""
 
 
 class Px4DdsBridge:
@@ -98,7 +84,7 @@ class Px4DdsBridge:
         self.topic_versions: dict[str, int] = dict(topic_versions or {})
         """Per-topic version overrides (a fake future version: ``{"home_position": 9}``)."""
         for name, version in self.topic_versions.items():
-            if name not in OUT_TYPES and name not in IN_TYPES:
+            if name not in OUT_TOPICS and name not in IN_TYPES:
                 raise ValueError(f"topic_versions: {name!r} is not a topic of the personality")
             if isinstance(version, bool) or not isinstance(version, int) or version < 0:
                 raise ValueError(f"topic_versions: a version is an integer >= 0, got {version!r}")
@@ -138,18 +124,19 @@ class Px4DdsBridge:
         px4_dds.domain_for(self.domain, self.config)
         dp = DomainParticipant(self.domain)
         self._participant = dp
-        for name, tname in OUT_TYPES.items():
+
+        def topic(name: str, direction: str, cls: type[Any]) -> Any:
+            path = px4_dds.topic_name(self.instance, direction, name, self.version_of(name))
+            return Topic(dp, path, cls)
+
+        for name, (tname, _) in OUT_TOPICS.items():
             if name == "log_message" and not self.log_messages:
                 continue
-            cls = msgs.TYPES[tname]
-            topic = px4_dds.topic_name(self.instance, "out", name, self.version_of(name))
-            self._writers[name] = DataWriter(dp, Topic(dp, topic, cls), qos=px4_dds.writer_qos())
-            self._types[name] = cls
+            cls = self._types[name] = msgs.TYPES[tname]
+            self._writers[name] = DataWriter(dp, topic(name, "out", cls), qos=px4_dds.writer_qos())
         for name, tname in IN_TYPES.items():
-            cls = msgs.TYPES[tname]
-            topic = px4_dds.topic_name(self.instance, "in", name, self.version_of(name))
             qos = px4_dds.reader_qos(IN_DEPTH.get(name, 1))
-            self._readers[name] = DataReader(dp, Topic(dp, topic, cls), qos=qos)
+            self._readers[name] = DataReader(dp, topic(name, "in", msgs.TYPES[tname]), qos=qos)
         ap = self.vehicle.ap
         if self.log_messages and self._on_text not in ap.text_listeners:
             ap.text_listeners.append(self._on_text)
@@ -165,7 +152,7 @@ class Px4DdsBridge:
         """The ``_v<N>`` version the personality uses for a topic (0: no suffix)."""
         if name in self.topic_versions:
             return self.topic_versions[name]
-        tname = OUT_TYPES.get(name) or IN_TYPES[name]
+        tname = OUT_TOPICS[name][0] if name in OUT_TOPICS else IN_TYPES[name]
         return int(px4_dds.message_set(self.px4_version).MESSAGE_VERSIONS[tname])
 
     def _on_text(self, severity: int, text: str) -> None:
@@ -202,11 +189,6 @@ class Px4DdsBridge:
             return
         self._publish_due(now)
 
-    def tick(self, now: float) -> None:
-        """Both halves, for a caller that steps the vehicle itself."""
-        self.take_inputs(now)
-        self.publish(now)
-
     # --------------------------------------------------------------- inputs
     def _uplink_lost(self) -> bool:
         v = self.vehicle
@@ -240,25 +222,24 @@ class Px4DdsBridge:
     def _on_trajectory_setpoint(self, sp: Any, now: float) -> None:
         if not self._offboard_alive(now):
             return  # without its heartbeat PX4 ignores the setpoint
-        pos = [float(v) for v in sp.position]
-        vel = [float(v) for v in sp.velocity]
-        yaw, yaw_rate = float(sp.yaw), float(sp.yawspeed)
         tm = TM_ACCEL
-        if not all(map(_finite, pos)):
-            tm |= core.TM_X | core.TM_Y | core.TM_Z
-            pos = [0.0, 0.0, 0.0]
-        if not all(map(_finite, vel)):
-            tm |= core.TM_VX | core.TM_VY | core.TM_VZ
-            vel = [0.0, 0.0, 0.0]
-        if not _finite(yaw):
-            tm |= core.TM_YAW
-            yaw = 0.0
-        if not _finite(yaw_rate):
-            tm |= core.TM_YAW_RATE
-            yaw_rate = 0.0
+        fields: list[list[float]] = []
+        for values, ignore in (
+            (sp.position, core.TM_X | core.TM_Y | core.TM_Z),
+            (sp.velocity, core.TM_VX | core.TM_VY | core.TM_VZ),
+            ([sp.yaw], core.TM_YAW),
+            ([sp.yawspeed], core.TM_YAW_RATE),
+        ):  # a NaN part is one not given: ignored, sent as zeros
+            floats = [float(v) for v in values]
+            if not all(map(math.isfinite, floats)):
+                tm |= ignore
+                floats = [0.0] * len(floats)
+            fields.append(floats)
+        (x, y, z), (vx, vy, vz), (yaw,), (yaw_rate,) = fields
         self.setpoints += 1
-        self.vehicle.ap.local_target(core.FRAME_LOCAL_NED, tm, (pos[0], pos[1], pos[2]),
-                                     (vel[0], vel[1], vel[2]), yaw, yaw_rate)  # fmt: skip
+        self.vehicle.ap.local_target(
+            core.FRAME_LOCAL_NED, tm, (x, y, z), (vx, vy, vz), yaw, yaw_rate
+        )
 
     def _on_visual_odometry(self, odo: Any) -> None:
         if odo.pose_frame not in (px4_dds.POSE_FRAME_NED, 2):
@@ -275,33 +256,25 @@ class Px4DdsBridge:
             # PX4's internal command (its MAVLink receiver makes it of SET_GPS_GLOBAL_ORIGIN):
             # the EKF takes it, nobody acks it
             lat, lon, alt = float(vc.param5), float(vc.param6), float(vc.param7)
-            if all(map(_finite, (lat, lon, alt))):
+            if all(map(math.isfinite, (lat, lon, alt))):
                 ap.on_set_origin(lat, lon, alt)
             return
         params = (
             float(vc.param1), float(vc.param2), float(vc.param3), float(vc.param4),
             float(vc.param5), float(vc.param6), float(vc.param7),
         )  # fmt: skip
-        cmd = ApCommand(
-            int(vc.command),
-            params,
-            int(vc.source_system),
-            int(vc.source_component),
-            confirmation=int(vc.confirmation),
-        )
-        # on this link the answer is the ack topic
-        ap.execute(cmd, lambda c, result: self._publish_ack(vc, c, result))
+        src = (int(vc.source_system), int(vc.source_component))
+        cmd = ApCommand(int(vc.command), params, *src, confirmation=int(vc.confirmation))
+        # on this link the answer is the ack topic, addressed to the command's source
+        ap.execute(cmd, lambda c, result: self._publish_ack(src, c.command, result))
 
-    def _publish_ack(self, vc: Any, cmd: ApCommand, result: int) -> None:
+    def _publish_ack(self, src: tuple[int, int], command: int, result: int) -> None:
         ack = self._make(
             "vehicle_command_ack",
-            command=cmd.command,
+            command=command,
             result=result,
-            result_param1=0,
-            result_param2=0,
-            target_system=int(vc.source_system) & 0xFF,
-            target_component=int(vc.source_component) & 0xFFFF,
-            from_external=False,
+            target_system=src[0] & 0xFF,
+            target_component=src[1] & 0xFFFF,
         )
         self.acks += 1
         self._write("vehicle_command_ack", ack)
@@ -319,22 +292,12 @@ class Px4DdsBridge:
         nxt = self._next.get(name, -math.inf)
         if now + 1e-6 < nxt:
             return False
-        period = 1.0 / RATES[name]
+        period = 1.0 / OUT_TOPICS[name][1]
         self._next[name] = max(nxt + period, now - period) if math.isfinite(nxt) else now + period
         return True
 
     def _publish_due(self, now: float) -> None:
         ap = self.vehicle.ap
-        builders: dict[str, Callable[[], Any]] = {
-            "vehicle_local_position": self._local_position,
-            "vehicle_attitude": self._attitude,
-            "vehicle_global_position": self._global_position,
-            "vehicle_odometry": self._odometry,
-            "vehicle_gps_position": self._gps,
-            "home_position": self._home,
-            "battery_status": self._battery,
-            "distance_sensor": self._distance_sensor,
-        }
         key = (ap.mode, ap.armed, ap.failsafe)
         changed = key != self._last_status_key and now - self._last_status_t >= STATUS_MIN_INTERVAL
         if self._due("vehicle_status", now) or changed:
@@ -349,20 +312,28 @@ class Px4DdsBridge:
         if self._due("vehicle_land_detected", now) or landed != self._last_landed:
             self._last_landed = landed
             self._write("vehicle_land_detected", self._land_detected())
-        for name, build in builders.items():
+        for name in _BUILT:
             if self._due(name, now):
-                out = build()
-                if out is None:
-                    continue
+                out = getattr(self, f"_{name}")()
                 for sample in out if isinstance(out, list) else [out]:
-                    self._write(name, sample)
+                    if sample is not None:
+                        self._write(name, sample)
 
-    # builders: from the personality's own state and MAVLink builders ---------
+    # builders: one sample of the topic (None: nothing to publish now) --------
+    def _make(self, name: str, **fields: Any) -> Any:
+        """A sample of topic ``name`` in the set's layout: the fields its type lacks are
+        left out (1.15 has no ``lat_lon_valid``, main's home has ``roll``, ...); the
+        others keep their defaults (zero)."""
+        cls = self._types[name]
+        known = cls.__dataclass_fields__
+        us = self.vehicle.ap.boot_us()  # every topic's timestamp (and sample time, if it has one)
+        fields = {"timestamp": us, "timestamp_sample": us, **fields}
+        return cls(**{k: v for k, v in fields.items() if k in known})
+
     def _status(self) -> Any:
         ap = self.vehicle.ap
         main, sub = (ap.mode >> 16) & 0xFF, (ap.mode >> 24) & 0xFF
-        name = MODES.get((main, sub), "AUTO.LOITER")
-        nav = px4_dds.NAV_STATE_BY_MODE.get(name, 4)
+        nav = px4_dds.NAV_STATE_BY_MODE.get(MODES.get((main, sub), "AUTO.LOITER"), 4)
         return self._make(
             "vehicle_status",
             armed_time=int((ap.arm_t - ap.boot_t) * 1e6) if ap.armed else 0,
@@ -377,22 +348,9 @@ class Px4DdsBridge:
             pre_flight_checks_pass=isinstance(ap, Px4) and ap.ready(),
         )
 
-    def _make(self, name: str, **fields: Any) -> Any:
-        """A sample of topic ``name`` in the set's layout: the fields its type lacks are
-        left out (1.15 has no ``lat_lon_valid``, main's home has ``roll``, ...)."""
-        cls = self._types[name]
-        known = cls.__dataclass_fields__
-        us = self.vehicle.ap.boot_us()  # every topic's timestamp (and sample time, if it has one)
-        fields = {"timestamp": us, "timestamp_sample": us, **fields}
-        return cls(**{k: v for k, v in fields.items() if k in known})
-
     def _log_message(self, severity: int, text: str) -> Any:
         data = list(text.encode("utf-8", "replace")[:126])
-        return self._make(
-            "log_message",
-            severity=severity,
-            text=data + [0] * (127 - len(data)),
-        )
+        return self._make("log_message", severity=severity, text=data + [0] * (127 - len(data)))
 
     def _land_detected(self) -> Any:
         ap = self.vehicle.ap
@@ -406,7 +364,7 @@ class Px4DdsBridge:
             at_rest=landed,
         )
 
-    def _local_position(self) -> Any:
+    def _vehicle_local_position(self) -> Any:
         # published whether or not the estimate is valid (the flags say), as PX4 does
         ap = self.vehicle.ap
         ok = bool(ap.local_position_valid())
@@ -429,19 +387,14 @@ class Px4DdsBridge:
             hagl_max_xy=math.inf, hagl_max=math.inf,
         )  # fmt: skip
 
-    def _attitude(self) -> Any:
-        ap = self.vehicle.ap
-        return self._make(
-            "vehicle_attitude",
-            q=list(ap.quaternion()),
-        )
+    def _vehicle_attitude(self) -> Any:
+        return self._make("vehicle_attitude", q=list(self.vehicle.ap.quaternion()))
 
-    def _odometry(self) -> Any:
+    def _vehicle_odometry(self) -> Any:
         ap = self.vehicle.ap
         ned = ap.local_ned()
         if ned is None:
             return None
-        b = ap.body
         return self._make(
             "vehicle_odometry",
             pose_frame=px4_dds.POSE_FRAME_NED,
@@ -449,14 +402,14 @@ class Px4DdsBridge:
             q=list(ap.quaternion()),
             velocity_frame=px4_dds.VELOCITY_FRAME_NED,
             velocity=list(ned[3:]),
-            angular_velocity=[0.0, 0.0, b.yaw_rate_now],
+            angular_velocity=[0.0, 0.0, ap.body.yaw_rate_now],
             position_variance=[0.1, 0.1, 0.2],
             orientation_variance=[0.01, 0.01, 0.01],
             velocity_variance=[0.01, 0.01, 0.02],
             quality=100,
         )
 
-    def _global_position(self) -> Any:
+    def _vehicle_global_position(self) -> Any:
         ap = self.vehicle.ap
         if not ap.global_position_valid():
             return None
@@ -474,7 +427,7 @@ class Px4DdsBridge:
             epv=0.8,
         )
 
-    def _gps(self) -> Any:
+    def _vehicle_gps_position(self) -> Any:
         ap = self.vehicle.ap
         g = ap.gps_reading()
         if g is None or g.fix_type < 2:
@@ -499,30 +452,26 @@ class Px4DdsBridge:
             heading_offset=math.nan,
         )
 
-    def _home(self) -> Any:
+    def _home_position(self) -> Any:
         ap = self.vehicle.ap
         if not ap.home_set:
             return None
-        lat, lon, alt = ap.home_geo
-        x, y, z = ap.home_ned()
+        (lat, lon, alt), (x, y, z) = ap.home_geo, ap.home_ned()
         return self._make(
             "home_position",
-            roll=0.0,
-            pitch=0.0,
             lat=lat,
             lon=lon,
             alt=alt,
             x=x,
             y=y,
             z=z,
-            yaw=0.0,
             valid_alt=True,
             valid_hpos=True,
             valid_lpos=True,
             update_count=1,
         )
 
-    def _battery(self) -> Any:
+    def _battery_status(self) -> Any:
         ap = self.vehicle.ap
         return self._make(
             "battery_status",
@@ -534,11 +483,7 @@ class Px4DdsBridge:
             id=1,
         )
 
-    def _distance_sensor(self) -> list[Any] | None:
-        ap = self.vehicle.ap
-        readings = ap.distance_readings()
-        if not readings:
-            return None
+    def _distance_sensor(self) -> list[Any]:
         return [
             self._make(
                 "distance_sensor",
@@ -549,5 +494,5 @@ class Px4DdsBridge:
                 type=r.sensor_type,
                 orientation=r.orientation,
             )
-            for r in readings
+            for r in self.vehicle.ap.distance_readings()
         ]
