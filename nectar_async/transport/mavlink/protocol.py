@@ -16,8 +16,7 @@ Discovery and link state
     the first autopilot heard, and to its first autopilot component; other systems and
     components never change the link state.
   * Liveness comes from *everything* the bound autopilot sends (``note_traffic``), not
-    only HEARTBEAT (over a 20 % lossy link three heartbeats in a row go missing about
-    every two minutes). Connected while a message arrived within ``link_timeout`` (3 s);
+    only HEARTBEAT. Connected while a message arrived within ``link_timeout`` (3 s);
     losing it emits :class:`LinkLost`, the next message :class:`LinkRestored`.
   * An attempt (a send awaiting its ACK or reply) only counts when the autopilot was heard
     during it, so pending operations ride out a lost link for ``link_grace`` (10 s); silent
@@ -62,9 +61,10 @@ import logging
 import math
 import struct
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+from types import MappingProxyType
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -238,6 +238,19 @@ def _values_match(a: float, b: float, param_type: int) -> bool:
     return bool(fa == fb or math.isclose(fa, fb, rel_tol=1e-6, abs_tol=1e-9))
 
 
+def _retry(
+    timeout: float | None,
+    attempts: int | None,
+    default_timeout: float,
+    default_attempts: int,
+    in_progress_timeout: float = math.inf,
+) -> CommandRetry:
+    """The sends of one request: a caller's per-send timeout and sends, None the defaults."""
+    attempts_max = default_attempts if attempts is None else max(1, attempts)
+    timeout = default_timeout if timeout is None else timeout
+    return CommandRetry(timeout, attempts_max, in_progress_timeout)
+
+
 # ---------------------------------------------------------------- events
 
 
@@ -285,15 +298,23 @@ class CommandBusyError(RuntimeError):
 
 
 class Operation[T]:
-    """A pending request; completes once with a result or an exception."""
+    """A pending request; completes once with a result or an exception. Its sends, deadline
+    and IN_PROGRESS wait are its :class:`~nectar_async.transport.retry.CommandRetry`'s."""
 
-    def __init__(self) -> None:
+    def __init__(self, retry: CommandRetry) -> None:
+        self.retry = retry
         self.done = False
         self._result: T | None = None
         self._error: BaseException | None = None
         self._callbacks: list[Callable[[Operation[T]], None]] = []
-        self.deadline = math.inf
-        self.attempts = 0
+
+    @property
+    def attempts(self) -> int:
+        return self.retry.attempts
+
+    @property
+    def deadline(self) -> float:
+        return self.retry.deadline
 
     def add_done_callback(self, callback: Callable[[Operation[T]], None]) -> None:
         if self.done:
@@ -320,7 +341,7 @@ class Operation[T]:
         self.done = True
         self._result = result
         self._error = error
-        self.deadline = math.inf
+        self.retry.finish()
         callbacks, self._callbacks = self._callbacks, []
         for cb in callbacks:
             try:
@@ -329,108 +350,118 @@ class Operation[T]:
                 logger.exception("operation callback failed")
 
 
-class _RetriedOperation[T](Operation[T]):
-    """A request sent again until answered: its sends, deadline and IN_PROGRESS wait are
-    the transport-neutral :class:`~nectar_async.transport.retry.CommandRetry`'s."""
+class _Retried[T](Operation[T]):
+    """A request sent again until answered: what one send is, and its error once every
+    send went unanswered (``hint``: :meth:`MavlinkEndpoint._signing_hint`)."""
 
-    def __init__(
-        self, timeout: float, attempts_max: int, in_progress_timeout: float = math.inf
-    ) -> None:
-        self.retry = CommandRetry(timeout, attempts_max, in_progress_timeout)
-        super().__init__()
+    def __post_init__(self) -> None:
+        Operation.__init__(self, self.retry)
 
-    @property
-    def attempts(self) -> int:
-        return self.retry.attempts
+    def message(self, ep: MavlinkEndpoint, confirmation: int) -> Message:
+        raise NotImplementedError
 
-    @attempts.setter
-    def attempts(self, value: int) -> None:
-        self.retry.attempts = value
-
-    @property
-    def deadline(self) -> float:
-        return self.retry.deadline
-
-    @deadline.setter
-    def deadline(self, value: float) -> None:
-        self.retry.deadline = value
-
-    @property
-    def timeout(self) -> float:
-        return self.retry.timeout
-
-    @property
-    def in_progress(self) -> bool:
-        return self.retry.in_progress
+    def exhausted(self, hint: str) -> BaseException:
+        raise NotImplementedError
 
 
-class CommandOperation(_RetriedOperation[CommandResult]):
-    def __init__(
-        self,
-        command: int,
-        params: tuple[float, ...],
-        use_int: bool,
-        frame: int,
-        target_component: int,
-        timeout: float,
-        attempts_max: int,
-        in_progress_timeout: float,
-        progress: ProgressCallback | None,
-        started: float,
-    ) -> None:
-        super().__init__(timeout, attempts_max, in_progress_timeout)
-        self.command = command
-        self.params = params
-        self.use_int = use_int
-        self.frame = frame
-        self.target_component = target_component
-        self.progress = progress
-        self.last_progress: int | None = None
-        self.started = started
-        self.texts: list[str] = []
+@dataclass(eq=False)
+class CommandOperation(_Retried[CommandResult]):
+    """One COMMAND_LONG / COMMAND_INT awaiting its final ACK."""
+
+    retry: CommandRetry
+    command: int
+    params: tuple[float, ...]
+    use_int: bool
+    frame: int
+    target_component: int
+    progress: ProgressCallback | None
+    started: float
+    last_progress: int | None = None
 
     @property
     def name(self) -> str:
         return command_name(self.command)
 
+    def message(self, ep: MavlinkEndpoint, confirmation: int) -> Message:
+        sysid, comp, p = ep.system_id, self.target_component, self.params
+        assert sysid is not None
+        if confirmation:
+            logger.debug("%s: retry %d", self.name, self.attempts)
+        if not self.use_int:
+            return mavlink.MAVLink_command_long_message(sysid, comp, self.command, confirmation, *p)
+        x, y = (int(v) if math.isfinite(v) else 0x7FFFFFFF for v in p[4:6])
+        return mavlink.MAVLink_command_int_message(
+            sysid, comp, self.frame, self.command, 0, 0, *p[:4], x, y, p[6]
+        )
 
-class ParamReadOperation(_RetriedOperation["ParamEntry"]):
-    def __init__(self, name: str, timeout: float, attempts_max: int) -> None:
-        super().__init__(timeout, attempts_max)
-        self.name = name
-
-
-class ParamSetOperation(_RetriedOperation["ParamEntry"]):
-    def __init__(
-        self, name: str, value: float, param_type: int, timeout: float, attempts_max: int
-    ) -> None:
-        super().__init__(timeout, attempts_max)
-        self.name = name
-        self.value = value
-        self.param_type = param_type
-        self.last_echo: float | None = None
+    def exhausted(self, hint: str) -> BaseException:
+        return self.retry.timed_out(self.name)
 
 
+@dataclass(eq=False)
+class ParamReadOperation(_Retried["ParamEntry"]):
+    """PARAM_REQUEST_READ by name awaiting the PARAM_VALUE of that name."""
+
+    retry: CommandRetry
+    name: str
+
+    def message(self, ep: MavlinkEndpoint, confirmation: int) -> Message:
+        sysid, comp = ep._target()
+        return mavlink.MAVLink_param_request_read_message(sysid, comp, self.name.encode(), -1)
+
+    def exhausted(self, hint: str) -> BaseException:
+        return ParameterError(
+            f"parameter {self.name!r}: no such parameter (no reply after {self.attempts} "
+            f"request(s) of {self.retry.timeout:.1f} s; or the link is down){hint}"
+        )
+
+
+@dataclass(eq=False)
+class ParamSetOperation(_Retried["ParamEntry"]):
+    """PARAM_SET awaiting the PARAM_VALUE echo of the requested value."""
+
+    retry: CommandRetry
+    name: str
+    value: float
+    param_type: int
+    last_echo: float | None = None
+
+    def message(self, ep: MavlinkEndpoint, confirmation: int) -> Message:
+        sysid, comp = ep._target()
+        wire = encode_param_value(self.value, self.param_type, ep.param_encoding)
+        return mavlink.MAVLink_param_set_message(
+            sysid, comp, self.name.encode(), wire, self.param_type
+        )
+
+    def exhausted(self, hint: str) -> BaseException:
+        if self.last_echo is None:
+            detail = f"no PARAM_VALUE echo{hint}"
+        else:
+            detail = f"the autopilot kept {self.last_echo!r}"
+        return ParameterError(
+            f"setting {self.name!r} to {self.value!r} failed after {self.attempts} "
+            f"attempt(s): {detail}"
+        )
+
+
+@dataclass(eq=False)
 class ParamListOperation(Operation[dict[str, float]]):
-    def __init__(
-        self,
-        timeout: float,
-        gap_timeout: float,
-        rounds_max: int,
-        progress: ProgressCallback | None,
-        started: float,
-    ) -> None:
-        super().__init__()
-        self.timeout = timeout
-        self.gap_timeout = gap_timeout
-        self.rounds_max = rounds_max
-        self.progress = progress
-        self.started = started
-        self.count: int | None = None
-        self.values: dict[int, tuple[str, float]] = {}
-        self.rounds = 0
-        self.last_missing: int | None = None
-        self.overall_deadline = math.inf
+    """PARAM_REQUEST_LIST (``retry``: its sends), the values collected by index."""
+
+    retry: CommandRetry
+    timeout: float
+    gap_timeout: float
+    rounds_max: int
+    progress: ProgressCallback | None
+    started: float
+    count: int | None = None
+    values: dict[int, tuple[str, float]] = field(default_factory=dict)
+    rounds: int = 0
+    last_missing: int | None = None
+
+    def __post_init__(self) -> None:
+        super().__init__(self.retry)
+        self.overall_deadline = self.started + self.timeout
 
 
 @dataclass(frozen=True, slots=True)
@@ -567,11 +598,9 @@ class MavlinkEndpoint:
         return ParamEncoding.C_CAST
 
     @property
-    def handled_message_ids(self) -> frozenset[int]:
-        return frozenset(self._handlers)
-
-    def handler_for(self, msg_id: int) -> Callable[[Message, float], None] | None:
-        return self._handlers.get(msg_id)
+    def handlers(self) -> Mapping[int, Callable[[Message, float], None]]:
+        """The message handlers by message id (for an I/O layer that dispatches itself)."""
+        return MappingProxyType(self._handlers)
 
     # ------------------------------------------------------------ I/O surface
 
@@ -596,6 +625,14 @@ class MavlinkEndpoint:
         if hdr.srcSystem == peer.system_id and hdr.srcComponent == peer.component_id:
             self.note_traffic(now)
 
+    def _retried(self) -> list[_Retried[Any]]:
+        """The pending commands, reads and sets, in that order."""
+        ops: list[_Retried[Any]] = [*self._commands.values()]
+        for reads in self._reads.values():
+            ops.extend(reads)
+        ops.extend(self._sets.values())
+        return ops
+
     def next_deadline(self) -> float:
         """Monotonic time at which :meth:`handle_timeout` next has work (may be inf)."""
         d = self._next_heartbeat
@@ -604,13 +641,8 @@ class MavlinkEndpoint:
             d = min(d, peer.last_seen + self.link_timeout)
         elif self._has_pending():
             d = min(d, peer.last_seen + self.link_timeout + self.link_grace)
-        for op in self._commands.values():
+        for op in self._retried():
             d = min(d, op.deadline)
-        for ops in self._reads.values():
-            for rop in ops:
-                d = min(d, rop.deadline)
-        for sop in self._sets.values():
-            d = min(d, sop.deadline)
         if self._list is not None:
             d = min(d, self._list.deadline, self._list.overall_deadline)
         return d
@@ -642,58 +674,39 @@ class MavlinkEndpoint:
             self._events.append(LinkLost(peer.system_id, silent))
         lost = not peer.connected and peer.system_id is not None
         if lost and silent >= self.link_timeout + self.link_grace and self._has_pending():
-            self._fail_all(
+            self.close(
                 ConnectionLostError(
                     f"link to autopilot {peer.system_id} lost: nothing received for {silent:.1f} s"
                 )
             )
-        for op in list(self._commands.values()):
-            if now >= op.deadline:
-                if (lost or silent >= op.timeout) and not op.in_progress:
-                    self._send_command(op, now, counted=False)  # keep trying, uncounted
-                else:
-                    self._command_timeout(op, now)
-        for name, ops in list(self._reads.items()):
-            for rop in list(ops):
-                if now >= rop.deadline:
-                    if lost or silent >= rop.timeout:
-                        self._send_param_read(rop, now, counted=False)
-                    elif not rop.retry.may_resend:
-                        ops.remove(rop)
-                        rop._finish(
-                            None,
-                            ParameterError(
-                                f"parameter {name!r}: no such parameter (no reply after "
-                                f"{rop.attempts} request(s) of {rop.timeout:.1f} s; or the "
-                                f"link is down){self._signing_hint()}"
-                            ),
-                        )
-                    else:
-                        self._send_param_read(rop, now)
-            if not ops:
-                self._reads.pop(name, None)
-        for name, sop in list(self._sets.items()):
-            if now >= sop.deadline:
-                if lost or silent >= sop.timeout:
-                    self._send_param_set(sop, now, counted=False)
-                elif not sop.retry.may_resend:
-                    del self._sets[name]
-                    if sop.last_echo is None:
-                        detail = f"no PARAM_VALUE echo{self._signing_hint()}"
-                    else:
-                        detail = f"the autopilot kept {sop.last_echo!r}"
-                    sop._finish(
-                        None,
-                        ParameterError(
-                            f"setting {name!r} to {sop.value!r} failed after {sop.attempts} "
-                            f"attempt(s): {detail}"
-                        ),
-                    )
-                else:
-                    self._send_param_set(sop, now)
+        for op in self._retried():
+            if now < op.deadline:
+                continue
+            retry = op.retry
+            if (lost or silent >= retry.timeout) and not retry.in_progress:
+                self._send(op, now, counted=False)  # the autopilot unheard: keep trying, uncounted
+            elif retry.may_resend:
+                self._send(op, now)
+            else:
+                self._forget(op)
+                op._finish(None, op.exhausted(self._signing_hint()))
         lop = self._list
         if lop is not None and (now >= lop.deadline or now >= lop.overall_deadline):
             self._list_timeout(lop, now)
+
+    def _send(self, op: _Retried[Any], now: float, *, counted: bool = True) -> None:
+        confirmation = op.retry.send(now, counted=counted)
+        self._outbox.append(op.message(self, confirmation))
+
+    def _forget(self, op: _Retried[Any]) -> None:
+        if isinstance(op, CommandOperation):
+            self._commands.pop(op.command, None)
+        elif isinstance(op, ParamSetOperation):
+            self._sets.pop(op.name, None)
+        elif isinstance(op, ParamReadOperation) and op in (reads := self._reads.get(op.name, [])):
+            reads.remove(op)
+            if not reads:
+                del self._reads[op.name]
 
     def _signing_hint(self) -> str:
         """What to add to an unanswered request's error when the autopilot signs."""
@@ -735,65 +748,12 @@ class MavlinkEndpoint:
         if command in self._commands:
             raise CommandBusyError(f"{command_name(command)} is already pending")
         comp = target_component if target_component is not None else self._peer.component_id
-        op = CommandOperation(
-            command=command,
-            params=p,
-            use_int=use_int,
-            frame=frame,
-            target_component=comp if comp is not None else 0,
-            timeout=self.command_timeout if timeout is None else timeout,
-            attempts_max=self.command_attempts if attempts is None else max(1, attempts),
-            in_progress_timeout=self.in_progress_timeout,
-            progress=progress,
-            started=now,
-        )
+        retry = _retry(timeout, attempts, self.command_timeout, self.command_attempts,
+                       self.in_progress_timeout)  # fmt: skip
+        op = CommandOperation(retry, command, p, use_int, frame, comp or 0, progress, now)
         self._commands[command] = op
-        self._send_command(op, now)
+        self._send(op, now)
         return op
-
-    def _send_command(self, op: CommandOperation, now: float, *, counted: bool = True) -> None:
-        sysid = self._peer.system_id
-        assert sysid is not None
-        confirmation = op.retry.send(now, counted=counted)
-        p = op.params
-        if op.use_int:
-
-            def as_int(v: float) -> int:
-                return int(v) if math.isfinite(v) else 0x7FFFFFFF
-
-            msg = mavlink.MAVLink_command_int_message(
-                sysid,
-                op.target_component,
-                op.frame,
-                op.command,
-                0,
-                0,
-                p[0],
-                p[1],
-                p[2],
-                p[3],
-                as_int(p[4]),
-                as_int(p[5]),
-                p[6],
-            )
-        else:
-            msg = mavlink.MAVLink_command_long_message(
-                sysid,
-                op.target_component,
-                op.command,
-                confirmation,
-                *p,
-            )
-        if confirmation:
-            logger.debug("%s: retry %d", op.name, op.attempts)
-        self._outbox.append(msg)
-
-    def _command_timeout(self, op: CommandOperation, now: float) -> None:
-        if op.retry.may_resend:
-            self._send_command(op, now)
-            return
-        self._commands.pop(op.command, None)
-        op._finish(None, op.retry.timed_out(op.name))
 
     def _on_command_ack(self, msg: Message, now: float) -> None:
         op = self._commands.get(msg.command)
@@ -858,20 +818,11 @@ class MavlinkEndpoint:
         _check_param_name(name)
         self._target()
         op = ParamReadOperation(
-            name,
-            self.param_timeout if timeout is None else timeout,
-            self.param_attempts if attempts is None else max(1, attempts),
+            _retry(timeout, attempts, self.param_timeout, self.param_attempts), name
         )
         self._reads.setdefault(name, []).append(op)
-        self._send_param_read(op, now)
+        self._send(op, now)
         return op
-
-    def _send_param_read(self, op: ParamReadOperation, now: float, *, counted: bool = True) -> None:
-        sysid, comp = self._target()
-        self._outbox.append(
-            mavlink.MAVLink_param_request_read_message(sysid, comp, op.name.encode("ascii"), -1)
-        )
-        op.retry.send(now, counted=counted)
 
     def start_param_set(
         self,
@@ -891,26 +842,11 @@ class MavlinkEndpoint:
         self._target()
         if name in self._sets:
             raise CommandBusyError(f"a set of {name!r} is already pending")
-        op = ParamSetOperation(
-            name,
-            float(value),
-            param_type,
-            self.param_timeout if timeout is None else timeout,
-            self.param_attempts if attempts is None else max(1, attempts),
-        )
+        retry = _retry(timeout, attempts, self.param_timeout, self.param_attempts)
+        op = ParamSetOperation(retry, name, float(value), param_type)
         self._sets[name] = op
-        self._send_param_set(op, now)
+        self._send(op, now)
         return op
-
-    def _send_param_set(self, op: ParamSetOperation, now: float, *, counted: bool = True) -> None:
-        sysid, comp = self._target()
-        wire = encode_param_value(op.value, op.param_type, self.param_encoding)
-        self._outbox.append(
-            mavlink.MAVLink_param_set_message(
-                sysid, comp, op.name.encode("ascii"), wire, op.param_type
-            )
-        )
-        op.retry.send(now, counted=counted)
 
     def start_param_list(
         self,
@@ -923,14 +859,12 @@ class MavlinkEndpoint:
         self._target()
         if self._list is not None:
             raise CommandBusyError("a parameter list download is already running")
-        op = ParamListOperation(
-            timeout=timeout,
-            gap_timeout=self.list_gap_timeout,
-            rounds_max=self.list_rounds,
-            progress=progress,
-            started=now,
+        retry = CommandRetry(
+            max(self.param_timeout, self.list_gap_timeout) * 2, self.param_attempts
         )
-        op.overall_deadline = now + timeout
+        op = ParamListOperation(
+            retry, timeout, self.list_gap_timeout, self.list_rounds, progress, now
+        )
         self._list = op
         self._send_param_list(op, now)
         return op
@@ -938,18 +872,17 @@ class MavlinkEndpoint:
     def _send_param_list(self, op: ParamListOperation, now: float) -> None:
         sysid, comp = self._target()
         self._outbox.append(mavlink.MAVLink_param_request_list_message(sysid, comp))
-        op.attempts += 1
-        op.deadline = now + max(self.param_timeout, op.gap_timeout) * 2
+        op.retry.send(now)
 
     def _list_timeout(self, op: ParamListOperation, now: float) -> None:
         if now >= op.overall_deadline:
             self._finish_list(op, complete=False)
             return
         if op.count is None:
-            if op.attempts >= self.param_attempts:
-                self._finish_list(op, complete=False)
-            else:
+            if op.retry.may_resend:
                 self._send_param_list(op, now)
+            else:
+                self._finish_list(op, complete=False)
             return
         missing = [i for i in range(op.count) if i not in op.values]
         if not missing:
@@ -968,7 +901,7 @@ class MavlinkEndpoint:
         logger.debug("param list: re-requesting %d missing indices", len(missing))
         for index in missing:
             self._outbox.append(mavlink.MAVLink_param_request_read_message(sysid, comp, b"", index))
-        op.deadline = now + op.gap_timeout + 0.002 * len(missing)
+        op.retry.deadline = now + op.gap_timeout + 0.002 * len(missing)
 
     def _finish_list(self, op: ParamListOperation, *, complete: bool) -> None:
         self._list = None
@@ -1029,7 +962,7 @@ class MavlinkEndpoint:
                         lop.progress(len(lop.values) / count)
                     except Exception:
                         logger.exception("progress callback failed")
-            lop.deadline = now + lop.gap_timeout
+            lop.retry.deadline = now + lop.gap_timeout
             if len(lop.values) >= count and all(i in lop.values for i in range(count)):
                 self._finish_list(lop, complete=True)
 
@@ -1139,10 +1072,10 @@ class MavlinkEndpoint:
         """Seconds since the bound autopilot last sent anything (inf: never)."""
         return now - self._peer.last_seen
 
-    def _fail_all(self, error: BaseException) -> None:
-        ops: list[Operation[Any]] = [*self._commands.values(), *self._sets.values()]
-        for read_ops in self._reads.values():
-            ops.extend(read_ops)
+    def close(self, error: BaseException) -> None:
+        """Fail every pending operation with ``error`` (the link lost, or the transport
+        shutting down)."""
+        ops: list[Operation[Any]] = [*self._retried()]
         if self._list is not None:
             ops.append(self._list)
         self._commands.clear()
@@ -1151,7 +1084,3 @@ class MavlinkEndpoint:
         self._list = None
         for op in ops:
             op._finish(None, error)
-
-    def close(self, error: BaseException) -> None:
-        """Fail every pending operation with ``error`` (transport shutting down)."""
-        self._fail_all(error)

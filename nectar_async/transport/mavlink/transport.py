@@ -243,12 +243,9 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
     # ------------------------------------------------------------ plumbing
 
     def _build_handlers(self) -> None:
-        proto = self._proto
-        dec = self._decoder
-        handlers: dict[int, Any] = dict(dec.handlers)
-        for mid in proto.handled_message_ids:
-            ph = proto.handler_for(mid)
-            dh = dec.handlers.get(mid)
+        handlers: dict[int, Any] = dict(self._decoder.handlers)
+        for mid, ph in self._proto.handlers.items():
+            dh = handlers.get(mid)
             if dh is None:
                 handlers[mid] = ph
             else:
@@ -818,6 +815,17 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         yaw_rate: float | None = None,
         yaw: float | None = None,
     ) -> None:
+        self.send_velocity_target_nowait(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
+
+    def send_velocity_target_nowait(
+        self,
+        velocity: Vec3,
+        frame: TargetFrame,
+        *,
+        yaw_rate: float | None = None,
+        yaw: float | None = None,
+    ) -> None:
+        """:meth:`send_velocity_target`, written without waiting (the sans-await core)."""
         checks.velocity_target(velocity, frame, yaw, yaw_rate)
         if frame is TargetFrame.BODY:
             mav_frame = MAV_FRAME_BODY_NED
@@ -836,6 +844,33 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         self._send_target(_SET_POSITION_TARGET_LOCAL_NED, mav_frame, mask, (0.0, 0.0, 0.0),
                           (vx, vy, vz), yaw_ned, yaw_rate_ned)  # fmt: skip
 
+    def velocity_writer(self, frame: TargetFrame) -> Callable[[float, float, float, float], None]:
+        """The fused setpoint path of a PID move, resolved once per move: ``write(vx, vy,
+        vz, yaw_rate)`` sends what ``send_velocity_target(Vec3(vx, vy, vz), frame,
+        yaw_rate=yaw_rate)`` sends, with the frame's conversion and type mask fixed."""
+        if frame not in (TargetFrame.BODY, TargetFrame.LOCAL):
+            raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
+        body = frame is TargetFrame.BODY
+        mav_frame = MAV_FRAME_BODY_NED if body else MAV_FRAME_LOCAL_NED
+        mask = TYPE_MASK_VELOCITY | IGNORE_YAW
+        cls, send, target_ids, boot_ms = (
+            _SET_POSITION_TARGET_LOCAL_NED,
+            self._conn.send_fields,
+            self._target_ids,
+            self._time_boot_ms,
+        )
+        finite = math.isfinite
+
+        def write(vx: float, vy: float, vz: float, yaw_rate: float) -> None:
+            if not (finite(vx) and finite(vy) and finite(vz) and finite(yaw_rate)):
+                checks.velocity_target(Vec3(vx, vy, vz), frame, None, yaw_rate)  # raises
+            n, e, d = (vx, -vy, -vz) if body else (vy, vx, -vz)
+            sysid, comp = target_ids()
+            send(cls, (boot_ms(), sysid, comp, mav_frame, mask, 0.0, 0.0, 0.0, n, e, d,
+                       0.0, 0.0, 0.0, 0.0, -yaw_rate), sysid)  # fmt: skip
+
+        return write
+
     def _send_target(
         self,
         cls: Any,
@@ -853,6 +888,10 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         self._conn.send_fields(cls, fields, sysid)
 
     async def send_local_target(self, target: LocalTarget) -> None:
+        self.send_local_target_nowait(target)
+
+    def send_local_target_nowait(self, target: LocalTarget) -> None:
+        """:meth:`send_local_target`, written without waiting."""
         checks.local_target(target)
         mask = TYPE_MASK_POSITION
         if target.frame is TargetFrame.BODY:
@@ -874,6 +913,10 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
                           (vn, ve, vd), yaw_ned, 0.0)  # fmt: skip
 
     async def send_global_target(self, target: GlobalTarget) -> None:
+        self.send_global_target_nowait(target)
+
+    def send_global_target_nowait(self, target: GlobalTarget) -> None:
+        """:meth:`send_global_target`, written without waiting."""
         checks.global_target(target)
         mask = TYPE_MASK_POSITION | (IGNORE_YAW if target.yaw is None else 0)
         yaw_ned = enu_yaw_to_ned(target.yaw) if target.yaw is not None else 0.0
