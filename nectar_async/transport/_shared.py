@@ -1,10 +1,5 @@
-"""What every transport does the same way, written once (docs/transports.md).
-
-:class:`TransportBase` owns telemetry publication and ``stream()``, the lifecycle and its
-task group, liveness (the watchdog, the disconnected state), ``wait_connected``, the arm,
-disarm and mode confirmations (a state *newer* than the command), the stream requests and
-the EKF origin's retries; a transport keeps only its wire (argument checks: :mod:`.checks`).
-"""
+"""What every transport does the same way, written once (what it owns: ARCHITECTURE.md,
+"transport/"); a transport keeps only its wire (argument checks: :mod:`.checks`)."""
 
 from __future__ import annotations
 

@@ -1,13 +1,7 @@
-"""The transport contract (docs/behaviour.md#transport-contract, in its async shape).
-
-A transport owns the link to one autopilot. The contract comes in small parts (the table:
-docs/transports.md, section "The contract, in parts"): :class:`Link` (every transport),
-:class:`Actions`, :class:`Offboard`, :class:`Params`, :class:`Payload`,
-:class:`StreamRates` and :class:`Origin`. :class:`VehicleTransport` (link, actions and
-setpoints) is what the vehicle core flies; it reaches the optional parts through
-:meth:`Part.of`. Telemetry is typed ENU/FLU :class:`~nectar_async.telemetry.Topic` objects;
+"""The transport contract (docs/behaviour.md#transport-contract), in small parts (the table:
+docs/transports.md, section "The contract, in parts"). Telemetry is typed ENU/FLU topics;
 commands return once the autopilot *accepted* them; setpoints are fire-and-forget but
-validated. Frames are converted inside the transport: the core never sees a wire message.
+validated; the core never sees a wire message.
 """
 
 from __future__ import annotations
@@ -162,15 +156,8 @@ class LinkStats:
 
 
 class TransportTelemetry:
-    """Every telemetry topic of one vehicle (ENU/FLU, SI, radians).
-
-    ``distance_sensors`` holds an immutable mapping sensor id -> latest reading;
-    ``rangefinder`` the latest DOWN-facing distance (m); ``heading`` the compass
-    heading (degrees clockwise from north in [0, 360), the one topic not in ENU
-    radians: ``attitude.yaw`` is the same direction as ENU yaw); ``rel_alt`` the height
-    above home (m); ``origin`` the EKF origin the local frame is relative to (when the
-    autopilot reports it).
-    """
+    """Every telemetry topic of one vehicle (ENU/FLU, SI, radians; the exceptions:
+    docs/transports.md, section "The contract, in parts")."""
 
     __slots__ = (
         "_readers",

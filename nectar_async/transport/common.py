@@ -7,14 +7,18 @@ import contextlib
 import logging
 import math
 from collections import deque
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Callable, Sequence
 from enum import Enum
 
 import anyio
 
+from nectar_async.frames import ned_yaw_to_enu
+from nectar_async.types import Attitude
+
 __all__ = [
     "StatusTextLog",
     "StreamReader",
+    "attitude_from_ned",
     "enum_or",
     "euler_from_quaternion",
     "quaternion_from_euler",
@@ -41,6 +45,16 @@ def euler_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+def attitude_from_ned(
+    roll: float, pitch: float, yaw: float, rates_frd: Sequence[float], timestamp: float
+) -> tuple[Attitude, float]:
+    """FRD/NED angles and body rates (rad, rad/s) -> an FLU/ENU Attitude and the compass
+    heading (degrees in [0, 360))."""
+    p, q, r = rates_frd
+    att = Attitude(roll, -pitch, ned_yaw_to_enu(yaw), p, -q, -r, timestamp)
+    return att, math.degrees(yaw) % 360.0
 
 
 def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:

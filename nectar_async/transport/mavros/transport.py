@@ -276,10 +276,7 @@ class _Interfaces:
 class MavrosTransport(
     TransportBase, CommandActions, VehicleTransport, Params, Payload, StreamRates, Origin
 ):
-    """Over a running MAVROS node; ``url``: :func:`parse_mavros_url`. ``system_id``: the
-    vehicle to ask MAVROS about; ``firmware``: skip asking (as the URL's); ``call_timeout``:
-    one service call; ``param_timeout``: one whole-list pull; ``stream_rates`` merge over
-    :data:`DEFAULT_STREAM_RATES` (None removes one)."""
+    """Over a running MAVROS node (its options: docs/transports.md, "MavrosTransport")."""
 
     STATE_SOURCE = "MAVROS state"
 

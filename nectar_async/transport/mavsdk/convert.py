@@ -1,25 +1,21 @@
 """MAVSDK <-> nectar frames, in one place: NED/FRD (MAVSDK) to ENU/FLU (nectar) and back.
 
-Pure functions on plain numbers and nectar types (no MAVSDK object: every sign is testable
-without the native library), with the MAVLink decoder's conventions (docs/concepts.md,
-section "Frames"): positions ``(east, north, -down)``, pitch negated, yaw ``pi/2 - yaw``,
-pitch and yaw rates negated, and the same maps reversed outbound. MAVSDK's setpoints always
-carry a yaw or a yaw rate, so the outbound helpers hold the current ENU yaw when the caller
-leaves yaw free.
+Pure functions (no MAVSDK object), with the frame maps of docs/concepts.md ("Frames"). MAVSDK's
+setpoints always carry a yaw or a yaw rate: a free yaw holds the current ENU yaw.
 """
 
 from __future__ import annotations
 
 import math
 
-from nectar_async.frames import body_to_world, enu_yaw_to_ned, ned_yaw_to_enu, world_to_body
+from nectar_async.frames import body_to_world, enu_yaw_to_ned, world_to_body
+from nectar_async.transport.common import attitude_from_ned
 from nectar_async.types import Attitude, LocalPose, Vec3
 
 __all__ = [
     "NedVelocityYaw",
     "attitude_from_frd",
     "body_offset_to_world",
-    "heading_from_ned_yaw",
     "ned_to_enu_vec",
     "pose_from_ned",
     "pose_to_ned",
@@ -53,11 +49,6 @@ def pose_from_ned(
     )
 
 
-def heading_from_ned_yaw(yaw_ned_rad: float) -> float:
-    """Compass heading (NED degrees in [0, 360)) of a NED yaw."""
-    return math.degrees(yaw_ned_rad) % 360.0
-
-
 def attitude_from_frd(
     roll_deg: float,
     pitch_deg: float,
@@ -69,17 +60,8 @@ def attitude_from_frd(
 ) -> tuple[Attitude, float]:
     """MAVSDK EulerAngle (degrees, FRD/NED) and AngularVelocityBody (rad/s, FRD) -> an FLU/ENU
     Attitude and the compass heading (degrees)."""
-    yaw_ned = math.radians(yaw_deg)
-    attitude = Attitude(
-        math.radians(roll_deg),
-        -math.radians(pitch_deg),
-        ned_yaw_to_enu(yaw_ned),
-        roll_rate,
-        -pitch_rate,
-        -yaw_rate,
-        timestamp,
-    )
-    return attitude, heading_from_ned_yaw(yaw_ned)
+    angles = (math.radians(roll_deg), math.radians(pitch_deg), math.radians(yaw_deg))
+    return attitude_from_ned(*angles, (roll_rate, pitch_rate, yaw_rate), timestamp)
 
 
 def yaw_enu_to_ned_deg(yaw_enu: float) -> float:

@@ -1,11 +1,7 @@
-"""MavsdkTransport: the transport contract on MAVSDK (the ``mavsdk`` 4.x native binding).
+"""MavsdkTransport: the transport contract on MAVSDK's plugins (the ``mavsdk`` 4.x binding).
 
-MAVSDK's C++ core owns the link, retransmissions and the parameter protocol; this module maps
-its plugins onto the contract (which plugin carries what, and how MAVSDK differs:
-docs/transports.md, section "MavsdkTransport"). MAVSDK's callbacks cross from its threads
-to the loop through a :class:`~nectar_async.interfaces.threads.LoopInbox` (the asyncio
-backend); its blocking calls run in worker threads. ``start()`` and ``stop()`` (or
-``async with``) must run in the same task.
+Which plugin carries what, the threads, the options and how MAVSDK differs:
+docs/transports.md, section "MavsdkTransport".
 """
 
 from __future__ import annotations
@@ -108,12 +104,8 @@ _URL_HELP = (
 
 
 def parse_mavsdk_url(url: str) -> str:
-    """The MAVSDK connection URL inside ``url`` (``mavsdk:<url>`` or a bare MAVSDK URL).
-
-    Raises ``ValueError`` naming the problem for anything MAVSDK would not take:
-    an unknown scheme, a missing or out-of-range port, a pymavlink-style string
-    (``tcp:127.0.0.1:5760``).
-    """
+    """The MAVSDK connection URL inside ``url`` (``mavsdk:<url>`` or a bare MAVSDK URL);
+    ``ValueError`` naming the problem for anything MAVSDK would not take."""
     if not isinstance(url, str):
         raise ValueError(f"connection URL must be a string, got {type(url).__name__}; {_URL_HELP}")
     text = url.strip()
@@ -203,12 +195,7 @@ Handler = Callable[[Any, float], None]
 
 
 class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRates, Origin):
-    """The MAVSDK transport. ``url``: ``mavsdk:<MAVSDK URL>`` or the bare one (a malformed
-    one raises ``ValueError`` before anything opens); ``system_id``: the autopilot to bind
-    (None: the first discovered); ``firmware`` wins over the heartbeat's autopilot field;
-    ``source_system`` / ``source_component``: our ids (None: MAVSDK's 245/190);
-    ``stream_rates`` merge over :data:`DEFAULT_STREAM_RATES` (None removes a topic);
-    ``call_timeout`` bounds any one MAVSDK call."""
+    """The MAVSDK transport (its options: docs/transports.md, section "MavsdkTransport")."""
 
     def __init__(
         self,

@@ -1,9 +1,4 @@
-"""PX4 over its uXRCE-DDS bridge, without ROS (the ``dds`` extra: ``cyclonedds``).
-
-``nectar_async.connect("px4dds://?domain=0&instance=0")`` flies through
-:class:`Px4DdsTransport`; :func:`parse_dds_url` validates such a string without opening
-anything.
-"""
+"""PX4 over its uXRCE-DDS bridge, without ROS (the ``dds`` extra; docs/transports.md)."""
 
 from nectar_async.transport.px4dds.transport import (
     DDS_PREFIX,

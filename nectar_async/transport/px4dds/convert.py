@@ -1,10 +1,7 @@
 """PX4 uORB (NED/FRD) <-> nectar (ENU/FLU), in one place, for the uXRCE-DDS transport.
 
-Pure functions on the generated message types' fields and nectar types, with the frame
-maps of docs/concepts.md (section "Frames"): NED ``(x, y, z)`` -> ENU ``(y, x, -z)``, yaw
-``pi/2 - heading``, ``vehicle_attitude.q`` (FRD -> NED, w first) -> FLU angles. Outbound,
-``trajectory_setpoint`` is local NED only: a BODY target is turned into the local frame at
-the current yaw; NaN means "not controlled", as PX4 reads it.
+Pure functions, with the frame maps of docs/concepts.md ("Frames"). ``trajectory_setpoint``
+is local NED only (a BODY target is made local at the current yaw); NaN: not controlled.
 """
 
 from __future__ import annotations
@@ -13,7 +10,11 @@ import math
 from collections.abc import Sequence
 
 from nectar_async.frames import body_to_world, enu_yaw_to_ned, ned_yaw_to_enu, wrap_pi
-from nectar_async.transport.common import euler_from_quaternion, quaternion_from_euler
+from nectar_async.transport.common import (
+    attitude_from_ned,
+    euler_from_quaternion,
+    quaternion_from_euler,
+)
 from nectar_async.types import (
     Attitude,
     LandedState,
@@ -56,10 +57,8 @@ def attitude_from_q(
 ) -> tuple[Attitude, float]:
     """``vehicle_attitude.q`` and the FRD body rates (rad/s) -> an FLU/ENU Attitude and the
     compass heading (NED degrees)."""
-    roll, pitch, yaw_ned = euler_from_q(q)
-    p, qr, r = (float(v) if math.isfinite(float(v)) else 0.0 for v in rates_frd[:3])
-    att = Attitude(roll, -pitch, ned_yaw_to_enu(yaw_ned), p, -qr, -r, timestamp)
-    return att, math.degrees(yaw_ned) % 360.0
+    rates = [float(v) if math.isfinite(float(v)) else 0.0 for v in rates_frd[:3]]
+    return attitude_from_ned(*euler_from_q(q), rates, timestamp)
 
 
 def local_pose(

@@ -1,10 +1,7 @@
 """Px4DdsTransport: the transport contract over PX4's uXRCE-DDS bridge, without ROS.
 
-It joins the DDS domain of PX4's ``uxrce_dds_client`` with Cyclone DDS, discovers the
-message set the vehicle speaks (or takes the pinned one), reads ``fmu/out`` and writes
-``fmu/in`` in the matching versions (what goes where, the message sets and the limits:
-docs/transports.md, section "Px4DdsTransport"). Cyclone's listeners hand over to the loop
-through a :class:`~nectar_async.interfaces.threads.LoopInbox` (the asyncio backend).
+Cyclone DDS on PX4's domain; the message set discovered or pinned; Cyclone's listeners wake
+the loop through a ``LoopInbox`` (what goes where: docs/transports.md, "Px4DdsTransport").
 """
 
 from __future__ import annotations
@@ -107,8 +104,8 @@ CORE_TOPICS: tuple[str, ...] = (
     "vehicle_global_position",
     "vehicle_command_ack",
 )
-"""``fmu/out`` topics the core cannot fly without: published only in versions the SDK has no
-type for, they fail the connection (:class:`MessageSetError`)."""
+"""``fmu/out`` topics the core cannot fly without (only in versions without a type here:
+:class:`MessageSetError`)."""
 EXPECTED_TOPICS: tuple[str, ...] = (
     "vehicle_attitude",
     "vehicle_odometry",
@@ -118,8 +115,7 @@ EXPECTED_TOPICS: tuple[str, ...] = (
     "vehicle_global_position",
     "battery_status",
 )
-"""Telemetry a stock PX4 publishes: one that delivers no sample is named in a warning
-(``distance_sensor`` and ``log_message`` are optional: PX4 bridges neither by default)."""
+"""Telemetry a stock PX4 publishes: one that delivers no sample is named in a warning."""
 SILENT_TOPIC_WARNING = 6.0
 """Seconds after the first heartbeat before an expected topic without a sample is named."""
 DISCOVERY_SETTLE = 0.3
@@ -198,11 +194,8 @@ def _int_value(url: str, key: str, text: str, low: int, high: int | None) -> int
 
 
 def parse_dds_url(url: str) -> DdsAddress:
-    """The domain and instance of ``px4dds://?domain=N&instance=I`` (both optional: domain
-    0, instance 0), and ``px4=1.15|1.16|main`` (optional: a pinned message set). Anything
-    else raises ``ValueError`` naming the problem: another scheme, a host or path (DDS has
-    no address: participants discover each other), an unknown or repeated query key, a
-    non-integer or out-of-range value, a message set this SDK has no types for."""
+    """The address in ``px4dds://?domain=N&instance=I&px4=SET`` (every option optional);
+    anything else is a ``ValueError`` naming the problem (docs/transports.md)."""
     if not isinstance(url, str):
         raise ValueError(f"a connection string is text, got {type(url).__name__}; {_URL_HELP}")
     if not url.startswith(DDS_PREFIX):
@@ -268,11 +261,7 @@ class _Pending:
 
 
 class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, Origin):
-    """One PX4 over its uXRCE-DDS bridge. ``url``: :func:`parse_dds_url`; ``config``: Cyclone
-    DDS XML replacing the loopback-only :data:`~nectar_async.interfaces.px4_dds.LOOPBACK_CONFIG`;
-    ``command_timeout`` / ``command_retries``: ack wait per send, sends per command;
-    ``match_timeout``: the first command's wait for discovery; ``source_system`` /
-    ``source_component``: who the commands (and so the acks) are from."""
+    """One PX4 over its uXRCE-DDS bridge (its options: docs/transports.md, "Px4DdsTransport")."""
 
     STATE_SOURCE = "vehicle_status"
 
