@@ -31,7 +31,6 @@ from nectar_async.errors import (
     TransportClosedError,
 )
 from nectar_async.frames import enu_yaw_to_ned, yaw_to_heading
-from nectar_async.telemetry import Topic
 from nectar_async.transport import checks
 from nectar_async.transport._shared import TransportBase
 from nectar_async.transport.base import (
@@ -97,6 +96,7 @@ from nectar_async.types import (
     SystemStatus,
     TargetFrame,
     Vec3,
+    VehicleState,
     require_finite,
 )
 
@@ -211,9 +211,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
             link_timeout=link_timeout,
             link_grace=link_grace,
         )
-        rates: dict[int, float] = {}
-        for name, default_rate in DEFAULT_STREAM_RATES.items():
-            rates[_message_id(name)] = default_rate
+        rates = {_message_id(name): rate for name, rate in DEFAULT_STREAM_RATES.items()}
         for key, rate in (stream_rates or {}).items():
             mid = _message_id(key)
             if rate is None:
@@ -277,12 +275,16 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
             self._pump(now)  # the link came back: LinkRestored
 
     def _on_wildcard(self, m: Message, now: float) -> None:
-        if m._header.msgId != 0:
-            return
-        self._proto.receive(m, now)
-        if self._proto.component_id is not None and self._proto.system_id is not None:
+        if self._bound_by(m, now) is not None:
             self._conn.remove_wildcard(self._on_wildcard)
             self._bind(m, now)
+
+    def _bound_by(self, m: Message, now: float) -> int | None:
+        """The system id when ``m`` is the heartbeat that bound the protocol, else None."""
+        if m._header.msgId != 0:
+            return None
+        self._proto.receive(m, now)
+        return self._proto.system_id if self._proto.component_id is not None else None
 
     def _bind(self, m: Message, now: float) -> None:
         """The first autopilot heartbeat bound the protocol: from now on the connection
@@ -342,12 +344,19 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
     async def _request_streams(self) -> None:
         # A lost or closed link ends this round quietly: LinkRestored schedules a new one.
         try:
-            await self.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+            await self._request_version_and_streams()
         except TransportClosedError:
             return
         except NotConnectedError as exc:
             logger.info("stream requests interrupted (%s); retried when the link returns", exc)
             return
+        with contextlib.suppress(CommandRejectedError, CommandTimeoutError, NotConnectedError):
+            await self.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+        self._streams_requested.set()
+
+    async def _request_version_and_streams(self) -> None:
+        try:
+            await self.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         except (CommandRejectedError, CommandTimeoutError) as exc:
             logger.warning("AUTOPILOT_VERSION request failed: %s", exc)
         pending = list(self._stream_rates.items())
@@ -356,13 +365,6 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
             for msg_id, rate in pending:
                 try:
                     await self.set_message_interval(msg_id, rate)
-                except TransportClosedError:
-                    return
-                except NotConnectedError as exc:
-                    logger.info(
-                        "stream requests interrupted (%s); retried when the link returns", exc
-                    )
-                    return
                 except CommandTimeoutError as exc:
                     unanswered.append((msg_id, rate))  # a lossy link: ask again next round
                     if round_ == self.STREAM_REQUEST_ROUNDS - 1:
@@ -377,9 +379,6 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
                 break
             pending = unanswered
             await self._clock.sleep(1.0)
-        with contextlib.suppress(CommandRejectedError, CommandTimeoutError, NotConnectedError):
-            await self.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
-        self._streams_requested.set()
 
     async def _timer_loop(self) -> None:
         proto = self._proto
@@ -453,12 +452,9 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
     def _on_wildcard_until_bound(self, m: Message, now: float) -> None:
         if self._proto.component_id is not None:
             self._on_message(m, now)
-            return
-        if m._header.msgId == 0:
-            self._proto.receive(m, now)
-            if self._proto.component_id is not None and self._proto.system_id is not None:
-                self._conn.unroute(self._proto.system_id, self._on_wildcard_until_bound)
-                self._bind(m, now)
+        elif (sysid := self._bound_by(m, now)) is not None:
+            self._conn.unroute(sysid, self._on_wildcard_until_bound)
+            self._bind(m, now)
 
     async def stop(self) -> None:
         if not self._running:
@@ -565,14 +561,18 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         self,
         command: int,
         params: tuple[float, ...],
-        effect: Callable[[], bool],
-        topic: Topic[Any],
+        shows: Callable[[VehicleState], bool],
         what: str,
         wait: float | None = None,
     ) -> None:
-        """Send a command; if every ACK was lost but ``effect()`` shows in the telemetry
-        (the first send worked, its ACK did not come back), count it as done. ``topic``
-        is where the effect shows (re-checked on each of its updates)."""
+        """Send a command; if every ACK was lost but a state that ``shows`` its effect comes
+        (the first send worked, its ACK did not come back), count it as done."""
+        state = self.telemetry.state
+
+        def effect() -> bool:
+            v = state.value
+            return v is not None and shows(v)
+
         try:
             await self.send_command(command, params)
         except (CommandTimeoutError, CommandRejectedError) as exc:
@@ -581,7 +581,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
             # every ACK lost, or a retry refused because the first send already worked
             # (ArduPilot answers a second NAV_TAKEOFF with FAILED once it is climbing)
             with self._clock.move_on_after(self.EFFECT_WAIT if wait is None else wait):
-                await topic.wait_for(lambda _v: effect(), None)
+                await state.wait_for(lambda _v: effect(), None)
             if not effect():
                 raise
             logger.info("%s: %s, but the telemetry shows it done", what,
@@ -589,16 +589,10 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
                         else "a retry was refused")  # fmt: skip
 
     async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
-        shows = self._arm_shown(arm, seq)
-
-        def visible() -> bool:
-            v = self.telemetry.state.value
-            return v is not None and shows(v)
-
         what = "arm" if arm else "disarm"
         params = (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0)
-        state = self.telemetry.state
-        await self._command_or_effect(MAV_CMD_COMPONENT_ARM_DISARM, params, visible, state, what)
+        shows = self._arm_shown(arm, seq)
+        await self._command_or_effect(MAV_CMD_COMPONENT_ARM_DISARM, params, shows, what)
         return what
 
     def _mode_codec(self, mode: str) -> ModeCodec:
@@ -610,14 +604,9 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
 
     async def _send_mode(self, name: str, timeout: float) -> None:
         assert self._codec is not None
-
-        def visible() -> bool:
-            v = self.telemetry.state.value
-            return v is not None and v.mode == name and v.connected
-
         params = self._codec.set_mode_params(name)
         await self._command_or_effect(
-            MAV_CMD_DO_SET_MODE, params, visible, self.telemetry.state, f"mode {name}"
+            MAV_CMD_DO_SET_MODE, params, lambda s: s.mode == name and s.connected, f"mode {name}"
         )
 
     async def command_takeoff(self, altitude: float) -> None:
@@ -631,7 +620,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         else:
             await self._command_or_effect(
                 MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt),
-                self._taking_off, self.telemetry.state, "takeoff", self.TAKEOFF_EFFECT_WAIT,
+                lambda _s: self._taking_off(), "takeoff", self.TAKEOFF_EFFECT_WAIT,
             )  # fmt: skip
 
     TAKEOFF_EFFECT_WAIT: float = 6.0
@@ -649,11 +638,8 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
 
     async def command_land(self) -> None:
         self._require_bound()
-        if self._firmware is Firmware.PX4:
-            nan = math.nan
-            await self.send_command(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, nan, nan, nan, nan))
-        else:
-            await self.send_command(MAV_CMD_NAV_LAND, (0.0,) * 7)
+        unset = math.nan if self._firmware is Firmware.PX4 else 0.0
+        await self.send_command(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, unset, unset, unset, unset))
 
     async def command_rtl(self) -> None:
         await self.send_command(MAV_CMD_NAV_RETURN_TO_LAUNCH, ())
