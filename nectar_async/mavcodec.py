@@ -19,6 +19,7 @@ from __future__ import annotations
 import operator
 import struct
 from collections.abc import Callable
+from keyword import iskeyword
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -140,16 +141,25 @@ _FastDecoder = tuple[Callable[[bytes, int], tuple[Any, ...]], int, bytes, _Build
 _UNKNOWN: Any = object()
 _FAST_DECODERS: dict[int, _FastDecoder | None] = {}
 
+_HEADER_DEFAULTS = {"incompat_flags": 0}
+"""The header attribute every directly decoded frame has alike (it is unsigned)."""
+
+
 _BUILDER_SOURCE = """
 def build(t, mid, compat, plen, seq, src, comp, msgbuf, payload, crc):
     h = new(header_cls)
-    h.__dict__ = {{"mlen": plen, "seq": seq, "srcSystem": src, "srcComponent": comp,
-                  "msgId": mid, "incompat_flags": 0, "compat_flags": compat}}
+    h.mlen = plen
+    h.seq = seq
+    h.srcSystem = src
+    h.srcComponent = comp
+    h.msgId = mid
+    h.compat_flags = compat
     m = new(cls)
-    m.__dict__ = {{"_header": h, "_payload": payload, "_msgbuf": msgbuf, "_crc": crc,
-                  "_fieldnames": fieldnames, "_type": msgname, "_signed": False,
-                  "_link_id": None, "_instances": None, "_instance_field": instance_field,
-                  "_instance_offset": instance_offset, {fields}}}
+    m._header = h
+    m._payload = payload
+    m._msgbuf = msgbuf
+    m._crc = crc
+    {fields}
     return m
 """
 
@@ -172,27 +182,42 @@ def _field_expressions(cls: type[Any]) -> list[str]:
     return out
 
 
+def _class_defaults(cls: type[Any]) -> dict[str, Any]:
+    """What pymavlink's constructor sets alike on every message of ``cls``: the builder
+    leaves them to class attributes, so a message sets only its own values (in 3.12 an
+    object whose attributes are set one by one keeps them inline, without a dict)."""
+    return {
+        "_fieldnames": cls.fieldnames,
+        "_type": cls.msgname,
+        "_signed": False,
+        "_link_id": None,
+        "_instances": None,
+        "_instance_field": cls.instance_field,
+        "_instance_offset": cls.instance_offset,
+    }
+
+
 def _builder(cls: type[Any]) -> _Builder:
     """A function that builds ``cls`` from its unpacked wire tuple, as pymavlink does.
 
     The result has the class, attributes and values pymavlink's decoder gives it
-    (declaration-order fields from the wire-order tuple, the header, the frame), set
-    in one dict display instead of through the constructor chain: this is most of
-    the decoding cost of a small message.
+    (declaration-order fields from the wire-order tuple, the header, the frame),
+    without the constructor chain: this is most of the decoding cost of a small message.
     """
     names = [str(n) for n in cls.fieldnames]
-    if not all(n.isidentifier() for n in names):  # pragma: no cover - pymavlink's own names
+    if not all(n.isidentifier() and not iskeyword(n) for n in names):  # pragma: no cover
         raise ValueError(f"unexpected field names in {cls.__name__}")
+    header_cls = mavlink.MAVLink_header
+    for owner, defaults in ((cls, _class_defaults(cls)), (header_cls, _HEADER_DEFAULTS)):
+        for key, value in defaults.items():
+            if key not in owner.__dict__:  # (set once; instances pymavlink builds shadow them)
+                setattr(owner, key, value)
     exprs = _field_expressions(cls)
-    fields = ", ".join(f"{n!r}: {e}" for n, e in zip(names, exprs, strict=True))
+    fields = "\n    ".join(f"m.{n} = {e}" for n, e in zip(names, exprs, strict=True))
     namespace: dict[str, Any] = {
         "new": object.__new__,
-        "header_cls": mavlink.MAVLink_header,
+        "header_cls": header_cls,
         "cls": cls,
-        "fieldnames": cls.fieldnames,
-        "msgname": cls.msgname,
-        "instance_field": cls.instance_field,
-        "instance_offset": cls.instance_offset,
         "NUL": b"\x00",
     }
     exec(_BUILDER_SOURCE.format(fields=fields), namespace)  # generated from pymavlink names
