@@ -4,54 +4,36 @@ No sockets, no tasks, no sleeping (the style of h11): messages go in through
 :meth:`MavlinkEndpoint.receive`, time through :meth:`MavlinkEndpoint.handle_timeout`, and
 what to send comes out of :meth:`MavlinkEndpoint.messages_to_send` (pymavlink messages,
 encoded by the caller). Commands and parameter reads, writes and lists are
-:class:`Operation` objects that complete with a result or an exception.
+:class:`Operation` objects that complete with a result or an exception. The rules, in full
+in docs/transports.md (section "The MAVLink protocol rules"):
 
 Rules
 -----
 
 Discovery and link state
-  * An *autopilot heartbeat* has ``autopilot`` != MAV_AUTOPILOT_INVALID (8) and a ``type``
-    that is no GCS, camera, gimbal, ADS-B, onboard computer or other peripheral
-    (:func:`is_autopilot_heartbeat`). The endpoint binds to ``system_id`` if given, else to
-    the first autopilot heard, and to its first autopilot component; other systems and
-    components never change the link state.
-  * Liveness comes from *everything* the bound autopilot sends (``note_traffic``), not
-    only HEARTBEAT. Connected while a message arrived within ``link_timeout`` (3 s);
-    losing it emits :class:`LinkLost`, the next message :class:`LinkRestored`.
-  * An attempt (a send awaiting its ACK or reply) only counts when the autopilot was heard
-    during it, so pending operations ride out a lost link for ``link_grace`` (10 s); silent
-    for ``link_timeout + link_grace``, they fail with ConnectionLostError saying how long.
-  * A reboot (:class:`RebootDetected`; capabilities and cached parameters forgotten) is the
-    boot time (``time_boot_ms``, :meth:`~MavlinkEndpoint.observe_boot_time`) jumping back by
-    more than a second, or the heartbeat back in system_status BOOT after having left it.
-  * Our GCS HEARTBEAT (type GCS, autopilot INVALID) goes out every ``heartbeat_interval``
-    (1 s), connected or not.
+  * Bound to ``system_id`` if given, else to the first *autopilot heartbeat*
+    (:func:`is_autopilot_heartbeat`), and to its first autopilot component; other systems
+    and components never change the link state.
+  * Connected while *anything* from the bound autopilot arrived within ``link_timeout``
+    (:class:`LinkLost`, :class:`LinkRestored`). An attempt counts only while it is heard;
+    silent for ``link_timeout + link_grace``, pending operations fail (ConnectionLostError).
+  * A reboot (:class:`RebootDetected`) is ``time_boot_ms`` going back by over a second, or
+    the heartbeat back in BOOT: capabilities and cached parameters are forgotten.
+  * Our GCS HEARTBEAT goes out every ``heartbeat_interval``, connected or not.
 
 Commands
-  * COMMAND_LONG (COMMAND_INT when ``use_int``); the ACK matches on command id, source
-    system == bound system, source component == target component (any when the target is
-    0 = broadcast), and its target system/component being us or 0.
-  * One outstanding command per command id; a second raises :class:`CommandBusyError`.
-  * No ACK within ``command_timeout``: resent (confirmation + 1) up to ``command_attempts``
-    sends in all, then CommandTimeoutError. MAV_RESULT_IN_PROGRESS stops the re-sends and
-    extends the wait by ``in_progress_timeout`` from each one; the progress callback gets
-    the percentage (None for 255 = unknown).
-  * ACCEPTED completes with a :class:`~nectar_async.transport.mavids.CommandResult`; any
-    other result is CommandRejectedError, with the STATUSTEXTs sent meanwhile as detail.
+  * The ACK matches on command id, the bound system, the target component (any for 0) and
+    a target of us or 0; one outstanding command per id (:class:`CommandBusyError`).
+  * Sends and deadlines are :class:`~nectar_async.transport.retry.CommandRetry`'s, for
+    parameters too: resent up to ``command_attempts`` sends; IN_PROGRESS stops re-sending.
+  * ACCEPTED is a :class:`~nectar_async.transport.mavids.CommandResult`, anything else
+    CommandRejectedError with the STATUSTEXTs sent meanwhile.
 
 Parameters
-  * Values travel in a float32: C-cast (``(float)value``, ArduPilot) or bytewise (the
-    integer's bytes reinterpreted, PX4), from the AUTOPILOT_VERSION capabilities
-    (PARAM_ENCODE_BYTEWISE 0x10, PARAM_ENCODE_C_CAST 0x20000), else from the heartbeat
-    (PX4 bytewise, anything else C-cast).
-  * Read: PARAM_REQUEST_READ(index -1), done on the PARAM_VALUE with that name (any index:
-    ArduPilot answers 65535); retried, then ParameterError ("no such name").
-  * Set: PARAM_SET with the type known from a read, confirmed by the PARAM_VALUE echo of
-    the requested value; retried; an echo keeping another value is ParameterError.
-  * List: PARAM_REQUEST_LIST, collected by index (0..param_count-1; index 65535, PX4's
-    unsolicited ``_HASH_CHECK``, is no entry). After a ``list_gap_timeout`` pause the
-    missing indices are re-requested; a round that recovers nothing counts against
-    ``list_rounds`` (one that recovers some does not), then ParameterError.
+  * Integers travel C-cast (ArduPilot) or bytewise (PX4), from the AUTOPILOT_VERSION
+    capabilities, else from the heartbeat's autopilot.
+  * Read by name (any index answers), set confirmed by the echo of the value, list by
+    index with the missing re-requested after each ``list_gap_timeout`` pause.
   * Every PARAM_VALUE updates the cache (name -> value, type, index).
 """
 
@@ -111,7 +93,6 @@ Message = Any
 
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
 MAV_STATE_BOOT = 1
 MAV_STATE_ACTIVE = 4
@@ -236,6 +217,15 @@ def _values_match(a: float, b: float, param_type: int) -> bool:
     fa = struct.unpack("<f", struct.pack("<f", a))[0]
     fb = struct.unpack("<f", struct.pack("<f", b))[0]
     return bool(fa == fb or math.isclose(fa, fb, rel_tol=1e-6, abs_tol=1e-9))
+
+
+def _report(progress: ProgressCallback | None, value: float) -> None:
+    """Call a caller's progress callback; a broken one must not break the protocol."""
+    if progress is not None:
+        try:
+            progress(value)
+        except Exception:
+            logger.exception("progress callback failed")
 
 
 def _retry(
@@ -579,10 +569,6 @@ class MavlinkEndpoint:
         return self._peer.capabilities
 
     @property
-    def last_heartbeat(self) -> float:
-        return self._peer.last_heartbeat
-
-    @property
     def param_encoding(self) -> ParamEncoding:
         """The encoding in use (see the rules at the top of this module)."""
         if self.forced_encoding is not None:
@@ -748,8 +734,9 @@ class MavlinkEndpoint:
         if command in self._commands:
             raise CommandBusyError(f"{command_name(command)} is already pending")
         comp = target_component if target_component is not None else self._peer.component_id
-        retry = _retry(timeout, attempts, self.command_timeout, self.command_attempts,
-                       self.in_progress_timeout)  # fmt: skip
+        retry = _retry(
+            timeout, attempts, self.command_timeout, self.command_attempts, self.in_progress_timeout
+        )
         op = CommandOperation(retry, command, p, use_int, frame, comp or 0, progress, now)
         self._commands[command] = op
         self._send(op, now)
@@ -774,11 +761,7 @@ class MavlinkEndpoint:
         if result == MAV_RESULT_IN_PROGRESS:
             op.retry.progress(now)
             op.last_progress = progress
-            if op.progress is not None:
-                try:
-                    op.progress(float(progress) if progress not in (None, 255) else math.nan)
-                except Exception:
-                    logger.exception("progress callback failed")
+            _report(op.progress, float(progress) if progress not in (None, 255) else math.nan)
             return
         del self._commands[op.command]
         res = CommandResult(
@@ -934,12 +917,9 @@ class MavlinkEndpoint:
         value = decode_param_value(msg.param_value, ptype, self.param_encoding, raw_bytes)
         index = int(msg.param_index)
         count = int(msg.param_count)
-        entry = ParamEntry(name, value, ptype, index, count)
-        if index != PARAM_INDEX_NONE or name not in self.params:
-            self.params[name] = entry
-        else:
-            old = self.params[name]
-            self.params[name] = ParamEntry(name, value, ptype, old.index, count)
+        old = self.params.get(name)
+        known = old.index if index == PARAM_INDEX_NONE and old is not None else index
+        self.params[name] = ParamEntry(name, value, ptype, known, count)
         if index != PARAM_INDEX_NONE:
             self.param_count = count
         reads = self._reads.pop(name, None)
@@ -957,11 +937,7 @@ class MavlinkEndpoint:
             lop.count = count
             if index not in lop.values:
                 lop.values[index] = (name, value)
-                if lop.progress is not None:
-                    try:
-                        lop.progress(len(lop.values) / count)
-                    except Exception:
-                        logger.exception("progress callback failed")
+                _report(lop.progress, len(lop.values) / count)
             lop.retry.deadline = now + lop.gap_timeout
             if len(lop.values) >= count and all(i in lop.values for i in range(count)):
                 self._finish_list(lop, complete=True)
@@ -995,11 +971,7 @@ class MavlinkEndpoint:
         elif hdr.srcSystem != peer.system_id or hdr.srcComponent != peer.component_id:
             return
         status = int(msg.system_status)
-        if (
-            peer.system_status is not None
-            and peer.system_status != MAV_STATE_BOOT
-            and (status == MAV_STATE_BOOT)
-        ):
+        if status == MAV_STATE_BOOT and peer.system_status not in (None, MAV_STATE_BOOT):
             self._reboot("heartbeat status went back to BOOT")
         peer.system_status = status
         peer.autopilot = msg.autopilot
