@@ -21,6 +21,7 @@ __all__ = [
     "attitude_from_ned",
     "enum_or",
     "euler_from_quaternion",
+    "located",
     "quaternion_from_euler",
     "stream_from",
 ]
@@ -32,6 +33,12 @@ def enum_or[E: Enum](cls: type[E], raw: object, default: E) -> E:
         return cls(raw)
     except ValueError:
         return default
+
+
+def located(latitude: float, longitude: float, altitude: float) -> bool:
+    """A position to publish: finite, and not (0, 0) (a position sent before the fix)."""
+    finite = math.isfinite(latitude) and math.isfinite(longitude) and math.isfinite(altitude)
+    return finite and not (latitude == 0.0 and longitude == 0.0)
 
 
 def euler_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:

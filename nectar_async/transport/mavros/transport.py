@@ -45,7 +45,7 @@ from nectar_async.transport.base import (
     TransportCapabilities,
     VehicleTransport,
 )
-from nectar_async.transport.common import enum_or
+from nectar_async.transport.common import enum_or, located
 from nectar_async.transport.mavids import (
     ARM_FORCE_MAGIC,
     IGNORE_ACC,
@@ -556,9 +556,7 @@ class MavrosTransport(
 
     def _on_global(self, msg: Any, now: float) -> None:
         lat, lon, alt = float(msg.latitude), float(msg.longitude), float(msg.altitude)
-        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
-            return
-        if lat == 0.0 and lon == 0.0:
+        if not located(lat, lon, alt):
             return  # MAVROS republishes GLOBAL_POSITION_INT before the autopilot has a fix
         amsl = alt - geoid_height(lat, lon)
         self._pub(self.telemetry.gps, GeoPoint(lat, lon, alt, amsl, self._rel_alt, now))

@@ -44,7 +44,7 @@ from nectar_async.transport.base import (
     TransportCapabilities,
     VehicleTransport,
 )
-from nectar_async.transport.common import StatusTextLog, enum_or
+from nectar_async.transport.common import StatusTextLog, enum_or, located
 from nectar_async.transport.mavlink.decode import geoid_height
 from nectar_async.transport.mavlink.modes import codec_for_firmware
 from nectar_async.transport.mavsdk import convert
@@ -679,9 +679,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         lat = float(pos.latitude_deg)
         lon = float(pos.longitude_deg)
         amsl = float(pos.absolute_altitude_m)
-        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(amsl)):
-            return
-        if lat == 0.0 and lon == 0.0:
+        if not located(lat, lon, amsl):
             return  # no fix yet, as GLOBAL_POSITION_INT's (0, 0)
         self._last_gpi = now
         self._pub(
@@ -708,10 +706,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         if (
             fix >= GpsFix.FIX_3D
             and now - self._last_gpi > _GPS_FALLBACK_AFTER
-            and not (lat == 0.0 and lon == 0.0)
-            and math.isfinite(lat)
-            and math.isfinite(lon)
-            and math.isfinite(amsl)
+            and located(lat, lon, amsl)
         ):
             ell = float(raw.altitude_ellipsoid_m)
             if not (math.isfinite(ell) and ell != 0.0):

@@ -818,6 +818,10 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
             )
         return writer
 
+    def _write(self, writer: Any, msg: Any) -> None:
+        writer.write(msg)
+        self._sent += 1
+
     # ------------------------------------------------------------- commands
 
     async def send_command(
@@ -843,8 +847,7 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
         )  # fmt: skip
         writer = self._writer("vehicle_command")
         if not expect_ack:
-            writer.write(msg)
-            self._sent += 1
+            self._write(writer, msg)
             return CommandResult(int(command), px4_dds.VEHICLE_CMD_RESULT_ACCEPTED)
         # one command of a kind at a time: acks name the command only
         lock = self._command_locks.setdefault(int(command), anyio.Lock())
@@ -864,8 +867,7 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
                     if not retry.may_resend:
                         raise retry.timed_out(command)
                     msg.confirmation = retry.send(now)
-                    writer.write(msg)
-                    self._sent += 1
+                    self._write(writer, msg)
                 with clock.move_on_after(max(0.0, retry.deadline - clock.monotonic())):
                     await pending.done.wait()
         finally:
@@ -958,9 +960,8 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
             yaw=yaw,
             yawspeed=yawspeed,
         )
-        self._writer("offboard_control_mode").write(ocm)
-        self._writer("trajectory_setpoint").write(sp)
-        self._sent += 2
+        self._write(self._writer("offboard_control_mode"), ocm)
+        self._write(self._writer("trajectory_setpoint"), sp)
 
     async def send_velocity_target(
         self,
@@ -1010,8 +1011,7 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
             velocity_variance=[nan, nan, nan],
             quality=100,
         )
-        self._writer("vehicle_visual_odometry").write(msg)
-        self._sent += 1
+        self._write(self._writer("vehicle_visual_odometry"), msg)
         self._pub(self.telemetry.vision_pose, checks.stamped(pose, self.clock.monotonic()))
 
     def __repr__(self) -> str:
