@@ -1,11 +1,5 @@
-"""``nectar-async sim``: run the simulator until Ctrl-C and print where to connect.
-
-Examples::
-
-    nectar-async sim --firmware ardupilot --count 3
-    nectar-async sim --firmware px4 --home 47.397742,8.545594,488 --gps-noise 0.5
-    nectar-async sim --firmware ardupilot --udp-out 14550 --legacy-params
-"""
+"""``nectar-async sim``: run the simulator until Ctrl-C and print where to connect (the
+options: docs/simulator.md, "Running it from the command line")."""
 
 from __future__ import annotations
 
@@ -137,17 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     """Parse, accepting ``--home -35.36,149.16,584`` (a value that starts with '-')."""
-    args = list(sys.argv[1:] if argv is None else argv)
     fixed: list[str] = []
-    i = 0
-    while i < len(args):
-        a = args[i]
-        if a in ("--home", "--wind") and i + 1 < len(args) and args[i + 1].startswith("-"):
-            fixed.append(f"{a}={args[i + 1]}")
-            i += 2
-            continue
-        fixed.append(a)
-        i += 1
+    for a in sys.argv[1:] if argv is None else argv:
+        if fixed and fixed[-1] in ("--home", "--wind") and a.startswith("-"):
+            fixed[-1] += f"={a}"
+        else:
+            fixed.append(a)
     return build_parser().parse_args(fixed)
 
 

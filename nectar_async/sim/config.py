@@ -44,19 +44,8 @@ class Obstacle:
 
 @dataclass
 class VehicleOptions:
-    """Options of one simulated vehicle (every field has a test-friendly default).
-
-    Timing defaults are short so tests are fast; the values measured on real
-    SITL are given in brackets:
-
-    * ``boot_time`` 1.0 s: system_status BOOT (ArduPilot) [~2 s].
-    * ``ekf_time`` 2.5 s: until the EKF has a position and arming is allowed
-      [ArduPilot ~41 s after connect ("EKF3 IMU0 is using GPS"); PX4 ~4 s].
-    * ``takeoff_spool_delay`` 1.0 s: ArduPilot NAV_TAKEOFF ACK -> first climb
-      [3.3 s measured].
-    * ``land_detect_delay``: touchdown -> landed_state ON_GROUND
-      [ArduPilot 1.7 s; PX4 ~1 s].
-    """
+    """Options of one simulated vehicle; defaults, meanings and the values measured on
+    real SITL: docs/simulator.md, "Vehicle options"."""
 
     sysid: int = 1
     home: tuple[float, float, float] | None = None
@@ -78,10 +67,6 @@ class VehicleOptions:
     param_overrides: dict[str, float] = field(default_factory=dict)
     telemetry_scale: float = 1.0  # multiplies PX4's default stream rates (HEARTBEAT excluded)
     gps_alt_ellipsoid_is_amsl: bool = False  # True = SITL behaviour (no geoid separation)
-    ideal: bool = False
-    """True: a perfect estimate and a noise-free GNSS (for tests that need exact numbers).
-    The default reproduces the recorded autopilot's imperfections (sim/estimator.py)."""
-    signing_key: bytes | None = None
-    """MAVLink 2 signing key (32 bytes): sign everything, accept only signed packets."""
-    estimator: EstimatorModel | None = None
-    """Estimator/GNSS error magnitudes; None = the personality's recorded default."""
+    ideal: bool = False  # a perfect estimate and a noise-free GNSS
+    signing_key: bytes | None = None  # MAVLink 2 signing (32 bytes)
+    estimator: EstimatorModel | None = None  # None = the personality's recorded default

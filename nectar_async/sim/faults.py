@@ -1,8 +1,4 @@
-"""Injectable faults of one simulated vehicle (all seedable).
-
-Link faults act on whole MAVLink packets: *uplink* is client -> vehicle
-(commands, setpoints), *downlink* is vehicle -> client (telemetry, ACKs).
-"""
+"""Injectable faults of one simulated vehicle, all seedable (docs/simulator.md, "Faults")."""
 
 from __future__ import annotations
 

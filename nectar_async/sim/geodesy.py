@@ -1,11 +1,5 @@
-"""Geodesy of the simulator: WGS84 <-> local ENU tangent plane, EGM96 geoid.
-
-The simulator keeps its own geodesy (it must not share code with the client it
-is tested against). Conversions go through ECEF with the WGS84 ellipsoid, so a
-point 10 km away is still placed correctly; heights are ellipsoidal inside the
-tangent plane and converted to AMSL with the EGM96 geoid height (``egm96``
-package, bilinear on the 5' grid).
-"""
+"""Geodesy of the simulator: WGS84 <-> local ENU tangent plane, EGM96 geoid (the method and
+its accuracy: docs/simulator.md, "Geodesy")."""
 
 from __future__ import annotations
 
@@ -22,11 +16,7 @@ WGS84_EP2 = (WGS84_A * WGS84_A - WGS84_B * WGS84_B) / (WGS84_B * WGS84_B)
 
 
 def geoid_height(lat_deg: float, lon_deg: float) -> float:
-    """EGM96 geoid undulation (m): ellipsoid height = AMSL + geoid_height.
-
-    Looked up on a 1e-4 degree (about 11 m) lattice and cached; the geoid changes
-    by well under a millimetre over that distance.
-    """
+    """EGM96 geoid undulation (m): ellipsoid height = AMSL + geoid_height (cached)."""
     return _geoid_cached(round(lat_deg, 4), round(lon_deg, 4))
 
 
@@ -66,11 +56,7 @@ def ecef_to_geodetic(x: float, y: float, z: float) -> tuple[float, float, float]
 
 
 class LocalTangentPlane:
-    """East-North-Up tangent plane at a WGS84 origin.
-
-    ``origin_amsl`` is the origin's height above mean sea level; local z = 0 is
-    that height. ``to_geodetic`` returns AMSL and ellipsoid heights.
-    """
+    """East-North-Up tangent plane at a WGS84 origin; local z = 0 is ``origin_amsl``."""
 
     def __init__(self, lat_deg: float, lon_deg: float, origin_amsl: float) -> None:
         self.lat = lat_deg
@@ -122,11 +108,7 @@ class LocalTangentPlane:
 
 
 class FastGeodetic:
-    """Cheap per-tick ENU -> lat/lon for telemetry (first-order around the origin).
-
-    Accurate to millimetres within a few km of the origin; the exact ECEF path
-    is used for setpoints and geodesy tests.
-    """
+    """Cheap per-tick ENU -> lat/lon for telemetry (first-order around the origin)."""
 
     def __init__(self, plane: LocalTangentPlane) -> None:
         self.plane = plane

@@ -1,16 +1,7 @@
 """The MAVROS personality: a simulated vehicle as a running MAVROS node shows it (ROS 2).
 
-::
-
-    async with Simulator(firmware="px4") as sim, MavrosPersonality(sim.vehicles[0],
-                                                                   domain_id=120):
-        ...  # /mavros/state, /mavros/cmd/arming, /mavros/setpoint_raw/local, ...
-
-A thin ROS layer doing what MAVROS does between a MAVLink link and ROS: it hears what the
-vehicle sends (:meth:`SimVehicle.add_listener`) and republishes it under MAVROS's names,
-types and QoS; its services and subscriptions become the MAVLink messages MAVROS would
-send (:meth:`SimVehicle.deliver`). Topics, services and threading: docs/simulator.md,
-"MAVROS personality". Needs rclpy and the ROS interfaces; the simulator never imports it.
+How it works, its topics, services and threading: docs/simulator.md, "MAVROS personality".
+Needs rclpy and the ROS interfaces; the simulator never imports it.
 """
 
 from __future__ import annotations

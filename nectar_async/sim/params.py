@@ -1,13 +1,5 @@
-"""Typed parameter store with each firmware's PARAM_VALUE encoding.
-
-* ArduPilot: C-cast. An integer parameter travels as ``(float)value``.
-* PX4: bytewise. The integer's 4 little-endian bytes are reinterpreted as a
-  float32 (``MAV_SYS_ID = 7`` travels as bytes ``07 00 00 00``).
-
-The default tables in ``nectar_async/sim/data`` were captured once (offline)
-from ArduCopter 4.7.0-dev SITL and PX4 1.16 SIH after a clean boot; the
-package never reads the recordings at run time.
-"""
+"""Typed parameter store with each firmware's PARAM_VALUE encoding (C-cast or bytewise;
+the encodings and the default tables: docs/simulator.md, "Parameters")."""
 
 from __future__ import annotations
 
@@ -18,37 +10,19 @@ from dataclasses import dataclass
 from enum import IntEnum
 from importlib import resources
 
-
-class ParamType(IntEnum):
-    UINT8 = 1
-    INT8 = 2
-    UINT16 = 3
-    INT16 = 4
-    UINT32 = 5
-    INT32 = 6
-    UINT64 = 7
-    INT64 = 8
-    REAL32 = 9
-    REAL64 = 10
+_INT_FORMATS = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
+"""MAV_PARAM_TYPE UINT8, INT8, UINT16, INT16, UINT32, INT32 -> its little-endian struct
+format (REAL32 is 9, REAL64 10)."""
 
 
-_INT_RANGES: dict[int, tuple[int, int]] = {
-    ParamType.UINT8: (0, 0xFF),
-    ParamType.INT8: (-0x80, 0x7F),
-    ParamType.UINT16: (0, 0xFFFF),
-    ParamType.INT16: (-0x8000, 0x7FFF),
-    ParamType.UINT32: (0, 0xFFFFFFFF),
-    ParamType.INT32: (-0x80000000, 0x7FFFFFFF),
-}
+def _int_range(fmt: str) -> tuple[int, int]:
+    bits = 8 * struct.calcsize(fmt)
+    if fmt[1].isupper():  # unsigned
+        return 0, (1 << bits) - 1
+    return -(1 << (bits - 1)), (1 << (bits - 1)) - 1
 
-_PACK_INT = {
-    ParamType.UINT8: "<B",
-    ParamType.INT8: "<b",
-    ParamType.UINT16: "<H",
-    ParamType.INT16: "<h",
-    ParamType.UINT32: "<I",
-    ParamType.INT32: "<i",
-}
+
+_INT_RANGES = {ptype: _int_range(fmt) for ptype, fmt in _INT_FORMATS.items()}
 
 
 class Encoding(IntEnum):
@@ -72,20 +46,17 @@ def coerce(ptype: int, value: float) -> float | int:
 
 def encode_value(ptype: int, value: float | int, encoding: Encoding) -> float:
     """The float that goes into PARAM_VALUE.param_value / PARAM_SET.param_value."""
-    if ptype in _PACK_INT and encoding is Encoding.BYTEWISE:
-        raw = struct.pack(_PACK_INT[ParamType(ptype)], int(value))
-        raw = raw + b"\x00" * (4 - len(raw))
+    if ptype in _INT_FORMATS and encoding is Encoding.BYTEWISE:
+        raw = struct.pack(_INT_FORMATS[ptype], int(value)).ljust(4, b"\x00")
         return float(struct.unpack("<f", raw)[0])
     return float(value)
 
 
 def decode_value(ptype: int, wire: float, encoding: Encoding) -> float | int:
     """Inverse of :func:`encode_value` (wire float -> typed value)."""
-    if ptype in _PACK_INT and encoding is Encoding.BYTEWISE:
-        raw = struct.pack("<f", wire)
-        fmt = _PACK_INT[ParamType(ptype)]
-        size = struct.calcsize(fmt)
-        return int(struct.unpack(fmt, raw[:size])[0])
+    if ptype in _INT_FORMATS and encoding is Encoding.BYTEWISE:
+        fmt = _INT_FORMATS[ptype]
+        return int(struct.unpack(fmt, struct.pack("<f", wire)[: struct.calcsize(fmt)])[0])
     return coerce(ptype, wire)
 
 
@@ -99,11 +70,7 @@ class Param:
 def load_table(name: str) -> list[tuple[str, int, float | int]]:
     """Load a shipped default table (``ardupilot_copter`` or ``px4_sih``)."""
     text = resources.files("nectar_async.sim").joinpath("data", f"{name}.json").read_text("utf-8")
-    raw = json.loads(text)
-    out: list[tuple[str, int, float | int]] = []
-    for pname, ptype, value in raw["params"]:
-        out.append((str(pname), int(ptype), value))
-    return out
+    return [(str(pname), int(ptype), value) for pname, ptype, value in json.loads(text)["params"]]
 
 
 class ParamStore:
@@ -128,14 +95,12 @@ class ParamStore:
         self._by_name[name] = len(self._list)
         self._list.append(Param(name, ptype, coerce(ptype, value)))
 
-    def rename(self, old: str, new: str, scale: float = 1.0, ptype: int | None = None) -> None:
+    def rename(self, old: str, new: str, scale: float = 1.0) -> None:
         """Rename in place (same index), rescaling the value."""
         self.version += 1
         idx = self._by_name.pop(old)
         p = self._list[idx]
         p.name = new
-        if ptype is not None:
-            p.ptype = ptype
         p.value = coerce(p.ptype, float(p.value) * scale)
         self._by_name[new] = idx
 

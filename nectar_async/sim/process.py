@@ -1,14 +1,4 @@
-"""The simulator in a process of its own (it is the autopilot, not part of the client).
-
-::
-
-    with SimProcess("px4", count=10, extra=["--loss-up", "0.2"]) as sim:
-        for url in sim.urls:          # pymavlink connection strings, one per vehicle
-            ...
-
-Ports are ephemeral (loopback), so several can run side by side. The process is
-terminated when the context exits.
-"""
+"""The simulator in a process of its own (use: docs/simulator.md, "Simulator process")."""
 
 from __future__ import annotations
 
@@ -17,7 +7,6 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from types import TracebackType
 from typing import Self
 
 __all__ = ["SimProcess"]
@@ -88,10 +77,5 @@ class SimProcess:
     def __enter__(self) -> Self:
         return self.start()
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.stop()

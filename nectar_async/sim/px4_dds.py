@@ -181,37 +181,47 @@ class Px4DdsBridge:
             for reader in self._readers.values():  # what arrives in an outage is lost
                 reader.take(N=64)
             return
-        self._read_inputs(now)
+        v = self.vehicle
+        v.ap.now = now
+        loss = v.link_faults.uplink_loss
+        handlers: list[tuple[str, Callable[[Any, float], None]]] = [
+            ("offboard_control_mode", self._on_offboard_heartbeat),
+            ("trajectory_setpoint", self._on_trajectory_setpoint),
+            ("vehicle_visual_odometry", self._on_visual_odometry),
+            ("vehicle_command", self._on_command),
+        ]
+        for name, handle in handlers:  # in this order, as before
+            for sample in px4_dds.take_all(self._readers[name]):
+                if not (loss > 0 and v.rng.random() < loss):
+                    handle(sample, now)
 
     def publish(self, now: float) -> None:
         """The topics due after the physics step."""
         if self._participant is None or self._offline(now):
             return
-        self._publish_due(now)
+        ap = self.vehicle.ap
+        key = (ap.mode, ap.armed, ap.failsafe)
+        changed = key != self._last_status_key and now - self._last_status_t >= STATUS_MIN_INTERVAL
+        if self._due("vehicle_status", now) or changed:
+            self._last_status_key, self._last_status_t = key, now
+            self._write("vehicle_status", self._status())
+        if self._log:
+            texts, self._log = self._log, []
+            if "log_message" in self._writers:
+                for severity, text in texts:
+                    self._write("log_message", self._log_message(severity, text))
+        landed = ap.landed_state == 1
+        if self._due("vehicle_land_detected", now) or landed != self._last_landed:
+            self._last_landed = landed
+            self._write("vehicle_land_detected", self._land_detected())
+        for name in _BUILT:
+            if self._due(name, now):
+                out = getattr(self, f"_{name}")()
+                for sample in out if isinstance(out, list) else [out]:
+                    if sample is not None:
+                        self._write(name, sample)
 
     # --------------------------------------------------------------- inputs
-    def _uplink_lost(self) -> bool:
-        v = self.vehicle
-        loss = v.link_faults.uplink_loss
-        return loss > 0 and v.rng.random() < loss
-
-    def _read_inputs(self, now: float) -> None:
-        ap = self.vehicle.ap
-        ap.now = now
-        handlers: list[tuple[str, Callable[[Any, float], None]]] = [
-            ("offboard_control_mode", self._on_offboard_heartbeat),
-            ("trajectory_setpoint", self._on_trajectory_setpoint),
-            ("vehicle_visual_odometry", lambda odo, _now: self._on_visual_odometry(odo)),
-            ("vehicle_command", self._on_command),
-        ]
-        for name, handle in handlers:  # in this order, as before
-            for sample in px4_dds.take_all(self._readers[name]):
-                if not self._uplink_lost():
-                    handle(sample, now)
-
-    def _offboard_alive(self, now: float) -> bool:
-        return now - self._ocm_t <= self.vehicle.ap.p("COM_OF_LOSS_T", 1.0)
-
     def _on_offboard_heartbeat(self, ocm: Any, now: float) -> None:
         if not (ocm.position or ocm.velocity or ocm.acceleration or ocm.attitude):
             return  # no control loop asked for: not an offboard signal
@@ -220,8 +230,8 @@ class Px4DdsBridge:
         self.vehicle.ap.setpoint_keepalive()
 
     def _on_trajectory_setpoint(self, sp: Any, now: float) -> None:
-        if not self._offboard_alive(now):
-            return  # without its heartbeat PX4 ignores the setpoint
+        if not now - self._ocm_t <= self.vehicle.ap.p("COM_OF_LOSS_T", 1.0):
+            return  # without its heartbeat (offboard_control_mode) PX4 ignores the setpoint
         tm = TM_ACCEL
         fields: list[list[float]] = []
         for values, ignore in (
@@ -241,7 +251,7 @@ class Px4DdsBridge:
             core.FRAME_LOCAL_NED, tm, (x, y, z), (vx, vy, vz), yaw, yaw_rate
         )
 
-    def _on_visual_odometry(self, odo: Any) -> None:
+    def _on_visual_odometry(self, odo: Any, now: float) -> None:
         if odo.pose_frame not in (px4_dds.POSE_FRAME_NED, 2):
             return
         x, y, z = (float(v) for v in odo.position)
@@ -295,29 +305,6 @@ class Px4DdsBridge:
         period = 1.0 / OUT_TOPICS[name][1]
         self._next[name] = max(nxt + period, now - period) if math.isfinite(nxt) else now + period
         return True
-
-    def _publish_due(self, now: float) -> None:
-        ap = self.vehicle.ap
-        key = (ap.mode, ap.armed, ap.failsafe)
-        changed = key != self._last_status_key and now - self._last_status_t >= STATUS_MIN_INTERVAL
-        if self._due("vehicle_status", now) or changed:
-            self._last_status_key, self._last_status_t = key, now
-            self._write("vehicle_status", self._status())
-        if self._log:
-            texts, self._log = self._log, []
-            if "log_message" in self._writers:
-                for severity, text in texts:
-                    self._write("log_message", self._log_message(severity, text))
-        landed = ap.landed_state == 1
-        if self._due("vehicle_land_detected", now) or landed != self._last_landed:
-            self._last_landed = landed
-            self._write("vehicle_land_detected", self._land_detected())
-        for name in _BUILT:
-            if self._due(name, now):
-                out = getattr(self, f"_{name}")()
-                for sample in out if isinstance(out, list) else [out]:
-                    if sample is not None:
-                        self._write(name, sample)
 
     # builders: one sample of the topic (None: nothing to publish now) --------
     def _make(self, name: str, **fields: Any) -> Any:
