@@ -49,7 +49,6 @@ from nectar_async.transport.common import enum_or, located
 from nectar_async.transport.mavids import (
     ARM_FORCE_MAGIC,
     IGNORE_ACC,
-    IGNORE_POS,
     IGNORE_VEL,
     IGNORE_YAW,
     IGNORE_YAW_RATE,
@@ -61,6 +60,8 @@ from nectar_async.transport.mavids import (
     MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_LOCAL_NED,
     TOPIC_MESSAGES,
+    TYPE_MASK_POSITION,
+    TYPE_MASK_VELOCITY,
     message_interval,
     stream_messages,
 )
@@ -864,11 +865,15 @@ class MavrosTransport(
 
     # ================================================================= setpoints
 
-    def _position_target(self, frame: int, mask: int) -> Any:
-        msg = self._i.PositionTarget()
-        self._stamp(msg, "map" if frame == MAV_FRAME_LOCAL_NED else "base_link")
+    def _target(self, cls: Any, frame: int, mask: int, yaw: float | None) -> Any:
+        """A ``cls`` (PositionTarget, GlobalPositionTarget) in MAV ``frame``: ``mask``, the
+        yaw and its bit."""
+        msg = cls()
+        body = frame in (MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED)
+        self._stamp(msg, "base_link" if body else "map")
         msg.coordinate_frame = frame
-        msg.type_mask = mask
+        msg.type_mask = mask | (IGNORE_YAW if yaw is None else 0)
+        msg.yaw = float(yaw) if yaw is not None else 0.0
         return msg
 
     async def send_velocity_target(
@@ -883,14 +888,9 @@ class MavrosTransport(
         checks.velocity_target(velocity, frame, yaw, yaw_rate)
         mav_frame = MAV_FRAME_BODY_NED if frame is TargetFrame.BODY else MAV_FRAME_LOCAL_NED
         self._require_running()
-        mask = IGNORE_POS | IGNORE_ACC
-        if yaw is None:
-            mask |= IGNORE_YAW
-        if yaw_rate is None:
-            mask |= IGNORE_YAW_RATE
-        msg = self._position_target(mav_frame, mask)
+        mask = TYPE_MASK_VELOCITY | (IGNORE_YAW_RATE if yaw_rate is None else 0)
+        msg = self._target(self._i.PositionTarget, mav_frame, mask, yaw)
         msg.velocity.x, msg.velocity.y, msg.velocity.z = velocity.x, velocity.y, velocity.z
-        msg.yaw = float(yaw) if yaw is not None else 0.0
         msg.yaw_rate = float(yaw_rate) if yaw_rate is not None else 0.0
         self._publish("setpoint_raw/local", msg)
 
@@ -903,29 +903,21 @@ class MavrosTransport(
         )
         ff = target.velocity  # a moving target: its velocity as feed-forward
         mask = (0 if ff is not None else IGNORE_VEL) | IGNORE_ACC | IGNORE_YAW_RATE
-        if target.yaw is None:
-            mask |= IGNORE_YAW
-        msg = self._position_target(frame, mask)
+        msg = self._target(self._i.PositionTarget, frame, mask, target.yaw)
         msg.position.x, msg.position.y, msg.position.z = target.x, target.y, target.z
         if ff is not None:
             msg.velocity.x, msg.velocity.y, msg.velocity.z = ff.x, ff.y, ff.z
-        msg.yaw = float(target.yaw) if target.yaw is not None else 0.0
         self._publish("setpoint_raw/local", msg)
 
     async def send_global_target(self, target: GlobalTarget) -> None:
         """``setpoint_raw/global`` (FRAME_GLOBAL_INT: AMSL altitude, ENU yaw)."""
         checks.global_target(target)
         self._require_running()
-        mask = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW_RATE
-        if target.yaw is None:
-            mask |= IGNORE_YAW
-        msg = self._i.GlobalPositionTarget()
-        self._stamp(msg, "map")
-        msg.coordinate_frame = MAV_FRAME_GLOBAL_INT
-        msg.type_mask = mask
+        msg = self._target(
+            self._i.GlobalPositionTarget, MAV_FRAME_GLOBAL_INT, TYPE_MASK_POSITION, target.yaw
+        )
         msg.latitude, msg.longitude = target.latitude, target.longitude
         msg.altitude = float(target.altitude_amsl)
-        msg.yaw = float(target.yaw) if target.yaw is not None else 0.0
         self._publish("setpoint_raw/global", msg)
 
     async def send_vision_pose(self, pose: LocalPose) -> None:

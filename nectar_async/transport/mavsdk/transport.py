@@ -45,6 +45,7 @@ from nectar_async.transport.base import (
     VehicleTransport,
 )
 from nectar_async.transport.common import StatusTextLog, enum_or, located
+from nectar_async.transport.mavids import MAV_CMD_DO_SET_MODE
 from nectar_async.transport.mavlink.decode import geoid_height
 from nectar_async.transport.mavlink.modes import codec_for_firmware
 from nectar_async.transport.mavsdk import convert
@@ -138,7 +139,6 @@ def parse_mavsdk_url(url: str) -> str:
 
 # ---------------------------------------------------------------------------- helpers
 
-MAV_CMD_DO_SET_MODE = 176
 MAV_AUTOPILOT_INVALID = 8
 _AUTOPILOT_FIRMWARE = {3: Firmware.ARDUPILOT, 12: Firmware.PX4}
 _GPS_FALLBACK_AFTER = 2.0
