@@ -894,15 +894,12 @@ class MavlinkEndpoint:
             values.pop(HASH_CHECK_PARAM, None)  # PX4's list checksum is not a parameter
             op._finish(values, None)
             return
-        got = len(op.values)
-        total = "unknown" if op.count is None else str(op.count)
-        op._finish(
-            None,
-            ParameterError(
-                f"parameter list incomplete: got {got} of {total} after {op.rounds} "
-                "re-request round(s); the link may be lossy or down"
-            ),
+        total = "unknown" if op.count is None else op.count
+        error = ParameterError(
+            f"parameter list incomplete: got {len(op.values)} of {total} after {op.rounds} "
+            "re-request round(s); the link may be lossy or down"
         )
+        op._finish(None, error)
 
     def _on_param_value(self, msg: Message, now: float) -> None:
         hdr = msg._header

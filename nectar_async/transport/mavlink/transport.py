@@ -306,14 +306,12 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         proto = self._proto
         for ev in proto.events():
             self._on_event(ev, self._clock.monotonic() if now is None else now)
-        out = proto.messages_to_send()
-        if out:
-            sysid = proto.system_id
-            for msg in out:
-                try:
-                    self._conn.send_nowait(msg, sysid)
-                except TransportClosedError:
-                    return
+        sysid = proto.system_id
+        for msg in proto.messages_to_send():
+            try:
+                self._conn.send_nowait(msg, sysid)
+            except TransportClosedError:
+                return
 
     def _on_event(self, ev: object, now: float) -> None:
         if isinstance(ev, AutopilotDiscovered):
@@ -322,9 +320,8 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
             if self._fixed_codec is None:
                 self._codec = codec_for_autopilot(ev.autopilot)
                 self._decoder.codec = self._codec
-            fw = {3: Firmware.ARDUPILOT, 12: Firmware.PX4}.get(ev.autopilot)
-            if fw is None and self._codec is not None:
-                fw = self._codec.firmware
+            known = codec_for_autopilot(ev.autopilot) or self._codec  # ArduPilot, PX4, or given
+            fw = known.firmware if known is not None else None
             self._firmware = fw
             self._decoder.firmware = fw
         elif isinstance(ev, (LinkRestored, RebootDetected)):
@@ -397,7 +394,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         self._pump()
         self._wake.set()
 
-    async def _await(self, op: Operation[Any], cancel: Any = None) -> Any:
+    async def _await[T](self, op: Operation[T], cancel: Callable[[], None] | None = None) -> T:
         done = anyio.Event()
         op.add_done_callback(lambda _op: done.set())
         self._kick()
@@ -546,10 +543,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
                 timeout=timeout,
                 progress=progress,
             )
-            result: CommandResult = await self._await(
-                op, lambda: self._proto.cancel_command(command)
-            )
-            return result
+            return await self._await(op, lambda: self._proto.cancel_command(command))
 
     STREAM_REQUEST_ROUNDS: int = 3
     """Rounds of SET_MESSAGE_INTERVAL requests; a request that got no ACK is asked again."""
@@ -780,8 +774,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
                 timeout=60.0 if timeout is None else timeout,
                 progress=progress,
             )
-            result: dict[str, float] = await self._await(op)
-            return result
+            return await self._await(op)
 
     # ------------------------------------------------------------ setpoints
 
