@@ -142,10 +142,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def make_simulator(args: argparse.Namespace) -> Simulator:
     prox = [ProximitySensor(orientation=o, sensor_id=10 + k) for k, o in enumerate(args.proximity)]
-    obstacles = []
-    for text in args.obstacle:
-        x, y, r = (float(v) for v in text.split(","))
-        obstacles.append(Obstacle(x, y, r))
+    obstacles = [Obstacle(x, y, r) for x, y, r in (map(float, t.split(",")) for t in args.obstacle)]
     sim = Simulator(
         firmware=args.firmware,
         count=args.count,

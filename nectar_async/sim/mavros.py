@@ -12,6 +12,7 @@ import importlib
 import logging
 import math
 import time
+import types
 from collections.abc import Callable, Coroutine, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Self
@@ -132,18 +133,13 @@ type _Service = Callable[[Any, Any], Coroutine[Any, Any, None]]
 """A service handler: fills the response (its second argument) on the loop."""
 
 
-class _Ros:
+def _ros_types() -> Any:
     """The ROS message and service types by name (``r.State``, ``r.CommandBool``...),
     imported when the personality starts (never by the simulator)."""
-
-    def __init__(self) -> None:
-        self._modules = [importlib.import_module(name) for name in _ROS_TYPE_MODULES]
-
-    def __getattr__(self, name: str) -> Any:
-        for module in self._modules:
-            if hasattr(module, name):
-                return getattr(module, name)
-        raise AttributeError(name)
+    found: dict[str, Any] = {}
+    for name in reversed(_ROS_TYPE_MODULES):  # the first module that has a name wins
+        found.update(vars(importlib.import_module(name)))
+    return types.SimpleNamespace(**found)
 
 
 class MavrosPersonality:
@@ -184,7 +180,7 @@ class MavrosPersonality:
         self.distance_sensors = dict(DEFAULT_DISTANCE_SENSORS if distance_sensors is None
                                      else distance_sensors)  # fmt: skip
         self._enc = mav.MAVLink(None, srcSystem=MAVROS_SYSID, srcComponent=MAVROS_COMPID)
-        self._r: _Ros | None = None
+        self._r: Any = None
         self._node: RosNode | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._hb_task: asyncio.Task[None] | None = None
@@ -216,7 +212,7 @@ class MavrosPersonality:
         await self.stop()
 
     @property
-    def r(self) -> _Ros:
+    def r(self) -> Any:
         """The ROS types (set while the node runs)."""
         assert self._r is not None
         return self._r
@@ -227,7 +223,7 @@ class MavrosPersonality:
         from nectar_async.interfaces import ros_node  # rclpy: only when the node starts
 
         self._loop = asyncio.get_running_loop()
-        r = self._r = _Ros()
+        r = self._r = _ros_types()
         node_name = f"mavros_sim_{self.vehicle.sysid}_{id(self) & 0xFFFFFF:x}"
         node = self._node = ros_node.RosNode(node_name, self.domain_id, self._loop)
         sq, lq = ros_node.SENSOR_QOS, ros_node.LATCHED_QOS
@@ -512,9 +508,8 @@ class MavrosPersonality:
             p = [float(x) for x in params] + [0.0] * (7 - len(params))
             if as_int:
                 msg = mav.MAVLink_command_int_message(
-                    sysid, 1, frame, command, 0, 1, p[0], p[1], p[2], p[3],
-                    int(p[4]), int(p[5]), p[6],
-                )  # fmt: skip
+                    sysid, 1, frame, command, 0, 1, *p[:4], int(p[4]), int(p[5]), p[6]
+                )
             else:
                 msg = mav.MAVLink_command_long_message(sysid, 1, command, confirmation, *p)
             self._send(msg)
@@ -564,11 +559,8 @@ class MavrosPersonality:
             return
         v = self._new("VehicleInfo", "", sysid=self.vehicle.sysid, compid=1, mode_id=hb.custom_mode)
         v.available_info = self.r.VehicleInfo.HAVE_INFO_HEARTBEAT
-        v.autopilot = hb.autopilot
-        v.type = hb.type
-        v.system_status = hb.system_status
-        v.base_mode = hb.base_mode
-        v.custom_mode = hb.custom_mode
+        for field in ("autopilot", "type", "system_status", "base_mode", "custom_mode"):
+            setattr(v, field, getattr(hb, field))  # what the heartbeat told
         v.mode = self._mode_name(hb.base_mode, hb.custom_mode)
         resp.success = True
         resp.vehicles = [v]
@@ -609,10 +601,10 @@ class MavrosPersonality:
             self._param_list_done = None
 
     def _to_value(self, value: float, mav_type: int) -> Any:
-        types = self.r.ParameterType
+        kind = self.r.ParameterType
         if mav_type in (9, 10):  # REAL32 / REAL64
-            return self.r.ParameterValue(type=types.PARAMETER_DOUBLE, double_value=float(value))
-        return self.r.ParameterValue(type=types.PARAMETER_INTEGER, integer_value=int(value))
+            return self.r.ParameterValue(type=kind.PARAMETER_DOUBLE, double_value=float(value))
+        return self.r.ParameterValue(type=kind.PARAMETER_INTEGER, integer_value=int(value))
 
     async def _srv_param_set(self, q: Any, resp: Any) -> None:
         name, pv = q.param_id, q.value
