@@ -477,6 +477,7 @@ class _PidMove:
         "ty",
         "tz",
         "v_cap",
+        "write",
         "yaw_dead",
         "yaw_target",
     )
@@ -530,8 +531,12 @@ class _PidMove:
         self.stats = nav.stats
         self.record_period = nav.stats.periods.append
         self.events = port.events
-        self.setpoints = port.setpoints
+        self.setpoints = setpoints = port.setpoints
         self.body = TargetFrame.BODY
+        # the fused setpoint path, resolved once: a function that packs and writes
+        self.write: Callable[[float, float, float, float, float], Awaitable[None] | None] = (
+            setpoints.velocity_writer(self.body) or self._write_awaited
+        )
         self.decimation = nav.EVENT_DECIMATION
         self.start = start = self.monotonic()
         self.deadline = start + timeout
@@ -676,11 +681,17 @@ class _PidMove:
         v_cap = self.v_cap
         if v_cap is not None:
             vz = max(-v_cap, min(v_cap, vz))
-        rest_of_send = _start(self.setpoints.velocity(Vec3(vx, vy, vz), self.body, yaw_rate=wz))
+        rest_of_send = self.write(now, vx, vy, vz, wz)
         if rest_of_send is not None:
             after = partial(self._sent, now, vx, vy, vz, wz, bx, by, ez)
             return partial(self._then, rest_of_send, after)
         return self._sent(now, vx, vy, vz, wz, bx, by, ez)
+
+    def _write_awaited(
+        self, now: float, vx: float, vy: float, vz: float, wz: float
+    ) -> Awaitable[None] | None:
+        """A setpoint through the channel's awaited send (a transport whose sends wait)."""
+        return _start(self.setpoints.velocity(Vec3(vx, vy, vz), self.body, yaw_rate=wz))
 
     def _sent(
         self,

@@ -17,6 +17,7 @@ from nectar_async.clock import Clock
 from nectar_async.events import EventStream, FlightEvent
 from nectar_async.transport.base import TransportTelemetry, VehicleTransport
 from nectar_async.types import GlobalTarget, LocalTarget, MoveReference, TargetFrame, Vec3
+from nectar_async.vehicle.ports import VelocityWrite
 from nectar_async.vehicle.readings import DroneStatus, Readings, require_ready
 from nectar_async.vehicle.setpoints import SetpointChannel
 
@@ -73,6 +74,9 @@ class DroneSetpoints:
     ) -> Coroutine[Any, Any, None]:
         # the channel's coroutine itself (no wrapper coroutine per PID tick)
         return self._channel.velocity(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
+
+    def velocity_writer(self, frame: TargetFrame) -> VelocityWrite | None:
+        return self._channel.velocity_writer(frame)
 
     async def position(self, target: LocalTarget | GlobalTarget) -> None:
         await self._channel.position(target)

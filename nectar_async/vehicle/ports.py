@@ -19,7 +19,7 @@ from nectar_async.clock import Clock
 from nectar_async.transport.base import TransportTelemetry
 from nectar_async.types import GlobalTarget, LocalTarget, TargetFrame, Vec3
 
-__all__ = ["CommandSink", "EventSink", "FlightPort", "LinkPort", "SetpointSink"]
+__all__ = ["CommandSink", "EventSink", "FlightPort", "LinkPort", "SetpointSink", "VelocityWrite"]
 
 
 class CommandSink(Protocol):
@@ -42,6 +42,11 @@ class CommandSink(Protocol):
         ...
 
 
+VelocityWrite = Callable[[float, float, float, float, float], None]
+"""``write(now, vx, vy, vz, yaw_rate)``: one velocity setpoint of a PID move at ``now``,
+sent without waiting (raises what the send raises)."""
+
+
 class SetpointSink(Protocol):
     """Where the navigator's setpoints go (the firmware owns the last one: PX4's pump
     re-sends it, ArduPilot's GUIDED keeps it)."""
@@ -55,6 +60,12 @@ class SetpointSink(Protocol):
         yaw: float | None = None,
     ) -> None:
         """A velocity setpoint (BODY FLU or LOCAL ENU m/s, yaw rate ENU rad/s)."""
+        ...
+
+    def velocity_writer(self, frame: TargetFrame) -> VelocityWrite | None:
+        """The fused path of :meth:`velocity` for a move in ``frame`` with a yaw rate:
+        ``write(now, vx, vy, vz, yaw_rate)`` sends without waiting, resolved once per move;
+        None where setpoints must be awaited."""
         ...
 
     async def position(self, target: LocalTarget | GlobalTarget) -> None:

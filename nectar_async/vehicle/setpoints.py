@@ -24,7 +24,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import anyio
 
@@ -33,6 +33,7 @@ from nectar_async.errors import TransportClosedError
 from nectar_async.frames import rotate_xy, wrap_pi
 from nectar_async.transport.base import VehicleTransport
 from nectar_async.types import GlobalTarget, LocalPose, LocalTarget, TargetFrame, Vec3
+from nectar_async.vehicle.ports import VelocityWrite
 
 __all__ = [
     "EstimateTrim",
@@ -42,6 +43,7 @@ __all__ = [
     "OffboardChannel",
     "Setpoint",
     "SetpointChannel",
+    "SetpointsNowait",
     "VelocitySetpoint",
 ]
 
@@ -60,6 +62,25 @@ Setpoint = VelocitySetpoint | LocalTarget | GlobalTarget
 
 STOP = VelocitySetpoint(Vec3(), TargetFrame.LOCAL, 0.0, None)
 """A zero velocity in the world frame."""
+
+
+@runtime_checkable
+class SetpointsNowait(Protocol):
+    """A transport whose setpoint sends need no waiting (they pack and write): the fused
+    setpoint path. A transport without it is sent to through its awaited sends."""
+
+    def velocity_writer(self, frame: TargetFrame) -> Callable[[float, float, float, float], None]:
+        """``write(vx, vy, vz, yaw_rate)``: what ``send_velocity_target(Vec3(vx, vy, vz),
+        frame, yaw_rate=yaw_rate)`` sends, resolved once."""
+        ...
+
+    def send_velocity_target_nowait(
+        self, velocity: Vec3, frame: TargetFrame, *, yaw_rate: float | None, yaw: float | None
+    ) -> None: ...
+
+    def send_local_target_nowait(self, target: LocalTarget) -> None: ...
+
+    def send_global_target_nowait(self, target: GlobalTarget) -> None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +134,10 @@ class SetpointChannel:
 
     async def send(self, sp: Setpoint) -> None:
         """Send one setpoint now (through the transport's setpoint intents)."""
+        await self._write(sp)
+        self._last_send = self._clock.monotonic()
+
+    async def _write(self, sp: Setpoint) -> None:
         t = self._transport
         if isinstance(sp, VelocitySetpoint):
             await t.send_velocity_target(sp.velocity, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw)
@@ -120,7 +145,30 @@ class SetpointChannel:
             await t.send_local_target(sp)
         else:
             await t.send_global_target(sp)
-        self._last_send = self._clock.monotonic()
+
+    def _write_nowait(self, t: SetpointsNowait, sp: Setpoint) -> None:
+        """:meth:`_write` on a transport whose sends need no waiting."""
+        if isinstance(sp, VelocitySetpoint):
+            t.send_velocity_target_nowait(sp.velocity, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw)
+        elif isinstance(sp, LocalTarget):
+            t.send_local_target_nowait(sp)
+        else:
+            t.send_global_target_nowait(sp)
+
+    def velocity_writer(self, frame: TargetFrame) -> VelocityWrite | None:
+        """The fused setpoint path of a PID move (resolved once, at its start): a plain
+        function that does what :meth:`velocity` does for a velocity in ``frame`` with a
+        yaw rate, or None where the transport's sends must be awaited."""
+        t = self._transport
+        if not isinstance(t, SetpointsNowait):
+            return None
+        fused = t.velocity_writer(frame)
+
+        def write(now: float, vx: float, vy: float, vz: float, yaw_rate: float) -> None:
+            fused(vx, vy, vz, yaw_rate)
+            self._last_send = now
+
+        return write
 
     async def keep(self, sp: Setpoint) -> None:
         """Make ``sp`` the setpoint in force (the pump re-sends it) and send it now."""
@@ -387,30 +435,40 @@ class OffboardChannel(SetpointChannel):
         self._moving = MovingTarget()
         self.trim = EstimateTrim()
 
-    async def send(self, sp: Setpoint) -> None:
-        t = self._transport
-        now = self._clock.monotonic()
+    def _outgoing(self, sp: Setpoint, now: float) -> Setpoint:
+        """What goes on the wire for ``sp`` at ``now``: a velocity as its moving target
+        (as it is without a pose to move a target from), local targets trimmed."""
         if isinstance(sp, VelocitySetpoint):
             p = self._pose()
-            if p is None:  # no pose to move a target from: the velocity as it is
-                await t.send_velocity_target(
-                    sp.velocity, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw
-                )
-            else:
-                moving = self._moving.advance(sp, p, now)
-                await t.send_local_target(self.trim.apply(moving, p, now))
-        elif isinstance(sp, LocalTarget):
-            if sp.frame is TargetFrame.LOCAL:
-                p = self._pose()
-                self._moving.anchor(sp, None if p is None else p.yaw, now)
-                await t.send_local_target(self.trim.apply(sp, p, now))
-            else:
-                self._moving.anchor(None, None, now)
-                await t.send_local_target(sp)
-        else:
-            self._moving.anchor(None, None, now)
-            await t.send_global_target(sp)
+            if p is None:
+                return sp
+            return self.trim.apply(self._moving.advance(sp, p, now), p, now)
+        if isinstance(sp, LocalTarget) and sp.frame is TargetFrame.LOCAL:
+            p = self._pose()
+            self._moving.anchor(sp, None if p is None else p.yaw, now)
+            return self.trim.apply(sp, p, now)
+        self._moving.anchor(None, None, now)
+        return sp
+
+    async def send(self, sp: Setpoint) -> None:
+        now = self._clock.monotonic()
+        await self._write(self._outgoing(sp, now))
         self._last_send = now
+
+    def velocity_writer(self, frame: TargetFrame) -> VelocityWrite | None:
+        t = self._transport
+        if not isinstance(t, SetpointsNowait):
+            return None
+        monotonic = self._clock.monotonic
+
+        def write(now: float, vx: float, vy: float, vz: float, yaw_rate: float) -> None:
+            sp = VelocitySetpoint(Vec3(vx, vy, vz), frame, yaw_rate, None)
+            self.last = sp
+            now = monotonic()
+            self._write_nowait(t, self._outgoing(sp, now))
+            self._last_send = now
+
+        return write
 
     async def velocity(
         self,

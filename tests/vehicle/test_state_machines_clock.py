@@ -244,6 +244,9 @@ class ModelPort:
         self.v.yaw_rate_cmd = yaw_rate or 0.0
         self._log("velocity", (velocity, yaw_rate))
 
+    def velocity_writer(self, frame: TargetFrame) -> None:
+        return None  # every setpoint through velocity()
+
     async def position(self, target: LocalTarget | GlobalTarget) -> None:
         self._log("position", target)
 
