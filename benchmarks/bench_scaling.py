@@ -236,6 +236,12 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=8.0)
     p.add_argument("--plot", default=None, help="write a PNG plot here")
     p.add_argument("--kinds", nargs="+", default=["ours", "floor", "raw"])
+    p.add_argument("--json", default=None, help="write the rows here (JSON)")
+    p.add_argument(
+        "--baseline",
+        default=None,
+        help="an older version's rows, drawn grey: this script's --json, or the table it printed",
+    )
     p.add_argument("--client", help=argparse.SUPPRESS)
     p.add_argument("--count", type=int, help=argparse.SUPPRESS)
     p.add_argument("--base", type=int, help=argparse.SUPPRESS)
@@ -274,9 +280,37 @@ def main() -> None:
               f"{g('floor_cpu', nan):>5.0f} | "
               f"{g('raw_cpu', nan):>8.0f} {g('raw_msgs', nan):>6.0f} | "
               f"{g('ours_cpu', nan) / g('floor_cpu', nan):>9.2f}x", flush=True)  # fmt: skip
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
     if args.plot:
-        _plot(rows, args.plot)
+        _plot(rows, args.plot, _load_rows(args.baseline) if args.baseline else None)
         print(f"plot: {args.plot}")
+
+
+TABLE_KEYS = ("vehicles", "ours_hz", "ours_p50", "ours_p99", "ours_over", "ours_cpu", None,
+              "sim_cpu", "floor_hz", "floor_p99", "floor_cpu", "raw_cpu", "raw_msgs")  # fmt: skip
+
+
+def _load_rows(path: str) -> list[dict[str, Any]]:
+    """Rows from this script's ``--json`` file, or parsed from the table it printed (an
+    older version's run, saved as text)."""
+    with open(path) as f:
+        text = f.read()
+    if text.lstrip().startswith("["):
+        rows: list[dict[str, Any]] = json.loads(text)
+        return rows
+    rows = []
+    for line in text.splitlines():
+        cells = line.replace("|", " ").replace("x", " ").split()
+        if len(cells) < len(TABLE_KEYS) or not cells[0].isdigit():
+            continue
+        row: dict[str, Any] = {}
+        for key, cell in zip(TABLE_KEYS, cells, strict=False):
+            if key is not None:
+                row[key] = float(cell)
+        rows.append(row)
+    return rows
 
 
 if __name__ == "__main__":
