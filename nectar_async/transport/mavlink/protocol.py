@@ -287,16 +287,16 @@ class CommandBusyError(RuntimeError):
     """A command with this id is already outstanding (the I/O layer must queue)."""
 
 
+@dataclass(eq=False)
 class Operation[T]:
     """A pending request; completes once with a result or an exception. Its sends, deadline
     and IN_PROGRESS wait are its :class:`~nectar_async.transport.retry.CommandRetry`'s."""
 
-    def __init__(self, retry: CommandRetry) -> None:
-        self.retry = retry
-        self.done = False
-        self._result: T | None = None
-        self._error: BaseException | None = None
-        self._callbacks: list[Callable[[Operation[T]], None]] = []
+    retry: CommandRetry
+    done: bool = field(default=False, init=False)
+    _result: T | None = field(default=None, init=False)
+    _error: BaseException | None = field(default=None, init=False)
+    _callbacks: list[Callable[[Operation[T]], None]] = field(default_factory=list, init=False)
 
     @property
     def attempts(self) -> int:
@@ -344,9 +344,6 @@ class _Retried[T](Operation[T]):
     """A request sent again until answered: what one send is, and its error once every
     send went unanswered (``hint``: :meth:`MavlinkEndpoint._signing_hint`)."""
 
-    def __post_init__(self) -> None:
-        Operation.__init__(self, self.retry)
-
     def message(self, ep: MavlinkEndpoint, confirmation: int) -> Message:
         raise NotImplementedError
 
@@ -358,7 +355,6 @@ class _Retried[T](Operation[T]):
 class CommandOperation(_Retried[CommandResult]):
     """One COMMAND_LONG / COMMAND_INT awaiting its final ACK."""
 
-    retry: CommandRetry
     command: int
     params: tuple[float, ...]
     use_int: bool
@@ -392,7 +388,6 @@ class CommandOperation(_Retried[CommandResult]):
 class ParamReadOperation(_Retried["ParamEntry"]):
     """PARAM_REQUEST_READ by name awaiting the PARAM_VALUE of that name."""
 
-    retry: CommandRetry
     name: str
 
     def message(self, ep: MavlinkEndpoint, confirmation: int) -> Message:
@@ -410,7 +405,6 @@ class ParamReadOperation(_Retried["ParamEntry"]):
 class ParamSetOperation(_Retried["ParamEntry"]):
     """PARAM_SET awaiting the PARAM_VALUE echo of the requested value."""
 
-    retry: CommandRetry
     name: str
     value: float
     param_type: int
@@ -438,7 +432,6 @@ class ParamSetOperation(_Retried["ParamEntry"]):
 class ParamListOperation(Operation[dict[str, float]]):
     """PARAM_REQUEST_LIST (``retry``: its sends), the values collected by index."""
 
-    retry: CommandRetry
     timeout: float
     gap_timeout: float
     rounds_max: int
@@ -450,7 +443,6 @@ class ParamListOperation(Operation[dict[str, float]]):
     last_missing: int | None = None
 
     def __post_init__(self) -> None:
-        super().__init__(self.retry)
         self.overall_deadline = self.started + self.timeout
 
 

@@ -1,13 +1,6 @@
-"""PymavlinkTransport: the direct MAVLink transport (UDP, TCP, serial).
-
-One transport is bound to one autopilot (``system_id``, or the first one heard); several
-can share one :class:`MavlinkConnection` (a swarm behind one port, :func:`discover_vehicles`).
-The protocol rules (link state, command retries, parameters) are the sans-I/O
-:mod:`.protocol`; telemetry is decoded into ENU topics by :mod:`.decode`. On every
-(re)connection and reboot it asks for AUTOPILOT_VERSION and the streams in
-:data:`DEFAULT_STREAM_RATES`. ``set_mode`` and ``arm``/``disarm`` also wait for a heartbeat
-to show the effect (docs/transports.md, section "PymavlinkTransport").
-"""
+"""PymavlinkTransport: the direct MAVLink transport (UDP, TCP, serial), bound to one
+autopilot. The I/O around the sans-I/O :mod:`.protocol` (its rules) and the :mod:`.decode`
+telemetry; what it does on its own: docs/transports.md, section "PymavlinkTransport"."""
 
 from __future__ import annotations
 
@@ -226,8 +219,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
             sinks=self._sinks,  # type: ignore[arg-type]
         )
         self._decoder.codec = mode_codec
-        self._handlers: dict[int, Any] = {}
-        self._build_handlers()
+        self._handlers = self._build_handlers()
         self._wake = anyio.Event()
         self._bound_route: int | None = None
         self._bound_component: int | None = None
@@ -240,7 +232,8 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
 
     # ------------------------------------------------------------ plumbing
 
-    def _build_handlers(self) -> None:
+    def _build_handlers(self) -> dict[int, Any]:
+        """The decoder's handlers, with the protocol's before them for the same message."""
         handlers: dict[int, Any] = dict(self._decoder.handlers)
         for mid, ph in self._proto.handlers.items():
             dh = handlers.get(mid)
@@ -253,7 +246,7 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
                     _d(m, now)
 
                 handlers[mid] = both
-        self._handlers = handlers
+        return handlers
 
     def _on_message(self, m: Message, now: float) -> None:
         hdr = m._header
