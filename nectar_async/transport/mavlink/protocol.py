@@ -44,7 +44,7 @@ import math
 import struct
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import astuple, dataclass, field
 from enum import Enum
 from types import MappingProxyType
 from typing import Any
@@ -943,20 +943,16 @@ class MavlinkEndpoint:
                 return
             if peer.system_id is not None and hdr.srcSystem != peer.system_id:
                 return
-            peer.system_id = hdr.srcSystem
-            peer.component_id = hdr.srcComponent
-            peer.autopilot = msg.autopilot
-            peer.vehicle_type = msg.type
+            found = AutopilotDiscovered(hdr.srcSystem, hdr.srcComponent, msg.autopilot, msg.type)
+            peer.system_id = found.system_id
+            peer.component_id = found.component_id
+            peer.autopilot = found.autopilot
+            peer.vehicle_type = found.vehicle_type
             logger.info(
                 "autopilot discovered: system %d component %d (autopilot %d, type %d)",
-                hdr.srcSystem,
-                hdr.srcComponent,
-                msg.autopilot,
-                msg.type,
+                *astuple(found),
             )
-            self._events.append(
-                AutopilotDiscovered(hdr.srcSystem, hdr.srcComponent, msg.autopilot, msg.type)
-            )
+            self._events.append(found)
         elif hdr.srcSystem != peer.system_id or hdr.srcComponent != peer.component_id:
             return
         status = int(msg.system_status)
