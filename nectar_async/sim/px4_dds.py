@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from nectar_async.interfaces import px4_dds
@@ -47,13 +47,13 @@ OUT_TOPICS: dict[str, tuple[str, float]] = {
 }
 _ON_CHANGE = ("vehicle_status", "vehicle_land_detected")
 _BUILT = [name for name, (_, hz) in OUT_TOPICS.items() if hz > 0 and name not in _ON_CHANGE]
-IN_TYPES = {
-    "vehicle_command": "VehicleCommand",
-    "offboard_control_mode": "OffboardControlMode",
-    "trajectory_setpoint": "TrajectorySetpoint",
-    "vehicle_visual_odometry": "VehicleOdometry",
+# fmu/in: name -> (type, reader depth), read in this order by the bridge's method _on_<name>
+IN_TOPICS: dict[str, tuple[str, int]] = {
+    "offboard_control_mode": ("OffboardControlMode", 1),
+    "trajectory_setpoint": ("TrajectorySetpoint", 1),
+    "vehicle_visual_odometry": ("VehicleOdometry", 1),
+    "vehicle_command": ("VehicleCommand", 8),  # PX4's vehicle_command ORB queue
 }
-IN_DEPTH = {"vehicle_command": 8}  # PX4's vehicle_command ORB queue
 DEFAULT_PX4_VERSION = "main"
 """The message set of the recorded PX4 (main of July 2025)."""
 LOG_QUEUE = 16
@@ -84,7 +84,7 @@ class Px4DdsBridge:
         self.topic_versions: dict[str, int] = dict(topic_versions or {})
         """Per-topic version overrides (a fake future version: ``{"home_position": 9}``)."""
         for name, version in self.topic_versions.items():
-            if name not in OUT_TOPICS and name not in IN_TYPES:
+            if name not in OUT_TOPICS and name not in IN_TOPICS:
                 raise ValueError(f"topic_versions: {name!r} is not a topic of the personality")
             if isinstance(version, bool) or not isinstance(version, int) or version < 0:
                 raise ValueError(f"topic_versions: a version is an integer >= 0, got {version!r}")
@@ -134,8 +134,8 @@ class Px4DdsBridge:
                 continue
             cls = self._types[name] = msgs.TYPES[tname]
             self._writers[name] = DataWriter(dp, topic(name, "out", cls), qos=px4_dds.writer_qos())
-        for name, tname in IN_TYPES.items():
-            qos = px4_dds.reader_qos(IN_DEPTH.get(name, 1))
+        for name, (tname, depth) in IN_TOPICS.items():
+            qos = px4_dds.reader_qos(depth)
             self._readers[name] = DataReader(dp, topic(name, "in", msgs.TYPES[tname]), qos=qos)
         ap = self.vehicle.ap
         if self.log_messages and self._on_text not in ap.text_listeners:
@@ -152,7 +152,7 @@ class Px4DdsBridge:
         """The ``_v<N>`` version the personality uses for a topic (0: no suffix)."""
         if name in self.topic_versions:
             return self.topic_versions[name]
-        tname = OUT_TOPICS[name][0] if name in OUT_TOPICS else IN_TYPES[name]
+        tname = (OUT_TOPICS.get(name) or IN_TOPICS[name])[0]
         return int(px4_dds.message_set(self.px4_version).MESSAGE_VERSIONS[tname])
 
     def _on_text(self, severity: int, text: str) -> None:
@@ -184,13 +184,8 @@ class Px4DdsBridge:
         v = self.vehicle
         v.ap.now = now
         loss = v.link_faults.uplink_loss
-        handlers: list[tuple[str, Callable[[Any, float], None]]] = [
-            ("offboard_control_mode", self._on_offboard_heartbeat),
-            ("trajectory_setpoint", self._on_trajectory_setpoint),
-            ("vehicle_visual_odometry", self._on_visual_odometry),
-            ("vehicle_command", self._on_command),
-        ]
-        for name, handle in handlers:  # in this order, as before
+        for name in IN_TOPICS:
+            handle = getattr(self, f"_on_{name}")
             for sample in px4_dds.take_all(self._readers[name]):
                 if not (loss > 0 and v.rng.random() < loss):
                     handle(sample, now)
@@ -222,7 +217,7 @@ class Px4DdsBridge:
                         self._write(name, sample)
 
     # --------------------------------------------------------------- inputs
-    def _on_offboard_heartbeat(self, ocm: Any, now: float) -> None:
+    def _on_offboard_control_mode(self, ocm: Any, now: float) -> None:
         if not (ocm.position or ocm.velocity or ocm.acceleration or ocm.attitude):
             return  # no control loop asked for: not an offboard signal
         self._ocm_t = now
@@ -251,13 +246,13 @@ class Px4DdsBridge:
             core.FRAME_LOCAL_NED, tm, (x, y, z), (vx, vy, vz), yaw, yaw_rate
         )
 
-    def _on_visual_odometry(self, odo: Any, now: float) -> None:
+    def _on_vehicle_visual_odometry(self, odo: Any, now: float) -> None:
         if odo.pose_frame not in (px4_dds.POSE_FRAME_NED, 2):
             return
         x, y, z = (float(v) for v in odo.position)
         self.vehicle.ap.vision(x, y, z)
 
-    def _on_command(self, vc: Any, now: float) -> None:
+    def _on_vehicle_command(self, vc: Any, now: float) -> None:
         ap = self.vehicle.ap
         if vc.target_system not in (0, ap.sysid):
             return
