@@ -10,28 +10,7 @@ import math
 from dataclasses import replace
 from typing import ClassVar
 
-from .autopilot import (
-    ACCEPTED,
-    DENIED,
-    FAILED,
-    LANDED_IN_AIR,
-    LANDED_LANDING,
-    LANDED_TAKEOFF,
-    SEV_CRITICAL,
-    SEV_INFO,
-    SEV_WARNING,
-    STATE_ACTIVE,
-    STATE_BOOT,
-    STATE_CRITICAL,
-    STATE_STANDBY,
-    TM_POSITION_ONLY,
-    UNSUPPORTED,
-    Autopilot,
-    Command,
-    Setpoint,
-    Stream,
-    ival,
-)
+from . import autopilot as core
 from .estimator import ARDUPILOT_SITL
 from .params import Encoding, ParamStore, load_table
 from .physics import Limits, wrap_pi
@@ -132,7 +111,7 @@ def add_rangefinder_params(store: ParamStore) -> None:
             store.add(name, ptype, value)
 
 
-class ArduCopter(Autopilot):
+class ArduCopter(core.Autopilot):
     autopilot_type = 3  # MAV_AUTOPILOT_ARDUPILOTMEGA
     firmware = "ardupilot"
     estimator_model = ARDUPILOT_SITL
@@ -142,22 +121,18 @@ class ArduCopter(Autopilot):
     params_per_tick = 45  # ~2000 PARAM_VALUE/s, as measured (1349 in 0.63 s)
     indoor_needs_origin = True
     gps_fix_type = 6
-    texts: ClassVar[dict[str, str]] = {
-        "gcs": "Disarming motors",
-        "land": "Disarming motors",
-        "idle": "Disarming motors",
-        "gps": "EKF Failsafe: changed to LAND Mode",
-    }
+    texts: ClassVar[dict[str, str]] = dict.fromkeys(("gcs", "land", "idle"), "Disarming motors")
+    texts["gps"] = "EKF Failsafe: changed to LAND Mode"
 
     def __init__(self, *a: object, **k: object) -> None:
         super().__init__(*a, **k)  # type: ignore[arg-type]
         self.mode = STABILIZE
         self.takeoff: dict[str, float] | None = None
-        self.guided_sp: Setpoint | None = None
+        self.guided_sp: core.Setpoint | None = None
         self.ekf_announced = False
         self.boot_announced = False
         self.prearm_t = -1e9
-        self.streams[0] = Stream(1.0, self.now)
+        self.streams[0] = core.Stream(1.0, self.now)
 
     # ----------------------------------------------------------- params view
     def compute_limits(self) -> Limits:
@@ -202,12 +177,12 @@ class ArduCopter(Autopilot):
 
     def system_status(self) -> int:
         if not self.booted():
-            return STATE_BOOT
+            return core.STATE_BOOT
         if self.failsafe:
-            return STATE_CRITICAL
+            return core.STATE_CRITICAL
         if self.landed_detected:
-            return STATE_STANDBY
-        return STATE_ACTIVE
+            return core.STATE_STANDBY
+        return core.STATE_ACTIVE
 
     def vtol_state(self) -> int:
         return 3
@@ -224,13 +199,14 @@ class ArduCopter(Autopilot):
     def mode_name(self) -> str:
         return MODES.get(self.mode, str(self.mode))
 
-    def set_mode(self, number: int) -> int:
+    def request_mode(self, number: int, sub: int = 0) -> int:
         if number not in MODES:
-            self.statustext(SEV_WARNING, f"No such mode {number}")
-            return FAILED
+            self.statustext(core.SEV_WARNING, f"No such mode {number}")
+            return core.FAILED
         if number in POSITION_MODES and self.armed and not self.ekf_ready():
-            self.statustext(SEV_WARNING, f"Mode change failed: {MODES[number]} requires position")
-            return FAILED
+            text = f"Mode change failed: {MODES[number]} requires position"
+            self.statustext(core.SEV_WARNING, text)
+            return core.FAILED
         if number != self.mode:
             self.mode = number
             self.clear_hold()
@@ -242,52 +218,49 @@ class ArduCopter(Autopilot):
                 self.rtl_phase = "climb"
             if self.failsafe and number not in (LAND,):
                 self.failsafe = False
-        return ACCEPTED
-
-    def request_mode(self, main: int, sub: int) -> int:
-        return self.set_mode(main)
+        return core.ACCEPTED
 
     def on_set_mode_message(self, custom_mode: int) -> int | None:
-        return self.set_mode(custom_mode)  # ACKed with command 11 (SET_MODE's id)
+        return self.request_mode(custom_mode)  # ACKed with command 11 (SET_MODE's id)
 
     def on_request_data_stream(self, stream_id: int, rate: int, start: int) -> None:
         for g in list(STREAM_GROUPS) if stream_id == 0 else [stream_id]:
             for mid in STREAM_GROUPS.get(g, []):
                 if start and rate > 0:
-                    self.streams[mid] = Stream(1.0 / rate, self.now)
+                    self.streams[mid] = core.Stream(1.0 / rate, self.now)
                 else:
                     self.streams.pop(mid, None)
 
     # -------------------------------------------------------------- commands
     def cmd_land(self) -> int:
-        return self.set_mode(LAND)
+        return self.request_mode(LAND)
 
     def land_now(self) -> None:
-        self.set_mode(LAND)
+        self.request_mode(LAND)
 
     def cmd_rtl(self) -> int:
-        return self.set_mode(RTL)
+        return self.request_mode(RTL)
 
-    def cmd_reposition(self, cmd: Command) -> int:
+    def cmd_reposition(self, cmd: core.Command) -> int:
         """As Copter's COMMAND_INT handler (docs/simulator.md, "ArduPilot rules")."""
         if not cmd.is_int:
-            return UNSUPPORTED  # Copter takes DO_REPOSITION as COMMAND_INT only
+            return core.UNSUPPORTED  # Copter takes DO_REPOSITION as COMMAND_INT only
         p = cmd.params
-        if self.mode != GUIDED and not ival(p[1]) & 1:
-            return DENIED
+        if self.mode != GUIDED and not core.ival(p[1]) & 1:
+            return core.DENIED
         lat, lon = cmd.lat_lon()
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0) or not math.isfinite(p[6]):
-            return DENIED
+            return core.DENIED
         try:
             e, n, u = self.global_to_local(cmd.frame, lat, lon, p[6])
         except ValueError:
-            return DENIED
-        if self.mode != GUIDED and self.set_mode(GUIDED) != ACCEPTED:
-            return FAILED
-        sp = Setpoint((e, n, u), None, None, None, cmd.frame, TM_POSITION_ONLY, self.now,
+            return core.DENIED
+        if self.mode != GUIDED and self.request_mode(GUIDED) != core.ACCEPTED:
+            return core.FAILED
+        sp = core.Setpoint((e, n, u), None, None, None, cmd.frame, core.TM_POSITION_ONLY, self.now,
                       (lat, lon, p[6]))  # fmt: skip
         self._accept_setpoint(sp)
-        return ACCEPTED
+        return core.ACCEPTED
 
     def arm_refusal(self) -> str | None:
         if not self.booted():
@@ -307,7 +280,7 @@ class ArduCopter(Autopilot):
     def on_armed(self) -> None:
         self.landed_t = self.now
         self.send_message_now(242)
-        self.statustext(SEV_INFO, "Arming motors")
+        self.statustext(core.SEV_INFO, "Arming motors")
 
     def on_disarmed(self) -> None:
         self.takeoff = None
@@ -318,27 +291,27 @@ class ArduCopter(Autopilot):
 
     def cmd_takeoff(self, alt: float) -> int:
         if self.mode != GUIDED or not self.armed or not self.landed_detected or self.takeoff:
-            return FAILED
+            return core.FAILED
         if not math.isfinite(alt) or alt <= 0:
-            return FAILED
+            return core.FAILED
         u = self.body.est[2]
         self.takeoff = {"t": self.now + self.opts.takeoff_spool_delay, "alt": u + alt, "lifting": 0}
         if self.cf.fail_liftoffs > 0:
             self.cf.fail_liftoffs -= 1
             self.body.lift_blocked = True
         self.clear_hold()
-        return ACCEPTED
+        return core.ACCEPTED
 
     def condition_yaw(self, angle: float, rate: float, direction: float, relative: float) -> int:
         if self.mode not in (GUIDED, AUTO) or not self.armed:
-            return FAILED
+            return core.FAILED
         tgt = math.radians(angle)
         if relative >= 0.5:
             tgt = self.body.psi + (-tgt if direction < 0 else tgt)
         self.cmd_yaw = (wrap_pi(tgt), math.radians(rate) if rate > 0 else 0.0)
-        return ACCEPTED
+        return core.ACCEPTED
 
-    def on_setpoint(self, sp: Setpoint) -> None:
+    def on_setpoint(self, sp: core.Setpoint) -> None:
         super().on_setpoint(sp)
         if self.mode != GUIDED or not self.armed:
             return
@@ -353,28 +326,28 @@ class ArduCopter(Autopilot):
             self._vel_target_tick = self.ticks
         if self.takeoff is not None and self.takeoff.get("lifting") and not self.body.on_ground:
             self.takeoff = None
-            self.landed_state = LANDED_IN_AIR
+            self.landed_state = core.LANDED_IN_AIR
 
     # ------------------------------------------------------------ per tick
     def announce(self) -> None:
         """The boot and EKF status texts (and the origin and home the GPS gives)."""
         if not self.boot_announced and self.booted():
             self.boot_announced = True
-            self.statustext(SEV_INFO, "ArduCopter V4.7.0-dev (2598e9d4)")
-            self.statustext(SEV_INFO, "Frame: QUAD/X")
+            self.statustext(core.SEV_INFO, "ArduCopter V4.7.0-dev (2598e9d4)")
+            self.statustext(core.SEV_INFO, "Frame: QUAD/X")
         if not self.ekf_announced and self.ekf_ready() and (self.opts.gps or self.origin_set):
             self.ekf_announced = True
             if self.opts.gps:
-                self.statustext(SEV_INFO, "EKF3 IMU0 is using GPS")
+                self.statustext(core.SEV_INFO, "EKF3 IMU0 is using GPS")
                 if not self.origin_set:
                     self.origin_set = True
                     self.send_message_now(49)
                 self.ensure_home()
             else:
-                self.statustext(SEV_INFO, "EKF3 IMU0 is using external nav data")
+                self.statustext(core.SEV_INFO, "EKF3 IMU0 is using external nav data")
         if self.booted() and not self.ekf_ready() and self.now - self.prearm_t > 30.0:
             self.prearm_t = self.now
-            self.statustext(SEV_CRITICAL, "PreArm: Need Position Estimate")
+            self.statustext(core.SEV_CRITICAL, "PreArm: Need Position Estimate")
 
     def update_mode(self, dt: float) -> None:
         self.announce()
@@ -499,7 +472,7 @@ class ArduCopter(Autopilot):
 
     def on_liftoff(self) -> None:
         if self.takeoff is not None:
-            self.landed_state = LANDED_TAKEOFF
+            self.landed_state = core.LANDED_TAKEOFF
 
     def on_landed(self) -> float | None:
         self.takeoff = None
@@ -509,15 +482,15 @@ class ArduCopter(Autopilot):
     def update_air_state(self) -> None:
         b = self.body
         if self.takeoff is not None and self.takeoff.get("lifting") and not b.on_ground:
-            self.landed_state = LANDED_TAKEOFF
+            self.landed_state = core.LANDED_TAKEOFF
             if b.est[2] >= self.takeoff["alt"] - 0.05:
                 self.takeoff = None
-                self.landed_state = LANDED_IN_AIR
+                self.landed_state = core.LANDED_IN_AIR
                 self.clear_hold()
         elif self.landing():
-            self.landed_state = LANDED_LANDING
+            self.landed_state = core.LANDED_LANDING
         elif not b.on_ground:
-            self.landed_state = LANDED_IN_AIR
+            self.landed_state = core.LANDED_IN_AIR
 
     def idle_disarm_due(self) -> bool:
         dd = self.p("DISARM_DELAY", 10.0)

@@ -179,39 +179,25 @@ class Outbox(Protocol):
 
 
 class Autopilot(GuidanceMixin, ABC):
-    """Base class: state, parameter protocol, commands, setpoints (guidance:
-    :class:`.guidance.GuidanceMixin`), and the flow both firmwares share (arming, landing,
-    auto-disarm, GPS failsafe) with per-firmware hooks and tables."""
+    """The state, protocol and flight flow both firmwares share (docs/simulator.md)."""
 
     autopilot_type = 0
     firmware = "generic"
     capabilities = 0
-    named_param_reply_index: int | None = None
-    """The index a read-by-name or set reply carries (None: the parameter's own)."""
-    statustext_suffix = ""
-    """Appended to every status text on the link (not to :attr:`text_listeners`' copy)."""
+    named_param_reply_index: int | None = None  # a read-by-name/set reply's (None: own)
+    statustext_suffix = ""  # on the link only (not in :attr:`text_listeners`' copy)
     board_version = 0
-    version_custom_in_middleware = False
-    """AUTOPILOT_VERSION repeats the flight custom version as the middleware's."""
+    version_custom_in_middleware = False  # AUTOPILOT_VERSION: flight custom as middleware's
     default_land_detect_delay = 1.0
-    estimator_model: EstimatorModel = IDEAL
-    """The personality's default estimator/GNSS imperfections (sim/estimator.py)."""
-    unknown_message_result = FAILED
-    """REQUEST_MESSAGE / SET_MESSAGE_INTERVAL of a message the outbox does not know."""
-    param_types_must_match = False
-    """A PARAM_SET of another type than the parameter's is ignored."""
-    indoor_needs_origin = False
-    """Without GPS the EKF needs an origin (SET_GPS_GLOBAL_ORIGIN) to be ready."""
-    default_rates: ClassVar[dict[int, float]] = {}
-    """The streams (message id -> Hz) a SET_MESSAGE_INTERVAL of 0 restores."""
+    estimator_model: EstimatorModel = IDEAL  # the estimator/GNSS imperfections (estimator.py)
+    unknown_message_result = FAILED  # asked for a message the outbox does not know
+    param_types_must_match = False  # a PARAM_SET of another type is ignored
+    indoor_needs_origin = False  # without GPS the EKF needs SET_GPS_GLOBAL_ORIGIN
+    default_rates: ClassVar[dict[int, float]] = {}  # Hz a SET_MESSAGE_INTERVAL of 0 restores
     gps_fix_type = 3
-    refused = FAILED
-    """The result of a refused arm or disarm."""
-    disarm_land_param: str | None = None
-    """The parameter that, when not positive, cancels the disarm after landing."""
-    texts: ClassVar[dict[str, str]] = {}
-    """Status texts: "gcs"/"land"/"idle" (a disarm by why), "gps" (GPS failsafe),
-    "not_landed" (a disarm refused)."""
+    refused = FAILED  # a refused arm or disarm's result
+    disarm_land_param: str | None = None  # when not positive, no disarm after landing
+    texts: ClassVar[dict[str, str]] = {}  # status texts: a disarm's (by why), "gps", "not_landed"
 
     def __init__(
         self,
@@ -593,9 +579,9 @@ class Autopilot(GuidanceMixin, ABC):
     def on_disarmed(self) -> None:
         """After a disarm."""
 
-    @abstractmethod
     def flying(self) -> bool:
         """In flight as the firmware sees it (no disarm without force, GPS failsafe lands)."""
+        return not self.body.on_ground
 
     @abstractmethod
     def land_now(self) -> None:
@@ -681,9 +667,7 @@ class Autopilot(GuidanceMixin, ABC):
         sp = Setpoint(pos, vel, yaw, yaw_rate, frame, tm, self.now, z_pos=z_pos)
         self._accept_setpoint(sp)
 
-    accepts_mixed_z_position = False
-    """A SET_POSITION_TARGET_LOCAL_NED with the height as a position and north/east as
-    velocities (x, y and vz ignored; PX4 flies it, altitude-in-flight.md runs 3-4)."""
+    accepts_mixed_z_position = False  # a height position with north/east velocities (PX4)
 
     def global_to_local(self, frame: int, lat: float, lon: float, alt: float) -> tuple[float, ...]:
         e, n = self.plane.horizontal_from_geodetic(lat, lon)
@@ -827,9 +811,7 @@ class Autopilot(GuidanceMixin, ABC):
 
     # -------------------------------------------------------------- per tick
     def limits(self) -> Limits:
-        """The controller limits now: :meth:`compute_limits`, recomputed only when a
-        parameter, a speed override or :meth:`limits_key` changed (it is asked for every
-        tick and reads half a dozen parameters)."""
+        """The controller limits (cached until a parameter, override or limits_key changes)."""
         key = (
             self.params.version,
             self.speed_override,
@@ -884,10 +866,7 @@ class Autopilot(GuidanceMixin, ABC):
 
     params_per_tick = 40
     tick_dt = 0.02
-    ticks = 0
-    """Ticks run so far: the physics clock (``ticks * dt``). ``now`` is the loop's clock,
-    which a stalled loop makes jump while the simulator runs the missed ticks back to back;
-    a rule about "the previous tick" counts ticks, not seconds."""
+    ticks = 0  # ticks run: the physics clock (``now`` jumps when a stalled loop catches up)
 
     def post_physics(self, dt: float) -> None:
         """The land detector, the landed state and the auto-disarms."""
@@ -914,9 +893,10 @@ class Autopilot(GuidanceMixin, ABC):
     def on_landed(self) -> float | None:
         """The land detector has just fired: the delay of the disarm it starts, if any."""
 
-    @abstractmethod
     def update_air_state(self) -> None:
         """The landed state while the land detector says airborne."""
+        if not self.body.on_ground and self.landed_state == LANDED_ON_GROUND:
+            self.landed_state = LANDED_IN_AIR
 
     @abstractmethod
     def idle_disarm_due(self) -> bool:
@@ -929,9 +909,7 @@ class Autopilot(GuidanceMixin, ABC):
         b.vbias = ee.vel_offset
 
     def open_loop_velocity(self) -> tuple[float, float, float]:
-        """The velocity (ENU) the flight controller flies without a position target this
-        tick: a velocity setpoint's axes given in a local (world) frame, the ones the PX4
-        recordings show over-read (sim/estimator.py: ``vel_sp_overread``)."""
+        """The local-frame velocity (ENU) flown without a position target (``vel_sp_overread``)."""
         g = self.guid
         sp = self.setpoint
         if g.kind != "vel" or (sp is not None and sp.frame in _BODY_FRAMES):
@@ -1083,9 +1061,7 @@ class Autopilot(GuidanceMixin, ABC):
 
     def proximity_range(self, orientation: int, max_range: float) -> float | None:
         b = self.body
-        if orientation == 24:
-            return None
-        if orientation > 7:
+        if orientation > 7:  # only the eight horizontal directions see obstacles
             return None
         ang = b.psi + orientation * math.pi / 4.0  # NED heading of the beam
         dx, dy = math.sin(ang), math.cos(ang)  # east, north

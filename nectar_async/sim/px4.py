@@ -10,29 +10,7 @@ import math
 from dataclasses import replace
 from typing import ClassVar
 
-from .autopilot import (
-    ACCEPTED,
-    DENIED,
-    FRAME_GLOBAL_RELATIVE_ALT,
-    FRAME_GLOBAL_RELATIVE_ALT_INT,
-    LANDED_IN_AIR,
-    LANDED_LANDING,
-    LANDED_ON_GROUND,
-    LANDED_TAKEOFF,
-    SEV_CRITICAL,
-    SEV_INFO,
-    SEV_WARNING,
-    STATE_ACTIVE,
-    STATE_CRITICAL,
-    STATE_STANDBY,
-    STATE_UNINIT,
-    TEMPORARILY_REJECTED,
-    UNSUPPORTED,
-    Autopilot,
-    Command,
-    Setpoint,
-    Stream,
-)
+from . import autopilot as core
 from .estimator import PX4_SIH
 from .params import Encoding, ParamStore, encode_value, load_table
 from .physics import Limits
@@ -102,7 +80,7 @@ def make_params(sysid: int) -> ParamStore:
     return store
 
 
-def _height_of(sp: Setpoint) -> float:
+def _height_of(sp: core.Setpoint) -> float:
     """The height a setpoint asks for (a position's or a mixed mask's), -inf if none."""
     if sp.pos is not None:
         return sp.pos[2]
@@ -113,7 +91,7 @@ def encode_mode(main: int, sub: int) -> int:
     return (main << 16) | (sub << 24)
 
 
-class Px4(Autopilot):
+class Px4(core.Autopilot):
     autopilot_type = 12  # MAV_AUTOPILOT_PX4
     firmware = "px4"
     estimator_model = PX4_SIH
@@ -125,10 +103,10 @@ class Px4(Autopilot):
     default_land_detect_delay = 1.0
     params_per_tick = 20  # ~1000 PARAM_VALUE/s (911 in 0.9 s measured)
     accepts_mixed_z_position = True
-    unknown_message_result = DENIED
+    unknown_message_result = core.DENIED
     param_types_must_match = True
     default_rates = DEFAULT_RATES
-    refused = TEMPORARILY_REJECTED
+    refused = core.TEMPORARILY_REJECTED
     disarm_land_param = "COM_DISARM_LAND"
     texts: ClassVar[dict[str, str]] = {
         "gcs": "Disarmed by external command",
@@ -160,7 +138,7 @@ class Px4(Autopilot):
             if rate > 0:
                 # random phase so that many vehicles do not all send in the same tick
                 phase = 0.0 if mid == 0 else self.rng.random() / rate
-                self.streams[mid] = Stream(1.0 / rate, self.now + phase)
+                self.streams[mid] = core.Stream(1.0 / rate, self.now + phase)
 
     # ----------------------------------------------------------- params view
     def limits_key(self) -> object:
@@ -181,8 +159,8 @@ class Px4(Autopilot):
 
     def global_to_local(self, frame: int, lat: float, lon: float, alt: float) -> tuple[float, ...]:
         if self.opts.px4_frame6_quirk and frame in (
-            FRAME_GLOBAL_RELATIVE_ALT_INT,
-            FRAME_GLOBAL_RELATIVE_ALT,
+            core.FRAME_GLOBAL_RELATIVE_ALT_INT,
+            core.FRAME_GLOBAL_RELATIVE_ALT,
         ):  # the home/origin offset with the wrong sign
             e, n = self.plane.horizontal_from_geodetic(lat, lon)
             return e, n, alt - self.home_local[2]
@@ -228,12 +206,12 @@ class Px4(Autopilot):
 
     def system_status(self) -> int:
         if self.failsafe:
-            return STATE_CRITICAL
+            return core.STATE_CRITICAL
         if self.armed:
-            return STATE_ACTIVE
+            return core.STATE_ACTIVE
         if not self.ready() or not self.mode_armable():
-            return STATE_UNINIT
-        return STATE_STANDBY
+            return core.STATE_UNINIT
+        return core.STATE_STANDBY
 
     def position_failsafe(self) -> bool:
         """The offboard-loss failsafe flies (and reports) POSCTL."""
@@ -289,24 +267,24 @@ class Px4(Autopilot):
         if main == MAIN_AUTO and sub == SUB_RTL:
             self.start_rtl()
         if main == MAIN_AUTO and sub == SUB_LAND and not self.body.on_ground:
-            self.landed_state = LANDED_LANDING
+            self.landed_state = core.LANDED_LANDING
 
     def request_mode(self, main: int, sub: int) -> int:
         if main == MAIN_AUTO and sub == 0:
             sub = SUB_LOITER
         if (main, sub) not in MODES:
-            return UNSUPPORTED
+            return core.UNSUPPORTED
         if self.armed and (
             main in MANUAL_MODES or (main == MAIN_OFFBOARD and not self.offboard_alive())
         ):
             name = "Offboard" if main == MAIN_OFFBOARD else MANUAL_TEXT[main]
-            self.statustext(SEV_CRITICAL, f"Switching to {name} is currently not available")
-            return TEMPORARILY_REJECTED
+            self.statustext(core.SEV_CRITICAL, f"Switching to {name} is currently not available")
+            return core.TEMPORARILY_REJECTED
         if main == MAIN_AUTO and sub == SUB_TAKEOFF:
             self.begin_takeoff(None)
         else:
             self._set_mode(main, sub)
-        return ACCEPTED
+        return core.ACCEPTED
 
     def on_set_mode_message(self, custom_mode: int) -> int | None:
         self.request_mode((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
@@ -314,23 +292,23 @@ class Px4(Autopilot):
 
     # -------------------------------------------------------------- commands
     def cmd_land(self) -> int:
-        self.statustext(SEV_INFO, "Landing at current position")
+        self.statustext(core.SEV_INFO, "Landing at current position")
         self.land_now()
-        return ACCEPTED
+        return core.ACCEPTED
 
     def land_now(self) -> None:
         self._set_mode(MAIN_AUTO, SUB_LAND)
 
     def cmd_rtl(self) -> int:
         self._set_mode(MAIN_AUTO, SUB_RTL)
-        return ACCEPTED
+        return core.ACCEPTED
 
     def arm_refusal(self) -> str | None:
         return None if self.ready() and self.mode_armable() else ARM_DENIED
 
     def on_armed(self) -> None:
         self.mode_at_arm = (self.main, self.sub)
-        self.statustext(SEV_INFO, "Armed by external command")
+        self.statustext(core.SEV_INFO, "Armed by external command")
         if self.main == MAIN_AUTO and self.sub == SUB_TAKEOFF:
             self.begin_takeoff(self.takeoff_alt)
 
@@ -346,20 +324,17 @@ class Px4(Autopilot):
         self.mode = encode_mode(main, sub)
         self.clear_hold()
 
-    def flying(self) -> bool:
-        return not self.body.on_ground
-
     def cmd_takeoff(self, alt: float) -> int:
         if not math.isfinite(alt):
             rel = self.p("MIS_TAKEOFF_ALT", 2.5)
-            self.statustext(SEV_INFO, f"Using default takeoff altitude: {rel:.1f} m")
+            self.statustext(core.SEV_INFO, f"Using default takeoff altitude: {rel:.1f} m")
         else:
             rel = alt - self.home_geo[2]  # AMSL
             if rel < 1.0:
-                self.statustext(SEV_WARNING, "Takeoff altitude below home, using 1 m")
+                self.statustext(core.SEV_WARNING, "Takeoff altitude below home, using 1 m")
                 rel = 1.0
         self.begin_takeoff(rel)
-        return ACCEPTED
+        return core.ACCEPTED
 
     def begin_takeoff(self, rel: float | None) -> None:
         if rel is None:
@@ -378,7 +353,7 @@ class Px4(Autopilot):
 
     takeoff_target: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
-    def cmd_reposition(self, cmd: Command) -> int:
+    def cmd_reposition(self, cmd: core.Command) -> int:
         p = cmd.params
         lat, lon = cmd.lat_lon()
         alt = p[6]
@@ -391,9 +366,9 @@ class Px4(Autopilot):
         self.reposition = (e, n, u)
         if math.isfinite(p[0]) and p[0] > 0:  # param1: ground speed (-1/NaN: unchanged)
             self.speed_override = p[0]
-        return ACCEPTED
+        return core.ACCEPTED
 
-    def on_setpoint(self, sp: Setpoint) -> None:
+    def on_setpoint(self, sp: core.Setpoint) -> None:
         super().on_setpoint(sp)
         if sp.pos is None:
             self.clear_hold()
@@ -403,10 +378,10 @@ class Px4(Autopilot):
         home_up = self.home_local[2]
         ret = self.rtl_alt = max(self.body.est[2], home_up + self.p("RTL_RETURN_ALT", 30.0))
         self.rtl_phase = "climb"
-        self.statustext(SEV_INFO, "Returning to launch")
+        self.statustext(core.SEV_INFO, "Returning to launch")
         amsl, above = self.plane.amsl + ret, ret - home_up
         self.statustext(
-            SEV_INFO, f"RTL: start return at {amsl:.0f} m ({above:.0f} m above destination)"
+            core.SEV_INFO, f"RTL: start return at {amsl:.0f} m ({above:.0f} m above destination)"
         )
         self.clear_hold()
 
@@ -444,7 +419,7 @@ class Px4(Autopilot):
             else:
                 self.descend_in_place(self.p("MPC_LAND_SPEED", 0.7), lim)
                 if self.failsafe_action == "land":
-                    self.landed_state = LANDED_LANDING
+                    self.landed_state = core.LANDED_LANDING
         elif self.failsafe:
             self.hold(lim)
         elif main == MAIN_OFFBOARD and sp is not None:
@@ -469,7 +444,7 @@ class Px4(Autopilot):
         return replace(self.limits(), speed_h=self.p("MPC_XY_VEL_MAX", 12.0))
 
     def trigger_offboard_failsafe(self) -> None:
-        self.statustext(SEV_CRITICAL, "Failsafe activated")
+        self.statustext(core.SEV_CRITICAL, "Failsafe activated")
         act = int(self.p("COM_OBL_RC_ACT", 0))
         if act in (0, 1, 2):
             self.failsafe_action = "position"
@@ -495,7 +470,7 @@ class Px4(Autopilot):
         if self.takeoff_phase == "climb" and b.est[2] >= self.takeoff_target[2] - 0.12:
             self.takeoff_phase = "done"
             self.takeoff_done_t = self.now
-            self.landed_state = LANDED_IN_AIR
+            self.landed_state = core.LANDED_IN_AIR
         if self.takeoff_phase == "done" and self.now - self.takeoff_done_t >= 0.4:
             self.takeoff_phase = ""
             self._set_mode(MAIN_AUTO, SUB_LOITER)
@@ -531,24 +506,20 @@ class Px4(Autopilot):
             self.run_land(lim, over_home=True)
 
     def rtl_land(self) -> None:
-        self.statustext(SEV_INFO, "RTL: land at destination")
+        self.statustext(core.SEV_INFO, "RTL: land at destination")
         self.rtl_phase = "land"
-        self.landed_state = LANDED_LANDING
+        self.landed_state = core.LANDED_LANDING
 
     def on_liftoff(self) -> None:
-        self.statustext(SEV_INFO, "Takeoff detected")
+        self.statustext(core.SEV_INFO, "Takeoff detected")
         if self.main == MAIN_AUTO and self.sub == SUB_TAKEOFF:
-            self.landed_state = LANDED_TAKEOFF
+            self.landed_state = core.LANDED_TAKEOFF
         else:
-            self.landed_state = LANDED_IN_AIR
+            self.landed_state = core.LANDED_IN_AIR
 
     def on_landed(self) -> float | None:
-        self.statustext(SEV_INFO, "Landing detected")
+        self.statustext(core.SEV_INFO, "Landing detected")
         return self.p("COM_DISARM_LAND", 2.0)
-
-    def update_air_state(self) -> None:
-        if not self.body.on_ground and self.landed_state == LANDED_ON_GROUND:
-            self.landed_state = LANDED_IN_AIR
 
     def idle_disarm_due(self) -> bool:
         return (
