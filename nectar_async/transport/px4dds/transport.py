@@ -80,41 +80,26 @@ CMD_SET_GPS_GLOBAL_ORIGIN = 100000
 """PX4's internal VEHICLE_CMD_SET_GPS_GLOBAL_ORIGIN (what its MAVLink receiver turns
 SET_GPS_GLOBAL_ORIGIN into); PX4 sends no ack for it, the EKF origin shows it."""
 
-OUT_TOPICS: Mapping[str, str] = MappingProxyType(
-    {
-        "vehicle_status": "VehicleStatus",
-        "vehicle_local_position": "VehicleLocalPosition",
-        "vehicle_attitude": "VehicleAttitude",
-        "vehicle_odometry": "VehicleOdometry",
-        "vehicle_global_position": "VehicleGlobalPosition",
-        "vehicle_gps_position": "SensorGps",
-        "vehicle_land_detected": "VehicleLandDetected",
-        "home_position": "HomePosition",
-        "battery_status": "BatteryStatus",
-        "distance_sensor": "DistanceSensor",
-        "vehicle_command_ack": "VehicleCommandAck",
-        "log_message": "LogMessage",
-    }
-)
+_OUT: Mapping[str, tuple[str, str]] = {  # topic: (type, what it is to the transport)
+    "vehicle_status": ("VehicleStatus", "core"),
+    "vehicle_local_position": ("VehicleLocalPosition", "core"),
+    "vehicle_attitude": ("VehicleAttitude", "expected"),
+    "vehicle_odometry": ("VehicleOdometry", "expected"),
+    "vehicle_gps_position": ("SensorGps", "expected"),
+    "vehicle_land_detected": ("VehicleLandDetected", "expected"),
+    "home_position": ("HomePosition", "core expected"),
+    "vehicle_global_position": ("VehicleGlobalPosition", "core expected"),
+    "battery_status": ("BatteryStatus", "expected"),
+    "distance_sensor": ("DistanceSensor", "optional: not bridged by default"),
+    "vehicle_command_ack": ("VehicleCommandAck", "core"),
+    "log_message": ("LogMessage", "optional: not bridged by default"),
+}
+OUT_TOPICS: Mapping[str, str] = MappingProxyType({t: ty for t, (ty, _) in _OUT.items()})
 """The ``fmu/out`` topics read, and their types."""
-CORE_TOPICS: tuple[str, ...] = (
-    "vehicle_status",
-    "vehicle_local_position",
-    "home_position",
-    "vehicle_global_position",
-    "vehicle_command_ack",
-)
+CORE_TOPICS = tuple(t for t, (_, role) in _OUT.items() if "core" in role)
 """``fmu/out`` topics the core cannot fly without (only in versions without a type here:
 :class:`MessageSetError`)."""
-EXPECTED_TOPICS: tuple[str, ...] = (
-    "vehicle_attitude",
-    "vehicle_odometry",
-    "vehicle_gps_position",
-    "vehicle_land_detected",
-    "home_position",
-    "vehicle_global_position",
-    "battery_status",
-)
+EXPECTED_TOPICS = tuple(t for t, (_, role) in _OUT.items() if "expected" in role)
 """Telemetry a stock PX4 publishes: one that delivers no sample is named in a warning."""
 SILENT_TOPIC_WARNING = 6.0
 """Seconds after the first heartbeat before an expected topic without a sample is named."""
