@@ -21,6 +21,7 @@ __all__ = [
     "attitude_from_ned",
     "enum_or",
     "euler_from_quaternion",
+    "finite_or_none",
     "located",
     "quaternion_from_euler",
     "stream_from",
@@ -33,6 +34,11 @@ def enum_or[E: Enum](cls: type[E], raw: object, default: E) -> E:
         return cls(raw)
     except ValueError:
         return default
+
+
+def finite_or_none(value: float) -> float | None:
+    """``value``, or None when it is not finite (a field the peer left unset)."""
+    return value if math.isfinite(value) else None
 
 
 def located(latitude: float, longitude: float, altitude: float) -> bool:

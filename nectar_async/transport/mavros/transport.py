@@ -45,7 +45,7 @@ from nectar_async.transport.base import (
     TransportCapabilities,
     VehicleTransport,
 )
-from nectar_async.transport.common import enum_or, located
+from nectar_async.transport.common import enum_or, finite_or_none, located
 from nectar_async.transport.mavids import (
     ARM_FORCE_MAGIC,
     IGNORE_ACC,
@@ -600,13 +600,10 @@ class MavrosTransport(
         self._pub(self.telemetry.origin, point)
 
     def _on_battery(self, msg: Any, now: float) -> None:
-        def opt(x: float) -> float | None:
-            return float(x) if math.isfinite(x) else None
-
-        current = opt(msg.current)
+        current = finite_or_none(float(msg.current))
         self._pub(self.telemetry.battery, BatteryState(
-            opt(msg.voltage), -current if current is not None else None,
-            opt(msg.percentage * 100.0) if math.isfinite(msg.percentage) else None,
+            finite_or_none(float(msg.voltage)), -current if current is not None else None,
+            finite_or_none(float(msg.percentage) * 100.0),
             timestamp=now,
         ))  # fmt: skip
 

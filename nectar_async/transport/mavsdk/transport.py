@@ -44,7 +44,7 @@ from nectar_async.transport.base import (
     TransportCapabilities,
     VehicleTransport,
 )
-from nectar_async.transport.common import StatusTextLog, enum_or, located
+from nectar_async.transport.common import StatusTextLog, enum_or, finite_or_none, located
 from nectar_async.transport.mavids import MAV_CMD_DO_SET_MODE
 from nectar_async.transport.mavlink.decode import geoid_height
 from nectar_async.transport.mavlink.modes import codec_for_firmware
@@ -185,10 +185,6 @@ def _install_native_log() -> None:
             return
         _mavsdk_logging.log_subscribe(_forward_native_log)
         _native_log_installed = True
-
-
-def _finite_or_none(v: float | None) -> float | None:
-    return v if v is not None and math.isfinite(v) else None
 
 
 Handler = Callable[[Any, float], None]
@@ -716,13 +712,13 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
     def _on_battery(self, b: Any, now: float) -> None:
         if int(b.id) != 0:
             return
-        rem = _finite_or_none(float(b.remaining_percent))
-        voltage = _finite_or_none(float(b.voltage_v))
+        rem = finite_or_none(float(b.remaining_percent))
+        voltage = finite_or_none(float(b.voltage_v))
         self._pub(
             self.telemetry.battery,
             BatteryState(
                 voltage if voltage is not None and voltage > 0 else None,
-                _finite_or_none(float(b.current_battery_a)),
+                finite_or_none(float(b.current_battery_a)),
                 rem * 0.01 if rem is not None and rem >= 0 else None,
                 now,
             ),
