@@ -46,9 +46,7 @@ _PARAM_FIELDS = {1: "bool_value", 2: "integer_value", 3: "double_value"}  # Para
 
 @dataclass(frozen=True)
 class DistanceSensorConfig:
-    """One entry of MAVROS's distance_sensor plugin configuration: the topic
-    ``distance_sensor/<name>`` carries DISTANCE_SENSOR of ``sensor_id`` (a message of
-    that id with another orientation is dropped, as MAVROS does)."""
+    """One entry of MAVROS's distance_sensor plugin configuration (docs/simulator.md)."""
 
     sensor_id: int = 0
     orientation: int = 25  # MAV_SENSOR_ROTATION_PITCH_270: facing down
@@ -143,13 +141,8 @@ def _ros_types() -> Any:
 
 
 class MavrosPersonality:
-    """A MAVROS node's ROS face over one :class:`SimVehicle` (see the module docstring).
-
-    ``namespace`` is the MAVROS node's (``/mavros``; ``/uas1/mavros`` style for several
-    vehicles), ``domain_id`` the ROS domain. ``distance_sensors`` maps topic names under
-    ``distance_sensor/`` to the sensor ids they carry. Use as an async context manager
-    on the simulator's loop.
-    """
+    """A MAVROS node's ROS face over one :class:`SimVehicle`, an async context manager on
+    the simulator's loop (its arguments: docs/simulator.md, "MAVROS personality")."""
 
     COMMAND_TIMEOUT: float = 5.0
     """Seconds to wait for a COMMAND_ACK (MAVROS's ``command_ack_timeout`` is 5 s)."""
