@@ -277,6 +277,45 @@ async def test_udp_burst_is_drained_in_batches_in_order() -> None:
         assert sizes[0] == min(256, len(got)) and max(sizes) <= 256
 
 
+async def test_udp_receiver_gets_runs_per_peer_from_the_read_callback() -> None:
+    """On asyncio a receiver takes the datagrams from the loop's read callback: joined
+    per run of one sender, in order, each run with its sender; receive_batch() waits
+    until the link closes."""
+    import socket
+
+    link = UdpListenLink(parse_connection_string("udpin://127.0.0.1:0"))
+    await link.open()
+    addr = link.local_address
+    assert addr is not None
+    got: list[tuple[bytes, object]] = []
+    with (
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as a,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as b,
+    ):
+        a.bind(("127.0.0.1", 0))
+        b.bind(("127.0.0.1", 0))
+        a.sendto(b"q", addr)  # queued before the receiver: delivered first
+        await anyio.sleep(0.05)
+        assert [d for d, _ in await link.receive_batch()] == [b"q"]
+        for data, sender in ((b"a1", a), (b"q0", b)):
+            sender.sendto(data, addr)
+        await anyio.sleep(0.05)
+        link._pending.append((b"p", None))
+        assert link.set_receiver(lambda data, peer: got.append((data, peer)))
+        assert got[0] == (b"p", None)
+        for data, sender in ((b"a2", a), (b"a3", a), (b"b1", b), (b"a4", a)):
+            sender.sendto(data, addr)
+        await anyio.sleep(0.1)  # the loop's read callback runs meanwhile
+        pa, pb = a.getsockname(), b.getsockname()
+        # all six wait in the socket when the loop first calls back: one drain
+        assert got[1:] == [(b"a1", pa), (b"q0", pb), (b"a2a3", pa), (b"b1", pb), (b"a4", pa)]
+    with anyio.fail_after(5):
+        async with anyio.create_task_group() as tg:
+            tg.start_soon(link.aclose)
+            with pytest.raises(anyio.ClosedResourceError):
+                await link.receive_batch()
+
+
 async def test_udp_connected_burst_and_single_receive_share_the_queue() -> None:
     async with await anyio.create_udp_socket(local_host="127.0.0.1") as peer:
         port = peer.extra(anyio.abc.SocketAttribute.local_port)

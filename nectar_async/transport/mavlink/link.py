@@ -266,6 +266,8 @@ class ByteLink(ABC):
 
 _BATCH_MAX = 256
 """Datagrams taken from a UDP socket per wake-up (then the loop gets a turn)."""
+_RX_BUFFER = 1 << 18
+"""Bytes of the buffer a UDP link receives a wake-up's datagrams into."""
 
 
 async def _udp_socket(host: str, port: int, *, bind: bool) -> socket.socket:
@@ -289,16 +291,23 @@ async def _udp_socket(host: str, port: int, *, bind: bool) -> socket.socket:
 
 class _UdpLink(ByteLink):
     """Both UDP links: a non-blocking socket drained (up to ``_BATCH_MAX`` datagrams) per
-    wake-up, sends straight to the socket; any anyio backend."""
+    wake-up, sends straight to the socket; any anyio backend. On asyncio a receiver
+    (:meth:`set_receiver`) gets the datagrams from the loop's read callback."""
 
     def __init__(self, endpoint: Endpoint) -> None:
         super().__init__(endpoint)
         self._sock: socket.socket | None = None
         self._pending: deque[tuple[bytes, Peer]] = deque()
         self._yield_first = False
+        self._view = memoryview(bytearray(_RX_BUFFER))
+        self._receiver: Receiver | None = None
+        self._closed: anyio.Event | None = None
 
     async def aclose(self) -> None:
+        self.set_receiver(None)
         sock, self._sock = self._sock, None
+        if self._closed is not None:
+            self._closed.set()
         if sock is not None:
             anyio.notify_closing(sock)
             sock.close()
@@ -310,15 +319,73 @@ class _UdpLink(ByteLink):
         addr = self._sock.getsockname()
         return (str(addr[0]), int(addr[1]))
 
-    @abstractmethod
-    def _drain(self, sock: socket.socket, batch: list[tuple[bytes, Peer]]) -> None:
-        """Append what the socket holds to ``batch`` (each link reads it its way)."""
+    def _peer_of(self, addr: tuple[str, int]) -> Peer:
+        """Who sent a datagram from ``addr`` (the listening link notes new peers)."""
+        return None
+
+    def _drain(self, sock: socket.socket, batch: list[tuple[bytes, Peer]], join: int = 0) -> int:
+        """Append what the socket holds to ``batch`` and say how many datagrams: one chunk
+        each, or (``join``: bytes a chunk may reach before another datagram) one chunk
+        per run of datagrams from one peer (received into one buffer)."""
+        view = self._view
+        into = sock.recvfrom_into
+        start = off = 0
+        last: object = None
+        peer: Peer = None
+        for count in range(_BATCH_MAX):  # noqa: B007
+            if off > join:
+                batch.append((bytes(view[start:off]), peer))
+                start = off = 0
+            try:
+                n, addr = into(view[off:])
+            except BlockingIOError:
+                break
+            except OSError as exc:  # ICMP errors surface here on some systems
+                logger.debug("UDP receive error ignored: %s", exc)
+                continue
+            if addr != last:
+                if off > start:
+                    batch.append((bytes(view[start:off]), peer))
+                    start = off
+                last = addr
+                peer = self._peer_of(addr)
+            off += n
+        else:
+            count = _BATCH_MAX
+        if off > start:
+            batch.append((bytes(view[start:off]), peer))
+        return count
+
+    def set_receiver(self, receiver: Receiver | None) -> bool:
+        """On asyncio, datagrams go to ``receiver`` from a read callback on the socket."""
+        loop, sock = _asyncio_loop(), self._sock
+        if loop is None or sock is None or receiver is self._receiver:
+            return receiver is None or receiver is self._receiver
+        if self._receiver is not None:
+            loop.remove_reader(sock)
+        self._receiver = receiver
+        if receiver is not None:
+            self._closed = anyio.Event()  # set by aclose(): receive_batch() waits for it
+            while self._pending:
+                receiver(*self._pending.popleft())
+            loop.add_reader(sock, self._readable)
+        return True
+
+    def _readable(self) -> None:
+        sock, receiver = self._sock, self._receiver
+        if sock is not None and receiver is not None:
+            batch: list[tuple[bytes, Peer]] = []
+            self._drain(sock, batch, _RX_BUFFER - 65536)  # room for the largest datagram
+            for data, peer in batch:
+                receiver(data, peer)
 
     async def receive_batch(self) -> list[tuple[bytes, Peer]]:
         if self._pending:
             queued = list(self._pending)
             self._pending.clear()
             return queued
+        if self._receiver is not None and self._closed is not None:  # until closed
+            await self._closed.wait()
         if self._yield_first:  # the last batch was full: let the loop run first
             self._yield_first = False
             await anyio.lowlevel.checkpoint()
@@ -327,9 +394,8 @@ class _UdpLink(ByteLink):
             if sock is None:
                 raise anyio.ClosedResourceError
             batch: list[tuple[bytes, Peer]] = []
-            self._drain(sock, batch)
+            self._yield_first = self._drain(sock, batch) >= _BATCH_MAX
             if batch:
-                self._yield_first = len(batch) >= _BATCH_MAX
                 return batch
             try:
                 await anyio.wait_readable(sock)
@@ -385,23 +451,12 @@ class UdpListenLink(_UdpLink):
     def peers(self) -> tuple[tuple[str, int], ...]:
         return tuple(self._peers)
 
-    def _drain(self, sock: socket.socket, batch: list[tuple[bytes, Peer]]) -> None:
-        recvfrom = sock.recvfrom
-        peers = self._peers
-        append = batch.append
-        for _ in range(_BATCH_MAX):
-            try:
-                data, addr = recvfrom(65535)
-            except BlockingIOError:
-                return
-            except OSError as exc:  # ICMP errors surface here on some systems
-                logger.debug("UDP receive error ignored: %s", exc)
-                continue
-            peer = (addr[0], addr[1])
-            if peer not in peers:
-                logger.info("UDP %s: new peer %s:%d", self.endpoint, *peer)
-                peers[peer] = None
-            append((data, peer))
+    def _peer_of(self, addr: tuple[str, int]) -> Peer:
+        peer = (addr[0], addr[1])
+        if peer not in self._peers:
+            logger.info("UDP %s: new peer %s:%d", self.endpoint, *peer)
+            self._peers[peer] = None
+        return peer
 
     def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
         sock = self._open_sock()
@@ -435,18 +490,6 @@ class UdpConnectedLink(_UdpLink):
 
     async def open(self) -> None:
         self._sock = await _udp_socket(self.endpoint.host, self.endpoint.port, bind=False)
-
-    def _drain(self, sock: socket.socket, batch: list[tuple[bytes, Peer]]) -> None:
-        recv = sock.recv
-        append = batch.append
-        for _ in range(_BATCH_MAX):
-            try:
-                append((recv(65535), None))
-            except BlockingIOError:
-                return
-            except OSError as exc:  # ECONNREFUSED after an ICMP port unreachable
-                logger.debug("UDP receive error ignored: %s", exc)
-                return
 
     def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
         sock = self._open_sock()
