@@ -1054,12 +1054,10 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             "get all parameters", 60.0 if timeout is None else timeout, self._param.get_all_params
         )
         values: dict[str, float] = {}
-        for ip in every.int_params:
-            values[str(ip.name)] = float(ip.value)
-            self._param_types[str(ip.name)] = int
-        for fp in every.float_params:
-            values[str(fp.name)] = float(fp.value)
-            self._param_types[str(fp.name)] = float
+        for kind, params in ((int, every.int_params), (float, every.float_params)):
+            for p in params:
+                values[str(p.name)] = float(p.value)
+                self._param_types[str(p.name)] = kind
         if progress is not None:
             progress(1.0)
         return values
