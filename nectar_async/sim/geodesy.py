@@ -44,14 +44,12 @@ def ecef_to_geodetic(x: float, y: float, z: float) -> tuple[float, float, float]
     theta = math.atan2(z * WGS84_A, p * WGS84_B)
     st, ct = math.sin(theta), math.cos(theta)
     lat = math.atan2(z + WGS84_EP2 * WGS84_B * st**3, p - WGS84_E2 * WGS84_A * ct**3)
-    for _ in range(2):
+    for step in range(3):  # the height at this latitude; after two Newton steps, the last
         s = math.sin(lat)
         n = WGS84_A / math.sqrt(1.0 - WGS84_E2 * s * s)
         h = p / math.cos(lat) - n if abs(lat) < math.radians(89.0) else z / s - n * (1 - WGS84_E2)
-        lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + h)))
-    s = math.sin(lat)
-    n = WGS84_A / math.sqrt(1.0 - WGS84_E2 * s * s)
-    h = p / math.cos(lat) - n if abs(lat) < math.radians(89.0) else z / s - n * (1 - WGS84_E2)
+        if step < 2:
+            lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + h)))
     return math.degrees(lat), math.degrees(lon), h
 
 
