@@ -451,7 +451,7 @@ def test_telemetry_semantics_of_mavros_messages() -> None:
     assert tel.gps.value is gps
     t._on_battery(NS(voltage=12.1, current=-3.5, percentage=0.8), 1.0)
     bat = tel.battery.value
-    assert bat is not None and bat.current == 3.5 and bat.remaining == pytest.approx(80.0)
+    assert bat is not None and bat.current == 3.5 and bat.remaining == pytest.approx(0.8)
     t._on_heading(NS(data=370.0), 1.0)
     assert tel.heading.value == pytest.approx(10.0)
     t._on_extended_state(NS(landed_state=2), 1.0)

@@ -603,7 +603,7 @@ class MavrosTransport(
         current = finite_or_none(float(msg.current))
         self._pub(self.telemetry.battery, BatteryState(
             finite_or_none(float(msg.voltage)), -current if current is not None else None,
-            finite_or_none(float(msg.percentage) * 100.0),
+            finite_or_none(float(msg.percentage)),  # ROS's BatteryState: 0..1
             timestamp=now,
         ))  # fmt: skip
 
