@@ -30,15 +30,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from nectar_async._tasks import BackgroundTaskGroup
 from nectar_async.errors import LinkOpenError, TransportClosedError
-from nectar_async.mavcodec import (
-    FastPacker,
-    StreamDecoder,
-    args_packer,
-    fast_packer,
-    frame,
-    mcrf4xx,
-    packer_for,
-)
+from nectar_async.mavcodec import StreamDecoder, args_packer, frame, mcrf4xx, pack_message
 from nectar_async.transport.base import LinkStats
 from nectar_async.transport.mavlink.link import (
     ByteLink,
@@ -96,30 +88,6 @@ def signing_timestamp(now: float | None = None) -> int:
 
 _BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
 _HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
-
-
-_mcrf4xx = mcrf4xx
-_UNKNOWN: Any = object()
-_FastPacker = FastPacker
-_fast_packer = fast_packer
-
-
-_FieldPacker = tuple[Callable[[tuple[Any, ...]], bytes], bytes, int, Callable[[], str]]
-"""(payload from the constructor's arguments, CRC extra byte, message id, its name)."""
-_FIELD_PACKERS: dict[type[Any], _FieldPacker | None] = {}
-
-
-def _field_packer(cls: type[Any]) -> _FieldPacker | None:
-    """How to pack a scalar message class from its constructor's arguments (the wire
-    reordering generated once per class, :func:`~nectar_async.mavcodec.args_packer`)."""
-    if _fast_packer(cls) is None or any(cls.array_lengths):
-        return None
-    plan = args_packer(cls)
-    if plan is None:
-        return None
-    pack, crc_extra, mid = plan
-    name = str(cls.msgname)
-    return (pack, crc_extra, mid, lambda: name)
 
 
 class _SendBuffer:
@@ -329,25 +297,24 @@ class MavlinkConnection:
         wall = time.time() if listeners else 0.0
         routes = self._routes
         last_seq = self._last_seq
+        self._received += len(msgs)
         for m in msgs:
             hdr = m._header
             mid = hdr.msgId
             if mid < 0:
+                self._received -= 1
                 if mid == _BAD_DATA:
                     if m.reason == "Invalid signature":
                         self._sig_rejected += 1
                     else:
                         self._malformed += 1
                 continue
-            self._received += 1
             src = hdr.srcSystem
             key = (src << 8) | hdr.srcComponent
             seq = hdr.seq
-            prev = last_seq.get(key)
-            if prev is not None:
-                gap = (seq - prev - 1) & 0xFF
-                if gap and gap < 128:
-                    self._gaps[src] = self._gaps.get(src, 0) + gap
+            gap = (seq - last_seq.get(key, seq - 1) - 1) & 0xFF  # 0 for the first
+            if 0 < gap < 128:
+                self._gaps[src] = self._gaps.get(src, 0) + gap
             last_seq[key] = seq
             if listeners:
                 raw = bytes(m.get_msgbuf())
@@ -432,28 +399,22 @@ class MavlinkConnection:
 
     def encode(self, msg: Message) -> bytes:
         """Pack ``msg`` with our ids, the next sequence number and (if set) a signature."""
-        if not self.signing and _mcrf4xx is not None:
-            packer = packer_for(type(msg))  # (not msg.id: a field may be named "id")
-            if packer is not None:
-                return self._encode_fast(msg, packer)
-        self.mav.send(msg)
+        mav = self.mav
+        if not self.signing:
+            data = pack_message(msg, mav.seq, mav.srcSystem, mav.srcComponent)
+            if data is not None:
+                return self._numbered(data)
+        mav.send(msg)
         chunks = self._buf.chunks
         data = chunks[0] if len(chunks) == 1 else b"".join(chunks)
         chunks.clear()
         return data
 
-    def _encode_fast(self, msg: Message, packer: _FastPacker) -> bytes:
-        getter, pack, crc_extra, mid = packer
-        values = getter(msg)
-        payload = pack(*values) if isinstance(values, tuple) else pack(values)
-        return self._frame(payload, crc_extra, mid)
-
-    def _frame(self, payload: bytes, crc_extra: bytes, mid: int) -> bytes:
-        # What pymavlink's MAVLink.send does for an unsigned MAVLink 2 message whose
-        # fields are all scalars, without its per-message header object and
-        # bytearray copies (the PID loop sends one setpoint per vehicle per 10 ms).
+    def _numbered(self, data: bytes) -> bytes:
+        # What pymavlink's MAVLink.send counts for an unsigned MAVLink 2 frame packed
+        # directly, without its header object and bytearray copies (the PID loop sends
+        # one setpoint per vehicle per 10 ms).
         mav = self.mav
-        data = frame(payload, crc_extra, mid, mav.seq, mav.srcSystem, mav.srcComponent)
         mav.seq = (mav.seq + 1) % 256
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(data)
@@ -470,17 +431,16 @@ class MavlinkConnection:
         message where the fast packer applies (a scalar message, no signing)."""
         if not self._running or self._tx_send is None:
             raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed")
-        if self.signing or _mcrf4xx is None:
-            self.send_nowait(cls(*fields), system_id)
-            return
-        plan = _FIELD_PACKERS.get(cls, _UNKNOWN)
-        if plan is _UNKNOWN:
-            plan = _FIELD_PACKERS[cls] = _field_packer(cls)
+        plan = None
+        if not self.signing and mcrf4xx is not None and not any(cls.array_lengths):
+            plan = args_packer(cls)  # (None for text fields)
         if plan is None:
             self.send_nowait(cls(*fields), system_id)
             return
-        pack, crc_extra, mid, name = plan
-        self._send_bytes(self._frame(pack(fields), crc_extra, mid), system_id, name)
+        pack, crc_extra, mid = plan
+        mav = self.mav
+        data = frame(pack(fields), crc_extra, mid, mav.seq, mav.srcSystem, mav.srcComponent)
+        self._send_bytes(self._numbered(data), system_id, lambda: str(cls.msgname))
 
     def _send_bytes(self, data: bytes, system_id: int | None, name: Callable[[], str]) -> None:
         peer = self._peers.get(system_id) if system_id is not None else None

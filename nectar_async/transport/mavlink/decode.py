@@ -216,6 +216,11 @@ def _geo_point(
     return GeoPoint(lat_e7 * 1e-7, lon_e7 * 1e-7, amsl + geoid, amsl, rel, now)
 
 
+def _geo_e7(lat_e7: int, lon_e7: int, amsl_mm: int, rel: float | None, now: float) -> GeoPoint:
+    """:func:`_geo_point` with the geoid height looked up."""
+    return _geo_point(lat_e7, lon_e7, amsl_mm, _geoid_height_e7(lat_e7, lon_e7), rel, now)
+
+
 def _finite_or_zero(v: float) -> float:
     return v if math.isfinite(v) else 0.0
 
@@ -333,13 +338,6 @@ class TelemetryDecoder:
         else:  # built when read
             self.t.local_pose.publish_built(_local_pose, args)
 
-    def _geo(
-        self, lat_e7: int, lon_e7: int, amsl: float, rel: float | None, now: float
-    ) -> GeoPoint:
-        return GeoPoint(
-            lat_e7 * 1e-7, lon_e7 * 1e-7, amsl + _geoid_height_e7(lat_e7, lon_e7), amsl, rel, now
-        )
-
     def global_position(self, m: Message, now: float) -> None:
         rel = m.relative_alt * 1e-3
         self._pub(self.t.rel_alt, rel)
@@ -357,7 +355,7 @@ class TelemetryDecoder:
             if math.isfinite(geoid):
                 self.t.gps.publish_built(_geo_point, (lat, lon, m.alt, geoid, rel, now))
                 return
-        self._pub(self.t.gps, self._geo(lat, lon, m.alt * 1e-3, rel, now))
+        self._pub(self.t.gps, _geo_e7(lat, lon, m.alt, rel, now))
 
     def gps_raw(self, m: Message, now: float) -> None:
         try:
@@ -438,11 +436,11 @@ class TelemetryDecoder:
         )
 
     def home_position(self, m: Message, now: float) -> None:
-        point = self._geo(m.latitude, m.longitude, m.altitude * 1e-3, 0.0, now)
+        point = _geo_e7(m.latitude, m.longitude, m.altitude, 0.0, now)
         self._pub(self.t.home, HomePosition(point, Vec3(m.y, m.x, -m.z), now))
 
     def gps_global_origin(self, m: Message, now: float) -> None:
-        point = self._geo(m.latitude, m.longitude, m.altitude * 1e-3, None, now)
+        point = _geo_e7(m.latitude, m.longitude, m.altitude, None, now)
         self.origin = point
         self._pub(self.t.origin, point)
 
