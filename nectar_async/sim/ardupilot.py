@@ -1,7 +1,5 @@
-"""ArduCopter personality (4.7-dev SITL as recorded in
-ardupilot-copter-4.7-sitl/observations.md). The rules it reproduces (streams on request,
-heartbeat, arming and takeoff, landed state, GUIDED timeouts, parameters and their SI
-names): docs/simulator.md, "ArduPilot rules".
+"""ArduCopter personality (4.7-dev SITL, ardupilot-copter-4.7-sitl/observations.md): the
+rules it reproduces are in docs/simulator.md, "ArduPilot rules".
 """
 
 from __future__ import annotations
@@ -232,9 +230,6 @@ class ArduCopter(core.Autopilot):
                     self.streams.pop(mid, None)
 
     # -------------------------------------------------------------- commands
-    def cmd_land(self) -> int:
-        return self.request_mode(LAND)
-
     def land_now(self) -> None:
         self.request_mode(LAND)
 

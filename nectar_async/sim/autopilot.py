@@ -68,6 +68,7 @@ FRAME_LOCAL_OFFSET_NED = 7
 FRAME_BODY_NED = 8
 FRAME_BODY_OFFSET_NED = 9
 _BODY_FRAMES = (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED)
+RELATIVE_ALT_FRAMES = (FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_GLOBAL_RELATIVE_ALT)
 FRAME_GLOBAL_TERRAIN_ALT = 10
 FRAME_GLOBAL_TERRAIN_ALT_INT = 11
 
@@ -338,9 +339,6 @@ class Autopilot(GuidanceMixin, ABC):
         e, n, _ = self.body.est
         return self.geo.lat_lon(e, n)
 
-    def in_air(self) -> bool:
-        return not self.body.on_ground
-
     # ---------------------------------------------------------------- output
     def statustext(self, severity: int, text: str) -> None:
         for listener in self.text_listeners:
@@ -354,9 +352,8 @@ class Autopilot(GuidanceMixin, ABC):
     def execute(
         self, cmd: Command, answer: Callable[[Command, int], None] | None = None
     ) -> int | None:
-        """Run one command: its result (MAV_RESULT), answered through ``answer`` (default:
-        the outbox's ACK) before what follows it (AUTOPILOT_VERSION, MESSAGE_INTERVAL...);
-        None when the personality sends no answer."""
+        """Run one command: its MAV_RESULT (None: no answer), answered through ``answer``
+        (default: the outbox's ACK) before what follows it (:meth:`after_command`)."""
         refused = self.cf.take_refusal(cmd.command)
         if refused is not None:
             result: int | None = refused
@@ -520,9 +517,12 @@ class Autopilot(GuidanceMixin, ABC):
     def cmd_takeoff(self, alt: float) -> int:
         """NAV_TAKEOFF to ``alt`` (param 7)."""
 
-    @abstractmethod
     def cmd_land(self) -> int:
-        """NAV_LAND."""
+        """NAV_LAND: the land mode (with the firmware's "landing" text, if any)."""
+        if "landing" in self.texts:
+            self.statustext(SEV_INFO, self.texts["landing"])
+        self.land_now()
+        return ACCEPTED
 
     @abstractmethod
     def cmd_rtl(self) -> int:
@@ -610,9 +610,6 @@ class Autopilot(GuidanceMixin, ABC):
             self.failsafe_action = "land"
 
     # ------------------------------------------------------------- setpoints
-    def _yaw_now(self) -> float:
-        return self.body.psi
-
     def local_target(
         self,
         frame: int,
@@ -622,9 +619,8 @@ class Autopilot(GuidanceMixin, ABC):
         yaw_in: float,
         yaw_rate_in: float,
     ) -> None:
-        """A local position/velocity target (SET_POSITION_TARGET_LOCAL_NED's fields: NED or
-        FRD values in ``frame``, ``tm`` the POSITION_TARGET_TYPEMASK)."""
-        psi = self._yaw_now()
+        """A SET_POSITION_TARGET_LOCAL_NED (NED/FRD values in ``frame``, ``tm`` its mask)."""
+        psi = self.body.psi
         c, s = math.cos(psi), math.sin(psi)
         pos: tuple[float, float, float] | None = None
         vel: tuple[float, float, float] | None = None
@@ -673,7 +669,7 @@ class Autopilot(GuidanceMixin, ABC):
         e, n = self.plane.horizontal_from_geodetic(lat, lon)
         if frame in (FRAME_GLOBAL_INT, FRAME_GLOBAL):
             _, _, u = self.plane.from_geodetic_amsl(lat, lon, alt)
-        elif frame in (FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_GLOBAL_RELATIVE_ALT):
+        elif frame in RELATIVE_ALT_FRAMES:
             u = self.home_local[2] + alt
         elif frame in (FRAME_GLOBAL_TERRAIN_ALT_INT, FRAME_GLOBAL_TERRAIN_ALT):
             u = self.body.terrain(e - self.body.ox, n - self.body.oy) + self.body.oz + alt
@@ -690,8 +686,7 @@ class Autopilot(GuidanceMixin, ABC):
         yaw_in: float,
         yaw_rate_in: float,
     ) -> None:
-        """A global position target (SET_POSITION_TARGET_GLOBAL_INT's fields, latitude and
-        longitude in degrees, the altitude as ``frame`` says; velocity NED)."""
+        """A SET_POSITION_TARGET_GLOBAL_INT (degrees, the altitude as ``frame`` says)."""
         pos: tuple[float, float, float] | None = None
         vel: tuple[float, float, float] | None = None
         gt = None

@@ -1,7 +1,5 @@
-"""PX4 personality (1.16 SIH SITL on the onboard/API link, as recorded in
-px4-sih-1.16/observations.md). The rules it reproduces (streams, modes and base_mode,
-arming, OFFBOARD and its failsafe, takeoff/landing, parameters): docs/simulator.md,
-"PX4 rules".
+"""PX4 personality (1.16 SIH SITL on the onboard/API link, px4-sih-1.16/observations.md):
+the rules it reproduces are in docs/simulator.md, "PX4 rules".
 """
 
 from __future__ import annotations
@@ -114,6 +112,7 @@ class Px4(core.Autopilot):
         "idle": "Disarmed by auto preflight disarming",
         "gps": "Failsafe activated",
         "not_landed": "Disarming denied: not landed",
+        "landing": "Landing at current position",
     }
 
     def __init__(self, *a: object, **k: object) -> None:
@@ -158,10 +157,7 @@ class Px4(core.Autopilot):
         )
 
     def global_to_local(self, frame: int, lat: float, lon: float, alt: float) -> tuple[float, ...]:
-        if self.opts.px4_frame6_quirk and frame in (
-            core.FRAME_GLOBAL_RELATIVE_ALT_INT,
-            core.FRAME_GLOBAL_RELATIVE_ALT,
-        ):  # the home/origin offset with the wrong sign
+        if self.opts.px4_frame6_quirk and frame in core.RELATIVE_ALT_FRAMES:  # sign wrong
             e, n = self.plane.horizontal_from_geodetic(lat, lon)
             return e, n, alt - self.home_local[2]
         return super().global_to_local(frame, lat, lon, alt)
@@ -291,11 +287,6 @@ class Px4(core.Autopilot):
         return None  # PX4 answers SET_MODE with the heartbeat only
 
     # -------------------------------------------------------------- commands
-    def cmd_land(self) -> int:
-        self.statustext(core.SEV_INFO, "Landing at current position")
-        self.land_now()
-        return core.ACCEPTED
-
     def land_now(self) -> None:
         self._set_mode(MAIN_AUTO, SUB_LAND)
 
