@@ -104,6 +104,24 @@ _TOPIC_MESSAGES = MappingProxyType({**TOPIC_MESSAGES, "attitude": (30, 31)})
 DEFAULT_STREAM_RATES = TOPIC_RATES
 """Asked for on binding (MAVROS does not ask an ArduPilot for streams on its own)."""
 
+_REQUEST_FIELDS = {  # service: the request's fields, in the order _call takes their values
+    rel: tuple(names.split())
+    for rel, names in {
+        "vehicle_info_get": "sysid compid get_all",
+        "cmd/arming": "value",
+        "cmd/command": "broadcast command confirmation param1 param2 param3 param4 param5 "
+        "param6 param7",
+        "cmd/command_int": "broadcast frame command current autocontinue param1 param2 param3 "
+        "param4 x y z",
+        "cmd/takeoff": "min_pitch yaw latitude longitude altitude",
+        "cmd/land": "min_pitch yaw latitude longitude altitude",
+        "set_mode": "base_mode custom_mode",
+        "param/pull": "force_pull",
+        "param/set": "force_set param_id value",
+        "param/get_parameters": "names",
+        "param/list_parameters": "prefixes depth",
+    }.items()
+}
 _SEGMENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _ORIENTATIONS = {o.name.lower(): o for o in SensorOrientation}
 
@@ -343,11 +361,15 @@ class MavrosTransport(
             client = self._clients[rel] = self._node.client(srv, self._name(rel))
         return client
 
-    async def _call(self, srv: Any, rel: str, request: Any, what: str,
+    async def _call(self, srv: Any, rel: str, what: str, *values: Any,
                     timeout: float | None = None) -> Any:  # fmt: skip
+        """Service ``rel``: a ``srv`` request of ``values`` (its fields: ``_REQUEST_FIELDS``)."""
         self._require_running()
         limit = self._call_timeout if timeout is None else timeout
         self._sent += 1
+        request = srv.Request()
+        for name, value in zip(_REQUEST_FIELDS[rel], values, strict=True):
+            setattr(request, name, value)
         try:
             return await self._node.call(self._client(srv, rel), request, limit)
         except TimeoutError:
@@ -445,11 +467,9 @@ class MavrosTransport(
         """Ask MAVROS which vehicle it talks to (``vehicle_info_get``), then the streams."""
         i = self._i
         while self._sysid is None:
-            req = i.VehicleInfoGet.Request()
-            req.sysid, req.compid, req.get_all = self._wanted_sysid or 0, 0, False
             try:
-                resp = await self._call(i.VehicleInfoGet, "vehicle_info_get", req,
-                                        "vehicle_info_get", timeout=2.0)  # fmt: skip
+                resp = await self._call(i.VehicleInfoGet, "vehicle_info_get", "vehicle_info_get",
+                                        self._wanted_sysid or 0, 0, False, timeout=2.0)  # fmt: skip
             except CommandTimeoutError:
                 continue
             if not resp.success or not resp.vehicles:
@@ -627,9 +647,9 @@ class MavrosTransport(
 
     # ================================================================= commands
 
-    async def _command_call(self, srv: Any, rel: str, req: Any, what: str) -> None:
+    async def _command_call(self, srv: Any, rel: str, what: str, *values: Any) -> None:
         """A ``cmd/*`` service call; ``success`` False is a ``CommandRejectedError``."""
-        resp = await self._call(srv, rel, req, what)
+        resp = await self._call(srv, rel, what, *values)
         if not resp.success:  # CommandInt answers without a result: FAILED
             raise CommandRejectedError(
                 what, int(getattr(resp, "result", 4)), f"through MAVROS {rel}"
@@ -637,14 +657,8 @@ class MavrosTransport(
 
     async def _command(self, command: int, params: Sequence[float], what: str) -> None:
         self._require_bound()
-        req = self._i.CommandLong.Request()
-        req.broadcast = False
-        req.command = command
-        req.confirmation = 0
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
-        (req.param1, req.param2, req.param3, req.param4,
-         req.param5, req.param6, req.param7) = p  # fmt: skip
-        await self._command_call(self._i.CommandLong, "cmd/command", req, what)
+        await self._command_call(self._i.CommandLong, "cmd/command", what, False, command, 0, *p)
 
     async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
         """``cmd/arming`` (``force``: COMPONENT_ARM_DISARM with 21196 via ``cmd/command``)."""
@@ -655,27 +669,20 @@ class MavrosTransport(
                 MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, ARM_FORCE_MAGIC), what
             )
             return what
-        req = self._i.CommandBool.Request()
-        req.value = arm
-        await self._command_call(self._i.CommandBool, "cmd/arming", req, what)
+        await self._command_call(self._i.CommandBool, "cmd/arming", what, arm)
         return what
 
     async def _send_mode(self, name: str, timeout: float) -> None:
         """``set_mode`` with the mode's name (refused when MAVROS does not know it)."""
-        i = self._i
-        req = i.SetMode.Request()
-        req.base_mode = 0
-        req.custom_mode = name
-        resp = await self._call(i.SetMode, "set_mode", req, f"mode {name}", timeout=timeout)
+        what = f"mode {name}"
+        resp = await self._call(self._i.SetMode, "set_mode", what, 0, name, timeout=timeout)
         if not resp.mode_sent:
             raise CommandRejectedError(f"mode {name}", 2, "MAVROS did not send it (mode_sent)")
 
     async def _tol(self, rel: str, what: str, values: tuple[float, float, float, float, float],
                    ) -> None:  # fmt: skip
         self._require_bound()
-        req = self._i.CommandTOL.Request()
-        req.min_pitch, req.yaw, req.latitude, req.longitude, req.altitude = values
-        await self._command_call(self._i.CommandTOL, rel, req, what)
+        await self._command_call(self._i.CommandTOL, rel, what, *values)
 
     async def command_takeoff(self, altitude: float) -> None:
         """``cmd/takeoff`` (PX4, which reads an AMSL altitude: MIS_TAKEOFF_ALT, NaN fields)."""
@@ -701,17 +708,11 @@ class MavrosTransport(
         """MAV_CMD_DO_REPOSITION through ``cmd/command_int`` (AMSL, the change-mode flag)."""
         v = checks.reposition(target, speed)
         self._require_bound()
-        req = self._i.CommandInt.Request()
-        req.broadcast = False
-        req.frame = 0
-        req.command = MAV_CMD_DO_REPOSITION
-        req.current, req.autocontinue = 0, 0
-        req.param1, req.param2, req.param3 = v, 1.0, 0.0
-        req.param4 = math.nan if target.yaw is None else yaw_to_heading(target.yaw)
-        req.x = round(target.latitude * 1e7)
-        req.y = round(target.longitude * 1e7)
-        req.z = float(target.altitude_amsl)
-        await self._command_call(self._i.CommandInt, "cmd/command_int", req, "reposition")
+        heading = math.nan if target.yaw is None else yaw_to_heading(target.yaw)
+        lat, lon = round(target.latitude * 1e7), round(target.longitude * 1e7)
+        fields = (False, 0, MAV_CMD_DO_REPOSITION, 0, 0, v, 1.0, 0.0, heading, lat, lon)
+        alt = float(target.altitude_amsl)
+        await self._command_call(self._i.CommandInt, "cmd/command_int", "reposition", *fields, alt)
 
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL (``cmd/command``) for ``topic``'s messages."""
@@ -751,11 +752,8 @@ class MavrosTransport(
     # ================================================================= parameters
 
     async def _do_pull(self, force: bool) -> None:
-        i = self._i
-        req = i.ParamPull.Request()
-        req.force_pull = force
         resp = await self._call(
-            i.ParamPull, "param/pull", req, "parameter pull", timeout=self._param_timeout
+            self._i.ParamPull, "param/pull", "parameter pull", force, timeout=self._param_timeout
         )
         if not resp.success:
             raise ParameterError(
@@ -790,11 +788,8 @@ class MavrosTransport(
         raise ParameterError(f"parameter {name!r} does not exist on the autopilot")
 
     async def _get_values(self, names: list[str], timeout: float | None) -> list[Any]:
-        i = self._i
-        req = i.GetParameters.Request()
-        req.names = names
-        resp = await self._call(i.GetParameters, "param/get_parameters", req, "get parameters",
-                                timeout=timeout)  # fmt: skip
+        resp = await self._call(self._i.GetParameters, "param/get_parameters", "get parameters",
+                                names, timeout=timeout)  # fmt: skip
         return list(resp.values)
 
     async def get_param(self, name: str, *, timeout: float | None = None) -> float:
@@ -827,11 +822,8 @@ class MavrosTransport(
             pv.type, pv.integer_value = t.PARAMETER_INTEGER, round(v)
         else:
             pv.type, pv.double_value = t.PARAMETER_DOUBLE, v
-        req = i.ParamSetV2.Request()
-        req.force_set = False
-        req.param_id = name
-        req.value = pv
-        resp = await self._call(i.ParamSetV2, "param/set", req, f"set {name}", timeout=timeout)
+        resp = await self._call(i.ParamSetV2, "param/set", f"set {name}", False, name, pv,
+                                timeout=timeout)  # fmt: skip
         if not resp.success:
             raise ParameterError(f"MAVROS could not set {name!r} to {value!r}")
         return self._value(resp.value, name)
@@ -844,12 +836,8 @@ class MavrosTransport(
         await self._pull(force=True)
         if progress is not None:
             progress(0.5)
-        i = self._i
-        req = i.ListParameters.Request()
-        req.prefixes = []
-        req.depth = 0
-        resp = await self._call(i.ListParameters, "param/list_parameters", req,
-                                "list parameters", timeout=timeout)  # fmt: skip
+        resp = await self._call(self._i.ListParameters, "param/list_parameters",
+                                "list parameters", [], 0, timeout=timeout)  # fmt: skip
         names = list(resp.result.names)
         values = await self._get_values(names, timeout)
         out: dict[str, float] = {}
