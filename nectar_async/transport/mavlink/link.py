@@ -266,7 +266,7 @@ class ByteLink(ABC):
 
 _BATCH_MAX = 256
 """Datagrams taken from a UDP socket per wake-up (then the loop gets a turn)."""
-_RX_BUFFER = 1 << 18
+_RX_BUFFER = 1 << 17
 """Bytes of the buffer a UDP link receives a wake-up's datagrams into."""
 
 
