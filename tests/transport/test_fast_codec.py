@@ -143,6 +143,10 @@ def _same(a: Any, b: Any) -> None:
         assert getattr(a._header, attr) == getattr(b._header, attr), attr
     assert a._header.srcComponent == b._header.srcComponent
     assert (a._msgbuf, a._payload, a._crc, a._signed) == (b._msgbuf, b._payload, b._crc, b._signed)
+    for attr in ("_fieldnames", "_type", "_link_id", "_instances", "_instance_field"):
+        assert getattr(a, attr) == getattr(b, attr), attr  # (class attributes of ours)
+    for get in ("get_type", "get_msgId", "get_srcSystem", "get_srcComponent", "get_seq"):
+        assert getattr(a, get)() == getattr(b, get)(), get
 
 
 def test_fast_decoder_matches_pymavlink_for_every_scalar_message() -> None:
