@@ -15,11 +15,7 @@ DEFAULT_HOME_PX4 = (47.397742, 8.545594, 488.0)
 
 @dataclass
 class ProximitySensor:
-    """A horizontal (or up) distance sensor seeing :class:`Obstacle` objects.
-
-    ``orientation`` is MAV_SENSOR_ORIENTATION: 0 forward, 1 forward-right (45°),
-    2 right, 3 back-right, 4 back, 5 back-left, 6 left, 7 forward-left, 24 up.
-    """
+    """A horizontal or up distance sensor (docs/simulator.md, "Sensors and obstacles")."""
 
     orientation: int = 0
     sensor_id: int = 1
@@ -30,10 +26,7 @@ class ProximitySensor:
 
 @dataclass
 class Obstacle:
-    """A vertical cylinder (``radius`` > 0) or a wall segment (``x2``/``y2`` given).
-
-    Coordinates are local ENU metres relative to the simulator's home.
-    """
+    """A cylinder or a wall, ENU from home (docs/simulator.md, "Sensors and obstacles")."""
 
     x: float
     y: float

@@ -1,8 +1,4 @@
-"""The MAVROS personality: a simulated vehicle as a running MAVROS node shows it (ROS 2).
-
-How it works, its topics, services and threading: docs/simulator.md, "MAVROS personality".
-Needs rclpy and the ROS interfaces; the simulator never imports it.
-"""
+"""The MAVROS personality, a ROS 2 node; the simulator never imports it (docs/simulator.md)."""
 
 from __future__ import annotations
 

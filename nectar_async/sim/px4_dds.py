@@ -1,10 +1,4 @@
-"""The DDS personality of the simulated PX4: what ``uxrce_dds_client`` and a Micro XRCE-DDS
-agent put on a DDS domain (``Simulator(firmware="px4", dds=True)``).
-
-Inputs are calls on the link-neutral core (``execute``, ``local_target``, ``vision``,
-``on_set_origin``), outputs read the state the MAVLink layer encodes; no MAVLink is made.
-Message sets, rates and rules as recorded: docs/simulator.md, "PX4 DDS personality".
-"""
+"""The simulated PX4's uXRCE-DDS bridge (docs/simulator.md, "PX4 DDS personality")."""
 
 from __future__ import annotations
 
@@ -63,9 +57,7 @@ STATUS_MIN_INTERVAL = 0.2
 
 
 class Px4DdsBridge:
-    """The uXRCE-DDS client and agent of one simulated PX4 (instance ``instance`` on
-    DDS ``domain``). :meth:`take_inputs` runs before every physics tick of the vehicle,
-    :meth:`publish` after it."""
+    """One simulated PX4's uXRCE-DDS client and agent (docs/simulator.md, "PX4 DDS personality")."""
 
     def __init__(
         self,
@@ -303,9 +295,7 @@ class Px4DdsBridge:
 
     # builders: one sample of the topic (None: nothing to publish now) --------
     def _make(self, name: str, **fields: Any) -> Any:
-        """A sample of topic ``name`` in the set's layout: the fields its type lacks are
-        left out (1.15 has no ``lat_lon_valid``, main's home has ``roll``, ...); the
-        others keep their defaults (zero)."""
+        """A sample of topic ``name`` in the set's layout (fields its type lacks left out)."""
         cls = self._types[name]
         known = cls.__dataclass_fields__
         us = self.vehicle.ap.boot_us()  # every topic's timestamp (and sample time, if it has one)

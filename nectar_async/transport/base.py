@@ -1,8 +1,4 @@
-"""The transport contract (docs/behaviour.md#transport-contract), in small parts (the table:
-docs/transports.md, section "The contract, in parts"). Telemetry is typed ENU/FLU topics;
-commands return once the autopilot *accepted* them; setpoints are fire-and-forget but
-validated; the core never sees a wire message.
-"""
+"""The transport contract in parts (docs/transports.md, "The contract, in parts")."""
 
 from __future__ import annotations
 
@@ -315,10 +311,7 @@ class Link(ABC):
 
     @abstractmethod
     def stream(self) -> AsyncIterator[tuple[str, object]]:
-        """Every typed telemetry value as ``(topic name, value)``, as it is published.
-
-        Bounded: a reader that falls behind loses the oldest items, never blocks RX.
-        """
+        """Every ``(topic name, value)`` as published (bounded: a slow reader loses the oldest)."""
 
 
 class Part(ABC):  # noqa: B024 (a marker base: each part declares its members)
@@ -367,11 +360,7 @@ class Actions(Part):
 
     @abstractmethod
     async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
-        """Switch flight mode by name (``"GUIDED"``, ``"OFFBOARD"``, ``"AUTO.LAND"``).
-
-        Returns once the autopilot accepted it *and* its state shows the new mode.
-        Raises ``ValueError`` for a name the firmware does not have.
-        """
+        """Switch mode by name, until accepted *and* shown in the state (docs/transports.md)."""
 
     @abstractmethod
     async def command_takeoff(self, altitude: float) -> None:
@@ -417,10 +406,7 @@ class Offboard(Part):
         yaw_rate: float | None = None,
         yaw: float | None = None,
     ) -> None:
-        """Velocity setpoint: ``frame`` BODY (FLU m/s) or LOCAL (ENU m/s).
-
-        ``yaw_rate`` in rad/s (ENU, counter-clockwise positive), ``yaw`` in ENU rad.
-        """
+        """Velocity setpoint: BODY (FLU) or LOCAL (ENU) m/s; yaw, yaw rate ENU (rad, rad/s)."""
 
     @abstractmethod
     async def send_local_target(self, target: LocalTarget) -> None:
@@ -501,7 +487,4 @@ def part_features(transport: object) -> frozenset[Feature]:
 
 
 class VehicleTransport(Link, Actions, Offboard):
-    """What the vehicle core flies: the link and its telemetry, the autopilot's actions
-    and offboard setpoints. The optional parts (:class:`Params`, :class:`Payload`,
-    :class:`StreamRates`, :class:`Origin`) are inherited beside it by a transport that
-    carries them, and reached through :meth:`Part.of`."""
+    """What the core flies: link, actions and offboard; the optional parts beside it."""

@@ -1,6 +1,4 @@
-"""The argument checks every transport makes, written once: each returns the checked value
-(or nothing) and raises ``ValueError`` naming what is wrong. Used as ``checks.reposition(...)``.
-"""
+"""The argument checks every transport makes: each returns the value or raises ``ValueError``."""
 
 from __future__ import annotations
 

@@ -1,7 +1,4 @@
-"""MAVLink protocol numbers the transports share: commands, frames, type-mask bits, the
-messages behind each stream topic (MAVROS's ``cmd/command`` and PositionTarget and PX4's
-``vehicle_command`` use MAVLink's numbers too).
-"""
+"""MAVLink numbers the transports share (MAVROS's and PX4's ``vehicle_command`` use them too)."""
 
 from __future__ import annotations
 

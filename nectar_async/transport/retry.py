@@ -1,12 +1,5 @@
-"""The one command-retry machine, sans-I/O (no sockets, no sleeping: time goes in as ``now``).
-
-A command is sent, and sent again after each ``timeout`` without its final answer, up to
-``attempts_max`` sends in all; each send carries its confirmation number (0 for the first,
-as COMMAND_LONG's ``confirmation`` and PX4's ``vehicle_command.confirmation``). An IN_PROGRESS
-answer stops the re-sends and extends the wait by ``in_progress_timeout`` from each one.
-The MAVLink protocol core (:mod:`.mavlink.protocol`) and the PX4 uXRCE-DDS transport
-drive it; what a send is and what answers it is theirs.
-"""
+"""The one command-retry machine, sans-I/O (time goes in as ``now``); its rules and who drives
+it: docs/transports.md, "The MAVLink protocol rules" (Commands)."""
 
 from __future__ import annotations
 

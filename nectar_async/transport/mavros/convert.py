@@ -1,9 +1,4 @@
-"""MAVROS <-> nectar values, in one place.
-
-MAVROS already speaks ENU / FLU (docs/transports.md, section "MavrosTransport"), so what
-remains is quaternion math (in :mod:`..common`), its altitudes (NavSatFix, HomePosition and
-gp_origin are WGS84 *ellipsoid* heights, setpoint_raw/global takes AMSL) and ROS enums.
-"""
+"""MAVROS <-> nectar values: ROS enums, quaternions (docs/transports.md, "MavrosTransport")."""
 
 from __future__ import annotations
 

@@ -1,10 +1,4 @@
-"""MavrosTransport: the transport contract on a running MAVROS node (ROS 2, rclpy).
-
-A ROS 2 client of the MAVROS node that owns the MAVLink link: its subscriptions become
-telemetry, its service clients commands, its publishers setpoints (the topic and service
-of each, the frames and what differs: docs/transports.md, section "MavrosTransport"). A
-daemon thread spins the node (``interfaces/ros_node.py``); callbacks cross to the loop.
-"""
+"""MavrosTransport: the contract on a MAVROS node (docs/transports.md, "MavrosTransport")."""
 
 from __future__ import annotations
 

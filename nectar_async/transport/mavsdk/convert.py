@@ -1,8 +1,4 @@
-"""MAVSDK <-> nectar frames, in one place: NED/FRD (MAVSDK) to ENU/FLU (nectar) and back.
-
-Pure functions (no MAVSDK object), with the frame maps of docs/concepts.md ("Frames"). MAVSDK's
-setpoints always carry a yaw or a yaw rate: a free yaw holds the current ENU yaw.
-"""
+"""MAVSDK (NED/FRD) <-> nectar (ENU/FLU), pure functions (frames: docs/concepts.md, "Frames")."""
 
 from __future__ import annotations
 
@@ -77,11 +73,7 @@ def velocity_setpoint(
     yaw: float | None,
     yaw_rate: float | None,
 ) -> NedVelocityYaw:
-    """The MAVSDK Offboard velocity setpoint for a nectar target (``velocity`` FLU when
-    ``body``, else ENU; ``yaw`` ENU or heading-relative rad). A yaw angle: NED velocity
-    with it (a yaw rate as well is dropped); a non-zero yaw rate: body velocity with it (a
-    LOCAL velocity rotated at the current yaw); else LOCAL: NED holding the current yaw,
-    BODY: body velocity with a zero rate."""
+    """The Offboard velocity setpoint for a target (docs/transports.md, "MavsdkTransport")."""
     if yaw is not None:
         target = current_yaw + yaw if body else yaw
         world = body_to_world(velocity, current_yaw) if body else velocity

@@ -1,8 +1,4 @@
-"""MavsdkTransport: the transport contract on MAVSDK's plugins (the ``mavsdk`` 4.x binding).
-
-Which plugin carries what, the threads, the options and how MAVSDK differs:
-docs/transports.md, section "MavsdkTransport".
-"""
+"""MavsdkTransport: the contract on MAVSDK 4.x's plugins (docs/transports.md, "MavsdkTransport")."""
 
 from __future__ import annotations
 

@@ -1,8 +1,4 @@
-"""PX4 uORB (NED/FRD) <-> nectar (ENU/FLU), in one place, for the uXRCE-DDS transport.
-
-Pure functions, with the frame maps of docs/concepts.md ("Frames"). ``trajectory_setpoint``
-is local NED only (a BODY target is made local at the current yaw); NaN: not controlled.
-"""
+"""PX4 uORB (NED/FRD) <-> nectar (ENU/FLU), pure (docs/transports.md, "Px4DdsTransport")."""
 
 from __future__ import annotations
 

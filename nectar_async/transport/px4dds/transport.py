@@ -1,8 +1,4 @@
-"""Px4DdsTransport: the transport contract over PX4's uXRCE-DDS bridge, without ROS.
-
-Cyclone DDS on PX4's domain; the message set discovered or pinned; Cyclone's listeners wake
-the loop through a ``LoopInbox`` (what goes where: docs/transports.md, "Px4DdsTransport").
-"""
+"""Px4DdsTransport: the contract over PX4's uXRCE-DDS (docs/transports.md, "Px4DdsTransport")."""
 
 from __future__ import annotations
 
