@@ -105,10 +105,15 @@ class EstimatorError:
     """The current estimator error of one vehicle (see the module docstring)."""
 
     __slots__ = (
+        "_air_axes",
+        "_air_rates",
         "_air_rng",
+        "_dt",
         "_land_target",
         "_landed",
         "_rng",
+        "_walk",
+        "_walk_axes",
         "air",
         "air_pos",
         "air_pos_rate",
@@ -138,6 +143,7 @@ class EstimatorError:
         self.overread = [0.0, 0.0, 0.0]
         self.air = 0.0
         self._air_rng: random.Random | None = None
+        self._dt = math.nan  # the tick the constants below are for (_prepare)
         # start from a draw of the stationary distribution, as a vehicle that has been up a while
         m = model
         sig = (m.vel_error_h, m.vel_error_h, m.vel_error_v)
@@ -160,6 +166,31 @@ class EstimatorError:
                 if vsig[i] > 0.0:
                     self.air_vel[i] = air.gauss(0.0, vsig[i])
 
+    def _prepare(self, dt: float) -> None:
+        """The per-axis constants of a tick of ``dt`` (computed as :meth:`step` used them)."""
+        m = self.model
+        self._dt = dt
+        a = min(1.0, dt / m.vel_error_tau)
+        diffusion = math.sqrt(2.0 * a)
+        sig = (m.vel_error_h, m.vel_error_h, m.vel_error_v)
+        taus = (m.fuse_tau_h, m.fuse_tau_h, m.fuse_tau_v)
+        self._walk = a
+        self._walk_axes = [(i, sig[i] > 0.0, sig[i] * diffusion, taus[i]) for i in range(3)]
+        psig = (m.air_pos_error_h, m.air_pos_error_h, m.air_pos_error_v)
+        omega = (m.air_pos_omega_h, m.air_pos_omega_h, m.air_pos_omega_v)
+        vsig = (m.air_vel_error_h, m.air_vel_error_h, m.air_vel_error_v)
+        zeta = m.air_pos_damping
+        a = min(1.0, dt / m.air_vel_error_tau)
+        diffusion = math.sqrt(2.0 * a)
+        ko = min(1.0, dt / max(m.vel_sp_overread_tau, 1e-3))
+        self._air_rates = dt / max(m.air_ramp, 1e-3), a, ko
+        self._air_axes = [
+            # q'' = -2 zeta w q' - w^2 q + noise (stationary variance s^2); c walks
+            (i, psig[i] > 0.0, -2.0 * zeta * w, w * w, math.sqrt(4.0 * zeta * w * w * w * dt)
+             * psig[i], vsig[i] > 0.0, vsig[i] * diffusion)
+            for i, w in enumerate(omega)
+        ]  # fmt: skip
+
     def step(
         self,
         dt: float,
@@ -168,21 +199,20 @@ class EstimatorError:
     ) -> None:
         """Advance by ``dt``; ``open_vel`` is the velocity (ENU) the flight controller
         flies open loop this tick (a velocity setpoint's axes), zero otherwise."""
+        if dt != self._dt:
+            self._prepare(dt)
         m = self.model
         b, p = self.bias, self.pos
         fixed = self.fixed_bias
-        sig = (m.vel_error_h, m.vel_error_h, m.vel_error_v)
-        taus = (m.fuse_tau_h, m.fuse_tau_h, m.fuse_tau_v)
-        a = min(1.0, dt / m.vel_error_tau)
-        diffusion = math.sqrt(2.0 * a)
-        gauss = self._rng.gauss
-        for i in range(3):
+        a = self._walk
+        draw = self._rng.gauss  # (mu 0, sigma 1)
+        for i, walks, kick, tau in self._walk_axes:
             if fixed is not None:
                 b[i] = fixed[i]
-            elif sig[i] > 0.0:
-                b[i] += -b[i] * a + sig[i] * diffusion * gauss(0.0, 1.0)
+            elif walks:
+                b[i] += -b[i] * a + kick * draw()
             if b[i] or p[i]:
-                p[i] += (b[i] - p[i] / taus[i]) * dt
+                p[i] += (b[i] - p[i] / tau) * dt
         if self._air_rng is not None:
             self._step_air(dt, on_ground, open_vel)
         lo, hi = m.landed_z_offset
@@ -198,31 +228,19 @@ class EstimatorError:
                 self.land_z -= self.land_z * min(1.0, dt / m.landed_z_fade)
 
     def _step_air(self, dt: float, on_ground: bool, open_vel: tuple[float, float, float]) -> None:
-        m = self.model
         rng = self._air_rng
         assert rng is not None
-        gauss = rng.gauss
-        ramp = dt / max(m.air_ramp, 1e-3)
+        draw = rng.gauss
+        ramp, a, ko = self._air_rates
         self.air = max(0.0, self.air - ramp) if on_ground else min(1.0, self.air + ramp)
         q, qd, c, o = self.air_pos, self.air_pos_rate, self.air_vel, self.overread
-        psig = (m.air_pos_error_h, m.air_pos_error_h, m.air_pos_error_v)
-        omega = (m.air_pos_omega_h, m.air_pos_omega_h, m.air_pos_omega_v)
-        vsig = (m.air_vel_error_h, m.air_vel_error_h, m.air_vel_error_v)
-        zeta = m.air_pos_damping
-        a = min(1.0, dt / m.air_vel_error_tau)
-        diffusion = math.sqrt(2.0 * a)
-        k = m.vel_sp_overread
-        ko = min(1.0, dt / max(m.vel_sp_overread_tau, 1e-3))
-        for i in range(3):
-            s = psig[i]
-            if s > 0.0:
-                # q'' = -2 zeta w q' - w^2 q + noise, stationary variance s^2
-                w = omega[i]
-                kick = math.sqrt(4.0 * zeta * w * w * w * dt) * s
-                qd[i] += (-2.0 * zeta * w * qd[i] - w * w * q[i]) * dt + kick * gauss(0.0, 1.0)
+        k = self.model.vel_sp_overread
+        for i, wanders, damp, w2, kick, walks, vkick in self._air_axes:
+            if wanders:
+                qd[i] += (damp * qd[i] - w2 * q[i]) * dt + kick * draw()
                 q[i] += qd[i] * dt
-            if vsig[i] > 0.0:
-                c[i] += -c[i] * a + vsig[i] * diffusion * gauss(0.0, 1.0)
+            if walks:
+                c[i] += -c[i] * a + vkick * draw()
             if k:
                 o[i] += (k * open_vel[i] - o[i]) * ko
 

@@ -17,7 +17,7 @@ import contextlib
 import logging
 import socket
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -251,24 +251,34 @@ class UdpEndpoint(Link):
         self.bind_port = int(sock.getsockname()[1])
 
     def write(self, data: bytes) -> None:
-        """One datagram, straight to the socket (the busiest path: ~400 a second per PX4
-        vehicle); through the transport's queue from when the socket would block until
-        that queue is empty again, so the order holds."""
+        self.write_many((data,))
+
+    def write_many(self, datagrams: Sequence[bytes]) -> None:
+        """One datagram each, in order, straight to the socket (the busiest path: ~400 a
+        second per PX4 vehicle); through the transport's queue from when the socket would
+        block until that queue is empty again, so the order holds."""
         remote = self.remote
         if remote is None or self.closed or self.transport is None:
             return
         if self._queued and not self._backlog():
             self._queued = False
-        if not self._queued and self._sock is not None:
-            try:
-                self._sock.sendto(data, remote)
+        sock, rest = self._sock, datagrams
+        if not self._queued and sock is not None:
+            sendto = sock.sendto
+            for i, data in enumerate(datagrams):
+                try:
+                    sendto(data, remote)
+                except (BlockingIOError, InterruptedError):
+                    self._queued = True  # the socket's buffer is full: the transport queues
+                    rest = datagrams[i:]
+                    break
+                except OSError:
+                    continue
+            else:
                 return
-            except (BlockingIOError, InterruptedError):
-                self._queued = True  # the socket's buffer is full: the transport queues it
-            except OSError:
-                return
-        with contextlib.suppress(OSError):
-            self.transport.sendto(data, remote)
+        for data in rest:
+            with contextlib.suppress(OSError):
+                self.transport.sendto(data, remote)
 
     def reset_remote(self) -> None:
         self.remote = self.default_remote

@@ -32,6 +32,7 @@ EmitFields = Callable[[type[Msg], Fields], None]
 _NO_COVARIANCE = (math.nan,) + (0.0,) * 20  # a covariance whose first element says "unknown"
 _ZERO_Q = (0.0, 0.0, 0.0, 0.0)  # an unset quaternion field (repr_offset_q, a sensor's)
 CMD_SET_MODE_MESSAGE = 11  # the ACK of a SET_MODE message carries the message's id
+_UNKNOWN: tuple[Any, FieldsFn] = (None, lambda: None)  # a message id with no fields
 
 
 def _s(text: str) -> bytes:
@@ -86,10 +87,7 @@ class MavlinkOut:
         return [cls(*a) for a in args] if isinstance(args, list) else [cls(*args)]
 
     def send_now(self, mid: int) -> None:
-        entry = self.table.get(mid)
-        if entry is None:
-            return
-        cls, fields = entry
+        cls, fields = self.table.get(mid, _UNKNOWN)
         args = fields()
         if isinstance(args, list):  # several messages (one per sensor)
             for a in args:
@@ -98,13 +96,22 @@ class MavlinkOut:
             self.emit_fields(cls, args)
 
     def run_streams(self) -> None:
+        """Send what is due (at most 4 of a stream per tick when the loop fell behind)."""
         now = self.ap.now
+        due = now + 1e-6
+        table, emit = self.table, self.emit_fields
         for mid, st in self.ap.streams.items():
-            if now + 1e-6 < st.next_due:
+            if due < st.next_due:
                 continue
+            cls, fields = table.get(mid, _UNKNOWN)
             n = 0
-            while st.next_due <= now + 1e-6 and n < 4:
-                self.send_now(mid)
+            while st.next_due <= due and n < 4:
+                args = fields()  # (send_now, inline: the busiest loop of the simulator)
+                if isinstance(args, list):
+                    for a in args:
+                        emit(cls, a)
+                elif args is not None:
+                    emit(cls, args)
                 st.next_due += st.interval
                 n += 1
             if st.next_due < now:

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from nectar_async.mavcodec import args_packer, frame, pack_message
+from nectar_async.mavcodec import ArgsPacker, args_packer, frame, pack_message
 
 from . import ardupilot, mavlink_in, px4
 from .autopilot import Autopilot
@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     from .physics import TerrainFn
 
 SETUP_SIGNING = 256
+_PACKERS: dict[type[Any], ArgsPacker | None] = {}  # args_packer's, one lookup
 
 
 def _fraction(name: str, value: float) -> float:
@@ -242,9 +243,14 @@ class SimVehicle:
         self._out(buf, now, msg, enc)
 
     def _emit_fields(self, cls: type[Any], args: tuple[Any, ...]) -> None:
-        """A message given as its class and constructor arguments (the busiest streams):
-        packed from the arguments; the object is built only for a signed link or an
+        """A message given as its class and constructor arguments (every message of the
+        autopilot): in a tick on a clean link it joins the tick's batch (:meth:`tick`);
+        else packed from the arguments, the object built only for a signed link or an
         in-process listener."""
+        batch = self._batch
+        if batch is not None:
+            batch.append((cls, args))
+            return
         enc = self._mav
         packer = args_packer(cls)
         if packer is None or self._listeners or enc.signing.sign_outgoing:
@@ -257,11 +263,39 @@ class SimVehicle:
         pack, crc_extra, mid = packer
         buf = frame(pack(args), crc_extra, mid, enc.seq, enc.srcSystem, enc.srcComponent)
         enc.seq = (enc.seq + 1) & 0xFF
+        self._out(buf, now, None, enc)
+
+    def _frames(self, batch: list[tuple[type[Any], tuple[Any, ...]]]) -> list[bytes]:
+        """A batch's messages as unsigned frames, in order, numbered on from ``_mav``."""
+        enc = self._mav
+        seq, src, comp = enc.seq, enc.srcSystem, enc.srcComponent
+        out: list[bytes] = []
+        append, packers = out.append, _PACKERS
+        for cls, args in batch:
+            packer = packers.get(cls) or packers.setdefault(cls, args_packer(cls))
+            if packer is None:  # a text field: pymavlink packs it
+                enc.seq = seq
+                append(cls(*args).pack(enc))
+            else:
+                pack, crc_extra, mid = packer
+                append(frame(pack(args), crc_extra, mid, seq, src, comp))
+            seq = (seq + 1) & 0xFF
+        enc.seq = seq
+        return out
+
+    def _link_clean(self, now: float) -> bool:
+        """Whether what the vehicle sends now goes straight to its endpoints: unsigned,
+        no in-process listener, no link fault."""
         lf = self.link_faults
-        if lf.downlink_loss > 0.0 or lf.latency > 0.0 or lf.jitter > 0.0 or now < lf.outage_until:
-            self._out(buf, now, None, enc)
-        else:  # a clean link (the default): straight out
-            self._write(buf)
+        return not (
+            (self._udp is None and self._tcp is None)
+            or self._listeners
+            or self._mav.signing.sign_outgoing
+            or lf.downlink_loss
+            or lf.latency
+            or lf.jitter
+            or now < lf.outage_until
+        )
 
     def _out(self, buf: bytes, now: float, msg: Any, enc: Any) -> None:
         """A packed message past the link faults to the listeners and the link."""
@@ -281,16 +315,20 @@ class SimVehicle:
         self._write(buf)
 
     def _write(self, buf: bytes) -> None:
-        self.sent_packets += 1
+        self._write_frames([buf])
+
+    def _write_frames(self, bufs: list[bytes]) -> None:
+        self.sent_packets += len(bufs)
         if self._tcp is not None:
             if self._tcp_batch is not None:
-                self._tcp_batch.append(buf)  # sent in one write at the end of the tick
+                self._tcp_batch.extend(bufs)  # sent in one write at the end of the tick
             else:
-                self._tcp.write(buf)
+                self._tcp.write(b"".join(bufs))
         if self._udp is not None:
-            self._udp.write(buf)  # one datagram per packet, as PX4 does
+            self._udp.write_many(bufs)  # one datagram per packet, as PX4 does
 
     _tcp_batch: list[bytes] | None = None
+    _batch: list[tuple[type[Any], tuple[Any, ...]]] | None = None
 
     def add_listener(self, listener: Callable[[Any, int, int], None]) -> None:
         """Also hand every message the vehicle sends (past the link faults) to
@@ -359,17 +397,24 @@ class SimVehicle:
                 self._tcp.accepting = True
             if self._udp is not None and self._owns_endpoints:
                 self._udp.reset_remote()
-        # A tick's telemetry leaves in one TCP write (one segment, one wake-up
-        # of the client) instead of one per message.
+        # On a clean link (the default) the tick's messages are framed together after the
+        # autopilot's tick, numbered as they were emitted; on TCP a tick's telemetry leaves
+        # in one write (one segment, one wake-up of the client) instead of one per message.
         self._tcp_batch = [] if self._tcp is not None else None
+        self._batch = [] if self._link_clean(now) else None
         try:
-            self.ap.tick(now, dt)
+            try:
+                self.ap.tick(now, dt)
+            finally:
+                batch, self._batch = self._batch, None
+                if batch:
+                    self._write_frames(self._frames(batch))
             if self.opts.vio:
                 self._vio_tick(now, dt)
         finally:
-            batch, self._tcp_batch = self._tcp_batch, None
-            if batch and self._tcp is not None:
-                self._tcp.write(batch[0] if len(batch) == 1 else b"".join(batch))
+            tcp, self._tcp_batch = self._tcp_batch, None
+            if tcp and self._tcp is not None:
+                self._tcp.write(tcp[0] if len(tcp) == 1 else b"".join(tcp))
 
     _reboot_done_pending = False
 
