@@ -432,18 +432,14 @@ class ParamSetOperation(_Retried["ParamEntry"]):
 class ParamListOperation(Operation[dict[str, float]]):
     """PARAM_REQUEST_LIST (``retry``: its sends), the values collected by index."""
 
-    timeout: float
     gap_timeout: float
     rounds_max: int
     progress: ProgressCallback | None
-    started: float
+    overall_deadline: float
     count: int | None = None
     values: dict[int, tuple[str, float]] = field(default_factory=dict)
     rounds: int = 0
     last_missing: int | None = None
-
-    def __post_init__(self) -> None:
-        self.overall_deadline = self.started + self.timeout
 
 
 @dataclass(frozen=True, slots=True)
@@ -838,7 +834,7 @@ class MavlinkEndpoint:
             max(self.param_timeout, self.list_gap_timeout) * 2, self.param_attempts
         )
         op = ParamListOperation(
-            retry, timeout, self.list_gap_timeout, self.list_rounds, progress, now
+            retry, self.list_gap_timeout, self.list_rounds, progress, now + timeout
         )
         self._list = op
         self._send_param_list(op, now)
