@@ -368,16 +368,14 @@ class _UdpLink(ByteLink):
             self._closed = anyio.Event()  # set by aclose(): receive_batch() waits for it
             while self._pending:
                 receiver(*self._pending.popleft())
-            loop.add_reader(sock, self._readable)
+            loop.add_reader(sock, self._readable, receiver)
         return True
 
-    def _readable(self) -> None:
-        sock, receiver = self._sock, self._receiver
-        if sock is not None and receiver is not None:
-            batch: list[tuple[bytes, Peer]] = []
-            self._drain(sock, batch, _RX_BUFFER - 65536)  # room for the largest datagram
-            for data, peer in batch:
-                receiver(data, peer)
+    def _readable(self, receiver: Receiver) -> None:
+        batch: list[tuple[bytes, Peer]] = []
+        self._drain(self._open_sock(), batch, _RX_BUFFER - 65536)  # room for the largest datagram
+        for data, peer in batch:
+            receiver(data, peer)
 
     async def receive_batch(self) -> list[tuple[bytes, Peer]]:
         if self._pending:
