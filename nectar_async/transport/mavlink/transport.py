@@ -25,13 +25,12 @@ from nectar_async.errors import (
 )
 from nectar_async.frames import enu_yaw_to_ned, yaw_to_heading
 from nectar_async.transport import checks
-from nectar_async.transport._shared import TransportBase
+from nectar_async.transport._shared import CommandActions, TransportBase
 from nectar_async.transport.base import (
     Origin,
     Params,
     Payload,
     ProgressCallback,
-    SpeedKind,
     StreamRates,
     VehicleTransport,
 )
@@ -41,13 +40,9 @@ from nectar_async.transport.mavids import (
     IGNORE_YAW,
     IGNORE_YAW_RATE,
     MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_CHANGE_SPEED,
-    MAV_CMD_DO_GRIPPER,
     MAV_CMD_DO_REPOSITION,
-    MAV_CMD_DO_SET_ACTUATOR,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_LAND,
-    MAV_CMD_NAV_RETURN_TO_LAUNCH,
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -55,7 +50,6 @@ from nectar_async.transport.mavids import (
     MAV_FRAME_BODY_OFFSET_NED,
     MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_LOCAL_NED,
-    SPEED_TYPE,
     TYPE_MASK_POSITION,
     TYPE_MASK_VELOCITY,
     CommandResult,
@@ -146,7 +140,9 @@ async def _preload_geoid_off_loop() -> None:
         logger.debug("geoid preload failed: %s", exc)
 
 
-class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRates, Origin):
+class PymavlinkTransport(
+    TransportBase, CommandActions, VehicleTransport, Params, Payload, StreamRates, Origin
+):
     """The direct MAVLink transport (see the module docstring)."""
 
     def __init__(
@@ -544,6 +540,10 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
     """After every send of a command went unanswered: how long to look for its effect in
     the telemetry (a heartbeat period and a half) before raising CommandTimeoutError."""
 
+    async def _command(self, command: int, params: Sequence[float], what: str) -> None:
+        """RTL, speed, actuators and the gripper (:class:`CommandActions`): :meth:`send_command`."""
+        await self.send_command(command, params)
+
     async def _command_or_effect(
         self,
         command: int,
@@ -628,9 +628,6 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         unset = math.nan if self._firmware is Firmware.PX4 else 0.0
         await self.send_command(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, unset, unset, unset, unset))
 
-    async def command_rtl(self) -> None:
-        await self.send_command(MAV_CMD_NAV_RETURN_TO_LAUNCH, ())
-
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
         ids = stream_messages(topic)
         rate = require_finite("rate_hz", rate_hz)
@@ -657,22 +654,6 @@ class PymavlinkTransport(TransportBase, VehicleTransport, Params, Payload, Strea
         lat_e7, lon_e7 = round(target.latitude * 1e7), round(target.longitude * 1e7)
         params = (v, 1.0, 0.0, heading, lat_e7, lon_e7, target.altitude_amsl)
         await self.send_command(MAV_CMD_DO_REPOSITION, params, use_int=True, frame=0)
-
-    async def set_actuator(self, index: int, value: float) -> None:
-        params = [math.nan] * 7
-        params[index - 1] = require_finite("value", value)
-        params[6] = 0.0  # actuator group 0 (outputs 1-6)
-        await self.send_command(MAV_CMD_DO_SET_ACTUATOR, params)
-
-    async def set_gripper(self, grab: bool, *, instance: int = 1) -> None:
-        await self.send_command(MAV_CMD_DO_GRIPPER, (float(instance), 1.0 if grab else 0.0))
-
-    async def change_speed(self, speed: float, kind: SpeedKind) -> None:
-        # DO_CHANGE_SPEED param1: 1 ground speed, 2 climb, 3 descent; param3 -1 = no throttle
-        await self.send_command(
-            MAV_CMD_DO_CHANGE_SPEED,
-            (SPEED_TYPE[kind], require_finite("speed", speed), -1.0, 0.0),
-        )
 
     async def setup_signing(self, key: bytes | None) -> None:
         """SETUP_SIGNING: provision the autopilot's key (None: off), in clear and unacknowledged
