@@ -56,6 +56,24 @@ STATUS_MIN_INTERVAL = 0.2
 """The bridge's rate limit of vehicle_status (5 Hz): the quickest a change shows."""
 
 
+def _named(names: str, *values: Any) -> dict[str, Any]:
+    """Sample fields: the space-separated ``names`` paired with ``values``."""
+    return dict(zip(names.split(), values, strict=True))
+
+
+def _pairs(table: str) -> dict[str, str]:
+    """``"field=attribute ..."`` as a map."""
+    pairs = (pair.partition("=") for pair in table.split())
+    return {field: attribute for field, _, attribute in pairs}
+
+
+_GPS_FIELDS = _pairs(  # vehicle_gps_position's fields copied from the GPS reading
+    "latitude_deg=lat longitude_deg=lon altitude_msl_m=amsl altitude_ellipsoid_m=alt_ellipsoid "
+    "fix_type=fix_type eph=h_acc epv=v_acc hdop=hdop vdop=vdop vel_m_s=ground_speed "
+    "satellites_used=satellites"
+)
+
+
 class Px4DdsBridge:
     """One simulated PX4's uXRCE-DDS client and agent (docs/simulator.md, "PX4 DDS personality")."""
 
@@ -326,15 +344,9 @@ class Px4DdsBridge:
 
     def _land_detected(self) -> Any:
         ap = self.vehicle.ap
-        landed = ap.landed_state == 1
-        return self._make(
-            "vehicle_land_detected",
-            landed=landed,
-            maybe_landed=landed,
-            ground_contact=landed,
-            in_descend=ap.landed_state == 4,
-            at_rest=landed,
-        )
+        names = ("landed", "maybe_landed", "ground_contact", "at_rest")
+        landed = dict.fromkeys(names, ap.landed_state == 1)
+        return self._make("vehicle_land_detected", **landed, in_descend=ap.landed_state == 4)
 
     def _vehicle_local_position(self) -> Any:
         # published whether or not the estimate is valid (the flags say), as PX4 does
@@ -387,17 +399,9 @@ class Px4DdsBridge:
             return None
         lat, lon = ap.lat_lon()
         amsl = ap.amsl()
-        return self._make(
-            "vehicle_global_position",
-            lat=lat,
-            lon=lon,
-            alt=amsl,
-            alt_ellipsoid=ap.gps_alt_ellipsoid(lat, lon, amsl),
-            lat_lon_valid=True,
-            alt_valid=True,
-            eph=0.5,
-            epv=0.8,
-        )
+        ell = ap.gps_alt_ellipsoid(lat, lon, amsl)
+        fields = _named("lat lon alt alt_ellipsoid eph epv", lat, lon, amsl, ell, 0.5, 0.8)
+        return self._make("vehicle_global_position", **fields, lat_lon_valid=True, alt_valid=True)
 
     def _vehicle_gps_position(self) -> Any:
         ap = self.vehicle.ap
@@ -405,43 +409,18 @@ class Px4DdsBridge:
         if g is None or g.fix_type < 2:
             fix = (1 if ap.opts.gps else 0) if g is None else g.fix_type
             return self._make("vehicle_gps_position", fix_type=fix, eph=99.0, epv=99.0)
-        return self._make(
-            "vehicle_gps_position",
-            device_id=1,
-            latitude_deg=g.lat,
-            longitude_deg=g.lon,
-            altitude_msl_m=g.amsl,
-            altitude_ellipsoid_m=g.alt_ellipsoid,
-            fix_type=g.fix_type,
-            eph=g.h_acc,
-            epv=g.v_acc,
-            hdop=g.hdop,
-            vdop=g.vdop,
-            vel_m_s=g.ground_speed,
-            cog_rad=0.0 if g.course is None else math.radians(g.course),
-            satellites_used=g.satellites,
-            heading=math.nan,
-            heading_offset=math.nan,
-        )
+        copied = {field: getattr(g, attribute) for field, attribute in _GPS_FIELDS.items()}
+        cog = 0.0 if g.course is None else math.radians(g.course)
+        heading = dict.fromkeys(("heading", "heading_offset"), math.nan)
+        return self._make("vehicle_gps_position", **copied, **heading, device_id=1, cog_rad=cog)
 
     def _home_position(self) -> Any:
         ap = self.vehicle.ap
         if not ap.home_set:
             return None
-        (lat, lon, alt), (x, y, z) = ap.home_geo, ap.home_ned()
-        return self._make(
-            "home_position",
-            lat=lat,
-            lon=lon,
-            alt=alt,
-            x=x,
-            y=y,
-            z=z,
-            valid_alt=True,
-            valid_hpos=True,
-            valid_lpos=True,
-            update_count=1,
-        )
+        where = _named("lat lon alt x y z", *ap.home_geo, *ap.home_ned())
+        valid = dict.fromkeys(("valid_alt", "valid_hpos", "valid_lpos"), True)
+        return self._make("home_position", **where, **valid, update_count=1)
 
     def _battery_status(self) -> Any:
         ap = self.vehicle.ap
