@@ -137,15 +137,11 @@ class Px4Modes(ModeCodec):
 
 def codec_for_firmware(firmware: Firmware) -> ModeCodec:
     """The codec of a firmware family."""
-    if firmware is Firmware.PX4:
-        return Px4Modes()
-    return ArduCopterModes()
+    return Px4Modes() if firmware is Firmware.PX4 else ArduCopterModes()
 
 
 def codec_for_autopilot(autopilot: int) -> ModeCodec | None:
     """The codec matching a HEARTBEAT ``autopilot`` field (None if not ArduPilot/PX4)."""
     if autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
         return ArduCopterModes()
-    if autopilot == MAV_AUTOPILOT_PX4:
-        return Px4Modes()
-    return None
+    return Px4Modes() if autopilot == MAV_AUTOPILOT_PX4 else None

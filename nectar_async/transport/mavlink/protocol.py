@@ -102,6 +102,8 @@ CAP_PARAM_ENCODE_BYTEWISE = 0x10
 CAP_PARAM_ENCODE_C_CAST = 0x20000
 PARAM_INDEX_NONE = 65535
 HASH_CHECK_PARAM = "_HASH_CHECK"
+_GCS_HEARTBEAT = (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE, 3)
+"""Our HEARTBEAT: type, autopilot, base_mode, custom_mode, system_status, mavlink_version."""
 
 # MAV_TYPEs that are never an autopilot: GCS, antenna tracker, onboard computer,
 # gimbal, ADS-B, camera, charging station, FLARM, servo, ODID, battery, parachute,
@@ -624,11 +626,7 @@ class MavlinkEndpoint:
     def handle_timeout(self, now: float) -> None:
         """Advance timers to ``now``: heartbeat, link loss, retries, timeouts."""
         if now >= self._next_heartbeat:
-            self._outbox.append(
-                mavlink.MAVLink_heartbeat_message(
-                    MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE, 3
-                )
-            )
+            self._outbox.append(mavlink.MAVLink_heartbeat_message(*_GCS_HEARTBEAT))
             if self._next_heartbeat == -math.inf or now - self._next_heartbeat > 1.0:
                 self._next_heartbeat = now + self.heartbeat_interval
             else:
