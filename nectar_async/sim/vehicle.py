@@ -230,8 +230,7 @@ class SimVehicle:
         return self._loop.time() if self._loop is not None else 0.0
 
     def _send(self, msg: Any, enc: Any) -> None:
-        loop = self._loop
-        now = loop.time() if loop is not None else 0.0
+        now = self._now()
         if now < self.offline_until:
             return
         buf = None
@@ -252,18 +251,13 @@ class SimVehicle:
             batch.append((cls, args))
             return
         enc = self._mav
-        packer = args_packer(cls)
-        if packer is None or self._listeners or enc.signing.sign_outgoing:
+        if args_packer(cls) is None or self._listeners or enc.signing.sign_outgoing:
             self._send(cls(*args), enc)
             return
-        loop = self._loop
-        now = loop.time() if loop is not None else 0.0
+        now = self._now()
         if now < self.offline_until:
             return
-        pack, crc_extra, mid = packer
-        buf = frame(pack(args), crc_extra, mid, enc.seq, enc.srcSystem, enc.srcComponent)
-        enc.seq = (enc.seq + 1) & 0xFF
-        self._out(buf, now, None, enc)
+        self._out(self._frames([(cls, args)])[0], now, None, enc)
 
     def _frames(self, batch: list[tuple[type[Any], tuple[Any, ...]]]) -> list[bytes]:
         """A batch's messages as unsigned frames, in order, numbered on from ``_mav``."""
