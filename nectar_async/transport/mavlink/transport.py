@@ -661,13 +661,9 @@ class PymavlinkTransport(
         sysid = self._require_bound()
         if key is not None and (not isinstance(key, bytes) or len(key) != 32):
             raise ValueError("a MAVLink signing key is 32 bytes (signing_key_from_passphrase)")
-        raw = key if key is not None else bytes(32)
-        msg = mavlink.MAVLink_setup_signing_message(
-            sysid,
-            self._proto.component_id or 0,
-            list(raw),
-            signing_timestamp() if key is not None else 0,
-        )
+        raw, stamp = (key, signing_timestamp()) if key is not None else (bytes(32), 0)
+        comp = self._proto.component_id or 0
+        msg = mavlink.MAVLink_setup_signing_message(sysid, comp, list(raw), stamp)
         self._conn.send_nowait(msg, sysid)
 
     async def set_origin(self, latitude: float, longitude: float, altitude_amsl: float) -> None:
