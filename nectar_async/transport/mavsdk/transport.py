@@ -151,6 +151,11 @@ _REJECTED_AS = {
     "FAILED": 4,
     "NO_SETPOINT_SET": 4,
 }
+# convert.velocity_setpoint's kind: (Offboard method, its setpoint type)
+_VELOCITY_SETPOINTS = {
+    "ned": ("set_velocity_ned", "VelocityNedYaw"),
+    "body": ("set_velocity_body", "VelocityBodyYawspeed"),
+}
 _ARGUMENT_ERRORS = frozenset({"PARAMETER_ERROR", "INVALID_ARGUMENT", "INVALID_REQUEST_DATA"})
 _LINK_ERRORS = frozenset({"NO_SYSTEM", "CONNECTION_ERROR"})
 
@@ -357,7 +362,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         if isinstance(exc, TimeoutError):
             return ParameterError(f"{what}: {exc}")
         if name in _LINK_ERRORS:
-            return NotConnectedError(f"{what}: MAVSDK {name}; the autopilot is not connected")
+            return self._translate(what, exc)
         if name == "TIMEOUT":
             return ParameterError(
                 f"{what}: no reply (MAVSDK TIMEOUT); the autopilot has no such parameter "
@@ -866,34 +871,28 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         await self._blocking("set_takeoff_altitude", self._action.set_takeoff_altitude, alt)
         await self._blocking("takeoff", self._action.takeoff)
 
-    async def command_land(self) -> None:
-        """FCU land (``Action.land``)."""
+    async def _fcu(self, action: str, *args: Any) -> None:
+        """``Action.<action>(*args)``, the setpoint stream stopped first (ArduPilot)."""
         self._require_bound()
         await self._drop_stale_stream(None)
-        await self._blocking("land", self._action.land)
+        await self._blocking(action, getattr(self._action, action), *args)
+
+    async def command_land(self) -> None:
+        """FCU land (``Action.land``)."""
+        await self._fcu("land")
 
     async def command_rtl(self) -> None:
         """FCU return to launch (``Action.return_to_launch``)."""
-        self._require_bound()
-        await self._drop_stale_stream(None)
-        await self._blocking("return_to_launch", self._action.return_to_launch)
+        await self._fcu("return_to_launch")
 
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
         """``Action.goto_location`` (after ``set_current_speed`` for a ``speed``)."""
         checks.reposition(target, speed)
-        self._require_bound()
-        await self._drop_stale_stream(None)
         if speed is not None:
-            await self._blocking("set_current_speed", self._action.set_current_speed, speed)
+            await self._fcu("set_current_speed", speed)
         yaw = math.nan if target.yaw is None else convert.yaw_enu_to_ned_deg(target.yaw)
-        await self._blocking(
-            "goto_location",
-            self._action.goto_location,
-            target.latitude,
-            target.longitude,
-            target.altitude_amsl,
-            yaw,
-        )
+        where = (target.latitude, target.longitude, target.altitude_amsl, yaw)
+        await self._fcu("goto_location", *where)
 
     async def set_actuator(self, index: int, value: float) -> None:
         """``Action.set_actuator`` (PX4 only: :attr:`capabilities`)."""
@@ -1068,14 +1067,16 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             )
         return self._yaw
 
-    def _offboard_call(self, what: str, fn: Callable[[Any], Any], arg: Any) -> None:
-        """A setpoint (MAVSDK re-sends it at 20 Hz), called on the loop to keep the order."""
+    def _offboard_call(
+        self, what: str, fn: Callable[[Any], Any], arg: Any, stream: bool = True
+    ) -> None:
+        """A setpoint (re-sent at 20 Hz if it ``stream``s), called on the loop to keep order."""
         try:
             fn(arg)
         except _mavsdk.MavsdkError as exc:
             raise self._translate(what, exc) from exc
         self._sent += 1
-        self._streaming = True
+        self._streaming = self._streaming or stream
 
     async def send_velocity_target(
         self,
@@ -1095,17 +1096,9 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             yaw=yaw,
             yaw_rate=yaw_rate,
         )
-        off = self._offboard
-        if kind == "ned":
-            self._offboard_call(
-                "set_velocity_ned", off.set_velocity_ned, offboard.VelocityNedYaw(a, b, c, d)
-            )
-        else:
-            self._offboard_call(
-                "set_velocity_body",
-                off.set_velocity_body,
-                offboard.VelocityBodyYawspeed(a, b, c, d),
-            )
+        method, setpoint = _VELOCITY_SETPOINTS[kind]
+        fn = getattr(self._offboard, method)
+        self._offboard_call(method, fn, getattr(offboard, setpoint)(a, b, c, d))
 
     async def send_local_target(self, target: LocalTarget) -> None:
         """Offboard ``set_position_ned`` (a BODY target made absolute first)."""
@@ -1163,11 +1156,8 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             mocap.Covariance([math.nan]),
             0,
         )
-        try:
-            self._mocap.set_vision_position_estimate(estimate)
-        except _mavsdk.MavsdkError as exc:
-            raise self._translate("set_vision_position_estimate", exc) from exc
-        self._sent += 1
+        what = "set_vision_position_estimate"
+        self._offboard_call(what, self._mocap.set_vision_position_estimate, estimate, False)
         self._pub(self.telemetry.vision_pose, checks.stamped(pose, now))
 
     def __repr__(self) -> str:
