@@ -1,5 +1,4 @@
-"""``nectar-async sim``: run the simulator until Ctrl-C and print where to connect (the
-options: docs/simulator.md, "Running it from the command line")."""
+"""``nectar-async sim`` (docs/simulator.md, "Running it from the command line")."""
 
 from __future__ import annotations
 

@@ -37,8 +37,7 @@ class Obstacle:
 
 @dataclass
 class VehicleOptions:
-    """Options of one simulated vehicle; defaults, meanings and the values measured on
-    real SITL: docs/simulator.md, "Vehicle options"."""
+    """Options of one simulated vehicle (docs/simulator.md, "Vehicle options")."""
 
     sysid: int = 1
     home: tuple[float, float, float] | None = None

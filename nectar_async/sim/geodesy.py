@@ -1,5 +1,4 @@
-"""Geodesy of the simulator: WGS84 <-> local ENU tangent plane, EGM96 geoid (the method and
-its accuracy: docs/simulator.md, "Geodesy")."""
+"""WGS84 <-> local ENU tangent plane, EGM96 geoid (docs/simulator.md, "Geodesy")."""
 
 from __future__ import annotations
 

@@ -128,8 +128,7 @@ type _Service = Callable[[Any, Any], Coroutine[Any, Any, None]]
 
 
 def _ros_types() -> Any:
-    """The ROS message and service types by name (``r.State``, ``r.CommandBool``...),
-    imported when the personality starts (never by the simulator)."""
+    """The ROS types by name (``r.State``), imported when the personality starts."""
     found: dict[str, Any] = {}
     for name in reversed(_ROS_TYPE_MODULES):  # the first module that has a name wins
         found.update(vars(importlib.import_module(name)))
@@ -137,8 +136,7 @@ def _ros_types() -> Any:
 
 
 class MavrosPersonality:
-    """A MAVROS node's ROS face over one :class:`SimVehicle`, an async context manager on
-    the simulator's loop (its arguments: docs/simulator.md, "MAVROS personality")."""
+    """A MAVROS node over one :class:`SimVehicle` (docs/simulator.md, "MAVROS personality")."""
 
     COMMAND_TIMEOUT: float = 5.0
     """Seconds to wait for a COMMAND_ACK (MAVROS's ``command_ack_timeout`` is 5 s)."""

@@ -1,5 +1,4 @@
-"""Typed parameter store with each firmware's PARAM_VALUE encoding (C-cast or bytewise;
-the encodings and the default tables: docs/simulator.md, "Parameters")."""
+"""Typed parameter store with each firmware's PARAM_VALUE encoding (docs/simulator.md)."""
 
 from __future__ import annotations
 

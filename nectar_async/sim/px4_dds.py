@@ -183,8 +183,7 @@ class Px4DdsBridge:
         return now < v.offline_until or v.link_faults.in_outage(now)
 
     def take_inputs(self, now: float) -> None:
-        """What arrived since the last tick, handled before the physics step (as the
-        MAVLink side handles a message on arrival)."""
+        """What arrived since the last tick, handled before the physics step."""
         if self._participant is None:
             return
         if self._offline(now):

@@ -1,5 +1,4 @@
-"""What every transport does the same way, written once (what it owns: ARCHITECTURE.md,
-"transport/"); a transport keeps only its wire (argument checks: :mod:`.checks`)."""
+"""What every transport does the same way, written once (ARCHITECTURE.md, "transport/")."""
 
 from __future__ import annotations
 

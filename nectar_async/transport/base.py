@@ -59,14 +59,11 @@ __all__ = [
 ]
 
 ProgressCallback = Callable[[float], None]
-"""Called with how far a long operation has come: a fraction 0..1 (a parameter download),
-NaN when the autopilot reports progress without saying how much."""
+"""Called with a long operation's progress: a fraction 0..1 (NaN: the autopilot did not say)."""
 
 
 class Feature(StrEnum):
-    """What a transport can carry beyond telemetry, arm/disarm and mode changes; each belongs
-    to one part (:attr:`Part.FEATURES`), and the core asks before it sends
-    (:meth:`TransportCapabilities.require`)."""
+    """What a transport can carry beyond telemetry, arm/disarm and modes (one part's each)."""
 
     FCU_TAKEOFF = "fcu_takeoff"
     """The autopilot's own takeoff command."""
@@ -152,8 +149,7 @@ class LinkStats:
 
 
 class TransportTelemetry:
-    """Every telemetry topic of one vehicle (ENU/FLU, SI, radians; the exceptions:
-    docs/transports.md, section "The contract, in parts")."""
+    """Every telemetry topic of one vehicle (docs/transports.md, "The contract, in parts")."""
 
     __slots__ = (
         "_readers",
@@ -254,8 +250,7 @@ class Link(ABC):
 
     @property
     def is_connected(self) -> bool:
-        """True while the autopilot is heard (raw link state; by default what the latest
-        ``state`` says while running)."""
+        """True while the autopilot is heard (by default: the latest ``state`` says so)."""
         state = self.telemetry.state.value
         return self.is_running and state is not None and state.connected
 
@@ -275,21 +270,18 @@ class Link(ABC):
         return 0
 
     def silence(self) -> float:
-        """Seconds since the autopilot was last heard (0 while connected, inf when lost,
-        unless the transport knows better)."""
+        """Seconds since the autopilot was last heard (by default 0 connected, else inf)."""
         return 0.0 if self.is_connected else math.inf
 
     @property
     def firmware(self) -> Firmware | None:
-        """Firmware family of the autopilot; None until the link has told (by default
-        what the latest ``state`` says)."""
+        """Firmware family of the autopilot; None until known (by default: the ``state``'s)."""
         state = self.telemetry.state.value
         return None if state is None else state.firmware
 
     @property
     def system_id(self) -> int | None:
-        """System id of the autopilot this transport is bound to (None until known; by
-        default what the latest ``state`` says)."""
+        """System id of the bound autopilot; None until known (by default: the ``state``'s)."""
         state = self.telemetry.state.value
         return None if state is None or not state.system_id else state.system_id
 
@@ -337,8 +329,7 @@ class Part(ABC):  # noqa: B024 (a marker base: each part declares its members)
 
 
 class Actions(Part):
-    """What the autopilot does on its own when asked: arm, disarm, modes, takeoff, land,
-    return, fly to a point, speed limits. Each returns once the autopilot accepted it."""
+    """What the autopilot does on its own when asked; each returns once it accepted it."""
 
     FEATURES = frozenset(
         {
@@ -376,9 +367,8 @@ class Actions(Part):
 
     @abstractmethod
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
-        """Ask the autopilot to fly to ``target`` on its own (WGS84, AMSL altitude; yaw
-        ENU rad or None: unchanged), at ``speed`` m/s (None: its default). PX4 goes to
-        AUTO.LOITER and flies there; ArduPilot does it in GUIDED (switching to it)."""
+        """The autopilot's own flight to ``target`` (AMSL; yaw ENU or None) at ``speed`` m/s
+        (None: its default); PX4 in AUTO.LOITER, ArduPilot in GUIDED (switching to it)."""
 
     @abstractmethod
     async def change_speed(self, speed: float, kind: SpeedKind) -> None:
@@ -462,9 +452,7 @@ class StreamRates(Part):
 
     @abstractmethod
     async def set_stream_rate(self, topic: str, rate_hz: float) -> None:
-        """Ask the autopilot to send telemetry ``topic`` (a name of :data:`STREAM_TOPICS`)
-        at ``rate_hz`` (0: its default rate, negative: stop). ``ValueError`` for another
-        name or a non-finite rate."""
+        """Rate of a :data:`STREAM_TOPICS` topic in Hz (0: the default, negative: stop)."""
 
 
 class Origin(Part):

@@ -1,5 +1,4 @@
-"""Pieces every transport shares: the bounded ``stream()`` fan-out, the rate-limited
-logging of the autopilot's status texts, a peer's enumeration values, quaternion math."""
+"""Pieces every transport shares: stream fan-out, status-text logging, enums, quaternions."""
 
 from __future__ import annotations
 

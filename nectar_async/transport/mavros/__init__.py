@@ -1,5 +1,4 @@
-"""The MAVROS transport (ROS 2, docs/transports.md): rclpy and ``mavros_msgs`` are imported
-only when a transport is created."""
+"""The MAVROS transport (docs/transports.md); rclpy is imported when a transport is made."""
 
 from nectar_async.transport.mavros.transport import (
     DistanceSensorSpec,

@@ -176,9 +176,7 @@ def _sensor(spec: str, url: str) -> DistanceSensorSpec:
 
 
 def parse_mavros_url(url: str) -> MavrosUrl:
-    """Parse ``mavros://[/NAMESPACE][?domain=N&firmware=px4|ardupilot&sensor=N:ID:FACING]``
-    (the options: docs/transports.md, section "MavrosTransport"); anything else (a host, a
-    port, an unknown or repeated option) is a ``ValueError``."""
+    """Parse ``mavros:///NAMESPACE?domain=N&firmware=F&sensor=N:ID:FACING`` (docs/transports.md)."""
     if not isinstance(url, str) or not url.startswith(MAVROS_PREFIX):
         raise ValueError(f"{url!r} is not a mavros: URL (mavros:///mavros?domain=0)")
     rest = url[len(MAVROS_PREFIX) :]
@@ -250,8 +248,7 @@ _ROS_TYPES = {
 
 
 class _Interfaces:
-    """The ROS message and service types by name (``i.State``, ``i.CommandBool``, ...),
-    imported when a transport is created; ``i.ros`` is the rclpy runner."""
+    """The ROS types by name (``i.State``), imported with a transport; ``i.ros``: the runner."""
 
     def __init__(self) -> None:
         try:
@@ -764,8 +761,7 @@ class MavrosTransport(
         return task
 
     async def _pull(self, force: bool = False) -> None:
-        """Reads come from MAVROS's cache, filled by one ``param/pull`` (started on binding,
-        bounded by ``param_timeout``)."""
+        """Fill MAVROS's parameter cache, once (``param/pull``, started on binding)."""
         if force:
             await self._do_pull(True)
         elif not self._pulled:
@@ -845,8 +841,7 @@ class MavrosTransport(
     # ================================================================= setpoints
 
     def _target(self, cls: Any, frame: int, mask: int, yaw: float | None) -> Any:
-        """A ``cls`` (PositionTarget, GlobalPositionTarget) in MAV ``frame``: ``mask``, the
-        yaw and its bit."""
+        """A PositionTarget or GlobalPositionTarget in MAV ``frame``: ``mask``, yaw, yaw bit."""
         msg = cls()
         body = frame in (MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED)
         self._stamp(msg, "base_link" if body else "map")

@@ -101,8 +101,7 @@ _URL_HELP = (
 
 
 def parse_mavsdk_url(url: str) -> str:
-    """The MAVSDK connection URL inside ``url`` (``mavsdk:<url>`` or a bare MAVSDK URL);
-    ``ValueError`` naming the problem for anything MAVSDK would not take."""
+    """The MAVSDK URL in ``mavsdk:<url>`` or a bare one; ``ValueError`` for one MAVSDK refuses."""
     if not isinstance(url, str):
         raise ValueError(f"connection URL must be a string, got {type(url).__name__}; {_URL_HELP}")
     text = url.strip()
@@ -585,8 +584,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         )
 
     def link_stats(self) -> LinkStats:
-        """Updates delivered, calls and setpoints handed to MAVSDK, updates dropped (the loop
-        fell behind) and refused as impossible; MAVSDK exposes no gaps or byte counts."""
+        """Updates in, calls and setpoints out, updates dropped and refused (no gaps, no bytes)."""
         return LinkStats(
             received=self._received,
             sent=self._sent,
@@ -793,8 +791,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         return what
 
     async def _send_mode(self, name: str, timeout: float) -> None:
-        """A mode the plugins have (OFFBOARD, hold, land, RTL) through them, else
-        DO_SET_MODE."""
+        """A mode the plugins have (OFFBOARD, hold, land, RTL) through them, else DO_SET_MODE."""
         a = self._action
         if self._firmware is Firmware.PX4:
             plugin_modes: dict[str, tuple[str, Callable[[], Any]]] = {

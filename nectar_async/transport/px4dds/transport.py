@@ -139,8 +139,7 @@ _URL_HELP = (
 
 @dataclass(frozen=True, slots=True)
 class DdsAddress:
-    """Where a PX4 is on DDS: the domain and the bridge's instance (namespace), and the
-    message set when pinned (``None``: discovered)."""
+    """Where a PX4 is on DDS: domain, instance (namespace), message set (``None``: discovered)."""
 
     domain: int = px4_dds.DEFAULT_DOMAIN
     instance: int = 0
@@ -175,8 +174,7 @@ def _int_value(url: str, key: str, text: str, low: int, high: int | None) -> int
 
 
 def parse_dds_url(url: str) -> DdsAddress:
-    """The address in ``px4dds://?domain=N&instance=I&px4=SET`` (every option optional);
-    anything else is a ``ValueError`` naming the problem (docs/transports.md)."""
+    """The address in ``px4dds://?domain=N&instance=I&px4=SET`` (``ValueError`` else)."""
     if not isinstance(url, str):
         raise ValueError(f"a connection string is text, got {type(url).__name__}; {_URL_HELP}")
     if not url.startswith(DDS_PREFIX):
@@ -529,8 +527,7 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
         return text
 
     def _core_problems(self) -> dict[str, set[int]]:
-        """Core topics (and vehicle_command) only in versions without a type here (pinned:
-        other than the set's)."""
+        """Core topics, vehicle_command only in versions without a type (pinned: not the set's)."""
         out: dict[str, set[int]] = {}
         for topic in (*CORE_TOPICS, "vehicle_command"):
             direction = "out" if topic in OUT_TOPICS else "in"
@@ -748,8 +745,7 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
         )
 
     async def wait_connected(self, timeout: float) -> VehicleState:
-        """The first ``vehicle_status``, once the core topics are in versions read here
-        (else :class:`MessageSetError`)."""
+        """The first ``vehicle_status``, the core topics in readable versions (else raises)."""
         deadline = self.clock.monotonic() + timeout
         state = await super().wait_connected(timeout)
         # the core topics: discovered with the vehicle_status (one participant's endpoints
