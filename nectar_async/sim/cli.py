@@ -12,6 +12,13 @@ import sys
 from .config import Obstacle, ProximitySensor
 from .simulator import Simulator
 
+# the Simulator keywords taken as parsed: NAME (the option of that name) or NAME=OPTION
+_SIMULATOR_OPTIONS = (
+    "firmware count home seed spacing shared_port dds dds_domain boot_time ekf_time vio "
+    "telemetry_scale ideal host=bind tcp_base_port=tcp_port udp_out_base_port=udp_out "
+    "udp_local_base_port=udp_local legacy_wpnav=legacy_params takeoff_spool_delay=spool_delay"
+)
+
 
 def _home(text: str) -> tuple[float, float, float]:
     parts = [float(p) for p in text.split(",")]
@@ -142,36 +149,17 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def make_simulator(args: argparse.Namespace) -> Simulator:
     prox = [ProximitySensor(orientation=o, sensor_id=10 + k) for k, o in enumerate(args.proximity)]
     obstacles = [Obstacle(x, y, r) for x, y, r in (map(float, t.split(",")) for t in args.obstacle)]
+    named = (option.partition("=") for option in _SIMULATOR_OPTIONS.split())
+    options = {keyword: getattr(args, option or keyword) for keyword, _, option in named}
+    phrase = args.signing_passphrase
     sim = Simulator(
-        firmware=args.firmware,
-        count=args.count,
-        home=args.home,
-        seed=args.seed,
-        host=args.bind,
-        tcp_base_port=args.tcp_port,
-        udp_out_base_port=args.udp_out,
-        udp_local_base_port=args.udp_local,
+        **options,
         udp_remote_base_port=args.udp_remote or None,
-        spacing=args.spacing,
-        shared_port=args.shared_port,
-        dds=args.dds,
-        dds_domain=args.dds_domain,
-        legacy_wpnav=args.legacy_params,
-        boot_time=args.boot_time,
-        ekf_time=args.ekf_time,
-        takeoff_spool_delay=args.spool_delay,
         rangefinder=not args.no_rangefinder,
         gps=not args.indoor,
-        vio=args.vio,
         proximity=prox,
         obstacles=obstacles,
-        telemetry_scale=args.telemetry_scale,
-        ideal=args.ideal,
-        signing_key=(
-            hashlib.sha256(args.signing_passphrase.encode("utf-8")).digest()
-            if args.signing_passphrase
-            else None
-        ),
+        signing_key=hashlib.sha256(phrase.encode("utf-8")).digest() if phrase else None,
     )
     for v in sim.vehicles:
         v.set_packet_loss(uplink=args.loss_up, downlink=args.loss_down)
