@@ -148,53 +148,41 @@ class LinkStats:
     bytes_sent: int = 0
 
 
+_TOPIC_NAMES = (  # TransportTelemetry's topics, each annotated with its type there
+    "attitude battery distance_sensors gps gps_info heading home landed_state local_pose origin "
+    "rangefinder rel_alt state status_text vision_pose"
+)
+
+
 class TransportTelemetry:
     """Every telemetry topic of one vehicle (docs/transports.md, "The contract, in parts")."""
 
-    __slots__ = (
-        "_readers",
-        "attitude",
-        "battery",
-        "distance_sensors",
-        "gps",
-        "gps_info",
-        "heading",
-        "home",
-        "landed_state",
-        "local_pose",
-        "origin",
-        "rangefinder",
-        "rel_alt",
-        "state",
-        "status_text",
-        "vision_pose",
-    )
+    __slots__ = ("_readers", *_TOPIC_NAMES.split())
+    state: Topic[VehicleState]
+    local_pose: Topic[LocalPose]
+    vision_pose: Topic[LocalPose]
+    gps: Topic[GeoPoint]
+    gps_info: Topic[GpsInfo]
+    heading: Topic[float]
+    rel_alt: Topic[float]
+    rangefinder: Topic[float]
+    distance_sensors: Topic[Mapping[int, DistanceReading]]
+    attitude: Topic[Attitude]
+    home: Topic[HomePosition]
+    battery: Topic[BatteryState]
+    landed_state: Topic[LandedState]
+    status_text: Topic[StatusText]
+    origin: Topic[GeoPoint]
+    """The EKF origin: where local (0, 0, 0) lies."""
 
     def __init__(self, clock: Clock = system_clock) -> None:
-        c = clock
         self._readers: list[StreamReader] = []
-        self.state: Topic[VehicleState] = Topic("state", clock=c)
-        self.local_pose: Topic[LocalPose] = Topic("local_pose", clock=c)
-        self.vision_pose: Topic[LocalPose] = Topic("vision_pose", clock=c)
-        self.gps: Topic[GeoPoint] = Topic("gps", clock=c)
-        self.gps_info: Topic[GpsInfo] = Topic("gps_info", clock=c)
-        self.heading: Topic[float] = Topic("heading", clock=c)
-        self.rel_alt: Topic[float] = Topic("rel_alt", clock=c)
-        self.rangefinder: Topic[float] = Topic("rangefinder", clock=c)
-        self.distance_sensors: Topic[Mapping[int, DistanceReading]] = Topic(
-            "distance_sensors", clock=c
-        )
-        self.attitude: Topic[Attitude] = Topic("attitude", clock=c)
-        self.home: Topic[HomePosition] = Topic("home", clock=c)
-        self.battery: Topic[BatteryState] = Topic("battery", clock=c)
-        self.landed_state: Topic[LandedState] = Topic("landed_state", clock=c)
-        self.status_text: Topic[StatusText] = Topic("status_text", clock=c)
-        self.origin: Topic[GeoPoint] = Topic("origin", clock=c)
-        """The EKF origin: where local (0, 0, 0) lies."""
+        for name in self.__slots__[1:]:
+            setattr(self, name, Topic(name, clock=clock))
 
     def topics(self) -> dict[str, Topic[Any]]:
         """Every topic by name."""
-        return {name: getattr(self, name) for name in self.__slots__ if name != "_readers"}
+        return {name: getattr(self, name) for name in self.__slots__[1:]}
 
     def publish(self, name: str, value: object) -> None:
         """Publish ``value`` on topic ``name`` and to every :meth:`stream` reader."""
