@@ -10,8 +10,7 @@ from enum import IntEnum
 from importlib import resources
 
 _INT_FORMATS = {1: "<B", 2: "<b", 3: "<H", 4: "<h", 5: "<I", 6: "<i"}
-"""MAV_PARAM_TYPE UINT8, INT8, UINT16, INT16, UINT32, INT32 -> its little-endian struct
-format (REAL32 is 9, REAL64 10)."""
+"""MAV_PARAM_TYPE UINT8, INT8, UINT16, INT16, UINT32, INT32 -> its struct format."""
 
 
 def _int_range(fmt: str) -> tuple[int, int]:
@@ -80,8 +79,7 @@ class ParamStore:
         self._list: list[Param] = []
         self._by_name: dict[str, int] = {}
         self.version = 0
-        """Bumped by every change made through the store (values derived from parameters
-        each tick are cached against it)."""
+        """Bumped by every change made through the store (what is derived is cached by it)."""
         for name, ptype, value in table:
             self.add(name, ptype, value)
 

@@ -927,15 +927,9 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
             timestamp=0, position=position, velocity=not position
         )
         pos, vel, yaw, yawspeed = tr
-        nan = math.nan
+        free = dict.fromkeys(("acceleration", "jerk"), [math.nan] * 3)  # not controlled
         sp = self._types["trajectory_setpoint"](
-            timestamp=0,
-            position=list(pos),
-            velocity=list(vel),
-            acceleration=[nan, nan, nan],
-            jerk=[nan, nan, nan],
-            yaw=yaw,
-            yawspeed=yawspeed,
+            timestamp=0, position=list(pos), velocity=list(vel), yaw=yaw, yawspeed=yawspeed, **free
         )
         self._write(self._writer("offboard_control_mode"), ocm)
         self._write(self._writer("trajectory_setpoint"), sp)
@@ -973,7 +967,10 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
         self._writer("vehicle_visual_odometry")
         pos, q, _vel = convert.vision_odometry(pose)
         us = int((self.clock.monotonic() - self._t0) * 1e6)
-        nan = math.nan
+        unknown = dict.fromkeys(
+            ("velocity", "angular_velocity", "velocity_variance"), [math.nan] * 3
+        )
+        variance = dict.fromkeys(("position_variance", "orientation_variance"), [0.01] * 3)
         msg = self._types["vehicle_visual_odometry"](
             timestamp=0,
             timestamp_sample=us,
@@ -981,12 +978,9 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
             position=pos,
             q=q,
             velocity_frame=px4_dds.VELOCITY_FRAME_NED,
-            velocity=[nan, nan, nan],
-            angular_velocity=[nan, nan, nan],
-            position_variance=[0.01, 0.01, 0.01],
-            orientation_variance=[0.01, 0.01, 0.01],
-            velocity_variance=[nan, nan, nan],
             quality=100,
+            **unknown,
+            **variance,
         )
         self._write(self._writer("vehicle_visual_odometry"), msg)
         self._pub(self.telemetry.vision_pose, checks.stamped(pose, self.clock.monotonic()))
