@@ -69,8 +69,7 @@ def merge_distance(
     publish: Callable[[Topic[Any], object], None],
     telemetry: TransportTelemetry,
 ) -> None:
-    """One distance sensor's reading into the map of every sensor (by id); a downward one
-    also feeds ``rangefinder``."""
+    """One sensor's reading into the map of all (by id); a downward one feeds ``rangefinder``."""
     sensors[reading.sensor_id] = reading
     publish(telemetry.distance_sensors, MappingProxyType(dict(sensors)))
     if reading.orientation is SensorOrientation.DOWN:
@@ -337,8 +336,7 @@ class TransportBase:
 
     @abstractmethod
     async def _send_arm(self, arm: bool, force: bool, seq: int) -> str:
-        """Send arm/disarm (``force``: without checks / even in flight); what it was, for
-        the log. ``seq`` is the state's sequence at the command."""
+        """Send arm/disarm (``force``: unchecked / in flight); returns what it was, for the log."""
 
     async def _arm_disarm(self, arm: bool, force: bool) -> None:
         """Send, then wait for a state *newer than the command* that shows it (the latest may
@@ -374,8 +372,7 @@ class TransportBase:
         return codec
 
     async def set_mode(self, mode: str, *, timeout: float = 5.0) -> None:
-        """Switch mode by name; returns once the vehicle's state shows it
-        (``CommandTimeoutError`` after ``timeout`` otherwise)."""
+        """Switch mode by name, until the state shows it (``CommandTimeoutError`` otherwise)."""
         self._require_bound()
         name = self._mode_codec(mode).normalize(mode)
         deadline = self._clock.monotonic() + timeout

@@ -92,8 +92,7 @@ ALL_FEATURES = frozenset(Feature)
 
 @dataclass(frozen=True, slots=True)
 class TransportCapabilities:
-    """What a transport carries: ``features``; ``notes``: why one is missing (shown in the
-    error); ``excluded_methods``: navigation methods it cannot carry."""
+    """What a transport carries: ``features``, ``notes`` (why one is missing), excluded methods."""
 
     transport: str
     features: frozenset[Feature] = ALL_FEATURES
@@ -191,8 +190,7 @@ class TransportTelemetry:
             reader.push(name, value)
 
     def stream(self, maxlen: int = 512) -> AsyncIterator[tuple[str, object]]:
-        """Every ``(topic name, value)`` published through :meth:`publish` from now on,
-        until :meth:`close` (a reader that falls behind loses the oldest items)."""
+        """Every ``(topic name, value)`` published from now until :meth:`close` (bounded)."""
         return stream_from(self._readers, maxlen, lambda: not self.state.closed)
 
     def close(self) -> None:
@@ -274,8 +272,7 @@ class Link(ABC):
         return None if state is None or not state.system_id else state.system_id
 
     async def wait_connected(self, timeout: float) -> VehicleState:
-        """Wait until the autopilot is heard: ``TransportClosedError`` when not running,
-        ``NotConnectedError`` on timeout (by default: a ``state`` that says connected)."""
+        """Wait until the autopilot is heard (by default: a connected ``state``), else raises."""
         if not self.is_running:
             raise TransportClosedError(f"transport {self.url} is not running; use `async with`")
         try:

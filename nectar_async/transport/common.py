@@ -47,8 +47,7 @@ def located(latitude: float, longitude: float, altitude: float) -> bool:
 
 
 def euler_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) of a rotation quaternion (ZYX, in the quaternion's own frames);
-    ``ValueError`` for a zero or non-finite one."""
+    """(roll, pitch, yaw) of a quaternion (ZYX, its own frames); ``ValueError`` for a bad one."""
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if not math.isfinite(n) or n < 1e-9:
         raise ValueError(f"not a rotation quaternion: ({w}, {x}, {y}, {z})")
@@ -62,8 +61,7 @@ def euler_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float
 def attitude_from_ned(
     roll: float, pitch: float, yaw: float, rates_frd: Sequence[float], timestamp: float
 ) -> tuple[Attitude, float]:
-    """FRD/NED angles and body rates (rad, rad/s) -> an FLU/ENU Attitude and the compass
-    heading (degrees in [0, 360))."""
+    """FRD/NED angles and rates (rad, rad/s) -> an FLU/ENU Attitude, the heading [0, 360)."""
     p, q, r = rates_frd
     att = Attitude(roll, -pitch, ned_yaw_to_enu(yaw), p, -q, -r, timestamp)
     return att, math.degrees(yaw) % 360.0
@@ -125,8 +123,7 @@ class StreamReader:
 async def stream_from(
     sinks: list[StreamReader], maxlen: int, running: Callable[[], bool]
 ) -> AsyncIterator[tuple[str, object]]:
-    """Every ``(topic, value)`` pushed to a new reader registered in ``sinks`` while
-    ``running()``; the oldest items go first when the reader falls behind."""
+    """Every ``(topic, value)`` pushed to a new reader in ``sinks`` while ``running()``."""
     reader = StreamReader(maxlen)
     sinks.append(reader)
     try:

@@ -9,8 +9,7 @@ from types import MappingProxyType
 
 @dataclass(frozen=True, slots=True)
 class CommandResult:
-    """The autopilot's final answer to a command (a COMMAND_ACK; PX4's
-    ``vehicle_command_ack`` carries the same fields)."""
+    """The autopilot's final answer to a command (COMMAND_ACK, PX4's ``vehicle_command_ack``)."""
 
     command: int
     result: int

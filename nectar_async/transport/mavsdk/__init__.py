@@ -1,5 +1,4 @@
-"""The MAVSDK transport (docs/transports.md); :func:`parse_mavsdk_url` works without
-the ``mavsdk`` package installed."""
+"""The MAVSDK transport (docs/transports.md); :func:`parse_mavsdk_url` needs no ``mavsdk``."""
 
 from __future__ import annotations
 

@@ -21,8 +21,7 @@ __all__ = [
 ]
 
 NedVelocityYaw = tuple[str, float, float, float, float]
-"""An Offboard velocity setpoint: ``("ned", north, east, down, yaw_deg)`` or
-``("body", forward, right, down, yawspeed_deg_s)``."""
+"""``("ned", north, east, down, yaw_deg)`` or ``("body", fwd, right, down, yawspeed_deg_s)``."""
 
 
 def ned_to_enu_vec(north: float, east: float, down: float) -> Vec3:
@@ -38,8 +37,7 @@ def pose_from_ned(
     yaw: float,
     timestamp: float,
 ) -> LocalPose:
-    """LOCAL_POSITION_NED (as MAVSDK's PositionVelocityNed) -> an ENU LocalPose; roll, pitch
-    (FLU) and yaw (ENU) come from the latest attitude, as in the MAVLink decoder."""
+    """PositionVelocityNed -> an ENU LocalPose (roll, pitch, yaw: the latest attitude's)."""
     return LocalPose(
         ned_to_enu_vec(*position), yaw, ned_to_enu_vec(*velocity), roll, pitch, timestamp
     )
@@ -54,8 +52,7 @@ def attitude_from_frd(
     yaw_rate: float,
     timestamp: float,
 ) -> tuple[Attitude, float]:
-    """MAVSDK EulerAngle (degrees, FRD/NED) and AngularVelocityBody (rad/s, FRD) -> an FLU/ENU
-    Attitude and the compass heading (degrees)."""
+    """EulerAngle (deg) and body rates (rad/s), FRD/NED -> FLU/ENU Attitude, heading (deg)."""
     angles = (math.radians(roll_deg), math.radians(pitch_deg), math.radians(yaw_deg))
     return attitude_from_ned(*angles, (roll_rate, pitch_rate, yaw_rate), timestamp)
 
@@ -88,22 +85,19 @@ def velocity_setpoint(
 def body_offset_to_world(
     offset: Vec3, position: Vec3, current_yaw: float, yaw: float | None
 ) -> tuple[Vec3, float]:
-    """A BODY LocalTarget (FLU offsets from the current pose, heading-relative yaw) -> an
-    absolute ENU position and ENU yaw (MAVSDK has no BODY_OFFSET_NED position setpoint)."""
+    """A BODY LocalTarget -> ENU position and yaw (MAVSDK has no BODY_OFFSET_NED setpoint)."""
     world = position + body_to_world(offset, current_yaw)
     return world, current_yaw + (yaw if yaw is not None else 0.0)
 
 
 def position_setpoint(position: Vec3, yaw: float) -> tuple[float, float, float, float]:
-    """An ENU position and ENU yaw -> MAVSDK's PositionNedYaw fields (north, east, down,
-    yaw degrees)."""
+    """An ENU position and yaw -> PositionNedYaw's (north, east, down, yaw degrees)."""
     return position.y, position.x, -position.z, yaw_enu_to_ned_deg(yaw)
 
 
 def pose_to_ned(
     pose: LocalPose,
 ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """An ENU/FLU pose -> NED position and FRD/NED (roll, pitch, yaw) radians, as
-    VISION_POSITION_ESTIMATE carries them."""
+    """An ENU/FLU pose -> VISION_POSITION_ESTIMATE's NED position, FRD/NED angles (rad)."""
     p = pose.position
     return (p.y, p.x, -p.z), (pose.roll, -pose.pitch, enu_yaw_to_ned(pose.yaw))

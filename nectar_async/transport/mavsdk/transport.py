@@ -319,8 +319,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         translate: Callable[[str, Exception], Exception] | None = None,
         limit: float | None = None,
     ) -> T:
-        """A blocking MAVSDK call in a worker thread, bounded by ``limit`` (default
-        ``call_timeout``); MAVSDK errors ``translate``d (default :meth:`_translate`)."""
+        """A blocking MAVSDK call in a worker thread, bounded; errors through ``translate``."""
         self._require_bound()
         self._sent += 1
         started = self._clock.monotonic()
@@ -844,9 +843,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             raise CommandRejectedError(what, result)
 
     async def _drop_stale_stream(self, mode: str | None) -> None:
-        """ArduPilot: stop MAVSDK's setpoint stream before a mode change (but GUIDED to
-        GUIDED) or FCU command, so an old target is not obeyed again; ``Offboard.stop``
-        switches to BRAKE on its way."""
+        """ArduPilot: stop MAVSDK's setpoint stream before a mode change (docs/transports.md)."""
         if not self._streaming or self._firmware is not Firmware.ARDUPILOT:
             return
         if mode == "GUIDED" and self._current_mode() == "GUIDED":

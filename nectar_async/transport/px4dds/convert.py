@@ -40,8 +40,7 @@ Trajectory = tuple[tuple[float, float, float], tuple[float, float, float], float
 
 
 def euler_from_q(q: Sequence[float]) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) of a FRD->NED quaternion (w, x, y, z), radians, NED/FRD (zeros for
-    an invalid one)."""
+    """(roll, pitch, yaw) rad of an FRD->NED quaternion (w, x, y, z); zeros for an invalid one."""
     try:
         return euler_from_quaternion(*(float(v) for v in q[:4]))
     except ValueError:
@@ -51,8 +50,7 @@ def euler_from_q(q: Sequence[float]) -> tuple[float, float, float]:
 def attitude_from_q(
     q: Sequence[float], rates_frd: Sequence[float], timestamp: float
 ) -> tuple[Attitude, float]:
-    """``vehicle_attitude.q`` and the FRD body rates (rad/s) -> an FLU/ENU Attitude and the
-    compass heading (NED degrees)."""
+    """``vehicle_attitude.q``, FRD rates (rad/s) -> an FLU/ENU Attitude and the heading (deg)."""
     rates = [float(v) if math.isfinite(float(v)) else 0.0 for v in rates_frd[:3]]
     return attitude_from_ned(*euler_from_q(q), rates, timestamp)
 
@@ -84,8 +82,7 @@ def system_status(armed: bool, failsafe: bool, checks_pass: bool) -> SystemStatu
 
 
 def landed_state(landed: bool, in_descend: bool, mode: str) -> LandedState:
-    """``vehicle_land_detected`` (and the mode) -> MAV_LANDED_STATE, as PX4's
-    EXTENDED_SYS_STATE derives it."""
+    """``vehicle_land_detected`` and the mode -> MAV_LANDED_STATE, as EXTENDED_SYS_STATE's."""
     if landed:
         return LandedState.ON_GROUND
     if mode == "AUTO.TAKEOFF":
@@ -102,8 +99,7 @@ def trajectory_for_velocity(
     yaw: float | None,
     yaw_rate: float | None,
 ) -> Trajectory:
-    """A velocity target (BODY FLU or LOCAL ENU; yaw ENU or heading-relative for BODY; yaw
-    rate counter-clockwise) -> a ``trajectory_setpoint`` with position NaN."""
+    """A velocity target (the contract's frames) -> a ``trajectory_setpoint``, position NaN."""
     if frame is TargetFrame.BODY:
         world = body_to_world(velocity, current_yaw)
         yaw_enu = None if yaw is None else wrap_pi(current_yaw + yaw)
@@ -123,8 +119,7 @@ def trajectory_for_velocity(
 def trajectory_for_position(
     target: LocalTarget, current: Vec3 | None, current_yaw: float | None
 ) -> Trajectory:
-    """A LocalTarget (LOCAL ENU, or BODY FLU offsets from the current pose) -> a
-    ``trajectory_setpoint`` with velocity NaN (or the target's feed-forward)."""
+    """A LocalTarget -> a ``trajectory_setpoint``, velocity NaN (or the feed-forward)."""
     if target.frame is TargetFrame.BODY:
         if current is None or current_yaw is None:
             raise ValueError("a BODY position target needs the vehicle's local pose first")
@@ -145,8 +140,7 @@ def trajectory_for_position(
 def vision_odometry(
     pose: LocalPose,
 ) -> tuple[list[float], list[float], list[float]]:
-    """An ENU/FLU pose -> (position NED, q FRD->NED (w, x, y, z), velocity NED) for
-    ``vehicle_visual_odometry`` in the NED pose frame."""
+    """An ENU/FLU pose -> ``vehicle_visual_odometry``'s NED position, FRD->NED q, NED velocity."""
     p, v = pose.position, pose.velocity
     q = quaternion_from_euler(pose.roll, -pose.pitch, enu_yaw_to_ned(pose.yaw))
     return [p.y, p.x, -p.z], list(q), [v.y, v.x, -v.z]
