@@ -293,14 +293,17 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         return cb
 
     def _raw_callback(self, handler: Handler) -> Callable[[Any, Any], None]:
-        """MavlinkDirect messages: parse the JSON fields on MAVSDK's thread, not the loop."""
+        """The bound autopilot's MavlinkDirect messages as ``(component, fields)``, the JSON
+        parsed on MAVSDK's thread (the system id is set before the subscriptions)."""
 
         def cb(msg: Any, _user_data: Any = None) -> None:
+            if int(msg.system_id) != self._sysid:
+                return
             try:
                 fields = json.loads(msg.fields_json)
             except (ValueError, TypeError):
                 return
-            self._post(handler, (int(msg.system_id), int(msg.component_id), fields))
+            self._post(handler, (int(msg.component_id), fields))
 
         return cb
 
@@ -593,10 +596,8 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     # ================================================================= telemetry in
 
-    def _on_heartbeat(self, data: tuple[int, int, dict[str, Any]], now: float) -> None:
-        sysid, compid, f = data
-        if sysid != self._sysid:
-            return
+    def _on_heartbeat(self, data: tuple[int, dict[str, Any]], now: float) -> None:
+        compid, f = data
         if self._compid is None:
             if int(f.get("autopilot", MAV_AUTOPILOT_INVALID)) == MAV_AUTOPILOT_INVALID:
                 return  # a camera, a gimbal, a GCS on the same system id
@@ -621,7 +622,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             mode=mode,
             system_status=status,
             firmware=self._firmware,
-            system_id=sysid,
+            system_id=self._sysid or 0,
             timestamp=now,
         )
         self._connected = True
@@ -742,10 +743,8 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         self._texts.log(self._sysid, text, severity, now)
         self._pub(self.telemetry.status_text, StatusText(text, severity, now))
 
-    def _on_distance_sensor(self, data: tuple[int, int, dict[str, Any]], now: float) -> None:
-        sysid, _compid, f = data
-        if sysid != self._sysid:
-            return
+    def _on_distance_sensor(self, data: tuple[int, dict[str, Any]], now: float) -> None:
+        f = data[1]
         raw = int(f["orientation"])
         sensor_id = int(f.get("id", 0))
         quality = int(f.get("signal_quality", 0) or 0)
@@ -761,10 +760,8 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             now,
         ))  # fmt: skip
 
-    def _on_origin(self, data: tuple[int, int, dict[str, Any]], now: float) -> None:
-        sysid, _compid, f = data
-        if sysid != self._sysid:
-            return
+    def _on_origin(self, data: tuple[int, dict[str, Any]], now: float) -> None:
+        f = data[1]
         self._publish_origin(
             int(f["latitude"]) * 1e-7, int(f["longitude"]) * 1e-7, int(f["altitude"]) * 1e-3, now
         )
