@@ -160,44 +160,29 @@ class DdsAddress:
         return f"px4dds://?domain={self.domain}&instance={self.instance}{pin}"
 
 
-def _int_value(url: str, key: str, text: str, low: int, high: int | None) -> int:
-    if not text.isdigit():
-        raise ValueError(f"invalid connection string {url!r}: {key}={text!r} is not an integer; "
-                         f"{_URL_HELP}")  # fmt: skip
-    value = int(text)
-    if value < low or (high is not None and value > high):
-        span = f"{low}-{high}" if high is not None else f">= {low}"
-        raise ValueError(
-            f"invalid connection string {url!r}: {key}={value} is out of range {span}; {_URL_HELP}"
-        )
-    return value
-
-
 def parse_dds_url(url: str) -> DdsAddress:
     """The address in ``px4dds://?domain=N&instance=I&px4=SET`` (``ValueError`` else)."""
     if not isinstance(url, str):
         raise ValueError(f"a connection string is text, got {type(url).__name__}; {_URL_HELP}")
+
+    def bad(why: str) -> ValueError:
+        return ValueError(f"invalid connection string {url!r}: {why}; {_URL_HELP}")
+
     if not url.startswith(DDS_PREFIX):
-        raise ValueError(f"invalid connection string {url!r}: it must start with "
-                         f"{DDS_PREFIX!r}; {_URL_HELP}")  # fmt: skip
+        raise bad(f"it must start with {DDS_PREFIX!r}")
     parts = urlsplit(url)
-    rest = url[len(DDS_PREFIX) :]
-    if not rest.startswith("//"):
-        raise ValueError(f"invalid connection string {url!r}: write px4dds://...; {_URL_HELP}")
+    if not url[len(DDS_PREFIX) :].startswith("//"):
+        raise bad("write px4dds://...")
     if parts.netloc or parts.path not in ("", "/") or parts.fragment:
-        raise ValueError(
-            f"invalid connection string {url!r}: DDS takes no host or path (participants "
-            f"discover each other on the domain); {_URL_HELP}"
-        )
+        raise bad("DDS takes no host or path (participants discover each other on the domain)")
     values: dict[str, int] = {}
     pinned: str | None = None
     seen: set[str] = set()
     for key, text in parse_qsl(parts.query, keep_blank_values=True, strict_parsing=False):
         if key not in ("domain", "instance", "px4"):
-            raise ValueError(f"invalid connection string {url!r}: unknown option {key!r}; "
-                             f"{_URL_HELP}")  # fmt: skip
+            raise bad(f"unknown option {key!r}")
         if key in seen:
-            raise ValueError(f"invalid connection string {url!r}: {key} given twice; {_URL_HELP}")
+            raise bad(f"{key} given twice")
         seen.add(key)
         if key == "px4":
             try:
@@ -205,11 +190,14 @@ def parse_dds_url(url: str) -> DdsAddress:
             except ValueError as exc:
                 raise ValueError(f"invalid connection string {url!r}: {exc}") from None
             continue
+        if not text.isdigit():
+            raise bad(f"{key}={text!r} is not an integer")
         high = px4_dds.MAX_DOMAIN if key == "domain" else None
-        values[key] = _int_value(url, key, text, 0, high)
+        if high is not None and int(text) > high:
+            raise bad(f"{key}={int(text)} is out of range 0-{high}")
+        values[key] = int(text)
     if parts.query and not seen:
-        raise ValueError(f"invalid connection string {url!r}: cannot read the options; "
-                         f"{_URL_HELP}")  # fmt: skip
+        raise bad("cannot read the options")
     return DdsAddress(
         values.get("domain", px4_dds.DEFAULT_DOMAIN), values.get("instance", 0), pinned
     )
