@@ -187,9 +187,7 @@ async def _serve(sim: Simulator, duration: float | None, mavros_domain: int | No
                 print(f"vehicle {v.sysid}: MAVROS node {ns} -> connect with "
                       f"mavros://{ns}?domain={mavros_domain}", flush=True)  # fmt: skip
         print("simulator running; Ctrl-C to stop", flush=True)
-        # What exists now (parameter tables, vehicles, pymavlink's classes) lives as long as
-        # the process: leave it out of the cyclic collector's full passes, which otherwise
-        # walk all of it and stall the tick loop for tens of milliseconds with 100 vehicles.
+        # what exists now lives as long as the process (docs/simulator.md, "gc.freeze()")
         gc.freeze()
         if duration is None:
             await sim.run_forever()

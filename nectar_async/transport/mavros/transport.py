@@ -575,19 +575,17 @@ class MavrosTransport(
     def _on_satellites(self, msg: Any, now: float) -> None:
         self._sats = int(msg.data)
 
-    def _geo(self, lat: float, lon: float, ellipsoid: float, now: float) -> GeoPoint:
+    def _geo(self, g: Any, now: float) -> GeoPoint:
+        lat, lon, ellipsoid = float(g.latitude), float(g.longitude), float(g.altitude)
         return GeoPoint(lat, lon, ellipsoid, ellipsoid - geoid_height(lat, lon), None, now)
 
     def _on_home(self, msg: Any, now: float) -> None:
-        g, p = msg.geo, msg.position
-        point = self._geo(float(g.latitude), float(g.longitude), float(g.altitude), now)
+        p = msg.position
         local = Vec3(float(p.x), float(p.y), float(p.z))
-        self._pub(self.telemetry.home, HomePosition(point, local, now))
+        self._pub(self.telemetry.home, HomePosition(self._geo(msg.geo, now), local, now))
 
     def _on_origin(self, msg: Any, now: float) -> None:
-        g = msg.position
-        point = self._geo(float(g.latitude), float(g.longitude), float(g.altitude), now)
-        self._pub(self.telemetry.origin, point)
+        self._pub(self.telemetry.origin, self._geo(msg.position, now))
 
     def _on_battery(self, msg: Any, now: float) -> None:
         current = finite_or_none(float(msg.current))

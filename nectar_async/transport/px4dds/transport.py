@@ -736,10 +736,7 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
         """The first ``vehicle_status``, the core topics in readable versions (else raises)."""
         deadline = self.clock.monotonic() + timeout
         state = await super().wait_connected(timeout)
-        # the core topics: discovered with the vehicle_status (one participant's endpoints
-        # come together); vehicle_local_position must be there, the others must not be in
-        # an unsupported version only (PX4 creates a writer with its first sample: home and
-        # global position may come later, or never indoors)
+        # the core topics' rule: docs/transports.md, "Px4DdsTransport" (wait_connected)
         while True:
             self._poll_builtin()
             problems = self._core_problems()
