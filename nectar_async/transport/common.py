@@ -88,17 +88,9 @@ SDK's arming wait reports the latest reason in its own lines."""
 ARMING_PREFIXES = ("PreArm:", "Arm:", "Arming denied")
 _ARMING_REFUSAL = "\x00arming refusal"
 
-SEVERITY_LEVEL = {
-    0: logging.CRITICAL,
-    1: logging.CRITICAL,
-    2: logging.ERROR,
-    3: logging.ERROR,
-    4: logging.WARNING,
-    5: logging.INFO,
-    6: logging.INFO,
-    7: logging.DEBUG,
-}
-"""MAV_SEVERITY -> logging level."""
+_LEVELS = (logging.CRITICAL, logging.ERROR, logging.WARNING, logging.INFO, logging.DEBUG)
+SEVERITY_LEVEL = dict(enumerate(_LEVELS[i] for i in (0, 0, 1, 1, 2, 3, 3, 4)))
+"""MAV_SEVERITY (0 emergency, 1 alert, ... 7 debug) -> logging level."""
 
 
 class StreamReader:

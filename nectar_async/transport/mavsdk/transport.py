@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import json
 import logging
 import math
@@ -587,12 +588,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
 
     def link_stats(self) -> LinkStats:
         """Updates in, calls and setpoints out, updates dropped and refused (no gaps, no bytes)."""
-        return LinkStats(
-            received=self._received,
-            sent=self._sent,
-            dropped=self._inbox.dropped,
-            malformed=self._rejected,
-        )
+        return dataclasses.replace(super().link_stats(), dropped=self._inbox.dropped)
 
     # ================================================================= telemetry in
 
