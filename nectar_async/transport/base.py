@@ -114,19 +114,12 @@ class TransportCapabilities:
         )
 
 
-STREAM_TOPICS = frozenset(
-    {
-        "local_pose",
-        "gps",
-        "gps_info",
-        "attitude",
-        "battery",
-        "landed_state",
-        "home",
-        "distance_sensors",
-        "origin",
-    }
+_TOPIC_NAMES = (  # TransportTelemetry's topics, each annotated with its type there
+    "attitude battery distance_sensors gps gps_info heading home landed_state local_pose origin "
+    "rangefinder rel_alt state status_text vision_pose"
 )
+_NO_RATE = {"heading", "rel_alt", "rangefinder", "state", "status_text", "vision_pose"}
+STREAM_TOPICS = frozenset(_TOPIC_NAMES.split()) - _NO_RATE
 """Topics whose rate :meth:`StreamRates.set_stream_rate` can change (``rel_alt`` and
 ``heading`` come with ``gps``; ``rangefinder`` with ``distance_sensors``)."""
 
@@ -145,12 +138,6 @@ class LinkStats:
     """Messages refused as unreadable or impossible."""
     bytes_received: int = 0
     bytes_sent: int = 0
-
-
-_TOPIC_NAMES = (  # TransportTelemetry's topics, each annotated with its type there
-    "attitude battery distance_sensors gps gps_info heading home landed_state local_pose origin "
-    "rangefinder rel_alt state status_text vision_pose"
-)
 
 
 class TransportTelemetry:

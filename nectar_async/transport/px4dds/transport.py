@@ -676,9 +676,7 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
         self._pub(self.telemetry.home, HomePosition(point, Vec3(m.y, m.x, -m.z), now))
 
     def _on_battery_status(self, m: Any, now: float) -> None:
-        v = float(m.voltage_v)
-        a = float(m.current_a)
-        r = float(m.remaining)
+        v, a, r = float(m.voltage_v), float(m.current_a), float(m.remaining)
         self._pub(
             self.telemetry.battery,
             BatteryState(v if v > 0 else None, a if a >= 0 else None, r if r >= 0 else None, now),
