@@ -423,15 +423,9 @@ class Px4DdsBridge:
 
     def _battery_status(self) -> Any:
         ap = self.vehicle.ap
-        return self._make(
-            "battery_status",
-            connected=True,
-            voltage_v=ap.battery_mv() * 1e-3,
-            current_a=ap.current_ca() * 1e-2,
-            remaining=ap.battery / 100.0,
-            cell_count=4,
-            id=1,
-        )
+        charge = (ap.battery_mv() * 1e-3, ap.current_ca() * 1e-2, ap.battery / 100.0)
+        fields = _named("voltage_v current_a remaining", *charge)
+        return self._make("battery_status", connected=True, cell_count=4, id=1, **fields)
 
     def _distance_sensor(self) -> list[Any]:
         return [

@@ -653,12 +653,9 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
             raise ValueError(f"non-finite local position {pv}")
         vn, ve, vd = (x if math.isfinite(x) else 0.0 for x in (
             float(v.north_m_s), float(v.east_m_s), float(v.down_m_s)))  # fmt: skip
-        self._pub(
-            self.telemetry.local_pose,
-            convert.pose_from_ned(
-                pos, (vn, ve, vd), self._roll, self._pitch, self._yaw or 0.0, now
-            ),
-        )
+        yaw = self._yaw or 0.0
+        pose = convert.pose_from_ned(pos, (vn, ve, vd), self._roll, self._pitch, yaw, now)
+        self._pub(self.telemetry.local_pose, pose)
 
     def _geo(self, lat: float, lon: float, amsl: float, rel: float | None, now: float) -> GeoPoint:
         return GeoPoint(lat, lon, amsl + geoid_height(lat, lon), amsl, rel, now)

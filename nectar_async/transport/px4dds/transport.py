@@ -629,10 +629,8 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
             if key != self._origin_key and all(map(math.isfinite, key)):
                 self._origin_key = key
                 lat, lon, amsl = key
-                self._pub(
-                    self.telemetry.origin,
-                    GeoPoint(lat, lon, amsl + geoid_height(lat, lon), amsl, None, now),
-                )
+                point = GeoPoint(lat, lon, amsl + geoid_height(lat, lon), amsl, None, now)
+                self._pub(self.telemetry.origin, point)
 
     def _on_vehicle_attitude(self, m: Any, now: float) -> None:
         att, heading = convert.attitude_from_q(m.q, self._rates, now)
