@@ -510,15 +510,8 @@ class MavrosTransport(
     def _publish_ros_state(self, msg: Any, now: float) -> None:
         status = enum_or(SystemStatus, int(msg.system_status), SystemStatus.UNINIT)
         mode = str(msg.mode) or "UNKNOWN"
-        state = VehicleState(
-            connected=bool(msg.connected),
-            armed=bool(msg.armed),
-            mode=mode,
-            system_status=status,
-            firmware=self._firmware,
-            system_id=self._sysid or 0,
-            timestamp=now,
-        )
+        link, armed, sysid = bool(msg.connected), bool(msg.armed), self._sysid or 0
+        state = VehicleState(link, armed, mode, status, self._firmware, sysid, now)
         self._connected = state.connected
         self._publish_state(state)
 

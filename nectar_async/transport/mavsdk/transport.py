@@ -612,15 +612,8 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
                 self._rebooted("heartbeat status went back to BOOT")
         else:
             self._left_boot = True
-        state = VehicleState(
-            connected=True,
-            armed=bool(base & 0x80),
-            mode=mode,
-            system_status=status,
-            firmware=self._firmware,
-            system_id=self._sysid or 0,
-            timestamp=now,
-        )
+        armed = bool(base & 0x80)
+        state = VehicleState(True, armed, mode, status, self._firmware, self._sysid or 0, now)
         self._connected = True
         self._publish_state(state)
 
