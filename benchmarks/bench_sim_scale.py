@@ -93,7 +93,7 @@ async def run(
         for v in sim.vehicles[::2]:
             ap = v.ap
             if firmware == "ardupilot":
-                ap.set_mode(4)  # type: ignore[attr-defined]
+                ap.request_mode(4)  # type: ignore[call-arg]
                 ap.arm_disarm(True, False)  # type: ignore[attr-defined]
                 ap.cmd_takeoff(3.0)  # type: ignore[attr-defined]
             else:
