@@ -1,26 +1,7 @@
 """Wire -> core types, in one place: MAVLink messages (NED/FRD) to ENU/FLU telemetry.
 
-Every conversion from a received MAVLink message to a nectar type happens in
-:class:`TelemetryDecoder`, dispatched on the message id with one dict lookup.
-Conventions (see :mod:`nectar_async.frames`):
-
-* LOCAL_POSITION_NED (x N, y E, z D) -> ENU position/velocity ``(y, x, -z)``;
-  the pose's roll/pitch/yaw come from the latest ATTITUDE.
-* ATTITUDE: roll unchanged, pitch and the pitch/yaw rates negated (FRD -> FLU),
-  yaw NED -> ENU (``pi/2 - yaw``); it also feeds ``heading`` (compass degrees).
-* GLOBAL_POSITION_INT: ``alt`` is AMSL; ``GeoPoint.altitude`` is the WGS84
-  ellipsoid height = AMSL + EGM96 geoid height. ``rel_alt`` from
-  ``relative_alt``. A (0, 0) position (no fix) publishes no GeoPoint.
-* GPS_RAW_INT -> ``gps_info``; it also feeds ``gps`` when no
-  GLOBAL_POSITION_INT arrived for 2 s (ellipsoid height from ``alt_ellipsoid``
-  when filled, else AMSL + geoid).
-* DISTANCE_SENSOR (cm) -> metres; orientation DOWN (25) also feeds ``rangefinder``.
-* HOME_POSITION, GPS_GLOBAL_ORIGIN -> GeoPoints (ellipsoid + AMSL), home's
-  local position in ENU.
-* ODOMETRY from a visual-inertial component (compid 197 by default) -> ``vision_pose``.
-  The autopilot's own ODOMETRY (PX4 streams its EKF as ODOMETRY) is ignored.
-* STATUSTEXT chunks are joined (by ``id``), trailing tabs/space stripped, and
-  logged at a level matching the severity.
+Every conversion happens in :class:`TelemetryDecoder`, dispatched on the message id with one
+dict lookup; the conventions: docs/transports.md, section "Decoding MAVLink telemetry".
 """
 
 from __future__ import annotations
@@ -100,10 +81,7 @@ _GEOID_LOCK = threading.Lock()
 
 
 def preload_geoid() -> None:
-    """Load the geoid model now. Loading takes about half a second (seconds on a cold
-    disk or a busy machine): :class:`PymavlinkTransport` does it in a worker thread when it
-    starts, so the first GPS message does not stall the event loop (a stall of 3 s made
-    the link look lost while connecting). Errors are left to the first real use."""
+    """Load the geoid model now (why: docs/transports.md, "Decoding MAVLink telemetry")."""
     global _GEOID
     with _GEOID_LOCK:
         if _GEOID is None:
@@ -122,8 +100,7 @@ _E7_CACHE: dict[tuple[int, int], float] = {}
 
 
 def _geoid_height_e7(lat_e7: int, lon_e7: int) -> float:
-    """:func:`geoid_height` from MAVLink's 1e-7 degree integers (the telemetry path):
-    the same 0.001 degree lattice, keyed by integers (no float rounding per message)."""
+    """:func:`geoid_height` from 1e-7 degree integers (the same lattice, integer keys)."""
     key = ((lat_e7 + 5000) // 10000, (lon_e7 + 5000) // 10000)
     h = _E7_CACHE.get(key)
     if h is None:
@@ -134,11 +111,7 @@ def _geoid_height_e7(lat_e7: int, lon_e7: int) -> float:
 
 
 def geoid_height(latitude: float, longitude: float) -> float:
-    """EGM96 geoid height (m) at a point: ellipsoid height = AMSL + geoid height.
-
-    Cached on a 0.001 degree (about 100 m) lattice; the geoid changes by
-    millimetres over that distance.
-    """
+    """EGM96 geoid height (m) at a point (cached on a 0.001 degree lattice)."""
     return _geoid_cached(round(latitude, 3), round(longitude, 3))
 
 
@@ -230,11 +203,7 @@ class StreamSink(Protocol):
 
 
 class TelemetryDecoder:
-    """Decodes the messages of one autopilot into a :class:`TransportTelemetry`.
-
-    ``on_boot_time`` receives ATTITUDE's ``time_boot_ms`` (reboot detection);
-    ``sinks`` is a shared, mutable list of stream readers.
-    """
+    """Decodes one autopilot's messages (``on_boot_time``: ATTITUDE's ``time_boot_ms``)."""
 
     def __init__(
         self,
@@ -301,15 +270,12 @@ class TelemetryDecoder:
             status = SystemStatus(m.system_status)
         except ValueError:
             status = SystemStatus.UNINIT
-        state = VehicleState(
-            connected=True,
-            armed=bool(m.base_mode & 0x80),
-            mode=mode,
-            system_status=status,
-            firmware=self.firmware,
-            system_id=self.system_id,
-            timestamp=now,
-        )
+        self._state(True, bool(m.base_mode & 0x80), mode, status, now)
+
+    def _state(
+        self, connected: bool, armed: bool, mode: str, status: SystemStatus, now: float
+    ) -> None:
+        state = VehicleState(connected, armed, mode, status, self.firmware, self.system_id, now)
         self.last_state = state
         self._pub(self.t.state, state)
 
@@ -407,16 +373,13 @@ class TelemetryDecoder:
 
     def sys_status(self, m: Message, now: float) -> None:
         mv = m.voltage_battery
-        ca = m.current_battery
-        rem = m.battery_remaining
+        self._battery(mv * 1e-3 if 0 < mv < 65535 else None, m, now)
+
+    def _battery(self, voltage: float | None, m: Message, now: float) -> None:
+        ca, rem = m.current_battery, m.battery_remaining
+        current = ca * 1e-2 if ca != -1 else None
         self._pub(
-            self.t.battery,
-            BatteryState(
-                mv * 1e-3 if 0 < mv < 65535 else None,
-                ca * 1e-2 if ca != -1 else None,
-                rem * 1e-2 if rem >= 0 else None,
-                now,
-            ),
+            self.t.battery, BatteryState(voltage, current, rem * 1e-2 if rem >= 0 else None, now)
         )
 
     def battery_status(self, m: Message, now: float) -> None:
@@ -425,15 +388,7 @@ class TelemetryDecoder:
         cells = [v for v in m.voltages if v != 65535]
         ext = getattr(m, "voltages_ext", None) or []
         cells.extend(v for v in ext if v not in (0, 65535))
-        voltage = sum(cells) * 1e-3 if cells else None
-        ca = m.current_battery
-        rem = m.battery_remaining
-        self._pub(
-            self.t.battery,
-            BatteryState(
-                voltage, ca * 1e-2 if ca != -1 else None, rem * 1e-2 if rem >= 0 else None, now
-            ),
-        )
+        self._battery(sum(cells) * 1e-3 if cells else None, m, now)
 
     def home_position(self, m: Message, now: float) -> None:
         point = _geo_e7(m.latitude, m.longitude, m.altitude, 0.0, now)
@@ -494,17 +449,10 @@ class TelemetryDecoder:
     def disconnected(self, now: float) -> None:
         """Publish the last state with ``connected=False`` (link lost)."""
         last = self.last_state
-        state = VehicleState(
-            connected=False,
-            armed=last.armed if last else False,
-            mode=last.mode if last else "UNKNOWN",
-            system_status=last.system_status if last else SystemStatus.UNINIT,
-            firmware=self.firmware,
-            system_id=self.system_id,
-            timestamp=now,
-        )
-        self.last_state = state
-        self._pub(self.t.state, state)
+        if last is None:
+            self._state(False, False, "UNKNOWN", SystemStatus.UNINIT, now)
+        else:
+            self._state(False, last.armed, last.mode, last.system_status, now)
 
     def sensors(self) -> Mapping[int, DistanceReading]:
         return MappingProxyType(dict(self._sensors))

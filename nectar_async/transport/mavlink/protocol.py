@@ -2,39 +2,9 @@
 
 No sockets, no tasks, no sleeping (the style of h11): messages go in through
 :meth:`MavlinkEndpoint.receive`, time through :meth:`MavlinkEndpoint.handle_timeout`, and
-what to send comes out of :meth:`MavlinkEndpoint.messages_to_send` (pymavlink messages,
-encoded by the caller). Commands and parameter reads, writes and lists are
-:class:`Operation` objects that complete with a result or an exception. The rules, in full
-in docs/transports.md (section "The MAVLink protocol rules"):
-
-Rules
------
-
-Discovery and link state
-  * Bound to ``system_id`` if given, else to the first *autopilot heartbeat*
-    (:func:`is_autopilot_heartbeat`), and to its first autopilot component; other systems
-    and components never change the link state.
-  * Connected while *anything* from the bound autopilot arrived within ``link_timeout``
-    (:class:`LinkLost`, :class:`LinkRestored`). An attempt counts only while it is heard;
-    silent for ``link_timeout + link_grace``, pending operations fail (ConnectionLostError).
-  * A reboot (:class:`RebootDetected`) is ``time_boot_ms`` going back by over a second, or
-    the heartbeat back in BOOT: capabilities and cached parameters are forgotten.
-  * Our GCS HEARTBEAT goes out every ``heartbeat_interval``, connected or not.
-
-Commands
-  * The ACK matches on command id, the bound system, the target component (any for 0) and
-    a target of us or 0; one outstanding command per id (:class:`CommandBusyError`).
-  * Sends and deadlines are :class:`~nectar_async.transport.retry.CommandRetry`'s, for
-    parameters too: resent up to ``command_attempts`` sends; IN_PROGRESS stops re-sending.
-  * ACCEPTED is a :class:`~nectar_async.transport.mavids.CommandResult`, anything else
-    CommandRejectedError with the STATUSTEXTs sent meanwhile.
-
-Parameters
-  * Integers travel C-cast (ArduPilot) or bytewise (PX4), from the AUTOPILOT_VERSION
-    capabilities, else from the heartbeat's autopilot.
-  * Read by name (any index answers), set confirmed by the echo of the value, list by
-    index with the missing re-requested after each ``list_gap_timeout`` pause.
-  * Every PARAM_VALUE updates the cache (name -> value, type, index).
+what to send comes out of :meth:`MavlinkEndpoint.messages_to_send`; commands and parameter
+operations are :class:`Operation` objects. The rules: docs/transports.md, section
+"The MAVLink protocol rules".
 """
 
 from __future__ import annotations
