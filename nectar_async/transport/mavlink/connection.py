@@ -1,15 +1,8 @@
 """One MAVLink link shared by any number of vehicles: parsing, routing, signing, stats.
 
-A :class:`MavlinkConnection` owns a byte link, one pymavlink codec (parser and
-encoder: sequence numbers, MAVLink 2 signing) and one RX task. Every received
-message is routed by its source system id to the handler registered for that
-system (one :class:`~nectar_async.transport.mavlink.transport.PymavlinkTransport`
-per autopilot); messages of unclaimed systems go to the wildcard handlers
-(transports still discovering, :func:`discover_vehicles`).
-
-Malformed bytes never raise: they are counted in :class:`MavlinkLinkStats`
-(``malformed``), like signature rejections (``signature_rejected``) and sequence gaps
-(``dropped`` and ``per_system_gaps``).
+A :class:`MavlinkConnection` owns a byte link, one pymavlink codec and one RX task, and routes
+each message by its source system id (docs/transports.md, "One link, many vehicles"); bad
+bytes never raise: :class:`MavlinkLinkStats` counts them (docs/transports.md, "Link statistics").
 """
 
 from __future__ import annotations
@@ -317,12 +310,7 @@ class MavlinkConnection:
                 self._gaps[src] = self._gaps.get(src, 0) + gap
             last_seq[key] = seq
             if listeners:
-                raw = bytes(m.get_msgbuf())
-                for listener in listeners:
-                    try:
-                        listener(raw, wall, True)
-                    except Exception:
-                        logger.exception("raw listener failed")
+                self._to_listeners(bytes(m.get_msgbuf()), wall, True)
             if mid == _HEARTBEAT:
                 self._on_heartbeat(m, peer)
             handler = routes.get(src)
@@ -343,14 +331,12 @@ class MavlinkConnection:
         if peer is not None:
             self._peers[src] = peer
         if is_autopilot_heartbeat(m):
-            if src not in self.autopilots:
+            new = src not in self.autopilots
+            self.autopilots[src] = m
+            if new:
                 logger.info("autopilot %d heard on %s", src, self.endpoint)
-                ev = self._autopilot_event
-                self._autopilot_event = anyio.Event()
-                self.autopilots[src] = m
+                ev, self._autopilot_event = self._autopilot_event, anyio.Event()
                 ev.set()
-            else:
-                self.autopilots[src] = m
 
     async def _rx_loop(self) -> None:
         link = self.link
@@ -420,17 +406,20 @@ class MavlinkConnection:
         mav.total_bytes_sent += len(data)
         return data
 
+    def _closed_error(self) -> TransportClosedError:
+        return TransportClosedError(f"MAVLink connection {self.endpoint} is closed")
+
     def send_nowait(self, msg: Message, system_id: int | None = None) -> None:
         """Encode and queue ``msg`` for the autopilot ``system_id`` (None: every peer)."""
         if not self._running or self._tx_send is None:
-            raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed")
+            raise self._closed_error()
         self._send_bytes(self.encode(msg), system_id, msg.get_type)
 
     def send_fields(self, cls: type[Any], fields: tuple[Any, ...], system_id: int | None) -> None:
         """:meth:`send_nowait` of ``cls(*fields)`` (constructor order) without building the
         message where the fast packer applies (a scalar message, no signing)."""
         if not self._running or self._tx_send is None:
-            raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed")
+            raise self._closed_error()
         plan = None
         if not self.signing and mcrf4xx is not None and not any(cls.array_lengths):
             plan = args_packer(cls)  # (None for text fields)
@@ -457,9 +446,7 @@ class MavlinkConnection:
                 logger.warning("TX queue full on %s: message %s dropped", self.endpoint, name())
                 return
             except (anyio.ClosedResourceError, anyio.BrokenResourceError):
-                raise TransportClosedError(
-                    f"MAVLink connection {self.endpoint} is closed"
-                ) from None
+                raise self._closed_error() from None
             self._tx_queued += 1
         elif sent:
             self._sent += 1
@@ -467,18 +454,20 @@ class MavlinkConnection:
         else:
             self._dropped_tx += 1
         if self._raw_listeners:
-            wall = time.time()
-            for listener in self._raw_listeners:
-                try:
-                    listener(data, wall, False)
-                except Exception:
-                    logger.exception("raw listener failed")
+            self._to_listeners(data, time.time(), False)
+
+    def _to_listeners(self, packet: bytes, wall: float, incoming: bool) -> None:
+        for listener in self._raw_listeners:
+            try:
+                listener(packet, wall, incoming)
+            except Exception:
+                logger.exception("raw listener failed")
 
     def _send_direct(self, data: bytes, peer: Peer | None) -> bool | None:
         try:
             return self.link.send_nowait(data, peer)
         except (anyio.ClosedResourceError, anyio.BrokenResourceError):
-            raise TransportClosedError(f"MAVLink connection {self.endpoint} is closed") from None
+            raise self._closed_error() from None
         except OSError as exc:
             logger.debug("send failed on %s: %s", self.endpoint, exc)
             return False

@@ -1,11 +1,8 @@
-"""Connection strings and anyio byte links (UDP, TCP, serial).
+"""Connection strings (docs/transports.md, "Connection strings") and anyio byte links.
 
-:func:`parse_connection_string` turns a MAVSDK- or pymavlink-style string (the table:
-docs/transports.md, section "Connection strings") into an :class:`Endpoint`. A *byte link*
-moves raw bytes, knowing nothing of MAVLink: ``receive()`` returns ``(data, peer)``,
-``send(data, peer)`` sends to that peer (None: every known one). A TCP client and a serial
-link reopen with backoff when the connection or device goes away (sends meanwhile are
-dropped and counted).
+A *byte link* moves raw bytes, knowing nothing of MAVLink: ``receive()`` returns ``(data,
+peer)``, ``send(data, peer)`` sends to that peer (None: every known one); a TCP client and a
+serial link reopen with backoff (sends meanwhile are dropped and counted).
 """
 
 from __future__ import annotations
@@ -178,30 +175,23 @@ def parse_connection_string(url: str) -> Endpoint:
     text = url.strip()
     if not text:
         raise _bad(url, "it is empty")
+    # pymavlink style: "udpin:host:port", "tcp:host:port" (udp: listens), "/dev/ttyUSB0,57600"
+    head, _, rest = text.partition(":")
     if "://" in text:
         scheme, rest = text.split("://", 1)
         kind = _SCHEMES.get(scheme.lower())
         if kind is None:
             raise _bad(url, f"unknown scheme {scheme!r} (use one of {', '.join(_SCHEMES)})")
-        if kind == "serial":
-            return _parse_serial(url, rest)
-        return _parse_host_port(url, rest, kind)
-    # pymavlink style: "udpin:host:port", "tcp:host:port", "/dev/ttyUSB0,57600", "COM3"
-    head = text.split(":", 1)[0].lower()
-    if ":" in text and head in _SCHEMES:
-        kind = _SCHEMES[head]
-        rest = text.split(":", 1)[1]
-        if head == "udp":
-            kind = "udpin"  # pymavlink's udp: listens
-        if kind == "serial":
-            return _parse_serial(url, rest)
-        return _parse_host_port(url, rest, kind)
-    if text.startswith("/") or re.fullmatch(r"(?i)com\d+(,\d*)?", text):
+    elif ":" in text and head.lower() in _SCHEMES:
+        kind = _SCHEMES[head.lower()]
+    elif text.startswith("/") or re.fullmatch(r"(?i)com\d+(,\d*)?", text):
         return _parse_serial(url, text)
-    raise _bad(
-        url,
-        f"{head!r} is neither a known scheme ({', '.join(_SCHEMES)}) nor a serial device path",
-    )
+    else:
+        known = ", ".join(_SCHEMES)
+        raise _bad(
+            url, f"{head.lower()!r} is neither a known scheme ({known}) nor a serial device path"
+        )
+    return _parse_serial(url, rest) if kind == "serial" else _parse_host_port(url, rest, kind)
 
 
 # --------------------------------------------------------------------------- links
@@ -610,13 +600,7 @@ class _TcpProtocol(asyncio.Protocol):
         """Deliver received bytes to ``receiver`` from now on, what is queued first."""
         self.receiver = receiver
         if receiver is not None and self.chunks:
-            data = b"".join(self.chunks)
-            self.chunks.clear()
-            paused = self.buffered > _TcpPipe.MAX_READ_BUFFER
-            if paused and self.transport is not None and not self.lost:
-                self.transport.resume_reading()
-            self.buffered = 0
-            receiver(data, None)
+            receiver(self._take(), None)
 
     def _wake(self) -> None:
         fut = self._reader
@@ -635,6 +619,10 @@ class _TcpProtocol(asyncio.Protocol):
                 await fut
             finally:
                 self._reader = None
+        return self._take()
+
+    def _take(self) -> bytes:
+        """Every queued byte, reading resumed if it was paused."""
         chunks = self.chunks
         data = chunks.popleft() if len(chunks) == 1 else b"".join(chunks)
         chunks.clear()
