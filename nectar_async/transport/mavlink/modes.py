@@ -1,10 +1,8 @@
 """Flight-mode codecs: mode names <-> HEARTBEAT custom_mode / DO_SET_MODE params.
 
 A codec is the firmware knowledge a transport is injected with (so it stays firmware-neutral):
-:class:`ArduCopterModes` (``custom_mode`` is the mode number, ``GUIDED`` = 4) and
-:class:`Px4Modes` (``custom_mode = (main << 16) | (sub << 24)``, names ``MAIN`` or
-``MAIN.SUB``). Both give DO_SET_MODE's ``(base_mode 1, custom main, custom sub)`` and decode
-a heartbeat; lookups are case-insensitive, an unknown name a ``ValueError`` naming the valid.
+:class:`ArduCopterModes`, :class:`Px4Modes` (names ``MAIN`` or ``MAIN.SUB``); lookups are
+case-insensitive, an unknown name a ``ValueError`` naming the valid.
 """
 
 from __future__ import annotations

@@ -261,8 +261,7 @@ class CommandBusyError(RuntimeError):
 
 @dataclass(eq=False)
 class Operation[T]:
-    """A pending request; completes once with a result or an exception. Its sends, deadline
-    and IN_PROGRESS wait are its :class:`~nectar_async.transport.retry.CommandRetry`'s."""
+    """A pending request; completes once with a result or an exception (``retry``: its sends)."""
 
     retry: CommandRetry
     done: bool = field(default=False, init=False)
@@ -443,8 +442,7 @@ class _Peer:
 
 
 class MavlinkEndpoint:
-    """The protocol state of one ground station <-> one autopilot (times: seconds on the
-    caller's monotonic clock, passed in as ``now``)."""
+    """The protocol state of one ground station <-> one autopilot (``now``: monotonic s)."""
 
     def __init__(
         self,
@@ -530,7 +528,7 @@ class MavlinkEndpoint:
 
     @property
     def param_encoding(self) -> ParamEncoding:
-        """The encoding in use (see the rules at the top of this module)."""
+        """The encoding in use (docs/transports.md, "The MAVLink protocol rules")."""
         if self.forced_encoding is not None:
             return self.forced_encoding
         caps = self._peer.capabilities
@@ -561,8 +559,7 @@ class MavlinkEndpoint:
         return ev
 
     def receive(self, msg: Message, now: float) -> None:
-        """Feed one decoded message (others' are ignored); the bound autopilot's count as
-        traffic (an I/O layer calling the handlers directly calls :meth:`note_traffic`)."""
+        """Feed one decoded message: its handler, then :meth:`note_traffic` if the bound's."""
         hdr = msg._header
         handler = self._handlers.get(hdr.msgId)
         if handler is not None:
@@ -685,8 +682,7 @@ class MavlinkEndpoint:
             for i in (4, 5):
                 if math.isfinite(p[i]) and not -(2**31) <= p[i] < 2**31:
                     raise ValueError(f"COMMAND_INT param{i + 1} must fit int32, got {p[i]}")
-        if self._peer.system_id is None:
-            raise NotConnectedError("no autopilot discovered yet; wait for a heartbeat first")
+        self._target()
         if command in self._commands:
             raise CommandBusyError(f"{command_name(command)} is already pending")
         comp = target_component if target_component is not None else self._peer.component_id
@@ -994,8 +990,7 @@ class MavlinkEndpoint:
         return now - self._peer.last_seen
 
     def close(self, error: BaseException) -> None:
-        """Fail every pending operation with ``error`` (the link lost, or the transport
-        shutting down)."""
+        """Fail every pending operation with ``error`` (link lost, transport closing)."""
         ops: list[Operation[Any]] = [*self._retried()]
         if self._list is not None:
             ops.append(self._list)

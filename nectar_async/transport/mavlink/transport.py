@@ -128,8 +128,7 @@ def _message_id(name_or_id: str | int) -> int:
 
 
 async def _preload_geoid_off_loop() -> None:
-    """The geoid model, loaded in a worker thread before the first GPS message needs it
-    (see :func:`~nectar_async.transport.mavlink.decode.preload_geoid`)."""
+    """:func:`~nectar_async.transport.mavlink.decode.preload_geoid` in a worker thread."""
     from nectar_async.transport.mavlink import decode
 
     if decode._GEOID is not None:
@@ -276,8 +275,7 @@ class PymavlinkTransport(
         return self._proto.system_id if self._proto.component_id is not None else None
 
     def _bind(self, m: Message, now: float) -> None:
-        """The first autopilot heartbeat bound the protocol: from now on the connection
-        routes this system to :meth:`_on_message`, whose traffic keeps the link alive."""
+        """The first autopilot heartbeat bound the protocol: route its system to us."""
         sysid = self._proto.system_id
         assert sysid is not None
         try:
@@ -519,8 +517,7 @@ class PymavlinkTransport(
         progress: ProgressCallback | None = None,
         frame: int = 0,
     ) -> CommandResult:
-        """Send any MAV_CMD and wait for its final ACK (``timeout`` per attempt). With
-        ``use_int``, params 5/6 go as int32 x/y in ``frame`` (NaN: INT32_MAX, unset)."""
+        """Send any MAV_CMD, wait for its final ACK (``use_int``: params 5/6 as int32 x/y)."""
         self._require_bound()
         async with self._cmd_locks[command]:
             op = self._proto.start_command(
@@ -537,8 +534,7 @@ class PymavlinkTransport(
     STREAM_REQUEST_ROUNDS: int = 3
     """Rounds of SET_MESSAGE_INTERVAL requests; a request that got no ACK is asked again."""
     EFFECT_WAIT: float = 1.5
-    """After every send of a command went unanswered: how long to look for its effect in
-    the telemetry (a heartbeat period and a half) before raising CommandTimeoutError."""
+    """How long to look for an unacknowledged command's effect (docs/transports.md)."""
 
     async def _command(self, command: int, params: Sequence[float], what: str) -> None:
         """RTL, speed, actuators and the gripper (:class:`CommandActions`): :meth:`send_command`."""
@@ -552,8 +548,7 @@ class PymavlinkTransport(
         what: str,
         wait: float | None = None,
     ) -> None:
-        """Send a command; if every ACK was lost but a state that ``shows`` its effect comes
-        (the first send worked, its ACK did not come back), count it as done."""
+        """Send a command; done too when every ACK was lost but the state ``shows`` it."""
         state = self.telemetry.state
 
         def effect() -> bool:
@@ -647,8 +642,7 @@ class PymavlinkTransport(
         await self.send_command(MAV_CMD_REQUEST_MESSAGE, (float(message_id), *params))
 
     async def reposition(self, target: GlobalTarget, *, speed: float | None = None) -> None:
-        """MAV_CMD_DO_REPOSITION as COMMAND_INT in MAV_FRAME_GLOBAL (AMSL), with the
-        change-mode flag (ArduPilot switches to GUIDED, PX4 to AUTO.LOITER)."""
+        """MAV_CMD_DO_REPOSITION (COMMAND_INT, AMSL) with the change-mode flag set."""
         v = checks.reposition(target, speed)
         heading = math.nan if target.yaw is None else yaw_to_heading(target.yaw)
         lat_e7, lon_e7 = round(target.latitude * 1e7), round(target.longitude * 1e7)
@@ -656,8 +650,7 @@ class PymavlinkTransport(
         await self.send_command(MAV_CMD_DO_REPOSITION, params, use_int=True, frame=0)
 
     async def setup_signing(self, key: bytes | None) -> None:
-        """SETUP_SIGNING: provision the autopilot's key (None: off), in clear and unacknowledged
-        (docs/transports.md, section "Putting the key on the autopilot")."""
+        """SETUP_SIGNING (docs/transports.md, section "Putting the key on the autopilot")."""
         sysid = self._require_bound()
         if key is not None and (not isinstance(key, bytes) or len(key) != 32):
             raise ValueError("a MAVLink signing key is 32 bytes (signing_key_from_passphrase)")
@@ -706,8 +699,7 @@ class PymavlinkTransport(
         return total / max(1, self._proto.param_attempts)
 
     async def get_param(self, name: str, *, timeout: float | None = None) -> float:
-        """``timeout`` bounds the whole read, retries included (None: ``param_timeout`` per
-        attempt)."""
+        """``timeout`` bounds the whole read, retries included."""
         self._require_bound()
         op = self._proto.start_param_read(
             name, now=self._clock.monotonic(), timeout=self._per_attempt(timeout)
@@ -902,9 +894,7 @@ async def discover_vehicles(
     timeout: float = 10.0,
     **transport_options: Any,
 ) -> AsyncIterator[list[PymavlinkTransport]]:
-    """Open one link, wait for ``count`` autopilots, yield one running transport each
-    (sorted by system id, sharing the link; docs/transports.md, section "One link, many
-    vehicles"); ``NotConnectedError`` naming those found when fewer appear in time."""
+    """One running transport per autopilot on one link (docs/transports.md, "One link...")."""
     if count < 1:
         raise ValueError(f"count must be >= 1, got {count}")
     conn_kwargs = {
