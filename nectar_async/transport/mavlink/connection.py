@@ -340,9 +340,8 @@ class MavlinkConnection:
 
     async def _rx_loop(self) -> None:
         link = self.link
-        # Links that can (TCP on asyncio) hand their bytes over from the event loop's read
-        # callback: parsed there, without a task switch per chunk. receive_batch() then
-        # only returns what was queued before, and ends the loop when the link closes.
+        # docs/performance.md, "Waking up": a link that can hands its bytes over from the
+        # loop's read callback; receive_batch() then returns what was queued, and the close.
         direct = link.set_receiver(self._on_bytes)
         try:
             while True:
@@ -355,9 +354,7 @@ class MavlinkConnection:
                 if len(batch) == 1:
                     self._feed_guarded(*batch[0], now)
                     continue
-                # one parse per run of chunks from the same peer: the decoder walks the
-                # frames of a whole burst in one call (MAVLink is a byte stream: chunk
-                # boundaries carry no meaning to the parser)
+                # one parse per run of chunks from one peer (docs/performance.md, "Parsing")
                 run: list[bytes] = []
                 run_peer = batch[0][1]
                 for data, peer in batch:

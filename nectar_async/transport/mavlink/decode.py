@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from nectar_async.frames import ned_yaw_to_enu
 from nectar_async.transport.base import TransportTelemetry
-from nectar_async.transport.common import StatusTextLog
+from nectar_async.transport.common import StatusTextLog, enum_or
 from nectar_async.types import (
     Attitude,
     BatteryState,
@@ -266,10 +266,7 @@ class TelemetryDecoder:
         codec = self.codec
         custom = m.custom_mode
         mode = codec.decode(custom, m.base_mode) if codec is not None else f"UNKNOWN({custom})"
-        try:
-            status = SystemStatus(m.system_status)
-        except ValueError:
-            status = SystemStatus.UNINIT
+        status = enum_or(SystemStatus, m.system_status, SystemStatus.UNINIT)
         self._state(True, bool(m.base_mode & 0x80), mode, status, now)
 
     def _state(
@@ -324,10 +321,7 @@ class TelemetryDecoder:
         self._pub(self.t.gps, _geo_e7(lat, lon, m.alt, rel, now))
 
     def gps_raw(self, m: Message, now: float) -> None:
-        try:
-            fix = GpsFix(m.fix_type)
-        except ValueError:
-            fix = GpsFix.NO_FIX
+        fix = enum_or(GpsFix, m.fix_type, GpsFix.NO_FIX)
         h_acc = getattr(m, "h_acc", 0) or 0
         v_acc = getattr(m, "v_acc", 0) or 0
         eph = h_acc * 1e-3 if h_acc > 0 else (m.eph * 1e-2 if m.eph != 65535 else None)
@@ -347,11 +341,7 @@ class TelemetryDecoder:
             self._pub(self.t.gps, GeoPoint(lat, lon, ell, amsl, None, now))
 
     def extended_sys_state(self, m: Message, now: float) -> None:
-        try:
-            state = LandedState(m.landed_state)
-        except ValueError:
-            state = LandedState.UNDEFINED
-        self._pub(self.t.landed_state, state)
+        self._pub(self.t.landed_state, enum_or(LandedState, m.landed_state, LandedState.UNDEFINED))
 
     def distance_sensor(self, m: Message, now: float) -> None:
         raw = m.orientation

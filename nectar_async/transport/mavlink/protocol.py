@@ -904,10 +904,7 @@ class MavlinkEndpoint:
             if peer.system_id is not None and hdr.srcSystem != peer.system_id:
                 return
             found = AutopilotDiscovered(hdr.srcSystem, hdr.srcComponent, msg.autopilot, msg.type)
-            peer.system_id = found.system_id
-            peer.component_id = found.component_id
-            peer.autopilot = found.autopilot
-            peer.vehicle_type = found.vehicle_type
+            peer.system_id, peer.component_id, peer.autopilot, peer.vehicle_type = astuple(found)
             logger.info(
                 "autopilot discovered: system %d component %d (autopilot %d, type %d)",
                 *astuple(found),
