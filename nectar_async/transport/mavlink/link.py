@@ -235,9 +235,8 @@ class ByteLink(ABC):
         """Send ``data`` to ``peer`` (None: every known peer). False if dropped."""
 
     def set_receiver(self, receiver: Receiver | None) -> bool:
-        """Hand received bytes (what is queued first) to ``receiver(data, peer)`` from the
-        loop's read callback instead of queueing them (None: queue again); ``receiver``
-        must not raise. False when this link cannot: keep calling :meth:`receive_batch`."""
+        """Hand received bytes (queued ones first) to ``receiver`` (must not raise) from the
+        loop's read callback; None: queue again; False: this link cannot (use receive_batch)."""
         return False
 
     def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
@@ -249,6 +248,11 @@ class ByteLink(ABC):
     def local_address(self) -> tuple[str, int] | None:
         """Bound (host, port) of socket links, None otherwise."""
         return None
+
+    def _dropped(self) -> Literal[False]:
+        """Count a write the link could not make; False (what :meth:`send` returns)."""
+        self.send_dropped += 1
+        return False
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.endpoint})"
@@ -280,9 +284,7 @@ async def _udp_socket(host: str, port: int, *, bind: bool) -> socket.socket:
 
 
 class _UdpLink(ByteLink):
-    """Both UDP links: a non-blocking socket drained (up to ``_BATCH_MAX`` datagrams) per
-    wake-up, sends straight to the socket; any anyio backend. On asyncio a receiver
-    (:meth:`set_receiver`) gets the datagrams from the loop's read callback."""
+    """Both UDP links: a non-blocking socket drained per wake-up (docs/performance.md)."""
 
     def __init__(self, endpoint: Endpoint) -> None:
         super().__init__(endpoint)
@@ -466,8 +468,7 @@ class UdpListenLink(_UdpLink):
         self._open_sock()
         targets = [peer] if isinstance(peer, tuple) else list(self._peers)
         if not targets:
-            self.send_dropped += 1
-            return False
+            return self._dropped()
         for target in targets:
             await self._send_to(data, target)
         return True
@@ -487,15 +488,13 @@ class UdpConnectedLink(_UdpLink):
             return None  # socket buffer full: let send() wait
         except OSError as exc:
             logger.debug("UDP send failed: %s", exc)
-            self.send_dropped += 1
-            return False
+            return self._dropped()
         return True
 
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
         if await self._send_to(data, None):
             return True
-        self.send_dropped += 1
-        return False
+        return self._dropped()
 
 
 class _Backoff:
@@ -804,26 +803,22 @@ class TcpClientLink(ByteLink):
     def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
         pipe = self._pipe
         if pipe is None:
-            self.send_dropped += 1
-            return False
+            return self._dropped()
         if not isinstance(pipe, _TcpPipe):
             return None
         if pipe.write_buffer_size > self.MAX_WRITE_BUFFER or not pipe.write(data):
             # a peer that stopped reading, or a connection going down (the receive
             # side notices and reconnects)
-            self.send_dropped += 1
-            return False
+            return self._dropped()
         return True
 
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
         pipe = self._pipe
         if pipe is None:
-            self.send_dropped += 1
-            return False
+            return self._dropped()
         if isinstance(pipe, _TcpPipe):
             if not pipe.write(data):
-                self.send_dropped += 1
-                return False
+                return self._dropped()
             await pipe.drain()
             return True
         try:
@@ -929,8 +924,7 @@ class TcpServerLink(ByteLink):
         else:
             targets = list(self._clients.values())
         if not targets:
-            self.send_dropped += 1
-            return False
+            return self._dropped()
         for stream in targets:
             with contextlib.suppress(anyio.BrokenResourceError, anyio.ClosedResourceError, OSError):
                 await stream.send(data)
@@ -1028,8 +1022,7 @@ class SerialLink(ByteLink):
         while view:
             fd = self._fd
             if fd is None:
-                self.send_dropped += 1
-                return False
+                return self._dropped()
             try:
                 n = os.write(fd, view)
             except BlockingIOError:
@@ -1038,8 +1031,7 @@ class SerialLink(ByteLink):
                 continue
             except OSError as exc:
                 logger.debug("serial write failed: %s", exc)
-                self.send_dropped += 1
-                return False
+                return self._dropped()
             view = view[n:]
         return True
 
