@@ -54,8 +54,7 @@ RawListener = Callable[[bytes, float, bool], None]
 
 @dataclass(frozen=True, slots=True)
 class MavlinkLinkStats(LinkStats):
-    """:class:`LinkStats` with what only MAVLink counts (``dropped`` is the sum of the
-    sequence-number gaps)."""
+    """:class:`LinkStats` with MAVLink's counters (docs/transports.md, "Link statistics")."""
 
     signature_rejected: int = 0
     """Messages dropped because signing is required and they were unsigned or wrongly signed."""
@@ -67,8 +66,7 @@ _SIGNING_EPOCH = 1420070400  # 2015-01-01, MAVLink 2 signing timestamps count 10
 
 
 def signing_key_from_passphrase(passphrase: str) -> bytes:
-    """The 32-byte MAVLink 2 signing key of a passphrase: its SHA-256, the convention of
-    MAVProxy (``signing setup PASSPHRASE``) and QGroundControl."""
+    """The 32-byte MAVLink 2 signing key of a passphrase (its SHA-256, as MAVProxy and QGC)."""
     if not isinstance(passphrase, str) or not passphrase:
         raise ValueError("the signing passphrase must be a non-empty string")
     return hashlib.sha256(passphrase.encode("utf-8")).digest()
@@ -214,8 +212,7 @@ class MavlinkConnection:
         logger.info("MAVLink connection on %s closed", self.endpoint)
 
     def open_failure(self) -> LinkOpenError | None:
-        """Why nothing is heard on an open link: a TCP client that never connected gives its
-        reason; None otherwise."""
+        """Why nothing is heard on an open link (a TCP client never connected), else None."""
         link = self.link
         error = link.last_error if isinstance(link, TcpClientLink) else None
         if isinstance(link, TcpClientLink) and not link.connected_once and error is not None:

@@ -171,8 +171,7 @@ def _local_pose(
     attitude_ned: tuple[float, float, float] | None,
     now: float,
 ) -> LocalPose:
-    """LOCAL_POSITION_NED's fields -> ENU :class:`LocalPose`, with the orientation of the
-    ATTITUDE received before it (level and facing East before any)."""
+    """LOCAL_POSITION_NED's fields -> ENU :class:`LocalPose` (orientation: the last ATTITUDE)."""
     if attitude_ned is None:
         roll = pitch = yaw = 0.0
     else:

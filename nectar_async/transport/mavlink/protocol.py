@@ -312,8 +312,7 @@ class Operation[T]:
 
 
 class _Retried[T](Operation[T]):
-    """A request sent again until answered: what one send is, and its error once every
-    send went unanswered (``hint``: :meth:`MavlinkEndpoint._signing_hint`)."""
+    """A request sent again until answered (:meth:`message`), its error once unanswered."""
 
     def message(self, ep: MavlinkEndpoint, confirmation: int) -> Message:
         raise NotImplementedError
@@ -485,8 +484,7 @@ class MavlinkEndpoint:
         self.forced_encoding = param_encoding
         self._peer = _Peer(system_id=system_id)
         self.peer_signs = False
-        """The bound autopilot signs what it sends (MAVLink 2 signing): then it may also
-        require signed requests, and an unsigned one is dropped without an answer."""
+        """The bound autopilot signs what it sends (it may then drop unsigned requests)."""
         self._outbox: list[Message] = []
         self._events: list[EndpointEvent] = []
         self._commands: dict[int, CommandOperation] = {}
