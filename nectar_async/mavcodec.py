@@ -100,7 +100,7 @@ def args_packer(cls: type[Any]) -> ArgsPacker | None:
             for name in cls.ordered_fieldnames:
                 k = declared.index(name)
                 n = width[name]
-                items += [f"a[{k}][{j}]" for j in range(n)] if n else [f"a[{k}]"]
+                items.append(f"*a[{k}]" if n else f"a[{k}]")  # an array: its full length
             src = f"lambda a: pack({', '.join(items)})"
             fn = eval(src, {"pack": cls.unpacker.pack})  # pymavlink's own field names
             out = (fn, bytes((cls.crc_extra,)), int(cls.id))
@@ -114,11 +114,10 @@ def frame(payload: bytes, crc_extra: bytes, mid: int, seq: int, src: int, comp: 
     """An unsigned MAVLink 2 frame around a packed payload (trailing zeros trimmed)."""
     if payload[-1] == 0:  # MAVLink 2 trims trailing zeros (keeping one byte)
         payload = payload.rstrip(b"\0") or b"\0"
-    header = _HEADER_TAIL.pack(len(payload), 0, 0, seq, src, comp, mid & 0xFFFF, mid >> 16)
+    body = _HEADER_TAIL.pack(len(payload), 0, 0, seq, src, comp, mid & 0xFFFF, mid >> 16) + payload
     crc16 = mcrf4xx
     assert crc16 is not None
-    crc = crc16(crc_extra, crc16(payload, crc16(header, 0xFFFF)))
-    return b"\xfd" + header + payload + _CRC.pack(crc)
+    return b"\xfd" + body + _CRC.pack(crc16(crc_extra, crc16(body, 0xFFFF)))
 
 
 def pack_message(msg: Any, seq: int, src: int, comp: int) -> bytes | None:
