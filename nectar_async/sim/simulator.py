@@ -34,45 +34,14 @@ class TickStats:
 
 
 class Simulator:
-    """A MAVLink multirotor simulator (ArduCopter or PX4 personality).
+    """A MAVLink multirotor simulator (ArduCopter or PX4 personality): its arguments,
+    endpoints and ports in docs/simulator.md ("Running it from Python").
 
     ::
 
         async with Simulator(firmware="px4", count=3) as sim:
             v = sim.vehicles[0]
             print(v.connection_string)   # udpin:127.0.0.1:14540 (pymavlink style)
-
-    Endpoints (vehicle ``i``, system id ``i + 1``, component 1):
-
-    * ArduPilot: TCP server on ``tcp_base_port + 10*i`` (5760); with
-      ``udp_out_base_port`` it also sends UDP to ``udp_out_base_port + 10*i``
-      (14550) and answers whoever talks to that socket.
-    * PX4: UDP socket bound to ``udp_local_base_port + i`` (14580) that sends to
-      ``udp_remote_base_port + i`` (14540) and switches to the source address of
-      incoming packets.
-
-    A base port of 0 makes every vehicle bind an ephemeral port (read it back
-    from ``sim.vehicles[i]``); for PX4, ``udp_remote_base_port=None`` means
-    "send nowhere until a client talks" (connect with ``udpout:`` to
-    ``vehicle.udp_port``).
-
-    ``options`` is the template :class:`VehicleOptions`; keyword arguments of
-    VehicleOptions (``ekf_time``, ``legacy_wpnav``, ``vio``, ...) can be given
-    directly. ``spacing`` places vehicle i ``i*spacing`` metres east of home.
-
-    ``shared_port=True`` puts every vehicle on *one* endpoint, as a MAVLink router or
-    a mesh radio does: ArduPilot's TCP server on ``tcp_base_port``, PX4's UDP socket on
-    ``udp_local_base_port`` sending to ``udp_remote_base_port``. Every vehicle sends
-    through it (each with its own system id) and sees every message that arrives (each
-    ignores what is addressed to another system). Vehicles on a shared port share the
-    signing configuration of vehicle 1.
-
-    ``dds=True`` (PX4 only, needs the ``dds`` extra) adds the uXRCE-DDS personality: vehicle
-    ``i`` also publishes PX4's ``fmu/out`` topics and obeys ``fmu/in`` on DDS domain
-    ``dds_domain`` under ``rt/fmu`` (i = 0) or ``rt/px4_<i>/fmu``, as PX4 with its agent
-    does (:mod:`nectar_async.sim.px4_dds`); ``dds_config`` replaces the loopback-only
-    Cyclone DDS configuration; ``px4_version`` (``1.15``, ``1.16``, ``main``) picks the PX4
-    message set it publishes (topic names, versions, layouts).
     """
 
     def __init__(
