@@ -1,6 +1,4 @@
-"""ArduCopter personality (4.7-dev SITL, ardupilot-copter-4.7-sitl/observations.md): the
-rules it reproduces are in docs/simulator.md, "ArduPilot rules".
-"""
+"""ArduCopter 4.7-dev SITL personality (docs/simulator.md, "ArduPilot rules")."""
 
 from __future__ import annotations
 

@@ -1,6 +1,4 @@
-"""Sans-I/O, link-neutral autopilot core shared by the ArduPilot and PX4 personalities:
-docs/simulator.md, "How it is built" and "Common rules".
-"""
+"""Sans-I/O autopilot core of both personalities (docs/simulator.md, "Common rules")."""
 
 from __future__ import annotations
 

@@ -1,9 +1,4 @@
-"""Estimator and GNSS imperfections, fitted to the recordings: per ENU axis a walking
-velocity-estimate error and the position error it integrates, PX4's in-flight terms, the
-landed altitude offset and GPS_RAW_INT noise, all drawn from the vehicle's seeded RNG
-(``VehicleOptions(ideal=True)`` turns them off). The model term by term and the recordings
-behind each: docs/simulator.md, "Estimator model".
-"""
+"""Estimator and GNSS imperfections (docs/simulator.md, "Estimator model")."""
 
 from __future__ import annotations
 

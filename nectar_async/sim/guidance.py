@@ -1,7 +1,4 @@
-"""The guidance the personalities fly: hold, go to, fly a velocity, descend, follow a
-client's setpoint. It sets :class:`.physics.Guidance` (what the position controller in
-:class:`.physics.Body` tracks) and the hold point; the modes decide which to call.
-"""
+"""The guidance the personalities fly (docs/simulator.md, "Physics and guidance")."""
 
 from __future__ import annotations
 

@@ -1,14 +1,4 @@
-"""Socket endpoints of a simulated vehicle (asyncio, loopback by default).
-
-* :class:`TcpServerEndpoint`: ArduPilot SITL style, ``tcp:127.0.0.1:5760+10*i``;
-  any number of clients, each gets every message.
-* :class:`UdpEndpoint`: PX4 SITL style, bound to a local port (14580+i), sends
-  to a default remote (127.0.0.1:14540+i) and switches to the source address
-  of whoever talks to it. ArduPilot's ``--out udp`` uses it too.
-
-Each UDP datagram carries exactly one MAVLink packet (as PX4 does). Parsing is
-per link (own parser state), with bad bytes skipped.
-"""
+"""Socket endpoints of a simulated vehicle (docs/simulator.md, "Vehicle and links")."""
 
 from __future__ import annotations
 
@@ -32,12 +22,7 @@ RADIO_STATUS = 109  # accepted unsigned, as autopilots do (radios cannot sign)
 
 
 class Signing:
-    """The vehicle's MAVLink 2 signing state, shared by all its links.
-
-    ``key`` None: signing off, everything accepted. With a key, incoming packets
-    must be signed with it (RADIO_STATUS excepted); the others are dropped and
-    counted in ``rejected``.
-    """
+    """The MAVLink 2 signing state all links share (docs/simulator.md, "Vehicle and links")."""
 
     def __init__(self, key: bytes | None = None) -> None:
         self.key = key
@@ -254,9 +239,7 @@ class UdpEndpoint(Link):
         self.write_many((data,))
 
     def write_many(self, datagrams: Sequence[bytes]) -> None:
-        """One datagram each, in order, straight to the socket (the busiest path: ~400 a
-        second per PX4 vehicle); through the transport's queue from when the socket would
-        block until that queue is empty again, so the order holds."""
+        """One datagram each, in order (docs/simulator.md, "Vehicle and links")."""
         remote = self.remote
         if remote is None or self.closed or self.transport is None:
             return

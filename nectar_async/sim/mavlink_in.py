@@ -1,10 +1,4 @@
-"""The simulated autopilot's MAVLink input: each message a client sends, decoded into a
-call on the firmware-neutral core (:class:`.autopilot.Autopilot`).
-
-Decoding only: what a command or a setpoint does is the core's and the personalities'.
-Messages that carry a ``target_system`` are ignored unless it is 0 (broadcast) or this
-vehicle.
-"""
+"""The simulated autopilot's MAVLink input (docs/simulator.md, "MAVLink layer")."""
 
 from __future__ import annotations
 

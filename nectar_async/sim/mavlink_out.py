@@ -1,14 +1,4 @@
-"""The simulated autopilot's MAVLink output: its state (:class:`.autopilot.Autopilot`) as
-MAVLink messages.
-
-The core computes; this layer only encodes. Each message the autopilot sends is one
-``fields_*`` method giving the constructor arguments of its pymavlink class (the vehicle
-packs them straight into a frame, :func:`nectar_async.mavcodec.args_packer`), listed by
-message id in :meth:`MavlinkOut.table`. What differs between firmwares is asked of the
-autopilot's hooks (``heartbeat_modes``, ``reports_position_target``, ...), never decided
-here. The streams' schedule (``Autopilot.streams``: message id -> interval) is the
-autopilot's; :meth:`MavlinkOut.run_streams` sends what is due.
-"""
+"""The simulated autopilot's MAVLink output (docs/simulator.md, "MAVLink layer")."""
 
 from __future__ import annotations
 
@@ -40,9 +30,7 @@ def _s(text: str) -> bytes:
 
 
 class MavlinkOut:
-    """The autopilot's messages, sent through ``emit_fields(cls, args)``.
-
-    Implements the autopilot's outbox (:class:`.autopilot.Outbox`)."""
+    """The autopilot's outbox over ``emit_fields`` (docs/simulator.md, "MAVLink layer")."""
 
     def __init__(self, ap: Autopilot, emit_fields: EmitFields) -> None:
         self.ap = ap

@@ -1,15 +1,4 @@
-"""Point-mass multirotor with a velocity-tracking controller.
-
-World frame is local ENU (x east, y north, z up, metres, relative to the EKF
-origin). Heading ``psi`` is the NED yaw the autopilot reports (0 = north,
-clockwise positive). The autopilot personality fills in a :class:`Guidance`
-every tick; :meth:`Body.step` turns it into motion, limited by the speed and
-acceleration limits the firmware's parameters give, with ground contact,
-motor spool-up and gravity (a vehicle that disarms in the air falls).
-
-Pure Python floats on purpose: for one vehicle per call this is several times
-faster than small numpy arrays, and it keeps 50 vehicles well inside one core.
-"""
+"""Point-mass multirotor, velocity-tracking (docs/simulator.md, "Physics and guidance")."""
 
 from __future__ import annotations
 
@@ -59,15 +48,7 @@ class Limits:
 
 @dataclass
 class Guidance:
-    """What the flight controller is asked to do this tick.
-
-    ``kind``: ``"pos"`` track ``pos`` (ENU, estimate frame) with optional
-    velocity feed-forward; ``"vel"`` track ``vel`` (ENU); ``"idle"`` no
-    control (on the ground: stay; in the air: hold the current velocity at 0).
-    ``yaw_kind``: ``"hold"``, ``"angle"`` (``yaw`` NED rad), ``"rate"``
-    (``yaw_rate`` rad/s, NED sense) or ``"travel"`` (face the direction of
-    horizontal travel, ArduPilot WP_YAW_BEHAVIOR).
-    """
+    """What the controller is asked to do this tick (docs/simulator.md, "Physics and guidance")."""
 
     kind: str = "idle"
     pos: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -1,6 +1,4 @@
-"""PX4 personality (1.16 SIH SITL on the onboard/API link, px4-sih-1.16/observations.md):
-the rules it reproduces are in docs/simulator.md, "PX4 rules".
-"""
+"""PX4 1.16 SIH personality, onboard/API link (docs/simulator.md, "PX4 rules")."""
 
 from __future__ import annotations
 

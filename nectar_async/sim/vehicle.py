@@ -1,9 +1,4 @@
-"""One simulated vehicle: an autopilot personality behind its sockets and faults.
-
-:class:`SimVehicle` is what tests and users hold (``sim.vehicles[i]``): the
-true state, the estimate the autopilot reports, parameters, the fault
-injection methods, and where to connect.
-"""
+"""One simulated vehicle behind its sockets and faults (docs/simulator.md, "Vehicle and links")."""
 
 from __future__ import annotations
 
@@ -50,13 +45,7 @@ def _seconds(name: str, value: float) -> float:
 
 
 class SimVehicle:
-    """A simulated multirotor (ArduCopter or PX4 personality).
-
-    Attributes of interest: :attr:`position` / :attr:`velocity` (true, local
-    ENU metres relative to the simulator's home), :attr:`yaw` (ENU radians),
-    :attr:`armed`, :attr:`mode`, :attr:`landed`, :attr:`params`, and the
-    connection helpers :attr:`connection_string` / :attr:`mavsdk_address`.
-    """
+    """A simulated multirotor (docs/simulator.md, "Vehicle and links")."""
 
     def __init__(
         self,
@@ -242,10 +231,7 @@ class SimVehicle:
         self._out(buf, now, msg, enc)
 
     def _emit_fields(self, cls: type[Any], args: tuple[Any, ...]) -> None:
-        """A message given as its class and constructor arguments (every message of the
-        autopilot): in a tick on a clean link it joins the tick's batch (:meth:`tick`);
-        else packed from the arguments, the object built only for a signed link or an
-        in-process listener."""
+        """Send a message given as class and arguments (docs/simulator.md, "Vehicle and links")."""
         batch = self._batch
         if batch is not None:
             batch.append((cls, args))
@@ -325,11 +311,7 @@ class SimVehicle:
     _batch: list[tuple[type[Any], tuple[Any, ...]]] | None = None
 
     def add_listener(self, listener: Callable[[Any, int, int], None]) -> None:
-        """Also hand every message the vehicle sends (past the link faults) to
-        ``listener(msg, source_system, source_component)``, on the simulator's loop: an
-        in-process peer such as the MAVROS personality (:mod:`.mavros`) sees what a
-        client on the link would. (The message object's own header is not filled in:
-        scalar messages are packed without it.)"""
+        """Also hand every message sent to ``listener`` (docs/simulator.md, "Vehicle and links")."""
         self._listeners = [*self._listeners, listener]
 
     def remove_listener(self, listener: Callable[[Any, int, int], None]) -> None:
@@ -568,10 +550,7 @@ class SimVehicle:
         self.link_faults.outage_until = self._now() + _seconds("seconds", seconds)
 
     def refuse_next_command(self, result: int = 1, command: int | None = None) -> None:
-        """Answer the next command (or the next ``command`` id) with ``result`` unexecuted.
-
-        Default result is MAV_RESULT_TEMPORARILY_REJECTED (1).
-        """
+        """Refuse the next command with ``result`` (docs/simulator.md, "Vehicle and links")."""
         self.command_faults.refuse.append((command, result))
 
     def fail_next_liftoff(self, count: int = 1) -> None:
@@ -586,11 +565,7 @@ class SimVehicle:
         self.sensor_faults.gps_noise = sigma_m
 
     def set_signing_key(self, key: bytes | None) -> None:
-        """MAVLink 2 signing with this 32-byte key (None: off), as SETUP_SIGNING sets it.
-
-        With a key the vehicle signs what it sends and drops unsigned or wrongly signed
-        packets (RADIO_STATUS excepted), counting them in :attr:`rejected_signature`.
-        """
+        """Sign with this 32-byte key, None: off (docs/simulator.md, "Vehicle and links")."""
         if key is not None and (not isinstance(key, bytes) or len(key) != 32):
             raise ValueError("a MAVLink signing key is 32 bytes")
         self.signing.key = key
@@ -606,11 +581,7 @@ class SimVehicle:
         return self.signing.rejected
 
     def set_velocity_error(self, east: float = 0.0, north: float = 0.0, up: float = 0.0) -> None:
-        """Pin the velocity-estimate error (m/s, ENU) instead of letting it walk.
-
-        The autopilot's velocity loop tracks ``truth + error``: with a zero-velocity
-        setpoint the truth moves at ``-error`` (PX4 recorded about ±0.15 m/s).
-        """
+        """Pin the velocity-estimate error, m/s ENU (docs/simulator.md, "Vehicle and links")."""
         err = tuple(float(v) for v in (east, north, up))
         if not all(math.isfinite(v) for v in err):
             raise ValueError(f"velocity error must be finite m/s, got {err!r}")
