@@ -272,10 +272,10 @@ async def test_personality_and_transport_speak_mavros_names() -> None:
     from mavros_msgs.msg import PositionTarget
     from rclpy.qos import qos_profile_sensor_data
 
+    from nectar_async.interfaces.ros_node import RosNode
     from nectar_async.sim import Simulator
     from nectar_async.sim.mavros import MavrosPersonality
     from nectar_async.transport.mavros import MavrosTransport
-    from nectar_async.interfaces.ros_node import RosNode
 
     ns, domain = fresh_endpoint()
     loop = asyncio.get_running_loop()
