@@ -74,13 +74,9 @@ class SetpointsNowait(Protocol):
         frame, yaw_rate=yaw_rate)`` sends, resolved once."""
         ...
 
-    def send_velocity_target_nowait(
-        self, velocity: Vec3, frame: TargetFrame, *, yaw_rate: float | None, yaw: float | None
-    ) -> None: ...
-
-    def send_local_target_nowait(self, target: LocalTarget) -> None: ...
-
-    def send_global_target_nowait(self, target: GlobalTarget) -> None: ...
+    def send_local_target_nowait(self, target: LocalTarget) -> None:
+        """What ``send_local_target(target)`` sends, without waiting."""
+        ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,15 +141,6 @@ class SetpointChannel:
             await t.send_local_target(sp)
         else:
             await t.send_global_target(sp)
-
-    def _write_nowait(self, t: SetpointsNowait, sp: Setpoint) -> None:
-        """:meth:`_write` on a transport whose sends need no waiting."""
-        if isinstance(sp, VelocitySetpoint):
-            t.send_velocity_target_nowait(sp.velocity, sp.frame, yaw_rate=sp.yaw_rate, yaw=sp.yaw)
-        elif isinstance(sp, LocalTarget):
-            t.send_local_target_nowait(sp)
-        else:
-            t.send_global_target_nowait(sp)
 
     def velocity_writer(self, frame: TargetFrame) -> VelocityWrite | None:
         """The fused setpoint path of a PID move (resolved once, at its start): a plain
@@ -459,13 +446,21 @@ class OffboardChannel(SetpointChannel):
         t = self._transport
         if not isinstance(t, SetpointsNowait):
             return None
-        monotonic = self._clock.monotonic
+        monotonic, fused, local = (
+            self._clock.monotonic,
+            t.velocity_writer(frame),
+            t.send_local_target_nowait,
+        )
 
         def write(now: float, vx: float, vy: float, vz: float, yaw_rate: float) -> None:
             sp = VelocitySetpoint(Vec3(vx, vy, vz), frame, yaw_rate, None)
             self.last = sp
             now = monotonic()
-            self._write_nowait(t, self._outgoing(sp, now))
+            out = self._outgoing(sp, now)
+            if isinstance(out, LocalTarget):  # the moving target
+                local(out)
+            else:  # no pose to move a target from: the velocity as it is
+                fused(vx, vy, vz, yaw_rate)
             self._last_send = now
 
         return write

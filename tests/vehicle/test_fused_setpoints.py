@@ -102,28 +102,20 @@ class _Recorder:
     async def send_velocity_target(
         self, velocity: Vec3, frame: TargetFrame, *, yaw_rate: float | None, yaw: float | None
     ) -> None:
-        self.send_velocity_target_nowait(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
+        self.sent.append(("velocity", (velocity, frame, yaw_rate, yaw)))
 
     async def send_local_target(self, target: LocalTarget) -> None:
         self.send_local_target_nowait(target)
 
     async def send_global_target(self, target: GlobalTarget) -> None:
-        self.send_global_target_nowait(target)
-
-    def send_velocity_target_nowait(
-        self, velocity: Vec3, frame: TargetFrame, *, yaw_rate: float | None, yaw: float | None
-    ) -> None:
-        self.sent.append(("velocity", (velocity, frame, yaw_rate, yaw)))
+        self.sent.append(("global", target))
 
     def send_local_target_nowait(self, target: LocalTarget) -> None:
         self.sent.append(("local", target))
 
-    def send_global_target_nowait(self, target: GlobalTarget) -> None:
-        self.sent.append(("global", target))
-
     def velocity_writer(self, frame: TargetFrame) -> Any:
         def write(vx: float, vy: float, vz: float, yaw_rate: float) -> None:
-            self.send_velocity_target_nowait(Vec3(vx, vy, vz), frame, yaw_rate=yaw_rate, yaw=None)
+            self.sent.append(("velocity", (Vec3(vx, vy, vz), frame, yaw_rate, None)))
 
         return write
 

@@ -756,17 +756,6 @@ class PymavlinkTransport(
         yaw_rate: float | None = None,
         yaw: float | None = None,
     ) -> None:
-        self.send_velocity_target_nowait(velocity, frame, yaw_rate=yaw_rate, yaw=yaw)
-
-    def send_velocity_target_nowait(
-        self,
-        velocity: Vec3,
-        frame: TargetFrame,
-        *,
-        yaw_rate: float | None = None,
-        yaw: float | None = None,
-    ) -> None:
-        """:meth:`send_velocity_target`, written without waiting (the sans-await core)."""
         checks.velocity_target(velocity, frame, yaw, yaw_rate)
         if frame is TargetFrame.BODY:
             mav_frame = MAV_FRAME_BODY_NED
@@ -854,10 +843,6 @@ class PymavlinkTransport(
                           (vn, ve, vd), yaw_ned, 0.0)  # fmt: skip
 
     async def send_global_target(self, target: GlobalTarget) -> None:
-        self.send_global_target_nowait(target)
-
-    def send_global_target_nowait(self, target: GlobalTarget) -> None:
-        """:meth:`send_global_target`, written without waiting."""
         checks.global_target(target)
         mask = TYPE_MASK_POSITION | (IGNORE_YAW if target.yaw is None else 0)
         yaw_ned = enu_yaw_to_ned(target.yaw) if target.yaw is not None else 0.0
