@@ -1,6 +1,7 @@
 """A tick's messages on a clean link are framed together after the autopilot's tick (issue
 #26): every message still leaves in its own datagram, in order, numbered and packed as the
-per-message path does (no sockets opened)."""
+per-message path does; a write that would block waits in the transport's queue, in order
+(no sockets opened)."""
 
 from __future__ import annotations
 
@@ -104,3 +105,24 @@ def test_a_batched_tick_sends_what_the_per_message_path_sends(
         assert msgs is not None and len(msgs) == 1 and msgs[0].get_type() != "BAD_DATA"
         seqs.append(msgs[0].get_seq())
     assert all((b - a) % 256 == 1 for a, b in itertools.pairwise(seqs))
+
+
+def test_write_falls_back_to_the_transport_queue_until_it_drains() -> None:
+    ep = UdpEndpoint("127.0.0.1", 0, ("127.0.0.1", 9), lambda msgs, link: None)
+    sock, transport = _Sock(), _Transport()
+    backlog = [0]
+    ep.transport, ep._sock, ep._backlog = transport, sock, lambda: backlog[0]  # type: ignore[assignment]
+    ep.write(b"a")
+    assert sock.sent == [b"a"] and transport.queued == []
+    sock.full_after = 1
+    ep.write(b"b")  # would block: queued by the transport
+    sock.full_after = None
+    backlog[0] = 1
+    ep.write(b"c")  # the queue still holds b: c goes behind it
+    assert sock.sent == [b"a"] and transport.queued == [b"b", b"c"]
+    backlog[0] = 0
+    ep.write(b"d")  # drained: straight to the socket again
+    assert sock.sent == [b"a", b"d"]
+    ep.remote = None
+    ep.write(b"e")  # nowhere to send yet
+    assert sock.sent == [b"a", b"d"] and transport.queued == [b"b", b"c"]
