@@ -10,6 +10,7 @@ Fixtures built on them live in ``tests/conftest.py``.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import socket
 from typing import Any, Final
@@ -22,11 +23,25 @@ SIM_FAST: Final[dict[str, Any]] = {"boot_time": 0.3, "ekf_time": 1.0, "takeoff_s
 """Simulator options for tests: a short boot, EKF convergence and motor spool-up."""
 
 
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that was free a moment ago (for a client to listen on)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def free_udp_port(run: int = 1) -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago (for a client to listen on),
+    with the ``run - 1`` ports above it free too: vehicle ``i`` of a simulator with
+    ``udp_remote_base_port`` sends to base + ``i``, and a port taken by another worker's
+    socket there failed a MAVSDK ``udpin`` with BIND_ERROR."""
+    for _ in range(100):
+        with contextlib.ExitStack() as held:
+            first = held.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
+            first.bind(("127.0.0.1", 0))
+            base = int(first.getsockname()[1])
+            try:
+                for port in range(base + 1, base + run):
+                    held.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM)).bind(
+                        ("127.0.0.1", port)
+                    )
+            except OSError:
+                continue
+            return base
+    raise RuntimeError(f"no run of {run} free UDP ports on 127.0.0.1")
 
 
 def closed_tcp_port() -> int:
@@ -52,6 +67,10 @@ def dds_domain() -> int:
     return px4_dds.domain_for(domain, px4_dds.PROCESS_LOCAL_CONFIG)
 
 
+SIM_PORT_RUN: Final = 16
+"""How many vehicles' client ports :func:`sim_ports` finds free (the most a test flies)."""
+
+
 def sim_ports(
     firmware: str, transport: str = "mavlink", *, client_listens: bool | None = None
 ) -> dict[str, Any]:
@@ -72,7 +91,7 @@ def sim_ports(
         client_listens = transport == "mavsdk"
     return {
         "udp_local_base_port": 0,
-        "udp_remote_base_port": free_udp_port() if client_listens else None,
+        "udp_remote_base_port": free_udp_port(SIM_PORT_RUN) if client_listens else None,
     }
 
 

@@ -11,16 +11,19 @@ from __future__ import annotations
 
 import contextlib
 import math
+import socket
+import threading
 from collections.abc import AsyncIterator
 from typing import Any
 
 import anyio
 import pytest
-from helpers import SIM_FAST, sim_ports
+from helpers import SIM_FAST, free_udp_port, sim_ports
 
 from nectar_async.errors import (
     CapabilityNotSupportedError,
     CommandRejectedError,
+    NotConnectedError,
     ParameterError,
     TransportClosedError,
 )
@@ -164,6 +167,44 @@ async def test_not_started_and_stopped() -> None:
     with pytest.raises(TransportClosedError):
         await t.arm()
     await t.stop()  # idempotent, also before start
+    with pytest.raises(TransportClosedError):
+        await t.start()
+
+
+async def test_stop_in_a_cancelled_scope_releases_mavsdk() -> None:
+    """A transport stopped while its caller is being cancelled (a sibling task failed)
+    still destroys its native MAVSDK instance. Left to the garbage collector, that
+    instance's destructor ran mid-way through a later test and aborted the process."""
+    t = MavsdkTransport(f"mavsdk:udpin://127.0.0.1:{free_udp_port()}")
+    await t.start()
+    native = t._mavsdk
+    assert native is not None and native._handle
+    release = threading.Event()
+    async with anyio.create_task_group() as tg:  # a MAVSDK call still in its worker thread
+        tg.start_soon(t._calls.run, release.wait, 5.0)
+        await anyio.sleep(0.05)
+        assert t._calls.in_flight == 1
+        threading.Timer(0.3, release.set).start()
+        with anyio.CancelScope() as scope:
+            scope.cancel()
+            await t.stop()  # waits for the call, then destroys
+    assert native._handle is None  # destroyed, not left for __del__
+    assert t._mavsdk is None
+
+
+async def test_a_port_in_use_fails_start_and_releases_mavsdk() -> None:
+    """udpin on a port another socket holds: NotConnectedError naming the address, and
+    the native instance of the failed start is destroyed on the spot."""
+    import mavsdk.mavsdk as native_mod
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as held:
+        held.bind(("127.0.0.1", 0))
+        port = held.getsockname()[1]
+        before = set(native_mod._live_instances)
+        t = MavsdkTransport(f"mavsdk:udpin://127.0.0.1:{port}")
+        with pytest.raises(NotConnectedError, match=str(port)):
+            await t.start()
+    assert set(native_mod._live_instances) <= before
     with pytest.raises(TransportClosedError):
         await t.start()
 

@@ -415,16 +415,15 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         self._inbox.close()
         if not await self._stop_tasks():
             return
+        # shielded: a caller being cancelled still releases the native instance (left to the
+        # garbage collector, its destructor can run in a later test's thread and abort);
         # a MAVSDK call still running in a worker thread must end before its plugin goes
-        with self._clock.move_on_after(self.STOP_GRACE):
-            while self._calls.in_flight:
-                await self._clock.sleep(0.02)
-        if self._calls.in_flight:
-            logger.warning("%d MAVSDK call(s) still running at stop", self._calls.in_flight)
-        mavsdk_obj, self._mavsdk = self._mavsdk, None
-        self._system = None
-        if mavsdk_obj is not None:
-            with anyio.CancelScope(shield=True):
+        with anyio.CancelScope(shield=True):
+            if not await self._calls.wait_idle(self.STOP_GRACE, self._clock.sleep):
+                logger.warning("%d MAVSDK call(s) still running at stop", self._calls.in_flight)
+            mavsdk_obj, self._mavsdk = self._mavsdk, None
+            self._system = None
+            if mavsdk_obj is not None:
                 await anyio.to_thread.run_sync(mavsdk_obj.destroy)
         self._close_telemetry()
 
