@@ -48,7 +48,6 @@ class VehicleOptions:
     land_detect_delay: float | None = None
     legacy_wpnav: bool = False
     rangefinder: bool = True
-    rangefinder_max: float | None = None
     proximity: list[ProximitySensor] = field(default_factory=list)
     obstacles: list[Obstacle] = field(default_factory=list)
     gps: bool = True  # False = indoor: no GPS, the client sets the EKF origin, vision feeds the EKF

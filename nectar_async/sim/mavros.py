@@ -187,8 +187,6 @@ class MavrosPersonality:
         self._param_list_done: asyncio.Event | None = None
         self._param_waiters: dict[str, asyncio.Future[tuple[float, int]]] = {}
         self._lock = asyncio.Lock()
-        self.setpoints_forwarded = 0
-        """SET_POSITION_TARGET_* messages sent to the vehicle (a test can count them)."""
 
     # ------------------------------------------------------------- lifecycle
     async def __aenter__(self) -> Self:
@@ -633,7 +631,6 @@ class MavrosPersonality:
     def _setpoint(self, make: Callable[..., Any], *fields: Any) -> None:
         """A SET_POSITION_TARGET_* message: time, target, then ``fields``."""
         self._send(make(self.vehicle.ap.boot_ms(), self.vehicle.sysid, 1, *fields))
-        self.setpoints_forwarded += 1
 
     def _on_local_target(self, req: Any) -> None:
         frame = int(req.coordinate_frame)

@@ -16,6 +16,7 @@ from nectar_async.errors import (
     TransportClosedError,
 )
 from nectar_async.telemetry import Topic
+from nectar_async.transport import checks
 from nectar_async.transport.common import StreamReader, stream_from
 from nectar_async.types import (
     Attitude,
@@ -34,6 +35,7 @@ from nectar_async.types import (
     TargetFrame,
     Vec3,
     VehicleState,
+    require_finite,
 )
 
 SpeedKind = Literal["horizontal", "up", "down"]
@@ -122,6 +124,23 @@ _NO_RATE = {"heading", "rel_alt", "rangefinder", "state", "status_text", "vision
 STREAM_TOPICS = frozenset(_TOPIC_NAMES.split()) - _NO_RATE
 """Topics whose rate :meth:`StreamRates.set_stream_rate` can change (``rel_alt`` and
 ``heading`` come with ``gps``; ``rangefinder`` with ``distance_sensors``)."""
+
+
+def checked_stream_rates(
+    defaults: Mapping[str, float], overrides: Mapping[str, float | None] | None
+) -> dict[str, float]:
+    """``defaults`` with ``overrides`` on top (topic -> Hz; None removes the topic)."""
+    rates = dict(defaults)
+    for topic, rate in (overrides or {}).items():
+        if topic not in STREAM_TOPICS:
+            raise ValueError(
+                f"stream_rates: unknown topic {topic!r}; one of {sorted(STREAM_TOPICS)}"
+            )
+        if rate is None:
+            rates.pop(topic, None)
+        else:
+            rates[topic] = require_finite(f"stream_rates[{topic!r}]", rate)
+    return rates
 
 
 @dataclass(frozen=True, slots=True)
@@ -359,7 +378,6 @@ class Offboard(Part):
         }
     )
 
-    @abstractmethod
     async def send_velocity_target(
         self,
         velocity: Vec3,
@@ -369,6 +387,14 @@ class Offboard(Part):
         yaw: float | None = None,
     ) -> None:
         """Velocity setpoint: BODY (FLU) or LOCAL (ENU) m/s; yaw, yaw rate ENU (rad, rad/s)."""
+        checks.velocity_target(velocity, frame, yaw, yaw_rate)
+        await self._send_velocity(velocity, frame, yaw_rate, yaw)
+
+    @abstractmethod
+    async def _send_velocity(
+        self, velocity: Vec3, frame: TargetFrame, yaw_rate: float | None, yaw: float | None
+    ) -> None:
+        """Send a velocity setpoint :meth:`send_velocity_target` has checked."""
 
     @abstractmethod
     async def send_local_target(self, target: LocalTarget) -> None:

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 
-from nectar_async.transport.base import STREAM_TOPICS
 from nectar_async.types import (
     Firmware,
     GlobalTarget,
@@ -42,23 +40,6 @@ def positive(**seconds: float) -> None:
     for name, value in seconds.items():
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be > 0 s, got {value!r}")
-
-
-def stream_rates(
-    defaults: Mapping[str, float], overrides: Mapping[str, float | None] | None
-) -> dict[str, float]:
-    """``defaults`` with ``overrides`` on top (topic -> Hz; None removes the topic)."""
-    rates = dict(defaults)
-    for topic, rate in (overrides or {}).items():
-        if topic not in STREAM_TOPICS:
-            raise ValueError(
-                f"stream_rates: unknown topic {topic!r}; one of {sorted(STREAM_TOPICS)}"
-            )
-        if rate is None:
-            rates.pop(topic, None)
-        else:
-            rates[topic] = require_finite(f"stream_rates[{topic!r}]", rate)
-    return rates
 
 
 def takeoff_altitude(altitude: float) -> float:

@@ -78,10 +78,9 @@ class FakeTransport(VehicleTransport):
         e, n = GPSUtils.local_offset(*HOME[:2], target.latitude, target.longitude)
         await self.command("pos", ty.LocalTarget(e, n, target.altitude_amsl - HOME_AMSL))
 
-    async def send_velocity_target(self, velocity: ty.Vec3, frame: ty.TargetFrame, *,
-                                   yaw_rate: float | None = None, yaw: float | None = None,
-                                   ) -> None:  # fmt: skip
-        await self.command("vel", (velocity.checked("velocity"), frame, yaw_rate))
+    async def _send_velocity(self, velocity: ty.Vec3, frame: ty.TargetFrame,
+                             yaw_rate: float | None, yaw: float | None) -> None:  # fmt: skip
+        await self.command("vel", (velocity, frame, yaw_rate))
 
     # fmt: off
     async def start(self) -> None: self.is_running = True  # the clock's next step publishes

@@ -748,15 +748,9 @@ class PymavlinkTransport(
         assert sysid is not None and comp is not None
         return sysid, comp
 
-    async def send_velocity_target(
-        self,
-        velocity: Vec3,
-        frame: TargetFrame,
-        *,
-        yaw_rate: float | None = None,
-        yaw: float | None = None,
+    async def _send_velocity(
+        self, velocity: Vec3, frame: TargetFrame, yaw_rate: float | None, yaw: float | None
     ) -> None:
-        checks.velocity_target(velocity, frame, yaw, yaw_rate)
         if frame is TargetFrame.BODY:
             mav_frame = MAV_FRAME_BODY_NED
             vx, vy, vz = velocity.x, -velocity.y, -velocity.z  # FLU -> FRD

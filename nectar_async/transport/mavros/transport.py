@@ -39,6 +39,7 @@ from nectar_async.transport.base import (
     StreamRates,
     TransportCapabilities,
     VehicleTransport,
+    checked_stream_rates,
 )
 from nectar_async.transport.common import enum_or, finite_or_none, located
 from nectar_async.transport.mavids import (
@@ -284,7 +285,7 @@ class MavrosTransport(
         stream_buffer: int = 1024,
     ) -> None:
         self._parsed = parse_mavros_url(url)
-        rates = checks.stream_rates(DEFAULT_STREAM_RATES, stream_rates)
+        rates = checked_stream_rates(DEFAULT_STREAM_RATES, stream_rates)
         self._i = _interfaces()
         fw = checks.firmware(firmware)
         if fw is not None and self._parsed.firmware not in (None, fw):
@@ -820,16 +821,10 @@ class MavrosTransport(
         msg.yaw = float(yaw) if yaw is not None else 0.0
         return msg
 
-    async def send_velocity_target(
-        self,
-        velocity: Vec3,
-        frame: TargetFrame,
-        *,
-        yaw_rate: float | None = None,
-        yaw: float | None = None,
+    async def _send_velocity(
+        self, velocity: Vec3, frame: TargetFrame, yaw_rate: float | None, yaw: float | None
     ) -> None:
         """``setpoint_raw/local``: LOCAL (ENU) or BODY (FLU); MAVROS turns them NED / FRD."""
-        checks.velocity_target(velocity, frame, yaw, yaw_rate)
         mav_frame = MAV_FRAME_BODY_NED if frame is TargetFrame.BODY else MAV_FRAME_LOCAL_NED
         self._require_running()
         mask = TYPE_MASK_VELOCITY | (IGNORE_YAW_RATE if yaw_rate is None else 0)

@@ -40,6 +40,7 @@ from nectar_async.transport.base import (
     StreamRates,
     TransportCapabilities,
     VehicleTransport,
+    checked_stream_rates,
 )
 from nectar_async.transport.common import StatusTextLog, enum_or, finite_or_none, located
 from nectar_async.transport.mavids import MAV_CMD_DO_SET_MODE
@@ -219,7 +220,7 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         checks.ids(system_id=system_id, source_system=source_system,
                   source_component=source_component)  # fmt: skip
         fw = checks.firmware(firmware)
-        rates = checks.stream_rates(DEFAULT_STREAM_RATES, stream_rates)
+        rates = checked_stream_rates(DEFAULT_STREAM_RATES, stream_rates)
         super().__init__(url, clock, link_timeout=link_timeout,
                          arm_confirm_timeout=arm_confirm_timeout, stream_buffer=stream_buffer,
                          firmware=fw, codec=codec_for_firmware(fw) if fw else None)  # fmt: skip
@@ -1054,16 +1055,10 @@ class MavsdkTransport(TransportBase, VehicleTransport, Params, Payload, StreamRa
         self._sent += 1
         self._streaming = self._streaming or stream
 
-    async def send_velocity_target(
-        self,
-        velocity: Vec3,
-        frame: TargetFrame,
-        *,
-        yaw_rate: float | None = None,
-        yaw: float | None = None,
+    async def _send_velocity(
+        self, velocity: Vec3, frame: TargetFrame, yaw_rate: float | None, yaw: float | None
     ) -> None:
         """Offboard ``set_velocity_ned`` / ``set_velocity_body`` (:mod:`.convert`)."""
-        checks.velocity_target(velocity, frame, yaw, yaw_rate)
         self._require_bound()
         kind, a, b, c, d = convert.velocity_setpoint(
             velocity,

@@ -915,15 +915,9 @@ class Px4DdsTransport(TransportBase, CommandActions, VehicleTransport, Payload, 
         self._write(self._writer("offboard_control_mode"), ocm)
         self._write(self._writer("trajectory_setpoint"), sp)
 
-    async def send_velocity_target(
-        self,
-        velocity: Vec3,
-        frame: TargetFrame,
-        *,
-        yaw_rate: float | None = None,
-        yaw: float | None = None,
+    async def _send_velocity(
+        self, velocity: Vec3, frame: TargetFrame, yaw_rate: float | None, yaw: float | None
     ) -> None:
-        checks.velocity_target(velocity, frame, yaw, yaw_rate)
         cur = self._current()
         current_yaw = cur.yaw if cur is not None else 0.0
         tr = convert.trajectory_for_velocity(velocity, frame, current_yaw, yaw, yaw_rate)
