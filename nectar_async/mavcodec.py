@@ -27,11 +27,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 __all__ = [
     "ArgsPacker",
     "FastPacker",
+    "FramePacker",
     "StreamDecoder",
     "args_packer",
     "decode_frames",
     "fast_packer",
     "frame",
+    "frame_packer",
     "pack_message",
     "packer_for",
 ]
@@ -81,33 +83,84 @@ def packer_for(cls: type[Any]) -> FastPacker | None:
 ArgsPacker = tuple[Callable[[tuple[Any, ...]], bytes], bytes, int]
 """(payload from the constructor's arguments, CRC extra byte, message id)."""
 
+FramePacker = Callable[[int, tuple[Any, ...]], bytes]
+"""``pack(seq, args)``: the whole frame of ``cls(*args)`` with sequence number ``seq``."""
+
 _ARGS_PACKERS: dict[type[Any], ArgsPacker | None] = {}
+
+
+def _wire_args(cls: type[Any]) -> str | None:
+    """The constructor's arguments ``a`` (every field, in declaration order; numeric
+    arrays as sequences of their full length) in wire order, as call arguments; None
+    for classes with string fields (pymavlink packs those)."""
+    try:
+        if "char" in cls.fieldtypes or not cls.ordered_fieldnames:
+            return None
+        declared = [str(n) for n in cls.fieldnames]
+        width = dict(zip(cls.ordered_fieldnames, map(int, cls.array_lengths), strict=True))
+    except AttributeError:  # not a generated pymavlink message class
+        return None
+    items = []
+    for name in cls.ordered_fieldnames:
+        k = declared.index(name)
+        items.append(f"*a[{k}]" if width[name] else f"a[{k}]")  # an array: its full length
+    return ", ".join(items)
 
 
 def args_packer(cls: type[Any]) -> ArgsPacker | None:
     """How to pack a message of ``cls`` straight from the arguments its constructor
-    takes (every field, in declaration order; numeric arrays as sequences of their full
-    length), without building the message object: the wire reordering is generated
-    once per class. None for classes with string fields (pymavlink packs those)."""
+    takes (see :func:`_wire_args`), without building the message object: the wire
+    reordering is generated once per class. None for classes with string fields."""
     if cls in _ARGS_PACKERS:
         return _ARGS_PACKERS[cls]
+    items = _wire_args(cls)
     out: ArgsPacker | None = None
-    try:
-        if "char" not in cls.fieldtypes and cls.ordered_fieldnames:
-            declared = [str(n) for n in cls.fieldnames]
-            width = dict(zip(cls.ordered_fieldnames, map(int, cls.array_lengths), strict=True))
-            items = []
-            for name in cls.ordered_fieldnames:
-                k = declared.index(name)
-                n = width[name]
-                items.append(f"*a[{k}]" if n else f"a[{k}]")  # an array: its full length
-            src = f"lambda a: pack({', '.join(items)})"
-            fn = eval(src, {"pack": cls.unpacker.pack})  # pymavlink's own field names
-            out = (fn, bytes((cls.crc_extra,)), int(cls.id))
-    except AttributeError:  # not a generated pymavlink message class
-        out = None
+    if items is not None:
+        fn = eval(f"lambda a: pack({items})", {"pack": cls.unpacker.pack})  # pymavlink's names
+        out = (fn, bytes((cls.crc_extra,)), int(cls.id))
     _ARGS_PACKERS[cls] = out
     return out
+
+
+_FRAME_SOURCE = """
+def pack_frame(seq, a):
+    body = pack({size}, 0, 0, seq, {src}, {comp}, {mid_lo}, {mid_hi}, {items})
+    if body[-1] == 0:  # MAVLink 2 trims trailing zeros: the general path
+        return frame(payload(a), crc_extra, {mid}, seq, {src}, {comp})
+    return b"\\xfd" + body + crc_pack(crc16(crc_extra, crc16(body, 0xFFFF)))
+"""
+
+
+def frame_packer(cls: type[Any], src: int, comp: int) -> FramePacker | None:
+    """How to pack a whole unsigned MAVLink 2 frame of ``cls`` from source ``src``/``comp``
+    straight from its constructor's arguments: the header and payload in one ``struct``
+    pack, the CRC, one join (the bytes of :func:`frame` over :func:`args_packer`'s
+    payload). None where :func:`args_packer` is None or the C CRC is missing."""
+    plan = args_packer(cls)
+    if plan is None or mcrf4xx is None:
+        return None
+    payload, crc_extra, mid = plan
+    fmt = cls.unpacker.format
+    namespace: dict[str, Any] = {
+        "pack": struct.Struct(_HEADER_TAIL.format + fmt.lstrip("<")).pack,
+        "frame": frame,
+        "payload": payload,
+        "crc_extra": crc_extra,
+        "crc_pack": _CRC.pack,
+        "crc16": mcrf4xx,
+    }
+    source = _FRAME_SOURCE.format(
+        size=cls.unpacker.size,
+        src=int(src),
+        comp=int(comp),
+        mid_lo=mid & 0xFFFF,
+        mid_hi=mid >> 16,
+        mid=mid,
+        items=_wire_args(cls),
+    )
+    exec(source, namespace)  # generated from pymavlink's field names
+    pack_frame: FramePacker = namespace["pack_frame"]
+    return pack_frame
 
 
 def frame(payload: bytes, crc_extra: bytes, mid: int, seq: int, src: int, comp: int) -> bytes:

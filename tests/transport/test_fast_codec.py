@@ -287,3 +287,27 @@ def test_args_packer_matches_pymavlink_for_every_numeric_message() -> None:
             assert got == bytes(msg.pack(enc)), cls.__name__
         checked += 1
     assert checked > 150
+
+
+def test_frame_packer_matches_pymavlink_for_every_numeric_message() -> None:
+    """The setpoints' whole-frame packer (header and payload in one pack): the same frame
+    as pymavlink's, trailing zeros trimmed, for every message without strings."""
+    from nectar_async.mavcodec import frame_packer
+
+    rng = random.Random(11)
+    checked = 0
+    for cls in _all_classes():
+        src = rng.randint(1, 255)
+        pack = frame_packer(cls, src, 190)
+        if "char" in cls.fieldtypes:
+            assert pack is None, cls.__name__
+            continue
+        assert pack is not None, cls.__name__
+        for zeros in (False, True):
+            msg = _any_message(cls, rng, zeros)
+            args = tuple(getattr(msg, name) for name in cls.fieldnames)  # declaration order
+            enc = mavlink.MAVLink(None, srcSystem=src, srcComponent=190)
+            enc.seq = rng.randint(0, 255)
+            assert pack(enc.seq, args) == bytes(msg.pack(enc)), cls.__name__
+        checked += 1
+    assert checked > 150

@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any, Self
+from typing import Any, Literal, Self
 
 import anyio
 import anyio.abc
@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from nectar_async._tasks import BackgroundTaskGroup
 from nectar_async.errors import LinkOpenError, TransportClosedError
-from nectar_async.mavcodec import StreamDecoder, args_packer, frame, mcrf4xx, pack_message
+from nectar_async.mavcodec import FramePacker, StreamDecoder, frame_packer, pack_message
 from nectar_async.transport.base import LinkStats
 from nectar_async.transport.mavlink.link import (
     ByteLink,
@@ -148,6 +148,8 @@ class MavlinkConnection:
         self._sig_rejected = 0
         self._bytes_rx = 0
         self._decoder = StreamDecoder(self.mav)
+        self._source = (source_system, source_component)
+        self._framers: dict[type[Any], FramePacker | Literal[False]] = {}
         self._bytes_tx = 0
         self._sent = 0
         self._dropped_tx = 0
@@ -407,29 +409,35 @@ class MavlinkConnection:
         """Encode and queue ``msg`` for the autopilot ``system_id`` (None: every peer)."""
         if not self._running or self._tx_send is None:
             raise self._closed_error()
-        self._send_bytes(self.encode(msg), system_id, msg.get_type)
+        self._send_bytes(self.encode(msg), system_id, type(msg))
 
     def send_fields(self, cls: type[Any], fields: tuple[Any, ...], system_id: int | None) -> None:
         """:meth:`send_nowait` of ``cls(*fields)`` (constructor order) without building the
         message where the fast packer applies (a scalar message, no signing)."""
         if not self._running or self._tx_send is None:
             raise self._closed_error()
-        plan = None
-        if not self.signing and mcrf4xx is not None and not any(cls.array_lengths):
-            plan = args_packer(cls)  # (None for text fields)
-        if plan is None:
+        pack = self._framers.get(cls)
+        if pack is None:  # (False: pymavlink packs this class)
+            packer = None if any(cls.array_lengths) else frame_packer(cls, *self._source)
+            pack = self._framers[cls] = packer or False
+        if not pack or self.signing:
             self.send_nowait(cls(*fields), system_id)
             return
-        pack, crc_extra, mid = plan
-        mav = self.mav
-        data = frame(pack(fields), crc_extra, mid, mav.seq, mav.srcSystem, mav.srcComponent)
-        self._send_bytes(self._numbered(data), system_id, lambda: str(cls.msgname))
+        self._send_bytes(self._numbered(pack(self.mav.seq, fields)), system_id, cls)
 
-    def _send_bytes(self, data: bytes, system_id: int | None, name: Callable[[], str]) -> None:
+    def _send_bytes(self, data: bytes, system_id: int | None, cls: type[Any]) -> None:
         peer = self._peers.get(system_id) if system_id is not None else None
         # Fast path: nothing queued ahead of this message, and the link can write
         # without waiting (TCP into the event loop's buffer, UDP to the socket).
-        sent = None if self._tx_queued else self._send_direct(data, peer)
+        sent = None
+        if not self._tx_queued:
+            try:
+                sent = self.link.send_nowait(data, peer)
+            except (anyio.ClosedResourceError, anyio.BrokenResourceError):
+                raise self._closed_error() from None
+            except OSError as exc:
+                logger.debug("send failed on %s: %s", self.endpoint, exc)
+                sent = False
         if sent is None:
             tx = self._tx_send
             assert tx is not None
@@ -437,7 +445,8 @@ class MavlinkConnection:
                 tx.send_nowait((data, peer))
             except anyio.WouldBlock:
                 self._dropped_tx += 1
-                logger.warning("TX queue full on %s: message %s dropped", self.endpoint, name())
+                name = getattr(cls, "msgname", cls.__name__)
+                logger.warning("TX queue full on %s: message %s dropped", self.endpoint, name)
                 return
             except (anyio.ClosedResourceError, anyio.BrokenResourceError):
                 raise self._closed_error() from None
@@ -456,15 +465,6 @@ class MavlinkConnection:
                 listener(packet, wall, incoming)
             except Exception:
                 logger.exception("raw listener failed")
-
-    def _send_direct(self, data: bytes, peer: Peer | None) -> bool | None:
-        try:
-            return self.link.send_nowait(data, peer)
-        except (anyio.ClosedResourceError, anyio.BrokenResourceError):
-            raise self._closed_error() from None
-        except OSError as exc:
-            logger.debug("send failed on %s: %s", self.endpoint, exc)
-            return False
 
     async def _tx_loop(self, rx: MemoryObjectReceiveStream[tuple[bytes, Peer | None]]) -> None:
         link = self.link

@@ -535,10 +535,6 @@ class _TcpPipe:
         self.transport.write(data)
         return True
 
-    @property
-    def write_buffer_size(self) -> int:
-        return self.transport.get_write_buffer_size()
-
     async def drain(self) -> None:
         await self.protocol.drain()
 
@@ -806,7 +802,7 @@ class TcpClientLink(ByteLink):
             return self._dropped()
         if not isinstance(pipe, _TcpPipe):
             return None
-        if pipe.write_buffer_size > self.MAX_WRITE_BUFFER or not pipe.write(data):
+        if pipe.transport.get_write_buffer_size() > self.MAX_WRITE_BUFFER or not pipe.write(data):
             # a peer that stopped reading, or a connection going down (the receive
             # side notices and reconnects)
             return self._dropped()

@@ -777,11 +777,11 @@ class PymavlinkTransport(
         body = frame is TargetFrame.BODY
         mav_frame = MAV_FRAME_BODY_NED if body else MAV_FRAME_LOCAL_NED
         mask = TYPE_MASK_VELOCITY | IGNORE_YAW
-        cls, send, target_ids, boot_ms = (
+        cls, send, target_ids, monotonic = (
             _SET_POSITION_TARGET_LOCAL_NED,
             self._conn.send_fields,
             self._target_ids,
-            self._time_boot_ms,
+            self._clock.monotonic,
         )
         finite = math.isfinite
 
@@ -790,7 +790,8 @@ class PymavlinkTransport(
                 checks.velocity_target(Vec3(vx, vy, vz), frame, None, yaw_rate)  # raises
             n, e, d = (vx, -vy, -vz) if body else (vy, vx, -vz)
             sysid, comp = target_ids()
-            send(cls, (boot_ms(), sysid, comp, mav_frame, mask, 0.0, 0.0, 0.0, n, e, d,
+            boot_ms = int((monotonic() - self._t0) * 1000) & 0xFFFFFFFF  # _time_boot_ms()
+            send(cls, (boot_ms, sysid, comp, mav_frame, mask, 0.0, 0.0, 0.0, n, e, d,
                        0.0, 0.0, 0.0, 0.0, -yaw_rate), sysid)  # fmt: skip
 
         return write
