@@ -8,7 +8,7 @@ import random
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import ClassVar, Protocol
+from typing import ClassVar, NamedTuple, Protocol
 
 from .config import VehicleOptions
 from .estimator import IDEAL, EstimatorError, EstimatorModel
@@ -128,6 +128,12 @@ class Stream:
         self.next_due = next_due
 
 
+def _frd_ned(fwd: float, right: float, psi: float) -> tuple[float, float]:
+    """A body-frame (forward, right) vector as (north, east) at the heading ``psi``."""
+    c, s = math.cos(psi), math.sin(psi)
+    return fwd * c - right * s, fwd * s + right * c
+
+
 def ival(x: float, default: int = 0) -> int:
     """int() of a command parameter; NaN/inf (MAVSDK sends NaN for unused) -> default."""
     if not math.isfinite(x):
@@ -135,8 +141,7 @@ def ival(x: float, default: int = 0) -> int:
     return int(x)
 
 
-@dataclass(frozen=True)
-class GpsReading:
+class GpsReading(NamedTuple):
     """What the GNSS receiver reports (noise included); no position when ``fix_type < 2``."""
 
     fix_type: int
@@ -153,8 +158,7 @@ class GpsReading:
     satellites: int = 10
 
 
-@dataclass(frozen=True)
-class RangeReading:
+class RangeReading(NamedTuple):
     """One distance sensor's reading (MAVLink's DISTANCE_SENSOR units: cm)."""
 
     min_cm: int
@@ -619,10 +623,8 @@ class Autopilot(GuidanceMixin, ABC):
     ) -> None:
         """A SET_POSITION_TARGET_LOCAL_NED (NED/FRD values in ``frame``, ``tm`` its mask)."""
         psi = self.body.psi
-        c, s = math.cos(psi), math.sin(psi)
         pos: tuple[float, float, float] | None = None
         vel: tuple[float, float, float] | None = None
-        ex, ey, ez = self.body.est
         z_pos: float | None = None
         mixed = (
             self.accepts_mixed_z_position
@@ -634,11 +636,9 @@ class Autopilot(GuidanceMixin, ABC):
             x, y, z = (0.0, 0.0, xyz[2]) if mixed else xyz
             if frame == FRAME_LOCAL_NED:
                 pos = (y, x, -z)
-            elif frame == FRAME_LOCAL_OFFSET_NED:
-                pos = (ex + y, ey + x, ez - z)
-            elif frame in _BODY_FRAMES:
-                n = x * c - y * s
-                e = x * s + y * c
+            elif frame == FRAME_LOCAL_OFFSET_NED or frame in _BODY_FRAMES:
+                ex, ey, ez = self.body.est
+                n, e = _frd_ned(x, y, psi) if frame in _BODY_FRAMES else (x, y)
                 pos = (ex + e, ey + n, ez - z)
             else:
                 return
@@ -647,8 +647,7 @@ class Autopilot(GuidanceMixin, ABC):
         if mixed or not tm & (TM_VX | TM_VY | TM_VZ):
             vx, vy, vz = vxyz[0], vxyz[1], (0.0 if tm & TM_VZ else vxyz[2])
             if frame in _BODY_FRAMES:
-                n = vx * c - vy * s
-                e = vx * s + vy * c
+                n, e = _frd_ned(vx, vy, psi)
                 vel = (e, n, -vz)
             elif frame in (FRAME_LOCAL_NED, FRAME_LOCAL_OFFSET_NED):
                 vel = (vy, vx, -vz)

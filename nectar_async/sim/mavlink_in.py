@@ -48,15 +48,15 @@ def handle(ap: Autopilot, out: MavlinkOut, m: Msg, now: float) -> None:
     t = m.get_msgId()
     if t in _ADDRESSED and m.target_system not in (0, ap.sysid):
         return  # for another vehicle
-    if t == mav.MAVLINK_MSG_ID_COMMAND_LONG:
+    if t == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:  # (the most frequent first)
+        ap.local_target(m.coordinate_frame, m.type_mask, (m.x, m.y, m.z), (m.vx, m.vy, m.vz),
+                        m.yaw, m.yaw_rate)  # fmt: skip
+    elif t == mav.MAVLINK_MSG_ID_COMMAND_LONG:
         p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
         ap.execute(Command(m.command, p, *_sender(m), confirmation=m.confirmation))
     elif t == mav.MAVLINK_MSG_ID_COMMAND_INT:
         p = (m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z)
         ap.execute(Command(m.command, p, *_sender(m), is_int=True, frame=m.frame))
-    elif t == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-        ap.local_target(m.coordinate_frame, m.type_mask, (m.x, m.y, m.z), (m.vx, m.vy, m.vz),
-                        m.yaw, m.yaw_rate)  # fmt: skip
     elif t == mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT:
         ap.global_target(m.coordinate_frame, m.type_mask,
                          (m.lat_int * 1e-7, m.lon_int * 1e-7, float(m.alt)),

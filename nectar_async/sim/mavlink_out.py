@@ -17,7 +17,8 @@ if TYPE_CHECKING:
 Msg = Any  # a pymavlink MAVLink_message
 Fields = tuple[Any, ...]  # a message's constructor arguments, in declaration order
 FieldsFn = Callable[[], Fields | list[Fields] | None]
-EmitFields = Callable[[type[Msg], Fields], None]
+Emitted = tuple[type[Msg], Fields]  # one message: its class and constructor arguments
+EmitFields = Callable[[Emitted], None]
 
 _NO_COVARIANCE = (math.nan,) + (0.0,) * 20  # a covariance whose first element says "unknown"
 _ZERO_Q = (0.0, 0.0, 0.0, 0.0)  # an unset quaternion field (repr_offset_q, a sensor's)
@@ -79,9 +80,9 @@ class MavlinkOut:
         args = fields()
         if isinstance(args, list):  # several messages (one per sensor)
             for a in args:
-                self.emit_fields(cls, a)
+                self.emit_fields((cls, a))
         elif args is not None:
-            self.emit_fields(cls, args)
+            self.emit_fields((cls, args))
 
     def run_streams(self) -> None:
         """Send what is due (at most 4 of a stream per tick when the loop fell behind)."""
@@ -97,41 +98,40 @@ class MavlinkOut:
                 args = fields()  # (send_now, inline: the busiest loop of the simulator)
                 if isinstance(args, list):
                     for a in args:
-                        emit(cls, a)
+                        emit((cls, a))
                 elif args is not None:
-                    emit(cls, args)
+                    emit((cls, args))
                 st.next_due += st.interval
                 n += 1
             if st.next_due < now:
                 st.next_due = now + st.interval
 
     def ack(self, cmd: Command, result: int) -> None:
-        self.emit_fields(
-            mav.MAVLink_command_ack_message,
-            (cmd.command, result, 0, 0, cmd.src_system, cmd.src_component),
-        )
+        fields = (cmd.command, result, 0, 0, cmd.src_system, cmd.src_component)
+        self.emit_fields((mav.MAVLink_command_ack_message, fields))
 
     def text(self, severity: int, text: str) -> None:
         data = _s(text)
         cls = mav.MAVLink_statustext_message
         if len(data) <= 50:
-            self.emit_fields(cls, (severity, data, 0, 0))
+            self.emit_fields((cls, (severity, data, 0, 0)))
             return
         self._statustext_id = (self._statustext_id % 0xFFFF) + 1
         chunks = [data[i : i + 50] for i in range(0, len(data), 50)]
         if len(data) % 50 == 0:
             chunks.append(b"")  # a full last chunk: an empty one ends the text (MAVLink rule)
         for seq, chunk in enumerate(chunks):
-            self.emit_fields(cls, (severity, chunk, self._statustext_id, seq))
+            self.emit_fields((cls, (severity, chunk, self._statustext_id, seq)))
 
     def param_value(self, name: str, wire: float, ptype: int, count: int, index: int) -> None:
-        self.emit_fields(mav.MAVLink_param_value_message, (_s(name), wire, ptype, count, index))
+        fields = (_s(name), wire, ptype, count, index)
+        self.emit_fields((mav.MAVLink_param_value_message, fields))
 
     def message_interval(self, mid: int, interval_us: int) -> None:
-        self.emit_fields(mav.MAVLink_message_interval_message, (mid, interval_us))
+        self.emit_fields((mav.MAVLink_message_interval_message, (mid, interval_us)))
 
     def timesync(self, ts1: int) -> None:
-        self.emit_fields(mav.MAVLink_timesync_message, (int(self.ap.boot_us() * 1000), ts1))
+        self.emit_fields((mav.MAVLink_timesync_message, (int(self.ap.boot_us() * 1000), ts1)))
 
     # ---------------------------------------------------------------- messages
     def fields_heartbeat(self) -> Fields:
@@ -169,13 +169,15 @@ class MavlinkOut:
         ap = self.ap
         if not ap.global_position_valid():
             return None
-        lat, lon = ap.lat_lon()
         b = ap.body
+        e, n, u = b.est  # (once: lat_lon(), amsl() and rel_alt() of one estimate)
+        lat, lon = ap.geo.lat_lon(e, n)
         ve, vn, vu = b.est_vel
         hdg = int(math.degrees(b.psi) % 360.0 * 100) % 36000
         return (
-            ap.boot_ms(), round(lat * 1e7), round(lon * 1e7), round(ap.amsl() * 1000),
-            round(ap.rel_alt() * 1000), round(vn * 100), round(ve * 100), round(-vu * 100), hdg,
+            ap.boot_ms(), round(lat * 1e7), round(lon * 1e7), round((ap.plane.amsl + u) * 1000),
+            round((u - ap.home_local[2]) * 1000), round(vn * 100), round(ve * 100),
+            round(-vu * 100), hdg,
         )  # fmt: skip
 
     def fields_gps_raw_int(self) -> Fields:

@@ -102,7 +102,6 @@ class Body:
     terrain: TerrainFn = _flat
     spool_time: float = 0.5
     lift_blocked: bool = False  # fault: motors spin but produce no lift
-    ground_speed_impact: float = 0.0  # vertical speed at the last touchdown
 
     @property
     def est(self) -> tuple[float, float, float]:
@@ -239,7 +238,6 @@ class Body:
         # ground contact
         gh = self.terrain(self.x, self.y)
         if self.z <= gh and self.vz <= 0.0:
-            self.ground_speed_impact = -self.vz
             self.z = gh
             self.vx = self.vy = self.vz = 0.0
             self.ax = self.ay = self.az = 0.0

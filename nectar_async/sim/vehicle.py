@@ -19,7 +19,7 @@ from .config import Obstacle, ProximitySensor, VehicleOptions
 from .faults import CommandFaults, LinkFaults, SensorFaults
 from .links import Link, Signing, TcpServerEndpoint, UdpEndpoint
 from .mavlink_in import VIO_COMPID
-from .mavlink_out import MavlinkOut
+from .mavlink_out import Emitted, MavlinkOut
 from .params import ParamStore
 
 if TYPE_CHECKING:
@@ -230,12 +230,9 @@ class SimVehicle:
         enc.seq = (enc.seq + 1) & 0xFF
         self._out(buf, now, msg, enc)
 
-    def _emit_fields(self, cls: type[Any], args: tuple[Any, ...]) -> None:
+    def _emit_fields(self, item: Emitted) -> None:
         """Send a message given as class and arguments (docs/simulator.md, "Vehicle and links")."""
-        batch = self._batch
-        if batch is not None:
-            batch.append((cls, args))
-            return
+        cls, args = item
         enc = self._mav
         if args_packer(cls) is None or self._listeners or enc.signing.sign_outgoing:
             self._send(cls(*args), enc)
@@ -243,9 +240,9 @@ class SimVehicle:
         now = self._now()
         if now < self.offline_until:
             return
-        self._out(self._frames([(cls, args)])[0], now, None, enc)
+        self._out(self._frames([item])[0], now, None, enc)
 
-    def _frames(self, batch: list[tuple[type[Any], tuple[Any, ...]]]) -> list[bytes]:
+    def _frames(self, batch: list[Emitted]) -> list[bytes]:
         """A batch's messages as unsigned frames, in order, numbered on from ``_mav``."""
         enc = self._mav
         seq, src, comp = enc.seq, enc.srcSystem, enc.srcComponent
@@ -308,7 +305,6 @@ class SimVehicle:
             self._udp.write_many(bufs)  # one datagram per packet, as PX4 does
 
     _tcp_batch: list[bytes] | None = None
-    _batch: list[tuple[type[Any], tuple[Any, ...]]] | None = None
 
     def add_listener(self, listener: Callable[[Any, int, int], None]) -> None:
         """Also hand every message sent to ``listener`` (docs/simulator.md, "Vehicle and links")."""
@@ -377,14 +373,19 @@ class SimVehicle:
         # autopilot's tick, numbered as they were emitted; on TCP a tick's telemetry leaves
         # in one write (one segment, one wake-up of the client) instead of one per message.
         self._tcp_batch = [] if self._tcp is not None else None
-        self._batch = [] if self._link_clean(now) else None
+        out = self.mavlink
+        batch: list[Emitted] | None = None
+        if self._link_clean(now):  # (the outbox appends straight to the tick's batch)
+            batch = []
+            out.emit_fields = batch.append
         try:
             try:
                 self.ap.tick(now, dt)
             finally:
-                batch, self._batch = self._batch, None
-                if batch:
-                    self._write_frames(self._frames(batch))
+                if batch is not None:
+                    out.emit_fields = self._emit_fields
+                    if batch:
+                        self._write_frames(self._frames(batch))
             if self.opts.vio:
                 self._vio_tick(now, dt)
         finally:
