@@ -128,10 +128,10 @@ class Stream:
         self.next_due = next_due
 
 
-def _frd_ned(fwd: float, right: float, psi: float) -> tuple[float, float]:
-    """A body-frame (forward, right) vector as (north, east) at the heading ``psi``."""
-    c, s = math.cos(psi), math.sin(psi)
-    return fwd * c - right * s, fwd * s + right * c
+def turn(x: float, y: float, angle: float) -> tuple[float, float]:
+    """(x, y) turned by ``angle`` (rad, x towards y): body (forward, right) to (north, east)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return x * c - y * s, x * s + y * c
 
 
 def ival(x: float, default: int = 0) -> int:
@@ -638,7 +638,7 @@ class Autopilot(GuidanceMixin, ABC):
                 pos = (y, x, -z)
             elif frame == FRAME_LOCAL_OFFSET_NED or frame in _BODY_FRAMES:
                 ex, ey, ez = self.body.est
-                n, e = _frd_ned(x, y, psi) if frame in _BODY_FRAMES else (x, y)
+                n, e = turn(x, y, psi) if frame in _BODY_FRAMES else (x, y)
                 pos = (ex + e, ey + n, ez - z)
             else:
                 return
@@ -647,7 +647,7 @@ class Autopilot(GuidanceMixin, ABC):
         if mixed or not tm & (TM_VX | TM_VY | TM_VZ):
             vx, vy, vz = vxyz[0], vxyz[1], (0.0 if tm & TM_VZ else vxyz[2])
             if frame in _BODY_FRAMES:
-                n, e = _frd_ned(vx, vy, psi)
+                n, e = turn(vx, vy, psi)
                 vel = (e, n, -vz)
             elif frame in (FRAME_LOCAL_NED, FRAME_LOCAL_OFFSET_NED):
                 vel = (vy, vx, -vz)

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .autopilot import FRAME_GLOBAL_INT, TM_X, TM_Y, TM_Z, Command
+from .autopilot import FRAME_GLOBAL_INT, TM_X, TM_Y, TM_Z, Command, turn
 
 if TYPE_CHECKING:
     from .autopilot import Autopilot
@@ -282,9 +282,7 @@ class MavlinkOut:
             return None
         x, y, z, vn, ve, vd = ned
         b = ap.body
-        c, s = math.cos(b.psi), math.sin(b.psi)
-        fwd = vn * c + ve * s
-        right = -vn * s + ve * c
+        fwd, right = turn(vn, ve, -b.psi)
         return (
             ap.boot_us(), 1, 12, x, y, z, ap.quaternion(), fwd, right, vd, 0.0, 0.0,
             b.yaw_rate_now, _NO_COVARIANCE, _NO_COVARIANCE, 0, 1, 100,

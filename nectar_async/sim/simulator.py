@@ -161,12 +161,7 @@ class Simulator:
             for bridge in self.dds_bridges:
                 bridge.start()
         except BaseException:
-            for bridge in self.dds_bridges:
-                bridge.stop()
-            for v in self.vehicles:
-                await v.stop()
-            if self._shared is not None:
-                await self._shared.stop()
+            await self._stop_endpoints()
             raise
         self.stats = TickStats(started=now)
         self._task = asyncio.create_task(self._run(), name="nectar-sim-tick")
@@ -177,6 +172,9 @@ class Simulator:
             with contextlib.suppress(asyncio.CancelledError):
                 await self._task
             self._task = None
+        await self._stop_endpoints()
+
+    async def _stop_endpoints(self) -> None:
         for bridge in self.dds_bridges:
             bridge.stop()
         for v in self.vehicles:

@@ -7,23 +7,21 @@ import math
 import random
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from nectar_async.mavcodec import ArgsPacker, args_packer, frame, pack_message
 
 from . import ardupilot, mavlink_in, px4
-from .autopilot import Autopilot
+from .autopilot import Autopilot, turn
 from .config import Obstacle, ProximitySensor, VehicleOptions
 from .faults import CommandFaults, LinkFaults, SensorFaults
 from .links import Link, Signing, TcpServerEndpoint, UdpEndpoint
 from .mavlink_in import VIO_COMPID
 from .mavlink_out import Emitted, MavlinkOut
 from .params import ParamStore
-
-if TYPE_CHECKING:
-    from .physics import TerrainFn
+from .physics import TerrainFn
 
 SETUP_SIGNING = 256
 _PACKERS: dict[type[Any], ArgsPacker | None] = {}  # args_packer's, one lookup
@@ -110,7 +108,7 @@ class SimVehicle:
     # ------------------------------------------------------------ lifecycle
     def _make_autopilot(self, now: float) -> Autopilot:
         cls: type[Autopilot] = ardupilot.ArduCopter if self.firmware == "ardupilot" else px4.Px4
-        ap = cls(
+        return cls(
             self.opts,
             self._params,
             now,
@@ -119,7 +117,6 @@ class SimVehicle:
             self.sensor_faults,
             self.command_faults,
         )
-        return ap
 
     def _mavlink_out(self, ap: Autopilot) -> MavlinkOut:
         out = MavlinkOut(ap, self._emit_fields)
@@ -410,9 +407,7 @@ class SimVehicle:
             self._vio_next = max(self._vio_next + 1.0 / 30.0, now - 0.1)
             b = self.ap.body
             q = self.ap.quaternion()
-            c, sn = math.cos(b.psi), math.sin(b.psi)
-            fwd = b.vy * c + b.vx * sn
-            right = -b.vy * sn + b.vx * c
+            fwd, right = turn(b.vy, b.vx, -b.psi)
             msg = mav.MAVLink_odometry_message(
                 self.ap.boot_us(), 20, 12, b.y + d[1], b.x + d[0], -b.z - d[2], list(q),
                 fwd, right, -b.vz, 0.0, 0.0, b.yaw_rate_now,
