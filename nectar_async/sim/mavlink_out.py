@@ -93,18 +93,18 @@ class MavlinkOut:
             if due < st.next_due:
                 continue
             cls, fields = table.get(mid, _UNKNOWN)
-            n = 0
-            while st.next_due <= due and n < 4:
+            next_due, interval = st.next_due, st.interval
+            for _ in range(4):  # due now, and again while the loop is behind
                 args = fields()  # (send_now, inline: the busiest loop of the simulator)
                 if isinstance(args, list):
                     for a in args:
                         emit((cls, a))
                 elif args is not None:
                     emit((cls, args))
-                st.next_due += st.interval
-                n += 1
-            if st.next_due < now:
-                st.next_due = now + st.interval
+                next_due += interval
+                if next_due > due:
+                    break
+            st.next_due = next_due if next_due >= now else now + interval
 
     def ack(self, cmd: Command, result: int) -> None:
         fields = (cmd.command, result, 0, 0, cmd.src_system, cmd.src_component)

@@ -324,7 +324,7 @@ class SimVehicle:
             if m.get_srcSystem() == self.sysid and m.get_srcComponent() in (1, VIO_COMPID):
                 continue
             self.received_packets += 1
-            if lf.in_outage(now):
+            if now < lf.outage_until:
                 continue
             if lf.uplink_loss > 0 and self.rng.random() < lf.uplink_loss:
                 continue
