@@ -3,12 +3,14 @@
 Run:  python benchmarks/bench_sim_scale.py [--count 50] [--seconds 20] [--firmware px4]
           [--link tcp|udp]
 
-Every vehicle streams its firmware's default telemetry to a UDP/TCP socket
-(PX4: the full recorded default set, ~390 msgs/s per vehicle, sent to a local
-port nobody reads, which costs the same sendto()); ArduPilot vehicles stream what
-nectar's drones ask for (``DEFAULT_STREAM_RATES``) to a TCP client per vehicle in
-another process that reads and discards (``--link tcp``, as in ``bench_scaling.py``)
-or by UDP to a port nobody reads (``--link udp``). Half of them fly
+Every vehicle streams its firmware's default telemetry to a client in another process
+that reads and discards it (PX4: the full recorded default set, ~390 msgs/s per
+vehicle, by UDP to a socket bound per vehicle, as PX4 SITL sends to 14540+i where
+the client listens); ArduPilot vehicles stream what nectar's drones ask for
+(``DEFAULT_STREAM_RATES``) to a TCP client per vehicle (``--link tcp``, as in
+``bench_scaling.py``) or by UDP (``--link udp``). Until 2026-12-20 the UDP datagrams
+went to ports nothing bound: each then cost the simulator an ICMP port-unreachable on
+loopback besides the ``sendto``, a cost no real client causes. Half of them fly
 (armed, taking off, holding) so physics and mode logic run too. Prints the
 achieved tick rate, the tick lag, the CPU share of the tick loop and the
 message rate. Pin it to one core with ``taskset -c 0`` for the strict figure.
@@ -34,28 +36,43 @@ from nectar_async.transport.mavlink.transport import DEFAULT_STREAM_RATES
 
 _SINK = """
 import selectors, socket, sys
-base, count = int(sys.argv[1]), int(sys.argv[2])
+kind, base, count, step = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 sel = selectors.DefaultSelector()
 for i in range(count):
-    s = socket.create_connection(("127.0.0.1", base + 10 * i))
+    if kind == "tcp":
+        s = socket.create_connection(("127.0.0.1", base + step * i))
+    else:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        s.bind(("127.0.0.1", base + step * i))
     s.setblocking(False)
     sel.register(s, selectors.EVENT_READ)
-print("connected", flush=True)
+print("ready", flush=True)
 while True:
     for key, _ in sel.select():
-        if not key.fileobj.recv(1 << 16):
-            sys.exit(0)
+        try:
+            while True:
+                if not key.fileobj.recv(1 << 16) and kind == "tcp":
+                    sys.exit(0)  # the vehicle closed
+        except BlockingIOError:
+            pass
 """
+"""Reads and discards what the vehicles send, in its own process: TCP connections to
+ArduPilot's ports, or UDP sockets bound where the vehicles send (as a client would be;
+a datagram to a port nothing binds costs the sender an ICMP port-unreachable round on
+loopback, about twice the ``sendto``)."""
 
 
-def _free_tcp_base(count: int) -> int:
+def _free_base(count: int, step: int, kind: int) -> int:
+    """A base port from which ``count`` ports ``step`` apart are free (``kind``: a
+    socket type)."""
     import socket
 
     for base in range(41000, 60000, 1000):
         try:
             for i in range(count):
-                with socket.socket() as s:
-                    s.bind(("127.0.0.1", base + 10 * i))
+                with socket.socket(socket.AF_INET, kind) as s:
+                    s.bind(("127.0.0.1", base + step * i))
         except OSError:
             continue
         return base
@@ -65,24 +82,34 @@ def _free_tcp_base(count: int) -> int:
 async def run(
     firmware: str, count: int, seconds: float, scale: float, link: str = "tcp"
 ) -> dict[str, float]:
+    import socket
+
     kwargs: dict[str, object] = {"boot_time": 0.2, "ekf_time": 0.5, "takeoff_spool_delay": 0.2}
-    base = 0
+    kind = "tcp" if firmware == "ardupilot" and link == "tcp" else "udp"
+    step = 10 if firmware == "ardupilot" else 1
+    base = _free_base(count, step, socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM)
+
+    async def start_sink() -> asyncio.subprocess.Process:
+        sink = await asyncio.create_subprocess_exec(
+            sys.executable, "-c", _SINK, kind, str(base), str(count), str(step),
+            stdout=asyncio.subprocess.PIPE,
+        )  # fmt: skip
+        assert sink.stdout is not None
+        await asyncio.wait_for(sink.stdout.readline(), 60.0)
+        return sink
+
+    sink = None
+    if kind == "udp":  # bound before the vehicles send
+        sink = await start_sink()
     if firmware == "px4":
-        kwargs.update(udp_local_base_port=0, udp_remote_base_port=39000, telemetry_scale=scale)
-    elif link == "tcp":
-        base = _free_tcp_base(count)
+        kwargs.update(udp_local_base_port=0, udp_remote_base_port=base, telemetry_scale=scale)
+    elif kind == "tcp":
         kwargs.update(tcp_base_port=base)
     else:
-        kwargs.update(tcp_base_port=0, udp_out_base_port=39000)
+        kwargs.update(tcp_base_port=0, udp_out_base_port=base)
     async with Simulator(firmware=firmware, count=count, **kwargs) as sim:  # type: ignore[arg-type]
-        sink = None
-        if base:
-            sink = await asyncio.create_subprocess_exec(
-                sys.executable, "-c", _SINK, str(base), str(count),
-                stdout=asyncio.subprocess.PIPE,
-            )  # fmt: skip
-            assert sink.stdout is not None
-            await asyncio.wait_for(sink.stdout.readline(), 60.0)
+        if kind == "tcp":  # connects to the vehicles' ports
+            sink = await start_sink()
         await asyncio.sleep(1.0)
         gc.freeze()  # as the simulator's command line does once it runs
         for v in sim.vehicles:
