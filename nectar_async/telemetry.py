@@ -79,7 +79,13 @@ class Topic[T]:
             return
         self._value = value
         self._build = None
-        self._published()
+        # count it, stamp it, wake every waiting reader (inline: once per message received)
+        self._seq += 1
+        self._stamp = self._now()
+        ev = self._event
+        if ev is not None:
+            self._event = None
+            ev.set()
 
     def publish_built(self, build: Callable[..., T], args: tuple[Any, ...]) -> None:
         """Publish ``build(*args)``, built when it is first read (see the module
@@ -88,11 +94,7 @@ class Topic[T]:
             return
         self._build = build
         self._args = args
-        self._published()
-
-    def _published(self) -> None:
-        """A new value is in: count it, stamp it, wake every waiting reader."""
-        self._seq += 1
+        self._seq += 1  # (as in publish)
         self._stamp = self._now()
         ev = self._event
         if ev is not None:
@@ -144,6 +146,15 @@ class Topic[T]:
         if self._seq == 0:
             return float("inf")
         return self._now() - self._stamp
+
+    def fresh(self, max_age: float) -> T | None:
+        """The latest value if it was published at most ``max_age`` seconds ago, else None
+        (``value`` and ``age()`` in one call: the 100 Hz pose readers ask this)."""
+        if self._seq == 0 or self._now() - self._stamp > max_age:
+            return None
+        if self._build is None:
+            return self._value
+        return self._built()
 
     def get(self) -> T:
         """The latest value; ``LookupError`` if nothing has been published yet."""

@@ -291,7 +291,7 @@ class VehicleDrone(ABC):
     @property
     def is_armed(self) -> bool:
         """True while the motors are armed (from the latest heartbeat)."""
-        s = self.telemetry.state.value
+        s = self._transport.telemetry.state.value  # (read by every PID tick)
         return bool(s is not None and s.armed)
 
     @property

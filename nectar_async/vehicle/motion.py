@@ -232,6 +232,7 @@ class Motion:
         max_age = self._host.POSE_MAX_AGE
         lat0, lon0 = ref.latitude, ref.longitude
         current_yaw = self._readings.yaw
+        fresh_gps, fresh_ekf = gps.fresh, local_pose.fresh
         # The GPS fix comes at 10 Hz and the EKF yaw at 30: most 100 Hz reads find the same
         # messages as the one before, and get the same pose object back.
         last_g: GeoPoint | None = None
@@ -241,14 +242,14 @@ class Motion:
 
         def read() -> LocalPose | None:
             nonlocal last_g, last_rel, last_ekf, last_pose
-            g = gps.value
-            if g is None or gps.age() > max_age:
+            g = fresh_gps(max_age)
+            if g is None:
                 return None
             rel = rel_alt.value
             if rel is None:
                 return None
-            ekf = local_pose.value  # Readings.yaw()'s first choice, without the call
-            if ekf is not None and local_pose.age() <= max_age:
+            ekf = fresh_ekf(max_age)  # Readings.yaw()'s first choice, without the call
+            if ekf is not None:
                 if last_pose is not None and g is last_g and ekf is last_ekf and rel == last_rel:
                     return last_pose
                 yaw = ekf.yaw

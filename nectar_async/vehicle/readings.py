@@ -119,10 +119,7 @@ class Readings:
 
     def fresh(self, topic: Topic[Any], max_age: float) -> Any:
         """The topic's value, or None when it is missing or older than ``max_age`` s."""
-        v = topic.value
-        if v is None or topic.age() > max_age:
-            return None
-        return v
+        return topic.fresh(max_age)
 
     def rangefinder(self) -> float | None:
         """A fresh, finite down-facing distance (m), or None."""

@@ -251,3 +251,26 @@ async def test_close_wakes_a_waiter_on_an_empty_topic(manual_clock: ManualClock)
             tg.start_soon(closer)
             with pytest.raises(TransportClosedError, match="empty"):
                 await t.wait_value(timeout=30.0)
+
+
+def test_fresh_is_value_within_max_age_and_builds_only_what_it_returns() -> None:
+    """``fresh(max_age)``: the value while it is at most ``max_age`` old, else None (the
+    same as ``value`` and ``age()`` together); a stale unbuilt value is not built."""
+    clock = ManualClock()
+    t: Topic[Vec3] = Topic("pose", clock=clock)
+    assert t.fresh(1.0) is None  # nothing published
+    built: list[float] = []
+
+    def build(x: float) -> Vec3:
+        built.append(x)
+        return Vec3(x, 0.0, 0.0)
+
+    t.publish_built(build, (1.0,))
+    clock.advance(0.5)
+    assert t.fresh(0.2) is None and built == []  # stale: not built
+    assert t.fresh(0.5) == Vec3(1.0, 0.0, 0.0) and built == [1.0]
+    assert t.fresh(0.5) is t.value and built == [1.0]  # built once
+    t.publish(Vec3(2.0, 0.0, 0.0))
+    assert t.fresh(0.0) == Vec3(2.0, 0.0, 0.0)
+    clock.advance(1.0)
+    assert t.fresh(0.9) is None and t.value == Vec3(2.0, 0.0, 0.0)

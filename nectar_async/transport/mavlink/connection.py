@@ -274,14 +274,14 @@ class MavlinkConnection:
     def feed(self, data: bytes, peer: Peer = None, now: float | None = None) -> None:
         """Parse bytes and dispatch the messages (the RX loop's body; public for tests)."""
         self._bytes_rx += len(data)
-        try:
-            msgs = self._parse(data)
+        try:  # (frames may span calls)
+            msgs = self._decoder.decode(data) if not self.signing else self.mav.parse_buffer(data)
         except Exception as exc:  # pymavlink should not raise with robust parsing; be sure
             logger.debug("parser error: %s", exc)
             self._malformed += 1
             self._decoder.reset()
             return
-        if not msgs:
+        if not msgs:  # (None from pymavlink: nothing whole yet)
             return
         if now is None:
             now = time.monotonic()
@@ -319,12 +319,6 @@ class MavlinkConnection:
                 for wildcard in list(self._wildcards):
                     wildcard(m, now)
 
-    def _parse(self, data: bytes) -> list[Message]:
-        """Messages from the next bytes of the stream (frames may span calls)."""
-        if self.signing:
-            return self.mav.parse_buffer(data) or []
-        return self._decoder.decode(data)
-
     def _on_heartbeat(self, m: Message, peer: Peer) -> None:
         src = m._header.srcSystem
         if peer is not None:
@@ -341,7 +335,7 @@ class MavlinkConnection:
         link = self.link
         # docs/performance.md, "Waking up": a link that can hands its bytes over from the
         # loop's read callback; receive_batch() then returns what was queued, and the close.
-        direct = link.set_receiver(self._on_bytes)
+        direct = link.set_receiver(self._feed_guarded)
         try:
             while True:
                 try:
@@ -367,11 +361,8 @@ class MavlinkConnection:
             if direct:
                 link.set_receiver(None)
 
-    def _on_bytes(self, data: bytes, peer: Peer) -> None:
-        """Bytes handed over by the link as they arrived (see :meth:`_rx_loop`)."""
-        self._feed_guarded(data, peer, time.monotonic())
-
-    def _feed_guarded(self, data: bytes, peer: Peer, now: float) -> None:
+    def _feed_guarded(self, data: bytes, peer: Peer, now: float | None = None) -> None:
+        """:meth:`feed`, and where a link hands its bytes as they arrive (see :meth:`_rx_loop`)."""
         try:
             self.feed(data, peer, now)
         except Exception:  # a handler bug must not kill the link

@@ -472,7 +472,7 @@ class PymavlinkTransport(
 
     @property
     def is_connected(self) -> bool:
-        return self._running and self._proto.is_connected
+        return self._running and self._proto._peer.connected  # (read by every PID tick)
 
     @property
     def reboots(self) -> int:
