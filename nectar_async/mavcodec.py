@@ -125,9 +125,10 @@ def args_packer(cls: type[Any]) -> ArgsPacker | None:
 _FRAME_SOURCE = """
 def pack_frame(seq, a):
     body = pack({size}, 0, 0, seq, {src}, {comp}, {mid_lo}, {mid_hi}, {items})
-    if body[-1] == 0:  # MAVLink 2 trims trailing zeros: the general path
-        return frame(payload(a), crc_extra, {mid}, seq, {src}, {comp})
-    return b"\\xfd" + body + crc_pack(crc16(crc_extra, crc16(body, 0xFFFF)))
+    if body[-1] == 0:  # MAVLink 2 trims trailing zeros (keeping one byte)
+        payload = body[9:].rstrip(b"\\0") or b"\\0"
+        body = bytes((len(payload),)) + body[1:9] + payload
+    return b"\\xfd" + body + crc_pack(crc16(body + crc_extra, 0xFFFF))
 """
 
 
@@ -139,12 +140,10 @@ def frame_packer(cls: type[Any], src: int, comp: int) -> FramePacker | None:
     plan = args_packer(cls)
     if plan is None or mcrf4xx is None:
         return None
-    payload, crc_extra, mid = plan
+    _, crc_extra, mid = plan
     fmt = cls.unpacker.format
     namespace: dict[str, Any] = {
         "pack": struct.Struct(_HEADER_TAIL.format + fmt.lstrip("<")).pack,
-        "frame": frame,
-        "payload": payload,
         "crc_extra": crc_extra,
         "crc_pack": _CRC.pack,
         "crc16": mcrf4xx,
@@ -155,7 +154,6 @@ def frame_packer(cls: type[Any], src: int, comp: int) -> FramePacker | None:
         comp=int(comp),
         mid_lo=mid & 0xFFFF,
         mid_hi=mid >> 16,
-        mid=mid,
         items=_wire_args(cls),
     )
     exec(source, namespace)  # generated from pymavlink's field names
@@ -170,7 +168,7 @@ def frame(payload: bytes, crc_extra: bytes, mid: int, seq: int, src: int, comp: 
     body = _HEADER_TAIL.pack(len(payload), 0, 0, seq, src, comp, mid & 0xFFFF, mid >> 16) + payload
     crc16 = mcrf4xx
     assert crc16 is not None
-    return b"\xfd" + body + _CRC.pack(crc16(crc_extra, crc16(body, 0xFFFF)))
+    return b"\xfd" + body + _CRC.pack(crc16(body + crc_extra, 0xFFFF))  # crc_extra last
 
 
 def pack_message(msg: Any, seq: int, src: int, comp: int) -> bytes | None:

@@ -11,7 +11,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from nectar_async.mavcodec import ArgsPacker, args_packer, frame, pack_message
+from nectar_async.mavcodec import FramePacker, args_packer, frame_packer, pack_message
 
 from . import ardupilot, mavlink_in, px4
 from .autopilot import Autopilot, turn
@@ -24,7 +24,6 @@ from .params import ParamStore
 from .physics import TerrainFn
 
 SETUP_SIGNING = 256
-_PACKERS: dict[type[Any], ArgsPacker | None] = {}  # args_packer's, one lookup
 
 
 def _fraction(name: str, value: float) -> float:
@@ -73,6 +72,7 @@ class SimVehicle:
             if k in self._params:
                 self._params.set(k, v)
         self._mav = mav.MAVLink(None, srcSystem=opts.sysid, srcComponent=1)
+        self._frame_packers: dict[type[Any], FramePacker | None] = {}  # per class, its source
         self._vio_mav = mav.MAVLink(None, srcSystem=opts.sysid, srcComponent=VIO_COMPID)
         self.signing = Signing()
         self.set_signing_key(opts.signing_key)
@@ -242,17 +242,19 @@ class SimVehicle:
     def _frames(self, batch: list[Emitted]) -> list[bytes]:
         """A batch's messages as unsigned frames, in order, numbered on from ``_mav``."""
         enc = self._mav
-        seq, src, comp = enc.seq, enc.srcSystem, enc.srcComponent
+        seq = enc.seq
         out: list[bytes] = []
-        append, packers = out.append, _PACKERS
+        append, packers = out.append, self._frame_packers
         for cls, args in batch:
-            packer = packers.get(cls) or packers.setdefault(cls, args_packer(cls))
-            if packer is None:  # a text field: pymavlink packs it
+            try:
+                pack_frame = packers[cls]
+            except KeyError:
+                pack_frame = packers[cls] = frame_packer(cls, enc.srcSystem, enc.srcComponent)
+            if pack_frame is None:  # a text field: pymavlink packs it
                 enc.seq = seq
                 append(cls(*args).pack(enc))
             else:
-                pack, crc_extra, mid = packer
-                append(frame(pack(args), crc_extra, mid, seq, src, comp))
+                append(pack_frame(seq, args))
             seq = (seq + 1) & 0xFF
         enc.seq = seq
         return out
