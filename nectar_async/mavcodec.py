@@ -41,6 +41,7 @@ __all__ = [
 HEADER = struct.Struct("<BBBBBBBHB")
 _HEADER_TAIL = struct.Struct("<BBBBBBHB")  # the header after its magic byte (the CRC's start)
 _CRC = struct.Struct("<H")
+_LENGTHS = tuple(bytes((n,)) for n in range(256))  # a payload length as its header byte
 mcrf4xx: Callable[[bytes, int], int] | None = getattr(mavlink, "mcrf4xx", None)
 """pymavlink's C CRC (fastcrc); None when it is missing (then nothing packs directly)."""
 
@@ -125,9 +126,11 @@ def args_packer(cls: type[Any]) -> ArgsPacker | None:
 _FRAME_SOURCE = """
 def pack_frame(seq, a):
     body = pack({size}, 0, 0, seq, {src}, {comp}, {mid_lo}, {mid_hi}, {items})
-    if body[-1] == 0:  # MAVLink 2 trims trailing zeros (keeping one byte)
-        payload = body[9:].rstrip(b"\\0") or b"\\0"
-        body = bytes((len(payload),)) + body[1:9] + payload
+    if body[-1] == 0:  # MAVLink 2 trims trailing zeros (keeping one payload byte)
+        trimmed = body.rstrip(b"\\0")
+        if len(trimmed) < 10:
+            trimmed = body[:10]
+        body = LENGTHS[len(trimmed) - 9] + trimmed[1:]
     return b"\\xfd" + body + crc_pack(crc16(body + crc_extra, 0xFFFF))
 """
 
@@ -145,6 +148,7 @@ def frame_packer(cls: type[Any], src: int, comp: int) -> FramePacker | None:
     namespace: dict[str, Any] = {
         "pack": struct.Struct(_HEADER_TAIL.format + fmt.lstrip("<")).pack,
         "crc_extra": crc_extra,
+        "LENGTHS": _LENGTHS,
         "crc_pack": _CRC.pack,
         "crc16": mcrf4xx,
     }
