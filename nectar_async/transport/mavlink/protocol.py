@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 import struct
+from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import astuple, dataclass, field
@@ -311,14 +312,16 @@ class Operation[T]:
                 logger.exception("operation callback failed")
 
 
-class _Retried[T](Operation[T]):
+class _Retried[T](Operation[T], ABC):
     """A request sent again until answered (:meth:`message`), its error once unanswered."""
 
+    @abstractmethod
     def message(self, ep: MavlinkEndpoint, confirmation: int) -> Message:
-        raise NotImplementedError
+        """The request to send (again)."""
 
+    @abstractmethod
     def exhausted(self, hint: str) -> BaseException:
-        raise NotImplementedError
+        """The error to fail with once no answer came."""
 
 
 @dataclass(eq=False)
