@@ -148,7 +148,6 @@ class MavlinkConnection:
         self._sig_rejected = 0
         self._bytes_rx = 0
         self._decoder = StreamDecoder(self.mav)
-        self._source = (source_system, source_component)
         self._framers: dict[type[Any], FramePacker | Literal[False]] = {}
         self._bytes_tx = 0
         self._sent = 0
@@ -409,7 +408,8 @@ class MavlinkConnection:
             raise self._closed_error()
         pack = self._framers.get(cls)
         if pack is None:  # (False: pymavlink packs this class)
-            packer = None if any(cls.array_lengths) else frame_packer(cls, *self._source)
+            src, comp = self.source_system, self.source_component
+            packer = None if any(cls.array_lengths) else frame_packer(cls, src, comp)
             pack = self._framers[cls] = packer or False
         if not pack or self.signing:
             self.send_nowait(cls(*fields), system_id)
