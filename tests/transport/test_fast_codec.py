@@ -89,8 +89,9 @@ def test_fast_packer_matches_pymavlink_for_every_scalar_message() -> None:
         for zeros in (False, True):  # all-zero payloads exercise the trailing-zero trim
             msg = _random_message(cls, rng, zeros)
             ref.mav.send(msg)  # pymavlink's own packing
-            expected = b"".join(ref._buf.chunks)
-            ref._buf.chunks.clear()
+            expected = ref._buf.getvalue()
+            ref._buf.seek(0)
+            ref._buf.truncate()
             assert fast.encode(msg) == expected, cls.__name__
     assert fast.mav.seq == ref.mav.seq
     assert fast.mav.total_packets_sent == ref.mav.total_packets_sent

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import logging
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from functools import partial
 from types import MappingProxyType
 from typing import Any, Literal, Self
 
@@ -30,6 +32,7 @@ from nectar_async.transport.mavlink.link import (
     Endpoint,
     Peer,
     TcpClientLink,
+    TcpPipe,
     link_open_error,
     open_link,
 )
@@ -81,18 +84,6 @@ _BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
 _HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
 
-class _SendBuffer:
-    """The ``file`` pymavlink's encoder writes to: collects the packed bytes."""
-
-    __slots__ = ("chunks",)
-
-    def __init__(self) -> None:
-        self.chunks: list[bytes] = []
-
-    def write(self, data: bytes) -> None:
-        self.chunks.append(bytes(data))
-
-
 class MavlinkConnection:
     """A MAVLink endpoint on one byte link, shared by every vehicle on it."""
 
@@ -122,7 +113,7 @@ class MavlinkConnection:
         self.source_system = source_system
         self.source_component = source_component
         self.link = link if link is not None else open_link(self.endpoint)
-        self._buf = _SendBuffer()
+        self._buf = io.BytesIO()  # what pymavlink's encoder writes to
         self.mav = mavlink.MAVLink(self._buf, source_system, source_component)
         self.mav.robust_parsing = True
         self.signing = signing_key is not None
@@ -377,9 +368,9 @@ class MavlinkConnection:
             if data is not None:
                 return self._numbered(data)
         mav.send(msg)
-        chunks = self._buf.chunks
-        data = chunks[0] if len(chunks) == 1 else b"".join(chunks)
-        chunks.clear()
+        data = self._buf.getvalue()
+        self._buf.seek(0)
+        self._buf.truncate()
         return data
 
     def _numbered(self, data: bytes) -> bytes:
@@ -406,15 +397,54 @@ class MavlinkConnection:
         message where the fast packer applies (a scalar message, no signing)."""
         if not self._running or self._tx_send is None:
             raise self._closed_error()
+        pack = self._framer(cls)
+        if not pack or self.signing:
+            self.send_nowait(cls(*fields), system_id)
+            return
+        self._send_bytes(self._numbered(pack(self.mav.seq, fields)), system_id, cls)
+
+    def _framer(self, cls: type[Any]) -> FramePacker | Literal[False]:
         pack = self._framers.get(cls)
         if pack is None:  # (False: pymavlink packs this class)
             src, comp = self.source_system, self.source_component
             packer = None if any(cls.array_lengths) else frame_packer(cls, src, comp)
             pack = self._framers[cls] = packer or False
-        if not pack or self.signing:
-            self.send_nowait(cls(*fields), system_id)
-            return
-        self._send_bytes(self._numbered(pack(self.mav.seq, fields)), system_id, cls)
+        return pack
+
+    def fields_writer(self, cls: type[Any]) -> Callable[[tuple[Any, ...], int | None], None]:
+        """``write(fields, system_id)``: :meth:`send_fields` of ``cls`` resolved once (a PID
+        move's setpoints): on a TCP client link on asyncio it packs and writes straight into
+        the live connection's transport, and leaves every other case to :meth:`send_fields`."""
+        pack, link, mav, general = self._framer(cls), self.link, self.mav, self.send_fields
+        if not pack or not isinstance(link, TcpClientLink):
+            return partial(general, cls)
+
+        def write(fields: tuple[Any, ...], system_id: int | None) -> None:
+            pipe = link.pipe
+            if (
+                type(pipe) is not TcpPipe
+                or not self._running
+                or self.signing
+                or self._tx_queued
+                or self._raw_listeners
+                or pipe.lost
+                or pipe.transport.is_closing()
+                or (
+                    not pipe.writable
+                    and pipe.transport.get_write_buffer_size() > link.MAX_WRITE_BUFFER
+                )
+            ):
+                return general(cls, fields, system_id)  # (raises, queues, or drops and counts)
+            seq = mav.seq
+            data = pack(seq, fields)
+            mav.seq = (seq + 1) % 256  # what _numbered() counts
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(data)
+            pipe.transport.write(data)
+            self._sent += 1
+            self._bytes_tx += len(data)
+
+        return write
 
     def _send_bytes(self, data: bytes, system_id: int | None, cls: type[Any]) -> None:
         peer = self._peers.get(system_id) if system_id is not None else None

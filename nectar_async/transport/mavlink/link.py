@@ -38,6 +38,7 @@ __all__ = [
     "Endpoint",
     "SerialLink",
     "TcpClientLink",
+    "TcpPipe",
     "TcpServerLink",
     "UdpConnectedLink",
     "UdpListenLink",
@@ -514,37 +515,15 @@ class _Backoff:
         self.delay = self.initial
 
 
-class _TcpPipe:
+class TcpPipe(asyncio.Protocol):
     """One live TCP connection of a :class:`TcpClientLink` (asyncio protocol): :meth:`receive`
     returns everything queued, writes go straight into the transport's buffer; reading
     pauses over :attr:`MAX_READ_BUFFER` unread bytes."""
 
     MAX_READ_BUFFER = 1 << 20
 
-    def __init__(self, transport: asyncio.Transport, protocol: _TcpProtocol) -> None:
-        self.transport = transport
-        self.protocol = protocol
-
-    async def receive(self) -> bytes:
-        return await self.protocol.receive()
-
-    def write(self, data: bytes) -> bool:
-        """Queue ``data`` on the transport; False if the connection is closing."""
-        if self.transport.is_closing() or self.protocol.lost:
-            return False
-        self.transport.write(data)
-        return True
-
-    async def drain(self) -> None:
-        await self.protocol.drain()
-
-    async def aclose(self) -> None:
-        self.transport.close()
-
-
-class _TcpProtocol(asyncio.Protocol):
     def __init__(self) -> None:
-        self.transport: asyncio.Transport | None = None
+        self.transport: asyncio.Transport  # (connection_made() sets it)
         self.receiver: Receiver | None = None
         """Where received bytes go at once (None: queued for :meth:`receive`)."""
         self.chunks: deque[bytes] = deque()
@@ -552,7 +531,7 @@ class _TcpProtocol(asyncio.Protocol):
         self.lost = False
         self.error: BaseException | None = None
         self._reader: asyncio.Future[None] | None = None
-        self._writable = True
+        self.writable = True
         self._drainers: list[asyncio.Future[None]] = []
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
@@ -566,7 +545,7 @@ class _TcpProtocol(asyncio.Protocol):
             return
         self.chunks.append(data)
         self.buffered += len(data)
-        if self.buffered > _TcpPipe.MAX_READ_BUFFER and self.transport is not None:
+        if self.buffered > TcpPipe.MAX_READ_BUFFER:
             self.transport.pause_reading()
         self._wake()
 
@@ -582,10 +561,10 @@ class _TcpProtocol(asyncio.Protocol):
         self.resume_writing()
 
     def pause_writing(self) -> None:
-        self._writable = False
+        self.writable = False
 
     def resume_writing(self) -> None:
-        self._writable = True
+        self.writable = True
         drainers, self._drainers = self._drainers, []
         for fut in drainers:
             if not fut.done():
@@ -621,21 +600,27 @@ class _TcpProtocol(asyncio.Protocol):
         chunks = self.chunks
         data = chunks.popleft() if len(chunks) == 1 else b"".join(chunks)
         chunks.clear()
-        if (
-            self.buffered > _TcpPipe.MAX_READ_BUFFER
-            and self.transport is not None
-            and not self.lost
-        ):
+        if self.buffered > TcpPipe.MAX_READ_BUFFER and not self.lost:
             self.transport.resume_reading()
         self.buffered = 0
         return data
 
+    def write(self, data: bytes) -> bool:
+        """Queue ``data`` on the transport; False if the connection is closing."""
+        if self.transport.is_closing() or self.lost:
+            return False
+        self.transport.write(data)
+        return True
+
     async def drain(self) -> None:
-        if self._writable or self.lost:
+        if self.writable or self.lost:
             return
         fut = asyncio.get_running_loop().create_future()
         self._drainers.append(fut)
         await fut
+
+    async def aclose(self) -> None:
+        self.transport.close()
 
 
 class _StreamPipe:
@@ -663,7 +648,7 @@ def _asyncio_loop() -> asyncio.AbstractEventLoop | None:
 
 class TcpClientLink(ByteLink):
     """TCP client that reconnects with exponential backoff when the connection drops (on
-    asyncio through :class:`_TcpPipe`); over :attr:`MAX_WRITE_BUFFER` unsent bytes (a
+    asyncio through :class:`TcpPipe`); over :attr:`MAX_WRITE_BUFFER` unsent bytes (a
     peer that stopped reading), new writes are dropped and counted."""
 
     MAX_WRITE_BUFFER = 1 << 20
@@ -679,7 +664,8 @@ class TcpClientLink(ByteLink):
         super().__init__(endpoint)
         self.connect_timeout = connect_timeout
         self._backoff = _Backoff(backoff_initial, backoff_max)
-        self._pipe: _TcpPipe | _StreamPipe | None = None
+        self.pipe: TcpPipe | _StreamPipe | None = None
+        """The live connection (None while there is none)."""
         self._receiver: Receiver | None = None
         self._closed = False
         self._connected_once = False
@@ -692,14 +678,14 @@ class TcpClientLink(ByteLink):
     def set_receiver(self, receiver: Receiver | None) -> bool:
         """On asyncio, every connection (and reconnection) hands its bytes to ``receiver``."""
         self._receiver = receiver
-        pipe = self._pipe
-        if isinstance(pipe, _TcpPipe):
-            pipe.protocol.set_receiver(receiver)
+        pipe = self.pipe
+        if isinstance(pipe, TcpPipe):
+            pipe.set_receiver(receiver)
         return _asyncio_loop() is not None
 
     @property
     def is_connected(self) -> bool:
-        return self._pipe is not None
+        return self.pipe is not None
 
     @property
     def connected_once(self) -> bool:
@@ -732,18 +718,17 @@ class TcpClientLink(ByteLink):
 
     async def _connect_attempt(self) -> None:
         loop = _asyncio_loop()
-        pipe: _TcpPipe | _StreamPipe
+        pipe: TcpPipe | _StreamPipe
         with anyio.fail_after(self.connect_timeout):
             if loop is not None:
-                transport, protocol = await loop.create_connection(
-                    _TcpProtocol, self.endpoint.host, self.endpoint.port
+                _, pipe = await loop.create_connection(
+                    TcpPipe, self.endpoint.host, self.endpoint.port
                 )
-                pipe = _TcpPipe(transport, protocol)
                 if self._receiver is not None:
-                    protocol.set_receiver(self._receiver)
+                    pipe.set_receiver(self._receiver)
             else:
                 pipe = _StreamPipe(await anyio.connect_tcp(self.endpoint.host, self.endpoint.port))
-        self._pipe = pipe
+        self.pipe = pipe
         if self._connected_once:
             self.reconnects += 1
             logger.info("TCP %s: reconnected", self.endpoint)
@@ -754,7 +739,7 @@ class TcpClientLink(ByteLink):
         self.connected_event.set()
 
     async def _drop(self, reason: object) -> None:
-        pipe, self._pipe = self._pipe, None
+        pipe, self.pipe = self.pipe, None
         if pipe is not None:
             logger.warning("TCP %s: connection lost (%s); reconnecting", self.endpoint, reason)
             with contextlib.suppress(Exception):
@@ -763,7 +748,7 @@ class TcpClientLink(ByteLink):
 
     async def aclose(self) -> None:
         self._closed = True
-        pipe, self._pipe = self._pipe, None
+        pipe, self.pipe = self.pipe, None
         if pipe is not None:
             with contextlib.suppress(Exception):
                 await pipe.aclose()
@@ -772,7 +757,7 @@ class TcpClientLink(ByteLink):
         while True:
             if self._closed:
                 raise anyio.ClosedResourceError
-            pipe = self._pipe
+            pipe = self.pipe
             if pipe is None:
                 try:
                     await self._connect_once()
@@ -797,10 +782,10 @@ class TcpClientLink(ByteLink):
                 await self._drop("closed")
 
     def send_nowait(self, data: bytes, peer: Peer | None = None) -> bool | None:
-        pipe = self._pipe
+        pipe = self.pipe
         if pipe is None:
             return self._dropped()
-        if not isinstance(pipe, _TcpPipe):
+        if not isinstance(pipe, TcpPipe):
             return None
         if pipe.transport.get_write_buffer_size() > self.MAX_WRITE_BUFFER or not pipe.write(data):
             # a peer that stopped reading, or a connection going down (the receive
@@ -809,10 +794,10 @@ class TcpClientLink(ByteLink):
         return True
 
     async def send(self, data: bytes, peer: Peer | None = None) -> bool:
-        pipe = self._pipe
+        pipe = self.pipe
         if pipe is None:
             return self._dropped()
-        if isinstance(pipe, _TcpPipe):
+        if isinstance(pipe, TcpPipe):
             if not pipe.write(data):
                 return self._dropped()
             await pipe.drain()
@@ -846,18 +831,14 @@ class TcpServerLink(ByteLink):
         self._tx, self._rx = anyio.create_memory_object_stream[tuple[bytes, Peer]](256)
         self._tg = anyio.create_task_group()
         await self._tg.__aenter__()
-        self._tg.start_soon(self._accept_loop, listener)
+        self._tg.start_soon(listener.serve, self._handle)
 
     @property
     def local_address(self) -> tuple[str, int] | None:
         if self._listener is None:
             return None
-        listener = self._listener
-        addr = listener.extra(anyio.abc.SocketAttribute.local_address)
+        addr = self._listener.extra(anyio.abc.SocketAttribute.local_address)
         return (str(addr[0]), int(addr[1]))
-
-    async def _accept_loop(self, listener: anyio.abc.Listener[anyio.abc.SocketStream]) -> None:
-        await listener.serve(self._handle)
 
     async def _handle(self, stream: anyio.abc.SocketStream) -> None:
         cid = self._next_id

@@ -751,48 +751,37 @@ class PymavlinkTransport(
     async def _send_velocity(
         self, velocity: Vec3, frame: TargetFrame, yaw_rate: float | None, yaw: float | None
     ) -> None:
-        if frame is TargetFrame.BODY:
-            mav_frame = MAV_FRAME_BODY_NED
-            vx, vy, vz = velocity.x, -velocity.y, -velocity.z  # FLU -> FRD
-            yaw_ned = -yaw if yaw is not None else 0.0  # heading-relative, cw positive
-        else:
-            mav_frame = MAV_FRAME_LOCAL_NED
-            vx, vy, vz = velocity.y, velocity.x, -velocity.z  # ENU -> NED
-            yaw_ned = enu_yaw_to_ned(yaw) if yaw is not None else 0.0
-        mask = TYPE_MASK_VELOCITY
-        if yaw is None:
-            mask |= IGNORE_YAW
-        if yaw_rate is None:
-            mask |= IGNORE_YAW_RATE
-        yaw_rate_ned = -yaw_rate if yaw_rate is not None else 0.0
-        self._send_target(_SET_POSITION_TARGET_LOCAL_NED, mav_frame, mask, (0.0, 0.0, 0.0),
-                          (vx, vy, vz), yaw_ned, yaw_rate_ned)  # fmt: skip
+        write = self.velocity_writer(frame, yaw=yaw, rate=yaw_rate is not None)
+        # an ignored rate: -0.0, so that the wire's -yaw_rate is 0.0
+        write(velocity.x, velocity.y, velocity.z, -0.0 if yaw_rate is None else yaw_rate)
 
-    def velocity_writer(self, frame: TargetFrame) -> Callable[[float, float, float, float], None]:
+    def velocity_writer(
+        self, frame: TargetFrame, *, yaw: float | None = None, rate: bool = True
+    ) -> Callable[[float, float, float, float], None]:
         """The fused setpoint path of a PID move, resolved once per move: ``write(vx, vy,
         vz, yaw_rate)`` sends what ``send_velocity_target(Vec3(vx, vy, vz), frame,
-        yaw_rate=yaw_rate)`` sends, with the frame's conversion and type mask fixed."""
+        yaw_rate=yaw_rate, yaw=yaw)`` sends (``rate`` False: ``yaw_rate=None``), with the
+        frame's conversion and type mask fixed."""
         if frame not in (TargetFrame.BODY, TargetFrame.LOCAL):
             raise ValueError("velocity targets take TargetFrame.BODY or TargetFrame.LOCAL")
-        body = frame is TargetFrame.BODY
+        body = frame is TargetFrame.BODY  # FLU -> FRD, a yaw heading-relative cw; ENU -> NED
         mav_frame = MAV_FRAME_BODY_NED if body else MAV_FRAME_LOCAL_NED
-        mask = TYPE_MASK_VELOCITY | IGNORE_YAW
-        cls, send, target_ids, monotonic = (
-            _SET_POSITION_TARGET_LOCAL_NED,
-            self._conn.send_fields,
-            self._target_ids,
-            self._clock.monotonic,
-        )
-        finite = math.isfinite
+        mask = TYPE_MASK_VELOCITY | (IGNORE_YAW if yaw is None else 0)
+        mask |= 0 if rate else IGNORE_YAW_RATE
+        yaw_ned = 0.0 if yaw is None else (-yaw if body else enu_yaw_to_ned(yaw))
+        send = self._conn.fields_writer(_SET_POSITION_TARGET_LOCAL_NED)
+        peer, monotonic, finite = self._proto._peer, self._clock.monotonic, math.isfinite
 
         def write(vx: float, vy: float, vz: float, yaw_rate: float) -> None:
             if not (finite(vx) and finite(vy) and finite(vz) and finite(yaw_rate)):
                 checks.velocity_target(Vec3(vx, vy, vz), frame, None, yaw_rate)  # raises
             n, e, d = (vx, -vy, -vz) if body else (vy, vx, -vz)
-            sysid, comp = target_ids()
+            sysid, comp = peer.system_id, peer.component_id
+            if not self._running or sysid is None or comp is None:
+                sysid, comp = self._target_ids()  # raises the reason
             boot_ms = int((monotonic() - self._t0) * 1000) & 0xFFFFFFFF  # _time_boot_ms()
-            send(cls, (boot_ms, sysid, comp, mav_frame, mask, 0.0, 0.0, 0.0, n, e, d,
-                       0.0, 0.0, 0.0, 0.0, -yaw_rate), sysid)  # fmt: skip
+            send((boot_ms, sysid, comp, mav_frame, mask, 0.0, 0.0, 0.0, n, e, d,
+                  0.0, 0.0, 0.0, yaw_ned, -yaw_rate), sysid)  # fmt: skip
 
         return write
 
