@@ -49,3 +49,15 @@ async def test_the_writer_refuses_non_finite_values_before_the_wire() -> None:
         await wait_until(lambda: ap.of_type("SET_POSITION_TARGET_LOCAL_NED"))
         (only,) = ap.of_type("SET_POSITION_TARGET_LOCAL_NED")
         assert only.vx == pytest.approx(0.1)
+
+
+async def test_large_finite_values_fail_as_the_awaited_send_fails() -> None:
+    # the writer checks one sum for a NaN or an infinity: finite values whose sum overflows
+    # are not refused as non-finite, they fail (float32 packing) as the awaited send does
+    async with running_pair() as (t, _ap):
+        write = t.velocity_writer(TargetFrame.LOCAL)
+        with pytest.raises(Exception) as fused:
+            write(1e308, 1e308, 0.0, 0.0)
+        with pytest.raises(Exception) as awaited:
+            await t.send_velocity_target(Vec3(1e308, 1e308, 0.0), TargetFrame.LOCAL, yaw_rate=0.0)
+        assert fused.type is awaited.type and fused.type is not ValueError

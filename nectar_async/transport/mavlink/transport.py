@@ -773,8 +773,8 @@ class PymavlinkTransport(
         peer, monotonic, finite = self._proto._peer, self._clock.monotonic, math.isfinite
 
         def write(vx: float, vy: float, vz: float, yaw_rate: float) -> None:
-            if not (finite(vx) and finite(vy) and finite(vz) and finite(yaw_rate)):
-                checks.velocity_target(Vec3(vx, vy, vz), frame, None, yaw_rate)  # raises
+            if not finite(vx + vy + vz + yaw_rate):  # a NaN or infinity (or an overflow)
+                checks.velocity_target(Vec3(vx, vy, vz), frame, None, yaw_rate)
             n, e, d = (vx, -vy, -vz) if body else (vy, vx, -vz)
             sysid, comp = peer.system_id, peer.component_id
             if not self._running or sysid is None or comp is None:
