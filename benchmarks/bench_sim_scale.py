@@ -107,58 +107,62 @@ async def run(
         kwargs.update(tcp_base_port=base)
     else:
         kwargs.update(tcp_base_port=0, udp_out_base_port=base)
-    async with Simulator(firmware=firmware, count=count, **kwargs) as sim:  # type: ignore[arg-type]
-        if kind == "tcp":  # connects to the vehicles' ports
-            sink = await start_sink()
-        await asyncio.sleep(1.0)
-        gc.freeze()  # as the simulator's command line does once it runs
-        for v in sim.vehicles:
-            if firmware == "ardupilot":
-                # the streams nectar's drones ask for (ArduPilot sends none by default)
-                for name, hz in DEFAULT_STREAM_RATES.items():
-                    v.ap.set_message_interval(getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), 1e6 / hz)
-        for v in sim.vehicles[::2]:
-            ap = v.ap
-            if firmware == "ardupilot":
-                ap.request_mode(4)  # type: ignore[call-arg]
-                ap.arm_disarm(True, False)  # type: ignore[attr-defined]
-                ap.cmd_takeoff(3.0)  # type: ignore[attr-defined]
-            else:
-                ap.arm_disarm(True, False)  # type: ignore[attr-defined]
-                ap.cmd_takeoff(math.nan)  # type: ignore[attr-defined]
-        st = sim.stats
-        t0, ticks0, busy0 = time.perf_counter(), st.ticks, st.busy
-        sent0 = sum(v.sent_packets for v in sim.vehicles)
-        cpu0 = resource.getrusage(resource.RUSAGE_SELF)
-        st.max_lag = 0.0
-        overruns0 = st.overruns
-        lags: list[float] = []
-        loop = asyncio.get_running_loop()
-        while time.perf_counter() - t0 < seconds:
-            want = loop.time() + 0.1
-            await asyncio.sleep(0.1)
-            lags.append(loop.time() - want)
-        wall = time.perf_counter() - t0
-        cpu1 = resource.getrusage(resource.RUSAGE_SELF)
-        flying = sum(1 for v in sim.vehicles if not v.landed)
-        if sink is not None:
+    try:
+        async with Simulator(firmware=firmware, count=count, **kwargs) as sim:  # type: ignore[arg-type]
+            if kind == "tcp":  # connects to the vehicles' ports
+                sink = await start_sink()
+            await asyncio.sleep(1.0)
+            gc.freeze()  # as the simulator's command line does once it runs
+            for v in sim.vehicles:
+                if firmware == "ardupilot":
+                    # the streams nectar's drones ask for (ArduPilot sends none by default)
+                    for name, hz in DEFAULT_STREAM_RATES.items():
+                        v.ap.set_message_interval(
+                            getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), 1e6 / hz
+                        )
+            for v in sim.vehicles[::2]:
+                ap = v.ap
+                if firmware == "ardupilot":
+                    ap.request_mode(4)  # type: ignore[call-arg]
+                    ap.arm_disarm(True, False)  # type: ignore[attr-defined]
+                    ap.cmd_takeoff(3.0)  # type: ignore[attr-defined]
+                else:
+                    ap.arm_disarm(True, False)  # type: ignore[attr-defined]
+                    ap.cmd_takeoff(math.nan)  # type: ignore[attr-defined]
+            st = sim.stats
+            t0, ticks0, busy0 = time.perf_counter(), st.ticks, st.busy
+            sent0 = sum(v.sent_packets for v in sim.vehicles)
+            cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+            st.max_lag = 0.0
+            overruns0 = st.overruns
+            lags: list[float] = []
+            loop = asyncio.get_running_loop()
+            while time.perf_counter() - t0 < seconds:
+                want = loop.time() + 0.1
+                await asyncio.sleep(0.1)
+                lags.append(loop.time() - want)
+            wall = time.perf_counter() - t0
+            cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+            flying = sum(1 for v in sim.vehicles if not v.landed)
+    finally:  # also when the simulator fails to start or the run fails
+        if sink is not None and sink.returncode is None:
             sink.kill()
             await sink.wait()
-        cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
-        return {
-            "vehicles": count,
-            "flying": flying,
-            "wall_s": wall,
-            "tick_rate_hz": (st.ticks - ticks0) / wall,
-            "target_hz": sim.rate_hz,
-            "max_tick_lag_ms": st.max_lag * 1000.0,
-            "overruns": st.overruns - overruns0,
-            "loop_lag_p99_ms": sorted(lags)[int(len(lags) * 0.99) - 1] * 1000.0,
-            "tick_cpu_share": (st.busy - busy0) / wall,
-            "process_cpu_share": cpu / wall,
-            "msgs_per_s": (sum(v.sent_packets for v in sim.vehicles) - sent0) / wall,
-            "cpu_us_per_vehicle_tick": 1e6 * cpu / max(1, (st.ticks - ticks0) * count),
-        }
+    cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
+    return {
+        "vehicles": count,
+        "flying": flying,
+        "wall_s": wall,
+        "tick_rate_hz": (st.ticks - ticks0) / wall,
+        "target_hz": sim.rate_hz,
+        "max_tick_lag_ms": st.max_lag * 1000.0,
+        "overruns": st.overruns - overruns0,
+        "loop_lag_p99_ms": sorted(lags)[int(len(lags) * 0.99) - 1] * 1000.0,
+        "tick_cpu_share": (st.busy - busy0) / wall,
+        "process_cpu_share": cpu / wall,
+        "msgs_per_s": (sum(v.sent_packets for v in sim.vehicles) - sent0) / wall,
+        "cpu_us_per_vehicle_tick": 1e6 * cpu / max(1, (st.ticks - ticks0) * count),
+    }
 
 
 def main() -> int:
