@@ -233,15 +233,16 @@ class Motion:
         lat0, lon0 = ref.latitude, ref.longitude
         current_yaw = self._readings.yaw
         fresh_gps, fresh_ekf = gps.fresh, local_pose.fresh
-        # The GPS fix comes at 10 Hz and the EKF yaw at 30: most 100 Hz reads find the same
-        # messages as the one before, and get the same pose object back.
+        # The GPS fix comes at 10 Hz and the EKF yaw at 30 (the EKF pose itself at 60: its
+        # position and its attitude): most 100 Hz reads find the same fix, height and yaw as
+        # the one before, and get the same pose object back.
         last_g: GeoPoint | None = None
         last_rel: float | None = None
-        last_ekf: LocalPose | None = None
+        last_yaw: float | None = None
         last_pose: LocalPose | None = None
 
         def read() -> LocalPose | None:
-            nonlocal last_g, last_rel, last_ekf, last_pose
+            nonlocal last_g, last_rel, last_yaw, last_pose
             g = fresh_gps(max_age)
             if g is None:
                 return None
@@ -250,19 +251,18 @@ class Motion:
                 return None
             ekf = fresh_ekf(max_age)  # Readings.yaw()'s first choice, without the call
             if ekf is not None:
-                if last_pose is not None and g is last_g and ekf is last_ekf and rel == last_rel:
-                    return last_pose
                 yaw = ekf.yaw
             else:
                 other = current_yaw()
                 if other is None:
                     return None
                 yaw = other
-                ekf = None
+            if last_pose is not None and g is last_g and rel == last_rel and yaw == last_yaw:
+                return last_pose
             # both are GeoPoints (range-checked when built): no validation per tick
             e, n = offset_of_points(lat0, lon0, g.latitude, g.longitude)
             pose = LocalPose(Vec3(e, n, rel), yaw, _ZERO, timestamp=g.timestamp)
-            last_g, last_rel, last_ekf, last_pose = g, rel, ekf, pose
+            last_g, last_rel, last_yaw, last_pose = g, rel, yaw, pose
             return pose
 
         return read
