@@ -416,6 +416,7 @@ class MavlinkConnection:
         move's setpoints): on a TCP client link on asyncio it packs and writes straight into
         the live connection's transport, and leaves every other case to :meth:`send_fields`."""
         pack, link, mav, general = self._framer(cls), self.link, self.mav, self.send_fields
+        numbered = self._numbered
         if not pack or not isinstance(link, TcpClientLink):
             return partial(general, cls)
 
@@ -435,11 +436,7 @@ class MavlinkConnection:
                 )
             ):
                 return general(cls, fields, system_id)  # (raises, queues, or drops and counts)
-            seq = mav.seq
-            data = pack(seq, fields)
-            mav.seq = (seq + 1) % 256  # what _numbered() counts
-            mav.total_packets_sent += 1
-            mav.total_bytes_sent += len(data)
+            data = numbered(pack(mav.seq, fields))
             pipe.transport.write(data)
             self._sent += 1
             self._bytes_tx += len(data)
